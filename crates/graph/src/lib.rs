@@ -1,0 +1,41 @@
+//! Nonlinear least squares on factor graphs, in GTSAM's vocabulary.
+//!
+//! This crate owns the generic estimation machinery and knows nothing of touch: [`Key`]s and
+//! [`Variable`]s (SE(2) poses and plain vectors) held in [`Values`]; the [`Factor`] trait (a
+//! residual with analytic Jacobian blocks) with [`PriorFactor`] and [`BetweenFactor`]; Gaussian
+//! [`NoiseModel`]s with optional [`RobustKernel`]s; a [`FactorGraph`]; linearisation into a sparse
+//! block Hessian ordered by approximate minimum degree, factorised by `faer`'s sparse Cholesky with
+//! the symbolic analysis done once and reused across iterations; the batch optimisers
+//! [`GaussNewton`] and [`LevenbergMarquardt`]; and reading / writing g2o pose graphs ([`g2o`]).
+//! The block-Hessian assembly and the optimiser loops are written here; the sparse factorisation
+//! and the ordering are `faer`'s.
+
+mod error;
+mod factor;
+mod factors;
+pub mod g2o;
+mod graph;
+mod key;
+mod noise;
+pub mod numerical;
+mod optimizer;
+mod sparse;
+pub mod synthetic;
+mod values;
+
+pub use error::GraphError;
+pub use factor::Factor;
+pub use factors::{BetweenFactor, PriorFactor};
+pub use graph::FactorGraph;
+pub use key::Key;
+pub use noise::{NoiseModel, RobustKernel};
+pub use optimizer::{
+    GaussNewton, GaussNewtonParams, IterationInfo, LevenbergMarquardt, LevenbergMarquardtParams,
+    OptimizationResult, Optimizer,
+};
+pub use values::{Values, Variable};
+
+/// Dynamic matrix type used for Jacobian blocks.
+pub type Matrix = nalgebra::DMatrix<f64>;
+/// Dynamic vector type used for residuals and tangent vectors.
+pub type Vector = nalgebra::DVector<f64>;

@@ -1,0 +1,153 @@
+//! `touchtrack solve`: batch optimisation of g2o pose graphs.
+
+use anyhow::{Context, Result};
+use clap::{Args, ValueEnum};
+use serde_json::json;
+use std::path::PathBuf;
+use touchtrack_graph::g2o::G2oGraph;
+use touchtrack_graph::{
+    GaussNewton, GaussNewtonParams, Key, LevenbergMarquardt, LevenbergMarquardtParams, NoiseModel,
+    OptimizationResult, Optimizer, PriorFactor,
+};
+
+/// Which optimiser to run.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum Method {
+    /// Gauss-Newton.
+    Gn,
+    /// Levenberg-Marquardt.
+    Lm,
+}
+
+/// Arguments of `touchtrack solve`.
+#[derive(Args, Debug)]
+#[command(
+    long_about = "Optimise a 2D g2o pose graph.\n\n\
+    A prior is added on the first pose (the smallest vertex id) at its initial value, with \
+    σ = 1e-6 on each of x, y, θ, to fix the gauge (as a GTSAM user would). Files without \
+    VERTEX_SE2 lines are initialised by chaining the odometry edges (i, i+1). Errors are \
+    reported in GTSAM's convention: ½ Σ ‖r‖²_Σ, the prior included."
+)]
+pub struct SolveArgs {
+    /// The g2o file.
+    pub file: PathBuf,
+    /// Optimiser.
+    #[arg(long, value_enum, default_value = "lm")]
+    pub method: Method,
+    /// Iteration limit.
+    #[arg(long, default_value_t = 100)]
+    pub max_iters: usize,
+    /// Stop when the error decreases by less than this fraction.
+    #[arg(long, default_value_t = 1e-5)]
+    pub rel_tol: f64,
+    /// Stop when the error decreases by less than this amount.
+    #[arg(long, default_value_t = 1e-5)]
+    pub abs_tol: f64,
+    /// Write the optimised graph here (g2o).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Print one JSON object instead of text.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// σ of the gauge prior on the first pose.
+pub const PRIOR_SIGMA: f64 = 1e-6;
+
+/// Reads a g2o file and builds the graph with the gauge prior on the first pose.
+pub fn load_with_prior(file: &std::path::Path) -> Result<(G2oGraph, touchtrack_graph::FactorGraph, touchtrack_graph::Values)> {
+    let g2o = G2oGraph::read(file)?;
+    let (mut graph, values) = g2o.to_factor_graph().with_context(|| format!("{}", file.display()))?;
+    let (&first, &pose) = g2o
+        .vertices
+        .iter()
+        .next()
+        .with_context(|| format!("{}: no vertices", file.display()))?;
+    graph.add(PriorFactor::new(Key(first), pose, NoiseModel::isotropic(3, PRIOR_SIGMA)?)?);
+    Ok((g2o, graph, values))
+}
+
+/// Runs `solve`.
+pub fn run(args: &SolveArgs) -> Result<()> {
+    if !(args.rel_tol >= 0.0 && args.abs_tol >= 0.0) {
+        anyhow::bail!("--rel-tol and --abs-tol must be non-negative");
+    }
+    let (g2o, graph, values) = load_with_prior(&args.file)?;
+    let result: OptimizationResult = match args.method {
+        Method::Gn => GaussNewton::new(GaussNewtonParams {
+            max_iterations: args.max_iters,
+            relative_tolerance: args.rel_tol,
+            absolute_tolerance: args.abs_tol,
+        })
+        .optimize(&graph, &values),
+        Method::Lm => LevenbergMarquardt::new(LevenbergMarquardtParams {
+            max_iterations: args.max_iters,
+            relative_tolerance: args.rel_tol,
+            absolute_tolerance: args.abs_tol,
+            ..Default::default()
+        })
+        .optimize(&graph, &values),
+    }
+    .with_context(|| format!("solving {}", args.file.display()))?;
+    if let Some(out) = &args.out {
+        g2o.write(out, Some(&result.values))?;
+    }
+    let method = match args.method {
+        Method::Gn => "gn",
+        Method::Lm => "lm",
+    };
+    if args.json {
+        let doc = json!({
+            "file": args.file.display().to_string(),
+            "method": method,
+            "poses": g2o.vertices.len(),
+            "edges": g2o.edges.len(),
+            "factors": graph.len(),
+            "prior_sigma": PRIOR_SIGMA,
+            "chained_initialisation": g2o.chained,
+            "skipped_lines": g2o.skipped_lines(),
+            "initial_error": result.initial_error,
+            "final_error": result.final_error,
+            "iterations": result.iterations.len(),
+            "converged": result.converged,
+            "solve_seconds": result.solve_seconds,
+            "error_convention": "0.5 * sum ||r||^2_Sigma",
+            "iteration_log": result.iterations.iter().map(|i| json!({
+                "iteration": i.iteration, "error": i.error, "lambda": i.lambda,
+                "solves": i.solves, "seconds": i.seconds
+            })).collect::<Vec<_>>(),
+        });
+        println!("{}", serde_json::to_string_pretty(&doc)?);
+    } else {
+        println!("file          {}", args.file.display());
+        println!(
+            "graph         {} poses, {} edges{}, + prior on the first pose (σ {PRIOR_SIGMA:e})",
+            g2o.vertices.len(),
+            g2o.edges.len(),
+            if g2o.chained { " (initialised by chaining odometry)" } else { "" }
+        );
+        if g2o.skipped_lines() > 0 {
+            let tags: Vec<String> = g2o.skipped.iter().map(|(t, n)| format!("{t} ×{n}")).collect();
+            println!("skipped       {} lines with other tags: {}", g2o.skipped_lines(), tags.join(", "));
+        }
+        println!("method        {method}");
+        for i in &result.iterations {
+            println!(
+                "  iter {:>3}  error {:<14.6}  λ {:<8.1e}  solves {}  {:.1} ms",
+                i.iteration, i.error, i.lambda, i.solves, i.seconds * 1e3
+            );
+        }
+        println!("initial error {:.6}  (½ Σ ‖r‖²_Σ)", result.initial_error);
+        println!("final error   {:.6}", result.final_error);
+        println!(
+            "iterations    {} ({})",
+            result.iterations.len(),
+            if result.converged { "converged" } else { "iteration limit" }
+        );
+        println!("solve time    {:.4} s", result.solve_seconds);
+        if let Some(out) = &args.out {
+            println!("wrote         {}", out.display());
+        }
+    }
+    Ok(())
+}
