@@ -13,6 +13,6 @@ mod pose2;
 mod sdf;
 mod shape;
 
-pub use pose2::{wrap_angle, Pose2, Vector3, Matrix3, Matrix2, Vector2};
+pub use pose2::{wrap_angle, Matrix2, Matrix3, Pose2, Vector2, Vector3};
 pub use sdf::{SdfError, SdfGrid, SdfSample};
 pub use shape::{Shape, ShapeKind};

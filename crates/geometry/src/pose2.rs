@@ -48,25 +48,39 @@ impl Default for Pose2 {
     }
 }
 
+/// `1 − cos w` without the cancellation of the direct formula.
+fn one_minus_cos(w: f64) -> f64 {
+    let s = (0.5 * w).sin();
+    2.0 * s * s
+}
+
 /// `sin(w)/w` and `(1 − cos w)/w`, with Taylor series near zero.
 fn sinc_terms(w: f64) -> (f64, f64) {
     if w.abs() < SMALL_ANGLE {
         let w2 = w * w;
         (1.0 - w2 / 6.0 + w2 * w2 / 120.0, w / 2.0 - w * w2 / 24.0)
     } else {
-        (w.sin() / w, (1.0 - w.cos()) / w)
+        (w.sin() / w, one_minus_cos(w) / w)
     }
 }
 
 impl Pose2 {
     /// A pose from translation and heading (the heading is wrapped).
     pub fn new(x: f64, y: f64, theta: f64) -> Self {
-        Self { x, y, theta: wrap_angle(theta) }
+        Self {
+            x,
+            y,
+            theta: wrap_angle(theta),
+        }
     }
 
     /// The identity pose.
     pub const fn identity() -> Self {
-        Self { x: 0.0, y: 0.0, theta: 0.0 }
+        Self {
+            x: 0.0,
+            y: 0.0,
+            theta: 0.0,
+        }
     }
 
     /// Translation as a vector.
@@ -109,7 +123,11 @@ impl Pose2 {
     /// Group inverse.
     pub fn inverse(&self) -> Pose2 {
         let (s, c) = self.theta.sin_cos();
-        Pose2::new(-(c * self.x + s * self.y), s * self.x - c * self.y, -self.theta)
+        Pose2::new(
+            -(c * self.x + s * self.y),
+            s * self.x - c * self.y,
+            -self.theta,
+        )
     }
 
     /// Inverse with its Jacobian `−Ad(self)`.
@@ -155,7 +173,11 @@ impl Pose2 {
         } else {
             half * half.cos() / half.sin()
         };
-        Vector3::new(hcot * self.x + half * self.y, -half * self.x + hcot * self.y, w)
+        Vector3::new(
+            hcot * self.x + half * self.y,
+            -half * self.x + hcot * self.y,
+            w,
+        )
     }
 
     /// Right Jacobian of Exp at `ξ`: `Exp(ξ + δ) ≈ Exp(ξ)·Exp(Jr(ξ) δ)`.
@@ -170,15 +192,18 @@ impl Pose2 {
             let q = 0.5 - w2 / 24.0; // (1 − cos w)/w²
             Matrix3::new(a, b, p * vx - q * vy, -b, a, q * vx + p * vy, 0.0, 0.0, 1.0)
         } else {
-            let (s, c) = w.sin_cos();
+            let s = w.sin();
+            let omc = one_minus_cos(w);
             let w2 = w * w;
+            let p = (w - s) / w2;
+            let q = omc / w2;
             Matrix3::new(
                 s / w,
-                (1.0 - c) / w,
-                (w * vx - vy + vy * c - vx * s) / w2,
-                -(1.0 - c) / w,
+                omc / w,
+                p * vx - q * vy,
+                -omc / w,
                 s / w,
-                (vx - vx * c + w * vy - vy * s) / w2,
+                q * vx + p * vy,
                 0.0,
                 0.0,
                 1.0,
@@ -239,7 +264,8 @@ impl Pose2 {
         let r = self.rotation();
         let q = r * p + self.translation();
         let rp = r * Vector2::new(-p[1], p[0]);
-        let jpose = nalgebra::Matrix2x3::new(r[(0, 0)], r[(0, 1)], rp[0], r[(1, 0)], r[(1, 1)], rp[1]);
+        let jpose =
+            nalgebra::Matrix2x3::new(r[(0, 0)], r[(0, 1)], rp[0], r[(1, 0)], r[(1, 1)], rp[1]);
         (q, jpose, r)
     }
 

@@ -75,10 +75,17 @@ impl SdfGrid {
     /// Samples a shape on a grid of spacing `res` covering its bounding box plus `margin`.
     pub fn from_shape(shape: &Shape, res: f64, margin: f64) -> Result<SdfGrid, SdfError> {
         let mem = PathBuf::from("<memory>");
-        if !(res.is_finite() && res > 0.0 && margin.is_finite() && margin >= 0.0) || !shape.is_valid() {
+        if !(res.is_finite()
+            && res > 0.0
+            && margin.is_finite()
+            && margin >= 0.0
+            && shape.is_valid())
+        {
             return Err(SdfError::Invalid {
                 path: mem,
-                problem: format!("invalid grid request: res {res}, margin {margin}, shape {shape:?}"),
+                problem: format!(
+                    "invalid grid request: res {res}, margin {margin}, shape {shape:?}"
+                ),
             });
         }
         let h = shape.half_extents();
@@ -92,7 +99,13 @@ impl SdfGrid {
                 data.push(shape.sdf(&p));
             }
         }
-        Ok(SdfGrid { res, cols, rows, origin, data })
+        Ok(SdfGrid {
+            res,
+            cols,
+            rows,
+            origin,
+            data,
+        })
     }
 
     /// Grid spacing (m).
@@ -148,22 +161,36 @@ impl SdfGrid {
                 gradient = outside / d;
             }
         }
-        SdfSample { value, gradient, inside_grid }
+        SdfSample {
+            value,
+            gradient,
+            inside_grid,
+        }
     }
 
     /// Reads the paper's SDF JSON.
     pub fn read_json(path: &Path) -> Result<SdfGrid, SdfError> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|source| SdfError::Io { path: path.to_path_buf(), source })?;
-        let raw: SdfJson = serde_json::from_str(&text)
-            .map_err(|source| SdfError::Json { path: path.to_path_buf(), source })?;
+        let text = std::fs::read_to_string(path).map_err(|source| SdfError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let raw: SdfJson = serde_json::from_str(&text).map_err(|source| SdfError::Json {
+            path: path.to_path_buf(),
+            source,
+        })?;
         Self::from_json(raw, path)
     }
 
     fn from_json(raw: SdfJson, path: &Path) -> Result<SdfGrid, SdfError> {
-        let bad = |problem: String| SdfError::Invalid { path: path.to_path_buf(), problem };
+        let bad = |problem: String| SdfError::Invalid {
+            path: path.to_path_buf(),
+            problem,
+        };
         if !(raw.grid_res.is_finite() && raw.grid_res > 0.0) {
-            return Err(bad(format!("grid_res must be positive and finite, got {}", raw.grid_res)));
+            return Err(bad(format!(
+                "grid_res must be positive and finite, got {}",
+                raw.grid_res
+            )));
         }
         if !raw.grid_origin_x.is_finite() || !raw.grid_origin_y.is_finite() {
             return Err(bad("grid origin is not finite".into()));
@@ -214,10 +241,15 @@ impl SdfGrid {
             grid_origin_y: self.origin[1],
             grid_data: self.data.chunks(self.cols).map(|c| c.to_vec()).collect(),
         };
-        let text = serde_json::to_string(&raw)
-            .map_err(|source| SdfError::Json { path: path.to_path_buf(), source })?;
+        let text = serde_json::to_string(&raw).map_err(|source| SdfError::Json {
+            path: path.to_path_buf(),
+            source,
+        })?;
         let tmp = path.with_extension("json.tmp");
-        let io = |source| SdfError::Io { path: path.to_path_buf(), source };
+        let io = |source| SdfError::Io {
+            path: path.to_path_buf(),
+            source,
+        };
         std::fs::write(&tmp, text).map_err(io)?;
         std::fs::rename(&tmp, path).map_err(io)
     }
@@ -273,8 +305,12 @@ mod tests {
         let p = Vector2::new(0.0712, -0.0331);
         let s = g.sample(&p);
         let h = 1e-7;
-        let fx = (g.sample(&(p + Vector2::new(h, 0.0))).value - g.sample(&(p - Vector2::new(h, 0.0))).value) / (2.0 * h);
-        let fy = (g.sample(&(p + Vector2::new(0.0, h))).value - g.sample(&(p - Vector2::new(0.0, h))).value) / (2.0 * h);
+        let fx = (g.sample(&(p + Vector2::new(h, 0.0))).value
+            - g.sample(&(p - Vector2::new(h, 0.0))).value)
+            / (2.0 * h);
+        let fy = (g.sample(&(p + Vector2::new(0.0, h))).value
+            - g.sample(&(p - Vector2::new(0.0, h))).value)
+            / (2.0 * h);
         assert!((fx - s.gradient[0]).abs() < 1e-5 && (fy - s.gradient[1]).abs() < 1e-5);
     }
 }

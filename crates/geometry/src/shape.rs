@@ -46,9 +46,15 @@ impl Shape {
     /// The paper's disc: radius 0.088 m.
     pub const PAPER_DISC: Shape = Shape::Disc { radius: 0.088 };
     /// The paper's rectangle: 0.2363 × 0.1579 m.
-    pub const PAPER_RECT: Shape = Shape::Rect { width: 0.2363, height: 0.1579 };
+    pub const PAPER_RECT: Shape = Shape::Rect {
+        width: 0.2363,
+        height: 0.1579,
+    };
     /// The paper's ellipse: full axes 0.1638 × 0.2428 m.
-    pub const PAPER_ELLIP: Shape = Shape::Ellip { width: 0.1638, height: 0.2428 };
+    pub const PAPER_ELLIP: Shape = Shape::Ellip {
+        width: 0.1638,
+        height: 0.2428,
+    };
 
     /// The paper's shape of a given kind.
     pub fn paper(kind: ShapeKind) -> Shape {
@@ -73,7 +79,9 @@ impl Shape {
         let ok = |v: f64| v.is_finite() && v > 0.0;
         match *self {
             Shape::Disc { radius } => ok(radius),
-            Shape::Rect { width, height } | Shape::Ellip { width, height } => ok(width) && ok(height),
+            Shape::Rect { width, height } | Shape::Ellip { width, height } => {
+                ok(width) && ok(height)
+            }
         }
     }
 
@@ -97,7 +105,11 @@ impl Shape {
         match *self {
             Shape::Disc { radius } => {
                 let n = p.norm();
-                let g = if n > 0.0 { p / n } else { Vector2::new(1.0, 0.0) };
+                let g = if n > 0.0 {
+                    p / n
+                } else {
+                    Vector2::new(1.0, 0.0)
+                };
                 (n - radius, g)
             }
             Shape::Rect { width, height } => box_sdf(p, 0.5 * width, 0.5 * height),
@@ -125,8 +137,9 @@ impl Shape {
             Shape::Ellip { width, height } => {
                 let (a, b) = (0.5 * width, 0.5 * height);
                 let h = ((a - b) / (a + b)).powi(2);
-                let perimeter =
-                    std::f64::consts::PI * (a + b) * (1.0 + 3.0 * h / (10.0 + (4.0 - 3.0 * h).sqrt()));
+                let perimeter = std::f64::consts::PI
+                    * (a + b)
+                    * (1.0 + 3.0 * h / (10.0 + (4.0 - 3.0 * h).sqrt()));
                 perimeter / (3.0 * std::f64::consts::PI)
             }
         }
@@ -166,7 +179,11 @@ fn ellipse_sdf(p: &Vector2, a: f64, b: f64) -> (f64, Vector2) {
     // Outward normal at the closest point.
     let mut n = Vector2::new(qx / (a * a), qy / (b * b));
     let nn = n.norm();
-    n = if nn > 0.0 { n / nn } else { Vector2::new(1.0, 0.0) };
+    n = if nn > 0.0 {
+        n / nn
+    } else {
+        Vector2::new(1.0, 0.0)
+    };
     let g = Vector2::new(sx * n[0], sy * n[1]);
     (if inside { -dist } else { dist }, g)
 }
@@ -206,7 +223,11 @@ fn closest_on_ellipse_first_quadrant(e0: f64, e1: f64, y0: f64, y1: f64) -> (f64
 fn bisect_root(r0: f64, z0: f64, z1: f64, g: f64) -> f64 {
     let n0 = r0 * z0;
     let mut s0 = z1 - 1.0;
-    let mut s1 = if g < 0.0 { 0.0 } else { (n0 * n0 + z1 * z1).sqrt() - 1.0 };
+    let mut s1 = if g < 0.0 {
+        0.0
+    } else {
+        (n0 * n0 + z1 * z1).sqrt() - 1.0
+    };
     let mut s = 0.0;
     for _ in 0..200 {
         s = 0.5 * (s0 + s1);
@@ -233,7 +254,11 @@ mod tests {
 
     #[test]
     fn limit_surface_unit_square() {
-        let c = Shape::Rect { width: 1.0, height: 1.0 }.limit_surface_ratio();
+        let c = Shape::Rect {
+            width: 1.0,
+            height: 1.0,
+        }
+        .limit_surface_ratio();
         assert!((c - 0.3826).abs() < 1e-4, "{c}");
         let c = Shape::Disc { radius: 0.088 }.limit_surface_ratio();
         assert!((c - 2.0 * 0.088 / 3.0).abs() < 1e-12);
@@ -242,7 +267,11 @@ mod tests {
     #[test]
     fn ellipse_limit_surface_matches_circle() {
         let r = 0.1;
-        let c = Shape::Ellip { width: 2.0 * r, height: 2.0 * r }.limit_surface_ratio();
+        let c = Shape::Ellip {
+            width: 2.0 * r,
+            height: 2.0 * r,
+        }
+        .limit_surface_ratio();
         // P/(3π) for a circle is 2R/3, the disc's exact value.
         assert!((c - 2.0 * r / 3.0).abs() < 1e-12);
     }
@@ -250,8 +279,17 @@ mod tests {
     #[test]
     fn disc_and_circle_ellipse_agree() {
         let d = Shape::Disc { radius: 0.1 };
-        let e = Shape::Ellip { width: 0.2, height: 0.2 };
-        for &(x, y) in &[(0.3, 0.1), (0.01, -0.02), (-0.05, 0.2), (0.0, 0.0), (0.1, 0.0)] {
+        let e = Shape::Ellip {
+            width: 0.2,
+            height: 0.2,
+        };
+        for &(x, y) in &[
+            (0.3, 0.1),
+            (0.01, -0.02),
+            (-0.05, 0.2),
+            (0.0, 0.0),
+            (0.1, 0.0),
+        ] {
             let p = Vector2::new(x, y);
             assert!((d.sdf(&p) - e.sdf(&p)).abs() < 1e-9, "{x} {y}");
         }
@@ -260,24 +298,43 @@ mod tests {
     #[test]
     fn ellipse_distance_is_exact_against_dense_sampling() {
         let (a, b) = (0.0819, 0.1214);
-        let e = Shape::Ellip { width: 2.0 * a, height: 2.0 * b };
+        let e = Shape::Ellip {
+            width: 2.0 * a,
+            height: 2.0 * b,
+        };
         let pts: Vec<Vector2> = (0..20000)
             .map(|i| {
                 let t = i as f64 / 20000.0 * std::f64::consts::TAU;
                 Vector2::new(a * t.cos(), b * t.sin())
             })
             .collect();
-        for &(x, y) in &[(0.2, 0.05), (-0.01, 0.03), (0.05, -0.3), (0.0, 0.0), (0.08, 0.0), (0.0, 0.1)] {
+        for &(x, y) in &[
+            (0.2, 0.05),
+            (-0.01, 0.03),
+            (0.05, -0.3),
+            (0.0, 0.0),
+            (0.08, 0.0),
+            (0.0, 0.1),
+        ] {
             let p = Vector2::new(x, y);
-            let brute = pts.iter().map(|q| (q - p).norm()).fold(f64::INFINITY, f64::min);
+            let brute = pts
+                .iter()
+                .map(|q| (q - p).norm())
+                .fold(f64::INFINITY, f64::min);
             let d = e.sdf(&p);
-            assert!((d.abs() - brute).abs() < 2e-5, "p=({x},{y}) exact {d} brute {brute}");
+            assert!(
+                (d.abs() - brute).abs() < 2e-5,
+                "p=({x},{y}) exact {d} brute {brute}"
+            );
         }
     }
 
     #[test]
     fn box_sdf_values() {
-        let r = Shape::Rect { width: 2.0, height: 1.0 };
+        let r = Shape::Rect {
+            width: 2.0,
+            height: 1.0,
+        };
         assert!((r.sdf(&Vector2::new(2.0, 0.0)) - 1.0).abs() < 1e-12);
         assert!((r.sdf(&Vector2::new(0.0, 0.0)) + 0.5).abs() < 1e-12);
         assert!((r.sdf(&Vector2::new(4.0, 4.5)) - 5.0).abs() < 1e-12);

@@ -44,7 +44,11 @@ pub(crate) fn gather<'a>(
     factor
         .keys()
         .iter()
-        .map(|&key| values.get(key).ok_or(GraphError::MissingVariable { factor: index, key }))
+        .map(|&key| {
+            values
+                .get(key)
+                .ok_or(GraphError::MissingVariable { factor: index, key })
+        })
         .collect()
 }
 
@@ -62,7 +66,9 @@ pub(crate) fn factor_cost(factor: &dyn Factor, vars: &[&Variable]) -> Result<f64
     factor.evaluate(vars, r, None)?;
     let c = factor.noise().cost_in_place(r);
     if !c.is_finite() {
-        return Err(GraphError::NonFinite { what: format!("residual of factor on {:?}", factor.keys()) });
+        return Err(GraphError::NonFinite {
+            what: format!("residual of factor on {:?}", factor.keys()),
+        });
     }
     Ok(c)
 }
@@ -96,7 +102,14 @@ pub(crate) fn linearize_whitened(
     };
     if !cost.is_finite() || jacobians.iter().any(|j| j.iter().any(|v| !v.is_finite())) {
         return Err(GraphError::NonFinite {
-            what: format!("linearisation of factor on {:?}", factor.keys().iter().map(|k| k.to_string()).collect::<Vec<_>>()),
+            what: format!(
+                "linearisation of factor on {:?}",
+                factor
+                    .keys()
+                    .iter()
+                    .map(|k| k.to_string())
+                    .collect::<Vec<_>>()
+            ),
         });
     }
     Ok(cost)

@@ -13,7 +13,11 @@ pub struct PriorFactor {
 
 impl PriorFactor {
     /// A prior on `key`. Errors if the noise dimension differs from the variable's.
-    pub fn new(key: Key, prior: impl Into<Variable>, noise: NoiseModel) -> Result<Self, GraphError> {
+    pub fn new(
+        key: Key,
+        prior: impl Into<Variable>,
+        noise: NoiseModel,
+    ) -> Result<Self, GraphError> {
         let prior = prior.into();
         if noise.dim() != prior.dim() {
             return Err(GraphError::InvalidNoise(format!(
@@ -23,9 +27,15 @@ impl PriorFactor {
             )));
         }
         if !prior.is_finite() {
-            return Err(GraphError::NonFinite { what: format!("prior on {key}") });
+            return Err(GraphError::NonFinite {
+                what: format!("prior on {key}"),
+            });
         }
-        Ok(Self { keys: [key], prior, noise })
+        Ok(Self {
+            keys: [key],
+            prior,
+            noise,
+        })
     }
 
     /// The prior value.
@@ -41,11 +51,19 @@ impl Factor for PriorFactor {
     fn noise(&self) -> &NoiseModel {
         &self.noise
     }
-    fn evaluate(&self, vars: &[&Variable], residual: &mut [f64], jacobians: Option<&mut [Matrix]>) -> Result<(), GraphError> {
-        let (e, _, jx) = self.prior.local_with_jacobians(vars[0]).ok_or_else(|| GraphError::WrongVariable {
-            key: self.keys[0],
-            expected: self.prior.kind_name(),
-        })?;
+    fn evaluate(
+        &self,
+        vars: &[&Variable],
+        residual: &mut [f64],
+        jacobians: Option<&mut [Matrix]>,
+    ) -> Result<(), GraphError> {
+        let (e, _, jx) =
+            self.prior
+                .local_with_jacobians(vars[0])
+                .ok_or_else(|| GraphError::WrongVariable {
+                    key: self.keys[0],
+                    expected: self.prior.kind_name(),
+                })?;
         residual.copy_from_slice(e.as_slice());
         if let Some(j) = jacobians {
             j[0].copy_from(&jx);
@@ -64,7 +82,12 @@ pub struct BetweenFactor {
 
 impl BetweenFactor {
     /// A measurement of `x1⁻¹·x2`. Errors if the noise is not 3-dimensional.
-    pub fn new(key1: Key, key2: Key, measured: Pose2, noise: NoiseModel) -> Result<Self, GraphError> {
+    pub fn new(
+        key1: Key,
+        key2: Key,
+        measured: Pose2,
+        noise: NoiseModel,
+    ) -> Result<Self, GraphError> {
         if noise.dim() != 3 {
             return Err(GraphError::InvalidNoise(format!(
                 "between {key1}–{key2}: noise dimension {} but Pose2 needs 3",
@@ -72,9 +95,15 @@ impl BetweenFactor {
             )));
         }
         if !measured.is_finite() {
-            return Err(GraphError::NonFinite { what: format!("measurement between {key1} and {key2}") });
+            return Err(GraphError::NonFinite {
+                what: format!("measurement between {key1} and {key2}"),
+            });
         }
-        Ok(Self { keys: [key1, key2], measured, noise })
+        Ok(Self {
+            keys: [key1, key2],
+            measured,
+            noise,
+        })
     }
 
     /// The measured relative pose.
@@ -84,7 +113,13 @@ impl BetweenFactor {
 }
 
 fn pose(vars: &[&Variable], i: usize, key: Key) -> Result<Pose2, GraphError> {
-    vars[i].as_pose2().copied().ok_or_else(|| GraphError::WrongVariable { key, expected: "Pose2".into() })
+    vars[i]
+        .as_pose2()
+        .copied()
+        .ok_or_else(|| GraphError::WrongVariable {
+            key,
+            expected: "Pose2".into(),
+        })
 }
 
 impl Factor for BetweenFactor {
@@ -94,7 +129,12 @@ impl Factor for BetweenFactor {
     fn noise(&self) -> &NoiseModel {
         &self.noise
     }
-    fn evaluate(&self, vars: &[&Variable], residual: &mut [f64], jacobians: Option<&mut [Matrix]>) -> Result<(), GraphError> {
+    fn evaluate(
+        &self,
+        vars: &[&Variable],
+        residual: &mut [f64],
+        jacobians: Option<&mut [Matrix]>,
+    ) -> Result<(), GraphError> {
         let a = pose(vars, 0, self.keys[0])?;
         let b = pose(vars, 1, self.keys[1])?;
         let (d, ja, _) = a.between_with_jacobians(&b);

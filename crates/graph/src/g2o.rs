@@ -36,19 +36,37 @@ pub struct G2oGraph {
     pub skipped: BTreeMap<String, usize>,
 }
 
-fn parse_fields(path: &Path, line_no: usize, tag: &str, fields: &[&str], want: usize) -> Result<Vec<f64>, GraphError> {
-    let err = |problem: String| GraphError::Parse { path: path.to_path_buf(), line: line_no, problem };
+fn parse_fields(
+    path: &Path,
+    line_no: usize,
+    tag: &str,
+    fields: &[&str],
+    want: usize,
+) -> Result<Vec<f64>, GraphError> {
+    let err = |problem: String| GraphError::Parse {
+        path: path.to_path_buf(),
+        line: line_no,
+        problem,
+    };
     if fields.len() < want {
-        return Err(err(format!("{tag} needs {want} numbers, found {} (truncated line?)", fields.len())));
+        return Err(err(format!(
+            "{tag} needs {want} numbers, found {} (truncated line?)",
+            fields.len()
+        )));
     }
     if fields.len() > want {
-        return Err(err(format!("{tag} needs {want} numbers, found {}", fields.len())));
+        return Err(err(format!(
+            "{tag} needs {want} numbers, found {}",
+            fields.len()
+        )));
     }
     fields
         .iter()
         .enumerate()
         .map(|(i, f)| {
-            let v: f64 = f.parse().map_err(|_| err(format!("{tag} field {} is not a number: {f:?}", i + 1)))?;
+            let v: f64 = f
+                .parse()
+                .map_err(|_| err(format!("{tag} field {} is not a number: {f:?}", i + 1)))?;
             if v.is_finite() {
                 Ok(v)
             } else {
@@ -69,7 +87,10 @@ fn parse_id(path: &Path, line_no: usize, tag: &str, s: &str) -> Result<u64, Grap
 impl G2oGraph {
     /// Reads a g2o file.
     pub fn read(path: &Path) -> Result<G2oGraph, GraphError> {
-        let text = std::fs::read_to_string(path).map_err(|source| GraphError::Io { path: path.to_path_buf(), source })?;
+        let text = std::fs::read_to_string(path).map_err(|source| GraphError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
         Self::parse(&text, path)
     }
 
@@ -87,45 +108,87 @@ impl G2oGraph {
             match tag {
                 "VERTEX_SE2" => {
                     if rest.is_empty() {
-                        return Err(GraphError::Parse { path: path.to_path_buf(), line: line_no, problem: "VERTEX_SE2 without an id".into() });
+                        return Err(GraphError::Parse {
+                            path: path.to_path_buf(),
+                            line: line_no,
+                            problem: "VERTEX_SE2 without an id".into(),
+                        });
                     }
                     let id = parse_id(path, line_no, tag, rest[0])?;
                     let v = parse_fields(path, line_no, tag, &rest[1..], 3)?;
-                    if g.vertices.insert(id, Pose2::new(v[0], v[1], v[2])).is_some() {
-                        return Err(GraphError::Parse { path: path.to_path_buf(), line: line_no, problem: format!("vertex {id} defined twice") });
+                    if g.vertices
+                        .insert(id, Pose2::new(v[0], v[1], v[2]))
+                        .is_some()
+                    {
+                        return Err(GraphError::Parse {
+                            path: path.to_path_buf(),
+                            line: line_no,
+                            problem: format!("vertex {id} defined twice"),
+                        });
                     }
                 }
                 "EDGE_SE2" => {
                     if rest.len() < 2 {
-                        return Err(GraphError::Parse { path: path.to_path_buf(), line: line_no, problem: "EDGE_SE2 without two vertex ids".into() });
+                        return Err(GraphError::Parse {
+                            path: path.to_path_buf(),
+                            line: line_no,
+                            problem: "EDGE_SE2 without two vertex ids".into(),
+                        });
                     }
                     let from = parse_id(path, line_no, tag, rest[0])?;
                     let to = parse_id(path, line_no, tag, rest[1])?;
                     let v = parse_fields(path, line_no, tag, &rest[2..], 9)?;
-                    let information = Matrix::from_row_slice(3, 3, &[v[3], v[4], v[5], v[4], v[6], v[7], v[5], v[7], v[8]]);
+                    let information = Matrix::from_row_slice(
+                        3,
+                        3,
+                        &[v[3], v[4], v[5], v[4], v[6], v[7], v[5], v[7], v[8]],
+                    );
                     if from == to {
-                        return Err(GraphError::Parse { path: path.to_path_buf(), line: line_no, problem: format!("edge from vertex {from} to itself") });
+                        return Err(GraphError::Parse {
+                            path: path.to_path_buf(),
+                            line: line_no,
+                            problem: format!("edge from vertex {from} to itself"),
+                        });
                     }
                     NoiseModel::from_information(&information).map_err(|e| GraphError::Parse {
                         path: path.to_path_buf(),
                         line: line_no,
                         problem: format!("edge {from}–{to}: {e}"),
                     })?;
-                    g.edges.push(G2oEdge { from, to, measured: Pose2::new(v[0], v[1], v[2]), information });
+                    g.edges.push(G2oEdge {
+                        from,
+                        to,
+                        measured: Pose2::new(v[0], v[1], v[2]),
+                        information,
+                    });
                 }
                 other => *g.skipped.entry(other.to_string()).or_insert(0) += 1,
             }
         }
         if g.edges.is_empty() && g.vertices.is_empty() {
-            return Err(GraphError::InvalidFile { path: path.to_path_buf(), problem: "no VERTEX_SE2 or EDGE_SE2 lines".into() });
+            return Err(GraphError::InvalidFile {
+                path: path.to_path_buf(),
+                problem: "no VERTEX_SE2 or EDGE_SE2 lines".into(),
+            });
         }
         if g.vertices.is_empty() {
             g.chain_odometry(path)?;
-        } else if let Some(e) = g.edges.iter().find(|e| !g.vertices.contains_key(&e.from) || !g.vertices.contains_key(&e.to)) {
-            let missing = if g.vertices.contains_key(&e.from) { e.to } else { e.from };
+        } else if let Some(e) = g
+            .edges
+            .iter()
+            .find(|e| !g.vertices.contains_key(&e.from) || !g.vertices.contains_key(&e.to))
+        {
+            let missing = if g.vertices.contains_key(&e.from) {
+                e.to
+            } else {
+                e.from
+            };
             return Err(GraphError::InvalidFile {
                 path: path.to_path_buf(),
-                problem: format!("edge {}–{} refers to vertex {missing}, which has no VERTEX_SE2 line", e.from, e.to),
+                problem: format!(
+                    "edge {}–{} refers to vertex {missing}, which has no VERTEX_SE2 line",
+                    e.from, e.to
+                ),
             });
         }
         Ok(g)
@@ -163,7 +226,12 @@ impl G2oGraph {
         let mut graph = FactorGraph::new();
         for e in &self.edges {
             let noise = NoiseModel::from_information(&e.information)?;
-            graph.add(BetweenFactor::new(Key(e.from), Key(e.to), e.measured, noise)?);
+            graph.add(BetweenFactor::new(
+                Key(e.from),
+                Key(e.to),
+                e.measured,
+                noise,
+            )?);
         }
         let mut values = Values::new();
         for (&id, &p) in &self.vertices {
@@ -180,11 +248,19 @@ impl G2oGraph {
     /// Writes the graph with vertex poses taken from `values` (falling back to the stored
     /// vertices), atomically: a temporary file beside `path`, then a rename.
     pub fn write(&self, path: &Path, values: Option<&Values>) -> Result<(), GraphError> {
-        let io = |source| GraphError::Io { path: path.to_path_buf(), source };
+        let io = |source| GraphError::Io {
+            path: path.to_path_buf(),
+            source,
+        };
         let mut out = Vec::new();
         for (&id, &p) in &self.vertices {
             let p = values.and_then(|v| v.pose2(Key(id))).unwrap_or(p);
-            writeln!(out, "VERTEX_SE2 {id} {:.17e} {:.17e} {:.17e}", p.x, p.y, p.theta).map_err(io)?;
+            writeln!(
+                out,
+                "VERTEX_SE2 {id} {:.17e} {:.17e} {:.17e}",
+                p.x, p.y, p.theta
+            )
+            .map_err(io)?;
         }
         for e in &self.edges {
             let m = &e.measured;
@@ -196,7 +272,10 @@ impl G2oGraph {
             )
             .map_err(io)?;
         }
-        let file_name = path.file_name().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+        let file_name = path
+            .file_name()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default();
         let tmp = path.with_file_name(format!(".{file_name}.tmp"));
         std::fs::write(&tmp, &out).map_err(io)?;
         std::fs::rename(&tmp, path).map_err(io)
@@ -245,8 +324,14 @@ mod tests {
             ("VERTEX_SE2 0 0 nan 0\n", "not finite"),
             ("VERTEX_SE2 0 0 inf 0\n", "not finite"),
             ("VERTEX_SE2 0 0 abc 0\n", "not a number"),
-            ("VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 0 0 0\nEDGE_SE2 0 1 1 0 0 1 0 0 -1 0 1\n", "positive definite"),
-            ("VERTEX_SE2 0 0 0 0\nEDGE_SE2 0 5 1 0 0 1 0 0 1 0 1\n", "vertex 5"),
+            (
+                "VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 0 0 0\nEDGE_SE2 0 1 1 0 0 1 0 0 -1 0 1\n",
+                "positive definite",
+            ),
+            (
+                "VERTEX_SE2 0 0 0 0\nEDGE_SE2 0 5 1 0 0 1 0 0 1 0 1\n",
+                "vertex 5",
+            ),
             ("EDGE_SE2 0 2 1 0 0 1 0 0 1 0 1\n", "odometry"),
             ("", "no VERTEX_SE2"),
             ("VERTEX_SE2 -1 0 0 0\n", "vertex id"),

@@ -43,8 +43,13 @@ impl RobustKernel {
 
 #[derive(Clone, Debug, PartialEq)]
 enum Whitener {
-    Isotropic { dim: usize, inv_sigma: f64 },
-    Diagonal { inv_sigmas: Vec<f64> },
+    Isotropic {
+        dim: usize,
+        inv_sigma: f64,
+    },
+    Diagonal {
+        inv_sigmas: Vec<f64>,
+    },
     /// Upper-triangular `R` with `RᵀR = Σ⁻¹`.
     SqrtInformation(Matrix),
 }
@@ -60,7 +65,9 @@ fn check_sigma(s: f64) -> Result<(), GraphError> {
     if s.is_finite() && s > 0.0 {
         Ok(())
     } else {
-        Err(GraphError::InvalidNoise(format!("sigma must be positive and finite, got {s}")))
+        Err(GraphError::InvalidNoise(format!(
+            "sigma must be positive and finite, got {s}"
+        )))
     }
 }
 
@@ -68,7 +75,13 @@ impl NoiseModel {
     /// The same σ on every component.
     pub fn isotropic(dim: usize, sigma: f64) -> Result<Self, GraphError> {
         check_sigma(sigma)?;
-        Ok(Self { whitener: Whitener::Isotropic { dim, inv_sigma: 1.0 / sigma }, robust: None })
+        Ok(Self {
+            whitener: Whitener::Isotropic {
+                dim,
+                inv_sigma: 1.0 / sigma,
+            },
+            robust: None,
+        })
     }
 
     /// One σ per component.
@@ -77,7 +90,9 @@ impl NoiseModel {
             check_sigma(s)?;
         }
         Ok(Self {
-            whitener: Whitener::Diagonal { inv_sigmas: sigmas.iter().map(|s| 1.0 / s).collect() },
+            whitener: Whitener::Diagonal {
+                inv_sigmas: sigmas.iter().map(|s| 1.0 / s).collect(),
+            },
             robust: None,
         })
     }
@@ -85,17 +100,23 @@ impl NoiseModel {
     /// From an information matrix Σ⁻¹ (must be symmetric positive definite).
     pub fn from_information(info: &Matrix) -> Result<Self, GraphError> {
         if info.nrows() != info.ncols() || info.nrows() == 0 {
-            return Err(GraphError::InvalidNoise("information matrix must be square".into()));
+            return Err(GraphError::InvalidNoise(
+                "information matrix must be square".into(),
+            ));
         }
         if info.iter().any(|v| !v.is_finite()) {
-            return Err(GraphError::InvalidNoise("information matrix has non-finite entries".into()));
+            return Err(GraphError::InvalidNoise(
+                "information matrix has non-finite entries".into(),
+            ));
         }
         let n = info.nrows();
         for i in 0..n {
             for j in 0..i {
                 let (a, b) = (info[(i, j)], info[(j, i)]);
                 if (a - b).abs() > 1e-9 * (1.0 + a.abs().max(b.abs())) {
-                    return Err(GraphError::InvalidNoise("information matrix is not symmetric".into()));
+                    return Err(GraphError::InvalidNoise(
+                        "information matrix is not symmetric".into(),
+                    ));
                 }
             }
         }
@@ -105,9 +126,14 @@ impl NoiseModel {
         // Σ⁻¹ = L Lᵀ, so R = Lᵀ is upper triangular with RᵀR = Σ⁻¹.
         let r = chol.l().transpose();
         if (0..n).any(|i| r[(i, i)] <= 0.0 || !r[(i, i)].is_finite()) {
-            return Err(GraphError::InvalidNoise("information matrix is not positive definite".into()));
+            return Err(GraphError::InvalidNoise(
+                "information matrix is not positive definite".into(),
+            ));
         }
-        Ok(Self { whitener: Whitener::SqrtInformation(r), robust: None })
+        Ok(Self {
+            whitener: Whitener::SqrtInformation(r),
+            robust: None,
+        })
     }
 
     /// From a covariance matrix Σ.

@@ -5,7 +5,11 @@ use crate::{Factor, GraphError, Matrix, Variable};
 /// Central-difference Jacobians of `factor`'s unwhitened residual at `vars`, step `h` in each
 /// tangent direction. Residual differences are taken with plain subtraction, so factors whose
 /// residual is an angle should be tested away from the wrap.
-pub fn numerical_jacobians(factor: &dyn Factor, vars: &[&Variable], h: f64) -> Result<Vec<Matrix>, GraphError> {
+pub fn numerical_jacobians(
+    factor: &dyn Factor,
+    vars: &[&Variable],
+    h: f64,
+) -> Result<Vec<Matrix>, GraphError> {
     let m = factor.dim();
     let mut out = Vec::with_capacity(vars.len());
     let mut rp = vec![0.0; m];
@@ -34,7 +38,10 @@ pub fn numerical_jacobians(factor: &dyn Factor, vars: &[&Variable], h: f64) -> R
 }
 
 /// Analytic Jacobians of `factor` at `vars` (unwhitened).
-pub fn analytic_jacobians(factor: &dyn Factor, vars: &[&Variable]) -> Result<Vec<Matrix>, GraphError> {
+pub fn analytic_jacobians(
+    factor: &dyn Factor,
+    vars: &[&Variable],
+) -> Result<Vec<Matrix>, GraphError> {
     let m = factor.dim();
     let mut js: Vec<Matrix> = vars.iter().map(|v| Matrix::zeros(m, v.dim())).collect();
     let mut r = vec![0.0; m];
@@ -43,8 +50,15 @@ pub fn analytic_jacobians(factor: &dyn Factor, vars: &[&Variable]) -> Result<Vec
 }
 
 /// Largest absolute difference between analytic and numerical Jacobians.
-pub fn max_jacobian_error(factor: &dyn Factor, vars: &[&Variable], h: f64) -> Result<f64, GraphError> {
+pub fn max_jacobian_error(
+    factor: &dyn Factor,
+    vars: &[&Variable],
+    h: f64,
+) -> Result<f64, GraphError> {
     let a = analytic_jacobians(factor, vars)?;
     let n = numerical_jacobians(factor, vars, h)?;
-    Ok(a.iter().zip(&n).map(|(a, n)| (a - n).abs().max()).fold(0.0, f64::max))
+    Ok(a.iter()
+        .zip(&n)
+        .map(|(a, n)| (a - n).abs().max())
+        .fold(0.0, f64::max))
 }

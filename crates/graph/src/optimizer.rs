@@ -39,7 +39,11 @@ pub struct OptimizationResult {
 /// A batch nonlinear least-squares optimiser.
 pub trait Optimizer {
     /// Minimises the graph's error starting from `initial`.
-    fn optimize(&self, graph: &FactorGraph, initial: &Values) -> Result<OptimizationResult, GraphError>;
+    fn optimize(
+        &self,
+        graph: &FactorGraph,
+        initial: &Values,
+    ) -> Result<OptimizationResult, GraphError>;
 }
 
 /// Convergence test shared by the optimisers (GTSAM's `checkConvergence`).
@@ -65,7 +69,11 @@ pub struct GaussNewtonParams {
 
 impl Default for GaussNewtonParams {
     fn default() -> Self {
-        Self { max_iterations: 100, relative_tolerance: 1e-5, absolute_tolerance: 1e-5 }
+        Self {
+            max_iterations: 100,
+            relative_tolerance: 1e-5,
+            absolute_tolerance: 1e-5,
+        }
     }
 }
 
@@ -84,7 +92,11 @@ impl GaussNewton {
 }
 
 impl Optimizer for GaussNewton {
-    fn optimize(&self, graph: &FactorGraph, initial: &Values) -> Result<OptimizationResult, GraphError> {
+    fn optimize(
+        &self,
+        graph: &FactorGraph,
+        initial: &Values,
+    ) -> Result<OptimizationResult, GraphError> {
         let start = Instant::now();
         let mut sys = SparseSystem::new(graph.factors(), initial)?;
         let mut vars = sys.variables(initial);
@@ -101,8 +113,19 @@ impl Optimizer for GaussNewton {
             vars = next;
             let prev = error;
             error = new_error;
-            iterations.push(IterationInfo { iteration: it, error, lambda: 0.0, solves: 1, seconds: t.elapsed().as_secs_f64() });
-            if converged(self.params.relative_tolerance, self.params.absolute_tolerance, prev, new_error) {
+            iterations.push(IterationInfo {
+                iteration: it,
+                error,
+                lambda: 0.0,
+                solves: 1,
+                seconds: t.elapsed().as_secs_f64(),
+            });
+            if converged(
+                self.params.relative_tolerance,
+                self.params.absolute_tolerance,
+                prev,
+                new_error,
+            ) {
                 done = true;
                 break;
             }
@@ -171,7 +194,11 @@ impl LevenbergMarquardt {
 }
 
 impl Optimizer for LevenbergMarquardt {
-    fn optimize(&self, graph: &FactorGraph, initial: &Values) -> Result<OptimizationResult, GraphError> {
+    fn optimize(
+        &self,
+        graph: &FactorGraph,
+        initial: &Values,
+    ) -> Result<OptimizationResult, GraphError> {
         let p = &self.params;
         let start = Instant::now();
         let mut sys = SparseSystem::new(graph.factors(), initial)?;
@@ -199,7 +226,9 @@ impl Optimizer for LevenbergMarquardt {
                         }
                     }
                     // H + λI singular: only possible for tiny λ on a rank-deficient system.
-                    Err(GraphError::IndeterminateSystem { key }) if lambda * p.lambda_factor > p.lambda_upper_bound => {
+                    Err(GraphError::IndeterminateSystem { key })
+                        if lambda * p.lambda_factor > p.lambda_upper_bound =>
+                    {
                         return Err(GraphError::IndeterminateSystem { key })
                     }
                     Err(GraphError::IndeterminateSystem { .. }) => None,
@@ -210,7 +239,13 @@ impl Optimizer for LevenbergMarquardt {
                         vars = next;
                         let prev = error;
                         error = new_error;
-                        iterations.push(IterationInfo { iteration: it, error, lambda, solves, seconds: t.elapsed().as_secs_f64() });
+                        iterations.push(IterationInfo {
+                            iteration: it,
+                            error,
+                            lambda,
+                            solves,
+                            seconds: t.elapsed().as_secs_f64(),
+                        });
                         lambda = (lambda / p.lambda_factor).max(p.lambda_lower_bound);
                         if converged(p.relative_tolerance, p.absolute_tolerance, prev, new_error) {
                             done = true;
@@ -222,7 +257,13 @@ impl Optimizer for LevenbergMarquardt {
                         lambda *= p.lambda_factor;
                         if lambda > p.lambda_upper_bound {
                             // No step lowers the error any more: we are at a minimum.
-                            iterations.push(IterationInfo { iteration: it, error, lambda, solves, seconds: t.elapsed().as_secs_f64() });
+                            iterations.push(IterationInfo {
+                                iteration: it,
+                                error,
+                                lambda,
+                                solves,
+                                seconds: t.elapsed().as_secs_f64(),
+                            });
                             done = true;
                             break 'outer;
                         }

@@ -7,12 +7,12 @@
 use crate::factor::{factor_cost, linearize_whitened};
 use crate::{Factor, GraphError, Key, Matrix, Values, Variable};
 use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
+use faer::linalg::cholesky::llt::factor::{LltError, LltRegularization};
+use faer::sparse::linalg::amd;
 use faer::sparse::linalg::cholesky::{
     factorize_symbolic_cholesky, CholeskySymbolicParams, SymbolicCholesky, SymmetricOrdering,
 };
-use faer::sparse::linalg::amd;
 use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
-use faer::linalg::cholesky::llt::factor::{LltError, LltRegularization};
 use faer::{Conj, MatMut, Par, Side};
 use rayon::prelude::*;
 use std::collections::HashMap;
@@ -82,7 +82,8 @@ impl SparseSystem {
         }
         values.check_finite()?;
         let keys: Vec<Key> = values.keys().collect();
-        let key_index: HashMap<Key, usize> = keys.iter().enumerate().map(|(i, k)| (*k, i)).collect();
+        let key_index: HashMap<Key, usize> =
+            keys.iter().enumerate().map(|(i, k)| (*k, i)).collect();
         let nv = keys.len();
         let dims: Vec<usize> = values.iter().map(|(_, v)| v.dim()).collect();
 
@@ -93,12 +94,17 @@ impl SparseSystem {
         for (fi, f) in factors.iter().enumerate() {
             let mut vs = Vec::with_capacity(f.keys().len());
             for &k in f.keys() {
-                let v = *key_index.get(&k).ok_or(GraphError::MissingVariable { factor: fi, key: k })?;
+                let v = *key_index
+                    .get(&k)
+                    .ok_or(GraphError::MissingVariable { factor: fi, key: k })?;
                 touched[v] = true;
                 vs.push(v);
             }
             for w in vs.windows(2) {
-                let (ra, rb) = (union_find_root(&mut parent, w[0]), union_find_root(&mut parent, w[1]));
+                let (ra, rb) = (
+                    union_find_root(&mut parent, w[0]),
+                    union_find_root(&mut parent, w[1]),
+                );
                 if ra != rb {
                     parent[ra] = rb;
                 }
@@ -116,15 +122,18 @@ impl SparseSystem {
         // Gauge: every connected part needs an absolute factor.
         let mut part_anchored = vec![false; nv];
         let mut part_size = vec![0usize; nv];
-        for v in 0..nv {
+        for (v, &a) in anchored.iter().enumerate() {
             let r = union_find_root(&mut parent, v);
             part_size[r] += 1;
-            part_anchored[r] |= anchored[v];
+            part_anchored[r] |= a;
         }
-        for v in 0..nv {
+        for (v, &key) in keys.iter().enumerate() {
             let r = union_find_root(&mut parent, v);
             if !part_anchored[r] {
-                return Err(GraphError::FreeGauge { key: keys[v], size: part_size[r] });
+                return Err(GraphError::FreeGauge {
+                    key,
+                    size: part_size[r],
+                });
             }
         }
 
@@ -166,7 +175,11 @@ impl SparseSystem {
         col_ptr.push(0);
         let mut diag_pos = vec![0usize; n];
         for &b in &by_pos {
-            let mut rows: Vec<usize> = adj[b].iter().copied().filter(|&a| position[a] < position[b]).collect();
+            let mut rows: Vec<usize> = adj[b]
+                .iter()
+                .copied()
+                .filter(|&a| position[a] < position[b])
+                .collect();
             rows.sort_unstable_by_key(|&a| position[a]);
             let mut r = 0;
             for &a in &rows {
@@ -195,8 +208,15 @@ impl SparseSystem {
                     }
                     let (va, vb) = (vs[a], vs[b]);
                     let r = rel[&(va, vb)];
-                    let col_starts = (0..dims[vb]).map(|k| col_ptr[offsets[vb] + k] + r).collect();
-                    targets.push(BlockTarget { a, b, diagonal: va == vb, col_starts });
+                    let col_starts = (0..dims[vb])
+                        .map(|k| col_ptr[offsets[vb] + k] + r)
+                        .collect();
+                    targets.push(BlockTarget {
+                        a,
+                        b,
+                        diagonal: va == vb,
+                        col_starts,
+                    });
                 }
             }
             block_cols.push(targets);
@@ -217,13 +237,17 @@ impl SparseSystem {
             symbolic.factorize_numeric_llt_scratch::<f64>(par, Default::default()),
             symbolic.solve_in_place_scratch::<f64>(1, par),
         ]);
-        let mem = MemBuffer::try_new(req).map_err(|e| GraphError::LinearAlgebra(format!("{e:?}")))?;
+        let mem =
+            MemBuffer::try_new(req).map_err(|e| GraphError::LinearAlgebra(format!("{e:?}")))?;
         let work = factors
             .iter()
             .zip(&factor_vars)
             .map(|(f, vs)| FactorWork {
                 residual: vec![0.0; f.dim()],
-                jacobians: vs.iter().map(|&v| Matrix::zeros(f.dim(), dims[v])).collect(),
+                jacobians: vs
+                    .iter()
+                    .map(|&v| Matrix::zeros(f.dim(), dims[v]))
+                    .collect(),
                 cost: 0.0,
             })
             .collect();
@@ -253,7 +277,10 @@ impl SparseSystem {
 
     /// Variables in index order, taken from `values` (which must hold the same keys).
     pub fn variables(&self, values: &Values) -> Vec<Variable> {
-        self.keys.iter().map(|k| values.get(*k).cloned().expect("same keys")).collect()
+        self.keys
+            .iter()
+            .map(|k| values.get(*k).cloned().expect("same keys"))
+            .collect()
     }
 
     /// Puts variables back into a `Values`.
@@ -271,9 +298,7 @@ impl SparseSystem {
             .factors
             .par_iter()
             .zip(&self.factor_vars)
-            .map(|(f, vs)| {
-                with_refs(vars, vs, |refs| factor_cost(f.as_ref(), refs))
-            })
+            .map(|(f, vs)| with_refs(vars, vs, |refs| factor_cost(f.as_ref(), refs)))
             .collect();
         Ok(costs?.iter().sum())
     }
@@ -293,7 +318,12 @@ impl SparseSystem {
         self.hessian.iter_mut().for_each(|v| *v = 0.0);
         self.gradient.iter_mut().for_each(|v| *v = 0.0);
         let mut total = 0.0;
-        for ((w, vs), targets) in self.work.iter().zip(&self.factor_vars).zip(&self.block_cols) {
+        for ((w, vs), targets) in self
+            .work
+            .iter()
+            .zip(&self.factor_vars)
+            .zip(&self.block_cols)
+        {
             total += w.cost;
             let m = w.residual.len();
             for (i, &v) in vs.iter().enumerate() {
@@ -329,11 +359,23 @@ impl SparseSystem {
         let mut a = self.hessian.clone();
         if lambda > 0.0 {
             for &p in &self.diag_pos {
-                let d = if diagonal_damping { self.hessian[p].clamp(1e-6, 1e32) } else { 1.0 };
+                let d = if diagonal_damping {
+                    self.hessian[p].clamp(1e-6, 1e32)
+                } else {
+                    1.0
+                };
                 a[p] += lambda * d;
             }
         }
-        let sym = unsafe { SymbolicSparseColMatRef::new_unchecked(self.n, self.n, &self.col_ptr, None, &self.row_idx) };
+        let sym = unsafe {
+            SymbolicSparseColMatRef::new_unchecked(
+                self.n,
+                self.n,
+                &self.col_ptr,
+                None,
+                &self.row_idx,
+            )
+        };
         let mat = SparseColMatRef::new(sym, &a);
         let stack = MemStack::new(&mut self.mem);
         let llt = self
@@ -349,13 +391,22 @@ impl SparseSystem {
             )
             .map_err(|e| {
                 let LltError::NonPositivePivot { index } = e;
-                GraphError::IndeterminateSystem { key: self.keys[self.scalar_owner[index.min(self.n - 1)]] }
+                GraphError::IndeterminateSystem {
+                    key: self.keys[self.scalar_owner[index.min(self.n - 1)]],
+                }
             })?;
         let mut x: Vec<f64> = self.gradient.iter().map(|g| -g).collect();
         let stack = MemStack::new(&mut self.mem);
-        llt.solve_in_place_with_conj(Conj::No, MatMut::from_column_major_slice_mut(&mut x, self.n, 1), self.par, stack);
+        llt.solve_in_place_with_conj(
+            Conj::No,
+            MatMut::from_column_major_slice_mut(&mut x, self.n, 1),
+            self.par,
+            stack,
+        );
         if x.iter().any(|v| !v.is_finite()) {
-            return Err(GraphError::NonFinite { what: "linear solve produced a non-finite step".into() });
+            return Err(GraphError::NonFinite {
+                what: "linear solve produced a non-finite step".into(),
+            });
         }
         Ok(x)
     }
@@ -371,7 +422,11 @@ impl SparseSystem {
 
 /// Calls `f` with references to the variables `idx` of `vars`, without a heap allocation for
 /// the common case of factors on at most eight variables.
-pub(crate) fn with_refs<R>(vars: &[Variable], idx: &[usize], f: impl FnOnce(&[&Variable]) -> R) -> R {
+pub(crate) fn with_refs<R>(
+    vars: &[Variable],
+    idx: &[usize],
+    f: impl FnOnce(&[&Variable]) -> R,
+) -> R {
     if idx.len() <= 8 && !idx.is_empty() {
         let mut buf: [&Variable; 8] = [&vars[idx[0]]; 8];
         for (slot, &i) in buf.iter_mut().zip(idx) {
@@ -399,9 +454,14 @@ fn amd_order(adj: &[Vec<usize>]) -> Result<Vec<usize>, GraphError> {
     let mut perm_inv = vec![0usize; nv];
     let mut mem = MemBuffer::try_new(amd::order_scratch::<usize>(nv, rows.len()))
         .map_err(|e| GraphError::LinearAlgebra(format!("{e:?}")))?;
-    amd::order(&mut perm, &mut perm_inv, sym, amd::Control::default(), MemStack::new(&mut mem))
-        .map_err(|e| GraphError::LinearAlgebra(format!("ordering: {e:?}")))?;
+    amd::order(
+        &mut perm,
+        &mut perm_inv,
+        sym,
+        amd::Control::default(),
+        MemStack::new(&mut mem),
+    )
+    .map_err(|e| GraphError::LinearAlgebra(format!("ordering: {e:?}")))?;
     // perm[new] = old, perm_inv[old] = new.
     Ok(perm_inv)
 }
-

@@ -55,9 +55,15 @@ pub struct SyntheticPoseGraph {
 /// measurements.
 pub fn pose_graph(spec: &PoseGraphSpec) -> Result<SyntheticPoseGraph, GraphError> {
     let mut rng = ChaCha8Rng::seed_from_u64(spec.seed);
-    let nt = Normal::new(0.0, spec.sigma_translation).map_err(|e| GraphError::InvalidNoise(e.to_string()))?;
-    let nr = Normal::new(0.0, spec.sigma_rotation).map_err(|e| GraphError::InvalidNoise(e.to_string()))?;
-    let noise = NoiseModel::diagonal(&[spec.sigma_translation, spec.sigma_translation, spec.sigma_rotation])?;
+    let nt = Normal::new(0.0, spec.sigma_translation)
+        .map_err(|e| GraphError::InvalidNoise(e.to_string()))?;
+    let nr = Normal::new(0.0, spec.sigma_rotation)
+        .map_err(|e| GraphError::InvalidNoise(e.to_string()))?;
+    let noise = NoiseModel::diagonal(&[
+        spec.sigma_translation,
+        spec.sigma_translation,
+        spec.sigma_rotation,
+    ])?;
     let mut truth = Values::new();
     let mut initial = Values::new();
     let mut graph = FactorGraph::new();
@@ -75,16 +81,29 @@ pub fn pose_graph(spec: &PoseGraphSpec) -> Result<SyntheticPoseGraph, GraphError
     for (i, p) in poses.iter().enumerate() {
         truth.insert(Key(i as u64), *p);
     }
-    graph.add(PriorFactor::new(Key(0), poses[0], NoiseModel::isotropic(3, 1e-3)?)?);
+    graph.add(PriorFactor::new(
+        Key(0),
+        poses[0],
+        NoiseModel::isotropic(3, 1e-3)?,
+    )?);
     let measure = |a: &Pose2, b: &Pose2, rng: &mut ChaCha8Rng| {
         let d = a.between(b);
-        d.retract(&Vector3::new(nt.sample(rng), nt.sample(rng), nr.sample(rng)))
+        d.retract(&Vector3::new(
+            nt.sample(rng),
+            nt.sample(rng),
+            nr.sample(rng),
+        ))
     };
     let mut guess = poses[0];
     initial.insert(Key(0), guess);
     for i in 1..spec.poses {
         let m = measure(&poses[i - 1], &poses[i], &mut rng);
-        graph.add(BetweenFactor::new(Key(i as u64 - 1), Key(i as u64), m, noise.clone())?);
+        graph.add(BetweenFactor::new(
+            Key(i as u64 - 1),
+            Key(i as u64),
+            m,
+            noise.clone(),
+        )?);
         edges.push((i as u64 - 1, i as u64));
         guess = guess.compose(&m);
         initial.insert(Key(i as u64), guess);
@@ -92,9 +111,19 @@ pub fn pose_graph(spec: &PoseGraphSpec) -> Result<SyntheticPoseGraph, GraphError
             let lo = i.saturating_sub(spec.max_loop_span).min(i - 2);
             let j = rng.random_range(lo..i - 1);
             let m = measure(&poses[j], &poses[i], &mut rng);
-            graph.add(BetweenFactor::new(Key(j as u64), Key(i as u64), m, noise.clone())?);
+            graph.add(BetweenFactor::new(
+                Key(j as u64),
+                Key(i as u64),
+                m,
+                noise.clone(),
+            )?);
             edges.push((j as u64, i as u64));
         }
     }
-    Ok(SyntheticPoseGraph { graph, initial, truth, edges })
+    Ok(SyntheticPoseGraph {
+        graph,
+        initial,
+        truth,
+        edges,
+    })
 }

@@ -25,7 +25,9 @@ impl Variable {
     /// `self ⊕ δ`: `x·Exp(δ)` for poses, `x + δ` for vectors.
     pub fn retract(&self, delta: &[f64]) -> Variable {
         match self {
-            Variable::Pose2(p) => Variable::Pose2(p.retract(&Vector3::new(delta[0], delta[1], delta[2]))),
+            Variable::Pose2(p) => {
+                Variable::Pose2(p.retract(&Vector3::new(delta[0], delta[1], delta[2])))
+            }
             Variable::Vector(v) => Variable::Vector(v + Vector::from_column_slice(delta)),
         }
     }
@@ -149,7 +151,9 @@ impl Values {
     /// Errors on the first non-finite value.
     pub fn check_finite(&self) -> Result<(), GraphError> {
         match self.map.iter().find(|(_, v)| !v.is_finite()) {
-            Some((k, _)) => Err(GraphError::NonFinite { what: format!("value of variable {k}") }),
+            Some((k, _)) => Err(GraphError::NonFinite {
+                what: format!("value of variable {k}"),
+            }),
             None => Ok(()),
         }
     }

@@ -16,6 +16,11 @@ struct Cli {
 #[derive(Subcommand)]
 enum Command {
     /// Optimise a 2D g2o pose graph (VERTEX_SE2 / EDGE_SE2).
+    ///
+    /// A prior is added on the first pose (the smallest vertex id) at its initial value, with
+    /// σ = 1e-6 on each of x, y, θ, to fix the gauge (as a GTSAM user would). Files without
+    /// VERTEX_SE2 lines are initialised by chaining the odometry edges (i, i+1). Errors are
+    /// reported in GTSAM's convention, ½ Σ ‖r‖²_Σ, the prior included.
     Solve(commands::solve::SolveArgs),
     /// Run the main job on an embedded default and print a report.
     Demo(commands::demo::DemoArgs),

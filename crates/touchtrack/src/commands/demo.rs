@@ -27,7 +27,9 @@ pub struct DemoArgs {
 fn rmse(est: &Values, truth: &Values) -> (f64, f64) {
     let (mut st, mut sr, mut n) = (0.0, 0.0, 0.0);
     for (k, t) in truth.iter() {
-        let (Some(t), Some(e)) = (t.as_pose2(), est.pose2(k)) else { continue };
+        let (Some(t), Some(e)) = (t.as_pose2(), est.pose2(k)) else {
+            continue;
+        };
         let d = t.between(&e);
         st += d.x * d.x + d.y * d.y;
         sr += d.theta * d.theta;
@@ -39,7 +41,11 @@ fn rmse(est: &Values, truth: &Values) -> (f64, f64) {
 /// Runs the demo.
 pub fn run(args: &DemoArgs) -> Result<()> {
     anyhow::ensure!(args.poses >= 3, "--poses must be at least 3");
-    let problem = pose_graph(&PoseGraphSpec { poses: args.poses, seed: args.seed, ..Default::default() })?;
+    let problem = pose_graph(&PoseGraphSpec {
+        poses: args.poses,
+        seed: args.seed,
+        ..Default::default()
+    })?;
     let gn = GaussNewton::default().optimize(&problem.graph, &problem.initial)?;
     let lm = LevenbergMarquardt::default().optimize(&problem.graph, &problem.initial)?;
     let (t0, r0) = rmse(&problem.initial, &problem.truth);
@@ -67,10 +73,32 @@ pub fn run(args: &DemoArgs) -> Result<()> {
             problem.graph.len(),
             args.seed
         );
-        println!("{:<22} {:>14} {:>6} {:>10} {:>12} {:>12}", "method", "error", "iters", "time (s)", "RMSE xy (m)", "RMSE θ (rad)");
-        println!("{:<22} {:>14.4} {:>6} {:>10} {:>12.4} {:>12.5}", "dead reckoning", gn.initial_error, 0, "-", t0, r0);
-        println!("{:<22} {:>14.4} {:>6} {:>10.4} {:>12.4} {:>12.5}", "Gauss-Newton", gn.final_error, gn.iterations.len(), gn.solve_seconds, tg, rg);
-        println!("{:<22} {:>14.4} {:>6} {:>10.4} {:>12.4} {:>12.5}", "Levenberg-Marquardt", lm.final_error, lm.iterations.len(), lm.solve_seconds, tl, rl);
+        println!(
+            "{:<22} {:>14} {:>6} {:>10} {:>12} {:>12}",
+            "method", "error", "iters", "time (s)", "RMSE xy (m)", "RMSE θ (rad)"
+        );
+        println!(
+            "{:<22} {:>14.4} {:>6} {:>10} {:>12.4} {:>12.5}",
+            "dead reckoning", gn.initial_error, 0, "-", t0, r0
+        );
+        println!(
+            "{:<22} {:>14.4} {:>6} {:>10.4} {:>12.4} {:>12.5}",
+            "Gauss-Newton",
+            gn.final_error,
+            gn.iterations.len(),
+            gn.solve_seconds,
+            tg,
+            rg
+        );
+        println!(
+            "{:<22} {:>14.4} {:>6} {:>10.4} {:>12.4} {:>12.5}",
+            "Levenberg-Marquardt",
+            lm.final_error,
+            lm.iterations.len(),
+            lm.solve_seconds,
+            tl,
+            rl
+        );
     }
     Ok(())
 }

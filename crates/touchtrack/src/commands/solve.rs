@@ -21,13 +21,6 @@ pub enum Method {
 
 /// Arguments of `touchtrack solve`.
 #[derive(Args, Debug)]
-#[command(
-    long_about = "Optimise a 2D g2o pose graph.\n\n\
-    A prior is added on the first pose (the smallest vertex id) at its initial value, with \
-    σ = 1e-6 on each of x, y, θ, to fix the gauge (as a GTSAM user would). Files without \
-    VERTEX_SE2 lines are initialised by chaining the odometry edges (i, i+1). Errors are \
-    reported in GTSAM's convention: ½ Σ ‖r‖²_Σ, the prior included."
-)]
 pub struct SolveArgs {
     /// The g2o file.
     pub file: PathBuf,
@@ -55,15 +48,27 @@ pub struct SolveArgs {
 pub const PRIOR_SIGMA: f64 = 1e-6;
 
 /// Reads a g2o file and builds the graph with the gauge prior on the first pose.
-pub fn load_with_prior(file: &std::path::Path) -> Result<(G2oGraph, touchtrack_graph::FactorGraph, touchtrack_graph::Values)> {
+pub fn load_with_prior(
+    file: &std::path::Path,
+) -> Result<(
+    G2oGraph,
+    touchtrack_graph::FactorGraph,
+    touchtrack_graph::Values,
+)> {
     let g2o = G2oGraph::read(file)?;
-    let (mut graph, values) = g2o.to_factor_graph().with_context(|| format!("{}", file.display()))?;
+    let (mut graph, values) = g2o
+        .to_factor_graph()
+        .with_context(|| format!("{}", file.display()))?;
     let (&first, &pose) = g2o
         .vertices
         .iter()
         .next()
         .with_context(|| format!("{}: no vertices", file.display()))?;
-    graph.add(PriorFactor::new(Key(first), pose, NoiseModel::isotropic(3, PRIOR_SIGMA)?)?);
+    graph.add(PriorFactor::new(
+        Key(first),
+        pose,
+        NoiseModel::isotropic(3, PRIOR_SIGMA)?,
+    )?);
     Ok((g2o, graph, values))
 }
 
@@ -124,17 +129,33 @@ pub fn run(args: &SolveArgs) -> Result<()> {
             "graph         {} poses, {} edges{}, + prior on the first pose (σ {PRIOR_SIGMA:e})",
             g2o.vertices.len(),
             g2o.edges.len(),
-            if g2o.chained { " (initialised by chaining odometry)" } else { "" }
+            if g2o.chained {
+                " (initialised by chaining odometry)"
+            } else {
+                ""
+            }
         );
         if g2o.skipped_lines() > 0 {
-            let tags: Vec<String> = g2o.skipped.iter().map(|(t, n)| format!("{t} ×{n}")).collect();
-            println!("skipped       {} lines with other tags: {}", g2o.skipped_lines(), tags.join(", "));
+            let tags: Vec<String> = g2o
+                .skipped
+                .iter()
+                .map(|(t, n)| format!("{t} ×{n}"))
+                .collect();
+            println!(
+                "skipped       {} lines with other tags: {}",
+                g2o.skipped_lines(),
+                tags.join(", ")
+            );
         }
         println!("method        {method}");
         for i in &result.iterations {
             println!(
                 "  iter {:>3}  error {:<14.6}  λ {:<8.1e}  solves {}  {:.1} ms",
-                i.iteration, i.error, i.lambda, i.solves, i.seconds * 1e3
+                i.iteration,
+                i.error,
+                i.lambda,
+                i.solves,
+                i.seconds * 1e3
             );
         }
         println!("initial error {:.6}  (½ Σ ‖r‖²_Σ)", result.initial_error);
@@ -142,7 +163,11 @@ pub fn run(args: &SolveArgs) -> Result<()> {
         println!(
             "iterations    {} ({})",
             result.iterations.len(),
-            if result.converged { "converged" } else { "iteration limit" }
+            if result.converged {
+                "converged"
+            } else {
+                "iteration limit"
+            }
         );
         println!("solve time    {:.4} s", result.solve_seconds);
         if let Some(out) = &args.out {

@@ -1,0 +1,160 @@
+//! End-to-end tests of the `touchtrack` binary on small files it is given or makes.
+
+use std::path::PathBuf;
+use std::process::Command;
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_touchtrack"))
+}
+
+fn temp_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("touchtrack-cli-{name}-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// A small square loop with a loop closure, vertices slightly off.
+const SQUARE: &str = "\
+VERTEX_SE2 0 0 0 0
+VERTEX_SE2 1 1.1 0.1 1.5
+VERTEX_SE2 2 1.0 1.1 3.0
+VERTEX_SE2 3 -0.1 0.9 -1.6
+EDGE_SE2 0 1 1 0 1.5707963267948966 100 0 0 100 0 1000
+EDGE_SE2 1 2 1 0 1.5707963267948966 100 0 0 100 0 1000
+EDGE_SE2 2 3 1 0 1.5707963267948966 100 0 0 100 0 1000
+EDGE_SE2 3 0 1 0 1.5707963267948966 100 0 0 100 0 1000
+";
+
+#[test]
+fn solve_json_has_the_documented_keys_and_writes_output() {
+    let d = temp_dir("json");
+    let f = d.join("square.g2o");
+    std::fs::write(&f, SQUARE).unwrap();
+    let out = d.join("opt.g2o");
+    for method in ["lm", "gn"] {
+        let o = bin()
+            .args([
+                "solve",
+                f.to_str().unwrap(),
+                "--method",
+                method,
+                "--json",
+                "--out",
+                out.to_str().unwrap(),
+            ])
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        for k in [
+            "initial_error",
+            "final_error",
+            "iterations",
+            "solve_seconds",
+            "poses",
+            "factors",
+        ] {
+            assert!(v.get(k).is_some(), "missing {k}");
+        }
+        assert_eq!(v["poses"], 4);
+        assert_eq!(v["factors"], 5);
+        assert!(v["final_error"].as_f64().unwrap() < 1e-9);
+        assert!(v["initial_error"].as_f64().unwrap() > 1.0);
+        let text = std::fs::read_to_string(&out).unwrap();
+        assert_eq!(
+            text.lines().filter(|l| l.starts_with("VERTEX_SE2")).count(),
+            4
+        );
+    }
+    // Text output too.
+    let o = bin().args(["solve", f.to_str().unwrap()]).output().unwrap();
+    let s = String::from_utf8_lossy(&o.stdout);
+    assert!(s.contains("final error") && s.contains("solve time"), "{s}");
+    std::fs::remove_dir_all(&d).ok();
+}
+
+#[test]
+fn help_mentions_the_gauge_prior() {
+    let o = bin().args(["solve", "--help"]).output().unwrap();
+    let s = String::from_utf8_lossy(&o.stdout);
+    assert!(s.contains("1e-6") && s.contains("prior"), "{s}");
+}
+
+#[test]
+fn bad_input_is_a_clear_error_not_a_panic() {
+    let d = temp_dir("bad");
+    let cases: &[(&str, &str, &[&str])] = &[
+        (
+            "truncated.g2o",
+            "VERTEX_SE2 0 0 0 0\nEDGE_SE2 0 1 1 0",
+            &["truncated.g2o:2", "truncated"],
+        ),
+        (
+            "nan.g2o",
+            "VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 NaN 0 0\n",
+            &["nan.g2o:2", "not finite"],
+        ),
+        (
+            "missing.g2o",
+            "VERTEX_SE2 0 0 0 0\nEDGE_SE2 0 1 1 0 0 1 0 0 1 0 1\n",
+            &["missing.g2o", "vertex 1"],
+        ),
+        (
+            "indef.g2o",
+            "VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 0 0 0\nEDGE_SE2 0 1 1 0 0 1 5 0 1 0 1\n",
+            &["indef.g2o:3", "positive definite"],
+        ),
+        (
+            "garbage.g2o",
+            "\u{0}\u{1}binary",
+            &["garbage.g2o", "no VERTEX_SE2"],
+        ),
+    ];
+    for (name, text, want) in cases {
+        let f = d.join(name);
+        std::fs::write(&f, text).unwrap();
+        let o = bin()
+            .args(["solve", f.to_str().unwrap(), "--json"])
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(1), "{name}: {err}");
+        assert!(!err.contains("panicked"), "{name}: {err}");
+        for w in *want {
+            assert!(err.contains(w), "{name}: expected {w:?} in {err}");
+        }
+    }
+    let o = bin()
+        .args(["solve", d.join("nope.g2o").to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("nope.g2o"));
+    std::fs::remove_dir_all(&d).ok();
+}
+
+#[test]
+fn demo_runs_and_is_deterministic() {
+    let run = || {
+        bin()
+            .args(["demo", "--poses", "300", "--json"])
+            .output()
+            .unwrap()
+    };
+    let a = run();
+    assert!(a.status.success(), "{}", String::from_utf8_lossy(&a.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&a.stdout).unwrap();
+    let results = v["results"].as_array().unwrap();
+    let dead = results[0]["rmse_translation_m"].as_f64().unwrap();
+    let lm = results[2]["rmse_translation_m"].as_f64().unwrap();
+    assert!(lm < dead, "LM {lm} should beat dead reckoning {dead}");
+    let b = run();
+    let strip = |o: &std::process::Output| {
+        let mut v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        for r in v["results"].as_array_mut().unwrap() {
+            r["solve_seconds"] = serde_json::Value::Null;
+        }
+        v
+    };
+    assert_eq!(strip(&a), strip(&b));
+}
