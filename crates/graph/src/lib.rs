@@ -15,7 +15,9 @@ mod factor;
 mod factors;
 pub mod g2o;
 mod graph;
+mod isam2;
 mod key;
+mod linear_container;
 mod noise;
 pub mod numerical;
 mod optimizer;
@@ -27,7 +29,9 @@ pub use error::GraphError;
 pub use factor::Factor;
 pub use factors::{BetweenFactor, PriorFactor};
 pub use graph::FactorGraph;
+pub use isam2::{FactorId, Isam2, Isam2Params, UpdateReport};
 pub use key::Key;
+pub use linear_container::LinearContainerFactor;
 pub use noise::{NoiseModel, RobustKernel};
 pub use optimizer::{
     GaussNewton, GaussNewtonParams, IterationInfo, LevenbergMarquardt, LevenbergMarquardtParams,

@@ -440,7 +440,7 @@ pub(crate) fn with_refs<R>(
 }
 
 /// Approximate minimum degree ordering of the variable graph: variable → elimination position.
-fn amd_order(adj: &[Vec<usize>]) -> Result<Vec<usize>, GraphError> {
+pub(crate) fn amd_order(adj: &[Vec<usize>]) -> Result<Vec<usize>, GraphError> {
     let nv = adj.len();
     let mut col_ptr = Vec::with_capacity(nv + 1);
     let mut rows = Vec::new();
