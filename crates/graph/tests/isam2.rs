@@ -47,9 +47,9 @@ fn replay_matches_batch(spec: &PoseGraphSpec, batches: &[usize]) -> Result<(), T
         b += 1;
         let mut g = FactorGraph::new();
         let mut v = Values::new();
-        for k in next..next + take {
+        for (k, fs) in by_pose.iter().enumerate().skip(next).take(take) {
             v.insert(Key(k as u64), p.initial.get(Key(k as u64)).unwrap().clone());
-            for f in &by_pose[k] {
+            for f in fs {
                 g.add_shared(Arc::clone(f));
             }
         }
