@@ -9,7 +9,8 @@ import gtsam
 import numpy as np
 
 
-def load(path):
+def load_raw(path):
+    """Vertices (chained from odometry when the file has none) and edges of a g2o file."""
     vertices, edges = {}, []
     with open(path) as f:
         for line in f:
@@ -24,9 +25,7 @@ def load(path):
                 a, b, c, d, e, g = map(float, t[6:12])
                 info = np.array([[a, b, c], [b, d, e], [c, e, g]])
                 edges.append((i, j, gtsam.Pose2(dx, dy, dth), info))
-    chained = False
     if not vertices:
-        chained = True
         odo = {}
         for i, j, m, _ in edges:
             if j == i + 1 and i not in odo:
@@ -37,6 +36,13 @@ def load(path):
         for k in range(ids[0], ids[-1]):
             p = p.compose(odo[k])
             vertices[k + 1] = p
+    return vertices, edges
+
+
+def load(path):
+    with open(path) as f:
+        chained = not any(line.startswith("VERTEX_SE2") for line in f)
+    vertices, edges = load_raw(path)
     graph = gtsam.NonlinearFactorGraph()
     for i, j, m, info in edges:
         graph.add(gtsam.BetweenFactorPose2(i, j, m, gtsam.noiseModel.Gaussian.Information(info)))

@@ -155,6 +155,12 @@ pub struct Isam2 {
     update_count: usize,
     /// Scratch: per variable slot, a position or offset (NONE when unused).
     scratch: Vec<usize>,
+    /// Second per-variable scratch (offsets inside a front, groups of the ordering).
+    scratch2: Vec<usize>,
+    /// Per clique: marked as part of the top (false between updates).
+    clique_mark: Vec<bool>,
+    /// Factor slots not yet in the system (held back).
+    pending: Vec<usize>,
     mem: MemBuffer,
 }
 
@@ -204,6 +210,9 @@ impl Isam2 {
             free_cliques: Vec::new(),
             update_count: 0,
             scratch: Vec::new(),
+            scratch2: Vec::new(),
+            clique_mark: Vec::new(),
+            pending: Vec::new(),
             mem: MemBuffer::new(faer::dyn_stack::StackReq::empty()),
         }
     }
@@ -263,18 +272,11 @@ impl Isam2 {
 
     /// The current estimate of every variable.
     pub fn calculate_estimate(&self) -> Values {
-        let mut out = Values::new();
-        for v in self.vars.iter().flatten() {
-            out.insert(
-                v.key,
-                if v.in_system {
-                    v.theta.retract(&v.delta)
-                } else {
-                    v.theta.clone()
-                },
-            );
-        }
-        out
+        self.vars
+            .iter()
+            .flatten()
+            .map(|v| (v.key, if v.in_system { v.theta.retract(&v.delta) } else { v.theta.clone() }))
+            .collect()
     }
 
     /// The linearisation point Θ.
@@ -424,6 +426,10 @@ impl Isam2 {
     fn ensure_scratch(&mut self) {
         if self.scratch.len() < self.vars.len() {
             self.scratch.resize(self.vars.len(), NONE);
+            self.scratch2.resize(self.vars.len(), NONE);
+        }
+        if self.clique_mark.len() < self.cliques.len() {
+            self.clique_mark.resize(self.cliques.len(), false);
         }
     }
 
@@ -620,6 +626,7 @@ impl Isam2 {
             for &v in &vars {
                 self.var_mut(v).factors.push(s);
             }
+            self.pending.push(s);
             undo.new_factors.push(s);
             report.factor_ids.push(FactorId(s));
         }
@@ -724,6 +731,9 @@ impl Isam2 {
 
     fn drop_factor(&mut self, f: usize) {
         if let Some(fs) = self.factors[f].take() {
+            if !fs.in_system {
+                self.pending.retain(|&p| p != f);
+            }
             for v in fs.vars {
                 if let Some(vs) = self.vars[v].as_mut() {
                     vs.factors.retain(|&x| x != f);
@@ -770,6 +780,7 @@ impl Isam2 {
             }
         }
         self.update_count = self.update_count.saturating_sub(1);
+        self.pending = (0..self.factors.len()).filter(|&f| self.factors[f].as_ref().is_some_and(|s| !s.in_system)).collect();
     }
 
     /// Admits held-back variables whose part of the graph is now constrained, and the held-back
@@ -780,16 +791,8 @@ impl Isam2 {
         affected: &mut Vec<usize>,
         removing: &[usize],
     ) -> Result<(), GraphError> {
-        let pending_factors: Vec<usize> = self
-            .factors
-            .iter()
-            .enumerate()
-            .filter_map(|(i, f)| {
-                f.as_ref()
-                    .filter(|f| !f.in_system && !removing.contains(&i))
-                    .map(|_| i)
-            })
-            .collect();
+        let pending_factors: Vec<usize> =
+            self.pending.iter().copied().filter(|f| !removing.contains(f)).collect();
         if pending_factors.is_empty() {
             return Ok(());
         }
@@ -858,6 +861,10 @@ impl Isam2 {
                 undo.admitted_factors.push(f);
             }
         }
+        if !undo.admitted_factors.is_empty() {
+            let admitted = &undo.admitted_factors;
+            self.pending.retain(|f| !admitted.contains(f));
+        }
         Ok(())
     }
 
@@ -875,7 +882,6 @@ impl Isam2 {
         self.ensure_scratch();
         // Top cliques: those of affected variables and all their ancestors.
         let mut top_cliques: Vec<usize> = Vec::new();
-        let mut in_top = vec![false; self.cliques.len()];
         let mut top_vars: Vec<usize> = Vec::new();
         let seen_var = |v: usize, scratch: &mut Vec<usize>, out: &mut Vec<usize>| {
             if scratch[v] == NONE {
@@ -890,8 +896,8 @@ impl Isam2 {
                 continue;
             }
             let mut c = c0;
-            while c != NONE && !in_top[c] {
-                in_top[c] = true;
+            while c != NONE && !self.clique_mark[c] {
+                self.clique_mark[c] = true;
                 top_cliques.push(c);
                 c = self.clique(c).parent;
             }
@@ -917,10 +923,13 @@ impl Isam2 {
         let mut orphans: Vec<usize> = Vec::new();
         for &c in &top_cliques {
             for &ch in &self.clique(c).children {
-                if !in_top[ch] {
+                if !self.clique_mark[ch] {
                     orphans.push(ch);
                 }
             }
+        }
+        for &c in &top_cliques {
+            self.clique_mark[c] = false;
         }
         // Factors wholly inside the top.
         let mut items_f: Vec<usize> = Vec::new();
@@ -949,6 +958,7 @@ impl Isam2 {
         let result = self.eliminate(&order, &items_f, &orphans);
         for &v in &order {
             self.scratch[v] = NONE;
+            self.scratch2[v] = NONE;
         }
         let mut new_cliques = result?;
         report.reeliminated_variables = order.len();
@@ -1031,6 +1041,44 @@ impl Isam2 {
         Ok(())
     }
 
+    /// Back-substitutes the whole tree (no wildfire cut-off), so that Δ is the exact solution of
+    /// the current linear system. Returns the number of cliques solved.
+    pub fn backsubstitute_all(&mut self) -> usize {
+        let mut stack: Vec<usize> = (0..self.cliques.len())
+            .filter(|&c| self.cliques[c].as_ref().is_some_and(|k| k.parent == NONE))
+            .collect();
+        let mut solved = 0;
+        while let Some(c) = stack.pop() {
+            self.solve_clique(c);
+            solved += 1;
+            stack.extend(self.clique(c).children.iter().copied());
+        }
+        solved
+    }
+
+    /// Convergence iterations at the end of a run: a full back-substitution, then an update with
+    /// no new factors that relinearises what moved by more than β, repeated until nothing is
+    /// relinearised (at most `max_iterations` times). Returns the iterations done.
+    pub fn refine(&mut self, max_iterations: usize) -> Result<usize, GraphError> {
+        let saved = self.params.clone();
+        self.params.relinearize_skip = 1;
+        let mut done = 0;
+        let result = (|| {
+            for _ in 0..max_iterations {
+                self.backsubstitute_all();
+                let r = self.update(&FactorGraph::new(), &Values::new(), &[])?;
+                done += 1;
+                if r.relinearized_variables == 0 {
+                    break;
+                }
+            }
+            self.backsubstitute_all();
+            Ok(done)
+        })();
+        self.params = saved;
+        result
+    }
+
     /// Solves one clique's conditional for its frontal Δ; returns the largest change.
     fn solve_clique(&mut self, c: usize) -> f64 {
         let cl = self.cliques[c].as_ref().expect("live");
@@ -1078,27 +1126,32 @@ impl Isam2 {
         items_f: &[usize],
         orphans: &[usize],
     ) -> Result<Vec<usize>, GraphError> {
-        // Group: 0 unconstrained, 1 observed (last).
-        let mut group: HashMap<usize, usize> = HashMap::with_capacity(top.len());
+        // Group: 0 unconstrained, 1 observed (last); scratch2 holds the group, then the local index.
         for &v in top {
-            group.insert(v, 0);
+            self.scratch2[v] = 0;
         }
         for &v in observed {
-            if let Some(g) = group.get_mut(&v) {
-                *g = 1;
+            if self.scratch2[v] == 0 {
+                self.scratch2[v] = 1;
             }
         }
+        let groups: Vec<Vec<usize>> =
+            (0..2).map(|g| top.iter().copied().filter(|&v| self.scratch2[v] == g).collect()).collect();
+        for &v in top {
+            self.scratch2[v] = NONE;
+        }
         let mut order = Vec::with_capacity(top.len());
-        for g in 0..2 {
-            let members: Vec<usize> = top.iter().copied().filter(|v| group[v] == g).collect();
+        for members in groups {
             if members.is_empty() {
                 continue;
             }
-            let local: HashMap<usize, usize> =
-                members.iter().enumerate().map(|(i, &v)| (v, i)).collect();
+            for (i, &v) in members.iter().enumerate() {
+                self.scratch2[v] = i;
+            }
+            let local = &self.scratch2;
             let mut adj: Vec<Vec<usize>> = (0..members.len()).map(|i| vec![i]).collect();
             let mut connect = |vars: &[usize]| {
-                let l: Vec<usize> = vars.iter().filter_map(|v| local.get(v).copied()).collect();
+                let l: Vec<usize> = vars.iter().map(|&v| local[v]).filter(|&i| i != NONE).collect();
                 for &a in &l {
                     for &b in &l {
                         if a != b {
@@ -1116,6 +1169,9 @@ impl Isam2 {
             for l in adj.iter_mut() {
                 l.sort_unstable();
                 l.dedup();
+            }
+            for &v in &members {
+                self.scratch2[v] = NONE;
             }
             let pos = crate::sparse::amd_order(&adj)?;
             let mut by_pos = vec![0usize; members.len()];
@@ -1238,15 +1294,14 @@ impl Isam2 {
         by_done
             .sort_unstable_by_key(|&c| self.scratch[*cliques[c].frontals.last().expect("frontal")]);
         // Offsets within a front go in a second scratch map.
-        let mut offset: HashMap<usize, usize> = HashMap::new();
         for &c in &by_done {
-            offset.clear();
             let k = &cliques[c];
             let mut dim = 0;
             for &v in k.frontals.iter().chain(&k.separator) {
-                offset.insert(v, dim);
+                self.scratch2[v] = dim;
                 dim += self.var(v).dim;
             }
+            let offset = &self.scratch2;
             let nf: usize = k.frontals.iter().map(|&v| self.var(v).dim).sum();
             let mut front = Mat::<f64>::zeros(dim, dim);
             let mut b = vec![0.0; dim];
@@ -1257,10 +1312,10 @@ impl Isam2 {
                         let m = fs.b.len();
                         let mut li = 0;
                         for &vi in &fs.vars {
-                            let (oi, di) = (offset[&vi], self.var(vi).dim);
+                            let (oi, di) = (offset[vi], self.var(vi).dim);
                             let mut lj = 0;
                             for &vj in &fs.vars {
-                                let (oj, dj) = (offset[&vj], self.var(vj).dim);
+                                let (oj, dj) = (offset[vj], self.var(vj).dim);
                                 for cc in 0..dj {
                                     for r in 0..di {
                                         front[(oi + r, oj + cc)] += fs.hess[(lj + cc) * m + li + r];
@@ -1282,7 +1337,7 @@ impl Isam2 {
                             &cl.separator,
                             &cl.boundary_h,
                             &cl.boundary_b,
-                            &offset,
+                            offset,
                             |v| self.var(v).dim,
                         );
                     }
@@ -1299,7 +1354,7 @@ impl Isam2 {
                     &cliques[ch].separator,
                     &e.boundary_h,
                     &e.boundary_b,
-                    &offset,
+                    offset,
                     |v| self.var(v).dim,
                 );
             }
@@ -1420,15 +1475,15 @@ fn add_boundary(
     vars: &[usize],
     h: &Mat<f64>,
     hb: &[f64],
-    offset: &HashMap<usize, usize>,
+    offset: &[usize],
     dim: impl Fn(usize) -> usize,
 ) {
     let mut li = 0;
     for &vi in vars {
-        let (oi, di) = (offset[&vi], dim(vi));
+        let (oi, di) = (offset[vi], dim(vi));
         let mut lj = 0;
         for &vj in vars {
-            let (oj, dj) = (offset[&vj], dim(vj));
+            let (oj, dj) = (offset[vj], dim(vj));
             for c in 0..dj {
                 for r in 0..di {
                     front[(oi + r, oj + c)] += h[(li + r, lj + c)];

@@ -85,6 +85,12 @@ impl Variable {
     }
 }
 
+impl FromIterator<(Key, Variable)> for Values {
+    fn from_iter<I: IntoIterator<Item = (Key, Variable)>>(iter: I) -> Self {
+        Values { map: iter.into_iter().collect() }
+    }
+}
+
 impl From<Pose2> for Variable {
     fn from(p: Pose2) -> Self {
         Variable::Pose2(p)

@@ -17,6 +17,8 @@ pub enum Method {
     Gn,
     /// Levenberg-Marquardt.
     Lm,
+    /// Incremental (iSAM2-class) replay: pose k arrives with every edge whose larger index is k.
+    Isam2,
 }
 
 /// Arguments of `touchtrack solve`.
@@ -36,6 +38,18 @@ pub struct SolveArgs {
     /// Stop when the error decreases by less than this amount.
     #[arg(long, default_value_t = 1e-5)]
     pub abs_tol: f64,
+    /// iSAM2: relinearise a variable when its step exceeds this (∞-norm).
+    #[arg(long, default_value_t = 0.01)]
+    pub relin_threshold: f64,
+    /// iSAM2: check for relinearisation every this many steps.
+    #[arg(long, default_value_t = 1)]
+    pub relin_skip: usize,
+    /// iSAM2: wildfire threshold of the partial back-substitution.
+    #[arg(long, default_value_t = 0.001)]
+    pub wildfire: f64,
+    /// iSAM2: convergence updates after the last step (0 to skip).
+    #[arg(long, default_value_t = 10)]
+    pub refine: usize,
     /// Write the optimised graph here (g2o).
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -77,6 +91,9 @@ pub fn run(args: &SolveArgs) -> Result<()> {
     if !(args.rel_tol >= 0.0 && args.abs_tol >= 0.0) {
         anyhow::bail!("--rel-tol and --abs-tol must be non-negative");
     }
+    if args.method == Method::Isam2 {
+        return super::replay::run(args);
+    }
     let (g2o, graph, values) = load_with_prior(&args.file)?;
     let result: OptimizationResult = match args.method {
         Method::Gn => GaussNewton::new(GaussNewtonParams {
@@ -85,7 +102,7 @@ pub fn run(args: &SolveArgs) -> Result<()> {
             absolute_tolerance: args.abs_tol,
         })
         .optimize(&graph, &values),
-        Method::Lm => LevenbergMarquardt::new(LevenbergMarquardtParams {
+        Method::Lm | Method::Isam2 => LevenbergMarquardt::new(LevenbergMarquardtParams {
             max_iterations: args.max_iters,
             relative_tolerance: args.rel_tol,
             absolute_tolerance: args.abs_tol,
@@ -100,6 +117,7 @@ pub fn run(args: &SolveArgs) -> Result<()> {
     let method = match args.method {
         Method::Gn => "gn",
         Method::Lm => "lm",
+        Method::Isam2 => "isam2",
     };
     if args.json {
         let doc = json!({
