@@ -104,12 +104,7 @@ struct FactorSlot {
 struct Clique {
     frontals: Vec<usize>,
     separator: Vec<usize>,
-    nf: usize,
-    l11: Mat<f64>,
-    l21: Mat<f64>,
-    d: Vec<f64>,
-    boundary_h: Mat<f64>,
-    boundary_b: Vec<f64>,
+    elim: EliminatedFront,
     parent: usize,
     children: Vec<usize>,
 }
@@ -125,11 +120,36 @@ enum Item {
 /// the boundary factor `(H, b)` on the separator.
 struct EliminatedFront {
     nf: usize,
-    l11: Mat<f64>,
-    l21: Mat<f64>,
-    d: Vec<f64>,
-    boundary_h: Mat<f64>,
-    boundary_b: Vec<f64>,
+    /// The factored front: `L₁₁` (lower triangle of the top-left block), `L₂₁` (bottom-left) and
+    /// the boundary `H` (bottom-right); the top-right block is scratch.
+    front: Mat<f64>,
+    /// `d` (first `nf` entries) and the boundary `b` (the rest).
+    b: Vec<f64>,
+}
+
+impl EliminatedFront {
+    fn ns(&self) -> usize {
+        self.front.nrows() - self.nf
+    }
+    fn l11(&self) -> faer::MatRef<'_, f64> {
+        self.front.as_ref().submatrix(0, 0, self.nf, self.nf)
+    }
+    fn l21(&self) -> faer::MatRef<'_, f64> {
+        self.front
+            .as_ref()
+            .submatrix(self.nf, 0, self.ns(), self.nf)
+    }
+    fn boundary_h(&self) -> faer::MatRef<'_, f64> {
+        self.front
+            .as_ref()
+            .submatrix(self.nf, self.nf, self.ns(), self.ns())
+    }
+    fn d(&self) -> &[f64] {
+        &self.b[..self.nf]
+    }
+    fn boundary_b(&self) -> &[f64] {
+        &self.b[self.nf..]
+    }
 }
 
 /// A clique being built by re-elimination.
@@ -275,7 +295,16 @@ impl Isam2 {
         self.vars
             .iter()
             .flatten()
-            .map(|v| (v.key, if v.in_system { v.theta.retract(&v.delta) } else { v.theta.clone() }))
+            .map(|v| {
+                (
+                    v.key,
+                    if v.in_system {
+                        v.theta.retract(&v.delta)
+                    } else {
+                        v.theta.clone()
+                    },
+                )
+            })
             .collect()
     }
 
@@ -780,7 +809,9 @@ impl Isam2 {
             }
         }
         self.update_count = self.update_count.saturating_sub(1);
-        self.pending = (0..self.factors.len()).filter(|&f| self.factors[f].as_ref().is_some_and(|s| !s.in_system)).collect();
+        self.pending = (0..self.factors.len())
+            .filter(|&f| self.factors[f].as_ref().is_some_and(|s| !s.in_system))
+            .collect();
     }
 
     /// Admits held-back variables whose part of the graph is now constrained, and the held-back
@@ -791,8 +822,12 @@ impl Isam2 {
         affected: &mut Vec<usize>,
         removing: &[usize],
     ) -> Result<(), GraphError> {
-        let pending_factors: Vec<usize> =
-            self.pending.iter().copied().filter(|f| !removing.contains(f)).collect();
+        let pending_factors: Vec<usize> = self
+            .pending
+            .iter()
+            .copied()
+            .filter(|f| !removing.contains(f))
+            .collect();
         if pending_factors.is_empty() {
             return Ok(());
         }
@@ -981,12 +1016,7 @@ impl Isam2 {
             let clique = Clique {
                 frontals: std::mem::take(&mut nc.frontals),
                 separator: std::mem::take(&mut nc.separator),
-                nf: e.nf,
-                l11: e.l11,
-                l21: e.l21,
-                d: e.d,
-                boundary_h: e.boundary_h,
-                boundary_b: e.boundary_b,
+                elim: e,
                 parent: NONE,
                 children: Vec::new(),
             };
@@ -1082,32 +1112,51 @@ impl Isam2 {
     /// Solves one clique's conditional for its frontal Δ; returns the largest change.
     fn solve_clique(&mut self, c: usize) -> f64 {
         let cl = self.cliques[c].as_ref().expect("live");
-        let nf = cl.nf;
-        let mut rhs = cl.d.clone();
+        let e = &cl.elim;
+        let nf = e.nf;
+        // Small fronts (the common case) use stack buffers.
+        let mut rhs_stack = [0.0; 64];
+        let mut rhs_heap = Vec::new();
+        let rhs: &mut [f64] = if nf <= 64 {
+            &mut rhs_stack[..nf]
+        } else {
+            rhs_heap.resize(nf, 0.0);
+            &mut rhs_heap
+        };
+        rhs.copy_from_slice(e.d());
         if !cl.separator.is_empty() {
-            let mut ds = Vec::with_capacity(cl.l21.nrows());
+            let ns = e.ns();
+            let mut ds_stack = [0.0; 64];
+            let mut ds_heap = Vec::new();
+            let ds: &mut [f64] = if ns <= 64 {
+                &mut ds_stack[..ns]
+            } else {
+                ds_heap.resize(ns, 0.0);
+                &mut ds_heap
+            };
+            let mut o = 0;
             for &v in &cl.separator {
-                ds.extend_from_slice(&self.var(v).delta);
+                let d = &self.var(v).delta;
+                ds[o..o + d.len()].copy_from_slice(d);
+                o += d.len();
             }
-            let ns = ds.len();
             matmul(
-                MatMut::from_column_major_slice_mut(&mut rhs, nf, 1),
+                MatMut::from_column_major_slice_mut(rhs, nf, 1),
                 Accum::Add,
-                cl.l21.as_ref().transpose(),
-                faer::MatRef::from_column_major_slice(&ds, ns, 1),
+                e.l21().transpose(),
+                faer::MatRef::from_column_major_slice(ds, ns, 1),
                 -1.0,
                 Par::Seq,
             );
         }
         solve_upper_triangular_in_place(
-            cl.l11.as_ref().transpose(),
-            MatMut::from_column_major_slice_mut(&mut rhs, nf, 1),
+            e.l11().transpose(),
+            MatMut::from_column_major_slice_mut(rhs, nf, 1),
             Par::Seq,
         );
-        let frontals = cl.frontals.clone();
         let mut off = 0;
         let mut change: f64 = 0.0;
-        for v in frontals {
+        for &v in &cl.frontals {
             let s = self.vars[v].as_mut().expect("live");
             for (d, new) in s.delta.iter_mut().zip(&rhs[off..off + s.dim]) {
                 change = change.max((*d - new).abs());
@@ -1135,8 +1184,14 @@ impl Isam2 {
                 self.scratch2[v] = 1;
             }
         }
-        let groups: Vec<Vec<usize>> =
-            (0..2).map(|g| top.iter().copied().filter(|&v| self.scratch2[v] == g).collect()).collect();
+        let groups: Vec<Vec<usize>> = (0..2)
+            .map(|g| {
+                top.iter()
+                    .copied()
+                    .filter(|&v| self.scratch2[v] == g)
+                    .collect()
+            })
+            .collect();
         for &v in top {
             self.scratch2[v] = NONE;
         }
@@ -1151,7 +1206,11 @@ impl Isam2 {
             let local = &self.scratch2;
             let mut adj: Vec<Vec<usize>> = (0..members.len()).map(|i| vec![i]).collect();
             let mut connect = |vars: &[usize]| {
-                let l: Vec<usize> = vars.iter().map(|&v| local[v]).filter(|&i| i != NONE).collect();
+                let l: Vec<usize> = vars
+                    .iter()
+                    .map(|&v| local[v])
+                    .filter(|&i| i != NONE)
+                    .collect();
                 for &a in &l {
                     for &b in &l {
                         if a != b {
@@ -1335,8 +1394,8 @@ impl Isam2 {
                             &mut front,
                             &mut b,
                             &cl.separator,
-                            &cl.boundary_h,
-                            &cl.boundary_b,
+                            cl.elim.boundary_h(),
+                            cl.elim.boundary_b(),
                             offset,
                             |v| self.var(v).dim,
                         );
@@ -1352,8 +1411,8 @@ impl Isam2 {
                     &mut front,
                     &mut b,
                     &cliques[ch].separator,
-                    &e.boundary_h,
-                    &e.boundary_b,
+                    e.boundary_h(),
+                    e.boundary_b(),
                     offset,
                     |v| self.var(v).dim,
                 );
@@ -1442,30 +1501,12 @@ impl Isam2 {
                 );
             }
         }
-        let mut l11 = front.submatrix(0, 0, nf, nf).to_owned();
-        // Keep only the lower triangle (the upper part held A₁₂).
-        for c in 0..nf {
-            for r in 0..c {
-                l11[(r, c)] = 0.0;
-            }
-        }
-        let l21 = front.submatrix(nf, 0, ns, nf).to_owned();
-        let bh = front.submatrix(nf, nf, ns, ns).to_owned();
-        let d = b[..nf].to_vec();
-        let bb = b[nf..].to_vec();
-        if d.iter().chain(&bb).any(|v| !v.is_finite()) {
+        if b.iter().any(|v| !v.is_finite()) {
             return Err(GraphError::NonFinite {
                 what: format!("elimination of variable {}", self.var(frontals[0]).key),
             });
         }
-        Ok(EliminatedFront {
-            nf,
-            l11,
-            l21,
-            d,
-            boundary_h: bh,
-            boundary_b: bb,
-        })
+        Ok(EliminatedFront { nf, front, b })
     }
 }
 
@@ -1473,7 +1514,7 @@ fn add_boundary(
     front: &mut Mat<f64>,
     b: &mut [f64],
     vars: &[usize],
-    h: &Mat<f64>,
+    h: faer::MatRef<'_, f64>,
     hb: &[f64],
     offset: &[usize],
     dim: impl Fn(usize) -> usize,

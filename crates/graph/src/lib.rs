@@ -6,13 +6,16 @@
 //! [`NoiseModel`]s with optional [`RobustKernel`]s; a [`FactorGraph`]; linearisation into a sparse
 //! block Hessian ordered by approximate minimum degree, factorised by `faer`'s sparse Cholesky with
 //! the symbolic analysis done once and reused across iterations; the batch optimisers
-//! [`GaussNewton`] and [`LevenbergMarquardt`]; and reading / writing g2o pose graphs ([`g2o`]).
-//! The block-Hessian assembly and the optimiser loops are written here; the sparse factorisation
-//! and the ordering are `faer`'s.
+//! [`GaussNewton`] and [`LevenbergMarquardt`]; the incremental solver [`Isam2`] (a Bayes tree with
+//! fluid relinearisation and partial state updates, iSAM2-class) and the [`FixedLagSmoother`] on
+//! top of it; and reading / writing g2o pose graphs ([`g2o`]). The block-Hessian assembly, the
+//! optimiser loops and the whole Bayes tree (no crate has an incremental solver) are written
+//! here, on `faer`'s sparse Cholesky, AMD ordering and dense kernels.
 
 mod error;
 mod factor;
 mod factors;
+mod fixed_lag;
 pub mod g2o;
 mod graph;
 mod isam2;
@@ -28,6 +31,7 @@ mod values;
 pub use error::GraphError;
 pub use factor::Factor;
 pub use factors::{BetweenFactor, PriorFactor};
+pub use fixed_lag::{FixedLagReport, FixedLagSmoother};
 pub use graph::FactorGraph;
 pub use isam2::{FactorId, Isam2, Isam2Params, UpdateReport};
 pub use key::Key;

@@ -87,7 +87,9 @@ impl Variable {
 
 impl FromIterator<(Key, Variable)> for Values {
     fn from_iter<I: IntoIterator<Item = (Key, Variable)>>(iter: I) -> Self {
-        Values { map: iter.into_iter().collect() }
+        Values {
+            map: iter.into_iter().collect(),
+        }
     }
 }
 

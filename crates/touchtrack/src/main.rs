@@ -24,6 +24,8 @@ enum Command {
     Solve(commands::solve::SolveArgs),
     /// Run the main job on an embedded default and print a report.
     Demo(commands::demo::DemoArgs),
+    /// Benchmarks that print figures.
+    Bench(commands::bench::BenchArgs),
 }
 
 fn main() {
@@ -31,6 +33,7 @@ fn main() {
     let result = match cli.command {
         Command::Solve(args) => commands::solve::run(&args),
         Command::Demo(args) => commands::demo::run(&args),
+        Command::Bench(args) => commands::bench::run(&args),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");

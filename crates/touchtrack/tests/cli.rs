@@ -158,3 +158,75 @@ fn demo_runs_and_is_deterministic() {
     };
     assert_eq!(strip(&a), strip(&b));
 }
+
+#[test]
+fn isam2_replay_matches_batch_and_reports_step_times() {
+    let d = temp_dir("isam2");
+    let f = d.join("square.g2o");
+    std::fs::write(&f, SQUARE).unwrap();
+    let o = bin()
+        .args(["solve", f.to_str().unwrap(), "--method", "isam2", "--json"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    for k in [
+        "final_error",
+        "steps",
+        "step_ms_median",
+        "step_ms_p99",
+        "step_ms_max",
+        "total_seconds",
+    ] {
+        assert!(v.get(k).is_some(), "missing {k}");
+    }
+    assert_eq!(v["steps"], 4);
+    assert!(v["final_error"].as_f64().unwrap() < 1e-9);
+    std::fs::remove_dir_all(&d).ok();
+}
+
+#[test]
+fn fixed_lag_bench_prints_checkpoints() {
+    let o = bin()
+        .args([
+            "bench",
+            "fixed-lag",
+            "--steps",
+            "1500",
+            "--lag",
+            "30",
+            "--json",
+        ])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let c = v["checkpoints"].as_array().unwrap();
+    assert_eq!(c.len(), 2);
+    assert!(c[1]["variables"].as_u64().unwrap() <= 31);
+}
+
+/// Incremental replays of public graphs end within 0.1% of batch LM (skipped without ../shared).
+#[test]
+fn public_graph_isam2_replays_match_batch() {
+    for (name, batch_lm) in [("intel.g2o", 22.502117), ("manhattan.g2o", 1774.520535)] {
+        let f = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../../shared/data/g2o")
+            .join(name);
+        if !f.exists() {
+            eprintln!("skipping: {} not found (../shared is absent)", f.display());
+            return;
+        }
+        let o = bin()
+            .args(["solve", f.to_str().unwrap(), "--method", "isam2", "--json"])
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        let e = v["final_error"].as_f64().unwrap();
+        assert!(
+            e <= batch_lm * 1.001,
+            "{name}: isam2 {e} vs batch {batch_lm}"
+        );
+    }
+}

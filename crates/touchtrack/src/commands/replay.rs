@@ -7,7 +7,9 @@ use std::collections::BTreeMap;
 use std::time::Instant;
 use touchtrack_geometry::Pose2;
 use touchtrack_graph::g2o::G2oGraph;
-use touchtrack_graph::{BetweenFactor, FactorGraph, Isam2, Isam2Params, Key, NoiseModel, PriorFactor, Values};
+use touchtrack_graph::{
+    BetweenFactor, FactorGraph, Isam2, Isam2Params, Key, NoiseModel, PriorFactor, Values,
+};
 
 /// Per-step timing summary (milliseconds).
 pub struct StepStats {
@@ -24,7 +26,11 @@ pub fn step_stats(ms: &[f64]) -> StepStats {
     let mut s = ms.to_vec();
     s.sort_by(f64::total_cmp);
     let at = |q: f64| s[((s.len() as f64 - 1.0) * q).round() as usize];
-    StepStats { median: at(0.5), p99: at(0.99), max: *s.last().unwrap_or(&0.0) }
+    StepStats {
+        median: at(0.5),
+        p99: at(0.99),
+        max: *s.last().unwrap_or(&0.0),
+    }
 }
 
 /// Replays the file step by step through the incremental solver.
@@ -35,7 +41,9 @@ pub fn run(args: &SolveArgs) -> Result<()> {
     );
     let g2o = G2oGraph::read(&args.file)?;
     let ids: Vec<u64> = g2o.vertices.keys().copied().collect();
-    let first = *ids.first().with_context(|| format!("{}: no vertices", args.file.display()))?;
+    let first = *ids
+        .first()
+        .with_context(|| format!("{}: no vertices", args.file.display()))?;
     let mut edges_at: BTreeMap<u64, Vec<usize>> = BTreeMap::new();
     for (i, e) in g2o.edges.iter().enumerate() {
         edges_at.entry(e.from.max(e.to)).or_default().push(i);
@@ -60,22 +68,36 @@ pub fn run(args: &SolveArgs) -> Result<()> {
                 // Previous estimate composed with the odometry edge (k−1, k) when there is one,
                 // else with the file's own relative initial guess.
                 let odo = edges_at.get(&k).and_then(|es| {
-                    es.iter().map(|&i| &g2o.edges[i]).find(|e| e.from == pk && e.to == k).map(|e| e.measured)
+                    es.iter()
+                        .map(|&i| &g2o.edges[i])
+                        .find(|e| e.from == pk && e.to == k)
+                        .map(|e| e.measured)
                 });
                 pp.compose(&odo.unwrap_or_else(|| g2o.vertices[&pk].between(&g2o.vertices[&k])))
             }
         };
         values.insert(Key(k), init);
         if k == first {
-            graph.add(PriorFactor::new(Key(k), init, NoiseModel::isotropic(3, PRIOR_SIGMA)?)?);
+            graph.add(PriorFactor::new(
+                Key(k),
+                init,
+                NoiseModel::isotropic(3, PRIOR_SIGMA)?,
+            )?);
         }
         for &i in edges_at.get(&k).map(|v| v.as_slice()).unwrap_or(&[]) {
             let e = &g2o.edges[i];
             let noise = NoiseModel::from_information(&e.information)?;
-            graph.add(BetweenFactor::new(Key(e.from), Key(e.to), e.measured, noise)?);
+            graph.add(BetweenFactor::new(
+                Key(e.from),
+                Key(e.to),
+                e.measured,
+                noise,
+            )?);
         }
         let t = Instant::now();
-        let report = isam.update(&graph, &values, &[]).with_context(|| format!("{}: step {k}", args.file.display()))?;
+        let report = isam
+            .update(&graph, &values, &[])
+            .with_context(|| format!("{}: step {k}", args.file.display()))?;
         estimate = isam.calculate_estimate();
         step_ms.push(t.elapsed().as_secs_f64() * 1e3);
         reeliminated.push(report.reeliminated_variables);
@@ -124,7 +146,11 @@ pub fn run(args: &SolveArgs) -> Result<()> {
         println!("{}", serde_json::to_string_pretty(&doc)?);
     } else {
         println!("file          {}", args.file.display());
-        println!("graph         {} poses, {} edges, + prior on the first pose (σ {PRIOR_SIGMA:e})", g2o.vertices.len(), g2o.edges.len());
+        println!(
+            "graph         {} poses, {} edges, + prior on the first pose (σ {PRIOR_SIGMA:e})",
+            g2o.vertices.len(),
+            g2o.edges.len()
+        );
         println!(
             "method        isam2 replay (relin threshold {}, skip {}, wildfire {})",
             args.relin_threshold, args.relin_skip, args.wildfire
@@ -132,11 +158,18 @@ pub fn run(args: &SolveArgs) -> Result<()> {
         println!("replay error  {replay_error:.6}  (½ Σ ‖r‖²_Σ, after the last step)");
         println!("final error   {final_error:.6}  (after {refine_updates} convergence updates, {refine_seconds:.3} s)");
         println!("steps         {}", step_ms.len());
-        println!("step time     median {:.3} ms, p99 {:.3} ms, max {:.3} ms (update + full estimate)", stats.median, stats.p99, stats.max);
+        println!(
+            "step time     median {:.3} ms, p99 {:.3} ms, max {:.3} ms (update + full estimate)",
+            stats.median, stats.p99, stats.max
+        );
         println!("re-eliminated {mean_reelim:.1} variables per step on average");
         println!("total time    {total_seconds:.3} s");
         if !held_back.is_empty() {
-            println!("held back     {} poses never constrained: {:?}", held_back.len(), held_back);
+            println!(
+                "held back     {} poses never constrained: {:?}",
+                held_back.len(),
+                held_back
+            );
         }
     }
     Ok(())

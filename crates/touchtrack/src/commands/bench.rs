@@ -1,0 +1,207 @@
+//! `touchtrack bench`: benchmarks that print figures (never asserted by tests).
+
+use super::replay::step_stats;
+use anyhow::Result;
+use clap::{Args, Subcommand};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+use serde_json::json;
+use std::time::Instant;
+use touchtrack_geometry::{Pose2, Vector3};
+use touchtrack_graph::{
+    BetweenFactor, FactorGraph, FixedLagSmoother, Isam2Params, Key, NoiseModel, PriorFactor, Values,
+};
+
+/// Arguments of `touchtrack bench`.
+#[derive(Args, Debug)]
+pub struct BenchArgs {
+    #[command(subcommand)]
+    pub which: Which,
+}
+
+/// Which benchmark.
+#[derive(Subcommand, Debug)]
+pub enum Which {
+    /// Fixed-lag smoothing of an endless synthetic chain with loop closures inside the lag:
+    /// per-step time and memory at 10³, 10⁴, 10⁵ … steps.
+    FixedLag(FixedLagArgs),
+}
+
+/// Arguments of `touchtrack bench fixed-lag`.
+#[derive(Args, Debug)]
+pub struct FixedLagArgs {
+    /// Steps to run.
+    #[arg(long, default_value_t = 100_000)]
+    pub steps: usize,
+    /// Window length in steps.
+    #[arg(long, default_value_t = 100)]
+    pub lag: usize,
+    /// Probability of a loop closure (to a pose inside the window) per step.
+    #[arg(long, default_value_t = 0.2)]
+    pub loop_closure_probability: f64,
+    /// Seed of the stream.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Print one JSON object instead of text.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Resident set size in MiB (Linux), if it can be read.
+fn rss_mib() -> Option<f64> {
+    let s = std::fs::read_to_string("/proc/self/statm").ok()?;
+    let pages: f64 = s.split_whitespace().nth(1)?.parse().ok()?;
+    Some(pages * 4096.0 / (1024.0 * 1024.0))
+}
+
+/// Runs a benchmark.
+pub fn run(args: &BenchArgs) -> Result<()> {
+    match &args.which {
+        Which::FixedLag(a) => fixed_lag(a),
+    }
+}
+
+fn fixed_lag(a: &FixedLagArgs) -> Result<()> {
+    anyhow::ensure!(
+        a.lag >= 3 && a.steps >= 2,
+        "--lag must be ≥ 3 and --steps ≥ 2"
+    );
+    anyhow::ensure!(
+        (0.0..=1.0).contains(&a.loop_closure_probability),
+        "--loop-closure-probability must be in [0, 1]"
+    );
+    let mut rng = ChaCha8Rng::seed_from_u64(a.seed);
+    let (st, sr) = (0.05, 0.01);
+    let nt = Normal::new(0.0, st)?;
+    let nr = Normal::new(0.0, sr)?;
+    let noise = NoiseModel::diagonal(&[st, st, sr])?;
+    let mut smoother = FixedLagSmoother::new(
+        a.lag as f64,
+        Isam2Params {
+            relinearize_threshold: 0.01,
+            relinearize_skip: 1,
+            wildfire_threshold: 0.001,
+        },
+    )?;
+    let mut truth: std::collections::VecDeque<Pose2> = std::collections::VecDeque::new();
+    let mut checkpoints = Vec::new();
+    let mut next_checkpoint = 1000usize;
+    let mut window_ms: Vec<f64> = Vec::with_capacity(1000);
+    let mut last = Pose2::identity();
+    let start = Instant::now();
+    for k in 0..a.steps {
+        let mut g = FactorGraph::new();
+        let mut v = Values::new();
+        let key = Key(k as u64);
+        let turn = if rng.random::<f64>() < 0.1 { 0.3 } else { 0.0 };
+        let p = if k == 0 {
+            Pose2::identity()
+        } else {
+            last.compose(&Pose2::new(1.0, 0.0, turn))
+        };
+        if k == 0 {
+            g.add(PriorFactor::new(key, p, NoiseModel::isotropic(3, 1e-3)?)?);
+            v.insert(key, p);
+        } else {
+            let m = last.between(&p).retract(&Vector3::new(
+                nt.sample(&mut rng),
+                nt.sample(&mut rng),
+                nr.sample(&mut rng),
+            ));
+            g.add(BetweenFactor::new(
+                Key(k as u64 - 1),
+                key,
+                m,
+                noise.clone(),
+            )?);
+            let prev = smoother
+                .estimate(Key(k as u64 - 1))
+                .and_then(|x| x.as_pose2().copied())
+                .unwrap_or(last);
+            v.insert(key, prev.compose(&m));
+            let window = truth.len();
+            if window >= 3 && rng.random::<f64>() < a.loop_closure_probability {
+                // A loop closure to a pose still inside the window.
+                let back = rng.random_range(2..window.min(a.lag - 1).max(3));
+                let j = k - back;
+                let pj = truth[window - back];
+                let m = pj.between(&p).retract(&Vector3::new(
+                    nt.sample(&mut rng),
+                    nt.sample(&mut rng),
+                    nr.sample(&mut rng),
+                ));
+                g.add(BetweenFactor::new(Key(j as u64), key, m, noise.clone())?);
+            }
+        }
+        let t = Instant::now();
+        smoother.update(&g, &v, &[(key, k as f64)])?;
+        let _estimate = smoother.calculate_estimate();
+        window_ms.push(t.elapsed().as_secs_f64() * 1e3);
+        truth.push_back(p);
+        if truth.len() > a.lag {
+            truth.pop_front();
+        }
+        last = p;
+        if k + 1 == next_checkpoint || k + 1 == a.steps {
+            let s = step_stats(&window_ms);
+            let mean = window_ms.iter().sum::<f64>() / window_ms.len() as f64;
+            let (vs, fs, cs) = smoother.isam().capacity();
+            checkpoints.push(json!({
+                "steps": k + 1,
+                "step_ms_mean": mean, "step_ms_median": s.median, "step_ms_p99": s.p99, "step_ms_max": s.max,
+                "rss_mib": rss_mib(),
+                "variables": smoother.isam().num_variables(), "factors": smoother.isam().num_factors(),
+                "cliques": smoother.isam().num_cliques(),
+                "slots_variables": vs, "slots_factors": fs, "slots_cliques": cs,
+                "elapsed_seconds": start.elapsed().as_secs_f64(),
+            }));
+            window_ms.clear();
+            next_checkpoint *= 10;
+        }
+    }
+    if a.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(
+                &json!({"lag": a.lag, "steps": a.steps, "seed": a.seed, "checkpoints": checkpoints})
+            )?
+        );
+    } else {
+        println!(
+            "fixed-lag smoother: lag {} steps, loop closure probability {}, seed {}",
+            a.lag, a.loop_closure_probability, a.seed
+        );
+        println!("(per-step figures over the steps since the previous checkpoint; step = update + estimate)");
+        println!(
+            "{:>9} {:>10} {:>10} {:>10} {:>10} {:>9} {:>7} {:>8} {:>22}",
+            "steps",
+            "mean ms",
+            "median ms",
+            "p99 ms",
+            "max ms",
+            "RSS MiB",
+            "vars",
+            "factors",
+            "slots (var/fac/clq)"
+        );
+        for c in &checkpoints {
+            println!(
+                "{:>9} {:>10.4} {:>10.4} {:>10.4} {:>10.4} {:>9.1} {:>7} {:>8} {:>22}",
+                c["steps"].as_u64().unwrap_or(0),
+                c["step_ms_mean"].as_f64().unwrap_or(0.0),
+                c["step_ms_median"].as_f64().unwrap_or(0.0),
+                c["step_ms_p99"].as_f64().unwrap_or(0.0),
+                c["step_ms_max"].as_f64().unwrap_or(0.0),
+                c["rss_mib"].as_f64().unwrap_or(f64::NAN),
+                c["variables"].as_u64().unwrap_or(0),
+                c["factors"].as_u64().unwrap_or(0),
+                format!(
+                    "{}/{}/{}",
+                    c["slots_variables"], c["slots_factors"], c["slots_cliques"]
+                )
+            );
+        }
+    }
+    Ok(())
+}
