@@ -22,6 +22,10 @@ enum Command {
     /// VERTEX_SE2 lines are initialised by chaining the odometry edges (i, i+1). Errors are
     /// reported in GTSAM's convention, ½ Σ ‖r‖²_Σ, the prior included.
     Solve(commands::solve::SolveArgs),
+    /// Simulate pushing sequences with tactile images (paper layout + `seq` layout).
+    Simulate(commands::simulate::SimulateArgs),
+    /// Summarise a simulated or recorded dataset; writes a contact sheet and trajectory plots.
+    Inspect(commands::inspect::InspectArgs),
     /// Run the main job on an embedded default and print a report.
     Demo(commands::demo::DemoArgs),
     /// Benchmarks that print figures.
@@ -33,6 +37,8 @@ fn main() {
     let result = match cli.command {
         Command::Solve(args) => commands::solve::run(&args),
         Command::Demo(args) => commands::demo::run(&args),
+        Command::Simulate(args) => commands::simulate::run(&args),
+        Command::Inspect(args) => commands::inspect::run(&args),
         Command::Bench(args) => commands::bench::run(&args),
     };
     if let Err(e) = result {

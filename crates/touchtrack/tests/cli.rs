@@ -230,3 +230,123 @@ fn public_graph_isam2_replays_match_batch() {
         );
     }
 }
+
+fn read_tree(dir: &std::path::Path) -> std::collections::BTreeMap<PathBuf, Vec<u8>> {
+    let mut out = std::collections::BTreeMap::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                stack.push(p);
+            } else {
+                out.insert(
+                    p.strip_prefix(dir).unwrap().to_path_buf(),
+                    std::fs::read(&p).unwrap(),
+                );
+            }
+        }
+    }
+    out
+}
+
+#[test]
+fn simulate_all_shapes_is_complete_and_deterministic() {
+    let d = temp_dir("sim");
+    let (a, b) = (d.join("a"), d.join("b"));
+    for out in [&a, &b] {
+        let o = bin()
+            .args([
+                "simulate",
+                "--shape",
+                "all",
+                "--sequences",
+                "3",
+                "--seed",
+                "7",
+                "--quiet",
+                "--out",
+                out.to_str().unwrap(),
+            ])
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    }
+    let (ta, tb) = (read_tree(&a), read_tree(&b));
+    assert_eq!(ta.len(), tb.len());
+    for (k, v) in &ta {
+        assert!(tb.get(k) == Some(v), "{} differs between runs", k.display());
+    }
+    let o = bin()
+        .args(["inspect", a.to_str().unwrap(), "--json"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["sequences"], 9);
+    assert_eq!(v["frames"], 9 * 450);
+    let eps = v["episodes_per_sequence"].as_object().unwrap();
+    assert!(eps.keys().all(|k| k == "2" || k == "3"), "{eps:?}");
+    for c in ["disc", "rect-edges", "rect-corners", "ellip"] {
+        assert!(
+            v["class_histogram"][c].as_u64().unwrap_or(0) > 0,
+            "no {c} contacts"
+        );
+    }
+    assert!(
+        a.join("inspect/contact_sheet.png").is_file()
+            && a.join("inspect/trajectories.png").is_file()
+    );
+    for shape in ["disc", "rect", "ellip"] {
+        assert!(a.join(shape).join("sdf.json").is_file());
+        assert!(a.join(shape).join("train").is_dir() && a.join(shape).join("test").is_dir());
+    }
+    std::fs::remove_dir_all(&d).ok();
+}
+
+#[test]
+fn inspect_reports_bad_datasets_clearly() {
+    let d = temp_dir("inspect-bad");
+    let o = bin()
+        .args(["inspect", d.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("no sequences"));
+    let o = bin()
+        .args([
+            "simulate",
+            "--shape",
+            "disc",
+            "--sequences",
+            "1",
+            "--steps",
+            "80",
+            "--quiet",
+            "--out",
+            d.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    std::fs::remove_file(d.join("disc/seq/seq_0000/0040.png")).unwrap();
+    let o = bin()
+        .args(["inspect", d.to_str().unwrap()])
+        .output()
+        .unwrap();
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{e}");
+    assert!(e.contains("0040.png") && e.contains("missing"), "{e}");
+    let o = bin()
+        .args([
+            "simulate",
+            "--image-size",
+            "64by64",
+            "--out",
+            d.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert!(String::from_utf8_lossy(&o.stderr).contains("WxH"));
+    std::fs::remove_dir_all(&d).ok();
+}

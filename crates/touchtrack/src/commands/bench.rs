@@ -26,6 +26,60 @@ pub enum Which {
     /// Fixed-lag smoothing of an endless synthetic chain with loop closures inside the lag:
     /// per-step time and memory at 10³, 10⁴, 10⁵ … steps.
     FixedLag(FixedLagArgs),
+    /// Frames per second of simulation + rendering (one thread, and all threads).
+    Simulate(SimulateBenchArgs),
+}
+
+/// Arguments of `touchtrack bench simulate`.
+#[derive(Args, Debug)]
+pub struct SimulateBenchArgs {
+    /// Image sizes to measure (WxH, repeatable).
+    #[arg(long, default_values = ["64x64", "240x320"])]
+    pub image_size: Vec<String>,
+    /// Sequences per shape and size.
+    #[arg(long, default_value_t = 2)]
+    pub sequences: usize,
+}
+
+fn simulate_bench(a: &SimulateBenchArgs) -> Result<()> {
+    use rayon::prelude::*;
+    use touchtrack_geometry::{Shape, ShapeKind};
+    use touchtrack_sim::{simulate_sequence, SequenceConfig};
+    println!(
+        "{:>9} {:>8} {:>14} {:>14}",
+        "size",
+        "frames",
+        "fps 1 thread",
+        format!("fps {} threads", rayon::current_num_threads())
+    );
+    for size in &a.image_size {
+        let (w, h) = super::simulate::parse_size(size)?;
+        let configs: Vec<SequenceConfig> = [ShapeKind::Disc, ShapeKind::Rect, ShapeKind::Ellip]
+            .iter()
+            .flat_map(|&k| (0..a.sequences).map(move |i| (k, i)))
+            .map(|(k, i)| {
+                let mut c =
+                    SequenceConfig::new(Shape::paper(k), super::simulate::sequence_seed(99, k, i));
+                c.render.width = w;
+                c.render.height = h;
+                c
+            })
+            .collect();
+        let frames: usize = configs.iter().map(|c| c.steps).sum();
+        let t = Instant::now();
+        for c in &configs {
+            std::hint::black_box(simulate_sequence(c).frames.len());
+        }
+        let one = frames as f64 / t.elapsed().as_secs_f64();
+        let t = Instant::now();
+        configs.par_iter().for_each(|c| {
+            std::hint::black_box(simulate_sequence(c).frames.len());
+        });
+        let all = frames as f64 / t.elapsed().as_secs_f64();
+        println!("{:>9} {:>8} {:>14.0} {:>14.0}", size, frames, one, all);
+    }
+    println!("(physics with 10 substeps per frame + rendering + pose noise; PNG encoding and disk excluded)");
+    Ok(())
 }
 
 /// Arguments of `touchtrack bench fixed-lag`.
@@ -59,6 +113,7 @@ fn rss_mib() -> Option<f64> {
 pub fn run(args: &BenchArgs) -> Result<()> {
     match &args.which {
         Which::FixedLag(a) => fixed_lag(a),
+        Which::Simulate(a) => simulate_bench(a),
     }
 }
 

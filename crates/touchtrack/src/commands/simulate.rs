@@ -1,0 +1,211 @@
+//! `touchtrack simulate`: seeded, parallel, deterministic dataset generation.
+
+use anyhow::{bail, Context, Result};
+use clap::{Args, ValueEnum};
+use indicatif::{ProgressBar, ProgressStyle};
+use rayon::prelude::*;
+use serde_json::json;
+use std::path::{Path, PathBuf};
+use touchtrack_geometry::{Pose2, SdfGrid, Shape, ShapeKind};
+use touchtrack_sim::dataset::{write_atomic, write_paper_episode, write_seq, PaperPoses};
+use touchtrack_sim::{simulate_sequence, SequenceConfig};
+
+/// Which shapes to simulate.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum ShapeChoice {
+    /// The paper's disc.
+    Disc,
+    /// The paper's rectangle.
+    Rect,
+    /// The paper's ellipse.
+    Ellip,
+    /// All three.
+    All,
+}
+
+/// Arguments of `touchtrack simulate`.
+#[derive(Args, Debug)]
+pub struct SimulateArgs {
+    /// Object shape(s).
+    #[arg(long, value_enum, default_value = "all")]
+    pub shape: ShapeChoice,
+    /// Sequences per shape.
+    #[arg(long, default_value_t = 10)]
+    pub sequences: usize,
+    /// Seed: the same seed gives byte-identical files.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Output folder (created; one subfolder per shape).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Frames per sequence (30 Hz).
+    #[arg(long, default_value_t = 450)]
+    pub steps: usize,
+    /// Stored image size WxH (native DIGIT is 240x320).
+    #[arg(long, default_value = "64x64")]
+    pub image_size: String,
+    /// Physics substeps per frame (at least 10).
+    #[arg(long, default_value_t = 10)]
+    pub substeps: usize,
+    /// Do not show a progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// Parses `WxH`.
+pub fn parse_size(s: &str) -> Result<(u32, u32)> {
+    let (w, h) = s
+        .split_once(['x', 'X'])
+        .with_context(|| format!("--image-size {s:?}: expected WxH, e.g. 64x64"))?;
+    let w: u32 = w
+        .trim()
+        .parse()
+        .with_context(|| format!("--image-size {s:?}: bad width"))?;
+    let h: u32 = h
+        .trim()
+        .parse()
+        .with_context(|| format!("--image-size {s:?}: bad height"))?;
+    if !(8..=2048).contains(&w) || !(8..=2048).contains(&h) {
+        bail!("--image-size {s:?}: width and height must be between 8 and 2048");
+    }
+    Ok((w, h))
+}
+
+/// A per-sequence seed from the run seed, the shape and the index (SplitMix64 mixing).
+pub fn sequence_seed(seed: u64, shape: ShapeKind, index: usize) -> u64 {
+    let s = match shape {
+        ShapeKind::Disc => 1u64,
+        ShapeKind::Rect => 2,
+        ShapeKind::Ellip => 3,
+    };
+    let mut z = seed ^ (s << 56) ^ (index as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+fn shape_name(k: ShapeKind) -> &'static str {
+    match k {
+        ShapeKind::Disc => "disc",
+        ShapeKind::Rect => "rect",
+        ShapeKind::Ellip => "ellip",
+    }
+}
+
+fn pose3(p: &Pose2) -> [f64; 3] {
+    [p.x, p.y, p.theta]
+}
+
+/// Simulates sequence `index` of `kind` and writes it (seq layout + paper layout episodes).
+fn simulate_one(
+    root: &Path,
+    kind: ShapeKind,
+    index: usize,
+    args: &SimulateArgs,
+    size: (u32, u32),
+) -> Result<()> {
+    let mut config = SequenceConfig::new(Shape::paper(kind), sequence_seed(args.seed, kind, index));
+    config.steps = args.steps;
+    config.substeps = args.substeps.max(10);
+    config.render.width = size.0;
+    config.render.height = size.1;
+    let seq = simulate_sequence(&config);
+    write_seq(root, index, &seq)?;
+    // Paper layout: each contact episode; even sequences train, odd test. Episode numbers are
+    // 4·sequence + episode, so files never depend on thread scheduling (gaps are allowed).
+    let split = if index.is_multiple_of(2) {
+        "train"
+    } else {
+        "test"
+    };
+    for e in 0..seq.planned_episodes {
+        let frames: Vec<_> = seq.frames.iter().filter(|f| f.episode == Some(e)).collect();
+        if frames.is_empty() {
+            continue;
+        }
+        let poses = PaperPoses {
+            ee_poses2d__obj: frames
+                .iter()
+                .map(|f| pose3(&f.object.between(&f.sensor)))
+                .collect(),
+            obj_poses2d__world: frames.iter().map(|f| pose3(&f.object)).collect(),
+            ee_poses2d__world: frames.iter().map(|f| pose3(&f.sensor)).collect(),
+        };
+        let images: Vec<_> = frames.iter().map(|f| &f.image).collect();
+        write_paper_episode(root, split, 4 * index + e, &images, &poses)?;
+    }
+    Ok(())
+}
+
+/// Runs `simulate`.
+pub fn run(args: &SimulateArgs) -> Result<()> {
+    anyhow::ensure!(args.sequences >= 1, "--sequences must be at least 1");
+    anyhow::ensure!(
+        args.steps >= 60,
+        "--steps must be at least 60 (the first 2 s are contact-free)"
+    );
+    let size = parse_size(&args.image_size)?;
+    let kinds: Vec<ShapeKind> = match args.shape {
+        ShapeChoice::Disc => vec![ShapeKind::Disc],
+        ShapeChoice::Rect => vec![ShapeKind::Rect],
+        ShapeChoice::Ellip => vec![ShapeKind::Ellip],
+        ShapeChoice::All => vec![ShapeKind::Disc, ShapeKind::Rect, ShapeKind::Ellip],
+    };
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
+    for &k in &kinds {
+        let root = args.out.join(shape_name(k));
+        std::fs::create_dir_all(&root).with_context(|| format!("creating {}", root.display()))?;
+        SdfGrid::from_shape(&Shape::paper(k), 0.001, 0.03)?.write_json(&root.join("sdf.json"))?;
+    }
+    let jobs: Vec<(ShapeKind, usize)> = kinds
+        .iter()
+        .flat_map(|&k| (0..args.sequences).map(move |i| (k, i)))
+        .collect();
+    let bar = if args.quiet {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new(jobs.len() as u64)
+    };
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{prefix} [{bar:30}] {pos}/{len} sequences, {elapsed} (eta {eta})",
+        )?
+        .progress_chars("=> "),
+    );
+    bar.set_prefix("simulate");
+    let start = std::time::Instant::now();
+    jobs.par_iter().try_for_each(|&(k, i)| {
+        let r = simulate_one(&args.out.join(shape_name(k)), k, i, args, size);
+        bar.inc(1);
+        r
+    })?;
+    bar.finish_and_clear();
+    let seconds = start.elapsed().as_secs_f64();
+    let frames = jobs.len() * args.steps;
+    let manifest = json!({
+        "generator": format!("touchtrack {}", env!("CARGO_PKG_VERSION")),
+        "shapes": kinds.iter().map(|k| shape_name(*k)).collect::<Vec<_>>(),
+        "sequences_per_shape": args.sequences, "seed": args.seed, "steps": args.steps,
+        "image_size": [size.0, size.1], "substeps": args.substeps.max(10),
+        "layouts": {"seq": "<shape>/seq/seq_%04d.json + <shape>/seq/seq_%04d/%04d.png",
+                    "paper": "<shape>/{train,test}/episode_%04d/%04d.png + poses2d_episode_%04d.json (episode = 4*sequence + k)",
+                    "sdf": "<shape>/sdf.json"},
+    });
+    write_atomic(
+        &args.out.join("manifest.json"),
+        serde_json::to_string_pretty(&manifest)?.as_bytes(),
+    )?;
+    if !args.quiet {
+        println!(
+            "simulated {} sequences × {} frames ({} frames) in {:.1} s ({:.0} frames/s) → {}",
+            jobs.len(),
+            args.steps,
+            frames,
+            seconds,
+            frames as f64 / seconds,
+            args.out.display()
+        );
+    }
+    Ok(())
+}
