@@ -437,7 +437,8 @@ impl Isam2 {
             for &v in &order {
                 self.scratch[v] = NONE;
             }
-            let (h2, b2) = self.schur(h, b, nm, m.first().copied().unwrap_or(0))?;
+            let e = self.partial_cholesky(h, b, nm, &m)?;
+            let (h2, b2) = (e.boundary_h().to_owned(), e.boundary_b().to_vec());
             let keys_n: Vec<Key> = neighbours.iter().map(|&u| self.var(u).key).collect();
             let points: Vec<Variable> = neighbours
                 .iter()
@@ -486,58 +487,6 @@ impl Isam2 {
             }
             local += di;
         }
-    }
-
-    /// Eliminates the first `nf` rows/columns of the information system, returning the Schur
-    /// complement on the rest.
-    fn schur(
-        &mut self,
-        mut h: Mat<f64>,
-        mut b: Vec<f64>,
-        nf: usize,
-        name_var: usize,
-    ) -> Result<(Mat<f64>, Vec<f64>), GraphError> {
-        let n = h.nrows();
-        let ns = n - nf;
-        self.reserve_mem(nf);
-        let (l11, rest) = h.as_mut().split_at_row_mut(nf);
-        let (mut l11, _) = l11.split_at_col_mut(nf);
-        cholesky_in_place(
-            l11.rb_mut(),
-            Default::default(),
-            Par::Seq,
-            MemStack::new(&mut self.mem),
-            Default::default(),
-        )
-        .map_err(|_| GraphError::IndeterminateSystem {
-            key: self.var(name_var).key,
-        })?;
-        let (mut l21, mut a22) = rest.split_at_col_mut(nf);
-        solve_lower_triangular_in_place(l11.rb(), l21.rb_mut().transpose_mut(), Par::Seq);
-        matmul(
-            a22.rb_mut(),
-            Accum::Add,
-            l21.rb(),
-            l21.rb().transpose(),
-            -1.0,
-            Par::Seq,
-        );
-        let (b1, b2) = b.split_at_mut(nf);
-        solve_lower_triangular_in_place(
-            l11.rb(),
-            MatMut::from_column_major_slice_mut(b1, nf, 1),
-            Par::Seq,
-        );
-        matmul(
-            MatMut::from_column_major_slice_mut(b2, ns, 1),
-            Accum::Add,
-            l21.rb(),
-            faer::MatRef::from_column_major_slice(b1, nf, 1),
-            -1.0,
-            Par::Seq,
-        );
-        let out = h.submatrix(nf, nf, ns, ns).to_owned();
-        Ok((out, b[nf..].to_vec()))
     }
 
     fn reserve_mem(&mut self, dim: usize) {
