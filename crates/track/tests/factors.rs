@@ -19,6 +19,8 @@ fn quasi_static_golden_value() {
         &Pose2::new(2.0, 2.0, PI / 4.0),
         &Pose2::new(3.0, 3.0, PI / 2.0),
     );
+    // The spec's printed golden value (its last component is π/2 to 6 digits).
+    #[allow(clippy::approx_constant)]
     let want = [2.712389, -6.712389, 1.570796];
     for k in 0..3 {
         assert!(
