@@ -26,6 +26,8 @@ enum Command {
     Simulate(commands::simulate::SimulateArgs),
     /// Summarise a simulated or recorded dataset; writes a contact sheet and trajectory plots.
     Inspect(commands::inspect::InspectArgs),
+    /// Train tactile models: the keypoint auto-encoder, transform networks, the loss table.
+    Train(commands::train::TrainArgs),
     /// Run the main job on an embedded default and print a report.
     Demo(commands::demo::DemoArgs),
     /// Benchmarks that print figures.
@@ -38,6 +40,7 @@ fn main() {
         Command::Solve(args) => commands::solve::run(&args),
         Command::Demo(args) => commands::demo::run(&args),
         Command::Simulate(args) => commands::simulate::run(&args),
+        Command::Train(args) => commands::train::run(&args),
         Command::Inspect(args) => commands::inspect::run(&args),
         Command::Bench(args) => commands::bench::run(&args),
     };

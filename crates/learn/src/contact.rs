@@ -1,0 +1,75 @@
+//! Contact detection from background statistics (SPEC §5).
+
+use image::RgbImage;
+use serde::{Deserialize, Serialize};
+
+/// Per-pixel-channel mean and std of contact-free images, and a threshold on the fraction of
+/// pixel-channels whose |z-score| exceeds [`ContactDetector::Z`].
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ContactDetector {
+    /// Image width.
+    pub width: u32,
+    /// Image height.
+    pub height: u32,
+    /// Mean per pixel-channel (row-major, RGB interleaved).
+    pub mean: Vec<f32>,
+    /// Std per pixel-channel.
+    pub std: Vec<f32>,
+    /// Contact when the outlier fraction exceeds this.
+    pub threshold: f64,
+}
+
+impl ContactDetector {
+    /// The z-score that makes a pixel-channel an outlier.
+    pub const Z: f32 = 4.0;
+
+    /// Fits the statistics on contact-free images (at least two, all the same size).
+    pub fn fit(images: &[&RgbImage], threshold: f64) -> Result<Self, crate::LearnError> {
+        let first = images.first().ok_or_else(|| crate::LearnError::Invalid("contact detector: no contact-free images to fit".into()))?;
+        if images.len() < 2 {
+            return Err(crate::LearnError::Invalid("contact detector: need at least two contact-free images".into()));
+        }
+        let (w, h) = first.dimensions();
+        if images.iter().any(|i| i.dimensions() != (w, h)) {
+            return Err(crate::LearnError::Invalid("contact detector: images differ in size".into()));
+        }
+        let n = (w * h * 3) as usize;
+        let mut sum = vec![0f64; n];
+        let mut sq = vec![0f64; n];
+        for img in images {
+            for (k, v) in img.as_raw().iter().enumerate() {
+                let v = *v as f64;
+                sum[k] += v;
+                sq[k] += v * v;
+            }
+        }
+        let m = images.len() as f64;
+        let mean: Vec<f32> = sum.iter().map(|s| (s / m) as f32).collect();
+        // A floor on the std keeps saturated or very quiet pixels from firing on rounding.
+        let std: Vec<f32> = sum.iter().zip(&sq).map(|(s, q)| ((q / m - (s / m).powi(2)).max(0.0).sqrt().max(1.5)) as f32).collect();
+        Ok(Self { width: w, height: h, mean, std, threshold })
+    }
+
+    /// Fraction of pixel-channels with |z| > 4.
+    pub fn outlier_fraction(&self, img: &RgbImage) -> f64 {
+        let raw = img.as_raw();
+        if raw.len() != self.mean.len() {
+            return 1.0;
+        }
+        let out = raw.iter().zip(&self.mean).zip(&self.std).filter(|((v, m), s)| ((**v as f32 - **m) / **s).abs() > Self::Z).count();
+        out as f64 / raw.len() as f64
+    }
+
+    /// Contact decision.
+    pub fn is_contact(&self, img: &RgbImage) -> bool {
+        self.outlier_fraction(img) > self.threshold
+    }
+}
+
+/// Precision and recall of contact decisions against truth.
+pub fn precision_recall(pred: &[bool], truth: &[bool]) -> (f64, f64) {
+    let tp = pred.iter().zip(truth).filter(|(p, t)| **p && **t).count() as f64;
+    let fp = pred.iter().zip(truth).filter(|(p, t)| **p && !**t).count() as f64;
+    let fneg = pred.iter().zip(truth).filter(|(p, t)| !**p && **t).count() as f64;
+    (if tp + fp > 0.0 { tp / (tp + fp) } else { 1.0 }, if tp + fneg > 0.0 { tp / (tp + fneg) } else { 1.0 })
+}

@@ -1,0 +1,42 @@
+//! Tactile learning: from pairs of tactile images to the sensor's relative pose (SPEC §5).
+//!
+//! This crate owns the first stage of the paper: [`contact`] detection from per-sensor
+//! background statistics; [`ellipse`] engineered features (background subtraction, Otsu
+//! threshold, largest connected region, direct least-squares ellipse fit); the keypoint
+//! [`autoencoder`] (ResNet-style encoder, spatial soft-argmax keypoints, Gaussian-blob bottleneck,
+//! convolutional decoder); the [`transform`] networks (features of two images ⊗ one-hot class →
+//! `[tx, ty, cos θ, sin θ]`); the [`data`] pipeline (sequences → samples → training pairs); and
+//! checkpoints as safetensors plus a JSON config ([`checkpoint`]). Networks run on `candle`
+//! (CPU); weights are initialised from our own seeded generator so training is reproducible.
+//! The contact detector, Otsu, region growing and the ellipse fit are hand-written (small and
+//! exact); tensors, autograd and Adam are candle's.
+
+pub mod autoencoder;
+pub mod checkpoint;
+pub mod contact;
+pub mod data;
+pub mod ellipse;
+pub mod pipeline;
+pub mod transform;
+
+/// Errors of the learning crate.
+#[derive(Debug, thiserror::Error)]
+pub enum LearnError {
+    /// A dataset problem.
+    #[error(transparent)]
+    Dataset(#[from] touchtrack_sim::DatasetError),
+    /// A tensor / network failure.
+    #[error("network: {0}")]
+    Candle(#[from] candle_core::Error),
+    /// A model folder or file is missing, unreadable or inconsistent.
+    #[error("{path}: {problem}")]
+    Model {
+        /// The file.
+        path: std::path::PathBuf,
+        /// What is wrong.
+        problem: String,
+    },
+    /// Input that cannot be used.
+    #[error("{0}")]
+    Invalid(String),
+}

@@ -1,0 +1,49 @@
+//! Glue from a dataset to transform-network examples, shared by the training commands.
+
+use crate::autoencoder::KeypointAutoencoder;
+use crate::data::{transform_target, TactileDataset};
+use crate::ellipse::ellipse_features;
+use crate::transform::PairExample;
+use crate::LearnError;
+use rayon::prelude::*;
+
+/// Pair offsets `k = j − i` used for training (SPEC §5).
+pub const PAIR_K: (usize, usize) = (10, 40);
+
+/// Where features come from.
+pub enum FeatureSource<'a> {
+    /// Engineered ellipse features.
+    Ellipse,
+    /// Keypoints of a trained auto-encoder.
+    Keypoint(&'a KeypointAutoencoder),
+}
+
+/// Features of every sample of `data` (indexed like `data.samples`).
+pub fn features(data: &TactileDataset, source: &FeatureSource) -> Result<Vec<Vec<f64>>, LearnError> {
+    match source {
+        FeatureSource::Ellipse => Ok((0..data.samples.len())
+            .into_par_iter()
+            .map(|i| {
+                let s = &data.samples[i];
+                ellipse_features(&s.image, &data.sequences[s.seq].detector.mean).to_vec()
+            })
+            .collect()),
+        FeatureSource::Keypoint(net) => {
+            let all: Vec<usize> = (0..data.samples.len()).collect();
+            net.keypoints(data, &all)
+        }
+    }
+}
+
+/// Examples for all pairs of `subset` with `k ∈ PAIR_K`.
+pub fn examples(data: &TactileDataset, subset: &[usize], feats: &[Vec<f64>]) -> Vec<PairExample> {
+    data.pairs(subset, PAIR_K.0, PAIR_K.1)
+        .into_iter()
+        .map(|(i, j)| PairExample {
+            fi: feats[i].clone(),
+            fj: feats[j].clone(),
+            class: data.samples[i].class,
+            target: transform_target(&data.samples[i].sensor_in_object, &data.samples[j].sensor_in_object),
+        })
+        .collect()
+}
