@@ -41,12 +41,28 @@ pub struct AutoencoderConfig {
 impl AutoencoderConfig {
     /// The paper's preset: K = 1, 64×64, blocks [2, 2, 2], width 24, Adam 1e-3.
     pub fn paper() -> Self {
-        Self { input: 64, keypoints: 1, blocks: vec![2, 2, 2], width: 24, blob_sigma: 0.15, separation_weight: 0.0, learning_rate: 1e-3, epochs: 20, batch: 32, seed: 0 }
+        Self {
+            input: 64,
+            keypoints: 1,
+            blocks: vec![2, 2, 2],
+            width: 24,
+            blob_sigma: 0.15,
+            separation_weight: 0.0,
+            learning_rate: 1e-3,
+            epochs: 20,
+            batch: 32,
+            seed: 0,
+        }
     }
 
     /// A faster preset for 2 CPU cores: 64×64, blocks [1, 1, 1], width 8.
     pub fn fast() -> Self {
-        Self { blocks: vec![1, 1, 1], width: 8, epochs: 12, ..Self::paper() }
+        Self {
+            blocks: vec![1, 1, 1],
+            width: 8,
+            epochs: 12,
+            ..Self::paper()
+        }
     }
 
     /// Feature-map side at the bottleneck.
@@ -55,8 +71,24 @@ impl AutoencoderConfig {
     }
 }
 
-fn conv(cin: usize, cout: usize, k: usize, stride: usize, vb: VarBuilder) -> candle_core::Result<Conv2d> {
-    candle_nn::conv2d(cin, cout, k, Conv2dConfig { padding: k / 2, stride, ..Default::default() }, vb)
+fn conv(
+    cin: usize,
+    cout: usize,
+    k: usize,
+    stride: usize,
+    vb: VarBuilder,
+) -> candle_core::Result<Conv2d> {
+    candle_nn::conv2d(
+        cin,
+        cout,
+        k,
+        Conv2dConfig {
+            padding: k / 2,
+            stride,
+            ..Default::default()
+        },
+        vb,
+    )
 }
 
 struct ResBlock {
@@ -67,8 +99,16 @@ struct ResBlock {
 
 impl ResBlock {
     fn new(cin: usize, cout: usize, stride: usize, vb: VarBuilder) -> candle_core::Result<Self> {
-        let skip = if stride != 1 || cin != cout { Some(conv(cin, cout, 1, stride, vb.pp("skip"))?) } else { None };
-        Ok(Self { c1: conv(cin, cout, 3, stride, vb.pp("c1"))?, c2: conv(cout, cout, 3, 1, vb.pp("c2"))?, skip })
+        let skip = if stride != 1 || cin != cout {
+            Some(conv(cin, cout, 1, stride, vb.pp("skip"))?)
+        } else {
+            None
+        };
+        Ok(Self {
+            c1: conv(cin, cout, 3, stride, vb.pp("c1"))?,
+            c2: conv(cout, cout, 3, 1, vb.pp("c2"))?,
+            skip,
+        })
     }
     fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
         let y = self.c2.forward(&self.c1.forward(x)?.relu()?)?;
@@ -98,8 +138,15 @@ pub struct KeypointAutoencoder {
 impl KeypointAutoencoder {
     /// A network with seeded initial weights.
     pub fn new(config: AutoencoderConfig) -> Result<Self, LearnError> {
-        if config.keypoints == 0 || config.width == 0 || config.blocks.is_empty() || config.input < 8 || config.input % (1 << (config.blocks.len() - 1)) != 0 {
-            return Err(LearnError::Invalid(format!("invalid auto-encoder config {config:?}")));
+        if config.keypoints == 0
+            || config.width == 0
+            || config.blocks.is_empty()
+            || config.input < 8
+            || !config.input.is_multiple_of(1 << (config.blocks.len() - 1))
+        {
+            return Err(LearnError::Invalid(format!(
+                "invalid auto-encoder config {config:?}"
+            )));
         }
         let dev = Device::Cpu;
         let varmap = VarMap::new();
@@ -110,7 +157,12 @@ impl KeypointAutoencoder {
         for (s, &n) in config.blocks.iter().enumerate() {
             for b in 0..n {
                 let stride = if s > 0 && b == 0 { 2 } else { 1 };
-                encoder.push(ResBlock::new(w, w, stride, vb.pp(format!("enc.s{s}.b{b}")))?);
+                encoder.push(ResBlock::new(
+                    w,
+                    w,
+                    stride,
+                    vb.pp(format!("enc.s{s}.b{b}")),
+                )?);
             }
         }
         let head = conv(w, config.keypoints, 1, 1, vb.pp("enc.head"))?;
@@ -125,13 +177,26 @@ impl KeypointAutoencoder {
         }
         let out = conv(w, 3, 3, 1, vb.pp("dec.out"))?;
         let m = config.map_size();
-        let coords: Vec<f32> = (0..m).map(|i| ((i as f32 + 0.5) / m as f32) * 2.0 - 1.0).collect();
+        let coords: Vec<f32> = (0..m)
+            .map(|i| ((i as f32 + 0.5) / m as f32) * 2.0 - 1.0)
+            .collect();
         let gx: Vec<f32> = (0..m * m).map(|p| coords[p % m]).collect();
         let gy: Vec<f32> = (0..m * m).map(|p| coords[p / m]).collect();
         let grid_x = Tensor::from_vec(gx, m * m, &dev)?;
         let grid_y = Tensor::from_vec(gy, m * m, &dev)?;
         checkpoint::seeded_init(&varmap, config.seed)?;
-        Ok(Self { config, varmap, stem, encoder, head, dec_stem, decoder, out, grid_x, grid_y })
+        Ok(Self {
+            config,
+            varmap,
+            stem,
+            encoder,
+            head,
+            dec_stem,
+            decoder,
+            out,
+            grid_x,
+            grid_y,
+        })
     }
 
     /// Keypoints `(B, K, 2)` in `[−1, 1]` (x along columns, y along rows).
@@ -157,7 +222,9 @@ impl KeypointAutoencoder {
         let dx = self.grid_x.reshape((1, 1, m * m))?.broadcast_sub(&kx)?;
         let dy = self.grid_y.reshape((1, 1, m * m))?.broadcast_sub(&ky)?;
         let s2 = 2.0 * self.config.blob_sigma * self.config.blob_sigma;
-        let blobs = ((dx.sqr()? + dy.sqr()?)? / -s2)?.exp()?.reshape((bsz, k, m, m))?;
+        let blobs = ((dx.sqr()? + dy.sqr()?)? / -s2)?
+            .exp()?
+            .reshape((bsz, k, m, m))?;
         let mut h = self.dec_stem.forward(&blobs)?.relu()?;
         let stages = self.decoder.len();
         for (s, stage) in self.decoder.iter().enumerate() {
@@ -183,7 +250,8 @@ impl KeypointAutoencoder {
             let b = kp.unsqueeze(1)?; // (B, 1, K, 2)
             let d2 = a.broadcast_sub(&b)?.sqr()?.sum(D::Minus1)?; // (B, K, K)
             let s2 = 2.0 * self.config.blob_sigma * self.config.blob_sigma;
-            let sep = ((d2 / -s2)?.exp()?.sum_all()? - (kp.dim(0)? * k) as f64)?.affine(1.0 / (kp.dim(0)? * k * (k - 1)) as f64, 0.0)?;
+            let sep = ((d2 / -s2)?.exp()?.sum_all()? - (kp.dim(0)? * k) as f64)?
+                .affine(1.0 / (kp.dim(0)? * k * (k - 1)) as f64, 0.0)?;
             loss = (loss + sep.affine(self.config.separation_weight, 0.0)?)?;
         }
         Ok(loss)
@@ -213,24 +281,45 @@ impl KeypointAutoencoder {
     }
 
     /// Keypoints of samples, `K·2` values each (x, y normalised to `[0, 1]` image coordinates).
-    pub fn keypoints(&self, data: &TactileDataset, idx: &[usize]) -> Result<Vec<Vec<f64>>, LearnError> {
+    pub fn keypoints(
+        &self,
+        data: &TactileDataset,
+        idx: &[usize],
+    ) -> Result<Vec<Vec<f64>>, LearnError> {
         let mut out = Vec::with_capacity(idx.len());
         for chunk in idx.chunks(64) {
             let kp = self.encode(&self.batch(data, chunk)?)?;
             let v: Vec<Vec<Vec<f32>>> = kp.to_vec3()?;
             for sample in v {
-                out.push(sample.iter().flat_map(|p| [(p[0] as f64 + 1.0) / 2.0, (p[1] as f64 + 1.0) / 2.0]).collect());
+                out.push(
+                    sample
+                        .iter()
+                        .flat_map(|p| [(p[0] as f64 + 1.0) / 2.0, (p[1] as f64 + 1.0) / 2.0])
+                        .collect(),
+                );
             }
         }
         Ok(out)
     }
 
     /// Trains on `train` samples; calls `progress(epoch, step, steps, running_loss)`.
-    pub fn train(&mut self, data: &TactileDataset, train: &[usize], mut progress: impl FnMut(usize, usize, usize, f64)) -> Result<Vec<f64>, LearnError> {
+    pub fn train(
+        &mut self,
+        data: &TactileDataset,
+        train: &[usize],
+        mut progress: impl FnMut(usize, usize, usize, f64),
+    ) -> Result<Vec<f64>, LearnError> {
         if train.is_empty() {
             return Err(LearnError::Invalid("no training images".into()));
         }
-        let mut opt = candle_nn::AdamW::new(self.varmap.all_vars(), candle_nn::ParamsAdamW { lr: self.config.learning_rate, weight_decay: 0.0, ..Default::default() })?;
+        let mut opt = candle_nn::AdamW::new(
+            self.varmap.all_vars(),
+            candle_nn::ParamsAdamW {
+                lr: self.config.learning_rate,
+                weight_decay: 0.0,
+                ..Default::default()
+            },
+        )?;
         let mut rng = ChaCha8Rng::seed_from_u64(self.config.seed ^ 0xB47C);
         let mut order = train.to_vec();
         let mut epoch_losses = Vec::new();
@@ -244,7 +333,9 @@ impl KeypointAutoencoder {
                 opt.backward_step(&loss)?;
                 let l = loss.to_scalar::<f32>()? as f64;
                 if !l.is_finite() {
-                    return Err(LearnError::Invalid(format!("training diverged (loss {l}) at epoch {epoch}")));
+                    return Err(LearnError::Invalid(format!(
+                        "training diverged (loss {l}) at epoch {epoch}"
+                    )));
                 }
                 running = if s == 0 { l } else { 0.9 * running + 0.1 * l };
                 progress(epoch, s + 1, steps, running);
@@ -258,7 +349,8 @@ impl KeypointAutoencoder {
     pub fn evaluate(&self, data: &TactileDataset, idx: &[usize]) -> Result<f64, LearnError> {
         let mut total = 0.0;
         for chunk in idx.chunks(64) {
-            total += self.loss(&self.batch(data, chunk)?)?.to_scalar::<f32>()? as f64 * chunk.len() as f64;
+            total += self.loss(&self.batch(data, chunk)?)?.to_scalar::<f32>()? as f64
+                * chunk.len() as f64;
         }
         Ok(total / idx.len().max(1) as f64)
     }
@@ -282,9 +374,16 @@ impl KeypointAutoencoder {
         let cfg = checkpoint::read_config(dir)?;
         let path = dir.join(checkpoint::CONFIG);
         if cfg.get("kind").and_then(|k| k.as_str()) != Some("keypoint-autoencoder") {
-            return Err(LearnError::Model { path, problem: format!("not a keypoint auto-encoder (kind {:?})", cfg.get("kind")) });
+            return Err(LearnError::Model {
+                path,
+                problem: format!("not a keypoint auto-encoder (kind {:?})", cfg.get("kind")),
+            });
         }
-        let config: AutoencoderConfig = serde_json::from_value(cfg["architecture"].clone()).map_err(|e| LearnError::Model { path: path.clone(), problem: format!("bad architecture: {e}") })?;
+        let config: AutoencoderConfig = serde_json::from_value(cfg["architecture"].clone())
+            .map_err(|e| LearnError::Model {
+                path: path.clone(),
+                problem: format!("bad architecture: {e}"),
+            })?;
         let net = Self::new(config)?;
         checkpoint::load_weights(dir, &net.varmap)?;
         Ok(net)

@@ -16,7 +16,10 @@ pub const CONFIG: &str = "config.json";
 /// weights (rank ≥ 2) uniform in `±√(6 / fan_in)` (He, for ReLU), biases zero. Variables are
 /// visited in name order, so the same seed gives the same network.
 pub fn seeded_init(varmap: &VarMap, seed: u64) -> Result<(), LearnError> {
-    let data = varmap.data().lock().map_err(|_| LearnError::Invalid("variable map lock poisoned".into()))?;
+    let data = varmap
+        .data()
+        .lock()
+        .map_err(|_| LearnError::Invalid("variable map lock poisoned".into()))?;
     let mut names: Vec<&String> = data.keys().collect();
     names.sort();
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
@@ -38,12 +41,19 @@ pub fn seeded_init(varmap: &VarMap, seed: u64) -> Result<(), LearnError> {
 
 /// Writes the config (pretty JSON) and the weights into `dir`, each atomically.
 pub fn save(dir: &Path, config: &serde_json::Value, varmap: &VarMap) -> Result<(), LearnError> {
-    std::fs::create_dir_all(dir).map_err(|e| LearnError::Model { path: dir.to_path_buf(), problem: e.to_string() })?;
+    std::fs::create_dir_all(dir).map_err(|e| LearnError::Model {
+        path: dir.to_path_buf(),
+        problem: e.to_string(),
+    })?;
     let tmp = dir.join(format!(".{WEIGHTS}.tmp"));
     varmap.save(&tmp)?;
     let target = dir.join(WEIGHTS);
-    std::fs::rename(&tmp, &target).map_err(|e| LearnError::Model { path: target.clone(), problem: e.to_string() })?;
-    let text = serde_json::to_string_pretty(config).map_err(|e| LearnError::Invalid(e.to_string()))?;
+    std::fs::rename(&tmp, &target).map_err(|e| LearnError::Model {
+        path: target.clone(),
+        problem: e.to_string(),
+    })?;
+    let text =
+        serde_json::to_string_pretty(config).map_err(|e| LearnError::Invalid(e.to_string()))?;
     touchtrack_sim::dataset::write_atomic(&dir.join(CONFIG), text.as_bytes())?;
     Ok(())
 }
@@ -51,30 +61,56 @@ pub fn save(dir: &Path, config: &serde_json::Value, varmap: &VarMap) -> Result<(
 /// Reads a model folder's config.
 pub fn read_config(dir: &Path) -> Result<serde_json::Value, LearnError> {
     let path = dir.join(CONFIG);
-    let text = std::fs::read_to_string(&path).map_err(|e| LearnError::Model { path: path.clone(), problem: format!("cannot read the model config: {e}") })?;
-    serde_json::from_str(&text).map_err(|e| LearnError::Model { path, problem: format!("invalid JSON: {e}") })
+    let text = std::fs::read_to_string(&path).map_err(|e| LearnError::Model {
+        path: path.clone(),
+        problem: format!("cannot read the model config: {e}"),
+    })?;
+    serde_json::from_str(&text).map_err(|e| LearnError::Model {
+        path,
+        problem: format!("invalid JSON: {e}"),
+    })
 }
 
 /// Loads the weights into `varmap`, which must hold exactly the same names and shapes.
 pub fn load_weights(dir: &Path, varmap: &VarMap) -> Result<(), LearnError> {
     let path = dir.join(WEIGHTS);
     if !path.is_file() {
-        return Err(LearnError::Model { path, problem: "weights file is missing".into() });
+        return Err(LearnError::Model {
+            path,
+            problem: "weights file is missing".into(),
+        });
     }
-    let tensors = candle_core::safetensors::load(&path, &Device::Cpu).map_err(|e| LearnError::Model { path: path.clone(), problem: format!("not a readable safetensors file: {e}") })?;
-    let data = varmap.data().lock().map_err(|_| LearnError::Invalid("variable map lock poisoned".into()))?;
+    let tensors =
+        candle_core::safetensors::load(&path, &Device::Cpu).map_err(|e| LearnError::Model {
+            path: path.clone(),
+            problem: format!("not a readable safetensors file: {e}"),
+        })?;
+    let data = varmap
+        .data()
+        .lock()
+        .map_err(|_| LearnError::Invalid("variable map lock poisoned".into()))?;
     for (name, var) in data.iter() {
-        let t = tensors.get(name).ok_or_else(|| LearnError::Model { path: path.clone(), problem: format!("tensor {name:?} required by the config is missing") })?;
+        let t = tensors.get(name).ok_or_else(|| LearnError::Model {
+            path: path.clone(),
+            problem: format!("tensor {name:?} required by the config is missing"),
+        })?;
         if t.dims() != var.dims() {
             return Err(LearnError::Model {
                 path: path.clone(),
-                problem: format!("tensor {name:?} has shape {:?} but the config needs {:?}", t.dims(), var.dims()),
+                problem: format!(
+                    "tensor {name:?} has shape {:?} but the config needs {:?}",
+                    t.dims(),
+                    var.dims()
+                ),
             });
         }
         var.set(&t.to_dtype(candle_core::DType::F32)?)?;
     }
     if let Some(extra) = tensors.keys().find(|k| !data.contains_key(*k)) {
-        return Err(LearnError::Model { path, problem: format!("tensor {extra:?} is not part of the configured architecture") });
+        return Err(LearnError::Model {
+            path,
+            problem: format!("tensor {extra:?} is not part of the configured architecture"),
+        });
     }
     Ok(())
 }

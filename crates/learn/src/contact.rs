@@ -25,13 +25,19 @@ impl ContactDetector {
 
     /// Fits the statistics on contact-free images (at least two, all the same size).
     pub fn fit(images: &[&RgbImage], threshold: f64) -> Result<Self, crate::LearnError> {
-        let first = images.first().ok_or_else(|| crate::LearnError::Invalid("contact detector: no contact-free images to fit".into()))?;
+        let first = images.first().ok_or_else(|| {
+            crate::LearnError::Invalid("contact detector: no contact-free images to fit".into())
+        })?;
         if images.len() < 2 {
-            return Err(crate::LearnError::Invalid("contact detector: need at least two contact-free images".into()));
+            return Err(crate::LearnError::Invalid(
+                "contact detector: need at least two contact-free images".into(),
+            ));
         }
         let (w, h) = first.dimensions();
         if images.iter().any(|i| i.dimensions() != (w, h)) {
-            return Err(crate::LearnError::Invalid("contact detector: images differ in size".into()));
+            return Err(crate::LearnError::Invalid(
+                "contact detector: images differ in size".into(),
+            ));
         }
         let n = (w * h * 3) as usize;
         let mut sum = vec![0f64; n];
@@ -46,8 +52,18 @@ impl ContactDetector {
         let m = images.len() as f64;
         let mean: Vec<f32> = sum.iter().map(|s| (s / m) as f32).collect();
         // A floor on the std keeps saturated or very quiet pixels from firing on rounding.
-        let std: Vec<f32> = sum.iter().zip(&sq).map(|(s, q)| ((q / m - (s / m).powi(2)).max(0.0).sqrt().max(1.5)) as f32).collect();
-        Ok(Self { width: w, height: h, mean, std, threshold })
+        let std: Vec<f32> = sum
+            .iter()
+            .zip(&sq)
+            .map(|(s, q)| ((q / m - (s / m).powi(2)).max(0.0).sqrt().max(1.5)) as f32)
+            .collect();
+        Ok(Self {
+            width: w,
+            height: h,
+            mean,
+            std,
+            threshold,
+        })
     }
 
     /// Fraction of pixel-channels with |z| > 4.
@@ -56,7 +72,12 @@ impl ContactDetector {
         if raw.len() != self.mean.len() {
             return 1.0;
         }
-        let out = raw.iter().zip(&self.mean).zip(&self.std).filter(|((v, m), s)| ((**v as f32 - **m) / **s).abs() > Self::Z).count();
+        let out = raw
+            .iter()
+            .zip(&self.mean)
+            .zip(&self.std)
+            .filter(|((v, m), s)| ((**v as f32 - **m) / **s).abs() > Self::Z)
+            .count();
         out as f64 / raw.len() as f64
     }
 
@@ -71,5 +92,12 @@ pub fn precision_recall(pred: &[bool], truth: &[bool]) -> (f64, f64) {
     let tp = pred.iter().zip(truth).filter(|(p, t)| **p && **t).count() as f64;
     let fp = pred.iter().zip(truth).filter(|(p, t)| **p && !**t).count() as f64;
     let fneg = pred.iter().zip(truth).filter(|(p, t)| !**p && **t).count() as f64;
-    (if tp + fp > 0.0 { tp / (tp + fp) } else { 1.0 }, if tp + fneg > 0.0 { tp / (tp + fneg) } else { 1.0 })
+    (
+        if tp + fp > 0.0 { tp / (tp + fp) } else { 1.0 },
+        if tp + fneg > 0.0 {
+            tp / (tp + fneg)
+        } else {
+            1.0
+        },
+    )
 }

@@ -74,7 +74,10 @@ impl TactileDataset {
     pub fn load(dir: &Path, max_per_sequence: usize) -> Result<Self, LearnError> {
         let files = find_seq_files(dir)?;
         if files.is_empty() {
-            return Err(LearnError::Invalid(format!("{}: no sequences found (expected <shape>/seq/seq_*.json)", dir.display())));
+            return Err(LearnError::Invalid(format!(
+                "{}: no sequences found (expected <shape>/seq/seq_*.json)",
+                dir.display()
+            )));
         }
         let loaded: Vec<(SequenceInfo, Vec<Sample>)> = files
             .par_iter()
@@ -82,33 +85,56 @@ impl TactileDataset {
             .map(|(si, f)| -> Result<_, LearnError> {
                 let s = read_seq(f)?;
                 let r = &s.record;
-                let bg_idx: Vec<usize> = (0..r.len().min(BACKGROUND_FRAMES)).filter(|&i| r.contact_flag[i] == 0).collect();
+                let bg_idx: Vec<usize> = (0..r.len().min(BACKGROUND_FRAMES))
+                    .filter(|&i| r.contact_flag[i] == 0)
+                    .collect();
                 if bg_idx.len() < 2 {
-                    return Err(LearnError::Invalid(format!("{}: fewer than 2 contact-free frames in the first 2 s", f.display())));
+                    return Err(LearnError::Invalid(format!(
+                        "{}: fewer than 2 contact-free frames in the first 2 s",
+                        f.display()
+                    )));
                 }
-                let bg: Vec<RgbImage> = bg_idx.iter().map(|&i| s.image(i)).collect::<Result<_, _>>()?;
+                let bg: Vec<RgbImage> = bg_idx
+                    .iter()
+                    .map(|&i| s.image(i))
+                    .collect::<Result<_, _>>()?;
                 let refs: Vec<&RgbImage> = bg.iter().collect();
-                let detector = ContactDetector::fit(&refs, default_contact_threshold(r.shape.kind()))?;
+                let detector =
+                    ContactDetector::fit(&refs, default_contact_threshold(r.shape.kind()))?;
                 let mut detected = Vec::with_capacity(r.len());
                 let mut samples = Vec::new();
-                let contact: Vec<usize> = (0..r.len()).filter(|&i| r.contact_flag[i] == 1).collect();
-                let keep: Vec<usize> = if max_per_sequence == 0 || contact.len() <= max_per_sequence {
+                let contact: Vec<usize> =
+                    (0..r.len()).filter(|&i| r.contact_flag[i] == 1).collect();
+                let keep: Vec<usize> = if max_per_sequence == 0 || contact.len() <= max_per_sequence
+                {
                     contact.clone()
                 } else {
-                    (0..max_per_sequence).map(|k| contact[k * contact.len() / max_per_sequence]).collect()
+                    (0..max_per_sequence)
+                        .map(|k| contact[k * contact.len() / max_per_sequence])
+                        .collect()
                 };
                 let mut keep_iter = keep.iter().peekable();
                 for i in 0..r.len() {
                     let img = s.image(i)?;
                     if img.dimensions() != (r.image_size[0], r.image_size[1]) {
-                        return Err(LearnError::Invalid(format!("{}: frame {i} is {:?}, expected {:?}", s.image_path(i).display(), img.dimensions(), r.image_size)));
+                        return Err(LearnError::Invalid(format!(
+                            "{}: frame {i} is {:?}, expected {:?}",
+                            s.image_path(i).display(),
+                            img.dimensions(),
+                            r.image_size
+                        )));
                     }
                     detected.push(detector.is_contact(&img));
                     if keep_iter.peek() == Some(&&i) {
                         keep_iter.next();
                         let (o, e) = (r.obj_poses2d__world[i], r.ee_poses2d__world[i]);
                         let (o, e) = (Pose2::new(o[0], o[1], o[2]), Pose2::new(e[0], e[1], e[2]));
-                        let class = r.class_label[i].ok_or_else(|| LearnError::Invalid(format!("{}: contact frame {i} has no class label", f.display())))?;
+                        let class = r.class_label[i].ok_or_else(|| {
+                            LearnError::Invalid(format!(
+                                "{}: contact frame {i} has no class label",
+                                f.display()
+                            ))
+                        })?;
                         samples.push(Sample {
                             seq: si,
                             frame: i,
@@ -132,8 +158,14 @@ impl TactileDataset {
             })
             .collect::<Result<_, _>>()?;
         let size = (loaded[0].0.detector.width, loaded[0].0.detector.height);
-        if let Some((info, _)) = loaded.iter().find(|(i, _)| (i.detector.width, i.detector.height) != size) {
-            return Err(LearnError::Invalid(format!("{}: image size differs from the rest of the dataset", info.path.display())));
+        if let Some((info, _)) = loaded
+            .iter()
+            .find(|(i, _)| (i.detector.width, i.detector.height) != size)
+        {
+            return Err(LearnError::Invalid(format!(
+                "{}: image size differs from the rest of the dataset",
+                info.path.display()
+            )));
         }
         let mut sequences = Vec::new();
         let mut samples = Vec::new();
@@ -148,7 +180,11 @@ impl TactileDataset {
             s.validation = *c % 2 == 1;
             *c += 1;
         }
-        Ok(Self { size, sequences, samples })
+        Ok(Self {
+            size,
+            sequences,
+            samples,
+        })
     }
 
     /// Indices of samples of training (or validation) sequences, optionally one shape only.
@@ -179,7 +215,8 @@ impl TactileDataset {
     /// Training pairs `(i, j)` (sample indices, i before j) inside one episode with
     /// `k = frame_j − frame_i ∈ [k_min, k_max]`, among `subset`.
     pub fn pairs(&self, subset: &[usize], k_min: usize, k_max: usize) -> Vec<(usize, usize)> {
-        let mut by_episode: std::collections::BTreeMap<(usize, usize), Vec<usize>> = Default::default();
+        let mut by_episode: std::collections::BTreeMap<(usize, usize), Vec<usize>> =
+            Default::default();
         for &i in subset {
             let s = &self.samples[i];
             by_episode.entry((s.seq, s.episode)).or_default().push(i);
@@ -222,5 +259,10 @@ impl TactileDataset {
 /// `T_ij = E_i⁻¹·E_j` as the network's target `[tx, ty, cos θ, sin θ]`.
 pub fn transform_target(ei: &Pose2, ej: &Pose2) -> [f32; 4] {
     let t = ei.between(ej);
-    [t.x as f32, t.y as f32, t.theta.cos() as f32, t.theta.sin() as f32]
+    [
+        t.x as f32,
+        t.y as f32,
+        t.theta.cos() as f32,
+        t.theta.sin() as f32,
+    ]
 }

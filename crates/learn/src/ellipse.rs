@@ -103,8 +103,17 @@ pub fn fit_ellipse(points: &[(f64, f64)]) -> Option<Ellipse> {
     }
     // Normalise for conditioning.
     let n = points.len() as f64;
-    let (mx, my) = (points.iter().map(|p| p.0).sum::<f64>() / n, points.iter().map(|p| p.1).sum::<f64>() / n);
-    let s = (points.iter().map(|p| (p.0 - mx).powi(2) + (p.1 - my).powi(2)).sum::<f64>() / n).sqrt().max(1e-9);
+    let (mx, my) = (
+        points.iter().map(|p| p.0).sum::<f64>() / n,
+        points.iter().map(|p| p.1).sum::<f64>() / n,
+    );
+    let s = (points
+        .iter()
+        .map(|p| (p.0 - mx).powi(2) + (p.1 - my).powi(2))
+        .sum::<f64>()
+        / n)
+        .sqrt()
+        .max(1e-9);
     let mut s1 = Matrix3::zeros();
     let mut s2 = Matrix3::zeros();
     let mut s3 = Matrix3::zeros();
@@ -129,7 +138,14 @@ pub fn fit_ellipse(points: &[(f64, f64)]) -> Option<Ellipse> {
         let a = m - Matrix3::identity() * l.re;
         let svd = a.svd(false, true);
         let vt = svd.v_t?;
-        let (idx, _) = svd.singular_values.iter().enumerate().fold((0, f64::INFINITY), |acc, (i, v)| if *v < acc.1 { (i, *v) } else { acc });
+        let (idx, _) =
+            svd.singular_values
+                .iter()
+                .enumerate()
+                .fold(
+                    (0, f64::INFINITY),
+                    |acc, (i, v)| if *v < acc.1 { (i, *v) } else { acc },
+                );
         let v: Vector3<f64> = vt.row(idx).transpose();
         if 4.0 * v[0] * v[2] - v[1] * v[1] > 0.0 {
             best = Some(v);
@@ -154,10 +170,23 @@ pub fn fit_ellipse(points: &[(f64, f64)]) -> Option<Ellipse> {
         return None;
     }
     let (ax0, ax1) = (2.0 * r0.sqrt() * s, 2.0 * r1.sqrt() * s);
-    let (major, minor, v) = if ax0 >= ax1 { (ax0, ax1, se.eigenvectors.column(0)) } else { (ax1, ax0, se.eigenvectors.column(1)) };
+    let (major, minor, v) = if ax0 >= ax1 {
+        (ax0, ax1, se.eigenvectors.column(0))
+    } else {
+        (ax1, ax0, se.eigenvectors.column(1))
+    };
     let angle = v[1].atan2(v[0]).rem_euclid(std::f64::consts::PI);
-    let out = Ellipse { cx: x0 * s + mx, cy: y0 * s + my, major, minor, angle };
-    [out.cx, out.cy, out.major, out.minor].iter().all(|v| v.is_finite()).then_some(out)
+    let out = Ellipse {
+        cx: x0 * s + mx,
+        cy: y0 * s + my,
+        major,
+        minor,
+        angle,
+    };
+    [out.cx, out.cy, out.major, out.minor]
+        .iter()
+        .all(|v| v.is_finite())
+        .then_some(out)
 }
 
 /// Moments of a pixel region as an ellipse (the fallback when the contour fit fails).
@@ -166,16 +195,31 @@ fn moment_ellipse(region: &[usize], w: usize) -> Option<Ellipse> {
         return None;
     }
     let n = region.len() as f64;
-    let pts: Vec<(f64, f64)> = region.iter().map(|p| ((p % w) as f64 + 0.5, (p / w) as f64 + 0.5)).collect();
-    let (mx, my) = (pts.iter().map(|p| p.0).sum::<f64>() / n, pts.iter().map(|p| p.1).sum::<f64>() / n);
+    let pts: Vec<(f64, f64)> = region
+        .iter()
+        .map(|p| ((p % w) as f64 + 0.5, (p / w) as f64 + 0.5))
+        .collect();
+    let (mx, my) = (
+        pts.iter().map(|p| p.0).sum::<f64>() / n,
+        pts.iter().map(|p| p.1).sum::<f64>() / n,
+    );
     let (mut sxx, mut sxy, mut syy) = (0.0, 0.0, 0.0);
     for p in &pts {
         sxx += (p.0 - mx).powi(2) / n;
         sxy += (p.0 - mx) * (p.1 - my) / n;
         syy += (p.1 - my).powi(2) / n;
     }
-    let se = nalgebra::SymmetricEigen::new(nalgebra::Matrix2::new(sxx + 1.0 / 12.0, sxy, sxy, syy + 1.0 / 12.0));
-    let (i, j) = if se.eigenvalues[0] >= se.eigenvalues[1] { (0, 1) } else { (1, 0) };
+    let se = nalgebra::SymmetricEigen::new(nalgebra::Matrix2::new(
+        sxx + 1.0 / 12.0,
+        sxy,
+        sxy,
+        syy + 1.0 / 12.0,
+    ));
+    let (i, j) = if se.eigenvalues[0] >= se.eigenvalues[1] {
+        (0, 1)
+    } else {
+        (1, 0)
+    };
     let v = se.eigenvectors.column(i);
     Some(Ellipse {
         cx: mx,
@@ -194,7 +238,13 @@ pub fn patch_ellipse(img: &RgbImage, background: &[f32]) -> Option<Ellipse> {
     if background.len() != raw.len() {
         return None;
     }
-    let diff: Vec<f64> = (0..w * h).map(|p| (0..3).map(|c| (raw[3 * p + c] as f64 - background[3 * p + c] as f64).abs()).sum()).collect();
+    let diff: Vec<f64> = (0..w * h)
+        .map(|p| {
+            (0..3)
+                .map(|c| (raw[3 * p + c] as f64 - background[3 * p + c] as f64).abs())
+                .sum()
+        })
+        .collect();
     let t = otsu_threshold(&diff);
     let mask: Vec<bool> = diff.iter().map(|v| *v > t).collect();
     let region = largest_region(&mask, w, h);
@@ -207,18 +257,34 @@ pub fn patch_ellipse(img: &RgbImage, background: &[f32]) -> Option<Ellipse> {
         .iter()
         .filter(|&&p| {
             let (x, y) = (p % w, p / w);
-            x == 0 || y == 0 || x + 1 == w || y + 1 == h || !inside[p - 1] || !inside[p + 1] || !inside[p - w] || !inside[p + w]
+            x == 0
+                || y == 0
+                || x + 1 == w
+                || y + 1 == h
+                || !inside[p - 1]
+                || !inside[p + 1]
+                || !inside[p - w]
+                || !inside[p + w]
         })
         .map(|&p| ((p % w) as f64 + 0.5, (p / w) as f64 + 0.5))
         .collect();
-    fit_ellipse(&contour).filter(|e| e.major < 4.0 * (w.max(h) as f64)).or_else(|| moment_ellipse(&region, w))
+    fit_ellipse(&contour)
+        .filter(|e| e.major < 4.0 * (w.max(h) as f64))
+        .or_else(|| moment_ellipse(&region, w))
 }
 
 /// The 6-D engineered feature of an image (zeros when there is no patch).
 pub fn ellipse_features(img: &RgbImage, background: &[f32]) -> [f64; ELLIPSE_FEATURE_DIM] {
     let (w, h) = (img.width() as f64, img.height() as f64);
     match patch_ellipse(img, background) {
-        Some(e) => [e.cx / w, e.cy / h, e.major / w, e.minor / h, e.angle.cos(), e.angle.sin()],
+        Some(e) => [
+            e.cx / w,
+            e.cy / h,
+            e.major / w,
+            e.minor / h,
+            e.angle.cos(),
+            e.angle.sin(),
+        ],
         None => [0.5, 0.5, 0.0, 0.0, 1.0, 0.0],
     }
 }
@@ -234,7 +300,10 @@ mod tests {
             .map(|i| {
                 let s = i as f64 / 60.0 * std::f64::consts::TAU;
                 let (x, y) = (a * s.cos(), b * s.sin());
-                (cx + x * t.cos() - y * t.sin(), cy + x * t.sin() + y * t.cos())
+                (
+                    cx + x * t.cos() - y * t.sin(),
+                    cy + x * t.sin() + y * t.cos(),
+                )
             })
             .collect();
         let e = fit_ellipse(&pts).unwrap();

@@ -19,7 +19,10 @@ pub enum FeatureSource<'a> {
 }
 
 /// Features of every sample of `data` (indexed like `data.samples`).
-pub fn features(data: &TactileDataset, source: &FeatureSource) -> Result<Vec<Vec<f64>>, LearnError> {
+pub fn features(
+    data: &TactileDataset,
+    source: &FeatureSource,
+) -> Result<Vec<Vec<f64>>, LearnError> {
     match source {
         FeatureSource::Ellipse => Ok((0..data.samples.len())
             .into_par_iter()
@@ -43,7 +46,10 @@ pub fn examples(data: &TactileDataset, subset: &[usize], feats: &[Vec<f64>]) -> 
             fi: feats[i].clone(),
             fj: feats[j].clone(),
             class: data.samples[i].class,
-            target: transform_target(&data.samples[i].sensor_in_object, &data.samples[j].sensor_in_object),
+            target: transform_target(
+                &data.samples[i].sensor_in_object,
+                &data.samples[j].sensor_in_object,
+            ),
         })
         .collect()
 }

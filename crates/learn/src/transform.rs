@@ -68,7 +68,12 @@ pub struct TransformConfig {
 
 impl TransformConfig {
     /// Defaults for a feature type, model and feature statistics.
-    pub fn new(feature_type: FeatureType, model: TransformModel, feature_mean: Vec<f64>, feature_std: Vec<f64>) -> Self {
+    pub fn new(
+        feature_type: FeatureType,
+        model: TransformModel,
+        feature_mean: Vec<f64>,
+        feature_std: Vec<f64>,
+    ) -> Self {
         Self {
             feature_type,
             feature_dim: feature_mean.len(),
@@ -81,7 +86,10 @@ impl TransformConfig {
             pairs_per_epoch: 20_000,
             batch: 256,
             seed: 0,
-            classes: ContactClass::ALL.iter().map(|c| c.name().to_string()).collect(),
+            classes: ContactClass::ALL
+                .iter()
+                .map(|c| c.name().to_string())
+                .collect(),
         }
     }
 
@@ -94,8 +102,20 @@ impl TransformConfig {
 pub fn feature_stats(features: &[Vec<f64>]) -> (Vec<f64>, Vec<f64>) {
     let d = features.first().map(|f| f.len()).unwrap_or(0);
     let n = features.len().max(1) as f64;
-    let mean: Vec<f64> = (0..d).map(|k| features.iter().map(|f| f[k]).sum::<f64>() / n).collect();
-    let std: Vec<f64> = (0..d).map(|k| (features.iter().map(|f| (f[k] - mean[k]).powi(2)).sum::<f64>() / n).sqrt().max(1e-6)).collect();
+    let mean: Vec<f64> = (0..d)
+        .map(|k| features.iter().map(|f| f[k]).sum::<f64>() / n)
+        .collect();
+    let std: Vec<f64> = (0..d)
+        .map(|k| {
+            (features
+                .iter()
+                .map(|f| (f[k] - mean[k]).powi(2))
+                .sum::<f64>()
+                / n)
+                .sqrt()
+                .max(1e-6)
+        })
+        .collect();
     (mean, std)
 }
 
@@ -118,7 +138,12 @@ impl PairExample {
         let [tx, ty, c, s] = self.target;
         // T⁻¹ = (−Rᵀt, −θ).
         let (ix, iy) = (-(c * tx + s * ty), -(-s * tx + c * ty));
-        PairExample { fi: self.fj.clone(), fj: self.fi.clone(), class: self.class, target: [ix, iy, c, -s] }
+        PairExample {
+            fi: self.fj.clone(),
+            fj: self.fi.clone(),
+            class: self.class,
+            target: [ix, iy, c, -s],
+        }
     }
 }
 
@@ -133,8 +158,16 @@ pub struct TransformNet {
 impl TransformNet {
     /// A network with seeded initial weights.
     pub fn new(config: TransformConfig) -> Result<Self, LearnError> {
-        if config.feature_dim == 0 || config.feature_std.len() != config.feature_dim || config.feature_std.iter().any(|s| !(s.is_finite() && *s > 0.0)) {
-            return Err(LearnError::Invalid("transform network: bad feature normalisation".into()));
+        if config.feature_dim == 0
+            || config.feature_std.len() != config.feature_dim
+            || config
+                .feature_std
+                .iter()
+                .any(|s| !(s.is_finite() && *s > 0.0))
+        {
+            return Err(LearnError::Invalid(
+                "transform network: bad feature normalisation".into(),
+            ));
         }
         let varmap = VarMap::new();
         let vb = VarBuilder::from_varmap(&varmap, DType::F32, &Device::Cpu);
@@ -143,15 +176,31 @@ impl TransformNet {
             dims.extend(hidden);
         }
         dims.push(4);
-        let layers = dims.windows(2).enumerate().map(|(i, w)| candle_nn::linear(w[0], w[1], vb.pp(format!("fc{i}")))).collect::<candle_core::Result<Vec<_>>>()?;
+        let layers = dims
+            .windows(2)
+            .enumerate()
+            .map(|(i, w)| candle_nn::linear(w[0], w[1], vb.pp(format!("fc{i}"))))
+            .collect::<candle_core::Result<Vec<_>>>()?;
         checkpoint::seeded_init(&varmap, config.seed)?;
-        Ok(Self { config, varmap, layers })
+        Ok(Self {
+            config,
+            varmap,
+            layers,
+        })
     }
 
     /// The input vector: `concat(z_i, z_j, 1) ⊗ onehot(class)`.
     pub fn input(&self, fi: &[f64], fj: &[f64], class: ContactClass) -> Vec<f32> {
         let c = &self.config;
-        let z: Vec<f64> = fi.iter().chain(fj).enumerate().map(|(k, v)| (v - c.feature_mean[k % c.feature_dim]) / c.feature_std[k % c.feature_dim]).chain(std::iter::once(1.0)).collect();
+        let z: Vec<f64> = fi
+            .iter()
+            .chain(fj)
+            .enumerate()
+            .map(|(k, v)| {
+                (v - c.feature_mean[k % c.feature_dim]) / c.feature_std[k % c.feature_dim]
+            })
+            .chain(std::iter::once(1.0))
+            .collect();
         let mut x = vec![0f32; c.input_dim()];
         let ci = class.index();
         for (k, v) in z.iter().enumerate() {
@@ -172,31 +221,71 @@ impl TransformNet {
     }
 
     fn tensors(&self, ex: &[&PairExample]) -> candle_core::Result<(Tensor, Tensor)> {
-        let x: Vec<f32> = ex.iter().flat_map(|e| self.input(&e.fi, &e.fj, e.class)).collect();
+        let x: Vec<f32> = ex
+            .iter()
+            .flat_map(|e| self.input(&e.fi, &e.fj, e.class))
+            .collect();
         let y: Vec<f32> = ex.iter().flat_map(|e| e.target).collect();
-        Ok((Tensor::from_vec(x, (ex.len(), self.config.input_dim()), &Device::Cpu)?, Tensor::from_vec(y, (ex.len(), 4), &Device::Cpu)?))
+        Ok((
+            Tensor::from_vec(x, (ex.len(), self.config.input_dim()), &Device::Cpu)?,
+            Tensor::from_vec(y, (ex.len(), 4), &Device::Cpu)?,
+        ))
     }
 
     /// Predictions `[tx, ty, cos θ, sin θ]`.
-    pub fn predict(&self, fi: &[f64], fj: &[f64], class: ContactClass) -> Result<[f64; 4], LearnError> {
-        let x = Tensor::from_vec(self.input(fi, fj, class), (1, self.config.input_dim()), &Device::Cpu)?;
+    pub fn predict(
+        &self,
+        fi: &[f64],
+        fj: &[f64],
+        class: ContactClass,
+    ) -> Result<[f64; 4], LearnError> {
+        let x = Tensor::from_vec(
+            self.input(fi, fj, class),
+            (1, self.config.input_dim()),
+            &Device::Cpu,
+        )?;
         let y: Vec<Vec<f32>> = self.forward(&x)?.to_vec2()?;
-        Ok([y[0][0] as f64, y[0][1] as f64, y[0][2] as f64, y[0][3] as f64])
+        Ok([
+            y[0][0] as f64,
+            y[0][1] as f64,
+            y[0][2] as f64,
+            y[0][3] as f64,
+        ])
     }
 
     /// The predicted relative rotation θ = atan2(sin, cos).
-    pub fn predict_angle(&self, fi: &[f64], fj: &[f64], class: ContactClass) -> Result<f64, LearnError> {
+    pub fn predict_angle(
+        &self,
+        fi: &[f64],
+        fj: &[f64],
+        class: ContactClass,
+    ) -> Result<f64, LearnError> {
         let p = self.predict(fi, fj, class)?;
         Ok(p[3].atan2(p[2]))
     }
 
     /// Trains with the symmetric loss on `train` (each pair is used in both orders).
-    pub fn train(&mut self, train: &[PairExample], mut progress: impl FnMut(usize, f64)) -> Result<Vec<f64>, LearnError> {
+    pub fn train(
+        &mut self,
+        train: &[PairExample],
+        mut progress: impl FnMut(usize, f64),
+    ) -> Result<Vec<f64>, LearnError> {
         if train.is_empty() {
             return Err(LearnError::Invalid("no training pairs".into()));
         }
-        let w = Tensor::from_vec(self.config.loss_weights.map(|v| v as f32).to_vec(), (1, 4), &Device::Cpu)?;
-        let mut opt = candle_nn::AdamW::new(self.varmap.all_vars(), candle_nn::ParamsAdamW { lr: self.config.learning_rate, weight_decay: 0.0, ..Default::default() })?;
+        let w = Tensor::from_vec(
+            self.config.loss_weights.map(|v| v as f32).to_vec(),
+            (1, 4),
+            &Device::Cpu,
+        )?;
+        let mut opt = candle_nn::AdamW::new(
+            self.varmap.all_vars(),
+            candle_nn::ParamsAdamW {
+                lr: self.config.learning_rate,
+                weight_decay: 0.0,
+                ..Default::default()
+            },
+        )?;
         let mut rng = ChaCha8Rng::seed_from_u64(self.config.seed ^ 0x7EA1);
         let reversed: Vec<PairExample> = train.iter().map(|e| e.reversed()).collect();
         let mut idx: Vec<usize> = (0..train.len()).collect();
@@ -206,9 +295,15 @@ impl TransformNet {
             let take = self.config.pairs_per_epoch.min(idx.len());
             let mut running = 0.0;
             for (s, chunk) in idx[..take].chunks(self.config.batch).enumerate() {
-                let ex: Vec<&PairExample> = chunk.iter().flat_map(|&i| [&train[i], &reversed[i]]).collect();
+                let ex: Vec<&PairExample> = chunk
+                    .iter()
+                    .flat_map(|&i| [&train[i], &reversed[i]])
+                    .collect();
                 let (x, y) = self.tensors(&ex)?;
-                let loss = (self.forward(&x)? - y)?.sqr()?.broadcast_mul(&w)?.mean_all()?;
+                let loss = (self.forward(&x)? - y)?
+                    .sqr()?
+                    .broadcast_mul(&w)?
+                    .mean_all()?;
                 opt.backward_step(&loss)?;
                 let l = loss.to_scalar::<f32>()? as f64;
                 running = if s == 0 { l } else { 0.9 * running + 0.1 * l };
@@ -227,7 +322,10 @@ impl TransformNet {
         let all: Vec<&PairExample> = val.iter().chain(&reversed).collect();
         for chunk in all.chunks(1024) {
             let (x, y) = self.tensors(chunk)?;
-            total += (self.forward(&x)? - y)?.sqr()?.sum_all()?.to_scalar::<f32>()? as f64;
+            total += (self.forward(&x)? - y)?
+                .sqr()?
+                .sum_all()?
+                .to_scalar::<f32>()? as f64;
             n += chunk.len() * 4;
         }
         Ok(total / n.max(1) as f64)
@@ -235,7 +333,8 @@ impl TransformNet {
 
     /// Saves to a model folder.
     pub fn save(&self, dir: &Path) -> Result<(), LearnError> {
-        let config = serde_json::json!({ "kind": "transform", "format_version": 1, "config": self.config });
+        let config =
+            serde_json::json!({ "kind": "transform", "format_version": 1, "config": self.config });
         checkpoint::save(dir, &config, &self.varmap)
     }
 
@@ -244,12 +343,25 @@ impl TransformNet {
         let cfg = checkpoint::read_config(dir)?;
         let path = dir.join(checkpoint::CONFIG);
         if cfg.get("kind").and_then(|k| k.as_str()) != Some("transform") {
-            return Err(LearnError::Model { path, problem: format!("not a transform network (kind {:?})", cfg.get("kind")) });
+            return Err(LearnError::Model {
+                path,
+                problem: format!("not a transform network (kind {:?})", cfg.get("kind")),
+            });
         }
-        let config: TransformConfig = serde_json::from_value(cfg["config"].clone()).map_err(|e| LearnError::Model { path: path.clone(), problem: format!("bad config: {e}") })?;
+        let config: TransformConfig =
+            serde_json::from_value(cfg["config"].clone()).map_err(|e| LearnError::Model {
+                path: path.clone(),
+                problem: format!("bad config: {e}"),
+            })?;
         if let Some(t) = expect {
             if t != config.feature_type {
-                return Err(LearnError::Model { path, problem: format!("model is for {:?} features, but {t:?} features were asked for", config.feature_type) });
+                return Err(LearnError::Model {
+                    path,
+                    problem: format!(
+                        "model is for {:?} features, but {t:?} features were asked for",
+                        config.feature_type
+                    ),
+                });
             }
         }
         let net = Self::new(config)?;
@@ -260,9 +372,20 @@ impl TransformNet {
 
 /// Validation MSE of the `const` baseline: always predict the mean training target.
 pub fn const_baseline_mse(train: &[PairExample], val: &[PairExample]) -> f64 {
-    let all: Vec<[f32; 4]> = train.iter().flat_map(|e| [e.target, e.reversed().target]).collect();
+    let all: Vec<[f32; 4]> = train
+        .iter()
+        .flat_map(|e| [e.target, e.reversed().target])
+        .collect();
     let n = all.len().max(1) as f64;
-    let mean: Vec<f64> = (0..4).map(|c| all.iter().map(|t| t[c] as f64).sum::<f64>() / n).collect();
-    let vals: Vec<[f32; 4]> = val.iter().flat_map(|e| [e.target, e.reversed().target]).collect();
-    vals.iter().map(|t| (0..4).map(|c| (t[c] as f64 - mean[c]).powi(2)).sum::<f64>()).sum::<f64>() / (4.0 * vals.len().max(1) as f64)
+    let mean: Vec<f64> = (0..4)
+        .map(|c| all.iter().map(|t| t[c] as f64).sum::<f64>() / n)
+        .collect();
+    let vals: Vec<[f32; 4]> = val
+        .iter()
+        .flat_map(|e| [e.target, e.reversed().target])
+        .collect();
+    vals.iter()
+        .map(|t| (0..4).map(|c| (t[c] as f64 - mean[c]).powi(2)).sum::<f64>())
+        .sum::<f64>()
+        / (4.0 * vals.len().max(1) as f64)
 }

@@ -350,3 +350,109 @@ fn inspect_reports_bad_datasets_clearly() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("WxH"));
     std::fs::remove_dir_all(&d).ok();
 }
+
+#[test]
+fn train_commands_run_end_to_end_on_a_tiny_dataset() {
+    let d = temp_dir("train");
+    let data = d.join("data");
+    let o = bin()
+        .args([
+            "simulate",
+            "--shape",
+            "all",
+            "--sequences",
+            "2",
+            "--steps",
+            "300",
+            "--image-size",
+            "16x16",
+            "--seed",
+            "3",
+            "--quiet",
+            "--out",
+            data.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let ae = d.join("ae");
+    let o = bin()
+        .args([
+            "train",
+            "features",
+            "--data",
+            data.to_str().unwrap(),
+            "--out",
+            ae.to_str().unwrap(),
+            "--epochs",
+            "1",
+            "--max-per-sequence",
+            "40",
+            "--json",
+        ])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert!(v["training"]["keypoint_gel_correlation"].as_f64().is_some());
+    assert!(ae.join("model.safetensors").is_file() && ae.join("config.json").is_file());
+    let tf = d.join("tf");
+    let o = bin()
+        .args([
+            "train",
+            "transform",
+            "--data",
+            data.to_str().unwrap(),
+            "--features",
+            "keypoint",
+            "--feature-model",
+            ae.to_str().unwrap(),
+            "--out",
+            tf.to_str().unwrap(),
+            "--epochs",
+            "2",
+            "--json",
+        ])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert!(
+        v["val_mse"].as_f64().unwrap().is_finite()
+            && v["const_val_mse"].as_f64().unwrap().is_finite()
+    );
+    // Keypoint features without a feature model, or with a transform model in its place, are errors.
+    let o = bin()
+        .args([
+            "train",
+            "transform",
+            "--data",
+            data.to_str().unwrap(),
+            "--features",
+            "keypoint",
+            "--out",
+            tf.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--feature-model"));
+    let o = bin()
+        .args([
+            "train",
+            "transform",
+            "--data",
+            data.to_str().unwrap(),
+            "--features",
+            "keypoint",
+            "--feature-model",
+            tf.to_str().unwrap(),
+            "--out",
+            d.join("x").to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{e}");
+    assert!(e.contains("not a keypoint auto-encoder"), "{e}");
+    std::fs::remove_dir_all(&d).ok();
+}

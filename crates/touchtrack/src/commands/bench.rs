@@ -28,6 +28,63 @@ pub enum Which {
     FixedLag(FixedLagArgs),
     /// Frames per second of simulation + rendering (one thread, and all threads).
     Simulate(SimulateBenchArgs),
+    /// Seconds of one auto-encoder training epoch (compare: bench/autoencoder_vs_pytorch.sh).
+    Autoencoder(AutoencoderBenchArgs),
+}
+
+/// Arguments of `touchtrack bench autoencoder`.
+#[derive(Args, Debug)]
+pub struct AutoencoderBenchArgs {
+    /// Dataset folder (from `touchtrack simulate`).
+    #[arg(long)]
+    pub data: std::path::PathBuf,
+    /// Use the paper's preset (default) or the fast one.
+    #[arg(long)]
+    pub fast: bool,
+    /// Training images in the epoch.
+    #[arg(long, default_value_t = 512)]
+    pub images: usize,
+    /// Print one JSON object.
+    #[arg(long)]
+    pub json: bool,
+}
+
+fn autoencoder_bench(a: &AutoencoderBenchArgs) -> Result<()> {
+    use touchtrack_learn::autoencoder::{AutoencoderConfig, KeypointAutoencoder};
+    use touchtrack_learn::data::TactileDataset;
+    let data = TactileDataset::load(&a.data, 0)?;
+    let mut train = data.split(false, None);
+    train.truncate(a.images);
+    anyhow::ensure!(
+        !train.is_empty(),
+        "no training images in {}",
+        a.data.display()
+    );
+    let mut cfg = if a.fast {
+        AutoencoderConfig::fast()
+    } else {
+        AutoencoderConfig::paper()
+    };
+    cfg.input = data.size.0.min(data.size.1) as usize;
+    cfg.epochs = 1;
+    let mut net = KeypointAutoencoder::new(cfg.clone())?;
+    let t = Instant::now();
+    net.train(&data, &train, |_, _, _, _| {})?;
+    let seconds = t.elapsed().as_secs_f64();
+    let doc = json!({"framework": "touchtrack (candle 0.11 CPU)", "preset": if a.fast { "fast" } else { "paper" }, "images": train.len(), "batch": cfg.batch,
+                     "input": cfg.input, "threads": rayon::current_num_threads(), "epoch_seconds": seconds, "step_seconds": seconds / train.len().div_ceil(cfg.batch) as f64});
+    if a.json {
+        println!("{doc}");
+    } else {
+        println!(
+            "one epoch, {} images of {}×{}, batch {}: {seconds:.2} s",
+            train.len(),
+            cfg.input,
+            cfg.input,
+            cfg.batch
+        );
+    }
+    Ok(())
 }
 
 /// Arguments of `touchtrack bench simulate`.
@@ -114,6 +171,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     match &args.which {
         Which::FixedLag(a) => fixed_lag(a),
         Which::Simulate(a) => simulate_bench(a),
+        Which::Autoencoder(a) => autoencoder_bench(a),
     }
 }
 

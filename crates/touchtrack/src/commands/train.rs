@@ -9,7 +9,9 @@ use touchtrack_geometry::ShapeKind;
 use touchtrack_learn::autoencoder::{correlation, AutoencoderConfig, KeypointAutoencoder};
 use touchtrack_learn::data::TactileDataset;
 use touchtrack_learn::pipeline::{examples, features, FeatureSource};
-use touchtrack_learn::transform::{const_baseline_mse, feature_stats, FeatureType, TransformConfig, TransformModel, TransformNet};
+use touchtrack_learn::transform::{
+    const_baseline_mse, feature_stats, FeatureType, TransformConfig, TransformModel, TransformNet,
+};
 
 /// Arguments of `touchtrack train`.
 #[derive(Args, Debug)]
@@ -109,9 +111,28 @@ pub struct TransformArgs {
     /// Seed.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Loss weights of tx, ty, cos θ, sin θ (comma-separated).
+    #[arg(long, default_value = "1,1,1,1")]
+    pub loss_weights: String,
     /// Print one JSON object at the end.
     #[arg(long)]
     pub json: bool,
+}
+
+fn parse_weights(s: &str) -> Result<[f64; 4]> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|x| x.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .with_context(|| format!("--loss-weights {s:?}: expected four numbers"))?;
+    match v.as_slice() {
+        [a, b, c, d]
+            if v.iter().all(|w| w.is_finite() && *w >= 0.0) && v.iter().any(|w| *w > 0.0) =>
+        {
+            Ok([*a, *b, *c, *d])
+        }
+        _ => bail!("--loss-weights {s:?}: expected four non-negative numbers, not all zero"),
+    }
 }
 
 /// Arguments of `touchtrack train table`.
@@ -147,14 +168,30 @@ pub fn run(args: &TrainArgs) -> Result<()> {
 }
 
 fn bar(len: u64, prefix: &str, quiet: bool) -> Result<ProgressBar> {
-    let b = if quiet { ProgressBar::hidden() } else { ProgressBar::new(len) };
-    b.set_style(ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} {msg} ({elapsed}, eta {eta})")?.progress_chars("=> "));
+    let b = if quiet {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new(len)
+    };
+    b.set_style(
+        ProgressStyle::with_template(
+            "{prefix} [{bar:30}] {pos}/{len} {msg} ({elapsed}, eta {eta})",
+        )?
+        .progress_chars("=> "),
+    );
     b.set_prefix(prefix.to_string());
     Ok(b)
 }
 
 /// Trains the auto-encoder on the training split; returns it with its report.
-fn fit_autoencoder(data: &TactileDataset, preset: Preset, epochs: Option<usize>, keypoints: usize, seed: u64, quiet: bool) -> Result<(KeypointAutoencoder, serde_json::Value)> {
+fn fit_autoencoder(
+    data: &TactileDataset,
+    preset: Preset,
+    epochs: Option<usize>,
+    keypoints: usize,
+    seed: u64,
+    quiet: bool,
+) -> Result<(KeypointAutoencoder, serde_json::Value)> {
     let mut cfg = match preset {
         Preset::Fast => AutoencoderConfig::fast(),
         Preset::Paper => AutoencoderConfig::paper(),
@@ -207,13 +244,37 @@ fn train_features(a: &FeaturesArgs) -> Result<()> {
     let contact = contact_report(&data);
     net.save(&a.out, json!({"training": report, "contact_detection": contact, "data": a.data.display().to_string()}))?;
     if a.json {
-        println!("{}", serde_json::to_string_pretty(&json!({"model": a.out.display().to_string(), "training": report, "contact_detection": contact}))?);
+        println!(
+            "{}",
+            serde_json::to_string_pretty(
+                &json!({"model": a.out.display().to_string(), "training": report, "contact_detection": contact})
+            )?
+        );
     } else {
-        println!("trained keypoint auto-encoder on {} images ({} validation) → {}", report["train_images"], report["val_images"], a.out.display());
-        println!("validation loss {:.6}, {:.1} s per epoch", report["val_loss"].as_f64().unwrap_or(f64::NAN), report["seconds_per_epoch"].as_f64().unwrap_or(f64::NAN));
-        println!("keypoint x vs true gel contact location: |correlation| = {:.4}", report["keypoint_gel_correlation"].as_f64().unwrap_or(f64::NAN));
+        println!(
+            "trained keypoint auto-encoder on {} images ({} validation) → {}",
+            report["train_images"],
+            report["val_images"],
+            a.out.display()
+        );
+        println!(
+            "validation loss {:.6}, {:.1} s per epoch",
+            report["val_loss"].as_f64().unwrap_or(f64::NAN),
+            report["seconds_per_epoch"].as_f64().unwrap_or(f64::NAN)
+        );
+        println!(
+            "keypoint x vs true gel contact location: |correlation| = {:.4}",
+            report["keypoint_gel_correlation"]
+                .as_f64()
+                .unwrap_or(f64::NAN)
+        );
         for c in contact.as_array().into_iter().flatten() {
-            println!("contact detection {:<6} precision {:.3} recall {:.3}", c["shape"].as_str().unwrap_or(""), c["precision"].as_f64().unwrap_or(0.0), c["recall"].as_f64().unwrap_or(0.0));
+            println!(
+                "contact detection {:<6} precision {:.3} recall {:.3}",
+                c["shape"].as_str().unwrap_or(""),
+                c["precision"].as_f64().unwrap_or(0.0),
+                c["recall"].as_f64().unwrap_or(0.0)
+            );
         }
     }
     Ok(())
@@ -222,26 +283,53 @@ fn train_features(a: &FeaturesArgs) -> Result<()> {
 fn model_of(m: ModelChoice) -> TransformModel {
     match m {
         ModelChoice::Linear => TransformModel::Linear,
-        ModelChoice::Nonlinear => TransformModel::Nonlinear { hidden: vec![64, 64] },
+        ModelChoice::Nonlinear => TransformModel::Nonlinear {
+            hidden: vec![64, 64],
+        },
     }
 }
 
 /// Trains one transform network on `shape` (None = all) and returns (net, val MSE, const MSE).
-fn fit_transform(data: &TactileDataset, feats: &[Vec<f64>], ft: FeatureType, model: ModelChoice, shape: Option<ShapeKind>, epochs: usize, seed: u64) -> Result<(TransformNet, f64, f64)> {
+#[allow(clippy::too_many_arguments)]
+fn fit_transform(
+    data: &TactileDataset,
+    feats: &[Vec<f64>],
+    ft: FeatureType,
+    model: ModelChoice,
+    shape: Option<ShapeKind>,
+    epochs: usize,
+    seed: u64,
+    weights: [f64; 4],
+    pb: &ProgressBar,
+) -> Result<(TransformNet, f64, f64)> {
     let train_idx = data.split(false, shape);
     let val_idx = data.split(true, shape);
     let train = examples(data, &train_idx, feats);
     let val = examples(data, &val_idx, feats);
     if train.is_empty() || val.is_empty() {
-        bail!("not enough pairs (train {}, validation {}): simulate more sequences", train.len(), val.len());
+        bail!(
+            "not enough pairs (train {}, validation {}): simulate more sequences",
+            train.len(),
+            val.len()
+        );
     }
     let train_feats: Vec<Vec<f64>> = train_idx.iter().map(|&i| feats[i].clone()).collect();
     let (mean, std) = feature_stats(&train_feats);
     let mut cfg = TransformConfig::new(ft, model_of(model), mean, std);
     cfg.epochs = epochs;
     cfg.seed = seed;
+    cfg.loss_weights = weights;
     let mut net = TransformNet::new(cfg)?;
-    net.train(&train, |_, _| {})?;
+    let what = format!(
+        "{ft:?} {model:?} {}",
+        shape
+            .map(|k| format!("{k:?}"))
+            .unwrap_or_else(|| "combined".into())
+    )
+    .to_lowercase();
+    net.train(&train, |e, l| {
+        pb.set_message(format!("{what}: epoch {}/{epochs} loss {l:.3e}", e + 1))
+    })?;
     let mse = net.validation_mse(&val)?;
     Ok((net, mse, const_baseline_mse(&train, &val)))
 }
@@ -253,11 +341,17 @@ fn feature_type(f: FeatureChoice) -> FeatureType {
     }
 }
 
-fn load_features(data: &TactileDataset, f: FeatureChoice, model: Option<&Path>) -> Result<Vec<Vec<f64>>> {
+fn load_features(
+    data: &TactileDataset,
+    f: FeatureChoice,
+    model: Option<&Path>,
+) -> Result<Vec<Vec<f64>>> {
     match f {
         FeatureChoice::Ellipse => Ok(features(data, &FeatureSource::Ellipse)?),
         FeatureChoice::Keypoint => {
-            let dir = model.context("--features keypoint needs --feature-model DIR (from `touchtrack train features`)")?;
+            let dir = model.context(
+                "--features keypoint needs --feature-model DIR (from `touchtrack train features`)",
+            )?;
             let net = KeypointAutoencoder::load(dir)?;
             Ok(features(data, &FeatureSource::Keypoint(&net))?)
         }
@@ -268,11 +362,27 @@ fn train_transform(a: &TransformArgs) -> Result<()> {
     let data = TactileDataset::load(&a.data, 0)?;
     let feats = load_features(&data, a.features, a.feature_model.as_deref())?;
     let pb = bar(1, "transform", a.json)?;
-    let (net, mse, const_mse) = fit_transform(&data, &feats, feature_type(a.features), a.model, None, a.epochs, a.seed)?;
+    let weights = parse_weights(&a.loss_weights)?;
+    let (net, mse, const_mse) = fit_transform(
+        &data,
+        &feats,
+        feature_type(a.features),
+        a.model,
+        None,
+        a.epochs,
+        a.seed,
+        weights,
+        &pb,
+    )?;
     pb.finish_and_clear();
     net.save(&a.out)?;
     if a.json {
-        println!("{}", serde_json::to_string_pretty(&json!({"model": a.out.display().to_string(), "val_mse": mse, "const_val_mse": const_mse}))?);
+        println!(
+            "{}",
+            serde_json::to_string_pretty(
+                &json!({"model": a.out.display().to_string(), "val_mse": mse, "const_val_mse": const_mse})
+            )?
+        );
     } else {
         println!("validation MSE {mse:.3e} (const baseline {const_mse:.3e}; mean over [tx, ty, cos θ, sin θ] and both pair orders) → {}", a.out.display());
     }
@@ -287,16 +397,31 @@ fn train_table(a: &TableArgs) -> Result<()> {
     };
     let eng = features(&data, &FeatureSource::Ellipse)?;
     let learnt = features(&data, &FeatureSource::Keypoint(&ae))?;
-    let subsets: [(&str, Option<ShapeKind>); 4] = [("disc", Some(ShapeKind::Disc)), ("rect", Some(ShapeKind::Rect)), ("ellip", Some(ShapeKind::Ellip)), ("combined", None)];
-    let methods = [("linear, eng-feat", ModelChoice::Linear, false), ("linear, learnt-feat", ModelChoice::Linear, true), ("nonlinear, eng-feat", ModelChoice::Nonlinear, false), ("nonlinear, learnt-feat", ModelChoice::Nonlinear, true)];
+    let subsets: [(&str, Option<ShapeKind>); 4] = [
+        ("disc", Some(ShapeKind::Disc)),
+        ("rect", Some(ShapeKind::Rect)),
+        ("ellip", Some(ShapeKind::Ellip)),
+        ("combined", None),
+    ];
+    let methods = [
+        ("linear, eng-feat", ModelChoice::Linear, false),
+        ("linear, learnt-feat", ModelChoice::Linear, true),
+        ("nonlinear, eng-feat", ModelChoice::Nonlinear, false),
+        ("nonlinear, learnt-feat", ModelChoice::Nonlinear, true),
+    ];
     let pb = bar((subsets.len() * methods.len()) as u64, "table", a.json)?;
     let mut rows: Vec<(String, Vec<f64>)> = vec![("const".into(), Vec::new())];
     rows.extend(methods.iter().map(|m| (m.0.to_string(), Vec::new())));
     for (_, shape) in subsets {
         let mut const_mse = f64::NAN;
         for (mi, (_, model, learned)) in methods.iter().enumerate() {
-            let (f, ft) = if *learned { (&learnt, FeatureType::Keypoint) } else { (&eng, FeatureType::Ellipse) };
-            let (_, mse, c) = fit_transform(&data, f, ft, *model, shape, a.epochs, a.seed)?;
+            let (f, ft) = if *learned {
+                (&learnt, FeatureType::Keypoint)
+            } else {
+                (&eng, FeatureType::Ellipse)
+            };
+            let (_, mse, c) =
+                fit_transform(&data, f, ft, *model, shape, a.epochs, a.seed, [1.0; 4], &pb)?;
             const_mse = c;
             rows[mi + 1].1.push(mse);
             pb.inc(1);
@@ -307,14 +432,34 @@ fn train_table(a: &TableArgs) -> Result<()> {
     if a.json {
         let table: serde_json::Map<String, serde_json::Value> = rows
             .iter()
-            .map(|(name, v)| (name.clone(), json!(subsets.iter().zip(v).map(|((s, _), m)| (s.to_string(), json!(m))).collect::<serde_json::Map<_, _>>())))
+            .map(|(name, v)| {
+                (
+                    name.clone(),
+                    json!(subsets
+                        .iter()
+                        .zip(v)
+                        .map(|((s, _), m)| (s.to_string(), json!(m)))
+                        .collect::<serde_json::Map<_, _>>()),
+                )
+            })
             .collect();
-        println!("{}", serde_json::to_string_pretty(&json!({"metric": "validation MSE of [tx, ty, cos θ, sin θ] of T_ij (tx, ty in m), mean over components and both pair orders, pairs k ∈ [10, 40]", "table": table}))?);
+        println!(
+            "{}",
+            serde_json::to_string_pretty(
+                &json!({"metric": "validation MSE of [tx, ty, cos θ, sin θ] of T_ij (tx, ty in m), mean over components and both pair orders, pairs k ∈ [10, 40]", "table": table})
+            )?
+        );
     } else {
         println!("Validation loss (MSE of [tx, ty, cos θ, sin θ] of T_ij, tx/ty in m; mean over components and both pair orders; pairs k ∈ [10, 40])");
-        println!("{:<24} {:>10} {:>10} {:>10} {:>10}", "method", "disc", "rect", "ellip", "combined");
+        println!(
+            "{:<24} {:>10} {:>10} {:>10} {:>10}",
+            "method", "disc", "rect", "ellip", "combined"
+        );
         for (name, v) in &rows {
-            println!("{:<24} {:>10.3e} {:>10.3e} {:>10.3e} {:>10.3e}", name, v[0], v[1], v[2], v[3]);
+            println!(
+                "{:<24} {:>10.3e} {:>10.3e} {:>10.3e} {:>10.3e}",
+                name, v[0], v[1], v[2], v[3]
+            );
         }
     }
     Ok(())

@@ -1,0 +1,156 @@
+//! Learning: a tiny end-to-end training lowers the loss, save → load gives identical outputs,
+//! and bad model folders are clear errors.
+
+use std::path::PathBuf;
+use touchtrack_geometry::Shape;
+use touchtrack_learn::autoencoder::{AutoencoderConfig, KeypointAutoencoder};
+use touchtrack_learn::data::TactileDataset;
+use touchtrack_learn::pipeline::{examples, features, FeatureSource};
+use touchtrack_learn::transform::{
+    const_baseline_mse, feature_stats, FeatureType, TransformConfig, TransformModel, TransformNet,
+};
+use touchtrack_sim::dataset::write_seq;
+use touchtrack_sim::{simulate_sequence, SequenceConfig};
+
+fn dataset(name: &str) -> (PathBuf, TactileDataset) {
+    let d = std::env::temp_dir().join(format!("tt-learn-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    for (i, shape) in [
+        Shape::PAPER_RECT,
+        Shape::PAPER_RECT,
+        Shape::PAPER_DISC,
+        Shape::PAPER_DISC,
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let mut c = SequenceConfig::new(shape, 40 + i as u64);
+        c.steps = 200;
+        c.render.width = 16;
+        c.render.height = 16;
+        let root = d.join(format!("{:?}", shape.kind()).to_lowercase());
+        write_seq(&root, i % 2, &simulate_sequence(&c)).unwrap();
+    }
+    let data = TactileDataset::load(&d, 40).unwrap();
+    (d, data)
+}
+
+fn tiny() -> AutoencoderConfig {
+    AutoencoderConfig {
+        input: 16,
+        blocks: vec![1, 1],
+        width: 4,
+        epochs: 4,
+        batch: 16,
+        learning_rate: 3e-3,
+        ..AutoencoderConfig::fast()
+    }
+}
+
+#[test]
+fn tiny_training_lowers_the_loss_and_save_load_is_exact() {
+    let (dir, data) = dataset("ae");
+    let train = data.split(false, None);
+    assert!(train.len() > 20, "{} training images", train.len());
+    let mut net = KeypointAutoencoder::new(tiny()).unwrap();
+    let before = net.evaluate(&data, &train).unwrap();
+    net.train(&data, &train, |_, _, _, _| {}).unwrap();
+    let after = net.evaluate(&data, &train).unwrap();
+    assert!(after < before, "loss {before} → {after}");
+    let model = dir.join("ae");
+    net.save(&model, serde_json::json!({})).unwrap();
+    let back = KeypointAutoencoder::load(&model).unwrap();
+    let idx: Vec<usize> = train.iter().take(10).copied().collect();
+    assert_eq!(
+        net.keypoints(&data, &idx).unwrap(),
+        back.keypoints(&data, &idx).unwrap()
+    );
+
+    // Transform network on engineered features: trains, beats nothing-learnt, round-trips.
+    let feats = features(&data, &FeatureSource::Ellipse).unwrap();
+    let ex = examples(&data, &train, &feats);
+    assert!(!ex.is_empty());
+    let tf: Vec<Vec<f64>> = train.iter().map(|&i| feats[i].clone()).collect();
+    let (m, s) = feature_stats(&tf);
+    let mut cfg = TransformConfig::new(FeatureType::Ellipse, TransformModel::Linear, m, s);
+    cfg.epochs = 30;
+    let mut t = TransformNet::new(cfg).unwrap();
+    let untrained = t.validation_mse(&ex).unwrap();
+    t.train(&ex, |_, _| {}).unwrap();
+    let trained = t.validation_mse(&ex).unwrap();
+    assert!(trained < untrained, "{untrained} → {trained}");
+    assert!(const_baseline_mse(&ex, &ex).is_finite());
+    let tdir = dir.join("tf");
+    t.save(&tdir).unwrap();
+    let back = TransformNet::load(&tdir, Some(FeatureType::Ellipse)).unwrap();
+    assert_eq!(
+        t.predict(&ex[0].fi, &ex[0].fj, ex[0].class).unwrap(),
+        back.predict(&ex[0].fi, &ex[0].fj, ex[0].class).unwrap()
+    );
+    // A model for another feature type is refused.
+    let e = TransformNet::load(&tdir, Some(FeatureType::Keypoint))
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(e.contains("config.json") && e.contains("Ellipse"), "{e}");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn bad_model_folders_are_clear_errors() {
+    let dir = std::env::temp_dir().join(format!("tt-learn-bad-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let net = KeypointAutoencoder::new(tiny()).unwrap();
+    net.save(&dir, serde_json::json!({})).unwrap();
+    // Config that disagrees with the tensors: a wider network.
+    let cfg_path = dir.join("config.json");
+    let text = std::fs::read_to_string(&cfg_path).unwrap();
+    let mut v: serde_json::Value = serde_json::from_str(&text).unwrap();
+    v["architecture"]["width"] = serde_json::json!(6);
+    std::fs::write(&cfg_path, v.to_string()).unwrap();
+    let e = KeypointAutoencoder::load(&dir).err().unwrap().to_string();
+    assert!(
+        e.contains("model.safetensors") && e.contains("shape"),
+        "{e}"
+    );
+    // Not an auto-encoder.
+    v["kind"] = serde_json::json!("transform");
+    std::fs::write(&cfg_path, v.to_string()).unwrap();
+    assert!(KeypointAutoencoder::load(&dir)
+        .err()
+        .unwrap()
+        .to_string()
+        .contains("not a keypoint auto-encoder"));
+    // Missing files.
+    std::fs::write(&cfg_path, &text).unwrap();
+    std::fs::remove_file(dir.join("model.safetensors")).unwrap();
+    let e = KeypointAutoencoder::load(&dir).err().unwrap().to_string();
+    assert!(
+        e.contains("model.safetensors") && e.contains("missing"),
+        "{e}"
+    );
+    std::fs::remove_file(&cfg_path).unwrap();
+    assert!(KeypointAutoencoder::load(&dir)
+        .err()
+        .unwrap()
+        .to_string()
+        .contains("config.json"));
+    // Corrupt weights.
+    std::fs::write(&cfg_path, &text).unwrap();
+    std::fs::write(dir.join("model.safetensors"), b"garbage").unwrap();
+    assert!(KeypointAutoencoder::load(&dir)
+        .err()
+        .unwrap()
+        .to_string()
+        .contains("safetensors"));
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn contact_detection_matches_the_simulator() {
+    let (dir, data) = dataset("contact");
+    for (shape, p, r) in data.contact_precision_recall() {
+        assert!(p > 0.95 && r > 0.9, "{shape:?}: precision {p} recall {r}");
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}
