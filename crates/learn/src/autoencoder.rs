@@ -3,10 +3,11 @@
 //! reconstruction loss plus a keypoint-separation loss, with Adam.
 
 use crate::checkpoint;
+use crate::conv::{fast_conv2d, FastConv2d as Conv2d};
 use crate::data::TactileDataset;
 use crate::LearnError;
 use candle_core::{DType, Device, Module, Tensor, D};
-use candle_nn::{Conv2d, Conv2dConfig, Optimizer, VarBuilder, VarMap};
+use candle_nn::{Optimizer, VarBuilder, VarMap};
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -78,17 +79,7 @@ fn conv(
     stride: usize,
     vb: VarBuilder,
 ) -> candle_core::Result<Conv2d> {
-    candle_nn::conv2d(
-        cin,
-        cout,
-        k,
-        Conv2dConfig {
-            padding: k / 2,
-            stride,
-            ..Default::default()
-        },
-        vb,
-    )
+    fast_conv2d(cin, cout, k, stride, vb)
 }
 
 struct ResBlock {

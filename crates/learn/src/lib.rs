@@ -14,6 +14,7 @@
 pub mod autoencoder;
 pub mod checkpoint;
 pub mod contact;
+pub mod conv;
 pub mod data;
 pub mod ellipse;
 pub mod pipeline;
