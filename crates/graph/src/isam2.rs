@@ -262,6 +262,32 @@ impl Isam2 {
         (self.vars.len(), self.factors.len(), self.cliques.len())
     }
 
+    /// A one-line-per-clique description of the Bayes tree (frontals | separator), for debugging.
+    pub fn describe_tree(&self) -> String {
+        let mut out = String::new();
+        for (i, c) in self.cliques.iter().enumerate() {
+            if let Some(c) = c {
+                let names = |vs: &[usize]| {
+                    vs.iter()
+                        .map(|&v| self.var(v).key.to_string())
+                        .collect::<Vec<_>>()
+                        .join(" ")
+                };
+                out += &format!(
+                    "#{i} [{}] | [{}] parent {}\n",
+                    names(&c.frontals),
+                    names(&c.separator),
+                    if c.parent == NONE {
+                        "-".to_string()
+                    } else {
+                        c.parent.to_string()
+                    }
+                );
+            }
+        }
+        out
+    }
+
     /// Keys that are held back (not yet constrained).
     pub fn held_back(&self) -> Vec<Key> {
         let mut k: Vec<Key> = self

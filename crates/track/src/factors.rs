@@ -28,7 +28,9 @@ pub struct FactorSigmas {
     pub ee_prior: f64,
     /// First-pose priors on `o_0`, `e_0`.
     pub first_pose: f64,
-    /// "Object at rest" link between contact episodes.
+    /// "Object at rest" link between contact episodes. The paper uses 1e-9; with Cholesky
+    /// elimination next to 1e-5 priors that is 1e18 information and loses positive
+    /// definiteness to rounding, so the default is 1e-5 (as tight as the other priors).
     pub at_rest: f64,
 }
 
@@ -40,7 +42,7 @@ impl Default for FactorSigmas {
             sdf: 1e-2,
             ee_prior: 1e-5,
             first_pose: 1e-5,
-            at_rest: 1e-9,
+            at_rest: 1e-5,
         }
     }
 }

@@ -1,0 +1,289 @@
+//! The online tracker: per step, add the new poses and factors and update the incremental
+//! solver (SPEC §6). A streaming API a robot program can call.
+
+use crate::factors::{
+    object_key, sensor_key, FactorSigmas, QuasiStaticFactor, SdfFactor, SignedDistance,
+    TactileMeasurement, TactileRelativeFactor,
+};
+use serde::{Deserialize, Serialize};
+use std::sync::Arc;
+use std::time::Instant;
+use touchtrack_geometry::Pose2;
+use touchtrack_graph::{
+    BetweenFactor, FactorGraph, GraphError, Isam2, Isam2Params, NoiseModel, PriorFactor, Values,
+};
+
+/// Settings of a [`Tracker`]; defaults are the paper's sigmas and windows.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TrackerConfig {
+    /// Factor sigmas.
+    pub sigmas: FactorSigmas,
+    /// Tactile factors from step t back to t−k for k in `[k_min, k_max)` inside the episode.
+    pub tactile_k: (usize, usize),
+    /// Nominal limit-surface ratio squared c² of the object (m²).
+    pub c_squared: f64,
+    /// Offset of the sensor reference point from the surface (m) in the SDF factor.
+    pub sdf_offset: f64,
+    /// Use the full SE(2) tactile factor instead of rotation only.
+    pub full_tactile: bool,
+    /// Incremental solver settings.
+    pub relinearize_threshold: f64,
+    /// Incremental solver settings.
+    pub relinearize_skip: usize,
+}
+
+impl TrackerConfig {
+    /// Defaults for an object with limit-surface ratio `c`.
+    pub fn new(c: f64) -> Self {
+        Self {
+            sigmas: FactorSigmas::default(),
+            tactile_k: (10, 40),
+            c_squared: c * c,
+            sdf_offset: 0.0,
+            full_tactile: false,
+            relinearize_threshold: 0.01,
+            relinearize_skip: 1,
+        }
+    }
+}
+
+/// One input frame: the measured sensor pose and whether the sensor touches the object
+/// (from the contact detector on the image).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TrackerFrame {
+    /// Measured sensor pose (robot kinematics).
+    pub sensor: Pose2,
+    /// Contact detected on the tactile image.
+    pub contact: bool,
+    /// Timestamp (s).
+    pub time: f64,
+}
+
+/// Where tactile measurements come from (a learned model, a constant, the oracle, or none).
+pub trait TactileSource {
+    /// The measured `T_ij` between steps `i < j` of one contact episode, or `None`.
+    fn measure(&mut self, i: usize, j: usize) -> Option<TactileMeasurement>;
+}
+
+/// No tactile factors.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct NoTactile;
+
+impl TactileSource for NoTactile {
+    fn measure(&mut self, _i: usize, _j: usize) -> Option<TactileMeasurement> {
+        None
+    }
+}
+
+/// What one step did.
+#[derive(Clone, Debug, PartialEq)]
+pub struct StepResult {
+    /// Estimate of the object pose at this step.
+    pub object: Pose2,
+    /// Wall time of the update and estimate (s).
+    pub seconds: f64,
+    /// Factors added.
+    pub factors: usize,
+}
+
+/// The online estimator of the object pose.
+pub struct Tracker {
+    config: TrackerConfig,
+    sdf: Arc<dyn SignedDistance>,
+    isam: Isam2,
+    t: usize,
+    /// Step at which the current contact episode began (None out of contact).
+    episode_start: Option<usize>,
+    last_object: Pose2,
+}
+
+impl std::fmt::Debug for Tracker {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Tracker")
+            .field("config", &self.config)
+            .field("steps", &self.t)
+            .finish()
+    }
+}
+
+impl Tracker {
+    /// A tracker for an object with signed distance `sdf`, starting at `initial_object`.
+    pub fn new(
+        config: TrackerConfig,
+        sdf: Arc<dyn SignedDistance>,
+        initial_object: Pose2,
+    ) -> Result<Self, GraphError> {
+        let valid = initial_object.is_finite()
+            && config.c_squared.is_finite()
+            && config.c_squared > 0.0
+            && 0 < config.tactile_k.0
+            && config.tactile_k.0 < config.tactile_k.1;
+        if !valid {
+            return Err(GraphError::InvalidNoise(
+                "tracker config: need a finite initial pose, c² > 0 and 0 < k_min < k_max".into(),
+            ));
+        }
+        let isam = Isam2::new(Isam2Params {
+            relinearize_threshold: config.relinearize_threshold,
+            relinearize_skip: config.relinearize_skip,
+            wildfire_threshold: 0.001,
+        });
+        Ok(Self {
+            config,
+            sdf,
+            isam,
+            t: 0,
+            episode_start: None,
+            last_object: initial_object,
+        })
+    }
+
+    /// Steps taken.
+    pub fn steps(&self) -> usize {
+        self.t
+    }
+
+    /// The solver (for trajectory estimates).
+    pub fn solver(&self) -> &Isam2 {
+        &self.isam
+    }
+
+    /// The smoothed object trajectory `o_0..o_t` as the solver holds it now.
+    pub fn trajectory(&self) -> Vec<Pose2> {
+        let est = self.isam.calculate_estimate();
+        (0..self.t)
+            .map(|k| est.pose2(object_key(k)).unwrap_or(Pose2::identity()))
+            .collect()
+    }
+
+    /// Adds one frame; returns the estimate of the current object pose.
+    pub fn step(
+        &mut self,
+        frame: &TrackerFrame,
+        tactile: &mut dyn TactileSource,
+    ) -> Result<StepResult, GraphError> {
+        if !frame.sensor.is_finite() {
+            return Err(GraphError::NonFinite {
+                what: format!("sensor pose at step {}", self.t),
+            });
+        }
+        let s = &self.config.sigmas;
+        let t = self.t;
+        let mut g = FactorGraph::new();
+        let mut v = Values::new();
+        v.insert(object_key(t), self.last_object);
+        v.insert(sensor_key(t), frame.sensor);
+        g.add(PriorFactor::new(
+            sensor_key(t),
+            frame.sensor,
+            NoiseModel::isotropic(3, s.ee_prior)?,
+        )?);
+        if t == 0 {
+            g.add(PriorFactor::new(
+                object_key(0),
+                self.last_object,
+                NoiseModel::isotropic(3, s.first_pose)?,
+            )?);
+        }
+        let in_episode = frame.contact && t > 0 && self.episode_start.is_some();
+        if frame.contact && self.episode_start.is_none() {
+            self.episode_start = Some(t);
+        }
+        if !frame.contact {
+            self.episode_start = None;
+        }
+        if t > 0 {
+            if in_episode {
+                g.add(QuasiStaticFactor::new(
+                    t,
+                    self.config.c_squared,
+                    NoiseModel::isotropic(3, s.quasi_static)?,
+                )?);
+            } else {
+                // The object rests while out of contact (and at the first contact step).
+                g.add(BetweenFactor::new(
+                    object_key(t - 1),
+                    object_key(t),
+                    Pose2::identity(),
+                    NoiseModel::isotropic(3, s.at_rest)?,
+                )?);
+            }
+        }
+        if frame.contact {
+            g.add(SdfFactor::new(
+                t,
+                Arc::clone(&self.sdf),
+                self.config.sdf_offset,
+                NoiseModel::isotropic(1, s.sdf)?,
+            )?);
+            if let Some(start) = self.episode_start {
+                let (kmin, kmax) = self.config.tactile_k;
+                for k in kmin..kmax {
+                    if t < k || t - k < start {
+                        break;
+                    }
+                    if let Some(m) = tactile.measure(t - k, t) {
+                        let m = match m {
+                            TactileMeasurement::Full(p) if !self.config.full_tactile => {
+                                TactileMeasurement::Rotation(p.theta)
+                            }
+                            m => m,
+                        };
+                        let noise = match m {
+                            TactileMeasurement::Rotation(_) => {
+                                NoiseModel::isotropic(1, s.tactile[2])?
+                            }
+                            TactileMeasurement::Full(_) => NoiseModel::diagonal(&s.tactile)?,
+                        };
+                        g.add(TactileRelativeFactor::new(t - k, t, m, noise)?);
+                    }
+                }
+            }
+        }
+        let start = Instant::now();
+        self.isam.update(&g, &v, &[])?;
+        let object = self
+            .isam
+            .estimate(object_key(t))
+            .and_then(|x| x.as_pose2().copied())
+            .unwrap_or(self.last_object);
+        let seconds = start.elapsed().as_secs_f64();
+        self.last_object = object;
+        self.t += 1;
+        Ok(StepResult {
+            object,
+            seconds,
+            factors: g.len(),
+        })
+    }
+}
+
+/// Per-step errors of an estimate against the truth.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct TrajectoryError {
+    /// RMSE of the Euclidean translation error (m).
+    pub trans_euclidean: f64,
+    /// The paper's per-axis translation RMSE, sqrt(mean of dx² and dy² pooled) (m).
+    pub trans_per_axis: f64,
+    /// RMSE of the wrapped rotation error (rad).
+    pub rot: f64,
+}
+
+/// RMSE of `est` against `truth` over their common length.
+pub fn trajectory_error(est: &[Pose2], truth: &[Pose2]) -> TrajectoryError {
+    let n = est.len().min(truth.len());
+    if n == 0 {
+        return TrajectoryError::default();
+    }
+    let (mut st, mut sr) = (0.0, 0.0);
+    for (e, t) in est.iter().zip(truth) {
+        st += (e.x - t.x).powi(2) + (e.y - t.y).powi(2);
+        sr += touchtrack_geometry::wrap_angle(e.theta - t.theta).powi(2);
+    }
+    let n = n as f64;
+    TrajectoryError {
+        trans_euclidean: (st / n).sqrt(),
+        trans_per_axis: (st / (2.0 * n)).sqrt(),
+        rot: (sr / n).sqrt(),
+    }
+}

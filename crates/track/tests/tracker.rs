@@ -1,0 +1,77 @@
+//! The tracker on simulated sequences: oracle tactile measurements track closely, and tactile
+//! factors help rotation over no-tactile.
+
+use std::sync::Arc;
+use touchtrack_geometry::{Pose2, Shape};
+use touchtrack_sim::{simulate_sequence, Sequence, SequenceConfig};
+use touchtrack_track::{
+    trajectory_error, NoTactile, TactileMeasurement, TactileSource, Tracker, TrackerConfig,
+    TrackerFrame, TrajectoryError,
+};
+
+struct Oracle<'a>(&'a Sequence);
+
+impl TactileSource for Oracle<'_> {
+    fn measure(&mut self, i: usize, j: usize) -> Option<TactileMeasurement> {
+        let (fi, fj) = (&self.0.frames[i], &self.0.frames[j]);
+        let ei = fi.object.between(&fi.sensor);
+        let ej = fj.object.between(&fj.sensor);
+        Some(TactileMeasurement::Full(ei.between(&ej)))
+    }
+}
+
+fn run(seq: &Sequence, source: &mut dyn TactileSource) -> (TrajectoryError, f64) {
+    let shape = seq.config.shape;
+    let cfg = TrackerConfig::new(shape.limit_surface_ratio());
+    let mut tracker = Tracker::new(cfg, Arc::new(shape), seq.frames[0].object).unwrap();
+    let mut worst_ms: f64 = 0.0;
+    for (k, f) in seq.frames.iter().enumerate() {
+        let r = tracker
+            .step(
+                &TrackerFrame {
+                    sensor: f.sensor_measured,
+                    contact: f.contact,
+                    time: f.time,
+                },
+                source,
+            )
+            .unwrap_or_else(|e| panic!("step {k}: {e}"));
+        worst_ms = worst_ms.max(r.seconds * 1e3);
+    }
+    let truth: Vec<Pose2> = seq.frames.iter().map(|f| f.object).collect();
+    (trajectory_error(&tracker.trajectory(), &truth), worst_ms)
+}
+
+#[test]
+fn oracle_tracks_closely_and_beats_no_tactile_in_rotation() {
+    for (i, shape) in [Shape::PAPER_RECT, Shape::PAPER_DISC, Shape::PAPER_ELLIP]
+        .into_iter()
+        .enumerate()
+    {
+        let mut c = SequenceConfig::new(shape, 500 + i as u64);
+        c.render.width = 8;
+        c.render.height = 8;
+        let seq = simulate_sequence(&c);
+        let (oracle, worst_ms) = run(&seq, &mut Oracle(&seq));
+        eprintln!("{shape:?}: slowest oracle update {worst_ms:.2} ms");
+        let (none, _) = run(&seq, &mut NoTactile);
+        eprintln!(
+            "{shape:?}: oracle {:.2} mm {:.2}°, no-tactile {:.2} mm {:.2}°",
+            oracle.trans_euclidean * 1e3,
+            oracle.rot.to_degrees(),
+            none.trans_euclidean * 1e3,
+            none.rot.to_degrees()
+        );
+        // Smoothed RMSE over the whole sequence with exact tactile measurements.
+        assert!(
+            oracle.trans_euclidean < 0.015 && oracle.rot.to_degrees() < 5.0,
+            "{shape:?}: oracle {oracle:?}"
+        );
+        if matches!(shape, Shape::Rect { .. }) {
+            assert!(
+                oracle.rot <= none.rot,
+                "{shape:?}: oracle {oracle:?} vs no-tactile {none:?}"
+            );
+        }
+    }
+}
