@@ -112,16 +112,6 @@ impl BetweenFactor {
     }
 }
 
-fn pose(vars: &[&Variable], i: usize, key: Key) -> Result<Pose2, GraphError> {
-    vars[i]
-        .as_pose2()
-        .copied()
-        .ok_or_else(|| GraphError::WrongVariable {
-            key,
-            expected: "Pose2".into(),
-        })
-}
-
 impl Factor for BetweenFactor {
     fn keys(&self) -> &[Key] {
         &self.keys
@@ -135,8 +125,8 @@ impl Factor for BetweenFactor {
         residual: &mut [f64],
         jacobians: Option<&mut [Matrix]>,
     ) -> Result<(), GraphError> {
-        let a = pose(vars, 0, self.keys[0])?;
-        let b = pose(vars, 1, self.keys[1])?;
+        let a = vars[0].pose2_for(self.keys[0])?;
+        let b = vars[1].pose2_for(self.keys[1])?;
         let (d, ja, _) = a.between_with_jacobians(&b);
         let (e, _, jd) = self.measured.local_with_jacobians(&d);
         residual.copy_from_slice(e.as_slice());

@@ -68,6 +68,16 @@ impl Variable {
         }
     }
 
+    /// The pose, or a [`GraphError::WrongVariable`] naming `key` (for factors' `evaluate`).
+    pub fn pose2_for(&self, key: Key) -> Result<Pose2, GraphError> {
+        self.as_pose2()
+            .copied()
+            .ok_or_else(|| GraphError::WrongVariable {
+                key,
+                expected: "Pose2".into(),
+            })
+    }
+
     /// The vector, if this is one.
     pub fn as_vector(&self) -> Option<&Vector> {
         match self {

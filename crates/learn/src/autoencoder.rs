@@ -303,14 +303,7 @@ impl KeypointAutoencoder {
         if train.is_empty() {
             return Err(LearnError::Invalid("no training images".into()));
         }
-        let mut opt = candle_nn::AdamW::new(
-            self.varmap.all_vars(),
-            candle_nn::ParamsAdamW {
-                lr: self.config.learning_rate,
-                weight_decay: 0.0,
-                ..Default::default()
-            },
-        )?;
+        let mut opt = checkpoint::adam(&self.varmap, self.config.learning_rate)?;
         let mut rng = ChaCha8Rng::seed_from_u64(self.config.seed ^ 0xB47C);
         let mut order = train.to_vec();
         let mut epoch_losses = Vec::new();

@@ -39,6 +39,19 @@ pub fn seeded_init(varmap: &VarMap, seed: u64) -> Result<(), LearnError> {
     Ok(())
 }
 
+/// Adam (no weight decay) over every variable of `varmap`.
+pub fn adam(varmap: &VarMap, learning_rate: f64) -> Result<candle_nn::AdamW, LearnError> {
+    let params = candle_nn::ParamsAdamW {
+        lr: learning_rate,
+        weight_decay: 0.0,
+        ..Default::default()
+    };
+    Ok(<candle_nn::AdamW as candle_nn::Optimizer>::new(
+        varmap.all_vars(),
+        params,
+    )?)
+}
+
 /// Writes the config (pretty JSON) and the weights into `dir`, each atomically.
 pub fn save(dir: &Path, config: &serde_json::Value, varmap: &VarMap) -> Result<(), LearnError> {
     std::fs::create_dir_all(dir).map_err(|e| LearnError::Model {

@@ -278,14 +278,7 @@ impl TransformNet {
             (1, 4),
             &Device::Cpu,
         )?;
-        let mut opt = candle_nn::AdamW::new(
-            self.varmap.all_vars(),
-            candle_nn::ParamsAdamW {
-                lr: self.config.learning_rate,
-                weight_decay: 0.0,
-                ..Default::default()
-            },
-        )?;
+        let mut opt = checkpoint::adam(&self.varmap, self.config.learning_rate)?;
         let mut rng = ChaCha8Rng::seed_from_u64(self.config.seed ^ 0x7EA1);
         let reversed: Vec<PairExample> = train.iter().map(|e| e.reversed()).collect();
         let mut idx: Vec<usize> = (0..train.len()).collect();

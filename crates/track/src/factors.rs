@@ -47,16 +47,6 @@ impl Default for FactorSigmas {
     }
 }
 
-fn pose(vars: &[&Variable], i: usize, key: Key) -> Result<Pose2, GraphError> {
-    vars[i]
-        .as_pose2()
-        .copied()
-        .ok_or_else(|| GraphError::WrongVariable {
-            key,
-            expected: "Pose2".into(),
-        })
-}
-
 fn set3(j: &mut Matrix, m: &touchtrack_geometry::Matrix3, rows: usize) {
     for r in 0..rows {
         for c in 0..3 {
@@ -148,7 +138,7 @@ impl Factor for TactileRelativeFactor {
         jacobians: Option<&mut [Matrix]>,
     ) -> Result<(), GraphError> {
         let p: Vec<Pose2> = (0..4)
-            .map(|i| pose(vars, i, self.keys[i]))
+            .map(|i| vars[i].pose2_for(self.keys[i]))
             .collect::<Result<_, _>>()?;
         let (oi, ei, oj, ej) = (p[0], p[1], p[2], p[3]);
         match self.measured {
@@ -315,7 +305,7 @@ impl Factor for QuasiStaticFactor {
         jacobians: Option<&mut [Matrix]>,
     ) -> Result<(), GraphError> {
         let p: Vec<Pose2> = (0..4)
-            .map(|i| pose(vars, i, self.keys[i]))
+            .map(|i| vars[i].pose2_for(self.keys[i]))
             .collect::<Result<_, _>>()?;
         let (r, j) = self.error(&p[0], &p[1], &p[2], &p[3]);
         residual.copy_from_slice(&r);
@@ -396,8 +386,8 @@ impl Factor for SdfFactor {
         residual: &mut [f64],
         jacobians: Option<&mut [Matrix]>,
     ) -> Result<(), GraphError> {
-        let o = pose(vars, 0, self.keys[0])?;
-        let e = pose(vars, 1, self.keys[1])?;
+        let o = vars[0].pose2_for(self.keys[0])?;
+        let e = vars[1].pose2_for(self.keys[1])?;
         let (q, jq_o, jq_p) = o.transform_to_with_jacobians(&e.translation());
         let (d, g) = self.sdf.distance(&q);
         residual[0] = d - self.offset;
