@@ -19,6 +19,6 @@ pub use factors::{
     TactileMeasurement, TactileRelativeFactor,
 };
 pub use tracker::{
-    trajectory_error, NoTactile, StepResult, TactileSource, Tracker, TrackerConfig, TrackerFrame,
-    TrajectoryError,
+    trajectory_error, ConstTactile, NoTactile, OracleTactile, StepResult, TactileSource, Tracker,
+    TrackerConfig, TrackerFrame, TrajectoryError,
 };

@@ -75,6 +75,31 @@ impl TactileSource for NoTactile {
     }
 }
 
+/// The same measurement for every pair (the paper's `const` baseline: the mean training target).
+#[derive(Clone, Copy, Debug)]
+pub struct ConstTactile(pub TactileMeasurement);
+
+impl TactileSource for ConstTactile {
+    fn measure(&mut self, _i: usize, _j: usize) -> Option<TactileMeasurement> {
+        Some(self.0)
+    }
+}
+
+/// Exact measurements from the true sensor poses in the object frame `E_t = o_t⁻¹·e_t`
+/// (the `oracle` mode).
+#[derive(Clone, Debug)]
+pub struct OracleTactile {
+    /// `E_t` per step.
+    pub sensor_in_object: Vec<Pose2>,
+}
+
+impl TactileSource for OracleTactile {
+    fn measure(&mut self, i: usize, j: usize) -> Option<TactileMeasurement> {
+        let (ei, ej) = (self.sensor_in_object.get(i)?, self.sensor_in_object.get(j)?);
+        Some(TactileMeasurement::Full(ei.between(ej)))
+    }
+}
+
 /// What one step did.
 #[derive(Clone, Debug, PartialEq)]
 pub struct StepResult {

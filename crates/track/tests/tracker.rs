@@ -5,20 +5,9 @@ use std::sync::Arc;
 use touchtrack_geometry::{Pose2, Shape};
 use touchtrack_sim::{simulate_sequence, Sequence, SequenceConfig};
 use touchtrack_track::{
-    trajectory_error, NoTactile, TactileMeasurement, TactileSource, Tracker, TrackerConfig,
+    trajectory_error, NoTactile, OracleTactile, TactileSource, Tracker, TrackerConfig,
     TrackerFrame, TrajectoryError,
 };
-
-struct Oracle<'a>(&'a Sequence);
-
-impl TactileSource for Oracle<'_> {
-    fn measure(&mut self, i: usize, j: usize) -> Option<TactileMeasurement> {
-        let (fi, fj) = (&self.0.frames[i], &self.0.frames[j]);
-        let ei = fi.object.between(&fi.sensor);
-        let ej = fj.object.between(&fj.sensor);
-        Some(TactileMeasurement::Full(ei.between(&ej)))
-    }
-}
 
 fn run(seq: &Sequence, source: &mut dyn TactileSource) -> (TrajectoryError, f64) {
     let shape = seq.config.shape;
@@ -52,7 +41,16 @@ fn oracle_tracks_closely_and_beats_no_tactile_in_rotation() {
         c.render.width = 8;
         c.render.height = 8;
         let seq = simulate_sequence(&c);
-        let (oracle, worst_ms) = run(&seq, &mut Oracle(&seq));
+        let (oracle, worst_ms) = run(
+            &seq,
+            &mut OracleTactile {
+                sensor_in_object: seq
+                    .frames
+                    .iter()
+                    .map(|f| f.object.between(&f.sensor))
+                    .collect(),
+            },
+        );
         eprintln!("{shape:?}: slowest oracle update {worst_ms:.2} ms");
         let (none, _) = run(&seq, &mut NoTactile);
         eprintln!(
