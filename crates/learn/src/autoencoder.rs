@@ -27,10 +27,6 @@ pub struct AutoencoderConfig {
     pub width: usize,
     /// σ of the Gaussian blobs in normalised coordinates ([−1, 1] across the map).
     pub blob_sigma: f64,
-    /// Inverse temperature of the spatial soft-argmax: a sharp distribution from the start lets
-    /// the keypoint lock onto the patch instead of drifting from the map's centre.
-    #[serde(default = "default_softmax_gain")]
-    pub softmax_gain: f64,
     /// Weight of the keypoint-separation loss.
     pub separation_weight: f64,
     /// Adam learning rate.
@@ -43,10 +39,6 @@ pub struct AutoencoderConfig {
     pub seed: u64,
 }
 
-fn default_softmax_gain() -> f64 {
-    1.0
-}
-
 impl AutoencoderConfig {
     /// The paper's preset: K = 1, 64×64, blocks [2, 2, 2], width 24, Adam 1e-3.
     pub fn paper() -> Self {
@@ -56,7 +48,6 @@ impl AutoencoderConfig {
             blocks: vec![2, 2, 2],
             width: 24,
             blob_sigma: 0.15,
-            softmax_gain: 10.0,
             separation_weight: 0.0,
             learning_rate: 1e-3,
             epochs: 20,
@@ -207,8 +198,7 @@ impl KeypointAutoencoder {
         }
         let maps = self.head.forward(&h)?; // (B, K, m, m)
         let (bsz, k, m, _) = maps.dims4()?;
-        let logits = (maps.reshape((bsz, k, m * m))? * self.config.softmax_gain)?;
-        let p = candle_nn::ops::softmax_last_dim(&logits)?;
+        let p = candle_nn::ops::softmax_last_dim(&maps.reshape((bsz, k, m * m))?)?;
         let x = p.broadcast_mul(&self.grid_x)?.sum(D::Minus1)?;
         let y = p.broadcast_mul(&self.grid_y)?.sum(D::Minus1)?;
         Tensor::stack(&[x, y], 2)
