@@ -55,6 +55,16 @@ fn set3(j: &mut Matrix, m: &touchtrack_geometry::Matrix3, rows: usize) {
     }
 }
 
+/// The four poses of a factor on `(o_i, e_i, o_j, e_j)`-shaped keys, without allocating.
+fn four_poses(vars: &[&Variable], keys: &[Key; 4]) -> Result<[Pose2; 4], GraphError> {
+    Ok([
+        vars[0].pose2_for(keys[0])?,
+        vars[1].pose2_for(keys[1])?,
+        vars[2].pose2_for(keys[2])?,
+        vars[3].pose2_for(keys[3])?,
+    ])
+}
+
 /// What a tactile factor measures: `T_ij`, the relative sensor pose in the object frame.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum TactileMeasurement {
@@ -137,9 +147,7 @@ impl Factor for TactileRelativeFactor {
         residual: &mut [f64],
         jacobians: Option<&mut [Matrix]>,
     ) -> Result<(), GraphError> {
-        let p: Vec<Pose2> = (0..4)
-            .map(|i| vars[i].pose2_for(self.keys[i]))
-            .collect::<Result<_, _>>()?;
+        let p = four_poses(vars, &self.keys)?;
         let (oi, ei, oj, ej) = (p[0], p[1], p[2], p[3]);
         match self.measured {
             TactileMeasurement::Rotation(theta) => {
@@ -304,9 +312,7 @@ impl Factor for QuasiStaticFactor {
         residual: &mut [f64],
         jacobians: Option<&mut [Matrix]>,
     ) -> Result<(), GraphError> {
-        let p: Vec<Pose2> = (0..4)
-            .map(|i| vars[i].pose2_for(self.keys[i]))
-            .collect::<Result<_, _>>()?;
+        let p = four_poses(vars, &self.keys)?;
         let (r, j) = self.error(&p[0], &p[1], &p[2], &p[3]);
         residual.copy_from_slice(&r);
         if let Some(js) = jacobians {
