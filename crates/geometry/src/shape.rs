@@ -4,7 +4,7 @@ use crate::pose2::Vector2;
 use serde::{Deserialize, Serialize};
 
 /// Which of the paper's object shapes a [`Shape`] is.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum ShapeKind {
     /// A disc.

@@ -46,6 +46,25 @@ pub struct Isam2Params {
     pub relinearize_skip: usize,
     /// α: back-substitution stops descending where Δ changed by no more than this.
     pub wildfire_threshold: f64,
+    /// How the re-eliminated top is ordered (the variables of new factors always go last).
+    pub ordering: TopOrdering,
+}
+
+/// Relaxed supernodes: most variables a merge may add to a front's separator …
+const RELAX_EXTRA: usize = 2;
+/// … and most frontal variables of a relaxed front.
+const RELAX_FRONTALS: usize = 8;
+
+/// Elimination ordering of the re-eliminated top of the Bayes tree.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum TopOrdering {
+    /// Approximate minimum degree (general graphs).
+    #[default]
+    Amd,
+    /// Insertion order of the variables. For time series whose factors span a bounded window
+    /// (tracking), this keeps old variables out of the top: AMD, blind to time, may place an
+    /// old variable above recent ones, and then every later update re-eliminates it.
+    Insertion,
 }
 
 impl Default for Isam2Params {
@@ -54,6 +73,7 @@ impl Default for Isam2Params {
             relinearize_threshold: 0.1,
             relinearize_skip: 10,
             wildfire_threshold: 0.001,
+            ordering: TopOrdering::Amd,
         }
     }
 }
@@ -90,6 +110,8 @@ struct VarSlot {
     /// Factor slots touching this variable.
     factors: Vec<usize>,
     in_system: bool,
+    /// Insertion counter (for [`TopOrdering::Insertion`]).
+    birth: u64,
 }
 
 struct FactorSlot {
@@ -173,6 +195,7 @@ pub struct Isam2 {
     cliques: Vec<Option<Clique>>,
     free_cliques: Vec<usize>,
     update_count: usize,
+    births: u64,
     /// Scratch: per variable slot, a position or offset (NONE when unused).
     scratch: Vec<usize>,
     /// Second per-variable scratch (offsets inside a front, groups of the ordering).
@@ -229,6 +252,7 @@ impl Isam2 {
             cliques: Vec::new(),
             free_cliques: Vec::new(),
             update_count: 0,
+            births: 0,
             scratch: Vec::new(),
             scratch2: Vec::new(),
             clique_mark: Vec::new(),
@@ -593,7 +617,9 @@ impl Isam2 {
                 clique: NONE,
                 factors: Vec::new(),
                 in_system: false,
+                birth: self.births,
             };
+            self.births += 1;
             let s = match self.free_vars.pop() {
                 Some(s) => {
                     self.vars[s] = Some(slot);
@@ -1175,6 +1201,12 @@ impl Isam2 {
             if members.is_empty() {
                 continue;
             }
+            if self.params.ordering == TopOrdering::Insertion {
+                let mut m = members;
+                m.sort_by_key(|&v| self.var(v).birth);
+                order.extend(m);
+                continue;
+            }
             for (i, &v) in members.iter().enumerate() {
                 self.scratch2[v] = i;
             }
@@ -1273,10 +1305,20 @@ impl Isam2 {
             debug_assert!(pat[0] == p);
             let sep: Vec<usize> = pat[1..].iter().map(|&q| order[q]).collect();
             let items = std::mem::take(&mut assigned[p]);
+            // Fundamental supernodes (the child's separator is exactly this pattern), relaxed:
+            // also merge when the pattern adds at most RELAX_EXTRA variables to the child's
+            // separator, up to RELAX_FRONTALS frontals. The explicit zeros cost little, and
+            // fewer, larger fronts save most of the assembly on banded (time-series) graphs.
             let merge = children
                 .iter()
                 .copied()
-                .find(|&c| cliques[c].separator.len() == pat.len());
+                .filter(|&c| {
+                    let k = &cliques[c];
+                    k.separator.len() == pat.len()
+                        || (k.frontals.len() < RELAX_FRONTALS
+                            && k.separator.len() + RELAX_EXTRA >= pat.len())
+                })
+                .max_by_key(|&c| cliques[c].separator.len());
             let idx = match merge {
                 Some(c) => {
                     let k = &mut cliques[c];

@@ -25,6 +25,7 @@ fn window_and_memory_stay_bounded_and_estimate_tracks_full_smoother() {
         relinearize_threshold: 0.001,
         relinearize_skip: 1,
         wildfire_threshold: 0.0,
+        ..Default::default()
     };
     let mut smoother = FixedLagSmoother::new(lag as f64, params.clone()).unwrap();
     let mut full = Isam2::new(params);

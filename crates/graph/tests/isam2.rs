@@ -15,6 +15,7 @@ fn exact_params() -> Isam2Params {
         relinearize_threshold: 0.0,
         relinearize_skip: 1,
         wildfire_threshold: 0.0,
+        ..Default::default()
     }
 }
 
@@ -118,6 +119,7 @@ fn default_parameters_converge_to_batch_error() {
         relinearize_threshold: 0.01,
         relinearize_skip: 1,
         wildfire_threshold: 0.001,
+        ..Default::default()
     });
     let mut by_pose: Vec<Vec<Arc<dyn Factor>>> = vec![Vec::new(); 400];
     for f in p.graph.factors() {
@@ -166,6 +168,7 @@ fn chain_work_per_update_stays_constant() {
         relinearize_threshold: 0.01,
         relinearize_skip: 1,
         wildfire_threshold: 0.001,
+        ..Default::default()
     });
     let n = NoiseModel::isotropic(3, 0.1).unwrap();
     let mut g = FactorGraph::new();

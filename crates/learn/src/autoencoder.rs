@@ -250,15 +250,26 @@ impl KeypointAutoencoder {
 
     /// Batch of dataset samples as an input tensor `(B, 3, S, S)`.
     pub fn batch(&self, data: &TactileDataset, idx: &[usize]) -> Result<Tensor, LearnError> {
-        let (w, h) = (data.size.0 as usize, data.size.1 as usize);
+        let images: Vec<Vec<f32>> = idx.iter().map(|&i| data.normalized_image(i)).collect();
+        self.tensor_of(&images, data.size)
+    }
+
+    /// Normalised CHW images of size `(w, h)` as an input tensor `(B, 3, S, S)`
+    /// (nearest-neighbour resized to the network's input).
+    fn tensor_of(&self, images: &[Vec<f32>], (w, h): (u32, u32)) -> Result<Tensor, LearnError> {
+        let (w, h) = (w as usize, h as usize);
         let s = self.config.input;
-        let mut v = Vec::with_capacity(idx.len() * 3 * s * s);
-        for &i in idx {
-            let img = data.normalized_image(i);
+        let mut v = Vec::with_capacity(images.len() * 3 * s * s);
+        for img in images {
+            if img.len() != 3 * w * h {
+                return Err(LearnError::Invalid(format!(
+                    "auto-encoder input has {} values, expected 3×{w}×{h}",
+                    img.len()
+                )));
+            }
             if (w, h) == (s, s) {
-                v.extend(img);
+                v.extend_from_slice(img);
             } else {
-                // Nearest-neighbour resize to the network's input.
                 for c in 0..3 {
                     for r in 0..s {
                         for q in 0..s {
@@ -268,7 +279,7 @@ impl KeypointAutoencoder {
                 }
             }
         }
-        Ok(Tensor::from_vec(v, (idx.len(), 3, s, s), &Device::Cpu)?)
+        Ok(Tensor::from_vec(v, (images.len(), 3, s, s), &Device::Cpu)?)
     }
 
     /// Keypoints of samples, `K·2` values each (x, y normalised to `[0, 1]` image coordinates).
@@ -279,18 +290,34 @@ impl KeypointAutoencoder {
     ) -> Result<Vec<Vec<f64>>, LearnError> {
         let mut out = Vec::with_capacity(idx.len());
         for chunk in idx.chunks(64) {
-            let kp = self.encode(&self.batch(data, chunk)?)?;
-            let v: Vec<Vec<Vec<f32>>> = kp.to_vec3()?;
-            for sample in v {
-                out.push(
-                    sample
-                        .iter()
-                        .flat_map(|p| [(p[0] as f64 + 1.0) / 2.0, (p[1] as f64 + 1.0) / 2.0])
-                        .collect(),
-                );
-            }
+            out.extend(self.keypoints_of_tensor(&self.batch(data, chunk)?)?);
         }
         Ok(out)
+    }
+
+    /// Keypoints of normalised images (see [`crate::data::normalize_image`]) of size `size`.
+    pub fn keypoints_of(
+        &self,
+        images: &[Vec<f32>],
+        size: (u32, u32),
+    ) -> Result<Vec<Vec<f64>>, LearnError> {
+        let mut out = Vec::with_capacity(images.len());
+        for chunk in images.chunks(64) {
+            out.extend(self.keypoints_of_tensor(&self.tensor_of(chunk, size)?)?);
+        }
+        Ok(out)
+    }
+
+    fn keypoints_of_tensor(&self, x: &Tensor) -> Result<Vec<Vec<f64>>, LearnError> {
+        let v: Vec<Vec<Vec<f32>>> = self.encode(x)?.to_vec3()?;
+        Ok(v.into_iter()
+            .map(|sample| {
+                sample
+                    .iter()
+                    .flat_map(|p| [(p[0] as f64 + 1.0) / 2.0, (p[1] as f64 + 1.0) / 2.0])
+                    .collect()
+            })
+            .collect())
     }
 
     /// Trains on `train` samples; calls `progress(epoch, step, steps, running_loss)`.

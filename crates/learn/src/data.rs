@@ -200,16 +200,7 @@ impl TactileDataset {
     /// Background-subtracted image of sample `i` as CHW floats (÷ 32).
     pub fn normalized_image(&self, i: usize) -> Vec<f32> {
         let s = &self.samples[i];
-        let mean = &self.sequences[s.seq].detector.mean;
-        let (w, h) = (self.size.0 as usize, self.size.1 as usize);
-        let raw = s.image.as_raw();
-        let mut out = vec![0f32; 3 * w * h];
-        for p in 0..w * h {
-            for c in 0..3 {
-                out[c * w * h + p] = (raw[3 * p + c] as f32 - mean[3 * p + c]) / 32.0;
-            }
-        }
-        out
+        normalize_image(&s.image, &self.sequences[s.seq].detector.mean)
     }
 
     /// Training pairs `(i, j)` (sample indices, i before j) inside one episode with
@@ -254,6 +245,20 @@ impl TactileDataset {
         }
         out
     }
+}
+
+/// An image minus the mean contact-free image `background` (row-major RGB), as CHW floats ÷ 32:
+/// the input normalisation of the auto-encoder.
+pub fn normalize_image(image: &RgbImage, background: &[f32]) -> Vec<f32> {
+    let (w, h) = (image.width() as usize, image.height() as usize);
+    let raw = image.as_raw();
+    let mut out = vec![0f32; 3 * w * h];
+    for p in 0..(w * h).min(background.len() / 3) {
+        for c in 0..3 {
+            out[c * w * h + p] = (raw[3 * p + c] as f32 - background[3 * p + c]) / 32.0;
+        }
+    }
+    out
 }
 
 /// `T_ij = E_i⁻¹·E_j` as the network's target `[tx, ty, cos θ, sin θ]`.

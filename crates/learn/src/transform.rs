@@ -64,6 +64,17 @@ pub struct TransformConfig {
     pub seed: u64,
     /// Class names in one-hot order.
     pub classes: Vec<String>,
+    /// Mean training target `[tx, ty, cos θ, sin θ]` over both pair orders (the `const`
+    /// baseline's prediction); set by [`TransformNet::train`].
+    #[serde(default)]
+    pub mean_target: Option<[f64; 4]>,
+    /// RMS error `[tx, ty, θ]` of the network's `T_ij` on the validation pairs (m, m, rad):
+    /// the tactile factor's measured noise.
+    #[serde(default)]
+    pub residual_sigma: Option<[f64; 3]>,
+    /// The same for the `const` prediction (the mean training target).
+    #[serde(default)]
+    pub const_residual_sigma: Option<[f64; 3]>,
 }
 
 impl TransformConfig {
@@ -90,6 +101,9 @@ impl TransformConfig {
                 .iter()
                 .map(|c| c.name().to_string())
                 .collect(),
+            mean_target: None,
+            residual_sigma: None,
+            const_residual_sigma: None,
         }
     }
 
@@ -281,6 +295,7 @@ impl TransformNet {
         let mut opt = checkpoint::adam(&self.varmap, self.config.learning_rate)?;
         let mut rng = ChaCha8Rng::seed_from_u64(self.config.seed ^ 0x7EA1);
         let reversed: Vec<PairExample> = train.iter().map(|e| e.reversed()).collect();
+        self.config.mean_target = Some(mean_target(train));
         let mut idx: Vec<usize> = (0..train.len()).collect();
         let mut losses = Vec::new();
         for epoch in 0..self.config.epochs {
@@ -324,6 +339,42 @@ impl TransformNet {
         Ok(total / n.max(1) as f64)
     }
 
+    /// RMS errors `[tx, ty, θ]` (angle wrapped) of the network and of the mean-target `const`
+    /// prediction over both orders of `val`; records them in the config.
+    pub fn calibrate(&mut self, val: &[PairExample]) -> Result<([f64; 3], [f64; 3]), LearnError> {
+        if val.is_empty() {
+            return Err(LearnError::Invalid(
+                "no validation pairs to calibrate on".into(),
+            ));
+        }
+        let mean = self.config.mean_target.unwrap_or([0.0, 0.0, 1.0, 0.0]);
+        let const_angle = mean[3].atan2(mean[2]);
+        let (mut net, mut cst) = ([0.0; 3], [0.0; 3]);
+        let reversed: Vec<PairExample> = val.iter().map(|e| e.reversed()).collect();
+        let all: Vec<&PairExample> = val.iter().chain(&reversed).collect();
+        for chunk in all.chunks(1024) {
+            let (x, _) = self.tensors(chunk)?;
+            let y: Vec<Vec<f32>> = self.forward(&x)?.to_vec2()?;
+            for (e, p) in chunk.iter().zip(&y) {
+                let t = e.target.map(|v| v as f64);
+                let angle = t[3].atan2(t[2]);
+                let pa = (p[3] as f64).atan2(p[2] as f64);
+                net[0] += (p[0] as f64 - t[0]).powi(2);
+                net[1] += (p[1] as f64 - t[1]).powi(2);
+                net[2] += touchtrack_geometry::wrap_angle(pa - angle).powi(2);
+                cst[0] += (mean[0] - t[0]).powi(2);
+                cst[1] += (mean[1] - t[1]).powi(2);
+                cst[2] += touchtrack_geometry::wrap_angle(const_angle - angle).powi(2);
+            }
+        }
+        let n = all.len() as f64;
+        let net = net.map(|v| (v / n).sqrt());
+        let cst = cst.map(|v| (v / n).sqrt());
+        self.config.residual_sigma = Some(net);
+        self.config.const_residual_sigma = Some(cst);
+        Ok((net, cst))
+    }
+
     /// Saves to a model folder.
     pub fn save(&self, dir: &Path) -> Result<(), LearnError> {
         let config =
@@ -363,16 +414,19 @@ impl TransformNet {
     }
 }
 
-/// Validation MSE of the `const` baseline: always predict the mean training target.
-pub fn const_baseline_mse(train: &[PairExample], val: &[PairExample]) -> f64 {
+/// The mean target over both orders of each pair.
+pub fn mean_target(train: &[PairExample]) -> [f64; 4] {
     let all: Vec<[f32; 4]> = train
         .iter()
         .flat_map(|e| [e.target, e.reversed().target])
         .collect();
     let n = all.len().max(1) as f64;
-    let mean: Vec<f64> = (0..4)
-        .map(|c| all.iter().map(|t| t[c] as f64).sum::<f64>() / n)
-        .collect();
+    std::array::from_fn(|c| all.iter().map(|t| t[c] as f64).sum::<f64>() / n)
+}
+
+/// Validation MSE of the `const` baseline: always predict the mean training target.
+pub fn const_baseline_mse(train: &[PairExample], val: &[PairExample]) -> f64 {
+    let mean = mean_target(train);
     let vals: Vec<[f32; 4]> = val
         .iter()
         .flat_map(|e| [e.target, e.reversed().target])

@@ -28,6 +28,10 @@ enum Command {
     Inspect(commands::inspect::InspectArgs),
     /// Train tactile models: the keypoint auto-encoder, transform networks, the loss table.
     Train(commands::train::TrainArgs),
+    /// Track simulated sequences in one mode; writes the estimates and a summary.
+    Track(commands::eval::TrackArgs),
+    /// Evaluate tracking modes on held-out sequences; writes an HTML report with plots.
+    Eval(commands::eval::EvalArgs),
     /// Run the main job on an embedded default and print a report.
     Demo(commands::demo::DemoArgs),
     /// Benchmarks that print figures.
@@ -43,6 +47,8 @@ fn main() {
         Command::Train(args) => commands::train::run(&args),
         Command::Inspect(args) => commands::inspect::run(&args),
         Command::Bench(args) => commands::bench::run(&args),
+        Command::Track(args) => commands::eval::run_track(&args),
+        Command::Eval(args) => commands::eval::run_eval(&args),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");

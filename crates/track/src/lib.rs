@@ -8,11 +8,35 @@
 //! "object at rest" link reuse the graph crate's `PriorFactor` and `BetweenFactor`. The online
 //! [`Tracker`] adds, per step, the new poses and factors (tactile factors come from any
 //! [`TactileSource`]: a learned model, a constant, the oracle, or none) and updates the
-//! incremental solver; [`trajectory_error`] gives the paper's metrics. All
+//! incremental solver; [`trajectory_error`] gives the paper's metrics. [`TouchTracker`] is the
+//! streaming API from raw frames (image, sensor pose, time): contact detection calibrated on the
+//! first frames, features and the trained network ([`LearntTactile`]). [`eval`] runs every mode
+//! on simulated sequences and summarises them as SPEC §8 asks. All
 //! Jacobians are analytic and checked against central differences in the tests.
 
+pub mod eval;
 mod factors;
+mod perception;
 mod tracker;
+
+pub use perception::{default_class, ContactPerception, LearntTactile, TouchFrame, TouchTracker};
+
+/// Errors of tracking.
+#[derive(Debug, thiserror::Error)]
+pub enum TrackError {
+    /// The solver failed.
+    #[error(transparent)]
+    Graph(#[from] touchtrack_graph::GraphError),
+    /// A model failed or is unusable.
+    #[error(transparent)]
+    Learn(#[from] touchtrack_learn::LearnError),
+    /// A dataset problem.
+    #[error(transparent)]
+    Dataset(#[from] touchtrack_sim::DatasetError),
+    /// Input that cannot be used.
+    #[error("{0}")]
+    Invalid(String),
+}
 
 pub use factors::{
     object_key, sensor_key, FactorSigmas, QuasiStaticFactor, SdfFactor, SignedDistance,

@@ -10,7 +10,8 @@ use std::sync::Arc;
 use std::time::Instant;
 use touchtrack_geometry::Pose2;
 use touchtrack_graph::{
-    BetweenFactor, FactorGraph, GraphError, Isam2, Isam2Params, NoiseModel, PriorFactor, Values,
+    BetweenFactor, FactorGraph, GraphError, Isam2, Isam2Params, NoiseModel, PriorFactor,
+    TopOrdering, Values,
 };
 
 /// Settings of a [`Tracker`]; defaults are the paper's sigmas and windows.
@@ -109,6 +110,10 @@ pub struct StepResult {
     pub seconds: f64,
     /// Factors added.
     pub factors: usize,
+    /// Variables the solver relinearised in this update.
+    pub relinearized: usize,
+    /// Variables the solver re-eliminated in this update.
+    pub reeliminated: usize,
 }
 
 /// The online estimator of the object pose.
@@ -152,6 +157,9 @@ impl Tracker {
             relinearize_threshold: config.relinearize_threshold,
             relinearize_skip: config.relinearize_skip,
             wildfire_threshold: 0.001,
+            // Tactile factors span a bounded window of steps: time order keeps the
+            // re-eliminated top to that window.
+            ordering: TopOrdering::Insertion,
         });
         Ok(Self {
             config,
@@ -266,7 +274,7 @@ impl Tracker {
             }
         }
         let start = Instant::now();
-        self.isam.update(&g, &v, &[])?;
+        let report = self.isam.update(&g, &v, &[])?;
         let object = self
             .isam
             .estimate(object_key(t))
@@ -279,6 +287,8 @@ impl Tracker {
             object,
             seconds,
             factors: g.len(),
+            relinearized: report.relinearized_variables,
+            reeliminated: report.reeliminated_variables,
         })
     }
 }

@@ -195,6 +195,7 @@ fn fixed_lag(a: &FixedLagArgs) -> Result<()> {
             relinearize_threshold: 0.01,
             relinearize_skip: 1,
             wildfire_threshold: 0.001,
+            ..Default::default()
         },
     )?;
     let mut truth: std::collections::VecDeque<Pose2> = std::collections::VecDeque::new();

@@ -1,22 +1,34 @@
-//! `touchtrack demo`: the main job on an embedded default.
-//!
-//! Until the tactile pipeline lands this demonstrates the solver stack on a pose graph the
-//! binary generates itself (seeded): a noisy random walk with loop closures, solved by
-//! Gauss-Newton and Levenberg-Marquardt, compared against the ground truth.
+//! `touchtrack demo`: the main job on an embedded default — simulate a small dataset, train the
+//! default tactile models, evaluate every tracking mode on the held-out sequences, write the
+//! report and print the table.
 
+use crate::commands::eval::{self, EvalArgs, RunOptions, SigmaChoice, Split, TactileFactor};
+use crate::commands::simulate::{self, ShapeChoice, SimulateArgs};
+use crate::commands::train::{
+    self, FeatureChoice, FeaturesArgs, ModelChoice, Preset, TransformArgs,
+};
 use anyhow::Result;
 use clap::Args;
 use serde_json::json;
-use touchtrack_graph::synthetic::{pose_graph, PoseGraphSpec};
-use touchtrack_graph::{GaussNewton, LevenbergMarquardt, Optimizer, Values};
+use std::path::PathBuf;
+use std::time::Instant;
 
 /// Arguments of `touchtrack demo`.
 #[derive(Args, Debug)]
 pub struct DemoArgs {
-    /// Number of poses of the generated graph.
-    #[arg(long, default_value_t = 2000)]
-    pub poses: usize,
-    /// Seed of the generator.
+    /// Output folder: `data/`, `models/`, `report/`.
+    #[arg(long, default_value = "touchtrack-demo")]
+    pub out: PathBuf,
+    /// Sequences per shape (even ones train, odd ones are held out).
+    #[arg(long, default_value_t = 6)]
+    pub sequences: usize,
+    /// Tactile image size WxH.
+    #[arg(long, default_value = "32x32")]
+    pub image_size: String,
+    /// Auto-encoder epochs.
+    #[arg(long, default_value_t = 10)]
+    pub epochs: usize,
+    /// Seed of every stage.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
     /// Print one JSON object instead of text.
@@ -24,80 +36,109 @@ pub struct DemoArgs {
     pub json: bool,
 }
 
-fn rmse(est: &Values, truth: &Values) -> (f64, f64) {
-    let (mut st, mut sr, mut n) = (0.0, 0.0, 0.0);
-    for (k, t) in truth.iter() {
-        let (Some(t), Some(e)) = (t.as_pose2(), est.pose2(k)) else {
-            continue;
-        };
-        let d = t.between(&e);
-        st += d.x * d.x + d.y * d.y;
-        sr += d.theta * d.theta;
-        n += 1.0;
-    }
-    ((st / n).sqrt(), (sr / n).sqrt())
-}
-
 /// Runs the demo.
 pub fn run(args: &DemoArgs) -> Result<()> {
-    anyhow::ensure!(args.poses >= 3, "--poses must be at least 3");
-    let problem = pose_graph(&PoseGraphSpec {
-        poses: args.poses,
+    anyhow::ensure!(
+        args.sequences >= 2,
+        "--sequences must be at least 2 (one to train on, one held out)"
+    );
+    let start = Instant::now();
+    let data = args.out.join("data");
+    let models = args.out.join("models");
+    let say = |s: String| {
+        if !args.json {
+            eprintln!("{s}");
+        }
+    };
+    say(format!(
+        "[1/4] simulating {} sequences per shape ({} px) → {}",
+        args.sequences,
+        args.image_size,
+        data.display()
+    ));
+    simulate::run(&SimulateArgs {
+        shape: ShapeChoice::All,
+        sequences: args.sequences,
         seed: args.seed,
-        ..Default::default()
+        out: data.clone(),
+        steps: 450,
+        image_size: args.image_size.clone(),
+        substeps: 10,
+        quiet: true,
     })?;
-    let gn = GaussNewton::default().optimize(&problem.graph, &problem.initial)?;
-    let lm = LevenbergMarquardt::default().optimize(&problem.graph, &problem.initial)?;
-    let (t0, r0) = rmse(&problem.initial, &problem.truth);
-    let (tg, rg) = rmse(&gn.values, &problem.truth);
-    let (tl, rl) = rmse(&lm.values, &problem.truth);
+    let t_sim = start.elapsed().as_secs_f64();
+    say("[2/4] training the keypoint auto-encoder (fast preset)".into());
+    let ae = train::features_model(
+        &FeaturesArgs {
+            data: data.clone(),
+            out: models.join("autoencoder"),
+            preset: Preset::Fast,
+            epochs: Some(args.epochs),
+            keypoints: 1,
+            max_per_sequence: 0,
+            seed: args.seed,
+            json: args.json,
+        },
+        args.json,
+    )?;
+    let t_ae = start.elapsed().as_secs_f64();
+    say("[3/4] training the transform network (linear, learnt features)".into());
+    let tf = train::transform_model(
+        &TransformArgs {
+            data: data.clone(),
+            features: FeatureChoice::Keypoint,
+            model: ModelChoice::Linear,
+            feature_model: Some(models.join("autoencoder")),
+            out: models.join("learnt"),
+            epochs: 40,
+            seed: args.seed,
+            loss_weights: "1,1,1,1".into(),
+            json: args.json,
+        },
+        args.json,
+    )?;
+    let t_tf = start.elapsed().as_secs_f64();
+    say("[4/4] tracking the held-out sequences in every mode".into());
+    let report = args.out.join("report");
+    let metrics = eval::evaluate(
+        &EvalArgs {
+            run: RunOptions {
+                data: data.clone(),
+                model: Some(models.join("learnt")),
+                split: Split::Test,
+                max_sequences: 0,
+                tactile: TactileFactor::Rotation,
+                tactile_sigma: SigmaChoice::Model,
+                json: args.json,
+            },
+            modes: None,
+            out: report.clone(),
+        },
+        args.json,
+    )?;
+    let total = start.elapsed().as_secs_f64();
     if args.json {
-        let row = |name: &str, err: f64, it: usize, s: f64, t: f64, r: f64| {
-            json!({"method": name, "final_error": err, "iterations": it, "solve_seconds": s,
-                   "rmse_translation_m": t, "rmse_rotation_rad": r})
-        };
         let doc = json!({
-            "poses": args.poses, "factors": problem.graph.len(), "seed": args.seed,
-            "initial_error": gn.initial_error,
-            "results": [
-                row("dead-reckoning", gn.initial_error, 0, 0.0, t0, r0),
-                row("gauss-newton", gn.final_error, gn.iterations.len(), gn.solve_seconds, tg, rg),
-                row("levenberg-marquardt", lm.final_error, lm.iterations.len(), lm.solve_seconds, tl, rl),
-            ]
+            "out": args.out.display().to_string(),
+            "report": report.join("report.html").display().to_string(),
+            "seconds": {"simulate": t_sim, "autoencoder": t_ae - t_sim, "transform": t_tf - t_ae, "eval": total - t_tf, "total": total},
+            "autoencoder": ae, "transform": tf, "eval": metrics,
         });
         println!("{}", serde_json::to_string_pretty(&doc)?);
     } else {
         println!(
-            "touchtrack demo: synthetic pose graph, {} poses, {} factors, seed {}",
-            args.poses,
-            problem.graph.len(),
-            args.seed
+            "keypoint vs true gel contact |correlation| {:.3}; transform validation MSE {:.3e} (const {:.3e})",
+            ae["training"]["keypoint_gel_correlation"].as_f64().unwrap_or(f64::NAN),
+            tf["val_mse"].as_f64().unwrap_or(f64::NAN),
+            tf["const_val_mse"].as_f64().unwrap_or(f64::NAN)
         );
+        eval::print_table(&metrics);
         println!(
-            "{:<22} {:>14} {:>6} {:>10} {:>12} {:>12}",
-            "method", "error", "iters", "time (s)", "RMSE xy (m)", "RMSE θ (rad)"
-        );
-        println!(
-            "{:<22} {:>14.4} {:>6} {:>10} {:>12.4} {:>12.5}",
-            "dead reckoning", gn.initial_error, 0, "-", t0, r0
-        );
-        println!(
-            "{:<22} {:>14.4} {:>6} {:>10.4} {:>12.4} {:>12.5}",
-            "Gauss-Newton",
-            gn.final_error,
-            gn.iterations.len(),
-            gn.solve_seconds,
-            tg,
-            rg
-        );
-        println!(
-            "{:<22} {:>14.4} {:>6} {:>10.4} {:>12.4} {:>12.5}",
-            "Levenberg-Marquardt",
-            lm.final_error,
-            lm.iterations.len(),
-            lm.solve_seconds,
-            tl,
-            rl
+            "done in {total:.0} s (simulate {t_sim:.0} s, auto-encoder {:.0} s, transform {:.0} s, eval {:.0} s); report → {}",
+            t_ae - t_sim,
+            t_tf - t_ae,
+            total - t_tf,
+            report.join("report.html").display()
         );
     }
     Ok(())

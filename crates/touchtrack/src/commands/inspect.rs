@@ -160,7 +160,8 @@ fn draw_line(img: &mut RgbImage, a: (f64, f64), b: (f64, f64), color: Rgb<u8>) {
     }
 }
 
-fn outline(shape: &Shape) -> Vec<Vector2> {
+/// The outline of `shape` in its own frame (closed polyline).
+pub(crate) fn outline(shape: &Shape) -> Vec<Vector2> {
     let h = shape.half_extents();
     match shape {
         Shape::Rect { .. } => vec![

@@ -52,6 +52,7 @@ pub fn run(args: &SolveArgs) -> Result<()> {
         relinearize_threshold: args.relin_threshold,
         relinearize_skip: args.relin_skip,
         wildfire_threshold: args.wildfire,
+        ..Default::default()
     };
     let mut isam = Isam2::new(params);
     let mut step_ms = Vec::with_capacity(ids.len());

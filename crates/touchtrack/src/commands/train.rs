@@ -8,6 +8,7 @@ use std::path::{Path, PathBuf};
 use touchtrack_geometry::ShapeKind;
 use touchtrack_learn::autoencoder::{correlation, AutoencoderConfig, KeypointAutoencoder};
 use touchtrack_learn::data::TactileDataset;
+use touchtrack_learn::model::TactileModel;
 use touchtrack_learn::pipeline::{examples, features, FeatureSource};
 use touchtrack_learn::transform::{
     const_baseline_mse, feature_stats, FeatureType, TransformConfig, TransformModel, TransformNet,
@@ -237,19 +238,24 @@ fn contact_report(data: &TactileDataset) -> serde_json::Value {
     json!(data.contact_precision_recall().iter().map(|(k, p, r)| json!({"shape": format!("{k:?}").to_lowercase(), "precision": p, "recall": r})).collect::<Vec<_>>())
 }
 
-fn train_features(a: &FeaturesArgs) -> Result<()> {
+/// Trains and saves the auto-encoder of `a`; returns its report.
+pub fn features_model(a: &FeaturesArgs, quiet: bool) -> Result<serde_json::Value> {
     anyhow::ensure!(a.keypoints >= 1, "--keypoints must be at least 1");
     let data = TactileDataset::load(&a.data, a.max_per_sequence)?;
-    let (net, report) = fit_autoencoder(&data, a.preset, a.epochs, a.keypoints, a.seed, a.json)?;
+    let (net, report) = fit_autoencoder(&data, a.preset, a.epochs, a.keypoints, a.seed, quiet)?;
     let contact = contact_report(&data);
     net.save(&a.out, json!({"training": report, "contact_detection": contact, "data": a.data.display().to_string()}))?;
+    Ok(
+        json!({"model": a.out.display().to_string(), "training": report, "contact_detection": contact}),
+    )
+}
+
+fn train_features(a: &FeaturesArgs) -> Result<()> {
+    let doc = features_model(a, a.json)?;
+    let report = &doc["training"];
+    let contact = &doc["contact_detection"];
     if a.json {
-        println!(
-            "{}",
-            serde_json::to_string_pretty(
-                &json!({"model": a.out.display().to_string(), "training": report, "contact_detection": contact})
-            )?
-        );
+        println!("{}", serde_json::to_string_pretty(&doc)?);
     } else {
         println!(
             "trained keypoint auto-encoder on {} images ({} validation) → {}",
@@ -331,6 +337,8 @@ fn fit_transform(
         pb.set_message(format!("{what}: epoch {}/{epochs} loss {l:.3e}", e + 1))
     })?;
     let mse = net.validation_mse(&val)?;
+    // The validation errors become the tactile factor's noise when tracking.
+    net.calibrate(&val)?;
     Ok((net, mse, const_baseline_mse(&train, &val)))
 }
 
@@ -358,10 +366,11 @@ fn load_features(
     }
 }
 
-fn train_transform(a: &TransformArgs) -> Result<()> {
+/// Trains and saves the transform network of `a`; returns its report.
+pub fn transform_model(a: &TransformArgs, quiet: bool) -> Result<serde_json::Value> {
     let data = TactileDataset::load(&a.data, 0)?;
     let feats = load_features(&data, a.features, a.feature_model.as_deref())?;
-    let pb = bar(1, "transform", a.json)?;
+    let pb = bar(1, "transform", quiet)?;
     let weights = parse_weights(&a.loss_weights)?;
     let (net, mse, const_mse) = fit_transform(
         &data,
@@ -375,14 +384,22 @@ fn train_transform(a: &TransformArgs) -> Result<()> {
         &pb,
     )?;
     pb.finish_and_clear();
-    net.save(&a.out)?;
+    // Keypoint models carry their auto-encoder, so the folder alone is enough to track with.
+    TactileModel::save_bundle(&net, a.feature_model.as_deref(), &a.out)?;
+    Ok(json!({
+        "model": a.out.display().to_string(), "val_mse": mse, "const_val_mse": const_mse,
+        "residual_sigma": net.config.residual_sigma, "const_residual_sigma": net.config.const_residual_sigma,
+    }))
+}
+
+fn train_transform(a: &TransformArgs) -> Result<()> {
+    let doc = transform_model(a, a.json)?;
+    let (mse, const_mse) = (
+        doc["val_mse"].as_f64().unwrap_or(f64::NAN),
+        doc["const_val_mse"].as_f64().unwrap_or(f64::NAN),
+    );
     if a.json {
-        println!(
-            "{}",
-            serde_json::to_string_pretty(
-                &json!({"model": a.out.display().to_string(), "val_mse": mse, "const_val_mse": const_mse})
-            )?
-        );
+        println!("{}", serde_json::to_string_pretty(&doc)?);
     } else {
         println!("validation MSE {mse:.3e} (const baseline {const_mse:.3e}; mean over [tx, ty, cos θ, sin θ] and both pair orders) → {}", a.out.display());
     }

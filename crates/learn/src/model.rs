@@ -1,0 +1,155 @@
+//! A trained tactile model as the tracker uses it: a feature extractor (engineered ellipse or a
+//! keypoint auto-encoder) plus a transform network, stored as one self-contained folder.
+//!
+//! Layout: `DIR/config.json` + `DIR/model.safetensors` (the transform network) and, for keypoint
+//! features, `DIR/features/` (the auto-encoder it was trained on).
+
+use crate::autoencoder::KeypointAutoencoder;
+use crate::data::normalize_image;
+use crate::ellipse::ellipse_features;
+use crate::transform::{FeatureType, TransformNet};
+use crate::{checkpoint, LearnError};
+use image::RgbImage;
+use std::path::Path;
+use touchtrack_geometry::Pose2;
+use touchtrack_sim::ContactClass;
+
+/// Sub-folder of a tactile model holding its auto-encoder.
+pub const FEATURES_DIR: &str = "features";
+
+/// Turns a tactile image (and its sensor's contact-free background) into a feature vector.
+pub enum FeatureExtractor {
+    /// Engineered ellipse features.
+    Ellipse,
+    /// Keypoints of an auto-encoder.
+    Keypoint(Box<KeypointAutoencoder>),
+}
+
+impl FeatureExtractor {
+    /// The feature type.
+    pub fn feature_type(&self) -> FeatureType {
+        match self {
+            FeatureExtractor::Ellipse => FeatureType::Ellipse,
+            FeatureExtractor::Keypoint(_) => FeatureType::Keypoint,
+        }
+    }
+
+    /// Features of `images` (all of one size), against the mean contact-free image
+    /// `background` (row-major RGB).
+    pub fn features(
+        &self,
+        images: &[&RgbImage],
+        background: &[f32],
+    ) -> Result<Vec<Vec<f64>>, LearnError> {
+        if let Some(bad) = images
+            .iter()
+            .find(|i| (i.width() * i.height() * 3) as usize != background.len())
+        {
+            return Err(LearnError::Invalid(format!(
+                "tactile image is {}×{}, but the background has {} values",
+                bad.width(),
+                bad.height(),
+                background.len()
+            )));
+        }
+        match self {
+            FeatureExtractor::Ellipse => Ok(images
+                .iter()
+                .map(|i| ellipse_features(i, background).to_vec())
+                .collect()),
+            FeatureExtractor::Keypoint(net) => {
+                let Some(first) = images.first() else {
+                    return Ok(Vec::new());
+                };
+                let norm: Vec<Vec<f32>> = images
+                    .iter()
+                    .map(|i| normalize_image(i, background))
+                    .collect();
+                net.keypoints_of(&norm, first.dimensions())
+            }
+        }
+    }
+}
+
+/// Feature extractor + transform network: from two tactile images to `T_ij`.
+pub struct TactileModel {
+    /// Image → features.
+    pub features: FeatureExtractor,
+    /// Features of two images ⊗ class → `T_ij`.
+    pub transform: TransformNet,
+}
+
+impl TactileModel {
+    /// Loads a model folder; `expect` checks the feature type.
+    pub fn load(dir: &Path, expect: Option<FeatureType>) -> Result<Self, LearnError> {
+        let transform = TransformNet::load(dir, expect)?;
+        let features = match transform.config.feature_type {
+            FeatureType::Ellipse => FeatureExtractor::Ellipse,
+            FeatureType::Keypoint => {
+                let fdir = dir.join(FEATURES_DIR);
+                if !fdir.join(checkpoint::CONFIG).is_file() {
+                    return Err(LearnError::Model {
+                        path: fdir,
+                        problem: "keypoint model without its auto-encoder (expected features/config.json)".into(),
+                    });
+                }
+                let ae = KeypointAutoencoder::load(&fdir)?;
+                if 2 * ae.config.keypoints != transform.config.feature_dim {
+                    return Err(LearnError::Model {
+                        path: fdir.join(checkpoint::CONFIG),
+                        problem: format!(
+                            "auto-encoder gives {} features, the transform network expects {}",
+                            2 * ae.config.keypoints,
+                            transform.config.feature_dim
+                        ),
+                    });
+                }
+                FeatureExtractor::Keypoint(Box::new(ae))
+            }
+        };
+        Ok(Self {
+            features,
+            transform,
+        })
+    }
+
+    /// Saves the transform network into `dir` and, for keypoint features, a copy of the
+    /// auto-encoder folder `autoencoder_dir` into `dir/features`.
+    pub fn save_bundle(
+        transform: &TransformNet,
+        autoencoder_dir: Option<&Path>,
+        dir: &Path,
+    ) -> Result<(), LearnError> {
+        transform.save(dir)?;
+        if transform.config.feature_type == FeatureType::Keypoint {
+            let src = autoencoder_dir.ok_or_else(|| {
+                LearnError::Invalid("a keypoint transform model needs its auto-encoder".into())
+            })?;
+            let dst = dir.join(FEATURES_DIR);
+            std::fs::create_dir_all(&dst).map_err(|e| LearnError::Model {
+                path: dst.clone(),
+                problem: e.to_string(),
+            })?;
+            for f in [checkpoint::CONFIG, checkpoint::WEIGHTS] {
+                let bytes = std::fs::read(src.join(f)).map_err(|e| LearnError::Model {
+                    path: src.join(f),
+                    problem: format!("cannot read: {e}"),
+                })?;
+                touchtrack_sim::dataset::write_atomic(&dst.join(f), &bytes)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// The predicted `T_ij` from the features of images i and j and the contact class.
+    /// (cos, sin) become an angle by `atan2`.
+    pub fn relative_pose(
+        &self,
+        fi: &[f64],
+        fj: &[f64],
+        class: ContactClass,
+    ) -> Result<Pose2, LearnError> {
+        let p = self.transform.predict(fi, fj, class)?;
+        Ok(Pose2::new(p[0], p[1], p[3].atan2(p[2])))
+    }
+}

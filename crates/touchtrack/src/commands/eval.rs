@@ -1,0 +1,378 @@
+//! `touchtrack track` and `touchtrack eval`: tracking modes on simulated sequences, metrics,
+//! and the report.
+
+use crate::commands::report;
+use anyhow::{bail, Context, Result};
+use clap::{Args, ValueEnum};
+use indicatif::{ProgressBar, ProgressStyle};
+use rayon::prelude::*;
+use serde_json::json;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use touchtrack_geometry::ShapeKind;
+use touchtrack_learn::model::TactileModel;
+use touchtrack_sim::dataset::{find_seq_files, read_seq, SeqOnDisk};
+use touchtrack_track::eval::{
+    perceive, run_sequence, shape_name, summarize, Mode, SequenceRun, TactileSigma,
+};
+use touchtrack_track::TrackerConfig;
+
+/// Which sequences to run.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum Split {
+    /// The held-out ones: odd sequences of each shape (`simulate` and training use the even
+    /// ones).
+    Test,
+    /// Every sequence (for a dataset simulated apart from the training data).
+    All,
+}
+
+/// Tactile factor variant.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum TactileFactor {
+    /// Rotation only (the paper's).
+    Rotation,
+    /// Full SE(2).
+    Full,
+}
+
+/// Options shared by `track` and `eval`.
+#[derive(Args, Debug, Clone)]
+pub struct RunOptions {
+    /// Dataset folder (`<shape>/seq/seq_*.json`, from `touchtrack simulate`).
+    #[arg(long)]
+    pub data: PathBuf,
+    /// Tactile model folder (from `touchtrack train transform`); needed by `learnt` and `const`.
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    /// Which sequences.
+    #[arg(long, value_enum, default_value = "test")]
+    pub split: Split,
+    /// At most this many sequences per shape (0 = all).
+    #[arg(long, default_value_t = 0)]
+    pub max_sequences: usize,
+    /// Tactile factor variant.
+    #[arg(long, value_enum, default_value = "rotation")]
+    pub tactile: TactileFactor,
+    /// σ of the learnt and const tactile factors: the model's validation error or the paper's.
+    #[arg(long, value_enum, default_value = "model")]
+    pub tactile_sigma: SigmaChoice,
+    /// Print one JSON object at the end.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Tactile σ choice.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum SigmaChoice {
+    /// The model's RMS error on its validation pairs.
+    Model,
+    /// The paper's [1, 1, 1e-5].
+    Paper,
+}
+
+/// Arguments of `touchtrack track`.
+#[derive(Args, Debug)]
+pub struct TrackArgs {
+    #[command(flatten)]
+    pub run: RunOptions,
+    /// Mode: no-tactile, const, learnt or oracle.
+    #[arg(long, default_value = "learnt")]
+    pub mode: String,
+    /// Output folder: one estimate JSON per sequence and `summary.json`.
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+/// Arguments of `touchtrack eval`.
+#[derive(Args, Debug)]
+pub struct EvalArgs {
+    #[command(flatten)]
+    pub run: RunOptions,
+    /// Modes, comma-separated (default: all four; without --model, no-tactile and oracle).
+    #[arg(long)]
+    pub modes: Option<String>,
+    /// Report folder: `report.html` (self-contained), plots, `metrics.json`.
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+/// The sequences of `split`, grouped per shape in file order.
+pub fn select_sequences(data: &Path, split: Split, max_per_shape: usize) -> Result<Vec<SeqOnDisk>> {
+    let files = find_seq_files(data)?;
+    if files.is_empty() {
+        bail!(
+            "{}: no sequences found (expected <shape>/seq/seq_*.json)",
+            data.display()
+        );
+    }
+    let mut count: BTreeMap<ShapeKind, usize> = BTreeMap::new();
+    let mut taken: BTreeMap<ShapeKind, usize> = BTreeMap::new();
+    let mut out = Vec::new();
+    for f in files {
+        let s = read_seq(&f)?;
+        if s.record.is_empty() {
+            bail!("{}: the sequence has no frames", f.display());
+        }
+        let k = s.record.shape.kind();
+        let c = count.entry(k).or_default();
+        let index = *c;
+        *c += 1;
+        if split == Split::Test && index.is_multiple_of(2) {
+            continue;
+        }
+        let t = taken.entry(k).or_default();
+        if max_per_shape > 0 && *t >= max_per_shape {
+            continue;
+        }
+        *t += 1;
+        out.push(s);
+    }
+    if out.is_empty() {
+        bail!(
+            "{}: no sequences in the {split:?} split (a dataset with one sequence per shape has no held-out ones; use --split all)",
+            data.display()
+        );
+    }
+    Ok(out)
+}
+
+fn bar(len: usize, prefix: &str, quiet: bool) -> Result<ProgressBar> {
+    let b = if quiet {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new(len as u64)
+    };
+    b.set_style(
+        ProgressStyle::with_template(
+            "{prefix} [{bar:30}] {pos}/{len} {msg} ({elapsed}, eta {eta})",
+        )?
+        .progress_chars("=> "),
+    );
+    b.set_prefix(prefix.to_string());
+    Ok(b)
+}
+
+/// Loads the model, perceives every sequence once and runs each mode on each.
+pub fn run_modes(opts: &RunOptions, modes: &[Mode]) -> Result<(Vec<SequenceRun>, usize)> {
+    let model = match &opts.model {
+        Some(dir) => Some(Arc::new(TactileModel::load(dir, None).with_context(
+            || format!("loading the tactile model {}", dir.display()),
+        )?)),
+        None => None,
+    };
+    if let Some(m) = modes.iter().find(|m| m.needs_model()) {
+        if model.is_none() {
+            bail!(
+                "mode {} needs --model DIR (from `touchtrack train transform`)",
+                m.name()
+            );
+        }
+    }
+    let seqs = select_sequences(&opts.data, opts.split, opts.max_sequences)?;
+    let pb = bar(seqs.len(), "perceive", opts.json)?;
+    let use_model = modes.contains(&Mode::Learnt);
+    let perceived = seqs
+        .par_iter()
+        .map(|s| {
+            let p = perceive(s, if use_model { model.as_deref() } else { None });
+            pb.inc(1);
+            p
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    pb.finish_and_clear();
+    let full = opts.tactile == TactileFactor::Full;
+    let jobs: Vec<(usize, Mode)> = (0..seqs.len())
+        .flat_map(|i| modes.iter().map(move |m| (i, *m)))
+        .collect();
+    let pb = bar(jobs.len(), "track", opts.json)?;
+    let configure = move |c: &mut TrackerConfig| c.full_tactile = full;
+    let sigma = match opts.tactile_sigma {
+        SigmaChoice::Model => TactileSigma::Model,
+        SigmaChoice::Paper => TactileSigma::Paper,
+    };
+    let runs = jobs
+        .par_iter()
+        .map(|&(i, m)| {
+            let r = run_sequence(
+                &seqs[i],
+                &perceived[i],
+                m,
+                model.as_ref(),
+                sigma,
+                &configure,
+            );
+            pb.inc(1);
+            pb.set_message(format!("{} {}", seqs[i].json.display(), m.name()));
+            r
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    pb.finish_and_clear();
+    Ok((runs, seqs.len()))
+}
+
+/// Parses a comma-separated mode list.
+pub fn parse_modes(s: &str) -> Result<Vec<Mode>> {
+    let mut out = Vec::new();
+    for name in s.split(',').map(str::trim).filter(|n| !n.is_empty()) {
+        let m = Mode::parse(name).with_context(|| {
+            format!("unknown mode {name:?} (no-tactile, const, learnt, oracle)")
+        })?;
+        if !out.contains(&m) {
+            out.push(m);
+        }
+    }
+    if out.is_empty() {
+        bail!("no modes given");
+    }
+    Ok(out)
+}
+
+/// What the metrics mean, for the JSON and the report.
+pub const METRICS_DOC: &str = "Final-step values over sequences (median, IQR). rmse_trans_mm: smoothed Euclidean translation RMSE over the whole trajectory as held after the last step (mm); rmse_trans_axis_mm: the paper's per-axis figure sqrt(mean of dx² and dy² pooled) (mm, √2 smaller for isotropic errors); rmse_rot_deg: smoothed wrapped rotation RMSE (deg); causal_*: RMSE over the sequence of the pose of step t as estimated at step t; runtime_ms: wall time of each incremental update (add factors + iSAM2 update + current estimate).";
+
+/// The metrics JSON of an evaluation.
+pub fn metrics_json(
+    runs: &[SequenceRun],
+    sequences: usize,
+    opts: &RunOptions,
+) -> serde_json::Value {
+    let summary = summarize(runs);
+    json!({
+        "data": opts.data.display().to_string(),
+        "model": opts.model.as_ref().map(|m| m.display().to_string()),
+        "split": format!("{:?}", opts.split).to_lowercase(),
+        "tactile_factor": format!("{:?}", opts.tactile).to_lowercase(),
+        "tactile_sigma": format!("{:?}", opts.tactile_sigma).to_lowercase(),
+        "sequences": sequences,
+        "metrics": METRICS_DOC,
+        "shapes": summary.shapes,
+        "runtime_ms_median": summary.runtime_ms_median,
+        "runtime_ms_p99": summary.runtime_ms_p99,
+        "runtime_ms_max": summary.runtime_ms_max,
+        "updates": summary.updates,
+    })
+}
+
+/// Prints the table of a metrics JSON.
+pub fn print_table(metrics: &serde_json::Value) {
+    println!(
+        "{:<6} {:<11} {:>4} {:>16} {:>16} {:>14} {:>12} {:>12}",
+        "shape",
+        "mode",
+        "seqs",
+        "trans mm (IQR)",
+        "axis mm",
+        "rot deg (IQR)",
+        "causal mm",
+        "causal deg"
+    );
+    let f = |v: &serde_json::Value| v.as_f64().unwrap_or(f64::NAN);
+    for (shape, modes) in metrics["shapes"].as_object().into_iter().flatten() {
+        for m in Mode::ALL {
+            let Some(s) = modes.get(m.name()) else {
+                continue;
+            };
+            println!(
+                "{:<6} {:<11} {:>4} {:>6.2} ({:>4.1}-{:>4.1}) {:>16.2} {:>5.2} ({:.1}-{:.1}) {:>12.2} {:>12.2}",
+                shape,
+                m.name(),
+                s["sequences"],
+                f(&s["rmse_trans_mm_median"]),
+                f(&s["rmse_trans_mm_iqr"][0]),
+                f(&s["rmse_trans_mm_iqr"][1]),
+                f(&s["rmse_trans_axis_mm_median"]),
+                f(&s["rmse_rot_deg_median"]),
+                f(&s["rmse_rot_deg_iqr"][0]),
+                f(&s["rmse_rot_deg_iqr"][1]),
+                f(&s["causal_trans_mm_median"]),
+                f(&s["causal_rot_deg_median"]),
+            );
+        }
+    }
+    println!(
+        "update time: median {:.3} ms, p99 {:.3} ms, max {:.3} ms over {} updates",
+        f(&metrics["runtime_ms_median"]),
+        f(&metrics["runtime_ms_p99"]),
+        f(&metrics["runtime_ms_max"]),
+        metrics["updates"]
+    );
+}
+
+/// Runs `touchtrack track`.
+pub fn run_track(args: &TrackArgs) -> Result<()> {
+    let mode = parse_modes(&args.mode)?;
+    anyhow::ensure!(mode.len() == 1, "--mode takes one mode");
+    let (runs, n) = run_modes(&args.run, &mode)?;
+    let metrics = metrics_json(&runs, n, &args.run);
+    report::write_dir_atomically(&args.out, |dir| {
+        for r in &runs {
+            let rows: Vec<serde_json::Value> = (0..r.truth.len())
+                .map(|t| {
+                    json!({
+                        "t": t,
+                        "contact_detected": r.contact[t],
+                        "estimate": [r.estimate[t].x, r.estimate[t].y, r.estimate[t].theta],
+                        "causal": [r.causal[t].x, r.causal[t].y, r.causal[t].theta],
+                        "truth": [r.truth[t].x, r.truth[t].y, r.truth[t].theta],
+                        "sensor_measured": [r.sensor[t].x, r.sensor[t].y, r.sensor[t].theta],
+                        "update_ms": r.update_ms[t],
+                    })
+                })
+                .collect();
+            let doc = json!({
+                "sequence": r.name, "shape": shape_name(r.shape), "mode": r.mode.name(),
+                "final": r.final_smoothed(), "causal_rmse": r.causal_rmse(),
+                "steps": rows,
+            });
+            let sub = dir.join(shape_name(r.shape));
+            std::fs::create_dir_all(&sub)?;
+            std::fs::write(
+                sub.join(format!("{}.json", r.name)),
+                serde_json::to_string_pretty(&doc)?,
+            )?;
+        }
+        std::fs::write(
+            dir.join("summary.json"),
+            serde_json::to_string_pretty(&metrics)?,
+        )?;
+        Ok(())
+    })?;
+    if args.run.json {
+        println!("{}", serde_json::to_string_pretty(&metrics)?);
+    } else {
+        print_table(&metrics);
+        println!("estimates → {}", args.out.display());
+    }
+    Ok(())
+}
+
+/// Evaluates and writes the report; returns the metrics.
+pub fn evaluate(args: &EvalArgs, quiet: bool) -> Result<serde_json::Value> {
+    let modes = match &args.modes {
+        Some(s) => parse_modes(s)?,
+        None if args.run.model.is_some() => Mode::ALL.to_vec(),
+        None => vec![Mode::NoTactile, Mode::Oracle],
+    };
+    let opts = RunOptions {
+        json: quiet,
+        ..args.run.clone()
+    };
+    let (runs, n) = run_modes(&opts, &modes)?;
+    let metrics = metrics_json(&runs, n, &args.run);
+    report::write_report(&args.out, &runs, &metrics)?;
+    Ok(metrics)
+}
+
+/// Runs `touchtrack eval`.
+pub fn run_eval(args: &EvalArgs) -> Result<()> {
+    let metrics = evaluate(args, args.run.json)?;
+    if args.run.json {
+        println!("{}", serde_json::to_string_pretty(&metrics)?);
+    } else {
+        print_table(&metrics);
+        println!("report → {}", args.out.join("report.html").display());
+    }
+    Ok(())
+}

@@ -1,0 +1,577 @@
+//! The evaluation report: plots (plotters on an in-memory bitmap, text with a bundled DejaVu
+//! Sans so no system fonts are needed) and a self-contained HTML page with the images
+//! embedded. Everything is written into a temporary folder that replaces the target only when
+//! complete, so a failed run never leaves half a report.
+
+use crate::commands::eval::METRICS_DOC;
+use crate::commands::inspect::outline;
+use anyhow::{anyhow, Context, Result};
+use base64::Engine;
+use plotters::prelude::*;
+use std::path::Path;
+use std::sync::Once;
+use touchtrack_track::eval::{quantile, shape_name, Mode, SequenceRun};
+
+static FONT: Once = Once::new();
+
+fn register_font() {
+    FONT.call_once(|| {
+        // Only fails on a malformed font, and the bundled one is fixed at build time.
+        let _ = plotters::style::register_font(
+            "sans-serif",
+            FontStyle::Normal,
+            include_bytes!("../../assets/DejaVuSans.ttf"),
+        );
+    });
+}
+
+fn pe<E: std::fmt::Display>(e: E) -> anyhow::Error {
+    anyhow!("plot: {e}")
+}
+
+/// Builds `dir` by `fill` in a sibling temporary folder, then swaps it into place.
+pub fn write_dir_atomically(dir: &Path, fill: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
+    let parent = match dir.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+        _ => std::path::PathBuf::from("."),
+    };
+    std::fs::create_dir_all(&parent).with_context(|| format!("creating {}", parent.display()))?;
+    let name = dir
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "out".into());
+    let tmp = parent.join(format!(".{name}.tmp-{}", std::process::id()));
+    if tmp.exists() {
+        std::fs::remove_dir_all(&tmp).with_context(|| format!("removing {}", tmp.display()))?;
+    }
+    std::fs::create_dir_all(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
+    if let Err(e) = fill(&tmp) {
+        let _ = std::fs::remove_dir_all(&tmp);
+        return Err(e);
+    }
+    if dir.exists() {
+        let old = parent.join(format!(".{name}.old-{}", std::process::id()));
+        std::fs::rename(dir, &old).with_context(|| format!("replacing {}", dir.display()))?;
+        std::fs::rename(&tmp, dir).with_context(|| format!("writing {}", dir.display()))?;
+        let _ = std::fs::remove_dir_all(&old);
+    } else {
+        std::fs::rename(&tmp, dir).with_context(|| format!("writing {}", dir.display()))?;
+    }
+    Ok(())
+}
+
+fn mode_color(m: Mode) -> RGBColor {
+    match m {
+        Mode::NoTactile => RGBColor(214, 39, 40),
+        Mode::Const => RGBColor(255, 127, 14),
+        Mode::Learnt => RGBColor(31, 119, 180),
+        Mode::Oracle => RGBColor(44, 160, 44),
+    }
+}
+
+/// Renders with plotters into an RGB buffer and encodes it as PNG.
+fn render(
+    (w, h): (u32, u32),
+    draw: impl FnOnce(DrawingArea<BitMapBackend, plotters::coord::Shift>) -> Result<()>,
+) -> Result<Vec<u8>> {
+    register_font();
+    let mut buf = vec![255u8; (w * h * 3) as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+        root.fill(&WHITE).map_err(pe)?;
+        draw(root.clone())?;
+        root.present().map_err(pe)?;
+    }
+    let img = image::RgbImage::from_raw(w, h, buf).context("plot buffer size")?;
+    let mut png = Vec::new();
+    img.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
+        .context("encoding a plot")?;
+    Ok(png)
+}
+
+fn shapes_of(runs: &[SequenceRun]) -> Vec<touchtrack_geometry::ShapeKind> {
+    let mut v: Vec<_> = runs.iter().map(|r| r.shape).collect();
+    v.sort();
+    v.dedup();
+    v
+}
+
+fn modes_of(runs: &[SequenceRun]) -> Vec<Mode> {
+    Mode::ALL
+        .into_iter()
+        .filter(|m| runs.iter().any(|r| r.mode == *m))
+        .collect()
+}
+
+/// One panel per shape (its first sequence): the true outline every 50 steps (black), each
+/// mode's smoothed estimate (coloured), the measured sensor path (grey).
+fn trajectory_plot(runs: &[SequenceRun]) -> Result<Vec<u8>> {
+    let shapes = shapes_of(runs);
+    let modes = modes_of(runs);
+    let panel = 420u32;
+    render((panel * shapes.len() as u32, panel + 40), |root| {
+        let areas = root.split_evenly((1, shapes.len()));
+        for (area, k) in areas.iter().zip(&shapes) {
+            let first = runs.iter().find(|r| r.shape == *k).map(|r| r.name.clone());
+            let seq: Vec<&SequenceRun> = runs
+                .iter()
+                .filter(|r| r.shape == *k && Some(&r.name) == first.as_ref())
+                .collect();
+            let Some(any) = seq.first() else { continue };
+            let pts = any.truth.iter().chain(&any.sensor);
+            let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+            for p in pts {
+                x0 = x0.min(p.x);
+                x1 = x1.max(p.x);
+                y0 = y0.min(p.y);
+                y1 = y1.max(p.y);
+            }
+            let pad = 0.12;
+            let side = (x1 - x0).max(y1 - y0) + 2.0 * pad;
+            let (cx, cy) = (0.5 * (x0 + x1), 0.5 * (y0 + y1));
+            let mut chart = ChartBuilder::on(area)
+                .caption(
+                    format!("{} — {}", shape_name(*k), any.name),
+                    ("sans-serif", 16),
+                )
+                .margin(8)
+                .x_label_area_size(28)
+                .y_label_area_size(40)
+                .build_cartesian_2d(
+                    (cx - side / 2.0)..(cx + side / 2.0),
+                    (cy - side / 2.0)..(cy + side / 2.0),
+                )
+                .map_err(pe)?;
+            chart
+                .configure_mesh()
+                .x_desc("x (m)")
+                .y_desc("y (m)")
+                .light_line_style(WHITE)
+                .draw()
+                .map_err(pe)?;
+            let shape_outline = outline(&any.geometry);
+            let draw_outline = |p: &touchtrack_geometry::Pose2| -> Vec<(f64, f64)> {
+                shape_outline
+                    .iter()
+                    .map(|v| {
+                        let w = p.transform_from(v);
+                        (w[0], w[1])
+                    })
+                    .collect()
+            };
+            chart
+                .draw_series(LineSeries::new(
+                    any.sensor.iter().map(|p| (p.x, p.y)),
+                    RGBColor(150, 150, 150),
+                ))
+                .map_err(pe)?
+                .label("sensor")
+                .legend(|(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 16, y)], RGBColor(150, 150, 150))
+                });
+            let n = any.truth.len();
+            let every: Vec<usize> = (0..n).step_by(50).chain(std::iter::once(n - 1)).collect();
+            for &t in &every {
+                chart
+                    .draw_series(LineSeries::new(
+                        draw_outline(&any.truth[t]),
+                        BLACK.stroke_width(2),
+                    ))
+                    .map_err(pe)?;
+            }
+            chart
+                .draw_series(std::iter::empty::<PathElement<(f64, f64)>>())
+                .map_err(pe)?
+                .label("truth")
+                .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], BLACK));
+            for m in &modes {
+                let Some(r) = seq.iter().find(|r| r.mode == *m) else {
+                    continue;
+                };
+                let c = mode_color(*m);
+                for &t in &every {
+                    chart
+                        .draw_series(LineSeries::new(draw_outline(&r.estimate[t]), c))
+                        .map_err(pe)?;
+                }
+                chart
+                    .draw_series(LineSeries::new(r.estimate.iter().map(|p| (p.x, p.y)), c))
+                    .map_err(pe)?
+                    .label(m.name())
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], c));
+            }
+            chart
+                .configure_series_labels()
+                .background_style(WHITE.mix(0.85))
+                .border_style(BLACK)
+                .label_font(("sans-serif", 12))
+                .draw()
+                .map_err(pe)?;
+        }
+        Ok(())
+    })
+}
+
+/// Mean ± std over sequences of the smoothed error after each step, per shape and mode.
+fn error_over_time_plot(runs: &[SequenceRun]) -> Result<Vec<u8>> {
+    let shapes = shapes_of(runs);
+    let modes = modes_of(runs);
+    render((1000, 300 * shapes.len() as u32), |root| {
+        let rows = root.split_evenly((shapes.len(), 2));
+        for (si, k) in shapes.iter().enumerate() {
+            for col in 0..2 {
+                let area = &rows[si * 2 + col];
+                let mut curves = Vec::new();
+                let mut ymax: f64 = 1e-9;
+                let mut steps = 0;
+                for m in &modes {
+                    let rs: Vec<&SequenceRun> = runs
+                        .iter()
+                        .filter(|r| r.shape == *k && r.mode == *m)
+                        .collect();
+                    let n = rs.iter().map(|r| r.smoothed_error.len()).min().unwrap_or(0);
+                    steps = steps.max(n);
+                    let mut mean = Vec::with_capacity(n);
+                    let mut std = Vec::with_capacity(n);
+                    for t in 0..n {
+                        let v: Vec<f64> = rs
+                            .iter()
+                            .map(|r| {
+                                let e = r.smoothed_error[t];
+                                if col == 0 {
+                                    e.trans_euclidean * 1e3
+                                } else {
+                                    e.rot.to_degrees()
+                                }
+                            })
+                            .collect();
+                        let mu = v.iter().sum::<f64>() / v.len() as f64;
+                        let sd = (v.iter().map(|x| (x - mu).powi(2)).sum::<f64>() / v.len() as f64)
+                            .sqrt();
+                        ymax = ymax.max(mu + sd);
+                        mean.push(mu);
+                        std.push(sd);
+                    }
+                    curves.push((*m, mean, std));
+                }
+                let mut chart = ChartBuilder::on(area)
+                    .caption(
+                        format!(
+                            "{} — smoothed {} error",
+                            shape_name(*k),
+                            if col == 0 { "translation" } else { "rotation" }
+                        ),
+                        ("sans-serif", 15),
+                    )
+                    .margin(8)
+                    .x_label_area_size(28)
+                    .y_label_area_size(48)
+                    .build_cartesian_2d(0f64..steps.max(1) as f64, 0f64..ymax * 1.05)
+                    .map_err(pe)?;
+                chart
+                    .configure_mesh()
+                    .x_desc("step")
+                    .y_desc(if col == 0 { "RMSE (mm)" } else { "RMSE (deg)" })
+                    .draw()
+                    .map_err(pe)?;
+                for (m, mean, std) in &curves {
+                    let c = mode_color(*m);
+                    let band: Vec<(f64, f64)> = (0..mean.len())
+                        .map(|t| (t as f64, mean[t] + std[t]))
+                        .chain(
+                            (0..mean.len())
+                                .rev()
+                                .map(|t| (t as f64, (mean[t] - std[t]).max(0.0))),
+                        )
+                        .collect();
+                    chart
+                        .draw_series(std::iter::once(Polygon::new(band, c.mix(0.15))))
+                        .map_err(pe)?;
+                    chart
+                        .draw_series(LineSeries::new(
+                            mean.iter().enumerate().map(|(t, v)| (t as f64, *v)),
+                            c.stroke_width(2),
+                        ))
+                        .map_err(pe)?
+                        .label(m.name())
+                        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], c));
+                }
+                chart
+                    .configure_series_labels()
+                    .position(SeriesLabelPosition::UpperLeft)
+                    .background_style(WHITE.mix(0.85))
+                    .border_style(BLACK)
+                    .label_font(("sans-serif", 12))
+                    .draw()
+                    .map_err(pe)?;
+            }
+        }
+        Ok(())
+    })
+}
+
+/// Box plots (whiskers min–max, box IQR, median line) of final smoothed errors, all sequences.
+fn final_error_plot(runs: &[SequenceRun]) -> Result<Vec<u8>> {
+    let shapes = shapes_of(runs);
+    let modes = modes_of(runs);
+    render((1000, 300 * shapes.len() as u32), |root| {
+        let rows = root.split_evenly((shapes.len(), 2));
+        for (si, k) in shapes.iter().enumerate() {
+            for col in 0..2 {
+                let area = &rows[si * 2 + col];
+                let data: Vec<(Mode, Vec<f64>)> = modes
+                    .iter()
+                    .map(|m| {
+                        let v = runs
+                            .iter()
+                            .filter(|r| r.shape == *k && r.mode == *m)
+                            .map(|r| {
+                                let e = r.final_smoothed();
+                                if col == 0 {
+                                    e.trans_euclidean * 1e3
+                                } else {
+                                    e.rot.to_degrees()
+                                }
+                            })
+                            .collect();
+                        (*m, v)
+                    })
+                    .collect();
+                let ymax = data
+                    .iter()
+                    .flat_map(|(_, v)| v.iter().copied())
+                    .fold(1e-9, f64::max);
+                let mut chart = ChartBuilder::on(area)
+                    .caption(
+                        format!(
+                            "{} — final smoothed {} (all sequences)",
+                            shape_name(*k),
+                            if col == 0 { "translation" } else { "rotation" }
+                        ),
+                        ("sans-serif", 15),
+                    )
+                    .margin(8)
+                    .x_label_area_size(28)
+                    .y_label_area_size(48)
+                    .build_cartesian_2d(-0.5f64..modes.len() as f64 - 0.5, 0f64..ymax * 1.08)
+                    .map_err(pe)?;
+                let names: Vec<&str> = modes.iter().map(|m| m.name()).collect();
+                chart
+                    .configure_mesh()
+                    .x_labels(modes.len())
+                    .x_label_formatter(&|x| {
+                        let i = x.round();
+                        if (x - i).abs() < 1e-6 && i >= 0.0 && (i as usize) < names.len() {
+                            names[i as usize].to_string()
+                        } else {
+                            String::new()
+                        }
+                    })
+                    .y_desc(if col == 0 { "RMSE (mm)" } else { "RMSE (deg)" })
+                    .disable_x_mesh()
+                    .draw()
+                    .map_err(pe)?;
+                for (i, (m, v)) in data.iter().enumerate() {
+                    if v.is_empty() {
+                        continue;
+                    }
+                    let c = mode_color(*m);
+                    let x = i as f64;
+                    let (lo, q1, med, q3, hi) = (
+                        quantile(v, 0.0),
+                        quantile(v, 0.25),
+                        quantile(v, 0.5),
+                        quantile(v, 0.75),
+                        quantile(v, 1.0),
+                    );
+                    chart
+                        .draw_series([
+                            Rectangle::new([(x - 0.25, q1), (x + 0.25, q3)], c.mix(0.3).filled()),
+                            Rectangle::new([(x - 0.25, q1), (x + 0.25, q3)], c.stroke_width(2)),
+                        ])
+                        .map_err(pe)?;
+                    chart
+                        .draw_series([
+                            PathElement::new(
+                                vec![(x - 0.25, med), (x + 0.25, med)],
+                                BLACK.stroke_width(2),
+                            ),
+                            PathElement::new(vec![(x, q3), (x, hi)], c.stroke_width(1)),
+                            PathElement::new(vec![(x, q1), (x, lo)], c.stroke_width(1)),
+                            PathElement::new(vec![(x - 0.1, hi), (x + 0.1, hi)], c.stroke_width(1)),
+                            PathElement::new(vec![(x - 0.1, lo), (x + 0.1, lo)], c.stroke_width(1)),
+                        ])
+                        .map_err(pe)?;
+                    chart
+                        .draw_series(v.iter().map(|y| Circle::new((x + 0.32, *y), 2, c.filled())))
+                        .map_err(pe)?;
+                }
+            }
+        }
+        Ok(())
+    })
+}
+
+/// Update time per step: median and maximum over runs (log scale).
+fn runtime_plot(runs: &[SequenceRun]) -> Result<Vec<u8>> {
+    let n = runs.iter().map(|r| r.update_ms.len()).max().unwrap_or(0);
+    let mut med = Vec::with_capacity(n);
+    let mut max = Vec::with_capacity(n);
+    for t in 0..n {
+        let v: Vec<f64> = runs
+            .iter()
+            .filter_map(|r| r.update_ms.get(t).copied())
+            .collect();
+        med.push(quantile(&v, 0.5).max(1e-4));
+        max.push(v.iter().copied().fold(1e-4, f64::max));
+    }
+    let ymax = max.iter().copied().fold(1e-3, f64::max) * 1.5;
+    let ymin = med.iter().copied().fold(f64::MAX, f64::min).max(1e-4) * 0.7;
+    render((1000, 320), |root| {
+        let mut chart = ChartBuilder::on(&root)
+            .caption("update time per step (all runs)", ("sans-serif", 15))
+            .margin(8)
+            .x_label_area_size(28)
+            .y_label_area_size(56)
+            .build_cartesian_2d(0f64..n.max(1) as f64, (ymin..ymax).log_scale())
+            .map_err(pe)?;
+        chart
+            .configure_mesh()
+            .x_desc("step")
+            .y_desc("ms")
+            .draw()
+            .map_err(pe)?;
+        let blue = RGBColor(31, 119, 180);
+        let red = RGBColor(214, 39, 40);
+        chart
+            .draw_series(LineSeries::new(
+                med.iter().enumerate().map(|(t, v)| (t as f64, *v)),
+                blue.stroke_width(2),
+            ))
+            .map_err(pe)?
+            .label("median over runs")
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], blue));
+        chart
+            .draw_series(LineSeries::new(
+                max.iter().enumerate().map(|(t, v)| (t as f64, *v)),
+                red,
+            ))
+            .map_err(pe)?
+            .label("max over runs")
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], red));
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperLeft)
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 12))
+            .draw()
+            .map_err(pe)?;
+        Ok(())
+    })
+}
+
+fn esc(s: &str) -> String {
+    s.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+}
+
+/// The HTML page: metrics table and every plot embedded as a data URI. A small script records
+/// in `body[data-images]` how many images decoded, for headless checks.
+fn html(metrics: &serde_json::Value, plots: &[(&str, &str, Vec<u8>)]) -> String {
+    let f = |v: &serde_json::Value| v.as_f64().unwrap_or(f64::NAN);
+    let mut rows = String::new();
+    for (shape, modes) in metrics["shapes"].as_object().into_iter().flatten() {
+        for m in Mode::ALL {
+            let Some(s) = modes.get(m.name()) else {
+                continue;
+            };
+            rows.push_str(&format!(
+                "<tr><td>{}</td><td>{}</td><td>{}</td><td>{:.2} <small>({:.2}–{:.2})</small></td><td>{:.2}</td><td>{:.2} <small>({:.2}–{:.2})</small></td><td>{:.2}</td><td>{:.2}</td></tr>\n",
+                esc(shape), m.name(), s["sequences"],
+                f(&s["rmse_trans_mm_median"]), f(&s["rmse_trans_mm_iqr"][0]), f(&s["rmse_trans_mm_iqr"][1]),
+                f(&s["rmse_trans_axis_mm_median"]),
+                f(&s["rmse_rot_deg_median"]), f(&s["rmse_rot_deg_iqr"][0]), f(&s["rmse_rot_deg_iqr"][1]),
+                f(&s["causal_trans_mm_median"]), f(&s["causal_rot_deg_median"]),
+            ));
+        }
+    }
+    let mut figs = String::new();
+    for (file, title, png) in plots {
+        figs.push_str(&format!(
+            "<figure><img alt=\"{}\" src=\"data:image/png;base64,{}\"><figcaption>{} <small>({})</small></figcaption></figure>\n",
+            esc(title),
+            base64::engine::general_purpose::STANDARD.encode(png),
+            esc(title),
+            esc(file)
+        ));
+    }
+    format!(
+        r#"<!DOCTYPE html>
+<html lang="en"><head><meta charset="utf-8"><title>touchtrack evaluation</title>
+<style>
+body {{ font-family: sans-serif; margin: 2em auto; max-width: 1100px; color: #222; }}
+table {{ border-collapse: collapse; margin: 1em 0; }}
+td, th {{ border: 1px solid #ccc; padding: 4px 8px; text-align: right; }}
+td:nth-child(-n+2), th:nth-child(-n+2) {{ text-align: left; }}
+figure {{ margin: 1.5em 0; }} img {{ max-width: 100%; border: 1px solid #eee; }}
+small {{ color: #666; }}
+</style></head>
+<body data-images="pending">
+<h1>touchtrack evaluation</h1>
+<p>Data <code>{data}</code>, model <code>{model}</code>, split <code>{split}</code>, tactile factor <code>{tactile}</code>, {seqs} sequences.</p>
+<h2>Final-step errors (median, IQR over sequences)</h2>
+<table>
+<tr><th>shape</th><th>mode</th><th>sequences</th><th>smoothed trans (mm)</th><th>per-axis (mm)</th><th>smoothed rot (deg)</th><th>causal trans (mm)</th><th>causal rot (deg)</th></tr>
+{rows}</table>
+<p>Update time: median {med:.3} ms, p99 {p99:.3} ms, max {max:.3} ms over {updates} updates.</p>
+<p><small>{doc}</small></p>
+<h2>Plots</h2>
+{figs}
+<script>
+window.addEventListener('load', function () {{
+  var imgs = document.images, ok = 0;
+  for (var i = 0; i < imgs.length; i++) if (imgs[i].complete && imgs[i].naturalWidth > 0) ok++;
+  document.body.setAttribute('data-images', ok + '/' + imgs.length);
+}});
+</script>
+</body></html>
+"#,
+        data = esc(metrics["data"].as_str().unwrap_or("")),
+        model = esc(metrics["model"].as_str().unwrap_or("none")),
+        split = esc(metrics["split"].as_str().unwrap_or("")),
+        tactile = esc(metrics["tactile_factor"].as_str().unwrap_or("")),
+        seqs = metrics["sequences"],
+        rows = rows,
+        med = f(&metrics["runtime_ms_median"]),
+        p99 = f(&metrics["runtime_ms_p99"]),
+        max = f(&metrics["runtime_ms_max"]),
+        updates = metrics["updates"],
+        doc = esc(METRICS_DOC),
+        figs = figs,
+    )
+}
+
+/// Writes `metrics.json`, the plots and `report.html` into `dir` (replacing it atomically).
+pub fn write_report(dir: &Path, runs: &[SequenceRun], metrics: &serde_json::Value) -> Result<()> {
+    anyhow::ensure!(!runs.is_empty(), "nothing to report: no runs");
+    let plots = vec![
+        ("trajectories.png", "Trajectories: true outline every 50 steps (black), smoothed estimates per mode, sensor path (grey)", trajectory_plot(runs)?),
+        ("error_over_time.png", "Smoothed error after each step, mean ± std over sequences", error_over_time_plot(runs)?),
+        ("final_errors.png", "Final smoothed errors per sequence (box: IQR, line: median, whiskers: min–max, dots: sequences)", final_error_plot(runs)?),
+        ("runtime.png", "Incremental update time per step", runtime_plot(runs)?),
+    ];
+    let page = html(metrics, &plots);
+    write_dir_atomically(dir, |tmp| {
+        for (file, _, png) in &plots {
+            std::fs::write(tmp.join(file), png).with_context(|| format!("writing {file}"))?;
+        }
+        std::fs::write(
+            tmp.join("metrics.json"),
+            serde_json::to_string_pretty(metrics)?,
+        )?;
+        std::fs::write(tmp.join("report.html"), page)?;
+        Ok(())
+    })
+}

@@ -1,0 +1,424 @@
+//! Evaluation on simulated sequences (SPEC §8): every tracking mode on the same sequences, the
+//! paper's smoothed error and the causal error at every step, per-update runtimes, and the
+//! per-shape, per-mode summary.
+
+use crate::perception::{default_class, ContactPerception, LearntTactile};
+use crate::tracker::{
+    trajectory_error, ConstTactile, NoTactile, OracleTactile, TactileSource, Tracker,
+    TrackerConfig, TrackerFrame, TrajectoryError,
+};
+use crate::{TactileMeasurement, TrackError};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::sync::Arc;
+use touchtrack_geometry::{wrap_angle, Pose2, Shape, ShapeKind};
+use touchtrack_learn::model::TactileModel;
+use touchtrack_sim::dataset::SeqOnDisk;
+use touchtrack_sim::ContactClass;
+
+/// Where the tactile factors come from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Mode {
+    /// No tactile factors (physics, geometry and kinematics only).
+    NoTactile,
+    /// The mean training target for every pair.
+    Const,
+    /// The trained network.
+    Learnt,
+    /// The true relative sensor pose.
+    Oracle,
+}
+
+impl Mode {
+    /// Every mode, in report order.
+    pub const ALL: [Mode; 4] = [Mode::NoTactile, Mode::Const, Mode::Learnt, Mode::Oracle];
+
+    /// Its name in files and on the command line.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Mode::NoTactile => "no-tactile",
+            Mode::Const => "const",
+            Mode::Learnt => "learnt",
+            Mode::Oracle => "oracle",
+        }
+    }
+
+    /// Parses a name.
+    pub fn parse(s: &str) -> Option<Mode> {
+        Mode::ALL.into_iter().find(|m| m.name() == s)
+    }
+
+    /// Whether the mode needs a trained model.
+    pub fn needs_model(&self) -> bool {
+        matches!(self, Mode::Const | Mode::Learnt)
+    }
+}
+
+/// The σ of the tactile factor in the `learnt` and `const` modes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum TactileSigma {
+    /// The paper's `[1, 1, 1e-5]` (the oracle always uses it).
+    Paper,
+    /// The model's RMS error on its validation pairs (recorded at training time).
+    Model,
+}
+
+/// What the sensor images of one sequence say: detected contact, features of contact frames,
+/// contact classes. Shared by every mode.
+#[derive(Clone, Debug)]
+pub struct Perceived {
+    /// Contact detector decision per frame.
+    pub contact: Vec<bool>,
+    /// Features of frames with detected contact (`None` elsewhere, or without a model).
+    pub features: Vec<Option<Vec<f64>>>,
+    /// Contact class per frame (the recorded label, or the shape's default).
+    pub classes: Vec<ContactClass>,
+}
+
+/// Runs the contact detector (calibrated on the first frames, as [`ContactPerception`] does
+/// online) and, with a model, the feature extractor over a sequence's images.
+pub fn perceive(seq: &SeqOnDisk, model: Option<&TactileModel>) -> Result<Perceived, TrackError> {
+    let r = &seq.record;
+    if r.is_empty() {
+        return Err(TrackError::Invalid(format!(
+            "{}: the sequence has no frames",
+            seq.json.display()
+        )));
+    }
+    let mut detector = ContactPerception::for_shape(&r.shape);
+    let mut contact = Vec::with_capacity(r.len());
+    let mut images = Vec::new();
+    for i in 0..r.len() {
+        let img = seq.image(i)?;
+        let c = detector
+            .observe(&img)
+            .map_err(|e| TrackError::Invalid(format!("{}: {e}", seq.image_path(i).display())))?;
+        contact.push(c);
+        if c {
+            images.push((i, img));
+        }
+    }
+    let mut features = vec![None; r.len()];
+    if let (Some(m), Some(d)) = (model, detector.detector()) {
+        let refs: Vec<&image::RgbImage> = images.iter().map(|(_, i)| i).collect();
+        for ((i, _), f) in images.iter().zip(m.features.features(&refs, &d.mean)?) {
+            features[*i] = Some(f);
+        }
+    }
+    let fallback = default_class(&r.shape);
+    let classes = r
+        .class_label
+        .iter()
+        .map(|c| c.unwrap_or(fallback))
+        .collect();
+    Ok(Perceived {
+        contact,
+        features,
+        classes,
+    })
+}
+
+/// One mode on one sequence.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct SequenceRun {
+    /// Sequence name (file stem).
+    pub name: String,
+    /// Shape.
+    pub shape: ShapeKind,
+    /// The shape's dimensions (for drawing).
+    pub geometry: Shape,
+    /// Mode.
+    pub mode: Mode,
+    /// True object poses.
+    pub truth: Vec<Pose2>,
+    /// Measured sensor poses.
+    pub sensor: Vec<Pose2>,
+    /// Smoothed estimate after the last step.
+    pub estimate: Vec<Pose2>,
+    /// Causal estimate: the pose of step t as estimated at step t.
+    pub causal: Vec<Pose2>,
+    /// Smoothed error after each step t (RMSE over 0..=t of the estimate held after step t).
+    pub smoothed_error: Vec<TrajectoryError>,
+    /// Causal error at each step: `[translation (m), |rotation| (rad)]`.
+    pub causal_error: Vec<[f64; 2]>,
+    /// Wall time of each incremental update (ms).
+    pub update_ms: Vec<f64>,
+    /// Detected contact per step.
+    pub contact: Vec<bool>,
+    /// Tactile factors added.
+    pub tactile_factors: usize,
+}
+
+impl SequenceRun {
+    /// Final smoothed error (the paper's metric).
+    pub fn final_smoothed(&self) -> TrajectoryError {
+        self.smoothed_error.last().copied().unwrap_or_default()
+    }
+
+    /// RMSE over the sequence of the causal errors.
+    pub fn causal_rmse(&self) -> TrajectoryError {
+        trajectory_error(&self.causal, &self.truth)
+    }
+}
+
+struct Counting<'a> {
+    inner: &'a mut dyn TactileSource,
+    count: usize,
+}
+
+impl TactileSource for Counting<'_> {
+    fn measure(&mut self, i: usize, j: usize) -> Option<TactileMeasurement> {
+        let m = self.inner.measure(i, j);
+        self.count += m.is_some() as usize;
+        m
+    }
+}
+
+/// Tracks one sequence in one mode. `model` is needed by `const` (its mean training target) and
+/// `learnt`; `configure` may adjust the default tracker settings.
+pub fn run_sequence(
+    seq: &SeqOnDisk,
+    perceived: &Perceived,
+    mode: Mode,
+    model: Option<&Arc<TactileModel>>,
+    tactile_sigma: TactileSigma,
+    configure: &dyn Fn(&mut TrackerConfig),
+) -> Result<SequenceRun, TrackError> {
+    let r = &seq.record;
+    let n = r.len();
+    let pose = |p: &[f64; 3]| Pose2::new(p[0], p[1], p[2]);
+    let truth: Vec<Pose2> = r.obj_poses2d__world.iter().map(pose).collect();
+    let sensor: Vec<Pose2> = r.ee_poses2d__world_measured.iter().map(pose).collect();
+    let need = |what: &str| {
+        TrackError::Invalid(format!(
+            "mode {} needs a trained model ({what})",
+            mode.name()
+        ))
+    };
+    let mut source: Box<dyn TactileSource> = match mode {
+        Mode::NoTactile => Box::new(NoTactile),
+        Mode::Oracle => Box::new(OracleTactile {
+            sensor_in_object: truth
+                .iter()
+                .zip(&r.ee_poses2d__world)
+                .map(|(o, e)| o.between(&pose(e)))
+                .collect(),
+        }),
+        Mode::Const => {
+            let m = model.ok_or_else(|| need("its mean training target"))?;
+            let t = m
+                .transform
+                .config
+                .mean_target
+                .ok_or_else(|| need("the model has no mean training target; retrain it"))?;
+            Box::new(ConstTactile(TactileMeasurement::Full(Pose2::new(
+                t[0],
+                t[1],
+                t[3].atan2(t[2]),
+            ))))
+        }
+        Mode::Learnt => {
+            let m = model.ok_or_else(|| need("the network"))?;
+            let mut l = LearntTactile::new(Arc::clone(m));
+            for (f, c) in perceived.features.iter().zip(&perceived.classes) {
+                l.push(f.clone(), *c);
+            }
+            Box::new(l)
+        }
+    };
+    let mut config = TrackerConfig::new(r.shape.limit_surface_ratio());
+    if let (TactileSigma::Model, Some(m)) = (tactile_sigma, model) {
+        let c = &m.transform.config;
+        let sigma = match mode {
+            Mode::Learnt => c.residual_sigma,
+            Mode::Const => c.const_residual_sigma,
+            _ => None,
+        };
+        if let Some(s) = sigma {
+            // Floors keep a near-perfect validation fit from becoming a hard constraint.
+            config.sigmas.tactile = [s[0].max(1e-4), s[1].max(1e-4), s[2].max(1e-4)];
+        }
+    }
+    configure(&mut config);
+    let mut tracker = Tracker::new(config, Arc::new(r.shape), truth[0])?;
+    let mut counting = Counting {
+        inner: source.as_mut(),
+        count: 0,
+    };
+    let mut out = SequenceRun {
+        name: seq
+            .json
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default(),
+        shape: r.shape.kind(),
+        geometry: r.shape,
+        mode,
+        truth: truth.clone(),
+        sensor: sensor.clone(),
+        estimate: Vec::new(),
+        causal: Vec::with_capacity(n),
+        smoothed_error: Vec::with_capacity(n),
+        causal_error: Vec::with_capacity(n),
+        update_ms: Vec::with_capacity(n),
+        contact: perceived.contact.clone(),
+        tactile_factors: 0,
+    };
+    for t in 0..n {
+        let frame = TrackerFrame {
+            sensor: sensor[t],
+            contact: perceived.contact[t],
+            time: t as f64 / r.rate_hz,
+        };
+        let step = tracker
+            .step(&frame, &mut counting)
+            .map_err(|e| TrackError::Invalid(format!("{}: step {t}: {e}", seq.json.display())))?;
+        out.update_ms.push(step.seconds * 1e3);
+        out.causal.push(step.object);
+        out.causal_error.push([
+            ((step.object.x - truth[t].x).powi(2) + (step.object.y - truth[t].y).powi(2)).sqrt(),
+            wrap_angle(step.object.theta - truth[t].theta).abs(),
+        ]);
+        let est = tracker.trajectory();
+        out.smoothed_error
+            .push(trajectory_error(&est, &truth[..=t]));
+        if t + 1 == n {
+            out.estimate = est;
+        }
+    }
+    out.tactile_factors = counting.count;
+    Ok(out)
+}
+
+/// Median and interquartile range.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Spread {
+    /// Median.
+    pub median: f64,
+    /// 25th percentile.
+    pub q25: f64,
+    /// 75th percentile.
+    pub q75: f64,
+}
+
+/// Linear-interpolated quantile of a sample (NaN when empty).
+pub fn quantile(values: &[f64], q: f64) -> f64 {
+    let mut v: Vec<f64> = values.iter().copied().filter(|x| !x.is_nan()).collect();
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    let pos = q.clamp(0.0, 1.0) * (v.len() - 1) as f64;
+    let (lo, hi) = (pos.floor() as usize, pos.ceil() as usize);
+    v[lo] + (v[hi] - v[lo]) * (pos - lo as f64)
+}
+
+impl Spread {
+    /// Of a sample.
+    pub fn of(values: &[f64]) -> Self {
+        Self {
+            median: quantile(values, 0.5),
+            q25: quantile(values, 0.25),
+            q75: quantile(values, 0.75),
+        }
+    }
+}
+
+/// Final-step figures of one shape and mode over its sequences (mm and degrees).
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct ModeSummary {
+    /// Sequences.
+    pub sequences: usize,
+    /// Smoothed Euclidean translation RMSE (mm), median.
+    pub rmse_trans_mm_median: f64,
+    /// Its interquartile range.
+    pub rmse_trans_mm_iqr: [f64; 2],
+    /// The paper's per-axis smoothed translation RMSE (mm), median.
+    pub rmse_trans_axis_mm_median: f64,
+    /// Its interquartile range.
+    pub rmse_trans_axis_mm_iqr: [f64; 2],
+    /// Smoothed rotation RMSE (degrees), median.
+    pub rmse_rot_deg_median: f64,
+    /// Its interquartile range.
+    pub rmse_rot_deg_iqr: [f64; 2],
+    /// Causal Euclidean translation RMSE (mm), median.
+    pub causal_trans_mm_median: f64,
+    /// Causal rotation RMSE (degrees), median.
+    pub causal_rot_deg_median: f64,
+    /// Mean tactile factors per sequence.
+    pub tactile_factors_mean: f64,
+}
+
+/// The summary of an evaluation.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct EvalSummary {
+    /// Per shape name, per mode name.
+    pub shapes: BTreeMap<String, BTreeMap<String, ModeSummary>>,
+    /// Update time over every step of every run (ms), median.
+    pub runtime_ms_median: f64,
+    /// 99th percentile.
+    pub runtime_ms_p99: f64,
+    /// Maximum.
+    pub runtime_ms_max: f64,
+    /// Updates timed.
+    pub updates: usize,
+}
+
+/// Lower-case shape name.
+pub fn shape_name(k: ShapeKind) -> &'static str {
+    match k {
+        ShapeKind::Disc => "disc",
+        ShapeKind::Rect => "rect",
+        ShapeKind::Ellip => "ellip",
+    }
+}
+
+/// Summarises runs per shape and mode.
+pub fn summarize(runs: &[SequenceRun]) -> EvalSummary {
+    let mut groups: BTreeMap<(String, Mode), Vec<&SequenceRun>> = BTreeMap::new();
+    for r in runs {
+        groups
+            .entry((shape_name(r.shape).to_string(), r.mode))
+            .or_default()
+            .push(r);
+    }
+    let mut shapes: BTreeMap<String, BTreeMap<String, ModeSummary>> = BTreeMap::new();
+    for ((shape, mode), rs) in groups {
+        let f: Vec<TrajectoryError> = rs.iter().map(|r| r.final_smoothed()).collect();
+        let c: Vec<TrajectoryError> = rs.iter().map(|r| r.causal_rmse()).collect();
+        let mm = |v: Vec<f64>| Spread::of(&v.iter().map(|x| x * 1e3).collect::<Vec<_>>());
+        let deg = |v: Vec<f64>| Spread::of(&v.iter().map(|x| x.to_degrees()).collect::<Vec<_>>());
+        let te = mm(f.iter().map(|e| e.trans_euclidean).collect());
+        let ta = mm(f.iter().map(|e| e.trans_per_axis).collect());
+        let ro = deg(f.iter().map(|e| e.rot).collect());
+        shapes.entry(shape).or_default().insert(
+            mode.name().to_string(),
+            ModeSummary {
+                sequences: rs.len(),
+                rmse_trans_mm_median: te.median,
+                rmse_trans_mm_iqr: [te.q25, te.q75],
+                rmse_trans_axis_mm_median: ta.median,
+                rmse_trans_axis_mm_iqr: [ta.q25, ta.q75],
+                rmse_rot_deg_median: ro.median,
+                rmse_rot_deg_iqr: [ro.q25, ro.q75],
+                causal_trans_mm_median: mm(c.iter().map(|e| e.trans_euclidean).collect()).median,
+                causal_rot_deg_median: deg(c.iter().map(|e| e.rot).collect()).median,
+                tactile_factors_mean: rs.iter().map(|r| r.tactile_factors as f64).sum::<f64>()
+                    / rs.len() as f64,
+            },
+        );
+    }
+    let times: Vec<f64> = runs
+        .iter()
+        .flat_map(|r| r.update_ms.iter().copied())
+        .collect();
+    EvalSummary {
+        shapes,
+        runtime_ms_median: quantile(&times, 0.5),
+        runtime_ms_p99: quantile(&times, 0.99),
+        runtime_ms_max: times.iter().copied().fold(f64::NAN, f64::max),
+        updates: times.len(),
+    }
+}

@@ -1,0 +1,221 @@
+//! From tactile images to what the tracker needs: the contact decision (the contact detector,
+//! calibrated on the sensor's first frames) and learnt tactile measurements.
+
+use crate::factors::TactileMeasurement;
+use crate::tracker::{StepResult, TactileSource, Tracker, TrackerConfig, TrackerFrame};
+use crate::TrackError;
+use image::RgbImage;
+use std::sync::Arc;
+use touchtrack_geometry::{Pose2, Shape};
+use touchtrack_learn::contact::ContactDetector;
+use touchtrack_learn::data::{default_contact_threshold, BACKGROUND_FRAMES};
+use touchtrack_learn::model::TactileModel;
+use touchtrack_sim::ContactClass;
+
+/// The contact class a shape's contacts get when no label comes with the frame.
+pub fn default_class(shape: &Shape) -> ContactClass {
+    match shape {
+        Shape::Disc { .. } => ContactClass::Disc,
+        Shape::Rect { .. } => ContactClass::RectEdges,
+        Shape::Ellip { .. } => ContactClass::Ellip,
+    }
+}
+
+/// The contact detector of one sensor: the first `calibration_frames` images (the sensor must
+/// not touch anything then) give the background statistics; after that each image is
+/// classified.
+#[derive(Clone, Debug)]
+pub struct ContactPerception {
+    calibration_frames: usize,
+    threshold: f64,
+    pending: Vec<RgbImage>,
+    detector: Option<ContactDetector>,
+}
+
+impl ContactPerception {
+    /// Calibrates on the first `calibration_frames` (≥ 2) images; contact when the outlier
+    /// fraction exceeds `threshold`.
+    pub fn new(calibration_frames: usize, threshold: f64) -> Self {
+        Self {
+            calibration_frames: calibration_frames.max(2),
+            threshold,
+            pending: Vec::new(),
+            detector: None,
+        }
+    }
+
+    /// The defaults for `shape`: 2 s at 30 Hz of calibration, the per-class threshold.
+    pub fn for_shape(shape: &Shape) -> Self {
+        Self::new(BACKGROUND_FRAMES, default_contact_threshold(shape.kind()))
+    }
+
+    /// The fitted detector (after calibration).
+    pub fn detector(&self) -> Option<&ContactDetector> {
+        self.detector.as_ref()
+    }
+
+    /// Whether `image` shows contact (always false during calibration).
+    pub fn observe(&mut self, image: &RgbImage) -> Result<bool, TrackError> {
+        if let Some(d) = &self.detector {
+            if image.dimensions() != (d.width, d.height) {
+                return Err(TrackError::Invalid(format!(
+                    "tactile image is {}×{}, the sensor's first images were {}×{}",
+                    image.width(),
+                    image.height(),
+                    d.width,
+                    d.height
+                )));
+            }
+            return Ok(d.is_contact(image));
+        }
+        if let Some(first) = self.pending.first() {
+            if first.dimensions() != image.dimensions() {
+                return Err(TrackError::Invalid(format!(
+                    "tactile image is {}×{}, the sensor's first images were {}×{}",
+                    image.width(),
+                    image.height(),
+                    first.width(),
+                    first.height()
+                )));
+            }
+        }
+        self.pending.push(image.clone());
+        if self.pending.len() >= self.calibration_frames {
+            let refs: Vec<&RgbImage> = self.pending.iter().collect();
+            self.detector = Some(ContactDetector::fit(&refs, self.threshold)?);
+            self.pending = Vec::new();
+        }
+        Ok(false)
+    }
+}
+
+/// Tactile measurements from a trained model: features per step (pushed as frames arrive), the
+/// network's `T_ij` on request.
+pub struct LearntTactile {
+    model: Arc<TactileModel>,
+    features: Vec<Option<Vec<f64>>>,
+    classes: Vec<ContactClass>,
+    failures: usize,
+}
+
+impl LearntTactile {
+    /// An empty history.
+    pub fn new(model: Arc<TactileModel>) -> Self {
+        Self {
+            model,
+            features: Vec::new(),
+            classes: Vec::new(),
+            failures: 0,
+        }
+    }
+
+    /// Records step `t = len()`'s features (`None` out of contact) and contact class.
+    pub fn push(&mut self, features: Option<Vec<f64>>, class: ContactClass) {
+        self.features.push(features);
+        self.classes.push(class);
+    }
+
+    /// Steps recorded.
+    pub fn len(&self) -> usize {
+        self.features.len()
+    }
+
+    /// Whether nothing was recorded.
+    pub fn is_empty(&self) -> bool {
+        self.features.is_empty()
+    }
+
+    /// Predictions that failed inside the network (no factor was added for them).
+    pub fn failures(&self) -> usize {
+        self.failures
+    }
+}
+
+impl TactileSource for LearntTactile {
+    fn measure(&mut self, i: usize, j: usize) -> Option<TactileMeasurement> {
+        let fi = self.features.get(i)?.as_ref()?;
+        let fj = self.features.get(j)?.as_ref()?;
+        match self.model.relative_pose(fi, fj, self.classes[i]) {
+            Ok(p) if p.is_finite() => Some(TactileMeasurement::Full(p)),
+            _ => {
+                self.failures += 1;
+                None
+            }
+        }
+    }
+}
+
+/// One frame of the streaming API: the tactile image, the measured sensor pose, a timestamp,
+/// and optionally the contact class (the shape's default class otherwise).
+#[derive(Clone, Copy, Debug)]
+pub struct TouchFrame<'a> {
+    /// Tactile image.
+    pub image: &'a RgbImage,
+    /// Measured sensor pose (robot kinematics).
+    pub sensor: Pose2,
+    /// Timestamp (s).
+    pub time: f64,
+    /// Contact class, when known.
+    pub class: Option<ContactClass>,
+}
+
+/// Tracking from raw frames with a learnt tactile model: contact detection on the image,
+/// features, tactile factors, and the incremental update — what a robot program calls.
+pub struct TouchTracker {
+    tracker: Tracker,
+    contact: ContactPerception,
+    tactile: LearntTactile,
+    class: ContactClass,
+}
+
+impl TouchTracker {
+    /// A tracker for `shape`, using `model`, starting at `initial_object`. The first
+    /// [`BACKGROUND_FRAMES`] frames calibrate the contact detector; the sensor must not touch
+    /// the object then.
+    pub fn new(
+        config: TrackerConfig,
+        shape: Shape,
+        model: Arc<TactileModel>,
+        initial_object: Pose2,
+    ) -> Result<Self, TrackError> {
+        if !shape.is_valid() {
+            return Err(TrackError::Invalid(format!("invalid shape {shape:?}")));
+        }
+        Ok(Self {
+            tracker: Tracker::new(config, Arc::new(shape), initial_object)?,
+            contact: ContactPerception::for_shape(&shape),
+            tactile: LearntTactile::new(model),
+            class: default_class(&shape),
+        })
+    }
+
+    /// The underlying tracker (trajectory, solver).
+    pub fn tracker(&self) -> &Tracker {
+        &self.tracker
+    }
+
+    /// Adds one frame; returns the estimate of the current object pose.
+    pub fn step(&mut self, frame: &TouchFrame) -> Result<StepResult, TrackError> {
+        let contact = self.contact.observe(frame.image)?;
+        let class = frame.class.unwrap_or(self.class);
+        let features = match (contact, self.contact.detector()) {
+            (true, Some(d)) => Some(
+                self.tactile
+                    .model
+                    .features
+                    .features(&[frame.image], &d.mean)?
+                    .remove(0),
+            ),
+            _ => None,
+        };
+        self.tactile.push(features, class);
+        Ok(self.tracker.step(
+            &TrackerFrame {
+                sensor: frame.sensor,
+                contact,
+                time: frame.time,
+            },
+            &mut self.tactile,
+        )?)
+    }
+}
