@@ -7,7 +7,7 @@ use touchtrack_geometry::{Pose2, Vector3};
 use touchtrack_graph::synthetic::{pose_graph, PoseGraphSpec};
 use touchtrack_graph::{
     BetweenFactor, Factor, FactorGraph, GaussNewton, GaussNewtonParams, GraphError, Isam2,
-    Isam2Params, Key, LevenbergMarquardt, NoiseModel, Optimizer, PriorFactor, Values,
+    Isam2Params, Key, LevenbergMarquardt, NoiseModel, Optimizer, PriorFactor, TopOrdering, Values,
 };
 
 fn exact_params() -> Isam2Params {
@@ -33,14 +33,21 @@ fn max_pose_diff(a: &Values, b: &Values) -> f64 {
 /// Replays a synthetic graph in random batches; after every update the estimate must equal one
 /// batch Gauss-Newton step from the solver's linearisation point on the same factors, and at the
 /// end (after convergence iterations) the converged batch solution.
-fn replay_matches_batch(spec: &PoseGraphSpec, batches: &[usize]) -> Result<(), TestCaseError> {
+fn replay_matches_batch(
+    spec: &PoseGraphSpec,
+    batches: &[usize],
+    ordering: TopOrdering,
+) -> Result<(), TestCaseError> {
     let p = pose_graph(spec).unwrap();
     let mut by_pose: Vec<Vec<Arc<dyn Factor>>> = vec![Vec::new(); spec.poses];
     for f in p.graph.factors() {
         let k = f.keys().iter().map(|k| k.0).max().unwrap() as usize;
         by_pose[k].push(Arc::clone(f));
     }
-    let mut isam = Isam2::new(exact_params());
+    let mut isam = Isam2::new(Isam2Params {
+        ordering,
+        ..exact_params()
+    });
     let mut next = 0;
     let mut b = 0;
     while next < spec.poses {
@@ -101,9 +108,11 @@ proptest! {
         sr in 0.005..0.1f64,
         seed in 0u64..1_000_000,
         batches in prop::collection::vec(1usize..5, 1..6),
+        insertion in any::<bool>(),
     ) {
         let spec = PoseGraphSpec { poses, loop_closure_probability: lc, max_loop_span: span, sigma_translation: st, sigma_rotation: sr, seed };
-        replay_matches_batch(&spec, &batches)?;
+        let ordering = if insertion { TopOrdering::Insertion } else { TopOrdering::Amd };
+        replay_matches_batch(&spec, &batches, ordering)?;
     }
 }
 

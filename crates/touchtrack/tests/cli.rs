@@ -134,29 +134,51 @@ fn bad_input_is_a_clear_error_not_a_panic() {
 }
 
 #[test]
-fn demo_runs_and_is_deterministic() {
-    let run = || {
+fn demo_runs_the_whole_pipeline_and_is_deterministic() {
+    let d = temp_dir("demo");
+    let run = |out: &std::path::Path| {
         bin()
-            .args(["demo", "--poses", "300", "--json"])
+            .args([
+                "demo",
+                "--sequences",
+                "2",
+                "--image-size",
+                "16x16",
+                "--epochs",
+                "1",
+                "--json",
+                "--out",
+                out.to_str().unwrap(),
+            ])
             .output()
             .unwrap()
     };
-    let a = run();
+    let a = run(&d.join("a"));
     assert!(a.status.success(), "{}", String::from_utf8_lossy(&a.stderr));
     let v: serde_json::Value = serde_json::from_slice(&a.stdout).unwrap();
-    let results = v["results"].as_array().unwrap();
-    let dead = results[0]["rmse_translation_m"].as_f64().unwrap();
-    let lm = results[2]["rmse_translation_m"].as_f64().unwrap();
-    assert!(lm < dead, "LM {lm} should beat dead reckoning {dead}");
-    let b = run();
-    let strip = |o: &std::process::Output| {
-        let mut v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
-        for r in v["results"].as_array_mut().unwrap() {
-            r["solve_seconds"] = serde_json::Value::Null;
+    for shape in ["disc", "rect", "ellip"] {
+        for mode in ["no-tactile", "const", "learnt", "oracle"] {
+            let m = &v["eval"]["shapes"][shape][mode];
+            assert!(
+                m["rmse_trans_mm_median"].as_f64().unwrap().is_finite(),
+                "{shape} {mode}: {m}"
+            );
         }
-        v
+    }
+    let html = std::fs::read_to_string(d.join("a/report/report.html")).unwrap();
+    assert_eq!(html.matches("src=\"data:image/png;base64,").count(), 4);
+    let b = run(&d.join("b"));
+    assert!(b.status.success(), "{}", String::from_utf8_lossy(&b.stderr));
+    // Same seed, same results (timings and paths aside).
+    let strip = |o: &std::process::Output| {
+        let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        (
+            v["eval"]["shapes"].clone(),
+            v["transform"]["val_mse"].clone(),
+        )
     };
     assert_eq!(strip(&a), strip(&b));
+    std::fs::remove_dir_all(&d).ok();
 }
 
 #[test]
@@ -454,5 +476,232 @@ fn train_commands_run_end_to_end_on_a_tiny_dataset() {
     let e = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(1), "{e}");
     assert!(e.contains("not a keypoint auto-encoder"), "{e}");
+    track_and_eval_on(&d, &data, &ae, &tf);
     std::fs::remove_dir_all(&d).ok();
+}
+
+/// `track` and `eval` with a trained model, and their bad inputs.
+fn track_and_eval_on(
+    d: &std::path::Path,
+    data: &std::path::Path,
+    ae: &std::path::Path,
+    tf: &std::path::Path,
+) {
+    let s = |p: &std::path::Path| p.to_str().unwrap().to_string();
+    let report = d.join("report");
+    let o = bin()
+        .args([
+            "eval",
+            "--data",
+            &s(data),
+            "--model",
+            &s(tf),
+            "--out",
+            &s(&report),
+            "--json",
+        ])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    for k in ["runtime_ms_median", "runtime_ms_p99"] {
+        assert!(v[k].as_f64().unwrap() > 0.0, "{k}");
+    }
+    for shape in ["disc", "rect", "ellip"] {
+        for mode in ["no-tactile", "const", "learnt", "oracle"] {
+            let m = &v["shapes"][shape][mode];
+            assert_eq!(m["sequences"], 1, "{shape} {mode}");
+            for k in [
+                "rmse_trans_mm_median",
+                "rmse_trans_axis_mm_median",
+                "rmse_rot_deg_median",
+                "causal_trans_mm_median",
+                "causal_rot_deg_median",
+            ] {
+                assert!(m[k].as_f64().unwrap().is_finite(), "{shape} {mode} {k}");
+            }
+            // The per-axis figure is the Euclidean one over √2.
+            let (e, a) = (
+                m["rmse_trans_mm_median"].as_f64().unwrap(),
+                m["rmse_trans_axis_mm_median"].as_f64().unwrap(),
+            );
+            assert!((e / a - 2f64.sqrt()).abs() < 1e-9, "{e} {a}");
+        }
+    }
+    for f in [
+        "report.html",
+        "metrics.json",
+        "trajectories.png",
+        "error_over_time.png",
+        "final_errors.png",
+        "runtime.png",
+    ] {
+        assert!(report.join(f).is_file(), "{f}");
+    }
+    let tracked = d.join("tracked");
+    let o = bin()
+        .args([
+            "track",
+            "--data",
+            &s(data),
+            "--model",
+            &s(tf),
+            "--mode",
+            "oracle",
+            "--out",
+            &s(&tracked),
+            "--split",
+            "all",
+        ])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let est: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(tracked.join("rect/seq_0001.json")).unwrap())
+            .unwrap();
+    assert_eq!(est["steps"].as_array().unwrap().len(), 300);
+    assert!(tracked.join("summary.json").is_file());
+
+    let fails = |args: &[&str], needle: &str, out: &std::path::Path| {
+        let o = bin().args(args).output().unwrap();
+        let e = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(1), "{args:?}: {e}");
+        assert!(e.contains(needle), "{args:?}: expected {needle:?} in {e}");
+        assert!(!e.contains("panicked"), "{e}");
+        assert!(!out.exists(), "{args:?} left {}", out.display());
+    };
+    let out = d.join("never");
+    // A model for another feature type (an auto-encoder is not a transform network).
+    fails(
+        &[
+            "eval",
+            "--data",
+            &s(data),
+            "--model",
+            &s(ae),
+            "--out",
+            &s(&out),
+        ],
+        "not a transform network",
+        &out,
+    );
+    // A missing weights file.
+    let broken = d.join("broken-model");
+    std::fs::create_dir_all(broken.join("features")).unwrap();
+    std::fs::copy(tf.join("config.json"), broken.join("config.json")).unwrap();
+    for f in ["config.json", "model.safetensors"] {
+        std::fs::copy(tf.join("features").join(f), broken.join("features").join(f)).unwrap();
+    }
+    fails(
+        &[
+            "eval",
+            "--data",
+            &s(data),
+            "--model",
+            &s(&broken),
+            "--out",
+            &s(&out),
+        ],
+        "weights file is missing",
+        &out,
+    );
+    // Learnt mode without a model.
+    fails(
+        &[
+            "track",
+            "--data",
+            &s(data),
+            "--mode",
+            "learnt",
+            "--out",
+            &s(&out),
+        ],
+        "needs --model",
+        &out,
+    );
+    // A corrupt image.
+    let bad = d.join("bad-data");
+    copy_tree(data, &bad);
+    let png = bad.join("rect/seq/seq_0001/0100.png");
+    std::fs::write(&png, b"not a png").unwrap();
+    fails(
+        &[
+            "eval",
+            "--data",
+            &s(&bad),
+            "--model",
+            &s(tf),
+            "--out",
+            &s(&out),
+        ],
+        "0100.png",
+        &out,
+    );
+    // An empty sequence.
+    let empty = d.join("empty-data");
+    copy_tree(data, &empty);
+    let json = empty.join("disc/seq/seq_0001.json");
+    let mut rec: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    for (_, v) in rec.as_object_mut().unwrap().iter_mut() {
+        if v.as_array().is_some_and(|a| a.len() == 300) {
+            *v = serde_json::json!([]);
+        }
+    }
+    std::fs::write(&json, serde_json::to_string(&rec).unwrap()).unwrap();
+    fails(
+        &[
+            "eval",
+            "--data",
+            &s(&empty),
+            "--model",
+            &s(tf),
+            "--out",
+            &s(&out),
+        ],
+        "seq_0001.json",
+        &out,
+    );
+    // A failed run keeps an earlier report whole.
+    fails(
+        &[
+            "eval",
+            "--data",
+            &s(&bad),
+            "--model",
+            &s(tf),
+            "--out",
+            &s(&out),
+        ],
+        "0100.png",
+        &out,
+    );
+    let before = std::fs::read(report.join("report.html")).unwrap();
+    let o = bin()
+        .args([
+            "eval",
+            "--data",
+            &s(&bad),
+            "--model",
+            &s(tf),
+            "--out",
+            &s(&report),
+        ])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(1));
+    assert_eq!(std::fs::read(report.join("report.html")).unwrap(), before);
+}
+
+fn copy_tree(from: &std::path::Path, to: &std::path::Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap() {
+        let e = e.unwrap();
+        let target = to.join(e.file_name());
+        if e.file_type().unwrap().is_dir() {
+            copy_tree(&e.path(), &target);
+        } else {
+            std::fs::copy(e.path(), target).unwrap();
+        }
+    }
 }
