@@ -29,6 +29,11 @@ pub struct AutoencoderConfig {
     pub blob_sigma: f64,
     /// Weight of the keypoint-separation loss.
     pub separation_weight: f64,
+    /// Weight of the concentration (sparsity) loss: the spatial variance of each keypoint's
+    /// soft-argmax distribution. Without it the maps can stay diffuse and the soft-argmax
+    /// collapses towards the image centre, following the patch only weakly.
+    #[serde(default)]
+    pub concentration_weight: f64,
     /// Adam learning rate.
     pub learning_rate: f64,
     /// Epochs.
@@ -49,6 +54,7 @@ impl AutoencoderConfig {
             width: 24,
             blob_sigma: 0.15,
             separation_weight: 0.0,
+            concentration_weight: 0.0,
             learning_rate: 1e-3,
             epochs: 20,
             batch: 32,
@@ -192,16 +198,27 @@ impl KeypointAutoencoder {
 
     /// Keypoints `(B, K, 2)` in `[−1, 1]` (x along columns, y along rows).
     pub fn encode(&self, x: &Tensor) -> candle_core::Result<Tensor> {
+        Ok(self.encode_with_spread(x)?.0)
+    }
+
+    /// Keypoints and the mean spatial variance of their soft-argmax distributions.
+    fn encode_with_spread(&self, x: &Tensor) -> candle_core::Result<(Tensor, Tensor)> {
         let mut h = self.stem.forward(x)?.relu()?;
         for b in &self.encoder {
             h = b.forward(&h)?;
         }
         let maps = self.head.forward(&h)?; // (B, K, m, m)
         let (bsz, k, m, _) = maps.dims4()?;
-        let p = candle_nn::ops::softmax_last_dim(&maps.reshape((bsz, k, m * m))?)?;
-        let x = p.broadcast_mul(&self.grid_x)?.sum(D::Minus1)?;
-        let y = p.broadcast_mul(&self.grid_y)?.sum(D::Minus1)?;
-        Tensor::stack(&[x, y], 2)
+        // `softmax_last_dim` is not differentiable in candle (applied without backward): the
+        // encoder would never learn. The composed softmax is.
+        let p = candle_nn::ops::softmax(&maps.reshape((bsz, k, m * m))?, D::Minus1)?;
+        let kx = p.broadcast_mul(&self.grid_x)?.sum(D::Minus1)?;
+        let ky = p.broadcast_mul(&self.grid_y)?.sum(D::Minus1)?;
+        // Var = E[g²] − E[g]², per axis.
+        let ex2 = p.broadcast_mul(&self.grid_x.sqr()?)?.sum(D::Minus1)?;
+        let ey2 = p.broadcast_mul(&self.grid_y.sqr()?)?.sum(D::Minus1)?;
+        let spread = ((ex2 - kx.sqr()?)? + (ey2 - ky.sqr()?)?)?.mean_all()?;
+        Ok((Tensor::stack(&[kx, ky], 2)?, spread))
     }
 
     /// Reconstruction from keypoints.
@@ -232,9 +249,12 @@ impl KeypointAutoencoder {
 
     /// The training loss of a batch: L2 reconstruction + separation.
     pub fn loss(&self, x: &Tensor) -> candle_core::Result<Tensor> {
-        let kp = self.encode(x)?;
+        let (kp, spread) = self.encode_with_spread(x)?;
         let rec = self.decode(&kp)?;
         let mut loss = (rec - x)?.sqr()?.mean_all()?;
+        if self.config.concentration_weight > 0.0 {
+            loss = (loss + spread.affine(self.config.concentration_weight, 0.0)?)?;
+        }
         let k = self.config.keypoints;
         if k > 1 && self.config.separation_weight > 0.0 {
             let a = kp.unsqueeze(2)?; // (B, K, 1, 2)

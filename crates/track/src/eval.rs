@@ -56,13 +56,15 @@ impl Mode {
 }
 
 /// The σ of the tactile factor in the `learnt` and `const` modes.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum TactileSigma {
     /// The paper's `[1, 1, 1e-5]` (the oracle always uses it).
     Paper,
-    /// The model's RMS error on its validation pairs (recorded at training time).
-    Model,
+    /// The model's RMS error on its validation pairs (recorded at training time), times a
+    /// factor: the pairs of one step share that step's image, so their errors are correlated
+    /// and the factors should not count as independent measurements.
+    Model(f64),
 }
 
 /// What the sensor images of one sequence say: detected contact, features of contact frames,
@@ -229,7 +231,7 @@ pub fn run_sequence(
         }
     };
     let mut config = TrackerConfig::new(r.shape.limit_surface_ratio());
-    if let (TactileSigma::Model, Some(m)) = (tactile_sigma, model) {
+    if let (TactileSigma::Model(scale), Some(m)) = (tactile_sigma, model) {
         let c = &m.transform.config;
         let sigma = match mode {
             Mode::Learnt => c.residual_sigma,
@@ -238,7 +240,7 @@ pub fn run_sequence(
         };
         if let Some(s) = sigma {
             // Floors keep a near-perfect validation fit from becoming a hard constraint.
-            config.sigmas.tactile = [s[0].max(1e-4), s[1].max(1e-4), s[2].max(1e-4)];
+            config.sigmas.tactile = s.map(|v| (v * scale).max(1e-4));
         }
     }
     configure(&mut config);

@@ -96,7 +96,7 @@ fn streaming_tracker_matches_the_evaluation_path() {
             &perceived,
             m,
             Some(&model),
-            TactileSigma::Model,
+            TactileSigma::Model(1.0),
             &|_| {},
         )
         .unwrap()

@@ -58,10 +58,18 @@ pub struct RunOptions {
     /// σ of the learnt and const tactile factors: the model's validation error or the paper's.
     #[arg(long, value_enum, default_value = "model")]
     pub tactile_sigma: SigmaChoice,
+    /// With `--tactile-sigma model`: multiply the model's validation error by this. The ~30
+    /// pairs of one step share its image, so their errors are correlated; the default √30
+    /// makes them count as one measurement when fully correlated.
+    #[arg(long, default_value_t = DEFAULT_SIGMA_SCALE)]
+    pub sigma_scale: f64,
     /// Print one JSON object at the end.
     #[arg(long)]
     pub json: bool,
 }
+
+/// √30: the tactile pairs per step (k ∈ [10, 40)) counted as one measurement.
+pub const DEFAULT_SIGMA_SCALE: f64 = 5.477225575051661;
 
 /// Tactile σ choice.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -170,6 +178,10 @@ pub fn run_modes(opts: &RunOptions, modes: &[Mode]) -> Result<(Vec<SequenceRun>,
             );
         }
     }
+    anyhow::ensure!(
+        opts.sigma_scale.is_finite() && opts.sigma_scale > 0.0,
+        "--sigma-scale must be a positive number"
+    );
     let seqs = select_sequences(&opts.data, opts.split, opts.max_sequences)?;
     let pb = bar(seqs.len(), "perceive", opts.json)?;
     let use_model = modes.contains(&Mode::Learnt);
@@ -189,7 +201,7 @@ pub fn run_modes(opts: &RunOptions, modes: &[Mode]) -> Result<(Vec<SequenceRun>,
     let pb = bar(jobs.len(), "track", opts.json)?;
     let configure = move |c: &mut TrackerConfig| c.full_tactile = full;
     let sigma = match opts.tactile_sigma {
-        SigmaChoice::Model => TactileSigma::Model,
+        SigmaChoice::Model => TactileSigma::Model(opts.sigma_scale),
         SigmaChoice::Paper => TactileSigma::Paper,
     };
     let runs = jobs
@@ -245,6 +257,7 @@ pub fn metrics_json(
         "split": format!("{:?}", opts.split).to_lowercase(),
         "tactile_factor": format!("{:?}", opts.tactile).to_lowercase(),
         "tactile_sigma": format!("{:?}", opts.tactile_sigma).to_lowercase(),
+        "sigma_scale": opts.sigma_scale,
         "sequences": sequences,
         "metrics": METRICS_DOC,
         "shapes": summary.shapes,

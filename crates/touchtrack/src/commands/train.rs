@@ -62,6 +62,9 @@ pub struct FeaturesArgs {
     /// At most this many contact images per sequence (0 = all).
     #[arg(long, default_value_t = 0)]
     pub max_per_sequence: usize,
+    /// Weight of the concentration (sparsity) loss on the keypoint maps (default: the preset's).
+    #[arg(long)]
+    pub concentration: Option<f64>,
     /// Seed.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -190,6 +193,7 @@ fn fit_autoencoder(
     preset: Preset,
     epochs: Option<usize>,
     keypoints: usize,
+    concentration: Option<f64>,
     seed: u64,
     quiet: bool,
 ) -> Result<(KeypointAutoencoder, serde_json::Value)> {
@@ -206,6 +210,10 @@ fn fit_autoencoder(
     }
     if let Some(e) = epochs {
         cfg.epochs = e;
+    }
+    if let Some(w) = concentration {
+        anyhow::ensure!(w.is_finite() && w >= 0.0, "--concentration must be ≥ 0");
+        cfg.concentration_weight = w;
     }
     let train = data.split(false, None);
     let val = data.split(true, None);
@@ -242,7 +250,15 @@ fn contact_report(data: &TactileDataset) -> serde_json::Value {
 pub fn features_model(a: &FeaturesArgs, quiet: bool) -> Result<serde_json::Value> {
     anyhow::ensure!(a.keypoints >= 1, "--keypoints must be at least 1");
     let data = TactileDataset::load(&a.data, a.max_per_sequence)?;
-    let (net, report) = fit_autoencoder(&data, a.preset, a.epochs, a.keypoints, a.seed, quiet)?;
+    let (net, report) = fit_autoencoder(
+        &data,
+        a.preset,
+        a.epochs,
+        a.keypoints,
+        a.concentration,
+        a.seed,
+        quiet,
+    )?;
     let contact = contact_report(&data);
     net.save(&a.out, json!({"training": report, "contact_detection": contact, "data": a.data.display().to_string()}))?;
     Ok(
@@ -410,7 +426,7 @@ fn train_table(a: &TableArgs) -> Result<()> {
     let data = TactileDataset::load(&a.data, 0)?;
     let ae = match &a.feature_model {
         Some(dir) => KeypointAutoencoder::load(dir)?,
-        None => fit_autoencoder(&data, Preset::Fast, a.feature_epochs, 1, a.seed, a.json)?.0,
+        None => fit_autoencoder(&data, Preset::Fast, a.feature_epochs, 1, None, a.seed, a.json)?.0,
     };
     let eng = features(&data, &FeatureSource::Ellipse)?;
     let learnt = features(&data, &FeatureSource::Keypoint(&ae))?;
