@@ -494,7 +494,8 @@ impl Isam2 {
                 .iter()
                 .map(|&u| self.var(u).theta.clone())
                 .collect();
-            let hn = Matrix::from_fn(h2.nrows(), h2.ncols(), |r, c| h2[(r, c)]);
+            // Only the lower triangle of a boundary is kept up to date.
+            let hn = Matrix::from_fn(h2.nrows(), h2.ncols(), |r, c| h2[(r.max(c), r.min(c))]);
             if let Some(lc) = LinearContainerFactor::from_information(keys_n, points, &hn, &b2)? {
                 new_factor.push(Arc::new(lc));
             }
@@ -1386,24 +1387,15 @@ impl Isam2 {
                     Item::Factor(f) => {
                         let fs = self.fac(f);
                         let m = fs.b.len();
-                        let mut li = 0;
-                        for &vi in &fs.vars {
-                            let (oi, di) = (offset[vi], self.var(vi).dim);
-                            let mut lj = 0;
-                            for &vj in &fs.vars {
-                                let (oj, dj) = (offset[vj], self.var(vj).dim);
-                                for cc in 0..dj {
-                                    for r in 0..di {
-                                        front[(oi + r, oj + cc)] += fs.hess[(lj + cc) * m + li + r];
-                                    }
-                                }
-                                lj += dj;
-                            }
-                            for r in 0..di {
-                                b[oi + r] += fs.b[li + r];
-                            }
-                            li += di;
-                        }
+                        add_symmetric_lower(
+                            &mut front,
+                            &mut b,
+                            &fs.vars,
+                            |r, c| fs.hess[c * m + r],
+                            &fs.b,
+                            offset,
+                            |v| self.var(v).dim,
+                        );
                     }
                     Item::Orphan(o) => {
                         let cl = self.clique(o);
@@ -1492,11 +1484,15 @@ impl Isam2 {
             let (mut l21, mut a22) = rest.split_at_col_mut(nf);
             if ns > 0 {
                 solve_lower_triangular_in_place(l11.rb(), l21.rb_mut().transpose_mut(), Par::Seq);
-                matmul(
+                // Only the lower triangle of the Schur complement is used.
+                faer::linalg::matmul::triangular::matmul(
                     a22.rb_mut(),
+                    faer::linalg::matmul::triangular::BlockStructure::TriangularLower,
                     Accum::Add,
                     l21.rb(),
+                    faer::linalg::matmul::triangular::BlockStructure::Rectangular,
                     l21.rb().transpose(),
+                    faer::linalg::matmul::triangular::BlockStructure::Rectangular,
                     -1.0,
                     Par::Seq,
                 );
@@ -1536,22 +1532,51 @@ fn add_boundary(
     offset: &[usize],
     dim: impl Fn(usize) -> usize,
 ) {
-    let mut li = 0;
-    for &vi in vars {
-        let (oi, di) = (offset[vi], dim(vi));
-        let mut lj = 0;
-        for &vj in vars {
-            let (oj, dj) = (offset[vj], dim(vj));
-            for c in 0..dj {
-                for r in 0..di {
-                    front[(oi + r, oj + c)] += h[(li + r, lj + c)];
+    // Boundaries keep only their lower triangle.
+    add_symmetric_lower(
+        front,
+        b,
+        vars,
+        |r, c| h[(r.max(c), r.min(c))],
+        hb,
+        offset,
+        dim,
+    );
+}
+
+/// Adds a symmetric matrix over `vars` (entries from `h(row, col)`, row ≥ col read) and its
+/// vector into the lower triangle of `front` at the variables' offsets. Fronts are used through
+/// their lower triangle only, so half the entries are never written.
+fn add_symmetric_lower(
+    front: &mut Mat<f64>,
+    b: &mut [f64],
+    vars: &[usize],
+    h: impl Fn(usize, usize) -> f64,
+    hb: &[f64],
+    offset: &[usize],
+    dim: impl Fn(usize) -> usize,
+) {
+    let mut lj = 0;
+    for &vj in vars {
+        let (oj, dj) = (offset[vj], dim(vj));
+        for c in 0..dj {
+            let col = front.col_as_slice_mut(oj + c);
+            let mut li = 0;
+            for &vi in vars {
+                let (oi, di) = (offset[vi], dim(vi));
+                if oi + di > oj + c {
+                    // Rows at or below the diagonal of this column.
+                    let r0 = (oj + c).saturating_sub(oi);
+                    for r in r0..di {
+                        col[oi + r] += h(li + r, lj + c);
+                    }
                 }
+                li += di;
             }
-            lj += dj;
         }
-        for r in 0..di {
-            b[oi + r] += hb[li + r];
+        for r in 0..dj {
+            b[oj + r] += hb[lj + r];
         }
-        li += di;
+        lj += dj;
     }
 }

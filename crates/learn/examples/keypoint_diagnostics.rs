@@ -12,14 +12,25 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let u: Vec<f64> = val.iter().map(|&i| data.samples[i].gel_u).collect();
     let eng = features(&data, &FeatureSource::Ellipse)?;
     let col = |f: &[Vec<f64>], k: usize| -> Vec<f64> { val.iter().map(|&i| f[i][k]).collect() };
-    println!("ellipse cx {:.4} cy {:.4}", correlation(&col(&eng, 0), &u), correlation(&col(&eng, 1), &u));
+    println!(
+        "ellipse cx {:.4} cy {:.4}",
+        correlation(&col(&eng, 0), &u),
+        correlation(&col(&eng, 1), &u)
+    );
     if let Some(dir) = args.get(2) {
         let ae = KeypointAutoencoder::load(Path::new(dir))?;
         let kp = ae.keypoints(&data, &val)?;
         let kx: Vec<f64> = kp.iter().map(|k| k[0]).collect();
         let ky: Vec<f64> = kp.iter().map(|k| k[1]).collect();
-        println!("keypoint x {:.4} y {:.4}", correlation(&kx, &u), correlation(&ky, &u));
-        let (mx, my) = (kx.iter().sum::<f64>() / kx.len() as f64, ky.iter().sum::<f64>() / ky.len() as f64);
+        println!(
+            "keypoint x {:.4} y {:.4}",
+            correlation(&kx, &u),
+            correlation(&ky, &u)
+        );
+        let (mx, my) = (
+            kx.iter().sum::<f64>() / kx.len() as f64,
+            ky.iter().sum::<f64>() / ky.len() as f64,
+        );
         let sx = (kx.iter().map(|v| (v - mx).powi(2)).sum::<f64>() / kx.len() as f64).sqrt();
         let sy = (ky.iter().map(|v| (v - my).powi(2)).sum::<f64>() / ky.len() as f64).sqrt();
         println!("keypoint mean ({mx:.3}, {my:.3}) std ({sx:.4}, {sy:.4})");

@@ -1,12 +1,13 @@
 //! A faster 2-D convolution for training on CPU: im2col + candle's GEMM.
 //!
 //! candle 0.11's CPU convolution backward goes through a direct transposed convolution and a
-//! large-kernel convolution, ~5× its forward (measured). Here a convolution is
-//! `W·im2col(x)` (a batched GEMM) and the gradient of `im2col` is `col2im`, both written as
-//! custom ops with each other as backward, so autograd runs on GEMMs only. Weight names match
+//! large-kernel convolution, ~5× its forward (measured). Here a convolution is one custom op,
+//! `y_n = W·im2col(x_n)` per sample, whose backward is two more (`dx_n = col2im(Wᵀ·dy_n)`,
+//! `dW = Σ dy_n·im2col(x_n)ᵀ`): GEMMs (the `gemm` crate candle itself uses) on one reused
+//! per-thread im2col buffer, samples in parallel — no batch-sized column matrices. Weight names match
 //! `candle_nn::conv2d` (`weight`, `bias`).
 
-use candle_core::{CpuStorage, CustomOp1, Layout, Module, Shape, Tensor};
+use candle_core::{CpuStorage, CustomOp2, Layout, Module, Shape, Tensor};
 use candle_nn::VarBuilder;
 use rayon::prelude::*;
 
@@ -30,114 +31,275 @@ impl Geometry {
     }
 }
 
-/// `(B, C, H, W) → (B, C·k·k, Ho·Wo)`.
-struct Im2Col(Geometry);
-/// The adjoint: `(B, C·k·k, Ho·Wo) → (B, C, H, W)`, summing overlaps.
-struct Col2Im(Geometry);
+/// `C = A·B` (or `C += A·B`) for row-major `f32` matrices, `A` `m×k` (or its transpose stored
+/// `k×m`), `B` `k×n` (or its transpose stored `n×k`), single-threaded (callers parallelise
+/// over samples).
+#[allow(clippy::too_many_arguments)]
+fn sgemm(
+    m: usize,
+    n: usize,
+    k: usize,
+    c: &mut [f32],
+    accumulate: bool,
+    a: &[f32],
+    a_transposed: bool,
+    b: &[f32],
+    b_transposed: bool,
+) {
+    assert!(c.len() >= m * n && a.len() >= m * k && b.len() >= k * n);
+    let (a_rs, a_cs) = if a_transposed {
+        (1, m as isize)
+    } else {
+        (k as isize, 1)
+    };
+    let (b_rs, b_cs) = if b_transposed {
+        (1, k as isize)
+    } else {
+        (n as isize, 1)
+    };
+    // SAFETY: the asserts above bound every index the strides reach; the slices do not alias.
+    unsafe {
+        gemm::gemm(
+            m,
+            n,
+            k,
+            c.as_mut_ptr(),
+            1,
+            n as isize,
+            accumulate,
+            a.as_ptr(),
+            a_cs,
+            a_rs,
+            b.as_ptr(),
+            b_cs,
+            b_rs,
+            1.0,
+            1.0,
+            false,
+            false,
+            false,
+            gemm::Parallelism::None,
+        );
+    }
+}
 
-fn slice<'a>(s: &'a CpuStorage, l: &Layout) -> candle_core::Result<&'a [f32]> {
+fn im2col(g: &Geometry, x: &[f32], col: &mut [f32]) {
+    let (ho, wo) = g.out();
+    col.fill(0.0);
+    for c in 0..g.c {
+        for ki in 0..g.k {
+            for kj in 0..g.k {
+                let row = (c * g.k + ki) * g.k + kj;
+                let dst = &mut col[row * ho * wo..(row + 1) * ho * wo];
+                for oy in 0..ho {
+                    let y = (oy * g.stride + ki) as isize - g.pad as isize;
+                    if y < 0 || y >= g.h as isize {
+                        continue;
+                    }
+                    let src = &x[c * g.h * g.w + y as usize * g.w..];
+                    for ox in 0..wo {
+                        let xx = (ox * g.stride + kj) as isize - g.pad as isize;
+                        if xx >= 0 && xx < g.w as isize {
+                            dst[oy * wo + ox] = src[xx as usize];
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+fn col2im(g: &Geometry, col: &[f32], x: &mut [f32]) {
+    let (ho, wo) = g.out();
+    x.fill(0.0);
+    for c in 0..g.c {
+        for ki in 0..g.k {
+            for kj in 0..g.k {
+                let row = (c * g.k + ki) * g.k + kj;
+                let src = &col[row * ho * wo..(row + 1) * ho * wo];
+                for oy in 0..ho {
+                    let y = (oy * g.stride + ki) as isize - g.pad as isize;
+                    if y < 0 || y >= g.h as isize {
+                        continue;
+                    }
+                    let dst = &mut x[c * g.h * g.w + y as usize * g.w..];
+                    for ox in 0..wo {
+                        let xx = (ox * g.stride + kj) as isize - g.pad as isize;
+                        if xx >= 0 && xx < g.w as isize {
+                            dst[xx as usize] += src[oy * wo + ox];
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+thread_local! {
+    /// Per-thread im2col buffer, reused across samples and layers (no large allocations).
+    static COLS: std::cell::RefCell<Vec<f32>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
+fn with_cols<R>(len: usize, f: impl FnOnce(&mut [f32]) -> R) -> R {
+    COLS.with(|c| {
+        let mut c = c.borrow_mut();
+        if c.len() < len {
+            c.resize(len, 0.0);
+        }
+        f(&mut c[..len])
+    })
+}
+
+fn contiguous<'a>(s: &'a CpuStorage, l: &Layout, what: &str) -> candle_core::Result<&'a [f32]> {
     match s {
         CpuStorage::F32(v) => match l.contiguous_offsets() {
             Some((a, b)) => Ok(&v[a..b]),
-            None => candle_core::bail!("im2col: input must be contiguous"),
+            None => candle_core::bail!("{what}: input must be contiguous"),
         },
-        _ => candle_core::bail!("im2col: only f32 is supported"),
+        _ => candle_core::bail!("{what}: only f32 is supported"),
     }
 }
 
-impl CustomOp1 for Im2Col {
+/// The convolution `y_n = W · im2col(x_n)`: `(B, C, H, W)`, `(Cout, C·k·k)` → `(B, Cout, L)`.
+/// Samples run in parallel, each through one reused im2col buffer.
+struct ConvForward(Geometry);
+/// `dx_n = col2im(Wᵀ · dy_n)`: `(B, Cout, L)`, `(Cout, C·k·k)` → `(B, C, H, W)`.
+struct ConvBackwardData(Geometry);
+/// `dW = Σ_n dy_n · im2col(x_n)ᵀ`: `(B, C, H, W)`, `(B, Cout, L)` → `(Cout, C·k·k)`.
+struct ConvBackwardWeight(Geometry);
+
+impl CustomOp2 for ConvForward {
     fn name(&self) -> &'static str {
-        "im2col"
+        "conv-im2col"
     }
-    fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> candle_core::Result<(CpuStorage, Shape)> {
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> candle_core::Result<(CpuStorage, Shape)> {
         let g = self.0;
-        let x = slice(s, l)?;
-        let b = l.dims()[0];
+        let x = contiguous(s1, l1, "conv")?;
+        let w = contiguous(s2, l2, "conv")?;
+        let b = l1.dims()[0];
+        let cout = l2.dims()[0];
         let (ho, wo) = g.out();
-        let rows = g.c * g.k * g.k;
-        let per = rows * ho * wo;
-        let mut out = vec![0f32; b * per];
-        out.par_chunks_mut(per).enumerate().for_each(|(n, o)| {
-            let xi = &x[n * g.c * g.h * g.w..(n + 1) * g.c * g.h * g.w];
-            for c in 0..g.c {
-                for ki in 0..g.k {
-                    for kj in 0..g.k {
-                        let row = (c * g.k + ki) * g.k + kj;
-                        let dst = &mut o[row * ho * wo..(row + 1) * ho * wo];
-                        for oy in 0..ho {
-                            let y = (oy * g.stride + ki) as isize - g.pad as isize;
-                            if y < 0 || y >= g.h as isize {
-                                continue;
-                            }
-                            let src = &xi[c * g.h * g.w + y as usize * g.w..];
-                            for ox in 0..wo {
-                                let xx = (ox * g.stride + kj) as isize - g.pad as isize;
-                                if xx >= 0 && xx < g.w as isize {
-                                    dst[oy * wo + ox] = src[xx as usize];
-                                }
-                            }
-                        }
-                    }
-                }
-            }
+        let (l, kk) = (ho * wo, g.c * g.k * g.k);
+        let per_x = g.c * g.h * g.w;
+        let mut y = vec![0f32; b * cout * l];
+        y.par_chunks_mut(cout * l).enumerate().for_each(|(n, yn)| {
+            with_cols(kk * l, |col| {
+                im2col(&g, &x[n * per_x..(n + 1) * per_x], col);
+                sgemm(cout, l, kk, yn, false, w, false, col, false);
+            })
         });
-        Ok((CpuStorage::F32(out), Shape::from((b, rows, ho * wo))))
+        Ok((CpuStorage::F32(y), Shape::from((b, cout, l))))
     }
     fn bwd(
         &self,
-        _arg: &Tensor,
+        x: &Tensor,
+        w: &Tensor,
         _res: &Tensor,
         grad: &Tensor,
-    ) -> candle_core::Result<Option<Tensor>> {
-        Ok(Some(grad.contiguous()?.apply_op1(Col2Im(self.0))?))
+    ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>)> {
+        let grad = grad.contiguous()?;
+        let dx = grad.apply_op2_no_bwd(w, &ConvBackwardData(self.0))?;
+        let dw = x.apply_op2_no_bwd(&grad, &ConvBackwardWeight(self.0))?;
+        Ok((Some(dx), Some(dw)))
     }
 }
 
-impl CustomOp1 for Col2Im {
+impl CustomOp2 for ConvBackwardData {
     fn name(&self) -> &'static str {
-        "col2im"
+        "conv-backward-data"
     }
-    fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> candle_core::Result<(CpuStorage, Shape)> {
-        let g = self.0;
-        let cols = slice(s, l)?;
-        let b = l.dims()[0];
-        let (ho, wo) = g.out();
-        let per_in = g.c * g.k * g.k * ho * wo;
-        let per = g.c * g.h * g.w;
-        let mut out = vec![0f32; b * per];
-        out.par_chunks_mut(per).enumerate().for_each(|(n, o)| {
-            let ci = &cols[n * per_in..(n + 1) * per_in];
-            for c in 0..g.c {
-                for ki in 0..g.k {
-                    for kj in 0..g.k {
-                        let row = (c * g.k + ki) * g.k + kj;
-                        let src = &ci[row * ho * wo..(row + 1) * ho * wo];
-                        for oy in 0..ho {
-                            let y = (oy * g.stride + ki) as isize - g.pad as isize;
-                            if y < 0 || y >= g.h as isize {
-                                continue;
-                            }
-                            let dst = &mut o[c * g.h * g.w + y as usize * g.w..];
-                            for ox in 0..wo {
-                                let xx = (ox * g.stride + kj) as isize - g.pad as isize;
-                                if xx >= 0 && xx < g.w as isize {
-                                    dst[xx as usize] += src[oy * wo + ox];
-                                }
-                            }
-                        }
-                    }
-                }
-            }
-        });
-        Ok((CpuStorage::F32(out), Shape::from((b, g.c, g.h, g.w))))
-    }
-    fn bwd(
+    fn cpu_fwd(
         &self,
-        _arg: &Tensor,
-        _res: &Tensor,
-        grad: &Tensor,
-    ) -> candle_core::Result<Option<Tensor>> {
-        Ok(Some(grad.contiguous()?.apply_op1(Im2Col(self.0))?))
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> candle_core::Result<(CpuStorage, Shape)> {
+        let g = self.0;
+        let dy = contiguous(s1, l1, "conv backward")?;
+        let w = contiguous(s2, l2, "conv backward")?;
+        let b = l1.dims()[0];
+        let cout = l2.dims()[0];
+        let (ho, wo) = g.out();
+        let (l, kk) = (ho * wo, g.c * g.k * g.k);
+        let per_x = g.c * g.h * g.w;
+        let mut dx = vec![0f32; b * per_x];
+        dx.par_chunks_mut(per_x).enumerate().for_each(|(n, dxn)| {
+            with_cols(kk * l, |col| {
+                sgemm(
+                    kk,
+                    l,
+                    cout,
+                    col,
+                    false,
+                    w,
+                    true,
+                    &dy[n * cout * l..(n + 1) * cout * l],
+                    false,
+                );
+                col2im(&g, col, dxn);
+            })
+        });
+        Ok((CpuStorage::F32(dx), Shape::from((b, g.c, g.h, g.w))))
+    }
+}
+
+impl CustomOp2 for ConvBackwardWeight {
+    fn name(&self) -> &'static str {
+        "conv-backward-weight"
+    }
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> candle_core::Result<(CpuStorage, Shape)> {
+        let g = self.0;
+        let x = contiguous(s1, l1, "conv backward")?;
+        let dy = contiguous(s2, l2, "conv backward")?;
+        let b = l1.dims()[0];
+        let cout = l2.dims()[1];
+        let (ho, wo) = g.out();
+        let (l, kk) = (ho * wo, g.c * g.k * g.k);
+        let per_x = g.c * g.h * g.w;
+        // One partial sum per chunk of samples, then a fixed-order reduction (deterministic).
+        let chunk = b.div_ceil(rayon::current_num_threads().max(1)).max(1);
+        let partials: Vec<Vec<f32>> = (0..b)
+            .collect::<Vec<_>>()
+            .par_chunks(chunk)
+            .map(|ns| {
+                let mut dw = vec![0f32; cout * kk];
+                with_cols(kk * l, |col| {
+                    for &n in ns {
+                        im2col(&g, &x[n * per_x..(n + 1) * per_x], col);
+                        sgemm(
+                            cout,
+                            kk,
+                            l,
+                            &mut dw,
+                            true,
+                            &dy[n * cout * l..(n + 1) * cout * l],
+                            false,
+                            col,
+                            true,
+                        );
+                    }
+                });
+                dw
+            })
+            .collect();
+        let mut dw = vec![0f32; cout * kk];
+        for p in partials {
+            dw.iter_mut().zip(p).for_each(|(a, b)| *a += b);
+        }
+        Ok((CpuStorage::F32(dw), Shape::from((cout, kk))))
     }
 }
 
@@ -184,10 +346,9 @@ impl Module for FastConv2d {
             pad: self.k / 2,
         };
         let (ho, wo) = g.out();
-        let cols = x.contiguous()?.apply_op1(Im2Col(g))?; // (B, C·k·k, L)
         let cout = self.weight.dim(0)?;
         let wm = self.weight.reshape((cout, c * self.k * self.k))?;
-        let y = wm.broadcast_matmul(&cols)?; // (B, cout, L)
+        let y = x.contiguous()?.apply_op2(&wm, ConvForward(g))?; // (B, cout, L)
         y.broadcast_add(&self.bias.reshape((1, cout, 1))?)?
             .reshape((b, cout, ho, wo))
     }

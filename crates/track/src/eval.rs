@@ -366,6 +366,10 @@ pub struct EvalSummary {
     pub runtime_ms_max: f64,
     /// Updates timed.
     pub updates: usize,
+    /// Update time over the steps in (detected) contact only (ms), median.
+    pub runtime_ms_contact_median: f64,
+    /// Its 99th percentile.
+    pub runtime_ms_contact_p99: f64,
 }
 
 /// Lower-case shape name.
@@ -416,7 +420,19 @@ pub fn summarize(runs: &[SequenceRun]) -> EvalSummary {
         .iter()
         .flat_map(|r| r.update_ms.iter().copied())
         .collect();
+    let contact: Vec<f64> = runs
+        .iter()
+        .flat_map(|r| {
+            r.update_ms
+                .iter()
+                .zip(&r.contact)
+                .filter(|(_, c)| **c)
+                .map(|(t, _)| *t)
+        })
+        .collect();
     EvalSummary {
+        runtime_ms_contact_median: quantile(&contact, 0.5),
+        runtime_ms_contact_p99: quantile(&contact, 0.99),
         shapes,
         runtime_ms_median: quantile(&times, 0.5),
         runtime_ms_p99: quantile(&times, 0.99),

@@ -26,7 +26,7 @@ pub struct DemoArgs {
     #[arg(long, default_value = "32x32")]
     pub image_size: String,
     /// Auto-encoder epochs.
-    #[arg(long, default_value_t = 10)]
+    #[arg(long, default_value_t = 6)]
     pub epochs: usize,
     /// Seed of every stage.
     #[arg(long, default_value_t = 1)]

@@ -265,6 +265,8 @@ pub fn metrics_json(
         "runtime_ms_p99": summary.runtime_ms_p99,
         "runtime_ms_max": summary.runtime_ms_max,
         "updates": summary.updates,
+        "runtime_ms_contact_median": summary.runtime_ms_contact_median,
+        "runtime_ms_contact_p99": summary.runtime_ms_contact_p99,
     })
 }
 
@@ -305,11 +307,13 @@ pub fn print_table(metrics: &serde_json::Value) {
         }
     }
     println!(
-        "update time: median {:.3} ms, p99 {:.3} ms, max {:.3} ms over {} updates",
+        "update time: median {:.3} ms, p99 {:.3} ms, max {:.3} ms over {} updates (in contact: median {:.3} ms, p99 {:.3} ms)",
         f(&metrics["runtime_ms_median"]),
         f(&metrics["runtime_ms_p99"]),
         f(&metrics["runtime_ms_max"]),
-        metrics["updates"]
+        metrics["updates"],
+        f(&metrics["runtime_ms_contact_median"]),
+        f(&metrics["runtime_ms_contact_p99"]),
     );
 }
 

@@ -426,7 +426,18 @@ fn train_table(a: &TableArgs) -> Result<()> {
     let data = TactileDataset::load(&a.data, 0)?;
     let ae = match &a.feature_model {
         Some(dir) => KeypointAutoencoder::load(dir)?,
-        None => fit_autoencoder(&data, Preset::Fast, a.feature_epochs, 1, None, a.seed, a.json)?.0,
+        None => {
+            fit_autoencoder(
+                &data,
+                Preset::Fast,
+                a.feature_epochs,
+                1,
+                None,
+                a.seed,
+                a.json,
+            )?
+            .0
+        }
     };
     let eng = features(&data, &FeatureSource::Ellipse)?;
     let learnt = features(&data, &FeatureSource::Keypoint(&ae))?;
