@@ -83,24 +83,41 @@ fn sgemm(
     }
 }
 
+/// Output columns `ox` whose input column `ox·stride + kj − pad` lies inside `[0, w)`.
+fn valid_columns(g: &Geometry, kj: usize, wo: usize) -> (usize, usize) {
+    let lo = g.pad.saturating_sub(kj).div_ceil(g.stride);
+    // ox·stride + kj − pad ≤ w − 1  ⇔  ox ≤ (w − 1 + pad − kj) / stride
+    let hi = match (g.w + g.pad).checked_sub(kj + 1) {
+        Some(v) => (v / g.stride + 1).min(wo),
+        None => 0,
+    };
+    (lo, hi.max(lo))
+}
+
 fn im2col(g: &Geometry, x: &[f32], col: &mut [f32]) {
     let (ho, wo) = g.out();
-    col.fill(0.0);
     for c in 0..g.c {
         for ki in 0..g.k {
             for kj in 0..g.k {
                 let row = (c * g.k + ki) * g.k + kj;
                 let dst = &mut col[row * ho * wo..(row + 1) * ho * wo];
+                let (lo, hi) = valid_columns(g, kj, wo);
                 for oy in 0..ho {
+                    let d = &mut dst[oy * wo..(oy + 1) * wo];
                     let y = (oy * g.stride + ki) as isize - g.pad as isize;
-                    if y < 0 || y >= g.h as isize {
+                    if y < 0 || y >= g.h as isize || lo >= hi {
+                        d.fill(0.0);
                         continue;
                     }
-                    let src = &x[c * g.h * g.w + y as usize * g.w..];
-                    for ox in 0..wo {
-                        let xx = (ox * g.stride + kj) as isize - g.pad as isize;
-                        if xx >= 0 && xx < g.w as isize {
-                            dst[oy * wo + ox] = src[xx as usize];
+                    d[..lo].fill(0.0);
+                    d[hi..].fill(0.0);
+                    let src = &x[c * g.h * g.w + y as usize * g.w..][..g.w];
+                    let x0 = lo * g.stride + kj - g.pad;
+                    if g.stride == 1 {
+                        d[lo..hi].copy_from_slice(&src[x0..x0 + (hi - lo)]);
+                    } else {
+                        for (o, v) in d[lo..hi].iter_mut().zip(src[x0..].iter().step_by(g.stride)) {
+                            *o = *v;
                         }
                     }
                 }
@@ -117,16 +134,25 @@ fn col2im(g: &Geometry, col: &[f32], x: &mut [f32]) {
             for kj in 0..g.k {
                 let row = (c * g.k + ki) * g.k + kj;
                 let src = &col[row * ho * wo..(row + 1) * ho * wo];
+                let (lo, hi) = valid_columns(g, kj, wo);
+                if lo >= hi {
+                    continue;
+                }
                 for oy in 0..ho {
                     let y = (oy * g.stride + ki) as isize - g.pad as isize;
                     if y < 0 || y >= g.h as isize {
                         continue;
                     }
-                    let dst = &mut x[c * g.h * g.w + y as usize * g.w..];
-                    for ox in 0..wo {
-                        let xx = (ox * g.stride + kj) as isize - g.pad as isize;
-                        if xx >= 0 && xx < g.w as isize {
-                            dst[xx as usize] += src[oy * wo + ox];
+                    let dst = &mut x[c * g.h * g.w + y as usize * g.w..][..g.w];
+                    let s = &src[oy * wo + lo..oy * wo + hi];
+                    let x0 = lo * g.stride + kj - g.pad;
+                    if g.stride == 1 {
+                        for (d, v) in dst[x0..x0 + (hi - lo)].iter_mut().zip(s) {
+                            *d += *v;
+                        }
+                    } else {
+                        for (d, v) in dst[x0..].iter_mut().step_by(g.stride).zip(s) {
+                            *d += *v;
                         }
                     }
                 }
@@ -363,7 +389,14 @@ mod tests {
     #[test]
     fn matches_candle_conv_forward_and_backward() {
         let dev = Device::Cpu;
-        for (k, stride) in [(3, 1), (3, 2), (1, 2), (1, 1)] {
+        for (k, stride, h, w) in [
+            (3, 1, 8, 8),
+            (3, 2, 8, 8),
+            (1, 2, 8, 8),
+            (1, 1, 8, 8),
+            (3, 2, 7, 5),
+            (5, 1, 6, 9),
+        ] {
             let vm = VarMap::new();
             let vb = VarBuilder::from_varmap(&vm, DType::F32, &dev);
             let fast = fast_conv2d(3, 5, k, stride, vb.pp("c")).unwrap();
@@ -377,7 +410,7 @@ mod tests {
                 },
             );
             let x =
-                Var::from_tensor(&Tensor::randn(0f32, 1.0, (2, 3, 8, 8), &dev).unwrap()).unwrap();
+                Var::from_tensor(&Tensor::randn(0f32, 1.0, (2, 3, h, w), &dev).unwrap()).unwrap();
             let a = fast.forward(x.as_tensor()).unwrap();
             let b = reference.forward(x.as_tensor()).unwrap();
             assert_eq!(a.dims(), b.dims());
