@@ -38,10 +38,13 @@ pub fn features(
     }
 }
 
-/// Examples for all pairs of `subset` with `k ∈ PAIR_K`.
+/// Examples for all pairs of `subset` with `k ∈ PAIR_K` whose two images have one contact
+/// class (a pair that spans an edge → corner change relates two different contact geometries;
+/// the tracker does not use such pairs either).
 pub fn examples(data: &TactileDataset, subset: &[usize], feats: &[Vec<f64>]) -> Vec<PairExample> {
     data.pairs(subset, PAIR_K.0, PAIR_K.1)
         .into_iter()
+        .filter(|&(i, j)| data.samples[i].class == data.samples[j].class)
         .map(|(i, j)| PairExample {
             fi: feats[i].clone(),
             fj: feats[j].clone(),

@@ -75,6 +75,13 @@ pub struct TransformConfig {
     /// The same for the `const` prediction (the mean training target).
     #[serde(default)]
     pub const_residual_sigma: Option<[f64; 3]>,
+    /// [`Self::residual_sigma`] per contact class (one-hot order); `None` for a class without
+    /// validation pairs.
+    #[serde(default)]
+    pub residual_sigma_by_class: Vec<Option<[f64; 3]>>,
+    /// [`Self::const_residual_sigma`] per contact class.
+    #[serde(default)]
+    pub const_residual_sigma_by_class: Vec<Option<[f64; 3]>>,
 }
 
 impl TransformConfig {
@@ -104,6 +111,8 @@ impl TransformConfig {
             mean_target: None,
             residual_sigma: None,
             const_residual_sigma: None,
+            residual_sigma_by_class: Vec::new(),
+            const_residual_sigma_by_class: Vec::new(),
         }
     }
 
@@ -349,7 +358,11 @@ impl TransformNet {
         }
         let mean = self.config.mean_target.unwrap_or([0.0, 0.0, 1.0, 0.0]);
         let const_angle = mean[3].atan2(mean[2]);
-        let (mut net, mut cst) = ([0.0; 3], [0.0; 3]);
+        let classes = ContactClass::ALL.len();
+        // Sums of squares per class (last slot: all classes).
+        let mut net = vec![[0.0f64; 3]; classes + 1];
+        let mut cst = vec![[0.0f64; 3]; classes + 1];
+        let mut count = vec![0usize; classes + 1];
         let reversed: Vec<PairExample> = val.iter().map(|e| e.reversed()).collect();
         let all: Vec<&PairExample> = val.iter().chain(&reversed).collect();
         for chunk in all.chunks(1024) {
@@ -359,20 +372,40 @@ impl TransformNet {
                 let t = e.target.map(|v| v as f64);
                 let angle = t[3].atan2(t[2]);
                 let pa = (p[3] as f64).atan2(p[2] as f64);
-                net[0] += (p[0] as f64 - t[0]).powi(2);
-                net[1] += (p[1] as f64 - t[1]).powi(2);
-                net[2] += touchtrack_geometry::wrap_angle(pa - angle).powi(2);
-                cst[0] += (mean[0] - t[0]).powi(2);
-                cst[1] += (mean[1] - t[1]).powi(2);
-                cst[2] += touchtrack_geometry::wrap_angle(const_angle - angle).powi(2);
+                let n = [
+                    (p[0] as f64 - t[0]).powi(2),
+                    (p[1] as f64 - t[1]).powi(2),
+                    touchtrack_geometry::wrap_angle(pa - angle).powi(2),
+                ];
+                let c = [
+                    (mean[0] - t[0]).powi(2),
+                    (mean[1] - t[1]).powi(2),
+                    touchtrack_geometry::wrap_angle(const_angle - angle).powi(2),
+                ];
+                for slot in [e.class.index(), classes] {
+                    count[slot] += 1;
+                    for k in 0..3 {
+                        net[slot][k] += n[k];
+                        cst[slot][k] += c[k];
+                    }
+                }
             }
         }
-        let n = all.len() as f64;
-        let net = net.map(|v| (v / n).sqrt());
-        let cst = cst.map(|v| (v / n).sqrt());
-        self.config.residual_sigma = Some(net);
-        self.config.const_residual_sigma = Some(cst);
-        Ok((net, cst))
+        let rms = |v: &[f64; 3], n: usize| v.map(|x| (x / n as f64).sqrt());
+        let by_class = |sums: &[[f64; 3]]| -> Vec<Option<[f64; 3]>> {
+            (0..classes)
+                .map(|c| (count[c] > 0).then(|| rms(&sums[c], count[c])))
+                .collect()
+        };
+        let (net_all, cst_all) = (
+            rms(&net[classes], count[classes]),
+            rms(&cst[classes], count[classes]),
+        );
+        self.config.residual_sigma = Some(net_all);
+        self.config.const_residual_sigma = Some(cst_all);
+        self.config.residual_sigma_by_class = by_class(&net);
+        self.config.const_residual_sigma_by_class = by_class(&cst);
+        Ok((net_all, cst_all))
     }
 
     /// Saves to a model folder.

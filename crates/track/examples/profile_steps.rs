@@ -1,47 +1,48 @@
-//! Prints per-step solver work for one simulated sequence (oracle tactile): a profiling aid.
+//! Prints the slow steps of tracking one sequence from disk with oracle tactile factors:
+//! `profile_steps SEQ.json [THRESHOLD_MS]` — a profiling aid.
 use std::sync::Arc;
-use touchtrack_geometry::Shape;
-use touchtrack_sim::{simulate_sequence, SequenceConfig};
+use touchtrack_geometry::Pose2;
+use touchtrack_sim::dataset::read_seq;
 use touchtrack_track::{OracleTactile, Tracker, TrackerConfig, TrackerFrame};
 
-fn main() {
-    let seed: u64 = std::env::args()
-        .nth(1)
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(3);
-    let mut c = SequenceConfig::new(Shape::PAPER_RECT, seed);
-    c.render.width = 8;
-    c.render.height = 8;
-    let seq = simulate_sequence(&c);
-    let cfg = TrackerConfig::new(seq.config.shape.limit_surface_ratio());
-    let mut tracker = Tracker::new(cfg, Arc::new(seq.config.shape), seq.frames[0].object).unwrap();
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let args: Vec<String> = std::env::args().collect();
+    let seq = read_seq(std::path::Path::new(&args[1]))?;
+    let slow: f64 = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(2.0);
+    let r = &seq.record;
+    let p = |v: &[f64; 3]| Pose2::new(v[0], v[1], v[2]);
+    let cfg = TrackerConfig::new(r.shape.limit_surface_ratio());
+    let mut tracker = Tracker::new(cfg, Arc::new(r.shape), p(&r.obj_poses2d__world[0]))?;
     let mut src = OracleTactile {
-        sensor_in_object: seq
-            .frames
-            .iter()
-            .map(|f| f.object.between(&f.sensor))
+        sensor_in_object: (0..r.len())
+            .map(|t| p(&r.obj_poses2d__world[t]).between(&p(&r.ee_poses2d__world[t])))
             .collect(),
     };
-    for (t, f) in seq.frames.iter().enumerate() {
-        let r = tracker
-            .step(
-                &TrackerFrame {
-                    sensor: f.sensor_measured,
-                    contact: f.contact,
-                    time: f.time,
-                },
-                &mut src,
-            )
-            .unwrap();
-        if t % 10 == 0 || r.seconds > 2e-3 {
+    let mut times = Vec::new();
+    for t in 0..r.len() {
+        let frame = TrackerFrame {
+            sensor: p(&r.ee_poses2d__world_measured[t]),
+            contact: r.contact_flag[t] == 1,
+            time: t as f64 / r.rate_hz,
+        };
+        let s = tracker.step(&frame, &mut src)?;
+        times.push(s.seconds * 1e3);
+        if s.seconds * 1e3 > slow {
             println!(
                 "t {t:3} contact {} ms {:.3} factors {} relin {} reelim {}",
-                f.contact as u8,
-                r.seconds * 1e3,
-                r.factors,
-                r.relinearized,
-                r.reeliminated
+                frame.contact as u8,
+                s.seconds * 1e3,
+                s.factors,
+                s.relinearized,
+                s.reeliminated
             );
         }
     }
+    times.sort_by(f64::total_cmp);
+    println!(
+        "median {:.3} ms, max {:.3} ms",
+        times[times.len() / 2],
+        times[times.len() - 1]
+    );
+    Ok(())
 }

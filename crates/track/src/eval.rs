@@ -4,7 +4,7 @@
 
 use crate::perception::{default_class, ContactPerception, LearntTactile};
 use crate::tracker::{
-    trajectory_error, ConstTactile, NoTactile, OracleTactile, TactileSource, Tracker,
+    trajectory_error, ClassSigma, ConstTactile, NoTactile, OracleTactile, TactileSource, Tracker,
     TrackerConfig, TrackerFrame, TrajectoryError,
 };
 use crate::{TactileMeasurement, TrackError};
@@ -147,6 +147,8 @@ pub struct SequenceRun {
     pub causal_error: Vec<[f64; 2]>,
     /// Wall time of each incremental update (ms).
     pub update_ms: Vec<f64>,
+    /// Variables relinearised / re-eliminated by each update.
+    pub solver_work: Vec<[usize; 2]>,
     /// Detected contact per step.
     pub contact: Vec<bool>,
     /// Tactile factors added.
@@ -175,6 +177,9 @@ impl TactileSource for Counting<'_> {
         let m = self.inner.measure(i, j);
         self.count += m.is_some() as usize;
         m
+    }
+    fn sigma(&self, i: usize, j: usize) -> Option<[f64; 3]> {
+        self.inner.sigma(i, j)
     }
 }
 
@@ -233,14 +238,38 @@ pub fn run_sequence(
     let mut config = TrackerConfig::new(r.shape.limit_surface_ratio());
     if let (TactileSigma::Model(scale), Some(m)) = (tactile_sigma, model) {
         let c = &m.transform.config;
-        let sigma = match mode {
-            Mode::Learnt => c.residual_sigma,
-            Mode::Const => c.const_residual_sigma,
-            _ => None,
+        let (all, by_class) = match mode {
+            Mode::Learnt => (c.residual_sigma, &c.residual_sigma_by_class),
+            Mode::Const => (c.const_residual_sigma, &c.const_residual_sigma_by_class),
+            _ => (None, &Vec::new()),
         };
-        if let Some(s) = sigma {
-            // Floors keep a near-perfect validation fit from becoming a hard constraint.
-            config.sigmas.tactile = s.map(|v| (v * scale).max(1e-4));
+        // Floors keep a near-perfect validation fit from becoming a hard constraint.
+        let scaled = |s: [f64; 3]| s.map(|v| (v * scale).max(1e-4));
+        if let Some(s) = all {
+            config.sigmas.tactile = scaled(s);
+        }
+        if !by_class.is_empty() {
+            // A class where the network does not beat the constant prediction by 2× in
+            // rotation carries no tactile information (e.g. rect corners: the patch barely
+            // changes as the sensor pivots about a vertex); its factors would only mislead.
+            let skip_class = match mode {
+                Mode::Learnt => c
+                    .residual_sigma_by_class
+                    .iter()
+                    .zip(&c.const_residual_sigma_by_class)
+                    .map(|(n, k)| match (n, k) {
+                        (Some(n), Some(k)) => n[2] > 0.5 * k[2],
+                        _ => false,
+                    })
+                    .collect(),
+                _ => Vec::new(),
+            };
+            source = Box::new(ClassSigma {
+                inner: source,
+                class_of_step: perceived.classes.iter().map(|c| c.index()).collect(),
+                sigma_by_class: by_class.iter().map(|s| s.map(scaled)).collect(),
+                skip_class,
+            });
         }
     }
     configure(&mut config);
@@ -265,6 +294,7 @@ pub fn run_sequence(
         smoothed_error: Vec::with_capacity(n),
         causal_error: Vec::with_capacity(n),
         update_ms: Vec::with_capacity(n),
+        solver_work: Vec::with_capacity(n),
         contact: perceived.contact.clone(),
         tactile_factors: 0,
     };
@@ -278,6 +308,7 @@ pub fn run_sequence(
             .step(&frame, &mut counting)
             .map_err(|e| TrackError::Invalid(format!("{}: step {t}: {e}", seq.json.display())))?;
         out.update_ms.push(step.seconds * 1e3);
+        out.solver_work.push([step.relinearized, step.reeliminated]);
         out.causal.push(step.object);
         out.causal_error.push([
             ((step.object.x - truth[t].x).powi(2) + (step.object.y - truth[t].y).powi(2)).sqrt(),

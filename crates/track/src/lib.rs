@@ -43,6 +43,6 @@ pub use factors::{
     TactileMeasurement, TactileRelativeFactor,
 };
 pub use tracker::{
-    trajectory_error, ConstTactile, NoTactile, OracleTactile, StepResult, TactileSource, Tracker,
-    TrackerConfig, TrackerFrame, TrajectoryError,
+    trajectory_error, ClassSigma, ConstTactile, NoTactile, OracleTactile, StepResult,
+    TactileSource, Tracker, TrackerConfig, TrackerFrame, TrajectoryError,
 };

@@ -135,6 +135,10 @@ impl TactileSource for LearntTactile {
     fn measure(&mut self, i: usize, j: usize) -> Option<TactileMeasurement> {
         let fi = self.features.get(i)?.as_ref()?;
         let fj = self.features.get(j)?.as_ref()?;
+        // The network relates two images of one contact class (as it was trained).
+        if self.classes[i] != self.classes[j] {
+            return None;
+        }
         match self.model.relative_pose(fi, fj, self.classes[i]) {
             Ok(p) if p.is_finite() => Some(TactileMeasurement::Full(p)),
             _ => {

@@ -42,7 +42,9 @@ impl TrackerConfig {
             c_squared: c * c,
             sdf_offset: 0.0,
             full_tactile: false,
-            relinearize_threshold: 0.01,
+            // GTSAM's default threshold. At 0.01 a noisy measurement relinearises variables
+            // near the start of an episode, and re-eliminating from there costs 10–20 ms.
+            relinearize_threshold: 0.1,
             relinearize_skip: 1,
         }
     }
@@ -64,6 +66,51 @@ pub struct TrackerFrame {
 pub trait TactileSource {
     /// The measured `T_ij` between steps `i < j` of one contact episode, or `None`.
     fn measure(&mut self, i: usize, j: usize) -> Option<TactileMeasurement>;
+
+    /// The σ `[x, y, θ]` of that measurement, when the source knows it (the config's otherwise).
+    fn sigma(&self, _i: usize, _j: usize) -> Option<[f64; 3]> {
+        None
+    }
+}
+
+impl<T: TactileSource + ?Sized> TactileSource for Box<T> {
+    fn measure(&mut self, i: usize, j: usize) -> Option<TactileMeasurement> {
+        (**self).measure(i, j)
+    }
+    fn sigma(&self, i: usize, j: usize) -> Option<[f64; 3]> {
+        (**self).sigma(i, j)
+    }
+}
+
+/// A source whose measurements get a σ per contact class of step i (e.g. a model's validation
+/// error per class).
+pub struct ClassSigma<S> {
+    /// The measurements.
+    pub inner: S,
+    /// Contact class index per step.
+    pub class_of_step: Vec<usize>,
+    /// σ per class index (`None`: the config's).
+    pub sigma_by_class: Vec<Option<[f64; 3]>>,
+    /// Classes whose measurements are dropped (the model cannot measure them).
+    pub skip_class: Vec<bool>,
+}
+
+impl<S: TactileSource> TactileSource for ClassSigma<S> {
+    fn measure(&mut self, i: usize, j: usize) -> Option<TactileMeasurement> {
+        let c = *self.class_of_step.get(i)?;
+        if self.skip_class.get(c).copied().unwrap_or(false) {
+            return None;
+        }
+        self.inner.measure(i, j)
+    }
+    fn sigma(&self, i: usize, j: usize) -> Option<[f64; 3]> {
+        let c = *self.class_of_step.get(i)?;
+        self.sigma_by_class
+            .get(c)
+            .copied()
+            .flatten()
+            .or_else(|| self.inner.sigma(i, j))
+    }
 }
 
 /// No tactile factors.
@@ -256,6 +303,7 @@ impl Tracker {
                         break;
                     }
                     if let Some(m) = tactile.measure(t - k, t) {
+                        let sigma = tactile.sigma(t - k, t).unwrap_or(s.tactile);
                         let m = match m {
                             TactileMeasurement::Full(p) if !self.config.full_tactile => {
                                 TactileMeasurement::Rotation(p.theta)
@@ -263,10 +311,8 @@ impl Tracker {
                             m => m,
                         };
                         let noise = match m {
-                            TactileMeasurement::Rotation(_) => {
-                                NoiseModel::isotropic(1, s.tactile[2])?
-                            }
-                            TactileMeasurement::Full(_) => NoiseModel::diagonal(&s.tactile)?,
+                            TactileMeasurement::Rotation(_) => NoiseModel::isotropic(1, sigma[2])?,
+                            TactileMeasurement::Full(_) => NoiseModel::diagonal(&sigma)?,
                         };
                         g.add(TactileRelativeFactor::new(t - k, t, m, noise)?);
                     }

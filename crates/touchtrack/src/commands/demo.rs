@@ -111,6 +111,8 @@ pub fn run(args: &DemoArgs) -> Result<()> {
                 tactile: TactileFactor::Rotation,
                 tactile_sigma: SigmaChoice::Model,
                 sigma_scale: eval::DEFAULT_SIGMA_SCALE,
+                relin_threshold: 0.1,
+                relin_skip: 1,
                 json: args.json,
             },
             modes: None,

@@ -63,6 +63,12 @@ pub struct RunOptions {
     /// makes them count as one measurement when fully correlated.
     #[arg(long, default_value_t = DEFAULT_SIGMA_SCALE)]
     pub sigma_scale: f64,
+    /// Incremental solver: relinearise a variable when its update exceeds this.
+    #[arg(long, default_value_t = 0.1)]
+    pub relin_threshold: f64,
+    /// Incremental solver: check for relinearisation every this many steps.
+    #[arg(long, default_value_t = 1)]
+    pub relin_skip: usize,
     /// Print one JSON object at the end.
     #[arg(long)]
     pub json: bool,
@@ -199,7 +205,12 @@ pub fn run_modes(opts: &RunOptions, modes: &[Mode]) -> Result<(Vec<SequenceRun>,
         .flat_map(|i| modes.iter().map(move |m| (i, *m)))
         .collect();
     let pb = bar(jobs.len(), "track", opts.json)?;
-    let configure = move |c: &mut TrackerConfig| c.full_tactile = full;
+    let (relin_threshold, relin_skip) = (opts.relin_threshold, opts.relin_skip.max(1));
+    let configure = move |c: &mut TrackerConfig| {
+        c.full_tactile = full;
+        c.relinearize_threshold = relin_threshold;
+        c.relinearize_skip = relin_skip;
+    };
     let sigma = match opts.tactile_sigma {
         SigmaChoice::Model => TactileSigma::Model(opts.sigma_scale),
         SigmaChoice::Paper => TactileSigma::Paper,
@@ -335,6 +346,8 @@ pub fn run_track(args: &TrackArgs) -> Result<()> {
                         "truth": [r.truth[t].x, r.truth[t].y, r.truth[t].theta],
                         "sensor_measured": [r.sensor[t].x, r.sensor[t].y, r.sensor[t].theta],
                         "update_ms": r.update_ms[t],
+                        "relinearized": r.solver_work[t][0],
+                        "reeliminated": r.solver_work[t][1],
                     })
                 })
                 .collect();
