@@ -23,7 +23,7 @@ pub struct DemoArgs {
     #[arg(long, default_value_t = 6)]
     pub sequences: usize,
     /// Tactile image size WxH.
-    #[arg(long, default_value = "32x32")]
+    #[arg(long, default_value = "64x64")]
     pub image_size: String,
     /// Auto-encoder epochs.
     #[arg(long, default_value_t = 6)]
