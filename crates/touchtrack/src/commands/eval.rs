@@ -4,7 +4,7 @@
 use crate::commands::report;
 use anyhow::{bail, Context, Result};
 use clap::{Args, ValueEnum};
-use indicatif::{ProgressBar, ProgressStyle};
+use indicatif::ProgressBar;
 use rayon::prelude::*;
 use serde_json::json;
 use std::collections::BTreeMap;
@@ -153,19 +153,7 @@ pub fn select_sequences(data: &Path, split: Split, max_per_shape: usize) -> Resu
 }
 
 fn bar(len: usize, prefix: &str, quiet: bool) -> Result<ProgressBar> {
-    let b = if quiet {
-        ProgressBar::hidden()
-    } else {
-        ProgressBar::new(len as u64)
-    };
-    b.set_style(
-        ProgressStyle::with_template(
-            "{prefix} [{bar:30}] {pos}/{len} {msg} ({elapsed}, eta {eta})",
-        )?
-        .progress_chars("=> "),
-    );
-    b.set_prefix(prefix.to_string());
-    Ok(b)
+    crate::commands::progress_bar(len as u64, prefix, quiet)
 }
 
 /// Loads the model, perceives every sequence once and runs each mode on each.

@@ -212,100 +212,113 @@ fn trajectory_plot(runs: &[SequenceRun]) -> Result<Vec<u8>> {
     })
 }
 
-/// Mean ± std over sequences of the smoothed error after each step, per shape and mode.
-fn error_over_time_plot(runs: &[SequenceRun]) -> Result<Vec<u8>> {
-    let shapes = shapes_of(runs);
-    let modes = modes_of(runs);
+/// A grid of charts, one row per shape, two columns (translation, rotation).
+fn shape_grid(
+    shapes: &[touchtrack_geometry::ShapeKind],
+    mut draw: impl FnMut(
+        &DrawingArea<BitMapBackend, plotters::coord::Shift>,
+        &touchtrack_geometry::ShapeKind,
+        usize,
+    ) -> Result<()>,
+) -> Result<Vec<u8>> {
     render((1000, 300 * shapes.len() as u32), |root| {
         let rows = root.split_evenly((shapes.len(), 2));
         for (si, k) in shapes.iter().enumerate() {
             for col in 0..2 {
-                let area = &rows[si * 2 + col];
-                let mut curves = Vec::new();
-                let mut ymax: f64 = 1e-9;
-                let mut steps = 0;
-                for m in &modes {
-                    let rs: Vec<&SequenceRun> = runs
-                        .iter()
-                        .filter(|r| r.shape == *k && r.mode == *m)
-                        .collect();
-                    let n = rs.iter().map(|r| r.smoothed_error.len()).min().unwrap_or(0);
-                    steps = steps.max(n);
-                    let mut mean = Vec::with_capacity(n);
-                    let mut std = Vec::with_capacity(n);
-                    for t in 0..n {
-                        let v: Vec<f64> = rs
-                            .iter()
-                            .map(|r| {
-                                let e = r.smoothed_error[t];
-                                if col == 0 {
-                                    e.trans_euclidean * 1e3
-                                } else {
-                                    e.rot.to_degrees()
-                                }
-                            })
-                            .collect();
-                        let mu = v.iter().sum::<f64>() / v.len() as f64;
-                        let sd = (v.iter().map(|x| (x - mu).powi(2)).sum::<f64>() / v.len() as f64)
-                            .sqrt();
-                        ymax = ymax.max(mu + sd);
-                        mean.push(mu);
-                        std.push(sd);
-                    }
-                    curves.push((*m, mean, std));
-                }
-                let mut chart = ChartBuilder::on(area)
-                    .caption(
-                        format!(
-                            "{} — smoothed {} error",
-                            shape_name(*k),
-                            if col == 0 { "translation" } else { "rotation" }
-                        ),
-                        ("sans-serif", 15),
-                    )
-                    .margin(8)
-                    .x_label_area_size(28)
-                    .y_label_area_size(48)
-                    .build_cartesian_2d(0f64..steps.max(1) as f64, 0f64..ymax * 1.05)
-                    .map_err(pe)?;
-                chart
-                    .configure_mesh()
-                    .x_desc("step")
-                    .y_desc(if col == 0 { "RMSE (mm)" } else { "RMSE (deg)" })
-                    .draw()
-                    .map_err(pe)?;
-                for (m, mean, std) in &curves {
-                    let c = mode_color(*m);
-                    let band: Vec<(f64, f64)> = (0..mean.len())
-                        .map(|t| (t as f64, mean[t] + std[t]))
-                        .chain(
-                            (0..mean.len())
-                                .rev()
-                                .map(|t| (t as f64, (mean[t] - std[t]).max(0.0))),
-                        )
-                        .collect();
-                    chart
-                        .draw_series(std::iter::once(Polygon::new(band, c.mix(0.15))))
-                        .map_err(pe)?;
-                    chart
-                        .draw_series(LineSeries::new(
-                            mean.iter().enumerate().map(|(t, v)| (t as f64, *v)),
-                            c.stroke_width(2),
-                        ))
-                        .map_err(pe)?
-                        .label(m.name())
-                        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], c));
-                }
-                chart
-                    .configure_series_labels()
-                    .position(SeriesLabelPosition::UpperLeft)
-                    .background_style(WHITE.mix(0.85))
-                    .border_style(BLACK)
-                    .label_font(("sans-serif", 12))
-                    .draw()
-                    .map_err(pe)?;
+                draw(&rows[si * 2 + col], k, col)?;
             }
         }
+        Ok(())
+    })
+}
+
+/// Mean ± std over sequences of the smoothed error after each step, per shape and mode.
+fn error_over_time_plot(runs: &[SequenceRun]) -> Result<Vec<u8>> {
+    let shapes = shapes_of(runs);
+    let modes = modes_of(runs);
+    shape_grid(&shapes, |area, k, col| {
+        let mut curves = Vec::new();
+        let mut ymax: f64 = 1e-9;
+        let mut steps = 0;
+        for m in &modes {
+            let rs: Vec<&SequenceRun> = runs
+                .iter()
+                .filter(|r| r.shape == *k && r.mode == *m)
+                .collect();
+            let n = rs.iter().map(|r| r.smoothed_error.len()).min().unwrap_or(0);
+            steps = steps.max(n);
+            let mut mean = Vec::with_capacity(n);
+            let mut std = Vec::with_capacity(n);
+            for t in 0..n {
+                let v: Vec<f64> = rs
+                    .iter()
+                    .map(|r| {
+                        let e = r.smoothed_error[t];
+                        if col == 0 {
+                            e.trans_euclidean * 1e3
+                        } else {
+                            e.rot.to_degrees()
+                        }
+                    })
+                    .collect();
+                let mu = v.iter().sum::<f64>() / v.len() as f64;
+                let sd = (v.iter().map(|x| (x - mu).powi(2)).sum::<f64>() / v.len() as f64).sqrt();
+                ymax = ymax.max(mu + sd);
+                mean.push(mu);
+                std.push(sd);
+            }
+            curves.push((*m, mean, std));
+        }
+        let mut chart = ChartBuilder::on(area)
+            .caption(
+                format!(
+                    "{} — smoothed {} error",
+                    shape_name(*k),
+                    if col == 0 { "translation" } else { "rotation" }
+                ),
+                ("sans-serif", 15),
+            )
+            .margin(8)
+            .x_label_area_size(28)
+            .y_label_area_size(48)
+            .build_cartesian_2d(0f64..steps.max(1) as f64, 0f64..ymax * 1.05)
+            .map_err(pe)?;
+        chart
+            .configure_mesh()
+            .x_desc("step")
+            .y_desc(if col == 0 { "RMSE (mm)" } else { "RMSE (deg)" })
+            .draw()
+            .map_err(pe)?;
+        for (m, mean, std) in &curves {
+            let c = mode_color(*m);
+            let band: Vec<(f64, f64)> = (0..mean.len())
+                .map(|t| (t as f64, mean[t] + std[t]))
+                .chain(
+                    (0..mean.len())
+                        .rev()
+                        .map(|t| (t as f64, (mean[t] - std[t]).max(0.0))),
+                )
+                .collect();
+            chart
+                .draw_series(std::iter::once(Polygon::new(band, c.mix(0.15))))
+                .map_err(pe)?;
+            chart
+                .draw_series(LineSeries::new(
+                    mean.iter().enumerate().map(|(t, v)| (t as f64, *v)),
+                    c.stroke_width(2),
+                ))
+                .map_err(pe)?
+                .label(m.name())
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], c));
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperLeft)
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 12))
+            .draw()
+            .map_err(pe)?;
         Ok(())
     })
 }
@@ -314,99 +327,93 @@ fn error_over_time_plot(runs: &[SequenceRun]) -> Result<Vec<u8>> {
 fn final_error_plot(runs: &[SequenceRun]) -> Result<Vec<u8>> {
     let shapes = shapes_of(runs);
     let modes = modes_of(runs);
-    render((1000, 300 * shapes.len() as u32), |root| {
-        let rows = root.split_evenly((shapes.len(), 2));
-        for (si, k) in shapes.iter().enumerate() {
-            for col in 0..2 {
-                let area = &rows[si * 2 + col];
-                let data: Vec<(Mode, Vec<f64>)> = modes
+    shape_grid(&shapes, |area, k, col| {
+        let data: Vec<(Mode, Vec<f64>)> = modes
+            .iter()
+            .map(|m| {
+                let v = runs
                     .iter()
-                    .map(|m| {
-                        let v = runs
-                            .iter()
-                            .filter(|r| r.shape == *k && r.mode == *m)
-                            .map(|r| {
-                                let e = r.final_smoothed();
-                                if col == 0 {
-                                    e.trans_euclidean * 1e3
-                                } else {
-                                    e.rot.to_degrees()
-                                }
-                            })
-                            .collect();
-                        (*m, v)
-                    })
-                    .collect();
-                let ymax = data
-                    .iter()
-                    .flat_map(|(_, v)| v.iter().copied())
-                    .fold(1e-9, f64::max);
-                let mut chart = ChartBuilder::on(area)
-                    .caption(
-                        format!(
-                            "{} — final smoothed {} (all sequences)",
-                            shape_name(*k),
-                            if col == 0 { "translation" } else { "rotation" }
-                        ),
-                        ("sans-serif", 15),
-                    )
-                    .margin(8)
-                    .x_label_area_size(28)
-                    .y_label_area_size(48)
-                    .build_cartesian_2d(-0.5f64..modes.len() as f64 - 0.5, 0f64..ymax * 1.08)
-                    .map_err(pe)?;
-                let names: Vec<&str> = modes.iter().map(|m| m.name()).collect();
-                chart
-                    .configure_mesh()
-                    .x_labels(modes.len())
-                    .x_label_formatter(&|x| {
-                        let i = x.round();
-                        if (x - i).abs() < 1e-6 && i >= 0.0 && (i as usize) < names.len() {
-                            names[i as usize].to_string()
+                    .filter(|r| r.shape == *k && r.mode == *m)
+                    .map(|r| {
+                        let e = r.final_smoothed();
+                        if col == 0 {
+                            e.trans_euclidean * 1e3
                         } else {
-                            String::new()
+                            e.rot.to_degrees()
                         }
                     })
-                    .y_desc(if col == 0 { "RMSE (mm)" } else { "RMSE (deg)" })
-                    .disable_x_mesh()
-                    .draw()
-                    .map_err(pe)?;
-                for (i, (m, v)) in data.iter().enumerate() {
-                    if v.is_empty() {
-                        continue;
-                    }
-                    let c = mode_color(*m);
-                    let x = i as f64;
-                    let (lo, q1, med, q3, hi) = (
-                        quantile(v, 0.0),
-                        quantile(v, 0.25),
-                        quantile(v, 0.5),
-                        quantile(v, 0.75),
-                        quantile(v, 1.0),
-                    );
-                    chart
-                        .draw_series([
-                            Rectangle::new([(x - 0.25, q1), (x + 0.25, q3)], c.mix(0.3).filled()),
-                            Rectangle::new([(x - 0.25, q1), (x + 0.25, q3)], c.stroke_width(2)),
-                        ])
-                        .map_err(pe)?;
-                    chart
-                        .draw_series([
-                            PathElement::new(
-                                vec![(x - 0.25, med), (x + 0.25, med)],
-                                BLACK.stroke_width(2),
-                            ),
-                            PathElement::new(vec![(x, q3), (x, hi)], c.stroke_width(1)),
-                            PathElement::new(vec![(x, q1), (x, lo)], c.stroke_width(1)),
-                            PathElement::new(vec![(x - 0.1, hi), (x + 0.1, hi)], c.stroke_width(1)),
-                            PathElement::new(vec![(x - 0.1, lo), (x + 0.1, lo)], c.stroke_width(1)),
-                        ])
-                        .map_err(pe)?;
-                    chart
-                        .draw_series(v.iter().map(|y| Circle::new((x + 0.32, *y), 2, c.filled())))
-                        .map_err(pe)?;
+                    .collect();
+                (*m, v)
+            })
+            .collect();
+        let ymax = data
+            .iter()
+            .flat_map(|(_, v)| v.iter().copied())
+            .fold(1e-9, f64::max);
+        let mut chart = ChartBuilder::on(area)
+            .caption(
+                format!(
+                    "{} — final smoothed {} (all sequences)",
+                    shape_name(*k),
+                    if col == 0 { "translation" } else { "rotation" }
+                ),
+                ("sans-serif", 15),
+            )
+            .margin(8)
+            .x_label_area_size(28)
+            .y_label_area_size(48)
+            .build_cartesian_2d(-0.5f64..modes.len() as f64 - 0.5, 0f64..ymax * 1.08)
+            .map_err(pe)?;
+        let names: Vec<&str> = modes.iter().map(|m| m.name()).collect();
+        chart
+            .configure_mesh()
+            .x_labels(modes.len())
+            .x_label_formatter(&|x| {
+                let i = x.round();
+                if (x - i).abs() < 1e-6 && i >= 0.0 && (i as usize) < names.len() {
+                    names[i as usize].to_string()
+                } else {
+                    String::new()
                 }
+            })
+            .y_desc(if col == 0 { "RMSE (mm)" } else { "RMSE (deg)" })
+            .disable_x_mesh()
+            .draw()
+            .map_err(pe)?;
+        for (i, (m, v)) in data.iter().enumerate() {
+            if v.is_empty() {
+                continue;
             }
+            let c = mode_color(*m);
+            let x = i as f64;
+            let (lo, q1, med, q3, hi) = (
+                quantile(v, 0.0),
+                quantile(v, 0.25),
+                quantile(v, 0.5),
+                quantile(v, 0.75),
+                quantile(v, 1.0),
+            );
+            chart
+                .draw_series([
+                    Rectangle::new([(x - 0.25, q1), (x + 0.25, q3)], c.mix(0.3).filled()),
+                    Rectangle::new([(x - 0.25, q1), (x + 0.25, q3)], c.stroke_width(2)),
+                ])
+                .map_err(pe)?;
+            chart
+                .draw_series([
+                    PathElement::new(
+                        vec![(x - 0.25, med), (x + 0.25, med)],
+                        BLACK.stroke_width(2),
+                    ),
+                    PathElement::new(vec![(x, q3), (x, hi)], c.stroke_width(1)),
+                    PathElement::new(vec![(x, q1), (x, lo)], c.stroke_width(1)),
+                    PathElement::new(vec![(x - 0.1, hi), (x + 0.1, hi)], c.stroke_width(1)),
+                    PathElement::new(vec![(x - 0.1, lo), (x + 0.1, lo)], c.stroke_width(1)),
+                ])
+                .map_err(pe)?;
+            chart
+                .draw_series(v.iter().map(|y| Circle::new((x + 0.32, *y), 2, c.filled())))
+                .map_err(pe)?;
         }
         Ok(())
     })

@@ -2,7 +2,7 @@
 
 use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand, ValueEnum};
-use indicatif::{ProgressBar, ProgressStyle};
+use indicatif::ProgressBar;
 use serde_json::json;
 use std::path::{Path, PathBuf};
 use touchtrack_geometry::ShapeKind;
@@ -172,19 +172,7 @@ pub fn run(args: &TrainArgs) -> Result<()> {
 }
 
 fn bar(len: u64, prefix: &str, quiet: bool) -> Result<ProgressBar> {
-    let b = if quiet {
-        ProgressBar::hidden()
-    } else {
-        ProgressBar::new(len)
-    };
-    b.set_style(
-        ProgressStyle::with_template(
-            "{prefix} [{bar:30}] {pos}/{len} {msg} ({elapsed}, eta {eta})",
-        )?
-        .progress_chars("=> "),
-    );
-    b.set_prefix(prefix.to_string());
-    Ok(b)
+    crate::commands::progress_bar(len, prefix, quiet)
 }
 
 /// Trains the auto-encoder on the training split; returns it with its report.
