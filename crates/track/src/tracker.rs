@@ -10,8 +10,8 @@ use std::sync::Arc;
 use std::time::Instant;
 use touchtrack_geometry::Pose2;
 use touchtrack_graph::{
-    BetweenFactor, FactorGraph, GraphError, Isam2, Isam2Params, NoiseModel, PriorFactor,
-    TopOrdering, Values,
+    BetweenFactor, FactorGraph, GraphError, Isam2, Isam2Params, LevenbergMarquardt, NoiseModel,
+    Optimizer, PriorFactor, TopOrdering, Values,
 };
 
 /// Settings of a [`Tracker`]; defaults are the paper's sigmas and windows.
@@ -234,6 +234,21 @@ impl Tracker {
         (0..self.t)
             .map(|k| est.pose2(object_key(k)).unwrap_or(Pose2::identity()))
             .collect()
+    }
+
+    /// The batch reference: Levenberg-Marquardt to convergence on every factor the tracker has
+    /// added, from its current estimate; the smoothed object trajectory `o_0..o_t`.
+    pub fn batch_trajectory(&self) -> Result<Vec<Pose2>, GraphError> {
+        let result = LevenbergMarquardt::default()
+            .optimize(&self.isam.factor_graph(), &self.isam.calculate_estimate())?;
+        Ok((0..self.t)
+            .map(|k| {
+                result
+                    .values
+                    .pose2(object_key(k))
+                    .unwrap_or(Pose2::identity())
+            })
+            .collect())
     }
 
     /// Adds one frame; returns the estimate of the current object pose.

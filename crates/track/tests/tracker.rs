@@ -10,6 +10,15 @@ use touchtrack_track::{
 };
 
 fn run(seq: &Sequence, source: &mut dyn TactileSource) -> (TrajectoryError, f64) {
+    let (e, worst, _) = run_with_batch(seq, source);
+    (e, worst)
+}
+
+/// Tracks `seq`; also returns the error of the batch reference on the same factors.
+fn run_with_batch(
+    seq: &Sequence,
+    source: &mut dyn TactileSource,
+) -> (TrajectoryError, f64, TrajectoryError) {
     let shape = seq.config.shape;
     let cfg = TrackerConfig::new(shape.limit_surface_ratio());
     let mut tracker = Tracker::new(cfg, Arc::new(shape), seq.frames[0].object).unwrap();
@@ -28,7 +37,12 @@ fn run(seq: &Sequence, source: &mut dyn TactileSource) -> (TrajectoryError, f64)
         worst_ms = worst_ms.max(r.seconds * 1e3);
     }
     let truth: Vec<Pose2> = seq.frames.iter().map(|f| f.object).collect();
-    (trajectory_error(&tracker.trajectory(), &truth), worst_ms)
+    let batch = tracker.batch_trajectory().unwrap();
+    (
+        trajectory_error(&tracker.trajectory(), &truth),
+        worst_ms,
+        trajectory_error(&batch, &truth),
+    )
 }
 
 #[test]
@@ -41,7 +55,7 @@ fn oracle_tracks_closely_and_beats_no_tactile_in_rotation() {
         c.render.width = 8;
         c.render.height = 8;
         let seq = simulate_sequence(&c);
-        let (oracle, worst_ms) = run(
+        let (oracle, worst_ms, batch) = run_with_batch(
             &seq,
             &mut OracleTactile {
                 sensor_in_object: seq
@@ -52,6 +66,12 @@ fn oracle_tracks_closely_and_beats_no_tactile_in_rotation() {
             },
         );
         eprintln!("{shape:?}: slowest oracle update {worst_ms:.2} ms");
+        // The incremental estimate is as good as the batch reference on the same factors.
+        assert!(
+            (oracle.trans_euclidean - batch.trans_euclidean).abs() < 1e-3
+                && (oracle.rot - batch.rot).abs() < 0.2f64.to_radians(),
+            "{shape:?}: incremental {oracle:?} vs batch {batch:?}"
+        );
         let (none, _) = run(&seq, &mut NoTactile);
         eprintln!(
             "{shape:?}: oracle {:.2} mm {:.2}°, no-tactile {:.2} mm {:.2}°",
