@@ -55,17 +55,7 @@ impl Mode {
     }
 }
 
-/// The σ of the tactile factor in the `learnt` and `const` modes.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum TactileSigma {
-    /// The paper's `[1, 1, 1e-5]` (the oracle always uses it).
-    Paper,
-    /// The model's RMS error on its validation pairs (recorded at training time), times a
-    /// factor: the pairs of one step share that step's image, so their errors are correlated
-    /// and the factors should not count as independent measurements.
-    Model(f64),
-}
+pub use crate::perception::TactileSigma;
 
 /// What the sensor images of one sequence say: detected contact, features of contact frames,
 /// contact classes. Shared by every mode.
@@ -228,7 +218,7 @@ pub fn run_sequence(
         }
         Mode::Learnt => {
             let m = model.ok_or_else(|| need("the network"))?;
-            let mut l = LearntTactile::new(Arc::clone(m));
+            let mut l = LearntTactile::with_sigma(Arc::clone(m), tactile_sigma);
             for (f, c) in perceived.features.iter().zip(&perceived.classes) {
                 l.push(f.clone(), *c);
             }
@@ -236,41 +226,23 @@ pub fn run_sequence(
         }
     };
     let mut config = TrackerConfig::new(r.shape.limit_surface_ratio());
-    if let (TactileSigma::Model(scale), Some(m)) = (tactile_sigma, model) {
+    // The const baseline gets the same σ policy as the network (its own validation errors).
+    if let (TactileSigma::Model(scale), Some(m), Mode::Const) = (tactile_sigma, model, mode) {
         let c = &m.transform.config;
-        let (all, by_class) = match mode {
-            Mode::Learnt => (c.residual_sigma, &c.residual_sigma_by_class),
-            Mode::Const => (c.const_residual_sigma, &c.const_residual_sigma_by_class),
-            _ => (None, &Vec::new()),
-        };
-        // Floors keep a near-perfect validation fit from becoming a hard constraint.
         let scaled = |s: [f64; 3]| s.map(|v| (v * scale).max(1e-4));
-        if let Some(s) = all {
+        if let Some(s) = c.const_residual_sigma {
             config.sigmas.tactile = scaled(s);
         }
-        if !by_class.is_empty() {
-            // A class where the network does not beat the constant prediction by 2× in
-            // rotation carries no tactile information (e.g. rect corners: the patch barely
-            // changes as the sensor pivots about a vertex); its factors would only mislead.
-            let skip_class = match mode {
-                Mode::Learnt => c
-                    .residual_sigma_by_class
-                    .iter()
-                    .zip(&c.const_residual_sigma_by_class)
-                    .map(|(n, k)| match (n, k) {
-                        (Some(n), Some(k)) => n[2] > 0.5 * k[2],
-                        _ => false,
-                    })
-                    .collect(),
-                _ => Vec::new(),
-            };
-            source = Box::new(ClassSigma {
-                inner: source,
-                class_of_step: perceived.classes.iter().map(|c| c.index()).collect(),
-                sigma_by_class: by_class.iter().map(|s| s.map(scaled)).collect(),
-                skip_class,
-            });
-        }
+        source = Box::new(ClassSigma {
+            inner: source,
+            class_of_step: perceived.classes.iter().map(|c| c.index()).collect(),
+            sigma_by_class: c
+                .const_residual_sigma_by_class
+                .iter()
+                .map(|s| s.map(scaled))
+                .collect(),
+            skip_class: Vec::new(),
+        });
     }
     configure(&mut config);
     let mut tracker = Tracker::new(config, Arc::new(r.shape), truth[0])?;

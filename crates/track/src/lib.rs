@@ -19,7 +19,10 @@ mod factors;
 mod perception;
 mod tracker;
 
-pub use perception::{default_class, ContactPerception, LearntTactile, TouchFrame, TouchTracker};
+pub use perception::{
+    default_class, ContactPerception, LearntTactile, TactileSigma, TouchFrame, TouchTracker,
+    DEFAULT_SIGMA_SCALE,
+};
 
 /// Errors of tracking.
 #[derive(Debug, thiserror::Error)]

@@ -89,23 +89,91 @@ impl ContactPerception {
     }
 }
 
+/// √30: the default scale of a model's validation error as the tactile σ. The ~30 pairs of one
+/// step (k ∈ [10, 40)) share that step's image, so their errors are correlated; √30 makes them
+/// count as one measurement when fully correlated.
+pub const DEFAULT_SIGMA_SCALE: f64 = 5.477225575051661;
+
+/// The σ of learnt (and const) tactile factors.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum TactileSigma {
+    /// The tracker config's (the paper's `[1, 1, 1e-5]` by default).
+    Paper,
+    /// The model's RMS error on its validation pairs per contact class (recorded at training
+    /// time) times this scale; classes where the network does not beat the constant prediction
+    /// by 2× in rotation are dropped.
+    Model(f64),
+}
+
+impl Default for TactileSigma {
+    fn default() -> Self {
+        TactileSigma::Model(DEFAULT_SIGMA_SCALE)
+    }
+}
+
 /// Tactile measurements from a trained model: features per step (pushed as frames arrive), the
-/// network's `T_ij` on request.
+/// network's `T_ij` on request, with the model's per-class σ.
 pub struct LearntTactile {
     model: Arc<TactileModel>,
     features: Vec<Option<Vec<f64>>>,
     classes: Vec<ContactClass>,
     failures: usize,
+    /// σ per class index (`None`: the tracker config's).
+    sigma_by_class: Vec<Option<[f64; 3]>>,
+    /// Classes the network cannot measure.
+    skip_class: Vec<bool>,
 }
 
 impl LearntTactile {
-    /// An empty history.
+    /// An empty history, with the default σ ([`TactileSigma::default`]).
     pub fn new(model: Arc<TactileModel>) -> Self {
+        Self::with_sigma(model, TactileSigma::default())
+    }
+
+    /// An empty history with the given σ policy.
+    pub fn with_sigma(model: Arc<TactileModel>, sigma: TactileSigma) -> Self {
+        let c = &model.transform.config;
+        let classes = ContactClass::ALL.len();
+        let (sigma_by_class, skip_class) = match sigma {
+            TactileSigma::Paper => (vec![None; classes], vec![false; classes]),
+            TactileSigma::Model(scale) => {
+                // Floors keep a near-perfect validation fit from becoming a hard constraint.
+                let scaled = |s: [f64; 3]| s.map(|v| (v * scale).max(1e-4));
+                let sigma = (0..classes)
+                    .map(|k| {
+                        c.residual_sigma_by_class
+                            .get(k)
+                            .copied()
+                            .flatten()
+                            .or(c.residual_sigma)
+                            .map(scaled)
+                    })
+                    .collect();
+                // A class where the network does not beat the constant prediction by 2× in
+                // rotation carries no tactile information (rect corners: the patch barely
+                // changes as the sensor pivots about a vertex); its factors would mislead.
+                let skip = (0..classes)
+                    .map(|k| {
+                        match (
+                            c.residual_sigma_by_class.get(k).copied().flatten(),
+                            c.const_residual_sigma_by_class.get(k).copied().flatten(),
+                        ) {
+                            (Some(n), Some(k)) => n[2] > 0.5 * k[2],
+                            _ => false,
+                        }
+                    })
+                    .collect();
+                (sigma, skip)
+            }
+        };
         Self {
             model,
             features: Vec::new(),
             classes: Vec::new(),
             failures: 0,
+            sigma_by_class,
+            skip_class,
         }
     }
 
@@ -136,7 +204,7 @@ impl TactileSource for LearntTactile {
         let fi = self.features.get(i)?.as_ref()?;
         let fj = self.features.get(j)?.as_ref()?;
         // The network relates two images of one contact class (as it was trained).
-        if self.classes[i] != self.classes[j] {
+        if self.classes[i] != self.classes[j] || self.skip_class[self.classes[i].index()] {
             return None;
         }
         match self.model.relative_pose(fi, fj, self.classes[i]) {
@@ -146,6 +214,10 @@ impl TactileSource for LearntTactile {
                 None
             }
         }
+    }
+
+    fn sigma(&self, i: usize, _j: usize) -> Option<[f64; 3]> {
+        self.sigma_by_class[self.classes.get(i)?.index()]
     }
 }
 
@@ -173,9 +245,9 @@ pub struct TouchTracker {
 }
 
 impl TouchTracker {
-    /// A tracker for `shape`, using `model`, starting at `initial_object`. The first
-    /// [`BACKGROUND_FRAMES`] frames calibrate the contact detector; the sensor must not touch
-    /// the object then.
+    /// A tracker for `shape`, using `model` (with its per-class σ, [`TactileSigma::default`]),
+    /// starting at `initial_object`. The first [`BACKGROUND_FRAMES`] frames calibrate the
+    /// contact detector; the sensor must not touch the object then.
     pub fn new(
         config: TrackerConfig,
         shape: Shape,

@@ -33,7 +33,7 @@ fn streaming_tracker_matches_the_evaluation_path() {
     let ex = examples(&data, &all, &feats);
     let (mean, std) = feature_stats(&feats);
     let mut cfg = TransformConfig::new(FeatureType::Ellipse, TransformModel::Linear, mean, std);
-    cfg.epochs = 3;
+    cfg.epochs = 30;
     let mut net = TransformNet::new(cfg).unwrap();
     net.train(&ex, |_, _| {}).unwrap();
     net.calibrate(&ex).unwrap();
@@ -54,7 +54,7 @@ fn streaming_tracker_matches_the_evaluation_path() {
         &perceived,
         Mode::Learnt,
         Some(&model),
-        TactileSigma::Paper,
+        TactileSigma::default(),
         &|_| {},
     )
     .unwrap();

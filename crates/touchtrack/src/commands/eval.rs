@@ -74,8 +74,7 @@ pub struct RunOptions {
     pub json: bool,
 }
 
-/// √30: the tactile pairs per step (k ∈ [10, 40)) counted as one measurement.
-pub const DEFAULT_SIGMA_SCALE: f64 = 5.477225575051661;
+pub use touchtrack_track::DEFAULT_SIGMA_SCALE;
 
 /// Tactile σ choice.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
