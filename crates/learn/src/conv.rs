@@ -3,7 +3,7 @@
 //! candle 0.11's CPU convolution backward goes through a direct transposed convolution and a
 //! large-kernel convolution, ~5× its forward (measured). Here a convolution is one custom op,
 //! `y_n = W·im2col(x_n)` per sample, whose backward is two more (`dx_n = col2im(Wᵀ·dy_n)`,
-//! `dW = Σ dy_n·im2col(x_n)ᵀ`): GEMMs (the `gemm` crate candle itself uses) on one reused
+//! `dW = Σ dy_n·im2col(x_n)ᵀ`): faer GEMMs (AVX-512 where the CPU has it) on one reused
 //! per-thread im2col buffer, samples in parallel — no batch-sized column matrices. Weight names match
 //! `candle_nn::conv2d` (`weight`, `bias`).
 
@@ -47,40 +47,23 @@ fn sgemm(
     b_transposed: bool,
 ) {
     assert!(c.len() >= m * n && a.len() >= m * k && b.len() >= k * n);
-    let (a_rs, a_cs) = if a_transposed {
-        (1, m as isize)
+    let lhs = if a_transposed {
+        faer::MatRef::from_row_major_slice(&a[..m * k], k, m).transpose()
     } else {
-        (k as isize, 1)
+        faer::MatRef::from_row_major_slice(&a[..m * k], m, k)
     };
-    let (b_rs, b_cs) = if b_transposed {
-        (1, k as isize)
+    let rhs = if b_transposed {
+        faer::MatRef::from_row_major_slice(&b[..k * n], n, k).transpose()
     } else {
-        (n as isize, 1)
+        faer::MatRef::from_row_major_slice(&b[..k * n], k, n)
     };
-    // SAFETY: the asserts above bound every index the strides reach; the slices do not alias.
-    unsafe {
-        gemm::gemm(
-            m,
-            n,
-            k,
-            c.as_mut_ptr(),
-            1,
-            n as isize,
-            accumulate,
-            a.as_ptr(),
-            a_cs,
-            a_rs,
-            b.as_ptr(),
-            b_cs,
-            b_rs,
-            1.0,
-            1.0,
-            false,
-            false,
-            false,
-            gemm::Parallelism::None,
-        );
-    }
+    let dst = faer::MatMut::from_row_major_slice_mut(&mut c[..m * n], m, n);
+    let accum = if accumulate {
+        faer::Accum::Add
+    } else {
+        faer::Accum::Replace
+    };
+    faer::linalg::matmul::matmul(dst, accum, lhs, rhs, 1.0f32, faer::Par::Seq);
 }
 
 /// Output columns `ox` whose input column `ox·stride + kj − pad` lies inside `[0, w)`.
