@@ -185,6 +185,14 @@ pub fn run_sequence(
 ) -> Result<SequenceRun, TrackError> {
     let r = &seq.record;
     let n = r.len();
+    if n == 0 || perceived.contact.len() != n || perceived.classes.len() != n {
+        return Err(TrackError::Invalid(format!(
+            "{}: {} frames, but perception covers {}",
+            seq.json.display(),
+            n,
+            perceived.contact.len()
+        )));
+    }
     let pose = |p: &[f64; 3]| Pose2::new(p[0], p[1], p[2]);
     let truth: Vec<Pose2> = r.obj_poses2d__world.iter().map(pose).collect();
     let sensor: Vec<Pose2> = r.ee_poses2d__world_measured.iter().map(pose).collect();
