@@ -102,13 +102,13 @@ impl ResBlock {
             None
         };
         Ok(Self {
-            c1: conv(cin, cout, 3, stride, vb.pp("c1"))?,
+            c1: conv(cin, cout, 3, stride, vb.pp("c1"))?.with_relu(),
             c2: conv(cout, cout, 3, 1, vb.pp("c2"))?,
             skip,
         })
     }
     fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
-        let y = self.c2.forward(&self.c1.forward(x)?.relu()?)?;
+        let y = self.c2.forward(&self.c1.forward(x)?)?;
         let s = match &self.skip {
             Some(c) => c.forward(x)?,
             None => x.clone(),
@@ -149,7 +149,7 @@ impl KeypointAutoencoder {
         let varmap = VarMap::new();
         let vb = VarBuilder::from_varmap(&varmap, DType::F32, &dev);
         let w = config.width;
-        let stem = conv(3, w, 3, 1, vb.pp("enc.stem"))?;
+        let stem = conv(3, w, 3, 1, vb.pp("enc.stem"))?.with_relu();
         let mut encoder = Vec::new();
         for (s, &n) in config.blocks.iter().enumerate() {
             for b in 0..n {
@@ -163,7 +163,7 @@ impl KeypointAutoencoder {
             }
         }
         let head = conv(w, config.keypoints, 1, 1, vb.pp("enc.head"))?;
-        let dec_stem = conv(config.keypoints, w, 3, 1, vb.pp("dec.stem"))?;
+        let dec_stem = conv(config.keypoints, w, 3, 1, vb.pp("dec.stem"))?.with_relu();
         let mut decoder = Vec::new();
         for (s, &n) in config.blocks.iter().enumerate() {
             let mut stage = Vec::new();
@@ -203,7 +203,7 @@ impl KeypointAutoencoder {
 
     /// Keypoints and the mean spatial variance of their soft-argmax distributions.
     fn encode_with_spread(&self, x: &Tensor) -> candle_core::Result<(Tensor, Tensor)> {
-        let mut h = self.stem.forward(x)?.relu()?;
+        let mut h = self.stem.forward(x)?;
         for b in &self.encoder {
             h = b.forward(&h)?;
         }
@@ -233,7 +233,7 @@ impl KeypointAutoencoder {
         let blobs = ((dx.sqr()? + dy.sqr()?)? / -s2)?
             .exp()?
             .reshape((bsz, k, m, m))?;
-        let mut h = self.dec_stem.forward(&blobs)?.relu()?;
+        let mut h = self.dec_stem.forward(&blobs)?;
         let stages = self.decoder.len();
         for (s, stage) in self.decoder.iter().enumerate() {
             for b in stage {

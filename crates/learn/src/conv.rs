@@ -7,7 +7,7 @@
 //! per-thread im2col buffer, samples in parallel — no batch-sized column matrices. Weight names match
 //! `candle_nn::conv2d` (`weight`, `bias`).
 
-use candle_core::{CpuStorage, CustomOp2, Layout, Module, Shape, Tensor};
+use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout, Module, Shape, Tensor};
 use candle_nn::VarBuilder;
 use rayon::prelude::*;
 
@@ -169,15 +169,21 @@ fn contiguous<'a>(s: &'a CpuStorage, l: &Layout, what: &str) -> candle_core::Res
     }
 }
 
-/// The convolution `y_n = W · im2col(x_n)`: `(B, C, H, W)`, `(Cout, C·k·k)` → `(B, Cout, L)`.
-/// Samples run in parallel, each through one reused im2col buffer.
-struct ConvForward(Geometry);
+/// The convolution `y_n = act(W · im2col(x_n) + b)`: `(B, C, H, W)`, `(Cout, C·k·k)`, `(Cout)`
+/// → `(B, Cout, L)`, `act` the identity or ReLU. Samples run in parallel, each through one
+/// reused im2col buffer; bias and ReLU are fused so they cost no extra pass or tensor.
+struct ConvForward {
+    g: Geometry,
+    relu: bool,
+}
 /// `dx_n = col2im(Wᵀ · dy_n)`: `(B, Cout, L)`, `(Cout, C·k·k)` → `(B, C, H, W)`.
 struct ConvBackwardData(Geometry);
 /// `dW = Σ_n dy_n · im2col(x_n)ᵀ`: `(B, C, H, W)`, `(B, Cout, L)` → `(Cout, C·k·k)`.
 struct ConvBackwardWeight(Geometry);
+/// The ReLU's backward: `dy ⊙ [y > 0]`, `(…)`, `(…)` → `(…)`.
+struct ReluMask;
 
-impl CustomOp2 for ConvForward {
+impl CustomOp3 for ConvForward {
     fn name(&self) -> &'static str {
         "conv-im2col"
     }
@@ -187,10 +193,13 @@ impl CustomOp2 for ConvForward {
         l1: &Layout,
         s2: &CpuStorage,
         l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
     ) -> candle_core::Result<(CpuStorage, Shape)> {
-        let g = self.0;
+        let g = self.g;
         let x = contiguous(s1, l1, "conv")?;
         let w = contiguous(s2, l2, "conv")?;
+        let bias = contiguous(s3, l3, "conv")?;
         let b = l1.dims()[0];
         let cout = l2.dims()[0];
         let (ho, wo) = g.out();
@@ -198,10 +207,16 @@ impl CustomOp2 for ConvForward {
         let per_x = g.c * g.h * g.w;
         let mut y = vec![0f32; b * cout * l];
         y.par_chunks_mut(cout * l).enumerate().for_each(|(n, yn)| {
+            for (row, bv) in yn.chunks_mut(l).zip(bias) {
+                row.fill(*bv);
+            }
             with_cols(kk * l, |col| {
                 im2col(&g, &x[n * per_x..(n + 1) * per_x], col);
-                sgemm(cout, l, kk, yn, false, w, false, col, false);
-            })
+                sgemm(cout, l, kk, yn, true, w, false, col, false);
+            });
+            if self.relu {
+                yn.iter_mut().for_each(|v| *v = v.max(0.0));
+            }
         });
         Ok((CpuStorage::F32(y), Shape::from((b, cout, l))))
     }
@@ -209,13 +224,48 @@ impl CustomOp2 for ConvForward {
         &self,
         x: &Tensor,
         w: &Tensor,
-        _res: &Tensor,
+        _bias: &Tensor,
+        res: &Tensor,
         grad: &Tensor,
-    ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>)> {
+    ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
         let grad = grad.contiguous()?;
-        let dx = grad.apply_op2_no_bwd(w, &ConvBackwardData(self.0))?;
-        let dw = x.apply_op2_no_bwd(&grad, &ConvBackwardWeight(self.0))?;
-        Ok((Some(dx), Some(dw)))
+        let grad = if self.relu {
+            grad.apply_op2_no_bwd(res, &ReluMask)?
+        } else {
+            grad
+        };
+        let dx = grad.apply_op2_no_bwd(w, &ConvBackwardData(self.g))?;
+        let dw = x.apply_op2_no_bwd(&grad, &ConvBackwardWeight(self.g))?;
+        let db = grad.sum(2)?.sum(0)?;
+        Ok((Some(dx), Some(dw), Some(db)))
+    }
+}
+
+impl CustomOp2 for ReluMask {
+    fn name(&self) -> &'static str {
+        "relu-mask"
+    }
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> candle_core::Result<(CpuStorage, Shape)> {
+        let dy = contiguous(s1, l1, "relu mask")?;
+        let y = contiguous(s2, l2, "relu mask")?;
+        if dy.len() != y.len() {
+            candle_core::bail!("relu mask: shapes differ");
+        }
+        let mut out = vec![0f32; dy.len()];
+        out.par_chunks_mut(1 << 14)
+            .zip(dy.par_chunks(1 << 14).zip(y.par_chunks(1 << 14)))
+            .for_each(|(o, (d, y))| {
+                for ((o, d), y) in o.iter_mut().zip(d).zip(y) {
+                    *o = if *y > 0.0 { *d } else { 0.0 };
+                }
+            });
+        Ok((CpuStorage::F32(out), l1.shape().clone()))
     }
 }
 
@@ -319,6 +369,15 @@ pub struct FastConv2d {
     bias: Tensor,
     k: usize,
     stride: usize,
+    relu: bool,
+}
+
+impl FastConv2d {
+    /// The same convolution followed by a fused ReLU.
+    pub fn with_relu(mut self) -> Self {
+        self.relu = true;
+        self
+    }
 }
 
 /// Builds a [`FastConv2d`] with the variables `weight` (`cout × cin × k × k`) and `bias`.
@@ -340,6 +399,7 @@ pub fn fast_conv2d(
         bias,
         k,
         stride,
+        relu: false,
     })
 }
 
@@ -357,8 +417,8 @@ impl Module for FastConv2d {
         let (ho, wo) = g.out();
         let cout = self.weight.dim(0)?;
         let wm = self.weight.reshape((cout, c * self.k * self.k))?;
-        let y = x.contiguous()?.apply_op2(&wm, ConvForward(g))?; // (B, cout, L)
-        y.broadcast_add(&self.bias.reshape((1, cout, 1))?)?
+        x.contiguous()?
+            .apply_op3(&wm, &self.bias, ConvForward { g, relu: self.relu })? // (B, cout, L)
             .reshape((b, cout, ho, wo))
     }
 }
@@ -382,35 +442,25 @@ mod tests {
         ] {
             let vm = VarMap::new();
             let vb = VarBuilder::from_varmap(&vm, DType::F32, &dev);
-            let fast = fast_conv2d(3, 5, k, stride, vb.pp("c")).unwrap();
-            let reference = candle_nn::Conv2d::new(
-                fast.weight.clone(),
-                Some(fast.bias.clone()),
-                Conv2dConfig {
-                    padding: k / 2,
-                    stride,
-                    ..Default::default()
-                },
-            );
-            let x =
-                Var::from_tensor(&Tensor::randn(0f32, 1.0, (2, 3, h, w), &dev).unwrap()).unwrap();
-            let a = fast.forward(x.as_tensor()).unwrap();
-            let b = reference.forward(x.as_tensor()).unwrap();
-            assert_eq!(a.dims(), b.dims());
-            let d = (&a - &b)
-                .unwrap()
-                .abs()
-                .unwrap()
-                .max_all()
-                .unwrap()
-                .to_scalar::<f32>()
-                .unwrap();
-            assert!(d < 1e-4, "forward k {k} s {stride}: {d}");
-            let ga = a.sqr().unwrap().sum_all().unwrap().backward().unwrap();
-            let gb = b.sqr().unwrap().sum_all().unwrap().backward().unwrap();
-            for t in [x.as_tensor(), &fast.weight] {
-                let (u, v) = (ga.get(t).unwrap(), gb.get(t).unwrap());
-                let d = (u - v)
+            for relu in [false, true] {
+                let fast = fast_conv2d(3, 5, k, stride, vb.pp(format!("c{relu}"))).unwrap();
+                let fast = if relu { fast.with_relu() } else { fast };
+                let reference = candle_nn::Conv2d::new(
+                    fast.weight.clone(),
+                    Some(fast.bias.clone()),
+                    Conv2dConfig {
+                        padding: k / 2,
+                        stride,
+                        ..Default::default()
+                    },
+                );
+                let x = Var::from_tensor(&Tensor::randn(0f32, 1.0, (2, 3, h, w), &dev).unwrap())
+                    .unwrap();
+                let a = fast.forward(x.as_tensor()).unwrap();
+                let b = reference.forward(x.as_tensor()).unwrap();
+                let b = if relu { b.relu().unwrap() } else { b };
+                assert_eq!(a.dims(), b.dims());
+                let d = (&a - &b)
                     .unwrap()
                     .abs()
                     .unwrap()
@@ -418,7 +468,21 @@ mod tests {
                     .unwrap()
                     .to_scalar::<f32>()
                     .unwrap();
-                assert!(d < 1e-3, "backward k {k} s {stride}: {d}");
+                assert!(d < 1e-4, "forward k {k} s {stride}: {d}");
+                let ga = a.sqr().unwrap().sum_all().unwrap().backward().unwrap();
+                let gb = b.sqr().unwrap().sum_all().unwrap().backward().unwrap();
+                for t in [x.as_tensor(), &fast.weight, &fast.bias] {
+                    let (u, v) = (ga.get(t).unwrap(), gb.get(t).unwrap());
+                    let d = (u - v)
+                        .unwrap()
+                        .abs()
+                        .unwrap()
+                        .max_all()
+                        .unwrap()
+                        .to_scalar::<f32>()
+                        .unwrap();
+                    assert!(d < 1e-3, "backward k {k} s {stride}: {d}");
+                }
             }
         }
     }
