@@ -198,11 +198,16 @@ impl KeypointAutoencoder {
 
     /// Keypoints `(B, K, 2)` in `[−1, 1]` (x along columns, y along rows).
     pub fn encode(&self, x: &Tensor) -> candle_core::Result<Tensor> {
-        Ok(self.encode_with_spread(x)?.0)
+        Ok(self.encode_with_spread(x, false)?.0)
     }
 
-    /// Keypoints and the mean spatial variance of their soft-argmax distributions.
-    fn encode_with_spread(&self, x: &Tensor) -> candle_core::Result<(Tensor, Tensor)> {
+    /// Keypoints and, when asked for, the mean spatial variance of their soft-argmax
+    /// distributions.
+    fn encode_with_spread(
+        &self,
+        x: &Tensor,
+        spread: bool,
+    ) -> candle_core::Result<(Tensor, Option<Tensor>)> {
         let mut h = self.stem.forward(x)?;
         for b in &self.encoder {
             h = b.forward(&h)?;
@@ -214,10 +219,14 @@ impl KeypointAutoencoder {
         let p = candle_nn::ops::softmax(&maps.reshape((bsz, k, m * m))?, D::Minus1)?;
         let kx = p.broadcast_mul(&self.grid_x)?.sum(D::Minus1)?;
         let ky = p.broadcast_mul(&self.grid_y)?.sum(D::Minus1)?;
-        // Var = E[g²] − E[g]², per axis.
-        let ex2 = p.broadcast_mul(&self.grid_x.sqr()?)?.sum(D::Minus1)?;
-        let ey2 = p.broadcast_mul(&self.grid_y.sqr()?)?.sum(D::Minus1)?;
-        let spread = ((ex2 - kx.sqr()?)? + (ey2 - ky.sqr()?)?)?.mean_all()?;
+        let spread = if spread {
+            // Var = E[g²] − E[g]², per axis.
+            let ex2 = p.broadcast_mul(&self.grid_x.sqr()?)?.sum(D::Minus1)?;
+            let ey2 = p.broadcast_mul(&self.grid_y.sqr()?)?.sum(D::Minus1)?;
+            Some(((ex2 - kx.sqr()?)? + (ey2 - ky.sqr()?)?)?.mean_all()?)
+        } else {
+            None
+        };
         Ok((Tensor::stack(&[kx, ky], 2)?, spread))
     }
 
@@ -249,10 +258,10 @@ impl KeypointAutoencoder {
 
     /// The training loss of a batch: L2 reconstruction + separation.
     pub fn loss(&self, x: &Tensor) -> candle_core::Result<Tensor> {
-        let (kp, spread) = self.encode_with_spread(x)?;
+        let (kp, spread) = self.encode_with_spread(x, self.config.concentration_weight > 0.0)?;
         let rec = self.decode(&kp)?;
         let mut loss = (rec - x)?.sqr()?.mean_all()?;
-        if self.config.concentration_weight > 0.0 {
+        if let Some(spread) = spread {
             loss = (loss + spread.affine(self.config.concentration_weight, 0.0)?)?;
         }
         let k = self.config.keypoints;

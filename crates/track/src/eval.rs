@@ -2,7 +2,7 @@
 //! paper's smoothed error and the causal error at every step, per-update runtimes, and the
 //! per-shape, per-mode summary.
 
-use crate::perception::{default_class, ContactPerception, LearntTactile};
+use crate::perception::{default_class, scale_sigma, ContactPerception, LearntTactile};
 use crate::tracker::{
     trajectory_error, ClassSigma, ConstTactile, NoTactile, OracleTactile, TactileSource, Tracker,
     TrackerConfig, TrackerFrame, TrajectoryError,
@@ -237,7 +237,7 @@ pub fn run_sequence(
     // The const baseline gets the same σ policy as the network (its own validation errors).
     if let (TactileSigma::Model(scale), Some(m), Mode::Const) = (tactile_sigma, model, mode) {
         let c = &m.transform.config;
-        let scaled = |s: [f64; 3]| s.map(|v| (v * scale).max(1e-4));
+        let scaled = |s| scale_sigma(s, scale);
         if let Some(s) = c.const_residual_sigma {
             config.sigmas.tactile = scaled(s);
         }
@@ -249,7 +249,6 @@ pub fn run_sequence(
                 .iter()
                 .map(|s| s.map(scaled))
                 .collect(),
-            skip_class: Vec::new(),
         });
     }
     configure(&mut config);

@@ -56,28 +56,20 @@ impl ContactPerception {
 
     /// Whether `image` shows contact (always false during calibration).
     pub fn observe(&mut self, image: &RgbImage) -> Result<bool, TrackError> {
-        if let Some(d) = &self.detector {
-            if image.dimensions() != (d.width, d.height) {
-                return Err(TrackError::Invalid(format!(
-                    "tactile image is {}×{}, the sensor's first images were {}×{}",
-                    image.width(),
-                    image.height(),
-                    d.width,
-                    d.height
-                )));
-            }
-            return Ok(d.is_contact(image));
+        let expected = match (&self.detector, self.pending.first()) {
+            (Some(d), _) => Some((d.width, d.height)),
+            (None, Some(first)) => Some(first.dimensions()),
+            (None, None) => None,
+        };
+        if let Some((w, h)) = expected.filter(|e| *e != image.dimensions()) {
+            return Err(TrackError::Invalid(format!(
+                "tactile image is {}×{}, the sensor's first images were {w}×{h}",
+                image.width(),
+                image.height(),
+            )));
         }
-        if let Some(first) = self.pending.first() {
-            if first.dimensions() != image.dimensions() {
-                return Err(TrackError::Invalid(format!(
-                    "tactile image is {}×{}, the sensor's first images were {}×{}",
-                    image.width(),
-                    image.height(),
-                    first.width(),
-                    first.height()
-                )));
-            }
+        if let Some(d) = &self.detector {
+            return Ok(d.is_contact(image));
         }
         self.pending.push(image.clone());
         if self.pending.len() >= self.calibration_frames {
@@ -93,6 +85,12 @@ impl ContactPerception {
 /// step (k ∈ [10, 40)) share that step's image, so their errors are correlated; √30 makes them
 /// count as one measurement when fully correlated.
 pub const DEFAULT_SIGMA_SCALE: f64 = 5.477225575051661;
+
+/// A validation error as a tactile σ: times `scale`, floored so that a near-perfect validation
+/// fit does not become a hard constraint.
+pub(crate) fn scale_sigma(sigma: [f64; 3], scale: f64) -> [f64; 3] {
+    sigma.map(|v| (v * scale).max(1e-4))
+}
 
 /// The σ of learnt (and const) tactile factors.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -138,8 +136,7 @@ impl LearntTactile {
         let (sigma_by_class, skip_class) = match sigma {
             TactileSigma::Paper => (vec![None; classes], vec![false; classes]),
             TactileSigma::Model(scale) => {
-                // Floors keep a near-perfect validation fit from becoming a hard constraint.
-                let scaled = |s: [f64; 3]| s.map(|v| (v * scale).max(1e-4));
+                let scaled = |s| scale_sigma(s, scale);
                 let sigma = (0..classes)
                     .map(|k| {
                         c.residual_sigma_by_class

@@ -91,16 +91,10 @@ pub struct ClassSigma<S> {
     pub class_of_step: Vec<usize>,
     /// σ per class index (`None`: the config's).
     pub sigma_by_class: Vec<Option<[f64; 3]>>,
-    /// Classes whose measurements are dropped (the model cannot measure them).
-    pub skip_class: Vec<bool>,
 }
 
 impl<S: TactileSource> TactileSource for ClassSigma<S> {
     fn measure(&mut self, i: usize, j: usize) -> Option<TactileMeasurement> {
-        let c = *self.class_of_step.get(i)?;
-        if self.skip_class.get(c).copied().unwrap_or(false) {
-            return None;
-        }
         self.inner.measure(i, j)
     }
     fn sigma(&self, i: usize, j: usize) -> Option<[f64; 3]> {
@@ -230,9 +224,14 @@ impl Tracker {
 
     /// The smoothed object trajectory `o_0..o_t` as the solver holds it now.
     pub fn trajectory(&self) -> Vec<Pose2> {
-        let est = self.isam.calculate_estimate();
+        // Object poses only: evaluation calls this every step, so no full estimate map.
         (0..self.t)
-            .map(|k| est.pose2(object_key(k)).unwrap_or(Pose2::identity()))
+            .map(|k| {
+                self.isam
+                    .estimate(object_key(k))
+                    .and_then(|v| v.as_pose2().copied())
+                    .unwrap_or(Pose2::identity())
+            })
             .collect()
     }
 

@@ -1,10 +1,9 @@
 //! `touchtrack track` and `touchtrack eval`: tracking modes on simulated sequences, metrics,
 //! and the report.
 
-use crate::commands::report;
+use crate::commands::{progress_bar, report};
 use anyhow::{bail, Context, Result};
 use clap::{Args, ValueEnum};
-use indicatif::ProgressBar;
 use rayon::prelude::*;
 use serde_json::json;
 use std::collections::BTreeMap;
@@ -151,10 +150,6 @@ pub fn select_sequences(data: &Path, split: Split, max_per_shape: usize) -> Resu
     Ok(out)
 }
 
-fn bar(len: usize, prefix: &str, quiet: bool) -> Result<ProgressBar> {
-    crate::commands::progress_bar(len as u64, prefix, quiet)
-}
-
 /// Loads the model, perceives every sequence once and runs each mode on each.
 pub fn run_modes(opts: &RunOptions, modes: &[Mode]) -> Result<(Vec<SequenceRun>, usize)> {
     let model = match &opts.model {
@@ -176,7 +171,7 @@ pub fn run_modes(opts: &RunOptions, modes: &[Mode]) -> Result<(Vec<SequenceRun>,
         "--sigma-scale must be a positive number"
     );
     let seqs = select_sequences(&opts.data, opts.split, opts.max_sequences)?;
-    let pb = bar(seqs.len(), "perceive", opts.json)?;
+    let pb = progress_bar(seqs.len() as u64, "perceive", opts.json)?;
     let use_model = modes.contains(&Mode::Learnt);
     let perceived = seqs
         .par_iter()
@@ -191,7 +186,7 @@ pub fn run_modes(opts: &RunOptions, modes: &[Mode]) -> Result<(Vec<SequenceRun>,
     let jobs: Vec<(usize, Mode)> = (0..seqs.len())
         .flat_map(|i| modes.iter().map(move |m| (i, *m)))
         .collect();
-    let pb = bar(jobs.len(), "track", opts.json)?;
+    let pb = progress_bar(jobs.len() as u64, "track", opts.json)?;
     let (relin_threshold, relin_skip) = (opts.relin_threshold, opts.relin_skip.max(1));
     let configure = move |c: &mut TrackerConfig| {
         c.full_tactile = full;

@@ -212,6 +212,18 @@ fn trajectory_plot(runs: &[SequenceRun]) -> Result<Vec<u8>> {
     })
 }
 
+/// The two columns of a shape grid: what and its axis label.
+const COLUMNS: [(&str, &str); 2] = [("translation", "RMSE (mm)"), ("rotation", "RMSE (deg)")];
+
+/// An error in the unit of grid column `col`: translation in mm, rotation in degrees.
+fn column_value(e: &touchtrack_track::TrajectoryError, col: usize) -> f64 {
+    if col == 0 {
+        e.trans_euclidean * 1e3
+    } else {
+        e.rot.to_degrees()
+    }
+}
+
 /// A grid of charts, one row per shape, two columns (translation, rotation).
 fn shape_grid(
     shapes: &[touchtrack_geometry::ShapeKind],
@@ -252,14 +264,7 @@ fn error_over_time_plot(runs: &[SequenceRun]) -> Result<Vec<u8>> {
             for t in 0..n {
                 let v: Vec<f64> = rs
                     .iter()
-                    .map(|r| {
-                        let e = r.smoothed_error[t];
-                        if col == 0 {
-                            e.trans_euclidean * 1e3
-                        } else {
-                            e.rot.to_degrees()
-                        }
-                    })
+                    .map(|r| column_value(&r.smoothed_error[t], col))
                     .collect();
                 let mu = v.iter().sum::<f64>() / v.len() as f64;
                 let sd = (v.iter().map(|x| (x - mu).powi(2)).sum::<f64>() / v.len() as f64).sqrt();
@@ -271,11 +276,7 @@ fn error_over_time_plot(runs: &[SequenceRun]) -> Result<Vec<u8>> {
         }
         let mut chart = ChartBuilder::on(area)
             .caption(
-                format!(
-                    "{} — smoothed {} error",
-                    shape_name(*k),
-                    if col == 0 { "translation" } else { "rotation" }
-                ),
+                format!("{} — smoothed {} error", shape_name(*k), COLUMNS[col].0),
                 ("sans-serif", 15),
             )
             .margin(8)
@@ -286,7 +287,7 @@ fn error_over_time_plot(runs: &[SequenceRun]) -> Result<Vec<u8>> {
         chart
             .configure_mesh()
             .x_desc("step")
-            .y_desc(if col == 0 { "RMSE (mm)" } else { "RMSE (deg)" })
+            .y_desc(COLUMNS[col].1)
             .draw()
             .map_err(pe)?;
         for (m, mean, std) in &curves {
@@ -334,14 +335,7 @@ fn final_error_plot(runs: &[SequenceRun]) -> Result<Vec<u8>> {
                 let v = runs
                     .iter()
                     .filter(|r| r.shape == *k && r.mode == *m)
-                    .map(|r| {
-                        let e = r.final_smoothed();
-                        if col == 0 {
-                            e.trans_euclidean * 1e3
-                        } else {
-                            e.rot.to_degrees()
-                        }
-                    })
+                    .map(|r| column_value(&r.final_smoothed(), col))
                     .collect();
                 (*m, v)
             })
@@ -355,7 +349,7 @@ fn final_error_plot(runs: &[SequenceRun]) -> Result<Vec<u8>> {
                 format!(
                     "{} — final smoothed {} (all sequences)",
                     shape_name(*k),
-                    if col == 0 { "translation" } else { "rotation" }
+                    COLUMNS[col].0
                 ),
                 ("sans-serif", 15),
             )
@@ -376,7 +370,7 @@ fn final_error_plot(runs: &[SequenceRun]) -> Result<Vec<u8>> {
                     String::new()
                 }
             })
-            .y_desc(if col == 0 { "RMSE (mm)" } else { "RMSE (deg)" })
+            .y_desc(COLUMNS[col].1)
             .disable_x_mesh()
             .draw()
             .map_err(pe)?;

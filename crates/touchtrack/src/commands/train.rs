@@ -1,5 +1,6 @@
 //! `touchtrack train features | transform | table`.
 
+use crate::commands::progress_bar as bar;
 use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand, ValueEnum};
 use indicatif::ProgressBar;
@@ -169,10 +170,6 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         What::Transform(a) => train_transform(a),
         What::Table(a) => train_table(a),
     }
-}
-
-fn bar(len: u64, prefix: &str, quiet: bool) -> Result<ProgressBar> {
-    crate::commands::progress_bar(len, prefix, quiet)
 }
 
 /// Trains the auto-encoder on the training split; returns it with its report.
