@@ -24,6 +24,9 @@ pub enum SdfError {
         /// The cause.
         source: serde_json::Error,
     },
+    /// The output cannot be written safely.
+    #[error(transparent)]
+    Output(#[from] touchtrack_io::OutputError),
     /// The grid's contents are inconsistent.
     #[error("{path}: {problem}")]
     Invalid {
@@ -232,7 +235,7 @@ impl SdfGrid {
     }
 
     /// Writes the paper's SDF JSON atomically (temporary file, then rename).
-    pub fn write_json(&self, path: &Path) -> Result<(), SdfError> {
+    pub fn write_json(&self, path: &Path, overwrite: touchtrack_io::Overwrite) -> Result<(), SdfError> {
         let raw = SdfJson {
             grid_res: self.res,
             grid_size_x: self.cols,
@@ -245,13 +248,7 @@ impl SdfGrid {
             path: path.to_path_buf(),
             source,
         })?;
-        let tmp = path.with_extension("json.tmp");
-        let io = |source| SdfError::Io {
-            path: path.to_path_buf(),
-            source,
-        };
-        std::fs::write(&tmp, text).map_err(io)?;
-        std::fs::rename(&tmp, path).map_err(io)
+        Ok(touchtrack_io::write_file(path, text.as_bytes(), overwrite)?)
     }
 }
 
@@ -272,7 +269,7 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("tt-sdf-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let f = dir.join("rect.json");
-        g.write_json(&f).unwrap();
+        g.write_json(&f, touchtrack_io::Overwrite::Refuse).unwrap();
         let back = SdfGrid::read_json(&f).unwrap();
         assert_eq!(g, back);
         std::fs::write(&f, "{\"grid_res\": 0.1").unwrap();

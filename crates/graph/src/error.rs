@@ -6,6 +6,9 @@ use std::path::PathBuf;
 /// Everything that can go wrong building or solving a factor graph.
 #[derive(Debug, thiserror::Error)]
 pub enum GraphError {
+    /// An output cannot be written safely.
+    #[error(transparent)]
+    Output(#[from] touchtrack_io::OutputError),
     /// A factor refers to a key that has no value.
     #[error("factor {factor} refers to variable {key}, which has no value")]
     MissingVariable {

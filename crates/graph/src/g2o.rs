@@ -247,7 +247,12 @@ impl G2oGraph {
 
     /// Writes the graph with vertex poses taken from `values` (falling back to the stored
     /// vertices), atomically: a temporary file beside `path`, then a rename.
-    pub fn write(&self, path: &Path, values: Option<&Values>) -> Result<(), GraphError> {
+    pub fn write(
+        &self,
+        path: &Path,
+        values: Option<&Values>,
+        overwrite: touchtrack_io::Overwrite,
+    ) -> Result<(), GraphError> {
         let io = |source| GraphError::Io {
             path: path.to_path_buf(),
             source,
@@ -272,13 +277,7 @@ impl G2oGraph {
             )
             .map_err(io)?;
         }
-        let file_name = path
-            .file_name()
-            .map(|s| s.to_string_lossy().into_owned())
-            .unwrap_or_default();
-        let tmp = path.with_file_name(format!(".{file_name}.tmp"));
-        std::fs::write(&tmp, &out).map_err(io)?;
-        std::fs::rename(&tmp, path).map_err(io)
+        Ok(touchtrack_io::write_file(path, &out, overwrite)?)
     }
 }
 
@@ -300,7 +299,7 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("tt-g2o-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let f = dir.join("out.g2o");
-        g.write(&f, None).unwrap();
+        g.write(&f, None, touchtrack_io::Overwrite::Refuse).unwrap();
         let back = G2oGraph::read(&f).unwrap();
         assert_eq!(back.vertices, g.vertices);
         assert_eq!(back.edges, g.edges);

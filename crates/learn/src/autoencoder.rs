@@ -395,8 +395,13 @@ impl KeypointAutoencoder {
         Ok(total / idx.len().max(1) as f64)
     }
 
-    /// Saves to a model folder.
-    pub fn save(&self, dir: &Path, extra: serde_json::Value) -> Result<(), LearnError> {
+    /// Saves to a model folder, whole or not at all.
+    pub fn save(
+        &self,
+        dir: &Path,
+        extra: serde_json::Value,
+        overwrite: touchtrack_io::Overwrite,
+    ) -> Result<(), LearnError> {
         let config = serde_json::json!({
             "kind": "keypoint-autoencoder",
             "format_version": 1,
@@ -406,7 +411,9 @@ impl KeypointAutoencoder {
             "normalisation": "image minus the sequence's mean contact-free image, divided by 32",
             "extra": extra,
         });
-        checkpoint::save(dir, &config, &self.varmap)
+        checkpoint::save_folder(dir, overwrite, |d| {
+            checkpoint::save_into(d, &config, &self.varmap)
+        })
     }
 
     /// Loads from a model folder.

@@ -52,22 +52,34 @@ pub fn adam(varmap: &VarMap, learning_rate: f64) -> Result<candle_nn::AdamW, Lea
     )?)
 }
 
-/// Writes the config (pretty JSON) and the weights into `dir`, each atomically.
-pub fn save(dir: &Path, config: &serde_json::Value, varmap: &VarMap) -> Result<(), LearnError> {
+/// Writes the config (pretty JSON) and the weights into `dir`, a folder being built (see
+/// [`save_folder`] for the complete-or-absent model folder).
+pub fn save_into(
+    dir: &Path,
+    config: &serde_json::Value,
+    varmap: &VarMap,
+) -> Result<(), LearnError> {
     std::fs::create_dir_all(dir).map_err(|e| LearnError::Model {
         path: dir.to_path_buf(),
         problem: e.to_string(),
     })?;
-    let tmp = dir.join(format!(".{WEIGHTS}.tmp"));
-    varmap.save(&tmp)?;
-    let target = dir.join(WEIGHTS);
-    std::fs::rename(&tmp, &target).map_err(|e| LearnError::Model {
-        path: target.clone(),
-        problem: e.to_string(),
-    })?;
+    varmap.save(dir.join(WEIGHTS))?;
     let text =
         serde_json::to_string_pretty(config).map_err(|e| LearnError::Invalid(e.to_string()))?;
     touchtrack_sim::dataset::write_atomic(&dir.join(CONFIG), text.as_bytes())?;
+    Ok(())
+}
+
+/// Builds the model folder `dir` by `fill` in a staging folder and swaps it in whole, so a
+/// model folder is complete or absent, and an existing one survives a failed save.
+pub fn save_folder(
+    dir: &Path,
+    overwrite: touchtrack_io::Overwrite,
+    fill: impl FnOnce(&Path) -> Result<(), LearnError>,
+) -> Result<(), LearnError> {
+    let out = touchtrack_io::OutputDir::create(dir, overwrite)?;
+    fill(out.path())?;
+    out.commit()?;
     Ok(())
 }
 

@@ -6,7 +6,7 @@ use image::RgbImage;
 use rayon::prelude::*;
 use std::path::Path;
 use touchtrack_geometry::{Pose2, ShapeKind};
-use touchtrack_sim::dataset::{find_seq_files, read_seq};
+use touchtrack_sim::dataset::read_seq_dataset;
 use touchtrack_sim::ContactClass;
 
 /// Frames at the start of a sequence used for background statistics (2 s at 30 Hz).
@@ -72,18 +72,12 @@ impl TactileDataset {
     /// Loads every sequence under `dir`, keeping at most `max_per_sequence` contact frames of
     /// each (evenly spaced; 0 = all). Images must all have one size.
     pub fn load(dir: &Path, max_per_sequence: usize) -> Result<Self, LearnError> {
-        let files = find_seq_files(dir)?;
-        if files.is_empty() {
-            return Err(LearnError::Invalid(format!(
-                "{}: no sequences found (expected <shape>/seq/seq_*.json)",
-                dir.display()
-            )));
-        }
-        let loaded: Vec<(SequenceInfo, Vec<Sample>)> = files
+        let seqs = read_seq_dataset(dir)?;
+        let loaded: Vec<(SequenceInfo, Vec<Sample>)> = seqs
             .par_iter()
             .enumerate()
-            .map(|(si, f)| -> Result<_, LearnError> {
-                let s = read_seq(f)?;
+            .map(|(si, s)| -> Result<_, LearnError> {
+                let f = &s.json;
                 let r = &s.record;
                 let bg_idx: Vec<usize> = (0..r.len().min(BACKGROUND_FRAMES))
                     .filter(|&i| r.contact_flag[i] == 0)

@@ -28,6 +28,9 @@ pub enum LearnError {
     /// A dataset problem.
     #[error(transparent)]
     Dataset(#[from] touchtrack_sim::DatasetError),
+    /// An output cannot be written safely.
+    #[error(transparent)]
+    Output(#[from] touchtrack_io::OutputError),
     /// A tensor / network failure.
     #[error("network: {0}")]
     Candle(#[from] candle_core::Error),

@@ -119,8 +119,19 @@ impl TactileModel {
         transform: &TransformNet,
         autoencoder_dir: Option<&Path>,
         dir: &Path,
+        overwrite: touchtrack_io::Overwrite,
     ) -> Result<(), LearnError> {
-        transform.save(dir)?;
+        checkpoint::save_folder(dir, overwrite, |d| {
+            Self::fill_bundle(transform, autoencoder_dir, d)
+        })
+    }
+
+    fn fill_bundle(
+        transform: &TransformNet,
+        autoencoder_dir: Option<&Path>,
+        dir: &Path,
+    ) -> Result<(), LearnError> {
+        transform.save_into(dir)?;
         if transform.config.feature_type == FeatureType::Keypoint {
             let src = autoencoder_dir.ok_or_else(|| {
                 LearnError::Invalid("a keypoint transform model needs its auto-encoder".into())

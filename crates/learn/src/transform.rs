@@ -408,11 +408,16 @@ impl TransformNet {
         Ok((net_all, cst_all))
     }
 
-    /// Saves to a model folder.
-    pub fn save(&self, dir: &Path) -> Result<(), LearnError> {
+    /// Saves to a model folder, whole or not at all.
+    pub fn save(&self, dir: &Path, overwrite: touchtrack_io::Overwrite) -> Result<(), LearnError> {
+        checkpoint::save_folder(dir, overwrite, |d| self.save_into(d))
+    }
+
+    /// Writes the config and weights into `dir`, a folder being built.
+    pub fn save_into(&self, dir: &Path) -> Result<(), LearnError> {
         let config =
             serde_json::json!({ "kind": "transform", "format_version": 1, "config": self.config });
-        checkpoint::save(dir, &config, &self.varmap)
+        checkpoint::save_into(dir, &config, &self.varmap)
     }
 
     /// Loads from a model folder, checking the feature type when one is expected.

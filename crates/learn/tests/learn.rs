@@ -9,12 +9,13 @@ use touchtrack_learn::pipeline::{examples, features, FeatureSource};
 use touchtrack_learn::transform::{
     const_baseline_mse, feature_stats, FeatureType, TransformConfig, TransformModel, TransformNet,
 };
-use touchtrack_sim::dataset::write_seq;
+use touchtrack_sim::dataset::{write_seq, Manifest};
 use touchtrack_sim::{simulate_sequence, SequenceConfig};
 
 fn dataset(name: &str) -> (PathBuf, TactileDataset) {
     let d = std::env::temp_dir().join(format!("tt-learn-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
+    let mut written = Vec::new();
     for (i, shape) in [
         Shape::PAPER_RECT,
         Shape::PAPER_RECT,
@@ -29,8 +30,11 @@ fn dataset(name: &str) -> (PathBuf, TactileDataset) {
         c.render.width = 16;
         c.render.height = 16;
         let root = d.join(format!("{:?}", shape.kind()).to_lowercase());
-        write_seq(&root, i % 2, &simulate_sequence(&c)).unwrap();
+        written.push((write_seq(&root, i % 2, &simulate_sequence(&c)).unwrap(), 200));
     }
+    Manifest::new(&d, &written, Default::default())
+        .write(&d)
+        .unwrap();
     let data = TactileDataset::load(&d, 40).unwrap();
     (d, data)
 }
@@ -58,7 +62,7 @@ fn tiny_training_lowers_the_loss_and_save_load_is_exact() {
     let after = net.evaluate(&data, &train).unwrap();
     assert!(after < before, "loss {before} → {after}");
     let model = dir.join("ae");
-    net.save(&model, serde_json::json!({})).unwrap();
+    net.save(&model, serde_json::json!({}), touchtrack_io::Overwrite::Refuse).unwrap();
     let back = KeypointAutoencoder::load(&model).unwrap();
     let idx: Vec<usize> = train.iter().take(10).copied().collect();
     assert_eq!(
@@ -81,7 +85,7 @@ fn tiny_training_lowers_the_loss_and_save_load_is_exact() {
     assert!(trained < untrained, "{untrained} → {trained}");
     assert!(const_baseline_mse(&ex, &ex).is_finite());
     let tdir = dir.join("tf");
-    t.save(&tdir).unwrap();
+    t.save(&tdir, touchtrack_io::Overwrite::Refuse).unwrap();
     let back = TransformNet::load(&tdir, Some(FeatureType::Ellipse)).unwrap();
     assert_eq!(
         t.predict(&ex[0].fi, &ex[0].fj, ex[0].class).unwrap(),
@@ -101,7 +105,7 @@ fn bad_model_folders_are_clear_errors() {
     let dir = std::env::temp_dir().join(format!("tt-learn-bad-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let net = KeypointAutoencoder::new(tiny()).unwrap();
-    net.save(&dir, serde_json::json!({})).unwrap();
+    net.save(&dir, serde_json::json!({}), touchtrack_io::Overwrite::Replace).unwrap();
     // Config that disagrees with the tensors: a wider network.
     let cfg_path = dir.join("config.json");
     let text = std::fs::read_to_string(&cfg_path).unwrap();

@@ -45,6 +45,9 @@ pub enum DatasetError {
         /// The cause.
         problem: String,
     },
+    /// An output cannot be written safely.
+    #[error(transparent)]
+    Output(#[from] touchtrack_io::OutputError),
     /// Contents are inconsistent (lengths, NaN, missing images …).
     #[error("{path}: {problem}")]
     Invalid {
@@ -62,22 +65,14 @@ fn invalid(path: &Path, problem: impl Into<String>) -> DatasetError {
     }
 }
 
-/// Writes bytes atomically (temporary file beside `path`, then rename).
+/// Writes bytes atomically into a folder being built (an [`touchtrack_io::OutputDir`]'s
+/// staging folder, where replacing is ours to do).
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), DatasetError> {
-    let io = |source| DatasetError::Io {
-        path: path.to_path_buf(),
-        source,
-    };
-    if let Some(dir) = path.parent() {
-        std::fs::create_dir_all(dir).map_err(io)?;
-    }
-    let name = path
-        .file_name()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let tmp = path.with_file_name(format!(".{name}.tmp"));
-    std::fs::write(&tmp, bytes).map_err(io)?;
-    std::fs::rename(&tmp, path).map_err(io)
+    Ok(touchtrack_io::write_file(
+        path,
+        bytes,
+        touchtrack_io::Overwrite::Replace,
+    )?)
 }
 
 /// Writes a PNG atomically.
@@ -551,4 +546,175 @@ impl GraphDataset {
         }
         Ok(())
     }
+}
+
+/// File name of a dataset's manifest, at its root.
+pub const MANIFEST: &str = "manifest.json";
+
+/// Format tag of [`Manifest`].
+pub const MANIFEST_FORMAT: &str = "touchtrack-dataset-1";
+
+/// One sequence listed in a manifest.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ManifestEntry {
+    /// The sequence JSON, relative to the dataset root, `/`-separated.
+    pub path: String,
+    /// Its number of frames (and of frame images).
+    pub frames: usize,
+}
+
+/// A dataset's table of contents, written last: a folder without it, or whose files disagree
+/// with it, is not a complete dataset.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Manifest {
+    /// Always [`MANIFEST_FORMAT`].
+    pub format: String,
+    /// Every sequence of the dataset.
+    pub sequences: Vec<ManifestEntry>,
+    /// Free-form description (generator, seed, layouts …).
+    #[serde(flatten)]
+    pub info: serde_json::Map<String, serde_json::Value>,
+}
+
+impl Manifest {
+    /// A manifest listing `sequences` (absolute or root-relative JSON paths) under `root`.
+    pub fn new(
+        root: &Path,
+        sequences: &[(PathBuf, usize)],
+        info: serde_json::Map<String, serde_json::Value>,
+    ) -> Manifest {
+        let mut entries: Vec<ManifestEntry> = sequences
+            .iter()
+            .map(|(p, frames)| ManifestEntry {
+                path: relative_slash_path(p.strip_prefix(root).unwrap_or(p)),
+                frames: *frames,
+            })
+            .collect();
+        entries.sort_by(|a, b| a.path.cmp(&b.path));
+        Manifest {
+            format: MANIFEST_FORMAT.into(),
+            sequences: entries,
+            info,
+        }
+    }
+
+    /// Writes `<root>/manifest.json` (pretty, atomically). Write it after everything else.
+    pub fn write(&self, root: &Path) -> Result<(), DatasetError> {
+        let path = root.join(MANIFEST);
+        let text = serde_json::to_string_pretty(self).map_err(|source| DatasetError::Json {
+            path: path.clone(),
+            source,
+        })?;
+        write_atomic(&path, text.as_bytes())
+    }
+
+    /// Reads and checks a manifest file.
+    pub fn read(path: &Path) -> Result<Manifest, DatasetError> {
+        let m: Manifest = read_json(path)?;
+        if m.format != MANIFEST_FORMAT {
+            return Err(invalid(
+                path,
+                format!("format is {:?}, expected {MANIFEST_FORMAT:?}", m.format),
+            ));
+        }
+        for e in &m.sequences {
+            let p = Path::new(&e.path);
+            if p.is_absolute() || p.components().any(|c| c == std::path::Component::ParentDir) {
+                return Err(invalid(
+                    path,
+                    format!("sequence path {:?} leaves the dataset", e.path),
+                ));
+            }
+        }
+        Ok(m)
+    }
+}
+
+fn relative_slash_path(p: &Path) -> String {
+    p.components()
+        .map(|c| c.as_os_str().to_string_lossy().into_owned())
+        .collect::<Vec<_>>()
+        .join("/")
+}
+
+/// The folder holding the manifest that covers `dir` (`dir` itself or an ancestor up to three
+/// levels up, so `data/sim/disc` is read through `data/sim/manifest.json`).
+fn find_manifest_root(dir: &Path) -> Option<PathBuf> {
+    let abs = std::path::absolute(dir).ok()?;
+    abs.ancestors()
+        .take(4)
+        .find(|d| d.join(MANIFEST).is_file())
+        .map(Path::to_path_buf)
+}
+
+/// Reads every sequence of the dataset at or under `dir`, requiring a complete dataset: a
+/// manifest (here or above), every sequence it lists present with its frame count and
+/// images, and no sequence file it does not list. Sorted by path.
+pub fn read_seq_dataset(dir: &Path) -> Result<Vec<SeqOnDisk>, DatasetError> {
+    if !dir.is_dir() {
+        return Err(invalid(dir, "not a folder"));
+    }
+    let root = find_manifest_root(dir).ok_or_else(|| {
+        invalid(
+            dir,
+            format!(
+                "no {MANIFEST} here or above: not a complete touchtrack dataset \
+                 (`simulate` writes it last, so an interrupted run leaves none)"
+            ),
+        )
+    })?;
+    let manifest_path = root.join(MANIFEST);
+    let manifest = Manifest::read(&manifest_path)?;
+    let abs_dir = std::path::absolute(dir).map_err(|source| DatasetError::Io {
+        path: dir.to_path_buf(),
+        source,
+    })?;
+    let listed: Vec<PathBuf> = manifest
+        .sequences
+        .iter()
+        .map(|e| root.join(&e.path))
+        .filter(|p| p.starts_with(&abs_dir))
+        .collect();
+    for found in find_seq_files(&abs_dir)? {
+        if !listed.contains(&found) {
+            return Err(invalid(
+                &manifest_path,
+                format!("{} is not listed in the manifest", found.display()),
+            ));
+        }
+    }
+    if listed.is_empty() {
+        return Err(invalid(
+            &manifest_path,
+            format!("lists no sequence under {}", dir.display()),
+        ));
+    }
+    let mut out = Vec::with_capacity(listed.len());
+    for e in &manifest.sequences {
+        let Ok(rel) = root.join(&e.path).strip_prefix(&abs_dir).map(Path::to_path_buf) else {
+            continue;
+        };
+        // Spelled from `dir` as the user gave it, so messages name the paths they know.
+        let path = dir.join(rel);
+        if !path.is_file() {
+            return Err(invalid(
+                &manifest_path,
+                format!("sequence {} is missing", path.display()),
+            ));
+        }
+        let s = read_seq(&path)?;
+        if s.record.len() != e.frames {
+            return Err(invalid(
+                &path,
+                format!(
+                    "has {} frames but the manifest says {}",
+                    s.record.len(),
+                    e.frames
+                ),
+            ));
+        }
+        out.push(s);
+    }
+    out.sort_by(|a, b| a.json.cmp(&b.json));
+    Ok(out)
 }

@@ -39,6 +39,7 @@ fn solve_json_has_the_documented_keys_and_writes_output() {
                 "--method",
                 method,
                 "--json",
+                "--force",
                 "--out",
                 out.to_str().unwrap(),
             ])
@@ -315,9 +316,10 @@ fn simulate_all_shapes_is_complete_and_deterministic() {
             "no {c} contacts"
         );
     }
+    let inspected = a.with_file_name("a-inspect");
     assert!(
-        a.join("inspect/contact_sheet.png").is_file()
-            && a.join("inspect/trajectories.png").is_file()
+        inspected.join("contact_sheet.png").is_file()
+            && inspected.join("trajectories.png").is_file()
     );
     for shape in ["disc", "rect", "ellip"] {
         assert!(a.join(shape).join("sdf.json").is_file());
@@ -334,7 +336,8 @@ fn inspect_reports_bad_datasets_clearly() {
         .output()
         .unwrap();
     assert_eq!(o.status.code(), Some(1));
-    assert!(String::from_utf8_lossy(&o.stderr).contains("no sequences"));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("no manifest.json"));
+    let d = d.join("ds");
     let o = bin()
         .args([
             "simulate",
@@ -686,10 +689,12 @@ fn track_and_eval_on(
             &s(tf),
             "--out",
             &s(&report),
+            "--force",
         ])
         .output()
         .unwrap();
     assert_eq!(o.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("0100.png"));
     assert_eq!(std::fs::read(report.join("report.html")).unwrap(), before);
 }
 

@@ -10,7 +10,7 @@ use touchtrack_learn::pipeline::{examples, features, FeatureSource};
 use touchtrack_learn::transform::{
     feature_stats, FeatureType, TransformConfig, TransformModel, TransformNet,
 };
-use touchtrack_sim::dataset::{read_seq, write_seq};
+use touchtrack_sim::dataset::{read_seq, write_seq, Manifest};
 use touchtrack_sim::{simulate_sequence, SequenceConfig};
 use touchtrack_track::eval::{perceive, run_sequence, Mode, TactileSigma};
 use touchtrack_track::{TouchFrame, TouchTracker, TrackerConfig};
@@ -18,14 +18,19 @@ use touchtrack_track::{TouchFrame, TouchTracker, TrackerConfig};
 #[test]
 fn streaming_tracker_matches_the_evaluation_path() {
     let dir = std::env::temp_dir().join(format!("touchtrack-streaming-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
     let root = dir.join("rect");
+    let mut written = Vec::new();
     for i in 0..2 {
         let mut c = SequenceConfig::new(Shape::PAPER_RECT, 40 + i as u64);
         c.steps = 260;
         c.render.width = 24;
         c.render.height = 24;
-        write_seq(&root, i, &simulate_sequence(&c)).unwrap();
+        written.push((write_seq(&root, i, &simulate_sequence(&c)).unwrap(), 260));
     }
+    Manifest::new(&dir, &written, Default::default())
+        .write(&dir)
+        .unwrap();
     // A small ellipse-feature model trained on both sequences.
     let data = TactileDataset::load(&dir, 0).unwrap();
     let feats = features(&data, &FeatureSource::Ellipse).unwrap();
@@ -38,7 +43,7 @@ fn streaming_tracker_matches_the_evaluation_path() {
     net.train(&ex, |_, _| {}).unwrap();
     net.calibrate(&ex).unwrap();
     let model_dir = dir.join("model");
-    TactileModel::save_bundle(&net, None, &model_dir).unwrap();
+    TactileModel::save_bundle(&net, None, &model_dir, touchtrack_io::Overwrite::Refuse).unwrap();
     let model = Arc::new(TactileModel::load(&model_dir, Some(FeatureType::Ellipse)).unwrap());
     // A keypoint model was not asked for: a clear error.
     let e = TactileModel::load(&model_dir, Some(FeatureType::Keypoint))

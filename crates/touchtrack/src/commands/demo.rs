@@ -16,9 +16,12 @@ use std::time::Instant;
 /// Arguments of `touchtrack demo`.
 #[derive(Args, Debug)]
 pub struct DemoArgs {
-    /// Output folder: `data/`, `models/`, `report/`.
+    /// Output folder: `data/`, `models/`, `report/` (built whole, moved into place at the end).
     #[arg(long, default_value = "touchtrack-demo")]
     pub out: PathBuf,
+    /// Replace an existing output folder.
+    #[arg(long)]
+    pub force: bool,
     /// Sequences per shape (even ones train, odd ones are held out).
     #[arg(long, default_value_t = 6)]
     pub sequences: usize,
@@ -43,8 +46,9 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         "--sequences must be at least 2 (one to train on, one held out)"
     );
     let start = Instant::now();
-    let data = args.out.join("data");
-    let models = args.out.join("models");
+    let out = touchtrack_io::OutputDir::create(&args.out, touchtrack_io::Overwrite::from_force(args.force))?;
+    let data = out.path().join("data");
+    let models = out.path().join("models");
     let say = |s: String| {
         if !args.json {
             eprintln!("{s}");
@@ -61,6 +65,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         sequences: args.sequences,
         seed: args.seed,
         out: data.clone(),
+        force: false,
         steps: 450,
         image_size: args.image_size.clone(),
         substeps: 10,
@@ -72,6 +77,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         &FeaturesArgs {
             data: data.clone(),
             out: models.join("autoencoder"),
+            force: false,
             preset: Preset::Fast,
             epochs: Some(args.epochs),
             keypoints: 1,
@@ -91,6 +97,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
             model: ModelChoice::Linear,
             feature_model: Some(models.join("autoencoder")),
             out: models.join("learnt"),
+            force: false,
             epochs: 40,
             seed: args.seed,
             loss_weights: "1,1,1,1".into(),
@@ -100,7 +107,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
     )?;
     let t_tf = start.elapsed().as_secs_f64();
     say("[4/4] tracking the held-out sequences in every mode".into());
-    let report = args.out.join("report");
+    let report = out.path().join("report");
     let metrics = eval::evaluate(
         &EvalArgs {
             run: RunOptions {
@@ -114,12 +121,15 @@ pub fn run(args: &DemoArgs) -> Result<()> {
                 relin_threshold: 0.1,
                 relin_skip: 1,
                 json: args.json,
+                force: false,
             },
             modes: None,
             out: report.clone(),
         },
         args.json,
     )?;
+    out.commit()?;
+    let report = args.out.join("report");
     let total = start.elapsed().as_secs_f64();
     if args.json {
         let doc = json!({

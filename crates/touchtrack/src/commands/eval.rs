@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use touchtrack_geometry::ShapeKind;
 use touchtrack_learn::model::TactileModel;
-use touchtrack_sim::dataset::{find_seq_files, read_seq, SeqOnDisk};
+use touchtrack_sim::dataset::{read_seq_dataset, SeqOnDisk};
 use touchtrack_track::eval::{
     perceive, run_sequence, shape_name, summarize, Mode, SequenceRun, TactileSigma,
 };
@@ -71,6 +71,40 @@ pub struct RunOptions {
     /// Print one JSON object at the end.
     #[arg(long)]
     pub json: bool,
+    /// Replace an existing output folder.
+    #[arg(long)]
+    pub force: bool,
+}
+
+impl RunOptions {
+    /// Rejects option values the solver or the factors cannot use (as `solve` does).
+    pub fn validate(&self) -> Result<()> {
+        anyhow::ensure!(
+            self.relin_threshold.is_finite() && self.relin_threshold >= 0.0,
+            "--relin-threshold must be a finite number ≥ 0 (got {})",
+            self.relin_threshold
+        );
+        anyhow::ensure!(
+            self.relin_skip >= 1,
+            "--relin-skip must be at least 1 (got {})",
+            self.relin_skip
+        );
+        anyhow::ensure!(
+            self.sigma_scale.is_finite() && self.sigma_scale > 0.0,
+            "--sigma-scale must be a positive number (got {})",
+            self.sigma_scale
+        );
+        Ok(())
+    }
+
+    /// Checks `out` against the inputs and `--force`, before any work.
+    pub fn prepare_output(&self, out: &Path) -> Result<touchtrack_io::Overwrite> {
+        let mut inputs = vec![self.data.as_path()];
+        if let Some(m) = &self.model {
+            inputs.push(m.as_path());
+        }
+        crate::commands::prepare_output(out, self.force, &inputs)
+    }
 }
 
 pub use touchtrack_track::DEFAULT_SIGMA_SCALE;
@@ -112,21 +146,11 @@ pub struct EvalArgs {
 
 /// The sequences of `split`, grouped per shape in file order.
 pub fn select_sequences(data: &Path, split: Split, max_per_shape: usize) -> Result<Vec<SeqOnDisk>> {
-    let files = find_seq_files(data)?;
-    if files.is_empty() {
-        bail!(
-            "{}: no sequences found (expected <shape>/seq/seq_*.json)",
-            data.display()
-        );
-    }
+    let all = read_seq_dataset(data)?;
     let mut count: BTreeMap<ShapeKind, usize> = BTreeMap::new();
     let mut taken: BTreeMap<ShapeKind, usize> = BTreeMap::new();
     let mut out = Vec::new();
-    for f in files {
-        let s = read_seq(&f)?;
-        if s.record.is_empty() {
-            bail!("{}: the sequence has no frames", f.display());
-        }
+    for s in all {
         let k = s.record.shape.kind();
         let c = count.entry(k).or_default();
         let index = *c;
@@ -152,6 +176,7 @@ pub fn select_sequences(data: &Path, split: Split, max_per_shape: usize) -> Resu
 
 /// Loads the model, perceives every sequence once and runs each mode on each.
 pub fn run_modes(opts: &RunOptions, modes: &[Mode]) -> Result<(Vec<SequenceRun>, usize)> {
+    opts.validate()?;
     let model = match &opts.model {
         Some(dir) => Some(Arc::new(TactileModel::load(dir, None).with_context(
             || format!("loading the tactile model {}", dir.display()),
@@ -166,10 +191,6 @@ pub fn run_modes(opts: &RunOptions, modes: &[Mode]) -> Result<(Vec<SequenceRun>,
             );
         }
     }
-    anyhow::ensure!(
-        opts.sigma_scale.is_finite() && opts.sigma_scale > 0.0,
-        "--sigma-scale must be a positive number"
-    );
     let seqs = select_sequences(&opts.data, opts.split, opts.max_sequences)?;
     let pb = progress_bar(seqs.len() as u64, "perceive", opts.json)?;
     let use_model = modes.contains(&Mode::Learnt);
@@ -187,7 +208,7 @@ pub fn run_modes(opts: &RunOptions, modes: &[Mode]) -> Result<(Vec<SequenceRun>,
         .flat_map(|i| modes.iter().map(move |m| (i, *m)))
         .collect();
     let pb = progress_bar(jobs.len() as u64, "track", opts.json)?;
-    let (relin_threshold, relin_skip) = (opts.relin_threshold, opts.relin_skip.max(1));
+    let (relin_threshold, relin_skip) = (opts.relin_threshold, opts.relin_skip);
     let configure = move |c: &mut TrackerConfig| {
         c.full_tactile = full;
         c.relinearize_threshold = relin_threshold;
@@ -314,9 +335,11 @@ pub fn print_table(metrics: &serde_json::Value) {
 pub fn run_track(args: &TrackArgs) -> Result<()> {
     let mode = parse_modes(&args.mode)?;
     anyhow::ensure!(mode.len() == 1, "--mode takes one mode");
+    args.run.validate()?;
+    let overwrite = args.run.prepare_output(&args.out)?;
     let (runs, n) = run_modes(&args.run, &mode)?;
     let metrics = metrics_json(&runs, n, &args.run);
-    report::write_dir_atomically(&args.out, |dir| {
+    crate::commands::write_dir(&args.out, overwrite, |dir| {
         for r in &runs {
             let rows: Vec<serde_json::Value> = (0..r.truth.len())
                 .map(|t| {
@@ -367,13 +390,15 @@ pub fn evaluate(args: &EvalArgs, quiet: bool) -> Result<serde_json::Value> {
         None if args.run.model.is_some() => Mode::ALL.to_vec(),
         None => vec![Mode::NoTactile, Mode::Oracle],
     };
+    args.run.validate()?;
+    let overwrite = args.run.prepare_output(&args.out)?;
     let opts = RunOptions {
         json: quiet,
         ..args.run.clone()
     };
     let (runs, n) = run_modes(&opts, &modes)?;
     let metrics = metrics_json(&runs, n, &args.run);
-    report::write_report(&args.out, &runs, &metrics)?;
+    report::write_report(&args.out, overwrite, &runs, &metrics)?;
     Ok(metrics)
 }
 

@@ -1,40 +1,44 @@
 //! `touchtrack inspect`: dataset summary, contact sheet and trajectory plots.
 
-use anyhow::{bail, Result};
+use anyhow::Result;
 use clap::Args;
 use image::{Rgb, RgbImage};
 use serde_json::json;
 use std::collections::BTreeMap;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use touchtrack_geometry::{Pose2, Shape, Vector2};
-use touchtrack_sim::dataset::{find_seq_files, read_seq, write_png, SeqOnDisk};
+use touchtrack_sim::dataset::{read_seq_dataset, write_png, SeqOnDisk};
 
 /// Arguments of `touchtrack inspect`.
 #[derive(Args, Debug)]
 pub struct InspectArgs {
     /// Dataset folder (as written by `touchtrack simulate`).
     pub dir: PathBuf,
-    /// Where to write the PNGs (default: DIR/inspect).
+    /// Folder for the PNGs (default: DIR-inspect, beside the dataset).
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Replace an existing output folder.
+    #[arg(long)]
+    pub force: bool,
     /// Print one JSON object instead of text.
     #[arg(long)]
     pub json: bool,
 }
 
+/// `DIR-inspect` beside the dataset folder `dir`.
+fn default_out(dir: &Path) -> PathBuf {
+    let name = dir
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "dataset".into());
+    dir.with_file_name(format!("{name}-inspect"))
+}
+
 /// Runs `inspect`.
 pub fn run(args: &InspectArgs) -> Result<()> {
-    let files = find_seq_files(&args.dir)?;
-    if files.is_empty() {
-        bail!(
-            "{}: no sequences found (expected <shape>/seq/seq_*.json)",
-            args.dir.display()
-        );
-    }
-    let seqs: Vec<SeqOnDisk> = files
-        .iter()
-        .map(|f| read_seq(f))
-        .collect::<Result<_, _>>()?;
+    let out_dir = args.out.clone().unwrap_or_else(|| default_out(&args.dir));
+    let overwrite = crate::commands::prepare_output(&out_dir, args.force, &[&args.dir])?;
+    let seqs: Vec<SeqOnDisk> = read_seq_dataset(&args.dir)?;
     let mut frames = 0usize;
     let mut contact = 0usize;
     let mut episodes_hist: BTreeMap<usize, usize> = BTreeMap::new();
@@ -60,11 +64,13 @@ pub fn run(args: &InspectArgs) -> Result<()> {
             .entry(format!("{:?}", r.shape.kind()).to_lowercase())
             .or_default() += 1;
     }
-    let out_dir = args.out.clone().unwrap_or_else(|| args.dir.join("inspect"));
     let sheet = out_dir.join("contact_sheet.png");
     let traj = out_dir.join("trajectories.png");
-    write_png(&sheet, &contact_sheet(&seqs)?)?;
-    write_png(&traj, &trajectory_plot(&seqs))?;
+    crate::commands::write_dir(&out_dir, overwrite, |tmp| {
+        write_png(&tmp.join("contact_sheet.png"), &contact_sheet(&seqs)?)?;
+        write_png(&tmp.join("trajectories.png"), &trajectory_plot(&seqs))?;
+        Ok(())
+    })?;
     let fraction = contact as f64 / frames.max(1) as f64;
     if args.json {
         let doc = json!({

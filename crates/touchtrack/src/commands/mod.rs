@@ -10,6 +10,31 @@ pub mod simulate;
 pub mod solve;
 pub mod train;
 
+/// Checks an output path before any work is done: it must not be, contain or lie inside an
+/// input, and an existing one is replaced only with `--force` (links, FIFOs and devices never).
+pub fn prepare_output(
+    out: &std::path::Path,
+    force: bool,
+    inputs: &[&std::path::Path],
+) -> anyhow::Result<touchtrack_io::Overwrite> {
+    touchtrack_io::check_outside_inputs(out, inputs)?;
+    let overwrite = touchtrack_io::Overwrite::from_force(force);
+    touchtrack_io::check_target(out, overwrite)?;
+    Ok(overwrite)
+}
+
+/// Builds the folder `dir` by `fill` in a staging sibling and swaps it in whole.
+pub fn write_dir(
+    dir: &std::path::Path,
+    overwrite: touchtrack_io::Overwrite,
+    fill: impl FnOnce(&std::path::Path) -> anyhow::Result<()>,
+) -> anyhow::Result<()> {
+    let out = touchtrack_io::OutputDir::create(dir, overwrite)?;
+    fill(out.path())?;
+    out.commit()?;
+    Ok(())
+}
+
 /// A progress bar with the running message (hidden when `quiet`).
 pub fn progress_bar(len: u64, prefix: &str, quiet: bool) -> anyhow::Result<indicatif::ProgressBar> {
     let b = if quiet {

@@ -116,7 +116,7 @@ pub fn run(args: &SolveArgs) -> Result<()> {
     let final_error = isam.error()?;
     let held_back = isam.held_back();
     if let Some(out) = &args.out {
-        g2o.write(out, Some(&estimate))?;
+        g2o.write(out, Some(&estimate), super::solve::output_policy(args)?)?;
     }
     let stats = step_stats(&step_ms);
     let mean_reelim = reeliminated.iter().sum::<usize>() as f64 / reeliminated.len().max(1) as f64;

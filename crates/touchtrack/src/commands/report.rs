@@ -29,37 +29,6 @@ fn pe<E: std::fmt::Display>(e: E) -> anyhow::Error {
     anyhow!("plot: {e}")
 }
 
-/// Builds `dir` by `fill` in a sibling temporary folder, then swaps it into place.
-pub fn write_dir_atomically(dir: &Path, fill: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
-    let parent = match dir.parent() {
-        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
-        _ => std::path::PathBuf::from("."),
-    };
-    std::fs::create_dir_all(&parent).with_context(|| format!("creating {}", parent.display()))?;
-    let name = dir
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "out".into());
-    let tmp = parent.join(format!(".{name}.tmp-{}", std::process::id()));
-    if tmp.exists() {
-        std::fs::remove_dir_all(&tmp).with_context(|| format!("removing {}", tmp.display()))?;
-    }
-    std::fs::create_dir_all(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
-    if let Err(e) = fill(&tmp) {
-        let _ = std::fs::remove_dir_all(&tmp);
-        return Err(e);
-    }
-    if dir.exists() {
-        let old = parent.join(format!(".{name}.old-{}", std::process::id()));
-        std::fs::rename(dir, &old).with_context(|| format!("replacing {}", dir.display()))?;
-        std::fs::rename(&tmp, dir).with_context(|| format!("writing {}", dir.display()))?;
-        let _ = std::fs::remove_dir_all(&old);
-    } else {
-        std::fs::rename(&tmp, dir).with_context(|| format!("writing {}", dir.display()))?;
-    }
-    Ok(())
-}
-
 fn mode_color(m: Mode) -> RGBColor {
     match m {
         Mode::NoTactile => RGBColor(214, 39, 40),
@@ -555,7 +524,12 @@ window.addEventListener('load', function () {{
 }
 
 /// Writes `metrics.json`, the plots and `report.html` into `dir` (replacing it atomically).
-pub fn write_report(dir: &Path, runs: &[SequenceRun], metrics: &serde_json::Value) -> Result<()> {
+pub fn write_report(
+    dir: &Path,
+    overwrite: touchtrack_io::Overwrite,
+    runs: &[SequenceRun],
+    metrics: &serde_json::Value,
+) -> Result<()> {
     anyhow::ensure!(!runs.is_empty(), "nothing to report: no runs");
     let plots = vec![
         ("trajectories.png", "Trajectories: true outline every 50 steps (black), smoothed estimates per mode, sensor path (grey)", trajectory_plot(runs)?),
@@ -564,7 +538,7 @@ pub fn write_report(dir: &Path, runs: &[SequenceRun], metrics: &serde_json::Valu
         ("runtime.png", "Incremental update time per step", runtime_plot(runs)?),
     ];
     let page = html(metrics, &plots);
-    write_dir_atomically(dir, |tmp| {
+    crate::commands::write_dir(dir, overwrite, |tmp| {
         for (file, _, png) in &plots {
             std::fs::write(tmp.join(file), png).with_context(|| format!("writing {file}"))?;
         }

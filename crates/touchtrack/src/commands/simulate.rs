@@ -2,12 +2,12 @@
 
 use anyhow::{bail, Context, Result};
 use clap::{Args, ValueEnum};
-use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 use serde_json::json;
 use std::path::{Path, PathBuf};
 use touchtrack_geometry::{Pose2, SdfGrid, Shape, ShapeKind};
-use touchtrack_sim::dataset::{write_atomic, write_paper_episode, write_seq, PaperPoses};
+use touchtrack_io::{OutputDir, Overwrite};
+use touchtrack_sim::dataset::{write_paper_episode, write_seq, Manifest, PaperPoses};
 use touchtrack_sim::{simulate_sequence, SequenceConfig};
 
 /// Which shapes to simulate.
@@ -35,16 +35,19 @@ pub struct SimulateArgs {
     /// Seed: the same seed gives byte-identical files.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Output folder (created; one subfolder per shape).
+    /// Output folder (created whole at the end; one subfolder per shape).
     #[arg(long)]
     pub out: PathBuf,
+    /// Replace an existing output folder (never merged into).
+    #[arg(long)]
+    pub force: bool,
     /// Frames per sequence (30 Hz).
     #[arg(long, default_value_t = 450)]
     pub steps: usize,
     /// Stored image size WxH (native DIGIT is 240x320).
     #[arg(long, default_value = "64x64")]
     pub image_size: String,
-    /// Physics substeps per frame (at least 10).
+    /// Physics substeps per frame (10 to 1000).
     #[arg(long, default_value_t = 10)]
     pub substeps: usize,
     /// Do not show a progress bar.
@@ -96,21 +99,60 @@ fn pose3(p: &Pose2) -> [f64; 3] {
     [p.x, p.y, p.theta]
 }
 
-/// Simulates sequence `index` of `kind` and writes it (seq layout + paper layout episodes).
+/// Largest `--sequences` (per shape) and `--steps` accepted.
+pub const MAX_SEQUENCES: usize = 100_000;
+/// Largest `--steps` (about 9 h at 30 Hz).
+pub const MAX_STEPS: usize = 1_000_000;
+/// A sequence's frames are held in memory until written: at most this many image bytes.
+const MAX_SEQUENCE_IMAGE_BYTES: u64 = 2 << 30;
+
+/// Checks the counts before anything is allocated.
+fn check_sizes(args: &SimulateArgs, size: (u32, u32)) -> Result<()> {
+    anyhow::ensure!(
+        (1..=MAX_SEQUENCES).contains(&args.sequences),
+        "--sequences {} is out of range (1 to {MAX_SEQUENCES})",
+        args.sequences
+    );
+    anyhow::ensure!(
+        (60..=MAX_STEPS).contains(&args.steps),
+        "--steps {} is out of range (60 to {MAX_STEPS}; the first 2 s are contact-free)",
+        args.steps
+    );
+    anyhow::ensure!(
+        (10..=1000).contains(&args.substeps),
+        "--substeps {} is out of range (10 to 1000)",
+        args.substeps
+    );
+    let bytes = args.steps as u64 * size.0 as u64 * size.1 as u64 * 3;
+    anyhow::ensure!(
+        bytes <= MAX_SEQUENCE_IMAGE_BYTES,
+        "--steps {} at {}x{} needs {:.1} GiB of images per sequence in memory (at most {} GiB): \
+         use fewer steps or smaller images",
+        args.steps,
+        size.0,
+        size.1,
+        bytes as f64 / (1u64 << 30) as f64,
+        MAX_SEQUENCE_IMAGE_BYTES >> 30
+    );
+    Ok(())
+}
+
+/// Simulates sequence `index` of `kind` and writes it (seq layout + paper layout episodes);
+/// returns its JSON path and frame count for the manifest.
 fn simulate_one(
     root: &Path,
     kind: ShapeKind,
     index: usize,
     args: &SimulateArgs,
     size: (u32, u32),
-) -> Result<()> {
+) -> Result<(PathBuf, usize)> {
     let mut config = SequenceConfig::new(Shape::paper(kind), sequence_seed(args.seed, kind, index));
     config.steps = args.steps;
-    config.substeps = args.substeps.max(10);
+    config.substeps = args.substeps;
     config.render.width = size.0;
     config.render.height = size.1;
     let seq = simulate_sequence(&config);
-    write_seq(root, index, &seq)?;
+    let json = write_seq(root, index, &seq)?;
     // Paper layout: each contact episode; even sequences train, odd test. Episode numbers are
     // 4·sequence + episode, so files never depend on thread scheduling (gaps are allowed).
     let split = if index.is_multiple_of(2) {
@@ -134,68 +176,61 @@ fn simulate_one(
         let images: Vec<_> = frames.iter().map(|f| &f.image).collect();
         write_paper_episode(root, split, 4 * index + e, &images, &poses)?;
     }
-    Ok(())
+    Ok((json, seq.frames.len()))
 }
 
 /// Runs `simulate`.
 pub fn run(args: &SimulateArgs) -> Result<()> {
-    anyhow::ensure!(args.sequences >= 1, "--sequences must be at least 1");
-    anyhow::ensure!(
-        args.steps >= 60,
-        "--steps must be at least 60 (the first 2 s are contact-free)"
-    );
     let size = parse_size(&args.image_size)?;
+    check_sizes(args, size)?;
+    let out = OutputDir::create(&args.out, Overwrite::from_force(args.force))?;
+    let staging = out.path();
     let kinds: Vec<ShapeKind> = match args.shape {
         ShapeChoice::Disc => vec![ShapeKind::Disc],
         ShapeChoice::Rect => vec![ShapeKind::Rect],
         ShapeChoice::Ellip => vec![ShapeKind::Ellip],
         ShapeChoice::All => vec![ShapeKind::Disc, ShapeKind::Rect, ShapeKind::Ellip],
     };
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("creating {}", args.out.display()))?;
     for &k in &kinds {
-        let root = args.out.join(shape_name(k));
+        let root = staging.join(shape_name(k));
         std::fs::create_dir_all(&root).with_context(|| format!("creating {}", root.display()))?;
-        SdfGrid::from_shape(&Shape::paper(k), 0.001, 0.03)?.write_json(&root.join("sdf.json"))?;
+        SdfGrid::from_shape(&Shape::paper(k), 0.001, 0.03)?
+            .write_json(&root.join("sdf.json"), Overwrite::Refuse)?;
     }
     let jobs: Vec<(ShapeKind, usize)> = kinds
         .iter()
         .flat_map(|&k| (0..args.sequences).map(move |i| (k, i)))
         .collect();
-    let bar = if args.quiet {
-        ProgressBar::hidden()
-    } else {
-        ProgressBar::new(jobs.len() as u64)
-    };
-    bar.set_style(
-        ProgressStyle::with_template(
-            "{prefix} [{bar:30}] {pos}/{len} sequences, {elapsed} (eta {eta})",
-        )?
-        .progress_chars("=> "),
-    );
-    bar.set_prefix("simulate");
+    let bar = crate::commands::progress_bar(jobs.len() as u64, "simulate", args.quiet)?;
+    bar.set_message("sequences");
     let start = std::time::Instant::now();
-    jobs.par_iter().try_for_each(|&(k, i)| {
-        let r = simulate_one(&args.out.join(shape_name(k)), k, i, args, size);
-        bar.inc(1);
-        r
-    })?;
+    let written: Vec<(PathBuf, usize)> = jobs
+        .par_iter()
+        .map(|&(k, i)| {
+            let r = simulate_one(&staging.join(shape_name(k)), k, i, args, size);
+            bar.inc(1);
+            r
+        })
+        .collect::<Result<_>>()?;
     bar.finish_and_clear();
     let seconds = start.elapsed().as_secs_f64();
     let frames = jobs.len() * args.steps;
-    let manifest = json!({
+    let info = json!({
         "generator": format!("touchtrack {}", env!("CARGO_PKG_VERSION")),
         "shapes": kinds.iter().map(|k| shape_name(*k)).collect::<Vec<_>>(),
         "sequences_per_shape": args.sequences, "seed": args.seed, "steps": args.steps,
-        "image_size": [size.0, size.1], "substeps": args.substeps.max(10),
+        "image_size": [size.0, size.1], "substeps": args.substeps,
         "layouts": {"seq": "<shape>/seq/seq_%04d.json + <shape>/seq/seq_%04d/%04d.png",
                     "paper": "<shape>/{train,test}/episode_%04d/%04d.png + poses2d_episode_%04d.json (episode = 4*sequence + k)",
                     "sdf": "<shape>/sdf.json"},
     });
-    write_atomic(
-        &args.out.join("manifest.json"),
-        serde_json::to_string_pretty(&manifest)?.as_bytes(),
-    )?;
+    let serde_json::Value::Object(info) = info else {
+        bail!("internal: manifest info is not an object");
+    };
+    // The manifest goes last and the folder moves into place whole, so an interrupted run
+    // leaves no dataset at all, never a partial one.
+    Manifest::new(staging, &written, info).write(staging)?;
+    out.commit()?;
     if !args.quiet {
         println!(
             "simulated {} sequences × {} frames ({} frames) in {:.1} s ({:.0} frames/s) → {}",

@@ -50,9 +50,12 @@ pub struct SolveArgs {
     /// iSAM2: convergence updates after the last step (0 to skip).
     #[arg(long, default_value_t = 10)]
     pub refine: usize,
-    /// Write the optimised graph here (g2o).
+    /// Write the optimised graph here (g2o; written whole, atomically).
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Replace an existing `--out` file.
+    #[arg(long)]
+    pub force: bool,
     /// Print one JSON object instead of text.
     #[arg(long)]
     pub json: bool,
@@ -86,11 +89,21 @@ pub fn load_with_prior(
     Ok((g2o, graph, values))
 }
 
+/// Checks `--out` before solving (never the input, never a link or device; `--force` to
+/// replace a file).
+pub fn output_policy(args: &SolveArgs) -> Result<touchtrack_io::Overwrite> {
+    match &args.out {
+        Some(out) => crate::commands::prepare_output(out, args.force, &[&args.file]),
+        None => Ok(touchtrack_io::Overwrite::Refuse),
+    }
+}
+
 /// Runs `solve`.
 pub fn run(args: &SolveArgs) -> Result<()> {
     if !(args.rel_tol >= 0.0 && args.abs_tol >= 0.0) {
         anyhow::bail!("--rel-tol and --abs-tol must be non-negative");
     }
+    let overwrite = output_policy(args)?;
     if args.method == Method::Isam2 {
         return super::replay::run(args);
     }
@@ -112,7 +125,7 @@ pub fn run(args: &SolveArgs) -> Result<()> {
     }
     .with_context(|| format!("solving {}", args.file.display()))?;
     if let Some(out) = &args.out {
-        g2o.write(out, Some(&result.values))?;
+        g2o.write(out, Some(&result.values), overwrite)?;
     }
     let method = match args.method {
         Method::Gn => "gn",

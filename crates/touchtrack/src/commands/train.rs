@@ -2,6 +2,7 @@
 
 use crate::commands::progress_bar as bar;
 use anyhow::{bail, Context, Result};
+use clap::builder::TypedValueParser as _;
 use clap::{Args, Subcommand, ValueEnum};
 use indicatif::ProgressBar;
 use serde_json::json;
@@ -48,14 +49,17 @@ pub struct FeaturesArgs {
     /// Dataset folder (from `touchtrack simulate`).
     #[arg(long)]
     pub data: PathBuf,
-    /// Model folder to write.
+    /// Model folder to write (complete or not at all).
     #[arg(long)]
     pub out: PathBuf,
+    /// Replace an existing model folder.
+    #[arg(long)]
+    pub force: bool,
     /// Architecture preset.
     #[arg(long, value_enum, default_value = "fast")]
     pub preset: Preset,
-    /// Epochs (default: the preset's).
-    #[arg(long)]
+    /// Epochs, 1 to 10000 (default: the preset's).
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..=10_000).map(|v| v as usize))]
     pub epochs: Option<usize>,
     /// Keypoints K.
     #[arg(long, default_value_t = 1)]
@@ -107,11 +111,14 @@ pub struct TransformArgs {
     /// Auto-encoder model folder (for keypoint features).
     #[arg(long)]
     pub feature_model: Option<PathBuf>,
-    /// Model folder to write.
+    /// Model folder to write (complete or not at all).
     #[arg(long)]
     pub out: PathBuf,
-    /// Epochs.
-    #[arg(long, default_value_t = 40)]
+    /// Replace an existing model folder.
+    #[arg(long)]
+    pub force: bool,
+    /// Epochs, 1 to 100000.
+    #[arg(long, default_value_t = 40, value_parser = clap::value_parser!(u64).range(1..=100_000).map(|v| v as usize))]
     pub epochs: usize,
     /// Seed.
     #[arg(long, default_value_t = 0)]
@@ -233,7 +240,11 @@ fn contact_report(data: &TactileDataset) -> serde_json::Value {
 
 /// Trains and saves the auto-encoder of `a`; returns its report.
 pub fn features_model(a: &FeaturesArgs, quiet: bool) -> Result<serde_json::Value> {
-    anyhow::ensure!(a.keypoints >= 1, "--keypoints must be at least 1");
+    anyhow::ensure!(
+        (1..=64).contains(&a.keypoints),
+        "--keypoints must be between 1 and 64"
+    );
+    let overwrite = crate::commands::prepare_output(&a.out, a.force, &[&a.data])?;
     let data = TactileDataset::load(&a.data, a.max_per_sequence)?;
     let (net, report) = fit_autoencoder(
         &data,
@@ -245,7 +256,11 @@ pub fn features_model(a: &FeaturesArgs, quiet: bool) -> Result<serde_json::Value
         quiet,
     )?;
     let contact = contact_report(&data);
-    net.save(&a.out, json!({"training": report, "contact_detection": contact, "data": a.data.display().to_string()}))?;
+    net.save(
+        &a.out,
+        json!({"training": report, "contact_detection": contact, "data": a.data.display().to_string()}),
+        overwrite,
+    )?;
     Ok(
         json!({"model": a.out.display().to_string(), "training": report, "contact_detection": contact}),
     )
@@ -369,10 +384,17 @@ fn load_features(
 
 /// Trains and saves the transform network of `a`; returns its report.
 pub fn transform_model(a: &TransformArgs, quiet: bool) -> Result<serde_json::Value> {
+    anyhow::ensure!(
+        a.features != FeatureChoice::Keypoint || a.feature_model.is_some(),
+        "--features keypoint needs --feature-model DIR (from `touchtrack train features`)"
+    );
+    let mut inputs = vec![a.data.as_path()];
+    inputs.extend(a.feature_model.as_deref());
+    let overwrite = crate::commands::prepare_output(&a.out, a.force, &inputs)?;
+    let weights = parse_weights(&a.loss_weights)?;
     let data = TactileDataset::load(&a.data, 0)?;
     let feats = load_features(&data, a.features, a.feature_model.as_deref())?;
     let pb = bar(1, "transform", quiet)?;
-    let weights = parse_weights(&a.loss_weights)?;
     let (net, mse, const_mse) = fit_transform(
         &data,
         &feats,
@@ -386,7 +408,7 @@ pub fn transform_model(a: &TransformArgs, quiet: bool) -> Result<serde_json::Val
     )?;
     pb.finish_and_clear();
     // Keypoint models carry their auto-encoder, so the folder alone is enough to track with.
-    TactileModel::save_bundle(&net, a.feature_model.as_deref(), &a.out)?;
+    TactileModel::save_bundle(&net, a.feature_model.as_deref(), &a.out, overwrite)?;
     Ok(json!({
         "model": a.out.display().to_string(), "val_mse": mse, "const_val_mse": const_mse,
         "residual_sigma": net.config.residual_sigma, "const_residual_sigma": net.config.const_residual_sigma,
