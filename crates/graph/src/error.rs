@@ -57,6 +57,9 @@ pub enum GraphError {
         /// Where.
         what: String,
     },
+    /// An input or setting the caller gave cannot be used.
+    #[error("{0}")]
+    InvalidInput(String),
     /// A noise model cannot be built.
     #[error("invalid noise model: {0}")]
     InvalidNoise(String),

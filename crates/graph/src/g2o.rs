@@ -36,6 +36,21 @@ pub struct G2oGraph {
     pub skipped: BTreeMap<String, usize>,
 }
 
+/// Largest coordinate accepted in a pose (m): beyond it, squares overflow long before a
+/// solver can say why.
+pub const MAX_COORDINATE: f64 = 1e9;
+/// Largest information entry accepted: beyond it, the linear system is numerically singular.
+pub const MAX_INFORMATION: f64 = 1e18;
+
+/// A token as it may appear in a message: at most 40 characters.
+fn cut(token: &str) -> String {
+    if token.chars().count() <= 40 {
+        return format!("{token:?}");
+    }
+    let head: String = token.chars().take(40).collect();
+    format!("{head:?}… ({} bytes)", token.len())
+}
+
 fn parse_fields(
     path: &Path,
     line_no: usize,
@@ -66,21 +81,34 @@ fn parse_fields(
         .map(|(i, f)| {
             let v: f64 = f
                 .parse()
-                .map_err(|_| err(format!("{tag} field {} is not a number: {f:?}", i + 1)))?;
-            if v.is_finite() {
-                Ok(v)
-            } else {
-                Err(err(format!("{tag} field {} is not finite: {f}", i + 1)))
+                .map_err(|_| err(format!("{tag} field {} is not a number: {}", i + 1, cut(f))))?;
+            if !v.is_finite() {
+                return Err(err(format!("{tag} field {} is not finite: {}", i + 1, cut(f))));
             }
+            Ok(v)
         })
         .collect()
+}
+
+fn check_pose(path: &Path, line_no: usize, tag: &str, v: &[f64]) -> Result<(), GraphError> {
+    match v.iter().position(|x| x.abs() > MAX_COORDINATE) {
+        Some(i) => Err(GraphError::Parse {
+            path: path.to_path_buf(),
+            line: line_no,
+            problem: format!(
+                "{tag}: pose value {:e} is out of range (|value| ≤ {MAX_COORDINATE:e})",
+                v[i]
+            ),
+        }),
+        None => Ok(()),
+    }
 }
 
 fn parse_id(path: &Path, line_no: usize, tag: &str, s: &str) -> Result<u64, GraphError> {
     s.parse::<u64>().map_err(|_| GraphError::Parse {
         path: path.to_path_buf(),
         line: line_no,
-        problem: format!("{tag}: vertex id {s:?} is not a non-negative integer"),
+        problem: format!("{tag}: vertex id {} is not a non-negative integer", cut(s)),
     })
 }
 
@@ -97,6 +125,8 @@ impl G2oGraph {
     /// Parses g2o text; `path` is used in error messages.
     pub fn parse(text: &str, path: &Path) -> Result<G2oGraph, GraphError> {
         let mut g = G2oGraph::default();
+        // A UTF-8 byte-order mark (some editors write one) is not part of the first tag.
+        let text = text.strip_prefix('\u{feff}').unwrap_or(text);
         for (i, line) in text.lines().enumerate() {
             let line_no = i + 1;
             let mut it = line.split_whitespace();
@@ -116,6 +146,7 @@ impl G2oGraph {
                     }
                     let id = parse_id(path, line_no, tag, rest[0])?;
                     let v = parse_fields(path, line_no, tag, &rest[1..], 3)?;
+                    check_pose(path, line_no, tag, &v)?;
                     if g.vertices
                         .insert(id, Pose2::new(v[0], v[1], v[2]))
                         .is_some()
@@ -138,6 +169,17 @@ impl G2oGraph {
                     let from = parse_id(path, line_no, tag, rest[0])?;
                     let to = parse_id(path, line_no, tag, rest[1])?;
                     let v = parse_fields(path, line_no, tag, &rest[2..], 9)?;
+                    check_pose(path, line_no, tag, &v[..3])?;
+                    if let Some(x) = v[3..].iter().find(|x| x.abs() > MAX_INFORMATION) {
+                        return Err(GraphError::Parse {
+                            path: path.to_path_buf(),
+                            line: line_no,
+                            problem: format!(
+                                "information entry {x:e} is out of range (|I| ≤ {MAX_INFORMATION:e}; \
+                                 larger makes the linear system numerically singular)"
+                            ),
+                        });
+                    }
                     let information = Matrix::from_row_slice(
                         3,
                         3,
@@ -162,7 +204,10 @@ impl G2oGraph {
                         information,
                     });
                 }
-                other => *g.skipped.entry(other.to_string()).or_insert(0) += 1,
+                other => {
+                    let tag: String = other.chars().take(40).collect();
+                    *g.skipped.entry(tag).or_insert(0) += 1
+                }
             }
         }
         if g.edges.is_empty() && g.vertices.is_empty() {

@@ -431,6 +431,28 @@ impl KeypointAutoencoder {
                 path: path.clone(),
                 problem: format!("bad architecture: {e}"),
             })?;
+        let bad = |problem: String| LearnError::Model {
+            path: path.clone(),
+            problem,
+        };
+        if !(1..=64).contains(&config.keypoints)
+            || !(1..=1024).contains(&config.width)
+            || config.blocks.is_empty()
+            || config.blocks.len() > 8
+            || config.blocks.iter().any(|&b| b == 0 || b > 16)
+            || !(8..=1024).contains(&config.input)
+            || !config.input.is_multiple_of(1 << (config.blocks.len() - 1))
+            || !(config.blob_sigma.is_finite() && config.blob_sigma > 0.0)
+        {
+            return Err(bad(format!("architecture is out of range: {config:?}")));
+        }
+        let dim = cfg.get("feature_dim").and_then(|d| d.as_u64());
+        if dim != Some(2 * config.keypoints as u64) {
+            return Err(bad(format!(
+                "feature_dim {dim:?} does not match {} keypoints",
+                config.keypoints
+            )));
+        }
         let net = Self::new(config)?;
         checkpoint::load_weights(dir, &net.varmap)?;
         Ok(net)

@@ -11,6 +11,33 @@ use std::path::Path;
 pub const WEIGHTS: &str = "model.safetensors";
 /// Config file name inside a model folder.
 pub const CONFIG: &str = "config.json";
+/// The model-folder format this build reads and writes.
+pub const FORMAT_VERSION: u64 = 1;
+/// Key of the integrity record inside a saved config.
+const CHECKSUM: &str = "checksum";
+
+/// FNV-1a (64 bit): a fast fingerprint to detect edits, not an adversarial hash.
+fn fnv1a64(bytes: &[u8]) -> String {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for &b in bytes {
+        h ^= b as u64;
+        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    format!("{h:016x}")
+}
+
+/// The fingerprints of a config (without its checksum record) and of the weights bytes.
+fn fingerprints(config: &serde_json::Value, weights: &[u8]) -> serde_json::Value {
+    let mut bare = config.clone();
+    if let Some(o) = bare.as_object_mut() {
+        o.remove(CHECKSUM);
+    }
+    // serde_json's maps are sorted, so the text is canonical.
+    serde_json::json!({
+        "config_fnv1a64": fnv1a64(bare.to_string().as_bytes()),
+        "weights_fnv1a64": fnv1a64(weights),
+    })
+}
 
 /// Re-initialises every variable from a seeded generator (candle's CPU RNG cannot be seeded):
 /// weights (rank ≥ 2) uniform in `±√(6 / fan_in)` (He, for ReLU), biases zero. Variables are
@@ -63,9 +90,19 @@ pub fn save_into(
         path: dir.to_path_buf(),
         problem: e.to_string(),
     })?;
-    varmap.save(dir.join(WEIGHTS))?;
+    let weights_path = dir.join(WEIGHTS);
+    varmap.save(&weights_path)?;
+    let weights = std::fs::read(&weights_path).map_err(|e| LearnError::Model {
+        path: weights_path.clone(),
+        problem: e.to_string(),
+    })?;
+    let mut config = config.clone();
+    let stamp = fingerprints(&config, &weights);
+    if let Some(o) = config.as_object_mut() {
+        o.insert(CHECKSUM.into(), stamp);
+    }
     let text =
-        serde_json::to_string_pretty(config).map_err(|e| LearnError::Invalid(e.to_string()))?;
+        serde_json::to_string_pretty(&config).map_err(|e| LearnError::Invalid(e.to_string()))?;
     touchtrack_sim::dataset::write_atomic(&dir.join(CONFIG), text.as_bytes())?;
     Ok(())
 }
@@ -90,10 +127,47 @@ pub fn read_config(dir: &Path) -> Result<serde_json::Value, LearnError> {
         path: path.clone(),
         problem: format!("cannot read the model config: {e}"),
     })?;
-    serde_json::from_str(&text).map_err(|e| LearnError::Model {
-        path,
+    let config: serde_json::Value = serde_json::from_str(&text).map_err(|e| LearnError::Model {
+        path: path.clone(),
         problem: format!("invalid JSON: {e}"),
-    })
+    })?;
+    let bad = |problem: String| LearnError::Model {
+        path: path.clone(),
+        problem,
+    };
+    match config.get("format_version").and_then(|v| v.as_u64()) {
+        Some(FORMAT_VERSION) => {}
+        Some(v) => {
+            return Err(bad(format!(
+                "format_version {v} is not supported (this build reads {FORMAT_VERSION})"
+            )))
+        }
+        None => return Err(bad("format_version is missing or not a number".into())),
+    }
+    verify_checksum(dir, &config).map_err(bad)?;
+    Ok(config)
+}
+
+/// Compares a saved config's checksum record (when it has one; models converted by other
+/// tools may not) with the files, so a hand-edited config or weights file is refused.
+fn verify_checksum(dir: &Path, config: &serde_json::Value) -> Result<(), String> {
+    let Some(saved) = config.get(CHECKSUM) else {
+        return Ok(());
+    };
+    let Ok(weights) = std::fs::read(dir.join(WEIGHTS)) else {
+        // Missing or unreadable weights are reported by `load_weights`, naming the file.
+        return Ok(());
+    };
+    let now = fingerprints(config, &weights);
+    for (part, file) in [("config_fnv1a64", CONFIG), ("weights_fnv1a64", WEIGHTS)] {
+        if saved.get(part) != now.get(part) {
+            return Err(format!(
+                "{file} was changed after the model was saved (checksum mismatch); \
+                 restore it or retrain"
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// Loads the weights into `varmap`, which must hold exactly the same names and shapes.
@@ -129,7 +203,20 @@ pub fn load_weights(dir: &Path, varmap: &VarMap) -> Result<(), LearnError> {
                 ),
             });
         }
-        var.set(&t.to_dtype(candle_core::DType::F32)?)?;
+        let t = t.to_dtype(candle_core::DType::F32)?;
+        let bad_values = t
+            .flatten_all()?
+            .to_vec1::<f32>()?
+            .iter()
+            .filter(|v| !v.is_finite())
+            .count();
+        if bad_values > 0 {
+            return Err(LearnError::Model {
+                path: path.clone(),
+                problem: format!("tensor {name:?} has {bad_values} NaN or infinite values"),
+            });
+        }
+        var.set(&t)?;
     }
     if let Some(extra) = tensors.keys().find(|k| !data.contains_key(*k)) {
         return Err(LearnError::Model {

@@ -46,6 +46,6 @@ pub use factors::{
     TactileMeasurement, TactileRelativeFactor,
 };
 pub use tracker::{
-    trajectory_error, ClassSigma, ConstTactile, NoTactile, OracleTactile, StepResult,
-    TactileSource, Tracker, TrackerConfig, TrackerFrame, TrajectoryError,
+    trajectory_error, ClassSigma, ConstTactile, MeasurementGate, NoTactile, OracleTactile,
+    StepResult, TactileSource, Tracker, TrackerConfig, TrackerFrame, TrajectoryError,
 };

@@ -269,6 +269,13 @@ impl TouchTracker {
 
     /// Adds one frame; returns the estimate of the current object pose.
     pub fn step(&mut self, frame: &TouchFrame) -> Result<StepResult, TrackError> {
+        let tracker_frame = TrackerFrame {
+            sensor: frame.sensor,
+            contact: false,
+            time: frame.time,
+        };
+        // Reject a bad frame before the detector or the feature history change.
+        self.tracker.check_frame(&tracker_frame)?;
         let contact = self.contact.observe(frame.image)?;
         let class = frame.class.unwrap_or(self.class);
         let features = match (contact, self.contact.detector()) {
@@ -284,9 +291,8 @@ impl TouchTracker {
         self.tactile.push(features, class);
         Ok(self.tracker.step(
             &TrackerFrame {
-                sensor: frame.sensor,
                 contact,
-                time: frame.time,
+                ..tracker_frame
             },
             &mut self.tactile,
         )?)

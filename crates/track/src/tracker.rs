@@ -31,6 +31,100 @@ pub struct TrackerConfig {
     pub relinearize_threshold: f64,
     /// Incremental solver settings.
     pub relinearize_skip: usize,
+    /// Plausibility gate on the inputs (`None`: accept everything).
+    #[serde(default = "default_gate")]
+    pub gate: Option<MeasurementGate>,
+}
+
+fn default_gate() -> Option<MeasurementGate> {
+    Some(MeasurementGate::default())
+}
+
+/// Rejects inputs no robot can produce, so one glitch cannot poison the trajectory.
+///
+/// The sensor pose is predicted from the last two accepted measurements at constant velocity;
+/// a measurement whose translation differs from the prediction by more than
+/// `margin_xy + ½·max_acceleration·dt²` (or whose rotation differs by more than the angular
+/// equivalent) is rejected, and the prediction stands in for it with σ inflated by
+/// `predicted_sigma_factor` per consecutive rejection. When `recovery_frames` consecutive
+/// rejected measurements agree with each other, the robot really is there (a re-homing, a
+/// recalibration): the gate re-anchors on them. A tactile measurement is rejected when it is
+/// not finite or differs from the current prediction by more than
+/// `max(tactile_sigmas · σ, tactile_floor)` in a component: only gross outliers, since the
+/// prediction of a new step is itself a step behind.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct MeasurementGate {
+    /// Allowed translation innovation at dt = 0 (m).
+    pub margin_xy: f64,
+    /// Allowed rotation innovation at dt = 0 (rad).
+    pub margin_theta: f64,
+    /// Largest plausible sensor acceleration (m/s²).
+    pub max_acceleration: f64,
+    /// Largest plausible angular acceleration (rad/s²).
+    pub max_angular_acceleration: f64,
+    /// σ of a predicted sensor pose, as a multiple of the end-effector prior's σ.
+    pub predicted_sigma_factor: f64,
+    /// Consistent rejected measurements in a row after which the gate re-anchors.
+    pub recovery_frames: usize,
+    /// Tactile gate in σ.
+    pub tactile_sigmas: f64,
+    /// Tactile gate floor `[x (m), y (m), θ (rad)]`.
+    pub tactile_floor: [f64; 3],
+}
+
+impl Default for MeasurementGate {
+    fn default() -> Self {
+        Self {
+            margin_xy: 0.01,
+            margin_theta: 0.1,
+            max_acceleration: 10.0,
+            max_angular_acceleration: 50.0,
+            predicted_sigma_factor: 10.0,
+            recovery_frames: 5,
+            tactile_sigmas: 10.0,
+            tactile_floor: [0.02, 0.02, 0.3],
+        }
+    }
+}
+
+impl MeasurementGate {
+    fn admits(&self, predicted: &Pose2, measured: &Pose2, dt: f64) -> bool {
+        let d = predicted.between(measured);
+        let bound_xy = self.margin_xy + 0.5 * self.max_acceleration * dt * dt;
+        let bound_th = self.margin_theta + 0.5 * self.max_angular_acceleration * dt * dt;
+        d.x.hypot(d.y) <= bound_xy && touchtrack_geometry::wrap_angle(d.theta).abs() <= bound_th
+    }
+}
+
+/// The gate's memory: accepted measurements for the prediction, rejected ones for recovery.
+#[derive(Clone, Debug, Default)]
+struct GateState {
+    /// The last two accepted `(time, pose)`, oldest first.
+    accepted: Vec<(f64, Pose2)>,
+    /// Consecutive rejected `(time, pose)` that agree with each other.
+    rejected: Vec<(f64, Pose2)>,
+}
+
+impl GateState {
+    /// The constant-velocity prediction at `time` (constant position after one sample).
+    fn predict(&self, time: f64) -> Option<Pose2> {
+        match self.accepted.as_slice() {
+            [] => None,
+            [(_, p)] => Some(*p),
+            [.., (t0, p0), (t1, p1)] => {
+                let rate = (time - t1) / (t1 - t0).max(1e-9);
+                Some(p1.compose(&Pose2::exp(&(p0.between(p1).log() * rate))))
+            }
+        }
+    }
+
+    fn accept(&mut self, time: f64, pose: Pose2) {
+        self.accepted.push((time, pose));
+        if self.accepted.len() > 2 {
+            self.accepted.remove(0);
+        }
+        self.rejected.clear();
+    }
 }
 
 impl TrackerConfig {
@@ -46,6 +140,7 @@ impl TrackerConfig {
             // near the start of an episode, and re-eliminating from there costs 10–20 ms.
             relinearize_threshold: 0.1,
             relinearize_skip: 1,
+            gate: default_gate(),
         }
     }
 }
@@ -155,6 +250,10 @@ pub struct StepResult {
     pub relinearized: usize,
     /// Variables the solver re-eliminated in this update.
     pub reeliminated: usize,
+    /// The measured sensor pose was implausible and the prediction stood in for it.
+    pub rejected_sensor: bool,
+    /// Tactile measurements rejected as gross outliers (or non-finite).
+    pub rejected_tactile: usize,
 }
 
 /// The online estimator of the object pose.
@@ -166,6 +265,10 @@ pub struct Tracker {
     /// Step at which the current contact episode began (None out of contact).
     episode_start: Option<usize>,
     last_object: Pose2,
+    last_time: Option<f64>,
+    gate: GateState,
+    /// Consecutive steps whose sensor measurement was rejected.
+    rejected_run: usize,
 }
 
 impl std::fmt::Debug for Tracker {
@@ -190,7 +293,7 @@ impl Tracker {
             && 0 < config.tactile_k.0
             && config.tactile_k.0 < config.tactile_k.1;
         if !valid {
-            return Err(GraphError::InvalidNoise(
+            return Err(GraphError::InvalidInput(
                 "tracker config: need a finite initial pose, c² > 0 and 0 < k_min < k_max".into(),
             ));
         }
@@ -209,7 +312,85 @@ impl Tracker {
             t: 0,
             episode_start: None,
             last_object: initial_object,
+            last_time: None,
+            gate: GateState::default(),
+            rejected_run: 0,
         })
+    }
+
+    /// Checks a frame without changing anything: a finite sensor pose and a finite time after
+    /// the previous frame's.
+    pub fn check_frame(&self, frame: &TrackerFrame) -> Result<(), GraphError> {
+        if !frame.sensor.is_finite() || !frame.time.is_finite() {
+            return Err(GraphError::NonFinite {
+                what: format!("sensor pose or time at step {}", self.t),
+            });
+        }
+        if let Some(last) = self.last_time {
+            if frame.time <= last {
+                return Err(GraphError::InvalidInput(format!(
+                    "step {}: time {} s is not after the previous frame's {} s \
+                     (frames must arrive in time order)",
+                    self.t, frame.time, last
+                )));
+            }
+        }
+        Ok(())
+    }
+
+    /// The sensor pose to use at this step and its prior σ: the measurement, or the gate's
+    /// prediction when the measurement is implausible (then `true`).
+    fn gated_sensor(&mut self, frame: &TrackerFrame) -> (Pose2, f64, bool) {
+        let ee = self.config.sigmas.ee_prior;
+        let (Some(gate), Some(predicted)) = (&self.config.gate, self.gate.predict(frame.time))
+        else {
+            self.gate.accept(frame.time, frame.sensor);
+            return (frame.sensor, ee, false);
+        };
+        let dt = frame.time - self.gate.accepted.last().map_or(frame.time, |a| a.0);
+        if gate.admits(&predicted, &frame.sensor, dt) {
+            self.gate.accept(frame.time, frame.sensor);
+            return (frame.sensor, ee, false);
+        }
+        let agrees = self.gate.rejected.last().is_none_or(|(t, p)| {
+            gate.admits(p, &frame.sensor, frame.time - t)
+        });
+        if !agrees {
+            self.gate.rejected.clear();
+        }
+        self.gate.rejected.push((frame.time, frame.sensor));
+        if self.gate.rejected.len() >= gate.recovery_frames.max(1) {
+            // Consistent for long enough: the robot is really there.
+            self.gate.accepted.clear();
+            self.gate.accept(frame.time, frame.sensor);
+            return (frame.sensor, ee, false);
+        }
+        let sigma = ee * gate.predicted_sigma_factor * (self.rejected_run + 1) as f64;
+        (predicted, sigma, true)
+    }
+
+    /// Whether a tactile measurement between steps `i` and `t` is a gross outlier against the
+    /// current estimate of step `i` and the prediction of step `t`.
+    fn tactile_outlier(&self, i: usize, sensor_t: &Pose2, m: &TactileMeasurement, sigma: &[f64; 3]) -> bool {
+        let Some(gate) = &self.config.gate else {
+            return false;
+        };
+        let pose = |k| self.isam.estimate(k).and_then(|v| v.as_pose2().copied());
+        let (Some(oi), Some(ei)) = (pose(object_key(i)), pose(sensor_key(i))) else {
+            return false;
+        };
+        let predicted = oi.between(&ei).between(&self.last_object.between(sensor_t));
+        let bound = |c: usize| (gate.tactile_sigmas * sigma[c]).max(gate.tactile_floor[c]);
+        let off_th = |theta: f64| touchtrack_geometry::wrap_angle(theta - predicted.theta).abs() > bound(2);
+        match m {
+            TactileMeasurement::Rotation(th) => !th.is_finite() || off_th(*th),
+            TactileMeasurement::Full(p) => {
+                !p.is_finite()
+                    || off_th(p.theta)
+                    || (p.x - predicted.x).abs() > bound(0)
+                    || (p.y - predicted.y).abs() > bound(1)
+            }
+        }
     }
 
     /// Steps taken.
@@ -256,22 +437,20 @@ impl Tracker {
         frame: &TrackerFrame,
         tactile: &mut dyn TactileSource,
     ) -> Result<StepResult, GraphError> {
-        if !frame.sensor.is_finite() {
-            return Err(GraphError::NonFinite {
-                what: format!("sensor pose at step {}", self.t),
-            });
-        }
-        let s = &self.config.sigmas;
+        self.check_frame(frame)?;
+        let (sensor, sensor_sigma, rejected_sensor) = self.gated_sensor(frame);
+        let s = self.config.sigmas.clone();
         let t = self.t;
         let mut g = FactorGraph::new();
         let mut v = Values::new();
         v.insert(object_key(t), self.last_object);
-        v.insert(sensor_key(t), frame.sensor);
+        v.insert(sensor_key(t), sensor);
         g.add(PriorFactor::new(
             sensor_key(t),
-            frame.sensor,
-            NoiseModel::isotropic(3, s.ee_prior)?,
+            sensor,
+            NoiseModel::isotropic(3, sensor_sigma)?,
         )?);
+        let mut rejected_tactile = 0;
         if t == 0 {
             g.add(PriorFactor::new(
                 object_key(0),
@@ -324,6 +503,10 @@ impl Tracker {
                             }
                             m => m,
                         };
+                        if self.tactile_outlier(t - k, &sensor, &m, &sigma) {
+                            rejected_tactile += 1;
+                            continue;
+                        }
                         let noise = match m {
                             TactileMeasurement::Rotation(_) => NoiseModel::isotropic(1, sigma[2])?,
                             TactileMeasurement::Full(_) => NoiseModel::diagonal(&sigma)?,
@@ -342,6 +525,8 @@ impl Tracker {
             .unwrap_or(self.last_object);
         let seconds = start.elapsed().as_secs_f64();
         self.last_object = object;
+        self.last_time = Some(frame.time);
+        self.rejected_run = if rejected_sensor { self.rejected_run + 1 } else { 0 };
         self.t += 1;
         Ok(StepResult {
             object,
@@ -349,6 +534,8 @@ impl Tracker {
             factors: g.len(),
             relinearized: report.relinearized_variables,
             reeliminated: report.reeliminated_variables,
+            rejected_sensor,
+            rejected_tactile,
         })
     }
 }

@@ -58,7 +58,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         "[1/4] simulating {} sequences per shape ({} px) → {}",
         args.sequences,
         args.image_size,
-        data.display()
+        args.out.join("data").display()
     ));
     simulate::run(&SimulateArgs {
         shape: ShapeChoice::All,
