@@ -235,7 +235,11 @@ impl SdfGrid {
     }
 
     /// Writes the paper's SDF JSON atomically (temporary file, then rename).
-    pub fn write_json(&self, path: &Path, overwrite: touchtrack_io::Overwrite) -> Result<(), SdfError> {
+    pub fn write_json(
+        &self,
+        path: &Path,
+        overwrite: touchtrack_io::Overwrite,
+    ) -> Result<(), SdfError> {
         let raw = SdfJson {
             grid_res: self.res,
             grid_size_x: self.cols,

@@ -83,7 +83,11 @@ fn parse_fields(
                 .parse()
                 .map_err(|_| err(format!("{tag} field {} is not a number: {}", i + 1, cut(f))))?;
             if !v.is_finite() {
-                return Err(err(format!("{tag} field {} is not finite: {}", i + 1, cut(f))));
+                return Err(err(format!(
+                    "{tag} field {} is not finite: {}",
+                    i + 1,
+                    cut(f)
+                )));
             }
             Ok(v)
         })

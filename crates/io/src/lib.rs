@@ -95,7 +95,10 @@ pub enum ExistingKind {
 
 /// Checks that `path` may receive an output: absent, or a regular file or folder that
 /// `overwrite` allows replacing. Returns what is there now.
-pub fn check_target(path: &Path, overwrite: Overwrite) -> Result<Option<ExistingKind>, OutputError> {
+pub fn check_target(
+    path: &Path,
+    overwrite: Overwrite,
+) -> Result<Option<ExistingKind>, OutputError> {
     let meta = match std::fs::symlink_metadata(path) {
         Ok(m) => m,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
@@ -229,7 +232,11 @@ fn aside_name(parent: &Path, name: &str) -> PathBuf {
 
 /// Moves `staged` onto `target`, putting an existing `target` aside first and deleting it
 /// only once the new one is in place (restoring it if the second rename fails).
-fn swap_in(staged: &Path, target: &Path, existing: Option<ExistingKind>) -> Result<(), OutputError> {
+fn swap_in(
+    staged: &Path,
+    target: &Path,
+    existing: Option<ExistingKind>,
+) -> Result<(), OutputError> {
     let Some(kind) = existing else {
         return std::fs::rename(staged, target).map_err(io_error(target));
     };
@@ -399,7 +406,10 @@ mod tests {
         std::os::unix::fs::symlink(&real, &link).unwrap();
         let e = write_file(&link, b"x", Overwrite::Replace).unwrap_err();
         assert!(e.to_string().contains("symbolic link"), "{e}");
-        assert!(std::fs::symlink_metadata(&link).unwrap().file_type().is_symlink());
+        assert!(std::fs::symlink_metadata(&link)
+            .unwrap()
+            .file_type()
+            .is_symlink());
         let fifo = root.path().join("fifo");
         let ok = std::process::Command::new("mkfifo").arg(&fifo).status();
         if ok.is_ok_and(|s| s.success()) {

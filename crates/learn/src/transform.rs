@@ -121,14 +121,27 @@ impl TransformConfig {
         let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
         let positive = |v: &[f64]| v.iter().all(|x| x.is_finite() && *x > 0.0);
         if self.feature_dim == 0 || self.feature_dim > 1024 {
-            return Err(format!("feature_dim {} is out of range (1 to 1024)", self.feature_dim));
+            return Err(format!(
+                "feature_dim {} is out of range (1 to 1024)",
+                self.feature_dim
+            ));
         }
         if self.feature_type == FeatureType::Keypoint && self.feature_dim % 2 != 0 {
-            return Err(format!("feature_dim {} is odd: keypoint features are (x, y) pairs", self.feature_dim));
+            return Err(format!(
+                "feature_dim {} is odd: keypoint features are (x, y) pairs",
+                self.feature_dim
+            ));
         }
-        for (name, v) in [("feature_mean", &self.feature_mean), ("feature_std", &self.feature_std)] {
+        for (name, v) in [
+            ("feature_mean", &self.feature_mean),
+            ("feature_std", &self.feature_std),
+        ] {
             if v.len() != self.feature_dim {
-                return Err(format!("{name} has {} values, feature_dim is {}", v.len(), self.feature_dim));
+                return Err(format!(
+                    "{name} has {} values, feature_dim is {}",
+                    v.len(),
+                    self.feature_dim
+                ));
             }
         }
         if !finite(&self.feature_mean) {
@@ -139,7 +152,10 @@ impl TransformConfig {
         }
         let expected: Vec<&str> = ContactClass::ALL.iter().map(|c| c.name()).collect();
         if self.classes != expected {
-            return Err(format!("classes are {:?}; this build's one-hot order is {expected:?}", self.classes));
+            return Err(format!(
+                "classes are {:?}; this build's one-hot order is {expected:?}",
+                self.classes
+            ));
         }
         if !self.loss_weights.iter().all(|w| w.is_finite() && *w >= 0.0) {
             return Err("loss_weights must be finite and ≥ 0".into());
@@ -147,17 +163,29 @@ impl TransformConfig {
         if self.mean_target.is_some_and(|t| !finite(&t)) {
             return Err("mean_target has a non-finite value".into());
         }
-        for (name, s) in [("residual_sigma", &self.residual_sigma), ("const_residual_sigma", &self.const_residual_sigma)] {
+        for (name, s) in [
+            ("residual_sigma", &self.residual_sigma),
+            ("const_residual_sigma", &self.const_residual_sigma),
+        ] {
             if s.is_some_and(|s| !positive(&s)) {
-                return Err(format!("{name} must be finite and > 0 (it becomes the tactile factor's σ)"));
+                return Err(format!(
+                    "{name} must be finite and > 0 (it becomes the tactile factor's σ)"
+                ));
             }
         }
         for (name, v) in [
             ("residual_sigma_by_class", &self.residual_sigma_by_class),
-            ("const_residual_sigma_by_class", &self.const_residual_sigma_by_class),
+            (
+                "const_residual_sigma_by_class",
+                &self.const_residual_sigma_by_class,
+            ),
         ] {
             if !v.is_empty() && v.len() != self.classes.len() {
-                return Err(format!("{name} has {} entries for {} classes", v.len(), self.classes.len()));
+                return Err(format!(
+                    "{name} has {} entries for {} classes",
+                    v.len(),
+                    self.classes.len()
+                ));
             }
             if let Some(i) = v.iter().position(|s| s.is_some_and(|s| !positive(&s))) {
                 return Err(format!("{name}[{i}] must be finite and > 0"));
@@ -165,7 +193,9 @@ impl TransformConfig {
         }
         if let TransformModel::Nonlinear { hidden } = &self.model {
             if hidden.is_empty() || hidden.iter().any(|&h| h == 0 || h > 4096) {
-                return Err(format!("hidden layer sizes {hidden:?} are out of range (1 to 4096)"));
+                return Err(format!(
+                    "hidden layer sizes {hidden:?} are out of range (1 to 4096)"
+                ));
             }
         }
         Ok(())

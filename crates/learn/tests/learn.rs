@@ -30,7 +30,10 @@ fn dataset(name: &str) -> (PathBuf, TactileDataset) {
         c.render.width = 16;
         c.render.height = 16;
         let root = d.join(format!("{:?}", shape.kind()).to_lowercase());
-        written.push((write_seq(&root, i % 2, &simulate_sequence(&c)).unwrap(), 200));
+        written.push((
+            write_seq(&root, i % 2, &simulate_sequence(&c)).unwrap(),
+            200,
+        ));
     }
     Manifest::new(&d, &written, Default::default())
         .write(&d)
@@ -62,7 +65,12 @@ fn tiny_training_lowers_the_loss_and_save_load_is_exact() {
     let after = net.evaluate(&data, &train).unwrap();
     assert!(after < before, "loss {before} → {after}");
     let model = dir.join("ae");
-    net.save(&model, serde_json::json!({}), touchtrack_io::Overwrite::Refuse).unwrap();
+    net.save(
+        &model,
+        serde_json::json!({}),
+        touchtrack_io::Overwrite::Refuse,
+    )
+    .unwrap();
     let back = KeypointAutoencoder::load(&model).unwrap();
     let idx: Vec<usize> = train.iter().take(10).copied().collect();
     assert_eq!(
@@ -105,12 +113,23 @@ fn bad_model_folders_are_clear_errors() {
     let dir = std::env::temp_dir().join(format!("tt-learn-bad-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let net = KeypointAutoencoder::new(tiny()).unwrap();
-    net.save(&dir, serde_json::json!({}), touchtrack_io::Overwrite::Replace).unwrap();
+    net.save(
+        &dir,
+        serde_json::json!({}),
+        touchtrack_io::Overwrite::Replace,
+    )
+    .unwrap();
     // Config that disagrees with the tensors: a wider network.
     let cfg_path = dir.join("config.json");
     let text = std::fs::read_to_string(&cfg_path).unwrap();
     let mut v: serde_json::Value = serde_json::from_str(&text).unwrap();
     v["architecture"]["width"] = serde_json::json!(6);
+    // A hand edit is caught by the checksum …
+    std::fs::write(&cfg_path, v.to_string()).unwrap();
+    let e = KeypointAutoencoder::load(&dir).err().unwrap().to_string();
+    assert!(e.contains("config.json was changed"), "{e}");
+    // … and without one (a converted model), by the tensors.
+    v.as_object_mut().unwrap().remove("checksum");
     std::fs::write(&cfg_path, v.to_string()).unwrap();
     let e = KeypointAutoencoder::load(&dir).err().unwrap().to_string();
     assert!(
@@ -147,6 +166,81 @@ fn bad_model_folders_are_clear_errors() {
         .unwrap()
         .to_string()
         .contains("safetensors"));
+    // An unknown format version, an input size edited by hand.
+    let mut v: serde_json::Value = serde_json::from_str(&text).unwrap();
+    net.save(
+        &dir,
+        serde_json::json!({}),
+        touchtrack_io::Overwrite::Replace,
+    )
+    .unwrap();
+    v["format_version"] = serde_json::json!(99);
+    std::fs::write(&cfg_path, v.to_string()).unwrap();
+    let e = KeypointAutoencoder::load(&dir).err().unwrap().to_string();
+    assert!(e.contains("format_version 99"), "{e}");
+    let mut v: serde_json::Value = serde_json::from_str(&text).unwrap();
+    v["architecture"]["input"] = serde_json::json!(8);
+    std::fs::write(&cfg_path, v.to_string()).unwrap();
+    let e = KeypointAutoencoder::load(&dir).err().unwrap().to_string();
+    assert!(e.contains("changed after the model was saved"), "{e}");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn nan_weights_and_bad_transform_configs_are_refused() {
+    let dir = std::env::temp_dir().join(format!("tt-learn-nan-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let cfg = TransformConfig::new(
+        FeatureType::Ellipse,
+        TransformModel::Linear,
+        vec![0.0; 5],
+        vec![1.0; 5],
+    );
+    let net = TransformNet::new(cfg.clone()).unwrap();
+    net.save(&dir, touchtrack_io::Overwrite::Refuse).unwrap();
+    TransformNet::load(&dir, None).unwrap();
+    // NaN weights, with the checksum removed so the value check itself is exercised.
+    let weights = dir.join("model.safetensors");
+    let tensors = candle_core::safetensors::load(&weights, &candle_core::Device::Cpu).unwrap();
+    let poisoned: std::collections::HashMap<String, candle_core::Tensor> = tensors
+        .into_iter()
+        .map(|(k, t)| {
+            let n = t.elem_count();
+            let nan =
+                candle_core::Tensor::from_vec(vec![f32::NAN; n], t.dims(), t.device()).unwrap();
+            (k, nan)
+        })
+        .collect();
+    candle_core::safetensors::save(&poisoned, &weights).unwrap();
+    let cfg_path = dir.join("config.json");
+    let mut v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&cfg_path).unwrap()).unwrap();
+    let e = TransformNet::load(&dir, None).err().unwrap().to_string();
+    assert!(e.contains("model.safetensors was changed"), "{e}");
+    v.as_object_mut().unwrap().remove("checksum");
+    std::fs::write(&cfg_path, v.to_string()).unwrap();
+    let e = TransformNet::load(&dir, None).err().unwrap().to_string();
+    assert!(e.contains("NaN"), "{e}");
+    // Field checks, each naming the field.
+    let cases: [(&str, fn(&mut TransformConfig)); 5] = [
+        ("residual_sigma", |c| {
+            c.residual_sigma = Some([-1.0, 1.0, 1.0])
+        }),
+        ("classes", |c| c.classes.truncate(1)),
+        ("feature_std", |c| c.feature_std[2] = 0.0),
+        ("feature_mean", |c| {
+            c.feature_mean.pop().map(|_| ()).unwrap_or(())
+        }),
+        ("residual_sigma_by_class", |c| {
+            c.residual_sigma_by_class = vec![Some([1.0, 1.0, f64::NAN]); 4]
+        }),
+    ];
+    for (field, break_it) in cases {
+        let mut c = cfg.clone();
+        break_it(&mut c);
+        let e = c.validate().unwrap_err();
+        assert!(e.contains(field), "{field}: {e}");
+    }
     std::fs::remove_dir_all(&dir).ok();
 }
 

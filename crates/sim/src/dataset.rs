@@ -691,7 +691,11 @@ pub fn read_seq_dataset(dir: &Path) -> Result<Vec<SeqOnDisk>, DatasetError> {
     }
     let mut out = Vec::with_capacity(listed.len());
     for e in &manifest.sequences {
-        let Ok(rel) = root.join(&e.path).strip_prefix(&abs_dir).map(Path::to_path_buf) else {
+        let Ok(rel) = root
+            .join(&e.path)
+            .strip_prefix(&abs_dir)
+            .map(Path::to_path_buf)
+        else {
             continue;
         };
         // Spelled from `dir` as the user gave it, so messages name the paths they know.

@@ -352,9 +352,11 @@ impl Tracker {
             self.gate.accept(frame.time, frame.sensor);
             return (frame.sensor, ee, false);
         }
-        let agrees = self.gate.rejected.last().is_none_or(|(t, p)| {
-            gate.admits(p, &frame.sensor, frame.time - t)
-        });
+        let agrees = self
+            .gate
+            .rejected
+            .last()
+            .is_none_or(|(t, p)| gate.admits(p, &frame.sensor, frame.time - t));
         if !agrees {
             self.gate.rejected.clear();
         }
@@ -371,7 +373,13 @@ impl Tracker {
 
     /// Whether a tactile measurement between steps `i` and `t` is a gross outlier against the
     /// current estimate of step `i` and the prediction of step `t`.
-    fn tactile_outlier(&self, i: usize, sensor_t: &Pose2, m: &TactileMeasurement, sigma: &[f64; 3]) -> bool {
+    fn tactile_outlier(
+        &self,
+        i: usize,
+        sensor_t: &Pose2,
+        m: &TactileMeasurement,
+        sigma: &[f64; 3],
+    ) -> bool {
         let Some(gate) = &self.config.gate else {
             return false;
         };
@@ -381,7 +389,8 @@ impl Tracker {
         };
         let predicted = oi.between(&ei).between(&self.last_object.between(sensor_t));
         let bound = |c: usize| (gate.tactile_sigmas * sigma[c]).max(gate.tactile_floor[c]);
-        let off_th = |theta: f64| touchtrack_geometry::wrap_angle(theta - predicted.theta).abs() > bound(2);
+        let off_th =
+            |theta: f64| touchtrack_geometry::wrap_angle(theta - predicted.theta).abs() > bound(2);
         match m {
             TactileMeasurement::Rotation(th) => !th.is_finite() || off_th(*th),
             TactileMeasurement::Full(p) => {
@@ -526,7 +535,11 @@ impl Tracker {
         let seconds = start.elapsed().as_secs_f64();
         self.last_object = object;
         self.last_time = Some(frame.time);
-        self.rejected_run = if rejected_sensor { self.rejected_run + 1 } else { 0 };
+        self.rejected_run = if rejected_sensor {
+            self.rejected_run + 1
+        } else {
+            0
+        };
         self.t += 1;
         Ok(StepResult {
             object,

@@ -6,8 +6,7 @@ use std::sync::Arc;
 use touchtrack_geometry::{Pose2, Shape};
 use touchtrack_sim::{simulate_sequence, Sequence, SequenceConfig};
 use touchtrack_track::{
-    trajectory_error, NoTactile, OracleTactile, TactileSource, Tracker, TrackerConfig,
-    TrackerFrame,
+    trajectory_error, NoTactile, OracleTactile, TactileSource, Tracker, TrackerConfig, TrackerFrame,
 };
 
 fn sequence(shape: Shape, seed: u64) -> Sequence {
@@ -93,7 +92,10 @@ fn a_ten_metre_glitch_is_rejected_and_does_not_poison_the_track() {
         ] {
             let (base, rejected_clean) = track(&seq, &clean, source);
             let (with_glitch, rejected) = track(&seq, &glitched, source);
-            assert_eq!(rejected_clean, 0, "{shape:?}: a clean measurement was rejected");
+            assert_eq!(
+                rejected_clean, 0,
+                "{shape:?}: a clean measurement was rejected"
+            );
             assert_eq!(rejected, 1, "{shape:?}: the glitch was not rejected");
             assert!(
                 with_glitch <= 1.1 * base + 0.05,
@@ -121,7 +123,12 @@ fn a_real_jump_is_followed_after_the_recovery_frames() {
             contact: false,
             time: seq.frames[k].time,
         };
-        rejected.push(tracker.step(&frame, &mut NoTactile).unwrap().rejected_sensor);
+        rejected.push(
+            tracker
+                .step(&frame, &mut NoTactile)
+                .unwrap()
+                .rejected_sensor,
+        );
     }
     let n = rejected.iter().filter(|&&r| r).count();
     assert_eq!(n, 4, "{rejected:?}");
@@ -152,9 +159,15 @@ fn nan_and_time_going_backwards_are_errors_that_change_nothing() {
     let mut inf_time = all[50].1;
     inf_time.time = f64::INFINITY;
     assert!(tracker.step(&inf_time, &mut NoTactile).is_err());
-    let e = tracker.step(&all[49].1, &mut NoTactile).unwrap_err().to_string();
+    let e = tracker
+        .step(&all[49].1, &mut NoTactile)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("not after the previous frame"), "{e}");
-    let e = tracker.step(&all[10].1, &mut NoTactile).unwrap_err().to_string();
+    let e = tracker
+        .step(&all[10].1, &mut NoTactile)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("time order"), "{e}");
     assert_eq!(tracker.steps(), 50);
     assert_eq!(tracker.trajectory(), before);
@@ -181,5 +194,8 @@ fn dropped_frames_and_time_gaps_track_on() {
     let (base, _) = track(&seq, &all, &mut oracle(&seq));
     let (gaps, rejected) = track(&seq, &gappy, &mut oracle_of(&seq, &gappy));
     assert_eq!(rejected, 0);
-    assert!(gaps < 2.0 * base + 0.5, "{gaps:.3} mm with gaps vs {base:.3} mm");
+    assert!(
+        gaps < 2.0 * base + 0.5,
+        "{gaps:.3} mm with gaps vs {base:.3} mm"
+    );
 }

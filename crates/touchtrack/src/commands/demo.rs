@@ -46,7 +46,10 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         "--sequences must be at least 2 (one to train on, one held out)"
     );
     let start = Instant::now();
-    let out = touchtrack_io::OutputDir::create(&args.out, touchtrack_io::Overwrite::from_force(args.force))?;
+    let out = touchtrack_io::OutputDir::create(
+        &args.out,
+        touchtrack_io::Overwrite::from_force(args.force),
+    )?;
     let data = out.path().join("data");
     let models = out.path().join("models");
     let say = |s: String| {
