@@ -205,6 +205,16 @@ pub struct Isam2 {
     /// Factor slots not yet in the system (held back).
     pending: Vec<usize>,
     mem: MemBuffer,
+    /// `Θ ⊕ Δ` of every variable, kept current where the solution changed (the wildfire
+    /// knows where), so reading the estimate never costs O(graph) per step.
+    estimate: Values,
+    /// Variable slots whose Θ or Δ changed since the estimate was last brought up to date.
+    touched: Vec<usize>,
+    /// In-system variables with some |Δ| above the relinearisation threshold: the candidates
+    /// of fluid relinearisation, kept as Δ changes instead of scanning every variable.
+    relin_candidates: std::collections::BTreeSet<usize>,
+    /// Variables in the system (the rest are held back).
+    in_system_vars: usize,
 }
 
 impl std::fmt::Debug for Isam2 {
@@ -258,7 +268,48 @@ impl Isam2 {
             clique_mark: Vec::new(),
             pending: Vec::new(),
             mem: MemBuffer::new(faer::dyn_stack::StackReq::empty()),
+            estimate: Values::new(),
+            touched: Vec::new(),
+            relin_candidates: std::collections::BTreeSet::new(),
+            in_system_vars: 0,
         }
+    }
+
+    /// Brings the estimate and the relinearisation candidates up to date for every touched
+    /// variable (a few per step: the re-eliminated top and the wildfire's reach).
+    fn flush_touched(&mut self) {
+        let beta = self.params.relinearize_threshold;
+        for v in std::mem::take(&mut self.touched) {
+            let Some(slot) = self.vars.get(v).and_then(|s| s.as_ref()) else {
+                self.relin_candidates.remove(&v);
+                continue;
+            };
+            let value = if slot.in_system {
+                slot.theta.retract(&slot.delta)
+            } else {
+                slot.theta.clone()
+            };
+            if slot.in_system && slot.delta.iter().any(|d| d.abs() > beta) {
+                self.relin_candidates.insert(v);
+            } else {
+                self.relin_candidates.remove(&v);
+            }
+            self.estimate.insert(slot.key, value);
+        }
+    }
+
+    /// Marks a variable slot `v` as in or out of the system, keeping the count.
+    fn set_in_system(&mut self, v: usize, in_system: bool) {
+        let s = self.vars[v].as_mut().expect("live variable slot");
+        if s.in_system != in_system {
+            s.in_system = in_system;
+            if in_system {
+                self.in_system_vars += 1;
+            } else {
+                self.in_system_vars -= 1;
+            }
+        }
+        self.touched.push(v);
     }
 
     /// The parameters.
@@ -332,30 +383,18 @@ impl Isam2 {
 
     /// The current estimate `Θ ⊕ Δ` of one variable (held-back variables: their initial value).
     pub fn estimate(&self, key: Key) -> Option<Variable> {
-        let v = self.vars[*self.key_slot.get(&key)?].as_ref()?;
-        Some(if v.in_system {
-            v.theta.retract(&v.delta)
-        } else {
-            v.theta.clone()
-        })
+        self.estimate.get(key).cloned()
     }
 
-    /// The current estimate of every variable.
+    /// The current estimate of every variable, maintained incrementally: borrowing it costs
+    /// nothing, whatever the graph's size.
+    pub fn current_estimate(&self) -> &Values {
+        &self.estimate
+    }
+
+    /// The current estimate of every variable, as an owned copy (O(variables)).
     pub fn calculate_estimate(&self) -> Values {
-        self.vars
-            .iter()
-            .flatten()
-            .map(|v| {
-                (
-                    v.key,
-                    if v.in_system {
-                        v.theta.retract(&v.delta)
-                    } else {
-                        v.theta.clone()
-                    },
-                )
-            })
-            .collect()
+        self.estimate.clone()
     }
 
     /// The linearisation point Θ.
@@ -632,6 +671,7 @@ impl Isam2 {
                 }
             };
             self.key_slot.insert(k, s);
+            self.touched.push(s);
             undo.new_vars.push(s);
         }
         self.ensure_scratch();
@@ -680,14 +720,16 @@ impl Isam2 {
             .is_multiple_of(self.params.relinearize_skip)
         {
             let beta = self.params.relinearize_threshold;
+            // The candidates are exactly the in-system variables with some |Δ| > β, in slot
+            // order, as a scan of every variable would find them.
             let relin: Vec<usize> = self
-                .vars
+                .relin_candidates
                 .iter()
-                .enumerate()
-                .filter_map(|(i, v)| {
-                    v.as_ref()
-                        .filter(|v| v.in_system && v.delta.iter().any(|d| d.abs() > beta))
-                        .map(|_| i)
+                .copied()
+                .filter(|&v| {
+                    self.vars[v]
+                        .as_ref()
+                        .is_some_and(|s| s.in_system && s.delta.iter().any(|d| d.abs() > beta))
                 })
                 .collect();
             report.relinearized_variables = relin.len();
@@ -698,6 +740,7 @@ impl Isam2 {
                 let old_delta = std::mem::replace(&mut slot.delta, vec![0.0; slot.dim]);
                 slot.theta = old_theta.retract(&old_delta);
                 undo.relinearized.push((v, old_theta, old_delta));
+                self.touched.push(v);
                 affected.push(v);
                 refresh.extend(self.var(v).factors.iter().copied());
             }
@@ -749,13 +792,16 @@ impl Isam2 {
         }
         for &v in forget {
             if self.vars[v].as_ref().is_some_and(|s| s.factors.is_empty()) {
+                self.set_in_system(v, false);
                 let key = self.var(v).key;
                 self.key_slot.remove(&key);
+                self.estimate.remove(key);
                 self.vars[v] = None;
                 self.free_vars.push(v);
             }
         }
-        report.held_back_variables = self.vars.iter().flatten().filter(|v| !v.in_system).count();
+        self.flush_touched();
+        report.held_back_variables = self.key_slot.len() - self.in_system_vars;
         report.cliques = self.num_cliques();
         Ok(report)
     }
@@ -784,6 +830,7 @@ impl Isam2 {
             let s = self.var_mut(v);
             s.theta = theta;
             s.delta = delta;
+            self.touched.push(v);
         }
         for f in undo.removed_factors {
             if let Some(fs) = self.factors[f].as_mut() {
@@ -796,9 +843,9 @@ impl Isam2 {
             }
         }
         for v in undo.admitted_vars {
-            if let Some(vs) = self.vars[v].as_mut() {
-                vs.in_system = false;
-                vs.delta.iter_mut().for_each(|d| *d = 0.0);
+            if self.vars[v].is_some() {
+                self.set_in_system(v, false);
+                self.var_mut(v).delta.iter_mut().for_each(|d| *d = 0.0);
             }
         }
         for f in undo.new_factors.into_iter().rev() {
@@ -807,9 +854,11 @@ impl Isam2 {
         for v in undo.new_vars.into_iter().rev() {
             if let Some(vs) = self.vars[v].take() {
                 self.key_slot.remove(&vs.key);
+                self.estimate.remove(vs.key);
                 self.free_vars.push(v);
             }
         }
+        self.flush_touched();
         self.update_count = self.update_count.saturating_sub(1);
         self.pending = (0..self.factors.len())
             .filter(|&f| self.factors[f].as_ref().is_some_and(|s| !s.in_system))
@@ -884,7 +933,7 @@ impl Isam2 {
             .collect();
         admitted_vars.sort_unstable();
         for &v in &admitted_vars {
-            self.var_mut(v).in_system = true;
+            self.set_in_system(v, true);
             undo.admitted_vars.push(v);
         }
         for &f in &pending_factors {
@@ -1007,9 +1056,9 @@ impl Isam2 {
             self.free_cliques.push(c);
         }
         for &v in &dropped {
+            self.set_in_system(v, false);
             let s = self.var_mut(v);
             s.clique = NONE;
-            s.in_system = false;
             s.delta.iter_mut().for_each(|d| *d = 0.0);
         }
         let mut ids = Vec::with_capacity(new_cliques.len());
@@ -1085,6 +1134,7 @@ impl Isam2 {
             solved += 1;
             stack.extend(self.clique(c).children.iter().copied());
         }
+        self.flush_touched();
         solved
     }
 
@@ -1165,6 +1215,7 @@ impl Isam2 {
                 *d = *new;
             }
             off += s.dim;
+            self.touched.push(v);
         }
         change
     }

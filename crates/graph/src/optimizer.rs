@@ -1,6 +1,7 @@
 //! Batch optimisers: Gauss-Newton and Levenberg-Marquardt.
 
 use crate::sparse::SparseSystem;
+use crate::values::Variable;
 use crate::{FactorGraph, GraphError, Values};
 use std::time::Instant;
 
@@ -141,6 +142,51 @@ impl Optimizer for GaussNewton {
     }
 }
 
+/// Up to `max_iterations` Gauss-Newton iterations from `vars`; returns the lowest point
+/// reached and its error when it is below `error` (the start's).
+fn gauss_newton_polish(
+    sys: &mut SparseSystem,
+    vars: &[Variable],
+    error: f64,
+    max_iterations: usize,
+    tolerances: (f64, f64),
+    log: &mut Vec<IterationInfo>,
+) -> Result<Option<(Vec<Variable>, f64)>, GraphError> {
+    let mut at = vars.to_vec();
+    let mut at_error = error;
+    let mut best: Option<(Vec<Variable>, f64)> = None;
+    for it in 1..=max_iterations {
+        let t = Instant::now();
+        sys.linearize(&at)?;
+        let Ok(delta) = sys.solve(0.0, false) else {
+            break;
+        };
+        let next = sys.retract(&at, &delta);
+        let e = match sys.error(&next) {
+            Ok(e) => e,
+            Err(GraphError::NonFinite { .. }) => break,
+            Err(e) => return Err(e),
+        };
+        log.push(IterationInfo {
+            iteration: log.last().map_or(it, |l| l.iteration + 1),
+            error: e,
+            lambda: 0.0,
+            solves: 1,
+            seconds: t.elapsed().as_secs_f64(),
+        });
+        if e < best.as_ref().map_or(error, |b| b.1) {
+            best = Some((next.clone(), e));
+        }
+        let settled = converged(tolerances.0, tolerances.1, at_error, e);
+        at = next;
+        at_error = e;
+        if settled {
+            break;
+        }
+    }
+    Ok(best)
+}
+
 /// Parameters of [`LevenbergMarquardt`] (defaults as GTSAM's).
 #[derive(Clone, Debug, PartialEq)]
 pub struct LevenbergMarquardtParams {
@@ -160,6 +206,11 @@ pub struct LevenbergMarquardtParams {
     pub lambda_lower_bound: f64,
     /// Damp with `λ·diag(H)` instead of `λ·I`.
     pub diagonal_damping: bool,
+    /// After convergence, up to this many Gauss-Newton iterations from the solution, kept only
+    /// if they end lower (0: none). Monotone LM can stall in the curved valleys of long
+    /// chains (a 200k-pose chain stopped 1.4 above GN's minimum); undamped steps, which may go
+    /// up before they come down, cross them.
+    pub gauss_newton_polish: usize,
 }
 
 impl Default for LevenbergMarquardtParams {
@@ -173,6 +224,7 @@ impl Default for LevenbergMarquardtParams {
             lambda_upper_bound: 1e5,
             lambda_lower_bound: 0.0,
             diagonal_damping: false,
+            gauss_newton_polish: 10,
         }
     }
 }
@@ -206,6 +258,8 @@ impl Optimizer for LevenbergMarquardt {
         let initial_error = sys.error(&vars)?;
         let mut error = initial_error;
         let mut lambda = p.lambda_initial;
+        // Growth of λ on consecutive rejections (Nielsen): 2, 4, 8 …
+        let mut nu = 2.0;
         let mut iterations = Vec::new();
         let mut done = false;
         'outer: for it in 1..=p.max_iterations {
@@ -217,8 +271,9 @@ impl Optimizer for LevenbergMarquardt {
                 let step = match sys.solve(lambda, p.diagonal_damping) {
                     Ok(delta) => {
                         let next = sys.retract(&vars, &delta);
+                        let predicted = sys.predicted_decrease(&delta);
                         match sys.error(&next) {
-                            Ok(e) if e < error => Some((next, e)),
+                            Ok(e) if e < error => Some((next, e, predicted)),
                             Ok(_) => None,
                             // A step into a region where a factor is undefined is just a bad step.
                             Err(GraphError::NonFinite { .. }) => None,
@@ -235,7 +290,7 @@ impl Optimizer for LevenbergMarquardt {
                     Err(e) => return Err(e),
                 };
                 match step {
-                    Some((next, new_error)) => {
+                    Some((next, new_error, predicted)) => {
                         vars = next;
                         let prev = error;
                         error = new_error;
@@ -246,7 +301,14 @@ impl Optimizer for LevenbergMarquardt {
                             solves,
                             seconds: t.elapsed().as_secs_f64(),
                         });
-                        lambda = (lambda / p.lambda_factor).max(p.lambda_lower_bound);
+                        // Gain-ratio update (Nielsen 1999): shrink λ by up to 3× when the
+                        // quadratic model predicted the decrease well, keep it when it did
+                        // not. A fixed ÷10 / ×10 bang-bang oscillates on long, soft chains and
+                        // crawls along their valleys far above the minimum.
+                        let rho = (prev - new_error) / predicted.max(f64::MIN_POSITIVE);
+                        let shrink = (1.0 - (2.0 * rho - 1.0).powi(3)).max(1.0 / 3.0);
+                        lambda = (lambda * shrink.min(1.0)).max(p.lambda_lower_bound);
+                        nu = 2.0;
                         if converged(p.relative_tolerance, p.absolute_tolerance, prev, new_error) {
                             done = true;
                             break 'outer;
@@ -254,7 +316,8 @@ impl Optimizer for LevenbergMarquardt {
                         break;
                     }
                     None => {
-                        lambda *= p.lambda_factor;
+                        lambda *= nu;
+                        nu *= 2.0;
                         if lambda > p.lambda_upper_bound {
                             // No step lowers the error any more: we are at a minimum.
                             iterations.push(IterationInfo {
@@ -269,6 +332,21 @@ impl Optimizer for LevenbergMarquardt {
                         }
                     }
                 }
+            }
+        }
+        if done && p.gauss_newton_polish > 0 {
+            let mut log = iterations.clone();
+            if let Some((better, e)) = gauss_newton_polish(
+                &mut sys,
+                &vars,
+                error,
+                p.gauss_newton_polish,
+                (p.relative_tolerance, p.absolute_tolerance),
+                &mut log,
+            )? {
+                vars = better;
+                error = e;
+                iterations = log;
             }
         }
         Ok(OptimizationResult {

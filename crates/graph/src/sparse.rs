@@ -411,6 +411,22 @@ impl SparseSystem {
         Ok(x)
     }
 
+    /// The decrease of the quadratic model `½‖r‖²` predicted for `delta`:
+    /// `−gᵀδ − ½ δᵀHδ` at the current linearisation.
+    pub fn predicted_decrease(&self, delta: &[f64]) -> f64 {
+        let g: f64 = self.gradient.iter().zip(delta).map(|(g, d)| g * d).sum();
+        // H is stored as its upper triangle in compressed columns.
+        let mut quad = 0.0;
+        for c in 0..self.n {
+            for p in self.col_ptr[c]..self.col_ptr[c + 1] {
+                let r = self.row_idx[p];
+                let h = self.hessian[p] * delta[r] * delta[c];
+                quad += if r == c { h } else { 2.0 * h };
+            }
+        }
+        -g - 0.5 * quad
+    }
+
     /// `vars ⊕ δ`, with `δ` in the system's scalar layout.
     pub fn retract(&self, vars: &[Variable], delta: &[f64]) -> Vec<Variable> {
         vars.iter()

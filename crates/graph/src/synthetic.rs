@@ -49,6 +49,36 @@ pub struct SyntheticPoseGraph {
     pub truth: Values,
     /// Edges `(from, to)` in graph order after the prior.
     pub edges: Vec<(u64, u64)>,
+    /// The measurement of each edge.
+    pub measurements: Vec<Pose2>,
+    /// σ of each measurement `[x, y, θ]`.
+    pub sigmas: [f64; 3],
+}
+
+impl SyntheticPoseGraph {
+    /// The problem as a g2o graph (vertices at the initial guess; the prior on pose 0 is
+    /// left out, as `solve` adds its own gauge prior).
+    pub fn to_g2o(&self) -> crate::g2o::G2oGraph {
+        let mut g = crate::g2o::G2oGraph::default();
+        for (k, v) in self.initial.iter() {
+            if let Some(p) = v.as_pose2() {
+                g.vertices.insert(k.0, *p);
+            }
+        }
+        let info = crate::Matrix::from_diagonal(&crate::Vector::from_iterator(
+            3,
+            self.sigmas.iter().map(|s| 1.0 / (s * s)),
+        ));
+        for (&(from, to), m) in self.edges.iter().zip(&self.measurements) {
+            g.edges.push(crate::g2o::G2oEdge {
+                from,
+                to,
+                measured: *m,
+                information: info.clone(),
+            });
+        }
+        g
+    }
 }
 
 /// Generates a random walk on a grid-like path (unit steps, random turns) with noisy
@@ -68,6 +98,7 @@ pub fn pose_graph(spec: &PoseGraphSpec) -> Result<SyntheticPoseGraph, GraphError
     let mut initial = Values::new();
     let mut graph = FactorGraph::new();
     let mut edges = Vec::new();
+    let mut measurements = Vec::new();
     let mut poses = vec![Pose2::identity()];
     for _ in 1..spec.poses {
         let turn = match rng.random_range(0..10) {
@@ -105,6 +136,7 @@ pub fn pose_graph(spec: &PoseGraphSpec) -> Result<SyntheticPoseGraph, GraphError
             noise.clone(),
         )?);
         edges.push((i as u64 - 1, i as u64));
+        measurements.push(m);
         guess = guess.compose(&m);
         initial.insert(Key(i as u64), guess);
         if i >= 3 && rng.random::<f64>() < spec.loop_closure_probability {
@@ -118,6 +150,7 @@ pub fn pose_graph(spec: &PoseGraphSpec) -> Result<SyntheticPoseGraph, GraphError
                 noise.clone(),
             )?);
             edges.push((j as u64, i as u64));
+            measurements.push(m);
         }
     }
     Ok(SyntheticPoseGraph {
@@ -125,5 +158,11 @@ pub fn pose_graph(spec: &PoseGraphSpec) -> Result<SyntheticPoseGraph, GraphError
         initial,
         truth,
         edges,
+        measurements,
+        sigmas: [
+            spec.sigma_translation,
+            spec.sigma_translation,
+            spec.sigma_rotation,
+        ],
     })
 }

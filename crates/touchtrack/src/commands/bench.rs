@@ -30,6 +30,60 @@ pub enum Which {
     Simulate(SimulateBenchArgs),
     /// Seconds of one auto-encoder training epoch (compare: bench/autoencoder_vs_pytorch.sh).
     Autoencoder(AutoencoderBenchArgs),
+    /// Writes a seeded synthetic chain with local loop closures as a g2o file (the graphs of
+    /// the iSAM2 scale curve, `bench/isam2_scale.sh`).
+    Chain(ChainArgs),
+}
+
+/// Arguments of `touchtrack bench chain`.
+#[derive(Args, Debug)]
+pub struct ChainArgs {
+    /// Poses (2 to 10 000 000).
+    #[arg(long, default_value_t = 10_000)]
+    pub poses: usize,
+    /// Probability of a loop closure per pose.
+    #[arg(long, default_value_t = 0.2)]
+    pub loop_closure_probability: f64,
+    /// Loop closures reach at most this many poses back.
+    #[arg(long, default_value_t = 50)]
+    pub max_loop_span: usize,
+    /// Seed.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// The g2o file to write.
+    #[arg(long)]
+    pub out: std::path::PathBuf,
+    /// Replace an existing file.
+    #[arg(long)]
+    pub force: bool,
+}
+
+fn chain(a: &ChainArgs) -> Result<()> {
+    anyhow::ensure!(
+        (2..=10_000_000).contains(&a.poses),
+        "--poses must be between 2 and 10000000"
+    );
+    anyhow::ensure!(
+        (0.0..=1.0).contains(&a.loop_closure_probability) && a.max_loop_span >= 2,
+        "--loop-closure-probability must be in [0, 1] and --max-loop-span ≥ 2"
+    );
+    let overwrite = crate::commands::prepare_output(&a.out, a.force, &[])?;
+    let g = touchtrack_graph::synthetic::pose_graph(&touchtrack_graph::synthetic::PoseGraphSpec {
+        poses: a.poses,
+        loop_closure_probability: a.loop_closure_probability,
+        max_loop_span: a.max_loop_span,
+        seed: a.seed,
+        ..Default::default()
+    })?;
+    let g2o = g.to_g2o();
+    g2o.write(&a.out, None, overwrite)?;
+    println!(
+        "{} poses, {} edges → {}",
+        g2o.vertices.len(),
+        g2o.edges.len(),
+        a.out.display()
+    );
+    Ok(())
 }
 
 /// Arguments of `touchtrack bench autoencoder`.
@@ -172,6 +226,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         Which::FixedLag(a) => fixed_lag(a),
         Which::Simulate(a) => simulate_bench(a),
         Which::Autoencoder(a) => autoencoder_bench(a),
+        Which::Chain(a) => chain(a),
     }
 }
 

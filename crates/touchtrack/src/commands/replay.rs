@@ -58,7 +58,6 @@ pub fn run(args: &SolveArgs) -> Result<()> {
     let mut step_ms = Vec::with_capacity(ids.len());
     let mut reeliminated = Vec::with_capacity(ids.len());
     let start = Instant::now();
-    let mut estimate;
     let mut prev: Option<(u64, Pose2)> = None;
     for &k in &ids {
         let mut graph = FactorGraph::new();
@@ -99,10 +98,10 @@ pub fn run(args: &SolveArgs) -> Result<()> {
         let report = isam
             .update(&graph, &values, &[])
             .with_context(|| format!("{}: step {k}", args.file.display()))?;
-        estimate = isam.calculate_estimate();
+        // The full estimate after every step: maintained by the solver where it changed.
+        let pk = isam.current_estimate().pose2(Key(k)).unwrap_or(init);
         step_ms.push(t.elapsed().as_secs_f64() * 1e3);
         reeliminated.push(report.reeliminated_variables);
-        let pk = estimate.pose2(Key(k)).unwrap_or(init);
         prev = Some((k, pk));
     }
     let replay_error = isam.error()?;
@@ -111,7 +110,7 @@ pub fn run(args: &SolveArgs) -> Result<()> {
     let t = Instant::now();
     let refine_updates = isam.refine(args.refine)?;
     let refine_seconds = t.elapsed().as_secs_f64();
-    estimate = isam.calculate_estimate();
+    let estimate = isam.calculate_estimate();
     let total_seconds = start.elapsed().as_secs_f64();
     let final_error = isam.error()?;
     let held_back = isam.held_back();
