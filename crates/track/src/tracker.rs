@@ -75,8 +75,11 @@ pub struct MeasurementGate {
 impl Default for MeasurementGate {
     fn default() -> Self {
         Self {
-            margin_xy: 0.01,
-            margin_theta: 0.1,
+            // About 3× the largest constant-velocity innovation of the simulator's planner
+            // (3.6 cm, 0.21 rad per frame at the abrupt starts and stops of a reposition):
+            // generous for any arm, and still 100× below a 10 m glitch.
+            margin_xy: 0.1,
+            margin_theta: 0.6,
             max_acceleration: 10.0,
             max_angular_acceleration: 50.0,
             predicted_sigma_factor: 10.0,

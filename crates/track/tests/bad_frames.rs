@@ -42,8 +42,12 @@ fn track(
     let cfg = TrackerConfig::new(shape.limit_surface_ratio());
     let mut tracker = Tracker::new(cfg, Arc::new(shape), seq.frames[0].object).unwrap();
     let mut rejected = 0;
-    for (_, f) in frames {
+    for (k, f) in frames {
         let r = tracker.step(f, source).unwrap();
+        if r.rejected_sensor && std::env::var("DBG").is_ok() {
+            let p = seq.frames[k.saturating_sub(1)].sensor_measured;
+            eprintln!("rejected {k} t={} {:?} prev {:?}", f.time, f.sensor, p);
+        }
         rejected += r.rejected_sensor as usize;
     }
     let truth: Vec<Pose2> = frames.iter().map(|(k, _)| seq.frames[*k].object).collect();
