@@ -211,7 +211,8 @@ impl SdfGrid {
                 raw.grid_size_y
             )));
         }
-        let mut data = Vec::with_capacity(raw.grid_size_x * raw.grid_size_y);
+        // Sized by the data actually given, never by the declared sizes (which may be huge).
+        let mut data = Vec::with_capacity(raw.grid_data.iter().map(Vec::len).sum());
         for (r, row) in raw.grid_data.iter().enumerate() {
             if row.len() != raw.grid_size_x {
                 return Err(bad(format!(

@@ -23,7 +23,7 @@
 use crate::factor::linearize_whitened;
 use crate::linear_container::LinearContainerFactor;
 use crate::sparse::with_refs;
-use crate::{Factor, FactorGraph, GraphError, Key, Matrix, Values, Variable};
+use crate::{ConditionedFactor, Factor, FactorGraph, GraphError, Key, Matrix, Values, Variable};
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::cholesky::llt::factor::{cholesky_in_place, cholesky_in_place_scratch, LltError};
 use faer::linalg::matmul::matmul;
@@ -541,6 +541,44 @@ impl Isam2 {
         }
         let remove: Vec<FactorId> = fs.iter().map(|&f| FactorId(f)).collect();
         self.update_inner(&new_factor, &Values::new(), &remove, &m)
+    }
+
+    /// Drops the variables `keys` by conditioning on their current estimate: every factor on
+    /// them is replaced by a [`ConditionedFactor`] over its other variables (or removed when it
+    /// has none). Unlike [`Isam2::marginalize`] no dense marginal appears over the neighbours,
+    /// so a sliding window costs the same whatever the factors' reach; the dropped variables'
+    /// remaining uncertainty is lost.
+    pub fn condition(&mut self, keys: &[Key]) -> Result<UpdateReport, GraphError> {
+        let mut m: Vec<usize> = Vec::with_capacity(keys.len());
+        let mut fixed: Vec<(Key, Variable)> = Vec::with_capacity(keys.len());
+        for k in keys {
+            let v = *self.key_slot.get(k).ok_or(GraphError::MissingVariable {
+                factor: usize::MAX,
+                key: *k,
+            })?;
+            m.push(v);
+            let value = self.estimate(*k).ok_or(GraphError::MissingVariable {
+                factor: usize::MAX,
+                key: *k,
+            })?;
+            fixed.push((*k, value));
+        }
+        m.sort_unstable();
+        m.dedup();
+        let mut fs: Vec<usize> = m
+            .iter()
+            .flat_map(|&v| self.var(v).factors.iter().copied())
+            .collect();
+        fs.sort_unstable();
+        fs.dedup();
+        let new_factors: Vec<Arc<dyn Factor>> = fs
+            .iter()
+            .filter(|&&f| self.fac(f).in_system)
+            .filter_map(|&f| ConditionedFactor::new(Arc::clone(&self.fac(f).factor), &fixed))
+            .map(|c| Arc::new(c) as Arc<dyn Factor>)
+            .collect();
+        let remove: Vec<FactorId> = fs.iter().map(|&f| FactorId(f)).collect();
+        self.update_inner(&new_factors, &Values::new(), &remove, &m)
     }
 
     fn ensure_scratch(&mut self) {

@@ -12,6 +12,7 @@
 //! optimiser loops and the whole Bayes tree (no crate has an incremental solver) are written
 //! here, on `faer`'s sparse Cholesky, AMD ordering and dense kernels.
 
+mod conditioned;
 mod error;
 mod factor;
 mod factors;
@@ -28,6 +29,7 @@ mod sparse;
 pub mod synthetic;
 mod values;
 
+pub use conditioned::ConditionedFactor;
 pub use error::GraphError;
 pub use factor::Factor;
 pub use factors::{BetweenFactor, PriorFactor};

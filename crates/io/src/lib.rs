@@ -199,8 +199,9 @@ fn parent_and_name(path: &Path) -> Result<(PathBuf, String), OutputError> {
     Ok((parent, name))
 }
 
-/// A temporary-name builder for `name`, with ordinary (umask-filtered) permissions rather
-/// than tempfile's private 0600/0700: the output is the user's file, not a secret.
+/// A temporary-name builder with a prefix, and the permissions of an ordinary file or folder
+/// (0644 / 0755) rather than tempfile's private 0600 / 0700: the output is the user's file,
+/// not a secret.
 fn builder(prefix: &str, mode: u32) -> tempfile::Builder<'_, 'static> {
     let mut b = tempfile::Builder::new();
     b.prefix(prefix);

@@ -277,6 +277,7 @@ pub fn run_sequence(
         contact: perceived.contact.clone(),
         tactile_factors: 0,
     };
+    let smoothed_every = n.div_ceil(SMOOTHED_ERROR_SAMPLES).max(1);
     for t in 0..n {
         let frame = TrackerFrame {
             sensor: sensor[t],
@@ -293,16 +294,27 @@ pub fn run_sequence(
             ((step.object.x - truth[t].x).powi(2) + (step.object.y - truth[t].y).powi(2)).sqrt(),
             wrap_angle(step.object.theta - truth[t].theta).abs(),
         ]);
-        let est = tracker.trajectory();
-        out.smoothed_error
-            .push(trajectory_error(&est, &truth[..=t]));
-        if t + 1 == n {
-            out.estimate = est;
+        // The whole smoothed trajectory is O(t) to read: on long streams it is scored every
+        // `smoothed_every` steps (and at the last), the value held in between.
+        if t % smoothed_every == 0 || t + 1 == n {
+            let est = tracker.trajectory();
+            out.smoothed_error
+                .push(trajectory_error(&est, &truth[..=t]));
+            if t + 1 == n {
+                out.estimate = est;
+            }
+        } else {
+            let last = out.smoothed_error.last().copied().unwrap_or_default();
+            out.smoothed_error.push(last);
         }
     }
     out.tactile_factors = counting.count;
     Ok(out)
 }
+
+/// The smoothed error is scored at about this many steps of a sequence (every step up to
+/// this length), the final step always.
+pub const SMOOTHED_ERROR_SAMPLES: usize = 2000;
 
 /// Median and interquartile range.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]

@@ -34,6 +34,11 @@ pub struct TrackerConfig {
     /// Plausibility gate on the inputs (`None`: accept everything).
     #[serde(default = "default_gate")]
     pub gate: Option<MeasurementGate>,
+    /// Fixed-lag smoothing: drop (condition on) the poses of steps older than this many steps, so
+    /// per-step cost and memory stay flat on endless streams (`None`: smooth everything).
+    /// Must exceed the tactile window's `k_max`.
+    #[serde(default)]
+    pub fixed_lag_steps: Option<usize>,
 }
 
 fn default_gate() -> Option<MeasurementGate> {
@@ -144,6 +149,7 @@ impl TrackerConfig {
             relinearize_threshold: 0.1,
             relinearize_skip: 1,
             gate: default_gate(),
+            fixed_lag_steps: None,
         }
     }
 }
@@ -272,6 +278,8 @@ pub struct Tracker {
     gate: GateState,
     /// Consecutive steps whose sensor measurement was rejected.
     rejected_run: usize,
+    /// Object poses of the steps already dropped (fixed lag), as last estimated.
+    frozen: Vec<Pose2>,
 }
 
 impl std::fmt::Debug for Tracker {
@@ -294,10 +302,15 @@ impl Tracker {
             && config.c_squared.is_finite()
             && config.c_squared > 0.0
             && 0 < config.tactile_k.0
-            && config.tactile_k.0 < config.tactile_k.1;
+            && config.tactile_k.0 < config.tactile_k.1
+            && config
+                .fixed_lag_steps
+                .is_none_or(|l| l > config.tactile_k.1);
         if !valid {
             return Err(GraphError::InvalidInput(
-                "tracker config: need a finite initial pose, c² > 0 and 0 < k_min < k_max".into(),
+                "tracker config: need a finite initial pose, c² > 0, 0 < k_min < k_max and a \
+                 fixed lag above k_max"
+                    .into(),
             ));
         }
         let isam = Isam2::new(Isam2Params {
@@ -318,6 +331,37 @@ impl Tracker {
             last_time: None,
             gate: GateState::default(),
             rejected_run: 0,
+            frozen: Vec::new(),
+        })
+    }
+
+    /// Fixed lag: drops step `t − lag` once step `t` is in (conditioning the factors that
+    /// reach it on its estimate), keeping that estimate.
+    fn slide_window(&mut self) -> Result<(), GraphError> {
+        let Some(lag) = self.config.fixed_lag_steps else {
+            return Ok(());
+        };
+        let Some(old) = self.t.checked_sub(lag) else {
+            return Ok(());
+        };
+        let pose = self
+            .isam
+            .estimate(object_key(old))
+            .and_then(|v| v.as_pose2().copied())
+            .unwrap_or(Pose2::identity());
+        // Conditioning, not marginalisation: the tactile factors tie each step to 30 others,
+        // so a marginal would be dense over the whole tactile window at every step.
+        self.isam.condition(&[object_key(old), sensor_key(old)])?;
+        self.frozen.push(pose);
+        Ok(())
+    }
+
+    /// The object pose of step `k` as held now (dropped steps: as last estimated).
+    pub fn object_estimate(&self, k: usize) -> Option<Pose2> {
+        self.frozen.get(k).copied().or_else(|| {
+            self.isam
+                .estimate(object_key(k))
+                .and_then(|v| v.as_pose2().copied())
         })
     }
 
@@ -419,12 +463,7 @@ impl Tracker {
     pub fn trajectory(&self) -> Vec<Pose2> {
         // Object poses only: evaluation calls this every step, so no full estimate map.
         (0..self.t)
-            .map(|k| {
-                self.isam
-                    .estimate(object_key(k))
-                    .and_then(|v| v.as_pose2().copied())
-                    .unwrap_or(Pose2::identity())
-            })
+            .map(|k| self.object_estimate(k).unwrap_or(Pose2::identity()))
             .collect()
     }
 
@@ -435,9 +474,10 @@ impl Tracker {
             .optimize(&self.isam.factor_graph(), &self.isam.calculate_estimate())?;
         Ok((0..self.t)
             .map(|k| {
-                result
-                    .values
-                    .pose2(object_key(k))
+                self.frozen
+                    .get(k)
+                    .copied()
+                    .or_else(|| result.values.pose2(object_key(k)))
                     .unwrap_or(Pose2::identity())
             })
             .collect())
@@ -535,7 +575,6 @@ impl Tracker {
             .estimate(object_key(t))
             .and_then(|x| x.as_pose2().copied())
             .unwrap_or(self.last_object);
-        let seconds = start.elapsed().as_secs_f64();
         self.last_object = object;
         self.last_time = Some(frame.time);
         self.rejected_run = if rejected_sensor {
@@ -544,6 +583,8 @@ impl Tracker {
             0
         };
         self.t += 1;
+        self.slide_window()?;
+        let seconds = start.elapsed().as_secs_f64();
         Ok(StepResult {
             object,
             seconds,

@@ -203,3 +203,42 @@ fn dropped_frames_and_time_gaps_track_on() {
         "{gaps:.3} mm with gaps vs {base:.3} mm"
     );
 }
+
+#[test]
+fn fixed_lag_tracks_long_streams_close_to_full_smoothing() {
+    let mut c = SequenceConfig::new(Shape::PAPER_DISC, 21);
+    c.steps = 900;
+    c.render.width = 8;
+    c.render.height = 8;
+    let seq = simulate_sequence(&c);
+    let all = frames(&seq);
+    let shape = seq.config.shape;
+    let run = |lag: Option<usize>| {
+        let mut cfg = TrackerConfig::new(shape.limit_surface_ratio());
+        cfg.fixed_lag_steps = lag;
+        let mut tracker = Tracker::new(cfg, Arc::new(shape), seq.frames[0].object).unwrap();
+        let mut source = oracle(&seq);
+        for (k, f) in &all {
+            tracker
+                .step(f, &mut source)
+                .unwrap_or_else(|e| panic!("lag {lag:?}, step {k}: {e}"));
+        }
+        assert_eq!(tracker.trajectory().len(), all.len());
+        let truth: Vec<Pose2> = seq.frames.iter().map(|f| f.object).collect();
+        (
+            trajectory_error(&tracker.trajectory(), &truth).trans_euclidean * 1e3,
+            tracker.solver().num_variables(),
+        )
+    };
+    let (full, full_vars) = run(None);
+    let (lagged, lag_vars) = run(Some(100));
+    assert_eq!(full_vars, 2 * all.len());
+    assert!(
+        lag_vars <= 2 * 101,
+        "{lag_vars} variables held with a 100-step lag"
+    );
+    assert!(
+        lagged < 1.5 * full + 0.5,
+        "fixed lag {lagged:.3} mm vs full {full:.3} mm"
+    );
+}

@@ -125,6 +125,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
                 relin_skip: 1,
                 json: args.json,
                 force: false,
+                fixed_lag: None,
             },
             modes: None,
             out: report.clone(),

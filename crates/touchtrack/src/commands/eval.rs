@@ -3,6 +3,7 @@
 
 use crate::commands::{progress_bar, report};
 use anyhow::{bail, Context, Result};
+use clap::builder::TypedValueParser as _;
 use clap::{Args, ValueEnum};
 use rayon::prelude::*;
 use serde_json::json;
@@ -74,6 +75,10 @@ pub struct RunOptions {
     /// Replace an existing output folder.
     #[arg(long)]
     pub force: bool,
+    /// Fixed-lag smoothing over this many steps (more than 40, the tactile window) for
+    /// endless streams; default: smooth the whole sequence.
+    #[arg(long, value_parser = clap::value_parser!(u64).range(41..=1_000_000_000).map(|v| v as usize))]
+    pub fixed_lag: Option<usize>,
 }
 
 impl RunOptions {
@@ -209,10 +214,12 @@ pub fn run_modes(opts: &RunOptions, modes: &[Mode]) -> Result<(Vec<SequenceRun>,
         .collect();
     let pb = progress_bar(jobs.len() as u64, "track", opts.json)?;
     let (relin_threshold, relin_skip) = (opts.relin_threshold, opts.relin_skip);
+    let fixed_lag = opts.fixed_lag;
     let configure = move |c: &mut TrackerConfig| {
         c.full_tactile = full;
         c.relinearize_threshold = relin_threshold;
         c.relinearize_skip = relin_skip;
+        c.fixed_lag_steps = fixed_lag;
     };
     let sigma = match opts.tactile_sigma {
         SigmaChoice::Model => TactileSigma::Model(opts.sigma_scale),
@@ -256,7 +263,7 @@ pub fn parse_modes(s: &str) -> Result<Vec<Mode>> {
 }
 
 /// What the metrics mean, for the JSON and the report.
-pub const METRICS_DOC: &str = "Final-step values over sequences (median, IQR). rmse_trans_mm: smoothed Euclidean translation RMSE over the whole trajectory as held after the last step (mm); rmse_trans_axis_mm: the paper's per-axis figure sqrt(mean of dx² and dy² pooled) (mm, √2 smaller for isotropic errors); rmse_rot_deg: smoothed wrapped rotation RMSE (deg); causal_*: RMSE over the sequence of the pose of step t as estimated at step t; runtime_ms: wall time of each incremental update (add factors + iSAM2 update + current estimate).";
+pub const METRICS_DOC: &str = "Final-step values over sequences (median, IQR). rmse_trans_mm: smoothed Euclidean translation RMSE over the whole trajectory as held after the last step (mm); rmse_trans_axis_mm: the paper's per-axis figure sqrt(mean of dx² and dy² pooled) (mm, √2 smaller for isotropic errors); rmse_rot_deg: smoothed wrapped rotation RMSE (deg); causal_*: RMSE over the sequence of the pose of step t as estimated at step t; runtime_ms: wall time of each incremental update (add factors + iSAM2 update + current estimate, + marginalisation with --fixed-lag). The error-over-time curve of a sequence longer than 2000 steps is scored about 2000 times, held in between; final values are exact.";
 
 /// The metrics JSON of an evaluation.
 pub fn metrics_json(
@@ -272,6 +279,7 @@ pub fn metrics_json(
         "tactile_factor": format!("{:?}", opts.tactile).to_lowercase(),
         "tactile_sigma": format!("{:?}", opts.tactile_sigma).to_lowercase(),
         "sigma_scale": opts.sigma_scale,
+        "fixed_lag_steps": opts.fixed_lag,
         "sequences": sequences,
         "metrics": METRICS_DOC,
         "shapes": summary.shapes,
