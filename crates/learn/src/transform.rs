@@ -126,7 +126,7 @@ impl TransformConfig {
                 self.feature_dim
             ));
         }
-        if self.feature_type == FeatureType::Keypoint && self.feature_dim % 2 != 0 {
+        if self.feature_type == FeatureType::Keypoint && !self.feature_dim.is_multiple_of(2) {
             return Err(format!(
                 "feature_dim {} is odd: keypoint features are (x, y) pairs",
                 self.feature_dim

@@ -222,7 +222,8 @@ fn nan_weights_and_bad_transform_configs_are_refused() {
     let e = TransformNet::load(&dir, None).err().unwrap().to_string();
     assert!(e.contains("NaN"), "{e}");
     // Field checks, each naming the field.
-    let cases: [(&str, fn(&mut TransformConfig)); 5] = [
+    type Break = fn(&mut TransformConfig);
+    let cases: [(&str, Break); 5] = [
         ("residual_sigma", |c| {
             c.residual_sigma = Some([-1.0, 1.0, 1.0])
         }),

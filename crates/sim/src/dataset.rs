@@ -364,10 +364,24 @@ impl SeqRecord {
                 ));
             }
         }
-        for v in [self.mu, self.limit_surface_c, self.speed, self.rate_hz] {
-            if !v.is_finite() {
-                return Err(invalid(path, "a physics parameter is not finite"));
+        for (name, v) in [
+            ("mu", self.mu),
+            ("limit_surface_c", self.limit_surface_c),
+            ("speed", self.speed),
+            ("rate_hz", self.rate_hz),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(invalid(
+                    path,
+                    format!("{name} is {v}: expected a finite value ≥ 0"),
+                ));
             }
+        }
+        if self.rate_hz <= 0.0 {
+            return Err(invalid(path, "rate_hz must be > 0"));
+        }
+        if self.image_size.contains(&0) {
+            return Err(invalid(path, "image_size must be positive"));
         }
         for i in 0..n {
             let c = self.contact_flag[i];

@@ -7,11 +7,11 @@ use crate::tracker::{
     trajectory_error, ClassSigma, ConstTactile, NoTactile, OracleTactile, TactileSource, Tracker,
     TrackerConfig, TrackerFrame, TrajectoryError,
 };
-use crate::{TactileMeasurement, TrackError};
+use crate::{SignedDistance, TactileMeasurement, TrackError};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::sync::Arc;
-use touchtrack_geometry::{wrap_angle, Pose2, Shape, ShapeKind};
+use touchtrack_geometry::{wrap_angle, Pose2, SdfGrid, Shape, ShapeKind, Vector2};
 use touchtrack_learn::model::TactileModel;
 use touchtrack_sim::dataset::SeqOnDisk;
 use touchtrack_sim::ContactClass;
@@ -252,7 +252,7 @@ pub fn run_sequence(
         });
     }
     configure(&mut config);
-    let mut tracker = Tracker::new(config, Arc::new(r.shape), truth[0])?;
+    let mut tracker = Tracker::new(config, object_sdf(seq)?, truth[0])?;
     let mut counting = Counting {
         inner: source.as_mut(),
         count: 0,
@@ -310,6 +310,51 @@ pub fn run_sequence(
     }
     out.tactile_factors = counting.count;
     Ok(out)
+}
+
+/// The object's signed distance: the dataset's `sdf.json` (beside the shape's `seq/` folder)
+/// when there is one, as the paper's estimator reads it, after checking it against the shape
+/// the sequence records; the exact shape otherwise.
+pub fn object_sdf(seq: &SeqOnDisk) -> Result<Arc<dyn SignedDistance>, TrackError> {
+    let shape = seq.record.shape;
+    let Some(path) = seq
+        .json
+        .parent()
+        .and_then(|d| d.parent())
+        .map(|d| d.join("sdf.json"))
+        .filter(|p| p.is_file())
+    else {
+        return Ok(Arc::new(shape));
+    };
+    let grid = SdfGrid::read_json(&path).map_err(|e| {
+        TrackError::Invalid(format!("{e} (the object SDF of {})", seq.json.display()))
+    })?;
+    // Agreement inside the grid, away from its border: a grid of another object is an error.
+    let (cols, rows) = grid.size();
+    let tolerance = 2.0 * grid.resolution() + 1e-3;
+    for i in 1..8 {
+        for j in 1..8 {
+            let p = grid.origin()
+                + Vector2::new(
+                    grid.resolution() * (cols - 1) as f64 * i as f64 / 8.0,
+                    grid.resolution() * (rows - 1) as f64 * j as f64 / 8.0,
+                );
+            let (exact, _) = shape.sdf_with_gradient(&p);
+            let stored = grid.sample(&p).value;
+            if (exact - stored).abs() > tolerance {
+                return Err(TrackError::Invalid(format!(
+                    "{}: the SDF is {stored:.4} m at ({:.3}, {:.3}) but the shape {:?} recorded in {} \
+                     gives {exact:.4} m: not this object's SDF",
+                    path.display(),
+                    p.x,
+                    p.y,
+                    shape,
+                    seq.json.display()
+                )));
+            }
+        }
+    }
+    Ok(Arc::new(grid))
 }
 
 /// The smoothed error is scored at about this many steps of a sequence (every step up to
