@@ -309,6 +309,21 @@ fn incomplete_datasets_are_refused_and_named() {
         .replace("\"frames\": 80", "\"frames\": 81");
     std::fs::write(&m, text).unwrap();
     fails(&["inspect", &s(&short)], "the manifest says 81");
+    // An SDF that is not this object's.
+    let wrong_sdf = d.join("wrong-sdf");
+    copy_tree(&data, &wrong_sdf);
+    let sdf = wrong_sdf.join("disc/sdf.json");
+    let mut v: serde_json::Value = serde_json::from_slice(&std::fs::read(&sdf).unwrap()).unwrap();
+    for row in v["grid_data"].as_array_mut().unwrap() {
+        for x in row.as_array_mut().unwrap() {
+            *x = serde_json::json!(x.as_f64().unwrap() + 0.05);
+        }
+    }
+    std::fs::write(&sdf, v.to_string()).unwrap();
+    fails(
+        &["eval", "--data", &s(&wrong_sdf), "--modes", "oracle", "--out", &s(&d.join("r2"))],
+        "not this object's SDF",
+    );
     // A sub-folder of a dataset reads through the manifest above it.
     succeeds(&[
         "inspect",
