@@ -34,9 +34,10 @@ pub struct TrackerConfig {
     /// Plausibility gate on the inputs (`None`: accept everything).
     #[serde(default = "default_gate")]
     pub gate: Option<MeasurementGate>,
-    /// Fixed-lag smoothing: drop (condition on) the poses of steps older than this many steps, so
-    /// per-step cost and memory stay flat on endless streams (`None`: smooth everything).
-    /// Must exceed the tactile window's `k_max`.
+    /// Fixed-lag smoothing: keep at least this many recent steps, dropping older ones in
+    /// blocks of half of it (by conditioning on their estimates), so per-step cost and memory
+    /// stay flat on endless streams (`None`: smooth everything). Must exceed the tactile
+    /// window's `k_max`.
     #[serde(default)]
     pub fixed_lag_steps: Option<usize>,
 }
@@ -335,24 +336,32 @@ impl Tracker {
         })
     }
 
-    /// Fixed lag: drops step `t − lag` once step `t` is in (conditioning the factors that
-    /// reach it on its estimate), keeping that estimate.
+    /// Fixed lag: once more than `1.5 · lag` steps are held, drops the oldest `lag / 2` of
+    /// them at once (conditioning the factors that reach them on their estimates), keeping
+    /// those estimates. Dropping steps re-eliminates the window up to the newest step (the
+    /// tactile factors tie each step to 30 later ones), so it is done in blocks: its cost
+    /// lands on fewer than 1% of the steps, and the solver holds `lag` to `1.5 · lag` steps.
     fn slide_window(&mut self) -> Result<(), GraphError> {
         let Some(lag) = self.config.fixed_lag_steps else {
             return Ok(());
         };
-        let Some(old) = self.t.checked_sub(lag) else {
+        let block = (lag / 2).max(1);
+        let first = self.frozen.len();
+        if self.t < first + lag + block {
             return Ok(());
-        };
-        let pose = self
-            .isam
-            .estimate(object_key(old))
-            .and_then(|v| v.as_pose2().copied())
-            .unwrap_or(Pose2::identity());
-        // Conditioning, not marginalisation: the tactile factors tie each step to 30 others,
-        // so a marginal would be dense over the whole tactile window at every step.
-        self.isam.condition(&[object_key(old), sensor_key(old)])?;
-        self.frozen.push(pose);
+        }
+        let mut keys = Vec::with_capacity(2 * block);
+        for k in first..first + block {
+            let pose = self
+                .isam
+                .estimate(object_key(k))
+                .and_then(|v| v.as_pose2().copied())
+                .unwrap_or(Pose2::identity());
+            self.frozen.push(pose);
+            keys.extend([object_key(k), sensor_key(k)]);
+        }
+        // Conditioning, not marginalisation: a marginal would be dense over the tactile window.
+        self.isam.condition(&keys)?;
         Ok(())
     }
 
