@@ -392,6 +392,23 @@ impl Isam2 {
         &self.estimate
     }
 
+    /// `Θ ⊕ Δ` recomputed from every variable (O(variables)): the reference the persistent
+    /// estimate is checked against.
+    pub fn rebuild_estimate(&self) -> Values {
+        self.vars
+            .iter()
+            .flatten()
+            .map(|v| {
+                let value = if v.in_system {
+                    v.theta.retract(&v.delta)
+                } else {
+                    v.theta.clone()
+                };
+                (v.key, value)
+            })
+            .collect()
+    }
+
     /// The current estimate of every variable, as an owned copy (O(variables)).
     pub fn calculate_estimate(&self) -> Values {
         self.estimate.clone()

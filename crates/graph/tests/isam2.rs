@@ -370,3 +370,48 @@ fn bad_updates_are_errors_and_leave_the_solver_intact() {
     isam.update(&g, &v, &[]).unwrap();
     assert!((isam.estimate(Key(1)).unwrap().as_pose2().unwrap().x - 1.0).abs() < 1e-6);
 }
+
+/// The incrementally maintained estimate is exactly `Θ ⊕ Δ` after every update, after
+/// marginalising and conditioning, and after a full back-substitution.
+#[test]
+fn the_persistent_estimate_matches_a_full_rebuild_after_every_update() {
+    let p = pose_graph(&PoseGraphSpec {
+        poses: 300,
+        loop_closure_probability: 0.3,
+        max_loop_span: 40,
+        seed: 5,
+        ..Default::default()
+    })
+    .unwrap();
+    let mut isam = Isam2::new(Isam2Params {
+        relinearize_threshold: 0.01,
+        ..Default::default()
+    });
+    let factors = p.graph.factors();
+    let mut next = 0;
+    for k in 0..300u64 {
+        let mut g = FactorGraph::new();
+        while next < factors.len() && factors[next].keys().iter().all(|key| key.0 <= k) {
+            g.add_shared(Arc::clone(&factors[next]));
+            next += 1;
+        }
+        let mut v = Values::new();
+        v.insert(Key(k), p.initial.get(Key(k)).unwrap().clone());
+        isam.update(&g, &v, &[]).unwrap();
+        if k > 60 && k % 7 == 0 {
+            isam.condition(&[Key(k - 60)]).unwrap();
+        }
+        if k > 60 && k % 11 == 0 && k % 7 != 0 {
+            isam.marginalize(&[Key(k - 60)]).unwrap();
+        }
+        assert_eq!(
+            isam.current_estimate(),
+            &isam.rebuild_estimate(),
+            "after step {k}"
+        );
+    }
+    isam.backsubstitute_all();
+    assert_eq!(isam.current_estimate(), &isam.rebuild_estimate());
+    isam.refine(5).unwrap();
+    assert_eq!(isam.current_estimate(), &isam.rebuild_estimate());
+}

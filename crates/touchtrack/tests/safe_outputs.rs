@@ -321,7 +321,15 @@ fn incomplete_datasets_are_refused_and_named() {
     }
     std::fs::write(&sdf, v.to_string()).unwrap();
     fails(
-        &["eval", "--data", &s(&wrong_sdf), "--modes", "oracle", "--out", &s(&d.join("r2"))],
+        &[
+            "eval",
+            "--data",
+            &s(&wrong_sdf),
+            "--modes",
+            "oracle",
+            "--out",
+            &s(&d.join("r2")),
+        ],
         "not this object's SDF",
     );
     // A sub-folder of a dataset reads through the manifest above it.
