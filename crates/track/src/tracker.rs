@@ -35,7 +35,7 @@ pub struct TrackerConfig {
     #[serde(default = "default_gate")]
     pub gate: Option<MeasurementGate>,
     /// Fixed-lag smoothing: keep at least this many recent steps, dropping older ones in
-    /// blocks of half of it (by conditioning on their estimates), so per-step cost and memory
+    /// blocks of this size (by conditioning on their estimates), so per-step cost and memory
     /// stay flat on endless streams (`None`: smooth everything). Must exceed the tactile
     /// window's `k_max`.
     #[serde(default)]
@@ -336,16 +336,16 @@ impl Tracker {
         })
     }
 
-    /// Fixed lag: once more than `1.5 · lag` steps are held, drops the oldest `lag / 2` of
-    /// them at once (conditioning the factors that reach them on their estimates), keeping
-    /// those estimates. Dropping steps re-eliminates the window up to the newest step (the
-    /// tactile factors tie each step to 30 later ones), so it is done in blocks: its cost
-    /// lands on fewer than 1% of the steps, and the solver holds `lag` to `1.5 · lag` steps.
+    /// Fixed lag: once `2 · lag` steps are held, drops the oldest `lag` of them at once
+    /// (conditioning the factors that reach them on their estimates), keeping those estimates.
+    /// A drop re-eliminates the window up to the newest step whatever its size (the tactile
+    /// factors tie each step to 30 later ones), so it is done in blocks: its cost lands on one
+    /// step in `lag`, and the solver holds `lag` to `2 · lag` steps.
     fn slide_window(&mut self) -> Result<(), GraphError> {
         let Some(lag) = self.config.fixed_lag_steps else {
             return Ok(());
         };
-        let block = (lag / 2).max(1);
+        let block = lag.max(1);
         let first = self.frozen.len();
         if self.t < first + lag + block {
             return Ok(());
