@@ -485,16 +485,7 @@ impl Isam2 {
     /// [`LinearContainerFactor`]. The variables are then gone from the solver. Exact for the
     /// linearised system; the neighbours' linearisation point is frozen in the new factor.
     pub fn marginalize(&mut self, keys: &[Key]) -> Result<UpdateReport, GraphError> {
-        let mut m: Vec<usize> = Vec::with_capacity(keys.len());
-        for k in keys {
-            let v = *self.key_slot.get(k).ok_or(GraphError::MissingVariable {
-                factor: usize::MAX,
-                key: *k,
-            })?;
-            m.push(v);
-        }
-        m.sort_unstable();
-        m.dedup();
+        let m = self.slots_of(keys)?;
         self.ensure_scratch();
         for &v in &m {
             self.scratch[v] = 0;
@@ -566,22 +557,18 @@ impl Isam2 {
     /// so a sliding window costs the same whatever the factors' reach; the dropped variables'
     /// remaining uncertainty is lost.
     pub fn condition(&mut self, keys: &[Key]) -> Result<UpdateReport, GraphError> {
-        let mut m: Vec<usize> = Vec::with_capacity(keys.len());
-        let mut fixed: Vec<(Key, Variable)> = Vec::with_capacity(keys.len());
-        for k in keys {
-            let v = *self.key_slot.get(k).ok_or(GraphError::MissingVariable {
-                factor: usize::MAX,
-                key: *k,
-            })?;
-            m.push(v);
-            let value = self.estimate(*k).ok_or(GraphError::MissingVariable {
-                factor: usize::MAX,
-                key: *k,
-            })?;
-            fixed.push((*k, value));
-        }
-        m.sort_unstable();
-        m.dedup();
+        let m = self.slots_of(keys)?;
+        let fixed: Vec<(Key, Variable)> = m
+            .iter()
+            .map(|&v| {
+                let key = self.var(v).key;
+                // Every live variable has an estimate (kept with the slots).
+                let value = self
+                    .estimate(key)
+                    .unwrap_or_else(|| self.var(v).theta.clone());
+                (key, value)
+            })
+            .collect();
         let mut fs: Vec<usize> = m
             .iter()
             .flat_map(|&v| self.var(v).factors.iter().copied())
@@ -596,6 +583,25 @@ impl Isam2 {
             .collect();
         let remove: Vec<FactorId> = fs.iter().map(|&f| FactorId(f)).collect();
         self.update_inner(&new_factors, &Values::new(), &remove, &m)
+    }
+
+    /// The variable slots of `keys`, sorted and deduplicated; an unknown key is an error.
+    fn slots_of(&self, keys: &[Key]) -> Result<Vec<usize>, GraphError> {
+        let mut m = keys
+            .iter()
+            .map(|k| {
+                self.key_slot
+                    .get(k)
+                    .copied()
+                    .ok_or(GraphError::MissingVariable {
+                        factor: usize::MAX,
+                        key: *k,
+                    })
+            })
+            .collect::<Result<Vec<usize>, _>>()?;
+        m.sort_unstable();
+        m.dedup();
+        Ok(m)
     }
 
     fn ensure_scratch(&mut self) {
