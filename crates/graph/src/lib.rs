@@ -7,8 +7,10 @@
 //! block Hessian ordered by approximate minimum degree, factorised by `faer`'s sparse Cholesky with
 //! the symbolic analysis done once and reused across iterations; the batch optimisers
 //! [`GaussNewton`] and [`LevenbergMarquardt`]; the incremental solver [`Isam2`] (a Bayes tree with
-//! fluid relinearisation and partial state updates, iSAM2-class) and the [`FixedLagSmoother`] on
-//! top of it; and reading / writing g2o pose graphs ([`g2o`]). The block-Hessian assembly, the
+//! fluid relinearisation and partial state updates, iSAM2-class, whose estimate is kept current
+//! where the solution changed so no update costs O(graph)), variables dropped by
+//! marginalisation ([`LinearContainerFactor`]) or conditioning ([`ConditionedFactor`]), and the
+//! [`FixedLagSmoother`] on top of it; and reading / writing g2o pose graphs ([`g2o`]). The block-Hessian assembly, the
 //! optimiser loops and the whole Bayes tree (no crate has an incremental solver) are written
 //! here, on `faer`'s sparse Cholesky, AMD ordering and dense kernels.
 

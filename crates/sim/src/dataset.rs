@@ -9,6 +9,8 @@
 //!   point, gel coordinate, shape and physics. The JSON is written last, so a sequence without
 //!   it is incomplete and is not listed.
 //! - **Graph-dataset JSON** ([`GraphDataset`]): the paper's estimator input.
+//! - **Manifest** ([`Manifest`], `<root>/manifest.json`): written last, it lists every sequence
+//!   and its frame count; [`read_seq_dataset`] reads a dataset only when it is complete.
 //!
 //! Every file is written to a temporary name and renamed, so no reader sees half a file.
 

@@ -8,7 +8,9 @@
 //! "object at rest" link reuse the graph crate's `PriorFactor` and `BetweenFactor`. The online
 //! [`Tracker`] adds, per step, the new poses and factors (tactile factors come from any
 //! [`TactileSource`]: a learned model, a constant, the oracle, or none) and updates the
-//! incremental solver; [`trajectory_error`] gives the paper's metrics. [`TouchTracker`] is the
+//! incremental solver, refusing NaN and out-of-order frames and gating implausible inputs
+//! ([`MeasurementGate`]: a robot glitch is reported and bridged, never fused), optionally over a
+//! fixed lag for endless streams; [`trajectory_error`] gives the paper's metrics. [`TouchTracker`] is the
 //! streaming API from raw frames (image, sensor pose, time): contact detection calibrated on the
 //! first frames, features and the trained network ([`LearntTactile`]). [`eval`] runs every mode
 //! on simulated sequences and summarises them as SPEC §8 asks. All
