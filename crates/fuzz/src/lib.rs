@@ -307,15 +307,7 @@ EDGE_SE2 2 3 1 0 1.5707963267948966 100 0 0 100 0 1000\nEDGE_SE2 3 0 1 0 1.57079
         &std::fs::read(tmp.path().join("manifest.json"))?,
     )?;
     let frames: Vec<_> = seq.frames.iter().filter(|f| f.contact).take(5).collect();
-    let pose3 = |p: &touchtrack_geometry::Pose2| [p.x, p.y, p.theta];
-    let poses = touchtrack_sim::dataset::PaperPoses {
-        ee_poses2d__obj: frames
-            .iter()
-            .map(|f| pose3(&f.object.between(&f.sensor)))
-            .collect(),
-        obj_poses2d__world: frames.iter().map(|f| pose3(&f.object)).collect(),
-        ee_poses2d__world: frames.iter().map(|f| pose3(&f.sensor)).collect(),
-    };
+    let poses = touchtrack_sim::dataset::PaperPoses::from_frames(&frames);
     put(
         "paper-json",
         "poses.json",

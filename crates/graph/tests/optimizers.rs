@@ -1,5 +1,5 @@
 //! Batch optimisers: correctness on synthetic graphs, bad input, and the public benchmark
-//! graphs against GTSAM 4.3.0's Levenberg-Marquardt errors (skipped without `../shared`).
+//! graphs against GTSAM 4.3.0's Levenberg-Marquardt errors (shipped in `tests/data`).
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -222,16 +222,11 @@ fn bad_values_are_clear_errors() {
     assert!(matches!(e, GraphError::EmptyGraph));
 }
 
-fn shared_g2o(name: &str) -> Option<PathBuf> {
-    let p = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../../../shared/data/g2o")
-        .join(name);
-    if p.exists() {
-        Some(p)
-    } else {
-        eprintln!("skipping: {} not found (../shared is absent)", p.display());
-        None
-    }
+/// A public graph shipped with the tests (`tests/data`, copied from the benchmark set).
+fn public_g2o(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/data")
+        .join(name)
 }
 
 /// GTSAM 4.3.0 LM final errors from the files' initial values with a σ = 1e-6 prior on pose 0.
@@ -246,7 +241,7 @@ const GTSAM_LM: &[(&str, f64)] = &[
 #[test]
 fn public_graphs_match_gtsam_lm() {
     for &(name, reference) in GTSAM_LM {
-        let Some(path) = shared_g2o(name) else { return };
+        let path = public_g2o(name);
         let g2o = G2oGraph::read(&path).unwrap();
         let (mut graph, values) = g2o.to_factor_graph().unwrap();
         let (&first, &pose) = g2o.vertices.iter().next().unwrap();

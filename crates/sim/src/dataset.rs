@@ -160,6 +160,20 @@ pub struct PaperPoses {
     pub ee_poses2d__world: Vec<[f64; 3]>,
 }
 
+impl PaperPoses {
+    /// The poses of simulated `frames` (one episode's contact frames).
+    pub fn from_frames(frames: &[&crate::trajectory::Frame]) -> PaperPoses {
+        PaperPoses {
+            ee_poses2d__obj: frames
+                .iter()
+                .map(|f| pose3(&f.object.between(&f.sensor)))
+                .collect(),
+            obj_poses2d__world: frames.iter().map(|f| pose3(&f.object)).collect(),
+            ee_poses2d__world: frames.iter().map(|f| pose3(&f.sensor)).collect(),
+        }
+    }
+}
+
 /// One episode of the paper's layout: its images and poses.
 #[derive(Clone, Debug)]
 pub struct PaperEpisode {

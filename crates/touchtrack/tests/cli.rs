@@ -226,17 +226,13 @@ fn fixed_lag_bench_prints_checkpoints() {
     assert!(c[1]["variables"].as_u64().unwrap() <= 31);
 }
 
-/// Incremental replays of public graphs end within 0.1% of batch LM (skipped without ../shared).
+/// Incremental replays of public graphs end within 0.1% of batch LM (graphs shipped in crates/graph/tests/data).
 #[test]
 fn public_graph_isam2_replays_match_batch() {
     for (name, batch_lm) in [("intel.g2o", 22.502117), ("manhattan.g2o", 1774.520535)] {
         let f = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../../../shared/data/g2o")
+            .join("../graph/tests/data")
             .join(name);
-        if !f.exists() {
-            eprintln!("skipping: {} not found (../shared is absent)", f.display());
-            return;
-        }
         let o = bin()
             .args(["solve", f.to_str().unwrap(), "--method", "isam2", "--json"])
             .output()

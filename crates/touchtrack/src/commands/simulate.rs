@@ -5,7 +5,7 @@ use clap::{Args, ValueEnum};
 use rayon::prelude::*;
 use serde_json::json;
 use std::path::{Path, PathBuf};
-use touchtrack_geometry::{Pose2, SdfGrid, Shape, ShapeKind};
+use touchtrack_geometry::{SdfGrid, Shape, ShapeKind};
 use touchtrack_io::{OutputDir, Overwrite};
 use touchtrack_sim::dataset::{write_paper_episode, write_seq, Manifest, PaperPoses};
 use touchtrack_sim::{simulate_sequence, SequenceConfig};
@@ -95,10 +95,6 @@ fn shape_name(k: ShapeKind) -> &'static str {
     }
 }
 
-fn pose3(p: &Pose2) -> [f64; 3] {
-    [p.x, p.y, p.theta]
-}
-
 /// Largest `--sequences` (per shape) and `--steps` accepted.
 pub const MAX_SEQUENCES: usize = 100_000;
 /// Largest `--steps` (about 9 h at 30 Hz).
@@ -165,14 +161,7 @@ fn simulate_one(
         if frames.is_empty() {
             continue;
         }
-        let poses = PaperPoses {
-            ee_poses2d__obj: frames
-                .iter()
-                .map(|f| pose3(&f.object.between(&f.sensor)))
-                .collect(),
-            obj_poses2d__world: frames.iter().map(|f| pose3(&f.object)).collect(),
-            ee_poses2d__world: frames.iter().map(|f| pose3(&f.sensor)).collect(),
-        };
+        let poses = PaperPoses::from_frames(&frames);
         let images: Vec<_> = frames.iter().map(|f| &f.image).collect();
         write_paper_episode(root, split, 4 * index + e, &images, &poses)?;
     }
