@@ -9,8 +9,9 @@
 //! `object.json`), the paper's graph-dataset JSON ([`graph_dataset`], flat lists written,
 //! nested read), manifests ([`manifest`]), the layout-independent [`Recording`] with
 //! [`open`] that detects a folder's layout, the train / validation / test [`splits`] and the
-//! [`Provenance`] a model records, and the paper's test sequences composed from recorded
-//! episodes ([`mod@compose`]). SDF grids keep their JSON format in `touchtrack-geometry`
+//! [`Provenance`] a model records, the paper's test sequences composed from recorded
+//! episodes ([`mod@compose`]), and pushing logs ([`pushlog`]: MIT Push JSON and our own, with
+//! polygon objects and a round probe). SDF grids keep their JSON format in `touchtrack-geometry`
 //! (`SdfGrid::read_json`), since the estimator's SDF factor reads it without a dataset.
 //! Every file is written to a temporary name and renamed, so no reader sees half a file.
 
@@ -20,6 +21,7 @@ mod files;
 pub mod graph_dataset;
 pub mod manifest;
 pub mod paper;
+pub mod pushlog;
 pub mod recording;
 pub mod seq;
 pub mod splits;
@@ -35,6 +37,7 @@ pub use paper::{
     parse_shape, read_paper_split, write_paper_episode, MeanStdImage, ObjectFile, PaperEpisode,
     PaperPoses, PaperSplit, MEAN_STD_IMG, OBJECT_FILE,
 };
+pub use pushlog::{read_push_log, write_push_log, ObjectSpec, PushLog, PushLogFormat};
 pub use recording::{open, ContactSource, Dataset, Layout, OpenOptions, Recording};
 pub use seq::{find_seq_files, read_seq, write_seq, SeqOnDisk, SeqRecord, SEQ_FORMAT};
 pub use splits::{fingerprint, Provenance, Split, SplitRule};

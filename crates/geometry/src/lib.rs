@@ -4,17 +4,20 @@
 //! Lie group ([`Pose2`]) with exact exponential and logarithm maps and analytic Jacobians in the
 //! right-perturbation convention (tangent order `x, y, θ`), the object shapes of the paper
 //! ([`Shape`]: disc, rectangle, ellipse) and convex polygons ([`Polygon`]) with exact signed
-//! distance functions and gradients, a
+//! distance functions and gradients, the general outline of a pushed object ([`ObjectOutline`]:
+//! either of those, corners optionally rounded), a
 //! sampled signed-distance grid ([`SdfGrid`]) that reads and writes the paper's SDF JSON, and the
 //! limit-surface ratio `c = τ_max / f_max` used by quasi-static pushing. Everything here is
 //! hand-written because it is small, performance-critical and must match the spec exactly; small
 //! fixed-size linear algebra comes from `nalgebra`.
 
+mod outline;
 mod polygon;
 mod pose2;
 mod sdf;
 mod shape;
 
+pub use outline::{ObjectOutline, OutlineBase};
 pub use polygon::Polygon;
 pub use pose2::{wrap_angle, Matrix2, Matrix3, Pose2, Vector2, Vector3};
 pub use sdf::{SdfError, SdfGrid, SdfSample};

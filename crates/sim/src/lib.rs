@@ -22,7 +22,7 @@ pub mod trajectory;
 pub mod world;
 
 pub use dataset::{write_dataset, DatasetSpec, SimError};
-pub use mechanics::{Body, ContactMode, PhysicsParams, PushingSim, SupportFriction};
+pub use mechanics::{Body, ContactMode, PhysicsParams, Pusher, PushingSim, SupportFriction};
 pub use sensor::{GelGeometry, RenderParams, TactileRenderer};
 pub use trajectory::{simulate_sequence, ContactClass, Frame, Sequence, SequenceConfig};
 pub use world::{WorldPreset, WorldRanges, WorldSample};

@@ -1,5 +1,6 @@
 //! Quasi-static planar pushing (SPEC §3): ellipsoidal limit surface, point contact with
-//! friction μ and the motion cone, with a curved gel as the pusher.
+//! friction μ and the motion cone, or support friction from a pressure distribution, with a
+//! curved gel or a round probe as the pusher.
 
 use crate::sensor::GelGeometry;
 use serde::{Deserialize, Serialize};
@@ -170,11 +171,40 @@ pub fn motion_cone_twist(
     }
 }
 
-/// Pushing simulation of one object by one gel sensor.
+/// What pushes the object.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Pusher {
+    /// The tactile sensor's curved gel (its pose is the sensor pose).
+    Gel(GelGeometry),
+    /// A round probe of this radius (m) centred at the pusher pose; it translates, and its
+    /// contact point is the object surface point nearest its centre.
+    Probe {
+        /// Radius (m).
+        radius: f64,
+    },
+}
+
+/// Finds the probe point closest to (or deepest inside) the object.
+fn query_probe(shape: &impl Outline, object: &Pose2, probe: &Pose2, radius: f64) -> ContactQuery {
+    let local = object.transform_to(&probe.translation());
+    let (d, grad) = shape.sdf_with_gradient(&local);
+    let rot = object.rotation();
+    let normal_world = rot * grad;
+    ContactQuery {
+        u: 0.0,
+        distance: d - radius,
+        gel_point_world: probe.translation() - normal_world * radius,
+        normal_world,
+        surface_point_world: object.transform_from(&(local - grad * d)),
+    }
+}
+
+/// Pushing simulation of one object (true outline `O`) by one pusher: a gel sensor or a round
+/// probe.
 #[derive(Clone, Debug)]
-pub struct PushingSim {
+pub struct PushingSim<O = Body> {
     /// Object outline (the true one).
-    pub shape: Body,
+    pub shape: O,
     /// Support friction from a pressure distribution; `None`: the ellipsoidal limit surface of
     /// `params.c` (the estimator's own model).
     pub support: Option<SupportFriction>,
@@ -184,18 +214,21 @@ pub struct PushingSim {
     pub indentation: f64,
     /// Physics of this sequence.
     pub params: PhysicsParams,
-    /// Gel geometry of the sensor.
-    pub gel: GelGeometry,
+    /// What pushes.
+    pub pusher: Pusher,
     /// Object pose (world).
     pub object: Pose2,
-    /// Sensor pose (world).
+    /// Sensor (pusher) pose (world).
     pub sensor: Pose2,
     /// Largest penetration left after resolution so far (m).
     pub max_penetration: f64,
+    /// Force of the last substep on the object (world, in units of the total support
+    /// friction: 1 drags the object in pure translation); zero without a support model.
+    pub force: Vector2,
 }
 
-impl PushingSim {
-    /// A simulation at the given poses.
+impl PushingSim<Body> {
+    /// A simulation of a gel sensor pushing `shape`, at the given poses.
     pub fn new(
         shape: impl Into<Body>,
         params: PhysicsParams,
@@ -203,22 +236,49 @@ impl PushingSim {
         object: Pose2,
         sensor: Pose2,
     ) -> Self {
+        Self::with_pusher(shape.into(), params, Pusher::Gel(gel), object, sensor)
+    }
+
+    /// The gel (every `PushingSim<Body>` made by [`PushingSim::new`] has one).
+    pub fn gel(&self) -> Option<&GelGeometry> {
+        match &self.pusher {
+            Pusher::Gel(g) => Some(g),
+            Pusher::Probe { .. } => None,
+        }
+    }
+}
+
+impl<O: Outline> PushingSim<O> {
+    /// A simulation of `pusher` pushing `shape`, at the given poses.
+    pub fn with_pusher(
+        shape: O,
+        params: PhysicsParams,
+        pusher: Pusher,
+        object: Pose2,
+        sensor: Pose2,
+    ) -> Self {
         Self {
-            shape: shape.into(),
+            shape,
             support: None,
             compliance: 0.0,
             indentation: 0.0,
             params,
-            gel,
+            pusher,
             object,
             sensor,
             max_penetration: 0.0,
+            force: Vector2::zeros(),
         }
     }
 
     /// The current contact query.
     pub fn contact(&self) -> ContactQuery {
-        query_contact(&self.shape, &self.object, &self.sensor, &self.gel)
+        match &self.pusher {
+            Pusher::Gel(gel) => query_contact(&self.shape, &self.object, &self.sensor, gel),
+            Pusher::Probe { radius } => {
+                query_probe(&self.shape, &self.object, &self.sensor, *radius)
+            }
+        }
     }
 
     /// Moves the sensor to `target` over `dt` seconds in `substeps` equal steps, moving the
@@ -237,18 +297,27 @@ impl PushingSim {
         modes
     }
 
+    /// Velocity of the pusher's material point at the contact `q` (world).
+    fn pusher_velocity(&self, q: &ContactQuery, prev_sensor: &Pose2, h: f64) -> Vector2 {
+        match &self.pusher {
+            Pusher::Gel(gel) => {
+                let p_prev = prev_sensor.transform_from(&gel.point(q.u));
+                (q.gel_point_world - p_prev) / h
+            }
+            Pusher::Probe { .. } => (self.sensor.translation() - prev_sensor.translation()) / h,
+        }
+    }
+
     fn substep(&mut self, prev_sensor: &Pose2, h: f64) -> ContactMode {
         let q = self.contact();
+        self.force = Vector2::zeros();
         // A compliant gel is pressed in by `indentation`: the object rests that deep inside
         // the undeformed arc.
         if q.distance + self.indentation >= 0.0 {
             self.indentation = 0.0;
             return ContactMode::None;
         }
-        // Velocity of the gel material point at the contact.
-        let gel_local = self.gel.point(q.u);
-        let p_prev = prev_sensor.transform_from(&gel_local);
-        let vp_world = (q.gel_point_world - p_prev) / h;
+        let vp_world = self.pusher_velocity(&q, prev_sensor, h);
         let rt = self.object.rotation().transpose();
         let vp = rt * vp_world;
         let p = self.object.transform_to(&q.surface_point_world);
@@ -259,6 +328,7 @@ impl PushingSim {
                 let (twist, mode, force) = support.pushing_twist(&p, &n, &vp, self.params.mu);
                 // The indentation follows the normal force.
                 self.indentation = self.compliance * force.dot(&n).clamp(0.0, 1.0);
+                self.force = self.object.rotation() * force;
                 (twist, mode)
             }
         };
@@ -301,6 +371,15 @@ impl Outline for Shape {
     }
     fn sdf_with_gradient(&self, p: &Vector2) -> (f64, Vector2) {
         Shape::sdf_with_gradient(self, p)
+    }
+}
+
+impl Outline for touchtrack_geometry::ObjectOutline {
+    fn sdf(&self, p: &Vector2) -> f64 {
+        touchtrack_geometry::ObjectOutline::sdf(self, p)
+    }
+    fn sdf_with_gradient(&self, p: &Vector2) -> (f64, Vector2) {
+        touchtrack_geometry::ObjectOutline::sdf_with_gradient(self, p)
     }
 }
 

@@ -20,8 +20,13 @@ pub fn sensor_key(t: usize) -> Key {
 pub struct FactorSigmas {
     /// Tactile relative factor, `[x, y, θ]` (the paper constrains rotation only: translation σ 1).
     pub tactile: [f64; 3],
-    /// Quasi-static factor (all three components).
+    /// Quasi-static factor (all three components), per step.
     pub quasi_static: f64,
+    /// When set, the quasi-static σ of a step is this × the step's duration (m/s): the
+    /// residual is a displacement per step, so at 250 Hz a fixed per-step σ would be 8× looser
+    /// than at the paper's 30 Hz. The paper's 1e-3 per 30 Hz step is 0.03 m/s.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub quasi_static_per_second: Option<f64>,
     /// SDF intersection factor (m).
     pub sdf: f64,
     /// End-effector prior every step, `[x, y, θ]` (m, m, rad): the stated noise of the
@@ -40,6 +45,7 @@ impl Default for FactorSigmas {
         Self {
             tactile: [1.0, 1.0, 1e-5],
             quasi_static: 1e-3,
+            quasi_static_per_second: None,
             sdf: 1e-2,
             ee_prior: [1e-5; 3],
             first_pose: 1e-5,

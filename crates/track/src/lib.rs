@@ -13,12 +13,17 @@
 //! fixed lag for endless streams; [`trajectory_error`] gives the paper's metrics. [`TouchTracker`] is the
 //! streaming API from raw frames (image, sensor pose, time): contact detection calibrated on the
 //! first frames, features and the trained network ([`LearntTactile`]). [`eval`] runs every mode
-//! on simulated sequences and summarises them as SPEC §8 asks. All
-//! Jacobians are analytic and checked against central differences in the tests.
+//! on simulated sequences and summarises them as SPEC §8 asks. A round probe
+//! pushes through [`ProbePushFactor`] (the contact at the surface point nearest the probe
+//! centre, sticking or frictionless), and [`pushlog`] tracks recorded pushing logs against their
+//! motion capture. Jacobians are analytic and checked against central differences in the tests,
+//! except the probe factor's, which are central differences (its residual goes through the
+//! SDF's gradient).
 
 pub mod eval;
 mod factors;
 mod perception;
+mod probe;
 mod tracker;
 
 pub use perception::{
@@ -47,7 +52,8 @@ pub use factors::{
     object_key, sensor_key, FactorSigmas, QuasiStaticFactor, SdfFactor, SignedDistance,
     TactileMeasurement, TactileRelativeFactor,
 };
+pub use probe::{ContactModel, ProbePushFactor};
 pub use tracker::{
     trajectory_error, ClassSigma, ConstTactile, MeasurementGate, NoTactile, OracleTactile,
-    StepResult, TactileSource, Tracker, TrackerConfig, TrackerFrame, TrajectoryError,
+    RoundProbe, StepResult, TactileSource, Tracker, TrackerConfig, TrackerFrame, TrajectoryError,
 };

@@ -1,6 +1,7 @@
 //! The online tracker: per step, add the new poses and factors and update the incremental
 //! solver (SPEC §6). A streaming API a robot program can call.
 
+use crate::probe::{ContactModel, ProbePushFactor};
 use crate::factors::{
     object_key, sensor_key, FactorSigmas, QuasiStaticFactor, SdfFactor, SignedDistance,
     TactileMeasurement, TactileRelativeFactor,
@@ -40,6 +41,20 @@ pub struct TrackerConfig {
     /// window's `k_max`.
     #[serde(default)]
     pub fixed_lag_steps: Option<usize>,
+    /// The pusher is a round probe centred at the sensor pose (`None`: the tactile sensor,
+    /// whose contact point is its reference point).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub probe: Option<RoundProbe>,
+}
+
+/// A round probe as the pusher: the SDF factor keeps its centre `radius` off the surface and
+/// the pushing factor is a [`ProbePushFactor`] with `contact` physics.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RoundProbe {
+    /// Probe radius (m).
+    pub radius: f64,
+    /// How the probe's force meets the object.
+    pub contact: ContactModel,
 }
 
 fn default_gate() -> Option<MeasurementGate> {
@@ -158,7 +173,18 @@ impl TrackerConfig {
             relinearize_skip: 1,
             gate: default_gate(),
             fixed_lag_steps: None,
+            probe: None,
         }
+    }
+
+    /// Defaults for an object with limit-surface ratio `c` pushed by a round probe, with the
+    /// quasi-static σ per second of the paper's per-step σ at 30 Hz.
+    pub fn for_probe(c: f64, probe: RoundProbe) -> Self {
+        let mut config = Self::new(c);
+        config.sdf_offset = probe.radius;
+        config.probe = Some(probe);
+        config.sigmas.quasi_static_per_second = Some(config.sigmas.quasi_static * 30.0);
+        config
     }
 }
 
@@ -503,6 +529,39 @@ impl Tracker {
             .collect())
     }
 
+    /// The quasi-static factor between steps `t − 1` and `t` (at `time`), for the pusher the
+    /// config names.
+    fn add_pushing_factor(
+        &self,
+        g: &mut FactorGraph,
+        t: usize,
+        time: f64,
+    ) -> Result<(), GraphError> {
+        let s = &self.config.sigmas;
+        let sigma = match (s.quasi_static_per_second, self.last_time) {
+            (Some(per_second), Some(last)) => per_second * (time - last),
+            _ => s.quasi_static,
+        };
+        let noise = NoiseModel::isotropic(3, sigma)?;
+        let c2 = self.config.c_squared;
+        match self.config.probe {
+            None => g.add(QuasiStaticFactor::new(t, c2, noise)?),
+            Some(probe) => g.add(ProbePushFactor::new(
+                [
+                    object_key(t - 1),
+                    object_key(t),
+                    sensor_key(t - 1),
+                    sensor_key(t),
+                ],
+                c2,
+                probe.contact,
+                Arc::clone(&self.sdf),
+                noise,
+            )?),
+        };
+        Ok(())
+    }
+
     /// Adds one frame; returns the estimate of the current object pose.
     pub fn step(
         &mut self,
@@ -544,11 +603,7 @@ impl Tracker {
         }
         if t > 0 {
             if in_episode {
-                g.add(QuasiStaticFactor::new(
-                    t,
-                    self.config.c_squared,
-                    NoiseModel::isotropic(3, s.quasi_static)?,
-                )?);
+                self.add_pushing_factor(&mut g, t, frame.time)?;
             } else {
                 // The object rests while out of contact (and at the first contact step).
                 g.add(BetweenFactor::new(

@@ -1,0 +1,235 @@
+//! Pushing with a round probe (SPEC §6 generalised): the contact point is the object surface
+//! point nearest the probe centre, not the pusher's reference point, and the contact may be
+//! sticking (the paper's model) or frictionless (the default for logs, where the pusher–object
+//! friction is unknown).
+
+use crate::factors::SignedDistance;
+use serde::{Deserialize, Serialize};
+use std::sync::Arc;
+use touchtrack_geometry::{wrap_angle, Pose2, Vector2, Vector3};
+use touchtrack_graph::{Factor, GraphError, Key, Matrix, NoiseModel, Variable};
+
+/// How the pusher's force meets the object at the contact.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ContactModel {
+    /// The contact point moves with the pusher (infinite friction; the paper's factor).
+    Sticking,
+    /// The force is along the surface normal and the contact slides freely along the
+    /// surface (no friction known): only the normal velocities must agree.
+    #[default]
+    Frictionless,
+}
+
+impl ContactModel {
+    /// The name used on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            ContactModel::Sticking => "sticking",
+            ContactModel::Frictionless => "frictionless",
+        }
+    }
+}
+
+/// Quasi-static pushing factor on `(o_{t−1}, o_t, e_{t−1}, e_t)` for a round probe of radius
+/// `r` centred at `xy(e)`. In the frame of `o_t`, with the object displacement `V = (v, ω)`,
+/// the probe displacement `V_p`, the probe centre `q` and the nearest surface point
+/// `p = q − sdf(q)·∇sdf(q)` with inward normal `n = −∇sdf(q)`:
+/// - sticking: `[v − ω×p … − V_p, p × v − c²ω]` (the paper's residual with `p` for the probe
+///   centre; at `r = 0` it is [`crate::QuasiStaticFactor`]);
+/// - frictionless: the force is `λn`, so on the ellipsoidal limit surface `V ∝ (n, (p×n)/c²)`
+///   and only the normal velocity is transmitted: `[n × v, cω − (p×n)(n·v)/c,
+///   (v + ω×p − V_p)·n]`, every row a length.
+///
+/// The residual goes through the SDF's gradient, whose derivative (the outline's curvature) a
+/// sampled grid does not have, so the Jacobians are central differences on the manifold
+/// (12 evaluations of a few SDF queries), checked against the analytic sticking factor.
+#[derive(Clone, Debug)]
+pub struct ProbePushFactor {
+    keys: [Key; 4],
+    c_squared: f64,
+    model: ContactModel,
+    sdf: Arc<dyn SignedDistance>,
+    noise: NoiseModel,
+}
+
+/// Tangent step of the central differences (rad or m): the residuals are smooth at 1e-9 m.
+const STEP: f64 = 1e-7;
+
+impl ProbePushFactor {
+    /// A factor on explicit keys `(o_{t−1}, o_t, e_{t−1}, e_t)`.
+    pub fn new(
+        keys: [Key; 4],
+        c_squared: f64,
+        model: ContactModel,
+        sdf: Arc<dyn SignedDistance>,
+        noise: NoiseModel,
+    ) -> Result<Self, GraphError> {
+        if !(c_squared.is_finite() && c_squared > 0.0) || noise.dim() != 3 {
+            return Err(GraphError::InvalidInput(
+                "probe pushing factor: need c² > 0 and 3-d noise".into(),
+            ));
+        }
+        Ok(Self {
+            keys,
+            c_squared,
+            model,
+            sdf,
+            noise,
+        })
+    }
+
+    /// The residual at explicit poses `(o_{t−1}, o_t, e_{t−1}, e_t)`.
+    pub fn residual(&self, poses: &[Pose2; 4]) -> [f64; 3] {
+        let [a, b, e0, e1] = poses;
+        let rbt = b.rotation().transpose();
+        let v = rbt * (b.translation() - a.translation());
+        let w = wrap_angle(b.theta - a.theta);
+        let vp = rbt * (e1.translation() - e0.translation());
+        let q = rbt * (e1.translation() - b.translation());
+        let (d, g) = self.sdf.distance(&q);
+        let p = q - g * d;
+        let cross = |x: &Vector2, y: &Vector2| x[0] * y[1] - x[1] * y[0];
+        let contact_velocity = Vector2::new(v[0] - w * p[1], v[1] + w * p[0]);
+        match self.model {
+            ContactModel::Sticking => {
+                let r = contact_velocity - vp;
+                [r[0], r[1], cross(&p, &v) - self.c_squared * w]
+            }
+            ContactModel::Frictionless => {
+                let n = -g;
+                let c = self.c_squared.sqrt();
+                [
+                    cross(&n, &v),
+                    c * w - cross(&p, &n) * n.dot(&v) / c,
+                    (contact_velocity - vp).dot(&n),
+                ]
+            }
+        }
+    }
+}
+
+impl Factor for ProbePushFactor {
+    fn keys(&self) -> &[Key] {
+        &self.keys
+    }
+    fn noise(&self) -> &NoiseModel {
+        &self.noise
+    }
+    fn evaluate(
+        &self,
+        vars: &[&Variable],
+        residual: &mut [f64],
+        jacobians: Option<&mut [Matrix]>,
+    ) -> Result<(), GraphError> {
+        let mut poses = [Pose2::identity(); 4];
+        for (k, (p, key)) in poses.iter_mut().zip(&self.keys).enumerate() {
+            *p = vars[k].pose2_for(*key)?;
+        }
+        residual.copy_from_slice(&self.residual(&poses));
+        if let Some(js) = jacobians {
+            for (k, j) in js.iter_mut().enumerate() {
+                for c in 0..3 {
+                    let mut delta = Vector3::zeros();
+                    delta[c] = STEP;
+                    let mut plus = poses;
+                    plus[k] = poses[k].retract(&delta);
+                    let mut minus = poses;
+                    minus[k] = poses[k].retract(&(-delta));
+                    let (rp, rm) = (self.residual(&plus), self.residual(&minus));
+                    for r in 0..3 {
+                        j[(r, c)] = (rp[r] - rm[r]) / (2.0 * STEP);
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::factors::{object_key, sensor_key};
+    use crate::QuasiStaticFactor;
+    use touchtrack_geometry::Shape;
+
+    fn keys() -> [Key; 4] {
+        [object_key(0), object_key(1), sensor_key(0), sensor_key(1)]
+    }
+
+    fn poses() -> [Pose2; 4] {
+        [
+            Pose2::new(0.01, 0.02, 0.1),
+            Pose2::new(0.012, 0.021, 0.13),
+            Pose2::new(-0.06, 0.015, 0.0),
+            Pose2::new(-0.058, 0.016, 0.0),
+        ]
+    }
+
+    #[test]
+    fn sticking_at_zero_radius_is_the_paper_factor() {
+        // With the probe centre on the surface, p = q: the paper's residual and Jacobians.
+        let shape = Shape::Rect {
+            width: 0.1,
+            height: 0.1,
+        };
+        let noise = NoiseModel::isotropic(3, 1e-3).unwrap();
+        let c2 = 0.04f64.powi(2);
+        let probe = ProbePushFactor::new(
+            keys(),
+            c2,
+            ContactModel::Sticking,
+            Arc::new(shape),
+            noise.clone(),
+        )
+        .unwrap();
+        let paper = QuasiStaticFactor::with_keys(keys(), c2, noise).unwrap();
+        let mut ps = poses();
+        // Put e_1 exactly on the left face of o_1.
+        let on_face = ps[1].transform_from(&Vector2::new(-0.05, 0.01));
+        ps[3] = Pose2::new(on_face[0], on_face[1], 0.0);
+        let vars: Vec<Variable> = ps.iter().map(|p| Variable::Pose2(*p)).collect();
+        let refs: Vec<&Variable> = vars.iter().collect();
+        let a = touchtrack_graph::numerical::analytic_jacobians(&probe, &refs).unwrap();
+        let b = touchtrack_graph::numerical::analytic_jacobians(&paper, &refs).unwrap();
+        let (r1, _) = paper.error(&ps[0], &ps[1], &ps[2], &ps[3]);
+        let r0 = probe.residual(&ps);
+        for k in 0..3 {
+            assert!((r0[k] - r1[k]).abs() < 1e-12);
+        }
+        // o_t and e_1 move q, and p follows q only along the face: compare o_{t−1} and e_0.
+        for k in [0, 2] {
+            assert!((&a[k] - &b[k]).abs().max() < 1e-6, "var {k}: {} vs {}", a[k], b[k]);
+        }
+    }
+
+    #[test]
+    fn frictionless_residual_vanishes_for_a_consistent_push() {
+        // A disc pushed head-on through its centre translates along the push.
+        let disc = Shape::Disc { radius: 0.05 };
+        let f = ProbePushFactor::new(
+            keys(),
+            0.03f64.powi(2),
+            ContactModel::Frictionless,
+            Arc::new(disc),
+            NoiseModel::isotropic(3, 1e-3).unwrap(),
+        )
+        .unwrap();
+        let ps = [
+            Pose2::new(0.0, 0.0, 0.0),
+            Pose2::new(0.002, 0.0, 0.0),
+            Pose2::new(-0.055, 0.0, 0.0),
+            Pose2::new(-0.053, 0.0, 0.0),
+        ];
+        let r = f.residual(&ps);
+        assert!(r.iter().all(|x| x.abs() < 1e-12), "{r:?}");
+        // Sliding sideways along the surface costs nothing; pushing less far does.
+        let mut slide = ps;
+        slide[3] = Pose2::new(-0.053, 0.0005, 0.0);
+        assert!(f.residual(&slide)[2].abs() < 1e-4 * 0.05);
+        let mut short = ps;
+        short[3] = Pose2::new(-0.054, 0.0, 0.0);
+        assert!((f.residual(&short)[2] - 0.001).abs() < 1e-9);
+    }
+}
