@@ -83,6 +83,27 @@ impl ObjectOutline {
         })
     }
 
+    /// The same outline with its centroid moved to the frame origin, and the centroid it had
+    /// (the quasi-static model turns the object about its centre of friction, which for a
+    /// uniform pressure is the centroid). A pose `o` of the original frame is `o ∘ (c, 0)` in
+    /// the new one.
+    pub fn centred(&self) -> (ObjectOutline, Vector2) {
+        let c = self.centroid();
+        match &self.base {
+            OutlineBase::Polygon(p) if c.norm() > 0.0 => {
+                let shifted: Vec<Vector2> = p.vertices().iter().map(|v| v - c).collect();
+                // Translating keeps a valid convex polygon and a valid rounding radius.
+                match Polygon::new(&shifted)
+                    .and_then(|q| ObjectOutline::rounded(OutlineBase::Polygon(q), self.corner_radius))
+                {
+                    Ok(o) => (o, c),
+                    Err(_) => (self.clone(), Vector2::zeros()),
+                }
+            }
+            _ => (self.clone(), Vector2::zeros()),
+        }
+    }
+
     /// The sharp outline it is built on.
     pub fn base(&self) -> &OutlineBase {
         &self.base

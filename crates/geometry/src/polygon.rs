@@ -96,7 +96,11 @@ impl Polygon {
             }
         }
         let away = p - closest;
-        let dir = if best > 1e-15 { away / best } else { normal };
+        if best <= 1e-15 {
+            // On the boundary: the edge's outward normal, from either side.
+            return (0.0, normal);
+        }
+        let dir = away / best;
         if inside {
             (-best, -dir)
         } else {

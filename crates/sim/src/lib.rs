@@ -3,19 +3,20 @@
 //! This crate owns everything between "a shape and a seed" and "a dataset on disk":
 //! quasi-static pushing mechanics ([`mechanics`]: the estimator's ellipsoidal limit surface, or
 //! exact support friction from a sampled pressure distribution by maximal dissipation; point
-//! contact with friction, the motion cone, a curved and optionally compliant gel pusher,
+//! contact with friction, the motion cone, a curved and optionally compliant gel pusher or a round probe,
 //! substepping with penetration resolution), the worlds that depart from the estimator's model
 //! ([`world`]: presets, sampling, kinematic errors, shape error),
 //! trajectory planning of pushing sequences with approach, push and retreat phases
 //! ([`trajectory`]), a DIGIT-like tactile image renderer ([`sensor`]: penetration map from the gel
 //! dome and the object surface, elastic blur, normals, three coloured lights, procedural
 //! background, pixel noise), and the records of a simulated sequence in the dataset formats
-//! ([`record`]; the formats themselves are `touchtrack-data`'s) and whole datasets
-//! ([`dataset`]). The physics, planner and renderer are hand-written (no crate models pushing,
+//! ([`record`]; the formats themselves are `touchtrack-data`'s) whole datasets
+//! ([`dataset`]), and pushing logs of a round probe as MIT Push records them ([`push`]). The physics, planner and renderer are hand-written (no crate models pushing,
 //! limit surfaces from support distributions, or gel sensors).
 
 pub mod dataset;
 pub mod mechanics;
+pub mod push;
 pub mod record;
 pub mod sensor;
 pub mod trajectory;
@@ -23,6 +24,7 @@ pub mod world;
 
 pub use dataset::{write_dataset, DatasetSpec, SimError};
 pub use mechanics::{Body, ContactMode, PhysicsParams, Pusher, PushingSim, SupportFriction};
+pub use push::{simulate_push, PushSpec, PushWorld, SimulatedPush};
 pub use sensor::{GelGeometry, RenderParams, TactileRenderer};
 pub use trajectory::{simulate_sequence, ContactClass, Frame, Sequence, SequenceConfig};
 pub use world::{WorldPreset, WorldRanges, WorldSample};

@@ -223,7 +223,7 @@ pub struct PushingSim<O = Body> {
     /// Largest penetration left after resolution so far (m).
     pub max_penetration: f64,
     /// Force of the last substep on the object (world, in units of the total support
-    /// friction: 1 drags the object in pure translation); zero without a support model.
+    /// friction: 1 drags the object in pure translation).
     pub force: Vector2,
 }
 
@@ -323,7 +323,16 @@ impl<O: Outline> PushingSim<O> {
         let p = self.object.transform_to(&q.surface_point_world);
         let n = -(rt * q.normal_world);
         let (twist, mode) = match &self.support {
-            None => motion_cone_twist(&p, &n, &vp, &self.params),
+            None => {
+                let (twist, mode) = motion_cone_twist(&p, &n, &vp, &self.params);
+                // The wrench on the unit ellipsoid whose normal is the twist.
+                let c2 = self.params.c * self.params.c;
+                let s = (twist[0].powi(2) + twist[1].powi(2) + c2 * twist[2].powi(2)).sqrt();
+                if s > 0.0 {
+                    self.force = self.object.rotation() * Vector2::new(twist[0], twist[1]) / s;
+                }
+                (twist, mode)
+            }
             Some(support) => {
                 let (twist, mode, force) = support.pushing_twist(&p, &n, &vp, self.params.mu);
                 // The indentation follows the normal force.

@@ -20,7 +20,7 @@
 //! model, byte for byte today's simulator), 0.5 `realistic`, 1 `hard`. Every sampled value is
 //! recorded with the sequence ([`WorldSample`]); the estimator reads only nominal values.
 
-use crate::mechanics::{Body, SupportFriction};
+use crate::mechanics::{Body, Outline, SupportFriction};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
@@ -149,7 +149,7 @@ impl WorldSample {
             corner_radius: corner,
         };
         let latency = (rng.random_range(0.0..=1.0) * (r.latency_frames * level + 0.5)).floor();
-        let support = sample_support(&body, &r, level, &mut rng);
+        let support = sample_support(&body, body.shape.half_extents(), &r, level, &mut rng);
         let pressure_centre = support
             .iter()
             .fold([0.0, 0.0], |c, s| [c[0] + s[0] * s[2], c[1] + s[1] * s[2]]);
@@ -211,8 +211,15 @@ impl WorldSample {
 }
 
 /// Support points uniform over the footprint with log-normal pressure and friction.
-fn sample_support(body: &Body, r: &WorldRanges, level: f64, rng: &mut ChaCha8Rng) -> Vec<[f64; 4]> {
-    let h = body.shape.half_extents();
+/// Support points `[x, y, weight, μ]` uniform over `body` (bounding half-extents `h`), with
+/// log-normal pressure weights (normalised to sum 1) and friction coefficients.
+pub(crate) fn sample_support(
+    body: &impl Outline,
+    h: Vector2,
+    r: &WorldRanges,
+    level: f64,
+    rng: &mut ChaCha8Rng,
+) -> Vec<[f64; 4]> {
     let pressure = Normal::new(0.0, r.pressure_spread * level).expect("finite");
     let friction = Normal::new(0.0, r.friction_spread * level).expect("finite");
     let mut out = Vec::with_capacity(r.support_points);

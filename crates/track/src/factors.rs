@@ -347,6 +347,12 @@ impl SignedDistance for Shape {
     }
 }
 
+impl SignedDistance for touchtrack_geometry::ObjectOutline {
+    fn distance(&self, p: &Vector2) -> (f64, Vector2) {
+        self.sdf_with_gradient(p)
+    }
+}
+
 impl SignedDistance for SdfGrid {
     fn distance(&self, p: &Vector2) -> (f64, Vector2) {
         let s = self.sample(p);

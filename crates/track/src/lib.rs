@@ -24,6 +24,7 @@ pub mod eval;
 mod factors;
 mod perception;
 mod probe;
+pub mod pushlog;
 mod tracker;
 
 pub use perception::{
@@ -52,7 +53,7 @@ pub use factors::{
     object_key, sensor_key, FactorSigmas, QuasiStaticFactor, SdfFactor, SignedDistance,
     TactileMeasurement, TactileRelativeFactor,
 };
-pub use probe::{ContactModel, ProbePushFactor};
+pub use probe::{ContactForceFactor, ContactModel, ProbePushFactor};
 pub use tracker::{
     trajectory_error, ClassSigma, ConstTactile, MeasurementGate, NoTactile, OracleTactile,
     RoundProbe, StepResult, TactileSource, Tracker, TrackerConfig, TrackerFrame, TrajectoryError,

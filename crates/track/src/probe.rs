@@ -19,6 +19,10 @@ pub enum ContactModel {
     /// surface (no friction known): only the normal velocities must agree.
     #[default]
     Frictionless,
+    /// The force is the one measured at the probe (a force/torque sensor), whatever the
+    /// friction: the object moves along the limit surface's normal at that wrench, and the
+    /// normal velocities agree. Steps without a usable force are frictionless.
+    Measured,
 }
 
 impl ContactModel {
@@ -27,6 +31,7 @@ impl ContactModel {
         match self {
             ContactModel::Sticking => "sticking",
             ContactModel::Frictionless => "frictionless",
+            ContactModel::Measured => "measured",
         }
     }
 }
@@ -39,7 +44,9 @@ impl ContactModel {
 ///   centre; at `r = 0` it is [`crate::QuasiStaticFactor`]);
 /// - frictionless: the force is `λn`, so on the ellipsoidal limit surface `V ∝ (n, (p×n)/c²)`
 ///   and only the normal velocity is transmitted: `[n × v, cω − (p×n)(n·v)/c,
-///   (v + ω×p − V_p)·n]`, every row a length.
+///   (v + ω×p − V_p)·n]`, every row a length;
+/// - measured: the same with the measured force direction `f̂` (world, turned into the frame
+///   of `o_t`) in place of `n` in the first two rows.
 ///
 /// The residual goes through the SDF's gradient, whose derivative (the outline's curvature) a
 /// sampled grid does not have, so the Jacobians are central differences on the manifold
@@ -51,6 +58,8 @@ pub struct ProbePushFactor {
     model: ContactModel,
     sdf: Arc<dyn SignedDistance>,
     noise: NoiseModel,
+    /// Measured force on the object (world), for [`ContactModel::Measured`].
+    force: Option<Vector2>,
 }
 
 /// Tangent step of the central differences (rad or m): the residuals are smooth at 1e-9 m.
@@ -76,7 +85,15 @@ impl ProbePushFactor {
             model,
             sdf,
             noise,
+            force: None,
         })
+    }
+
+    /// With the force measured on the object at this step (world frame; used by
+    /// [`ContactModel::Measured`]).
+    pub fn with_force(mut self, force: Option<Vector2>) -> Self {
+        self.force = force.filter(|f| f.norm() > 0.0 && f.iter().all(|x| x.is_finite()));
+        self
     }
 
     /// The residual at explicit poses `(o_{t−1}, o_t, e_{t−1}, e_t)`.
@@ -96,12 +113,16 @@ impl ProbePushFactor {
                 let r = contact_velocity - vp;
                 [r[0], r[1], cross(&p, &v) - self.c_squared * w]
             }
-            ContactModel::Frictionless => {
+            ContactModel::Frictionless | ContactModel::Measured => {
                 let n = -g;
+                let f = match (self.model, self.force) {
+                    (ContactModel::Measured, Some(fw)) => (rbt * fw).normalize(),
+                    _ => n,
+                };
                 let c = self.c_squared.sqrt();
                 [
-                    cross(&n, &v),
-                    c * w - cross(&p, &n) * n.dot(&v) / c,
+                    cross(&f, &v),
+                    c * w - cross(&p, &f) * f.dot(&v) / c,
                     (contact_velocity - vp).dot(&n),
                 ]
             }
@@ -141,6 +162,82 @@ impl Factor for ProbePushFactor {
                         j[(r, c)] = (rp[r] - rm[r]) / (2.0 * STEP);
                     }
                 }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Contact-force direction factor on `(o_t, e_t)`: the force measured on the object lies
+/// along the inward surface normal at the contact (within the friction cone, whose half-angle
+/// the noise σ stands for). Residual: `wrap(∠(R_oᵀ f) − ∠n(q))`, `q = o⁻¹·xy(e)`. It is the
+/// direct evidence of the object's orientation that a force sensor gives on a flat face.
+/// Jacobians by central differences, as for [`ProbePushFactor`].
+#[derive(Clone, Debug)]
+pub struct ContactForceFactor {
+    keys: [Key; 2],
+    force: Vector2,
+    sdf: Arc<dyn SignedDistance>,
+    noise: NoiseModel,
+}
+
+impl ContactForceFactor {
+    /// A factor on `(o_t, e_t)` for the measured force `force` (world, non-zero).
+    pub fn new(
+        keys: [Key; 2],
+        force: Vector2,
+        sdf: Arc<dyn SignedDistance>,
+        noise: NoiseModel,
+    ) -> Result<Self, GraphError> {
+        if !(force.iter().all(|x| x.is_finite()) && force.norm() > 0.0) || noise.dim() != 1 {
+            return Err(GraphError::InvalidInput(
+                "contact force factor: need a finite non-zero force and 1-d noise".into(),
+            ));
+        }
+        Ok(Self {
+            keys,
+            force,
+            sdf,
+            noise,
+        })
+    }
+
+    /// The residual at explicit poses `(o_t, e_t)`.
+    pub fn residual(&self, o: &Pose2, e: &Pose2) -> f64 {
+        let q = o.transform_to(&e.translation());
+        let (_, g) = self.sdf.distance(&q);
+        let f = o.rotation().transpose() * self.force;
+        wrap_angle(f[1].atan2(f[0]) - (-g[1]).atan2(-g[0]))
+    }
+}
+
+impl Factor for ContactForceFactor {
+    fn keys(&self) -> &[Key] {
+        &self.keys
+    }
+    fn noise(&self) -> &NoiseModel {
+        &self.noise
+    }
+    fn evaluate(
+        &self,
+        vars: &[&Variable],
+        residual: &mut [f64],
+        jacobians: Option<&mut [Matrix]>,
+    ) -> Result<(), GraphError> {
+        let o = vars[0].pose2_for(self.keys[0])?;
+        let e = vars[1].pose2_for(self.keys[1])?;
+        let r0 = self.residual(&o, &e);
+        residual[0] = r0;
+        if let Some(js) = jacobians {
+            for c in 0..3 {
+                let mut delta = Vector3::zeros();
+                delta[c] = STEP;
+                let d_o = wrap_angle(self.residual(&o.retract(&delta), &e) - r0)
+                    - wrap_angle(self.residual(&o.retract(&(-delta)), &e) - r0);
+                let d_e = wrap_angle(self.residual(&o, &e.retract(&delta)) - r0)
+                    - wrap_angle(self.residual(&o, &e.retract(&(-delta))) - r0);
+                js[0][(0, c)] = d_o / (2.0 * STEP);
+                js[1][(0, c)] = d_e / (2.0 * STEP);
             }
         }
         Ok(())

@@ -1,7 +1,7 @@
 //! The online tracker: per step, add the new poses and factors and update the incremental
 //! solver (SPEC §6). A streaming API a robot program can call.
 
-use crate::probe::{ContactModel, ProbePushFactor};
+use crate::probe::{ContactForceFactor, ContactModel, ProbePushFactor};
 use crate::factors::{
     object_key, sensor_key, FactorSigmas, QuasiStaticFactor, SdfFactor, SignedDistance,
     TactileMeasurement, TactileRelativeFactor,
@@ -9,7 +9,7 @@ use crate::factors::{
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 use std::time::Instant;
-use touchtrack_geometry::Pose2;
+use touchtrack_geometry::{Pose2, Vector2};
 use touchtrack_graph::{
     BetweenFactor, FactorGraph, GraphError, Isam2, Isam2Params, LevenbergMarquardt, NoiseModel,
     Optimizer, PriorFactor, TopOrdering, Values,
@@ -55,6 +55,10 @@ pub struct RoundProbe {
     pub radius: f64,
     /// How the probe's force meets the object.
     pub contact: ContactModel,
+    /// σ of the contact-force direction factor (rad; `None`: no such factor), added at steps
+    /// with a measured force.
+    #[serde(default)]
+    pub force_direction_sigma: Option<f64>,
 }
 
 fn default_gate() -> Option<MeasurementGate> {
@@ -536,6 +540,7 @@ impl Tracker {
         g: &mut FactorGraph,
         t: usize,
         time: f64,
+        force: Option<Vector2>,
     ) -> Result<(), GraphError> {
         let s = &self.config.sigmas;
         let sigma = match (s.quasi_static_per_second, self.last_time) {
@@ -557,8 +562,19 @@ impl Tracker {
                 probe.contact,
                 Arc::clone(&self.sdf),
                 noise,
-            )?),
+            )?
+            .with_force(force)),
         };
+        if let (Some(probe), Some(f)) = (self.config.probe, force) {
+            if let Some(sigma) = probe.force_direction_sigma {
+                g.add(ContactForceFactor::new(
+                    [object_key(t), sensor_key(t)],
+                    f,
+                    Arc::clone(&self.sdf),
+                    NoiseModel::isotropic(1, sigma)?,
+                )?);
+            }
+        }
         Ok(())
     }
 
@@ -567,6 +583,18 @@ impl Tracker {
         &mut self,
         frame: &TrackerFrame,
         tactile: &mut dyn TactileSource,
+    ) -> Result<StepResult, GraphError> {
+        self.step_with_force(frame, tactile, None)
+    }
+
+    /// [`Tracker::step`] with the force measured on the object at this step (world frame,
+    /// from a force/torque sensor at the pusher), for a probe with
+    /// [`ContactModel::Measured`] physics.
+    pub fn step_with_force(
+        &mut self,
+        frame: &TrackerFrame,
+        tactile: &mut dyn TactileSource,
+        force: Option<Vector2>,
     ) -> Result<StepResult, GraphError> {
         self.check_frame(frame)?;
         if frame.new_episode {
@@ -603,7 +631,7 @@ impl Tracker {
         }
         if t > 0 {
             if in_episode {
-                self.add_pushing_factor(&mut g, t, frame.time)?;
+                self.add_pushing_factor(&mut g, t, frame.time, force)?;
             } else {
                 // The object rests while out of contact (and at the first contact step).
                 g.add(BetweenFactor::new(

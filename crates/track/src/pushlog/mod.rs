@@ -1,0 +1,414 @@
+//! Tracking a recorded push against its motion capture.
+//!
+//! [`track_log`] brings a [`PushLog`]'s streams onto the tip clock ([`timeline`]), decides
+//! contact ([`contact`]), runs the online [`Tracker`] with a round probe at the log's own rate
+//! (quasi-static σ per second, so the factors weigh the same at 250 Hz as at 30 Hz), and
+//! scores the causal and smoothed estimates and two baselines ([`baselines`]) against the
+//! motion capture on the steps that have it.
+
+pub mod baselines;
+pub mod contact;
+pub mod timeline;
+
+use crate::probe::ContactModel;
+use crate::tracker::{NoTactile, RoundProbe, Tracker, TrackerConfig, TrackerFrame};
+use crate::TrackError;
+use serde::{Deserialize, Serialize};
+use std::sync::Arc;
+use touchtrack_data::PushLog;
+use touchtrack_geometry::{ObjectOutline, Pose2, Vector2};
+
+pub use contact::{ContactSignal, ForceContact};
+pub use timeline::{resample, Timeline};
+
+/// How to track a log.
+#[derive(Clone, Debug)]
+pub struct LogTrackOptions {
+    /// The object (from the command line or the log).
+    pub outline: ObjectOutline,
+    /// Probe radius (m).
+    pub probe_radius: f64,
+    /// Where contact comes from.
+    pub contact: ContactSignal,
+    /// Contact from force.
+    pub force: ForceContact,
+    /// The pushing physics the estimator assumes ([`ContactModel::Measured`] falls back to
+    /// frictionless on logs without force, and on steps whose force is below the contact
+    /// threshold).
+    pub contact_model: ContactModel,
+    /// The initial object pose (`None`: the first motion-capture pose; tracking starts there).
+    pub initial_pose: Option<Pose2>,
+    /// σ of the SDF factor (m).
+    pub sdf_sigma: f64,
+    /// σ of the contact-force direction factor (rad; `None`: none), where force is measured.
+    pub force_direction_sigma: Option<f64>,
+    /// σ of the quasi-static residual per second (m/s).
+    pub quasi_static_per_second: f64,
+    /// Geometric contact: the probe is in contact within this gap of the estimated object (m).
+    pub geometry_tolerance: f64,
+}
+
+impl LogTrackOptions {
+    /// Defaults for `outline` pushed by a probe of `probe_radius`: frictionless contact (no
+    /// friction is known) with the measured force's direction as evidence of the surface
+    /// normal where a force sensor is there, c from the shape, contact from the log's signals.
+    /// The σ's were chosen on simulated validation pushes (seeds 100–111, MIT-Push-like block,
+    /// realistic and hard worlds), never on the pushes the tests score.
+    pub fn new(outline: ObjectOutline, probe_radius: f64) -> Self {
+        LogTrackOptions {
+            outline,
+            probe_radius,
+            contact: ContactSignal::Auto,
+            force: ForceContact::default(),
+            contact_model: ContactModel::Frictionless,
+            initial_pose: None,
+            sdf_sigma: DEFAULT_SDF_SIGMA,
+            force_direction_sigma: Some(DEFAULT_FORCE_DIRECTION_SIGMA),
+            quasi_static_per_second: DEFAULT_QS_PER_SECOND,
+            geometry_tolerance: 1e-3,
+        }
+    }
+}
+
+/// σ of the SDF factor for a rigid probe (m).
+pub const DEFAULT_SDF_SIGMA: f64 = 1e-3;
+/// σ of the contact-force direction (rad): the force leaves the normal by up to the friction
+/// angle (μ 0.1–0.3 for a steel probe on plastic), 0.1 rad measured best on validation pushes
+/// (0.05–0.25 within 1 mm of it).
+pub const DEFAULT_FORCE_DIRECTION_SIGMA: f64 = 0.1;
+/// Quasi-static σ per second (m/s): the paper's 1e-3 per 30 Hz step.
+pub const DEFAULT_QS_PER_SECOND: f64 = 0.03;
+
+/// Errors of one trajectory against the motion capture.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct LogMetrics {
+    /// Euclidean translation RMSE (mm).
+    pub trans_rmse_mm: f64,
+    /// Rotation RMSE (degrees).
+    pub rot_rmse_deg: f64,
+    /// Translation error at the last scored step (mm).
+    pub final_trans_mm: f64,
+    /// Rotation error at the last scored step (degrees).
+    pub final_rot_deg: f64,
+}
+
+/// The trajectories a run produces.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum LogMethod {
+    /// The estimator's online estimate at each step.
+    Causal,
+    /// The estimator's smoothed trajectory at the end.
+    Smoothed,
+    /// Quasi-static rollout, open loop.
+    OpenLoop,
+    /// The object glued to the probe.
+    Glued,
+}
+
+impl LogMethod {
+    /// Every method, estimator first.
+    pub const ALL: [LogMethod; 4] = [
+        LogMethod::Causal,
+        LogMethod::Smoothed,
+        LogMethod::OpenLoop,
+        LogMethod::Glued,
+    ];
+
+    /// Its name in reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            LogMethod::Causal => "causal",
+            LogMethod::Smoothed => "smoothed",
+            LogMethod::OpenLoop => "open-loop",
+            LogMethod::Glued => "glued",
+        }
+    }
+}
+
+/// One tracked log.
+#[derive(Clone, Debug)]
+pub struct LogRun {
+    /// The streams on one timeline.
+    pub timeline: Timeline,
+    /// Contact per step.
+    pub contact: Vec<bool>,
+    /// How contact was decided, in words.
+    pub contact_source: String,
+    /// The physics the estimator used, in words.
+    pub physics: String,
+    /// Trajectory per method (object frame of the log), in [`LogMethod::ALL`]'s order.
+    pub trajectories: Vec<Vec<Pose2>>,
+    /// Scores per method, same order.
+    pub metrics: Vec<LogMetrics>,
+    /// Steps with ground truth.
+    pub scored_steps: usize,
+    /// Median update time per step (ms).
+    pub median_update_ms: f64,
+    /// Tip rate (Hz).
+    pub rate_hz: f64,
+    /// The initial pose used.
+    pub initial: Pose2,
+}
+
+fn invalid(log: &PushLog, problem: String) -> TrackError {
+    TrackError::Invalid(format!("{}: {problem}", log.path.display()))
+}
+
+/// Tracks `log` with `opts`.
+pub fn track_log(log: &PushLog, opts: &LogTrackOptions) -> Result<LogRun, TrackError> {
+    // 1. One timeline, from the first motion-capture pose (or the whole log with a given pose).
+    let from = match opts.initial_pose {
+        Some(_) => f64::NEG_INFINITY,
+        None => log.object_pose[0].0,
+    };
+    let timeline = resample(log, from);
+    let initial = match (opts.initial_pose, timeline.truth.first()) {
+        (Some(p), _) => p,
+        (None, Some(Some(p))) => *p,
+        _ => {
+            return Err(invalid(
+                log,
+                "stream \"tip_pose\" has no row after the first \"object_pose\" row".into(),
+            ))
+        }
+    };
+    // 2. Work about the centroid (the centre of friction of a uniform pressure).
+    let (outline, centroid) = opts.outline.centred();
+    let to_centroid = Pose2::new(centroid[0], centroid[1], 0.0);
+    let c2 = outline.limit_surface_ratio().powi(2);
+    // 3. Contact, and the force on the object where it is measured.
+    let (flags, contact_source) = decide_contact(log, &timeline, opts)?;
+    let forces = forces_on_object(&timeline, &opts.force);
+    let model = match (opts.contact_model, &forces) {
+        (ContactModel::Measured, None) => ContactModel::Frictionless,
+        (m, _) => m,
+    };
+    let forces = forces.unwrap_or_else(|| vec![None; timeline.times.len()]);
+    let with_force = forces.is_some() && opts.force_direction_sigma.is_some();
+    let physics = format!(
+        "quasi-static pushing, {} contact, c = {:.2} mm from the shape; {}",
+        model.name(),
+        outline.limit_surface_ratio() * 1e3,
+        match (with_force, opts.force_direction_sigma) {
+            (true, Some(s)) => format!("force direction along the normal, σ {s:.2} rad"),
+            _ => "no force direction (no usable force stream)".into(),
+        }
+    );
+    // 4. The estimator, online.
+    let probe = RoundProbe {
+        radius: opts.probe_radius,
+        contact: model,
+        force_direction_sigma: opts.force_direction_sigma,
+    };
+    let mut config = TrackerConfig::for_probe(outline.limit_surface_ratio(), probe);
+    config.sigmas.sdf = opts.sdf_sigma;
+    config.sigmas.quasi_static_per_second = Some(opts.quasi_static_per_second);
+    let sdf = Arc::new(outline.clone());
+    let mut tracker = Tracker::new(config, sdf, initial.compose(&to_centroid))?;
+    let mut causal = Vec::with_capacity(timeline.times.len());
+    let mut contact = Vec::with_capacity(timeline.times.len());
+    let mut update_ms = Vec::with_capacity(timeline.times.len());
+    for (k, (&time, tip)) in timeline.times.iter().zip(&timeline.tip).enumerate() {
+        let touching = match &flags {
+            Some(f) => f[k],
+            None => {
+                let last = causal.last().copied().unwrap_or(initial.compose(&to_centroid));
+                outline.sdf(&last.transform_to(&tip.translation())) - opts.probe_radius
+                    <= opts.geometry_tolerance
+            }
+        };
+        let frame = TrackerFrame {
+            sensor: *tip,
+            contact: touching,
+            time,
+            new_episode: false,
+        };
+        let step = tracker.step_with_force(&frame, &mut NoTactile, forces[k])?;
+        causal.push(step.object);
+        contact.push(touching);
+        update_ms.push(step.seconds * 1e3);
+    }
+    if !contact.iter().any(|c| *c) {
+        return Err(invalid(
+            log,
+            format!("the probe never touches the object ({contact_source})"),
+        ));
+    }
+    check_mocap_covers_push(log, &timeline, &contact)?;
+    // 5. Baselines, and everything back in the log's object frame.
+    let smoothed = tracker.trajectory();
+    let from_centroid = to_centroid.inverse();
+    let centred_initial = initial.compose(&to_centroid);
+    // The strongest rollout there is: the measured force's direction where there is one.
+    let open = baselines::open_loop(
+        &outline,
+        c2,
+        ContactModel::Measured,
+        centred_initial,
+        &timeline.tip,
+        &contact,
+        &forces,
+    );
+    let glued = baselines::glued(centred_initial, &timeline.tip, &contact);
+    let trajectories: Vec<Vec<Pose2>> = [causal, smoothed, open, glued]
+        .into_iter()
+        .map(|t| t.iter().map(|p| p.compose(&from_centroid)).collect())
+        .collect();
+    let metrics = trajectories
+        .iter()
+        .map(|t| score(t, &timeline.truth))
+        .collect();
+    update_ms.sort_by(f64::total_cmp);
+    let period = timeline::median_period(&timeline.times);
+    Ok(LogRun {
+        scored_steps: timeline.truth.iter().flatten().count(),
+        median_update_ms: update_ms.get(update_ms.len() / 2).copied().unwrap_or(0.0),
+        rate_hz: if period > 0.0 { 1.0 / period } else { 0.0 },
+        contact,
+        contact_source,
+        physics,
+        trajectories,
+        metrics,
+        timeline,
+        initial,
+    })
+}
+
+/// The contact flags (`None`: geometric, decided online) and how they were decided.
+fn decide_contact(
+    log: &PushLog,
+    timeline: &Timeline,
+    opts: &LogTrackOptions,
+) -> Result<(Option<Vec<bool>>, String), TrackError> {
+    let choice = match opts.contact {
+        ContactSignal::Auto if timeline.recorded_contact.is_some() => ContactSignal::Recorded,
+        ContactSignal::Auto if timeline.wrench.is_some() => ContactSignal::Force,
+        ContactSignal::Auto => ContactSignal::Geometry,
+        other => other,
+    };
+    match choice {
+        ContactSignal::Recorded => {
+            let flags = timeline.recorded_contact.clone().ok_or_else(|| {
+                invalid(log, "has no \"contact\" stream (--contact recorded)".into())
+            })?;
+            Ok((Some(flags), "contact from the log's \"contact\" stream".into()))
+        }
+        ContactSignal::Force => {
+            let wrench = timeline.wrench.as_ref().ok_or_else(|| {
+                invalid(log, "has no \"ft_wrench\" stream (--contact force)".into())
+            })?;
+            let r = opts
+                .force
+                .detect(&timeline.times, &timeline.tip, wrench)
+                .map_err(|e| invalid(log, format!("stream \"ft_wrench\": {e}")))?;
+            let text = format!(
+                "contact from \"ft_wrench\": bias [{:.3}, {:.3}] N removed, on above {:.3} N, \
+                 off below {:.3} N, at least {:.0} ms; peak {:.3} N",
+                r.bias[0],
+                r.bias[1],
+                r.on_n,
+                r.on_n * opts.force.off_fraction,
+                opts.force.min_duration_s * 1e3,
+                r.peak_n
+            );
+            Ok((Some(r.flags), text))
+        }
+        ContactSignal::Geometry | ContactSignal::Auto => Ok((
+            None,
+            format!(
+                "contact from geometry: the probe within {:.1} mm of the estimated object \
+                 (no force or contact stream)",
+                opts.geometry_tolerance * 1e3
+            ),
+        )),
+    }
+}
+
+/// The force on the object per step (world, bias removed), where it clears the contact
+/// threshold; `None` without a usable force stream. The sign is the data's: the force on the
+/// object does positive work along the probe's motion, so a sensor reporting the reaction is
+/// flipped.
+fn forces_on_object(timeline: &Timeline, force: &ForceContact) -> Option<Vec<Option<Vector2>>> {
+    let wrench = timeline.wrench.as_ref()?;
+    let r = force.detect(&timeline.times, &timeline.tip, wrench).ok()?;
+    let f: Vec<Vector2> = wrench
+        .iter()
+        .map(|w| Vector2::new(w[0] - r.bias[0], w[1] - r.bias[1]))
+        .collect();
+    let work: f64 = (1..f.len())
+        .filter(|&k| f[k].norm() > r.on_n)
+        .map(|k| f[k].dot(&(timeline.tip[k].translation() - timeline.tip[k - 1].translation())))
+        .sum();
+    let sign = if work < 0.0 { -1.0 } else { 1.0 };
+    Some(
+        f.iter()
+            .map(|f| (f.norm() > r.on_n).then_some(f * sign))
+            .collect(),
+    )
+}
+
+/// The motion capture must cover the push: it has to start before the first contact and go on
+/// to the last, or the final pose cannot be scored.
+fn check_mocap_covers_push(
+    log: &PushLog,
+    timeline: &Timeline,
+    contact: &[bool],
+) -> Result<(), TrackError> {
+    let last_contact = contact.iter().rposition(|c| *c).unwrap_or(0);
+    let t_push_end = timeline.times[last_contact];
+    let t_mocap_end = log.object_pose.last().map_or(f64::NEG_INFINITY, |r| r.0);
+    let slack = timeline::MAX_GAP_PERIODS * timeline.mocap_period;
+    if t_mocap_end + slack < t_push_end {
+        let t0 = timeline.times[0];
+        return Err(invalid(
+            log,
+            format!(
+                "stream \"object_pose\" ends at {:.3} s but the push goes on to {:.3} s (times \
+                 from the first tip row tracked): the motion capture must cover the push",
+                t_mocap_end - t0,
+                t_push_end - t0
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// Errors of `est` against the steps of `truth` that have a pose.
+pub fn score(est: &[Pose2], truth: &[Option<Pose2>]) -> LogMetrics {
+    let pairs: Vec<(Pose2, Pose2)> = est
+        .iter()
+        .zip(truth)
+        .filter_map(|(e, t)| t.map(|t| (*e, t)))
+        .collect();
+    let Some((le, lt)) = pairs.last() else {
+        return LogMetrics::default();
+    };
+    let err = |e: &Pose2, t: &Pose2| {
+        (
+            (e.translation() - t.translation()).norm(),
+            touchtrack_geometry::wrap_angle(e.theta - t.theta).abs(),
+        )
+    };
+    let n = pairs.len() as f64;
+    let (st, sr) = pairs.iter().fold((0.0, 0.0), |(a, b), (e, t)| {
+        let (dt, dr) = err(e, t);
+        (a + dt * dt, b + dr * dr)
+    });
+    let (ft, fr) = err(le, lt);
+    LogMetrics {
+        trans_rmse_mm: (st / n).sqrt() * 1e3,
+        rot_rmse_deg: (sr / n).sqrt().to_degrees(),
+        final_trans_mm: ft * 1e3,
+        final_rot_deg: fr.to_degrees(),
+    }
+}
+
+/// The probe's path and the object outline at a pose, in the world (for plots).
+pub fn outline_at(outline: &ObjectOutline, pose: &Pose2, points: usize) -> Vec<Vector2> {
+    outline
+        .boundary(points)
+        .iter()
+        .map(|p| pose.transform_from(p))
+        .collect()
+}
