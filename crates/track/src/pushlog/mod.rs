@@ -184,8 +184,8 @@ pub fn track_log(log: &PushLog, opts: &LogTrackOptions) -> Result<LogRun, TrackE
         (ContactModel::Measured, None) => ContactModel::Frictionless,
         (m, _) => m,
     };
-    let forces = forces.unwrap_or_else(|| vec![None; timeline.times.len()]);
     let with_force = forces.is_some() && opts.force_direction_sigma.is_some();
+    let forces = forces.unwrap_or_else(|| vec![None; timeline.times.len()]);
     let physics = format!(
         "quasi-static pushing, {} contact, c = {:.2} mm from the shape; {}",
         model.name(),
