@@ -93,9 +93,9 @@ impl ObjectOutline {
             OutlineBase::Polygon(p) if c.norm() > 0.0 => {
                 let shifted: Vec<Vector2> = p.vertices().iter().map(|v| v - c).collect();
                 // Translating keeps a valid convex polygon and a valid rounding radius.
-                match Polygon::new(&shifted)
-                    .and_then(|q| ObjectOutline::rounded(OutlineBase::Polygon(q), self.corner_radius))
-                {
+                match Polygon::new(&shifted).and_then(|q| {
+                    ObjectOutline::rounded(OutlineBase::Polygon(q), self.corner_radius)
+                }) {
                     Ok(o) => (o, c),
                     Err(_) => (self.clone(), Vector2::zeros()),
                 }

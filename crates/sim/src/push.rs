@@ -124,7 +124,11 @@ pub fn simulate_push(spec: &PushSpec, seed: u64) -> SimulatedPush {
     let start = target - dir * (APPROACH_GAP + spec.probe_radius) / dir.dot(&-normal).max(0.3);
     let world = sample_push_world(spec, level, &mut rng, [speed, distance, angle]);
     let support = SupportFriction::new(
-        &world.support.iter().map(|s| Vector2::new(s[0], s[1])).collect::<Vec<_>>(),
+        &world
+            .support
+            .iter()
+            .map(|s| Vector2::new(s[0], s[1]))
+            .collect::<Vec<_>>(),
         &world.support.iter().map(|s| s[2]).collect::<Vec<_>>(),
         &world.support.iter().map(|s| s[3]).collect::<Vec<_>>(),
     );
@@ -191,7 +195,9 @@ fn aim_point(outline: &ObjectOutline, rng: &mut ChaCha8Rng) -> Vector2 {
         }
     };
     let n = corners.len();
-    let lengths: Vec<f64> = (0..n).map(|i| (corners[(i + 1) % n] - corners[i]).norm()).collect();
+    let lengths: Vec<f64> = (0..n)
+        .map(|i| (corners[(i + 1) % n] - corners[i]).norm())
+        .collect();
     let mut pick = rng.random::<f64>() * lengths.iter().sum::<f64>();
     let mut face = n - 1;
     for (i, l) in lengths.iter().enumerate() {

@@ -32,6 +32,11 @@ enum Command {
     Track(commands::eval::TrackArgs),
     /// Evaluate tracking modes on held-out sequences; writes an HTML report with plots.
     Eval(commands::eval::EvalArgs),
+    /// Track recorded pushes (MIT Push JSON or push logs) from the pusher's motion and contact,
+    /// scored against their motion capture beside two baselines.
+    TrackLog(commands::pushlog::TrackLogArgs),
+    /// Simulate pushes by a round probe, written as MIT Push JSON and as push logs.
+    SimulatePush(commands::pushlog::SimulatePushArgs),
     /// Run the main job on an embedded default and print a report.
     Demo(commands::demo::DemoArgs),
     /// Benchmarks that print figures.
@@ -49,6 +54,8 @@ fn main() {
         Command::Bench(args) => commands::bench::run(&args),
         Command::Track(args) => commands::eval::run_track(&args),
         Command::Eval(args) => commands::eval::run_eval(&args),
+        Command::TrackLog(args) => commands::pushlog::run_track_log(&args),
+        Command::SimulatePush(args) => commands::pushlog::run_simulate_push(&args),
     };
     if let Err(e) = result {
         eprintln!("error: {}", error_message(&e));

@@ -297,7 +297,12 @@ mod tests {
         }
         // o_t and e_1 move q, and p follows q only along the face: compare o_{t−1} and e_0.
         for k in [0, 2] {
-            assert!((&a[k] - &b[k]).abs().max() < 1e-6, "var {k}: {} vs {}", a[k], b[k]);
+            assert!(
+                (&a[k] - &b[k]).abs().max() < 1e-6,
+                "var {k}: {} vs {}",
+                a[k],
+                b[k]
+            );
         }
     }
 

@@ -1,11 +1,11 @@
 //! The online tracker: per step, add the new poses and factors and update the incremental
 //! solver (SPEC §6). A streaming API a robot program can call.
 
-use crate::probe::{ContactForceFactor, ContactModel, ProbePushFactor};
 use crate::factors::{
     object_key, sensor_key, FactorSigmas, QuasiStaticFactor, SdfFactor, SignedDistance,
     TactileMeasurement, TactileRelativeFactor,
 };
+use crate::probe::{ContactForceFactor, ContactModel, ProbePushFactor};
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 use std::time::Instant;
@@ -551,19 +551,21 @@ impl Tracker {
         let c2 = self.config.c_squared;
         match self.config.probe {
             None => g.add(QuasiStaticFactor::new(t, c2, noise)?),
-            Some(probe) => g.add(ProbePushFactor::new(
-                [
-                    object_key(t - 1),
-                    object_key(t),
-                    sensor_key(t - 1),
-                    sensor_key(t),
-                ],
-                c2,
-                probe.contact,
-                Arc::clone(&self.sdf),
-                noise,
-            )?
-            .with_force(force)),
+            Some(probe) => g.add(
+                ProbePushFactor::new(
+                    [
+                        object_key(t - 1),
+                        object_key(t),
+                        sensor_key(t - 1),
+                        sensor_key(t),
+                    ],
+                    c2,
+                    probe.contact,
+                    Arc::clone(&self.sdf),
+                    noise,
+                )?
+                .with_force(force),
+            ),
         };
         if let (Some(probe), Some(f)) = (self.config.probe, force) {
             if let Some(sigma) = probe.force_direction_sigma {

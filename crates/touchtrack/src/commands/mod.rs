@@ -5,6 +5,7 @@ pub mod dataset;
 pub mod demo;
 pub mod eval;
 pub mod inspect;
+pub mod pushlog;
 pub mod replay;
 pub mod report;
 pub mod robustness;

@@ -677,3 +677,113 @@ pub fn robustness_plot(table: &[crate::commands::robustness::RobustnessPoint]) -
         Ok(())
     })
 }
+
+/// A pushing log's overlay: the object outline from motion capture (grey) and as estimated
+/// (blue) every half second, the open-loop rollout's final outline (orange), and the probe's
+/// path (black; thick in contact).
+pub fn push_overlay_plot(
+    outline: &touchtrack_geometry::ObjectOutline,
+    run: &touchtrack_track::pushlog::LogRun,
+    name: &str,
+) -> Result<Vec<u8>> {
+    use touchtrack_track::pushlog::outline_at;
+    let tl = &run.timeline;
+    let smoothed = &run.trajectories[1];
+    let open_loop = &run.trajectories[2];
+    let reach = outline.half_extents().norm();
+    let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+    for p in tl
+        .tip
+        .iter()
+        .chain(tl.truth.iter().flatten())
+        .chain(smoothed)
+    {
+        x0 = x0.min(p.x - reach);
+        x1 = x1.max(p.x + reach);
+        y0 = y0.min(p.y - reach);
+        y1 = y1.max(p.y + reach);
+    }
+    let side = (x1 - x0).max(y1 - y0) * 1.05;
+    let (cx, cy) = (0.5 * (x0 + x1), 0.5 * (y0 + y1));
+    let every = ((0.5 * run.rate_hz.max(1.0)) as usize).max(1);
+    render((640, 680), |root| {
+        let mut chart = ChartBuilder::on(&root)
+            .caption(
+                format!("{name}: motion capture (grey), estimate (blue)"),
+                ("sans-serif", 16),
+            )
+            .margin(10)
+            .x_label_area_size(30)
+            .y_label_area_size(45)
+            .build_cartesian_2d(
+                (cx - side / 2.0)..(cx + side / 2.0),
+                (cy - side / 2.0)..(cy + side / 2.0),
+            )
+            .map_err(pe)?;
+        chart
+            .configure_mesh()
+            .x_desc("x (m)")
+            .y_desc("y (m)")
+            .light_line_style(WHITE)
+            .draw()
+            .map_err(pe)?;
+        let closed = |p: &touchtrack_geometry::Pose2| -> Vec<(f64, f64)> {
+            let mut v: Vec<(f64, f64)> = outline_at(outline, p, 96)
+                .iter()
+                .map(|q| (q[0], q[1]))
+                .collect();
+            if let Some(first) = v.first().copied() {
+                v.push(first);
+            }
+            v
+        };
+        let last = tl.times.len().saturating_sub(1);
+        for k in (0..tl.times.len())
+            .step_by(every)
+            .chain(std::iter::once(last))
+        {
+            if let Some(t) = tl.truth[k] {
+                chart
+                    .draw_series(LineSeries::new(
+                        closed(&t),
+                        RGBColor(150, 150, 150).stroke_width(2),
+                    ))
+                    .map_err(pe)?;
+            }
+            chart
+                .draw_series(LineSeries::new(
+                    closed(&smoothed[k]),
+                    RGBColor(31, 119, 180),
+                ))
+                .map_err(pe)?;
+        }
+        chart
+            .draw_series(LineSeries::new(
+                closed(&open_loop[last]),
+                RGBColor(255, 127, 14),
+            ))
+            .map_err(pe)?
+            .label("open-loop (final)")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], RGBColor(255, 127, 14)));
+        let path: Vec<(f64, f64)> = tl.tip.iter().map(|p| (p.x, p.y)).collect();
+        chart
+            .draw_series(LineSeries::new(path, BLACK))
+            .map_err(pe)?
+            .label("probe path")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], BLACK));
+        let touching = tl
+            .tip
+            .iter()
+            .zip(&run.contact)
+            .filter(|(_, c)| **c)
+            .map(|(p, _)| Circle::new((p.x, p.y), 1, BLACK.filled()));
+        chart.draw_series(touching).map_err(pe)?;
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()
+            .map_err(pe)?;
+        Ok(())
+    })
+}

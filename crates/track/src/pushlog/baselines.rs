@@ -116,7 +116,9 @@ mod tests {
 
     #[test]
     fn glued_follows_the_probe_only_in_contact() {
-        let tip: Vec<Pose2> = (0..4).map(|k| Pose2::new(0.01 * k as f64, 0.0, 0.0)).collect();
+        let tip: Vec<Pose2> = (0..4)
+            .map(|k| Pose2::new(0.01 * k as f64, 0.0, 0.0))
+            .collect();
         let o = glued(Pose2::new(0.1, 0.0, 0.0), &tip, &[false, true, true, false]);
         assert_eq!(o[1].x, 0.1);
         assert!((o[2].x - 0.11).abs() < 1e-12 && (o[3].x - 0.11).abs() < 1e-12);

@@ -169,7 +169,9 @@ mod tests {
                 [0.7 + noise + push + spike, -0.3, 0.0]
             })
             .collect();
-        let r = ForceContact::default().detect(&times, &tip, &wrench).unwrap();
+        let r = ForceContact::default()
+            .detect(&times, &tip, &wrench)
+            .unwrap();
         assert!((r.bias[0] - 0.71).abs() < 0.02 && (r.bias[1] + 0.3).abs() < 1e-12);
         let on: Vec<usize> = (0..n).filter(|&k| r.flags[k]).collect();
         assert_eq!((on[0], *on.last().unwrap(), on.len()), (100, 199, 100));

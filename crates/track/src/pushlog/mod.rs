@@ -44,7 +44,10 @@ pub struct LogTrackOptions {
     pub force_direction_sigma: Option<f64>,
     /// σ of the quasi-static residual per second (m/s).
     pub quasi_static_per_second: f64,
-    /// Geometric contact: the probe is in contact within this gap of the estimated object (m).
+    /// Geometric contact: the probe pushes at step `t` when, moved to its new pose, it would
+    /// be closer than this to the object held at its previous estimate (m; 0: it would
+    /// penetrate). A probe merely near the surface is not pushing: counting it would let the
+    /// SDF factor drag the estimate along with a probe that has slid off.
     pub geometry_tolerance: f64,
 }
 
@@ -65,7 +68,7 @@ impl LogTrackOptions {
             sdf_sigma: DEFAULT_SDF_SIGMA,
             force_direction_sigma: Some(DEFAULT_FORCE_DIRECTION_SIGMA),
             quasi_static_per_second: DEFAULT_QS_PER_SECOND,
-            geometry_tolerance: 1e-3,
+            geometry_tolerance: 0.0,
         }
     }
 }
@@ -213,7 +216,10 @@ pub fn track_log(log: &PushLog, opts: &LogTrackOptions) -> Result<LogRun, TrackE
         let touching = match &flags {
             Some(f) => f[k],
             None => {
-                let last = causal.last().copied().unwrap_or(initial.compose(&to_centroid));
+                let last = causal
+                    .last()
+                    .copied()
+                    .unwrap_or(initial.compose(&to_centroid));
                 outline.sdf(&last.transform_to(&tip.translation())) - opts.probe_radius
                     <= opts.geometry_tolerance
             }
@@ -259,11 +265,10 @@ pub fn track_log(log: &PushLog, opts: &LogTrackOptions) -> Result<LogRun, TrackE
         .iter()
         .map(|t| score(t, &timeline.truth))
         .collect();
-    update_ms.sort_by(f64::total_cmp);
     let period = timeline::median_period(&timeline.times);
     Ok(LogRun {
         scored_steps: timeline.truth.iter().flatten().count(),
-        median_update_ms: update_ms.get(update_ms.len() / 2).copied().unwrap_or(0.0),
+        median_update_ms: crate::eval::quantile(&update_ms, 0.5),
         rate_hz: if period > 0.0 { 1.0 / period } else { 0.0 },
         contact,
         contact_source,
@@ -292,7 +297,10 @@ fn decide_contact(
             let flags = timeline.recorded_contact.clone().ok_or_else(|| {
                 invalid(log, "has no \"contact\" stream (--contact recorded)".into())
             })?;
-            Ok((Some(flags), "contact from the log's \"contact\" stream".into()))
+            Ok((
+                Some(flags),
+                "contact from the log's \"contact\" stream".into(),
+            ))
         }
         ContactSignal::Force => {
             let wrench = timeline.wrench.as_ref().ok_or_else(|| {
@@ -317,8 +325,8 @@ fn decide_contact(
         ContactSignal::Geometry | ContactSignal::Auto => Ok((
             None,
             format!(
-                "contact from geometry: the probe within {:.1} mm of the estimated object \
-                 (no force or contact stream)",
+                "contact from geometry: the probe would come within {:.1} mm of the object \
+                 held at its previous estimate (no force or contact stream)",
                 opts.geometry_tolerance * 1e3
             ),
         )),
@@ -410,5 +418,47 @@ pub fn outline_at(outline: &ObjectOutline, pose: &Pose2, points: usize) -> Vec<V
         .boundary(points)
         .iter()
         .map(|p| pose.transform_from(p))
+        .collect()
+}
+
+/// One method's scores over many logs.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct MethodSummary {
+    /// The method.
+    pub method: LogMethod,
+    /// Logs scored.
+    pub logs: usize,
+    /// Median translation RMSE (mm).
+    pub median_trans_rmse_mm: f64,
+    /// Median rotation RMSE (degrees).
+    pub median_rot_rmse_deg: f64,
+    /// Median final translation error (mm).
+    pub median_final_trans_mm: f64,
+    /// Median final rotation error (degrees).
+    pub median_final_rot_deg: f64,
+    /// Mean translation RMSE (mm).
+    pub mean_trans_rmse_mm: f64,
+}
+
+/// Per-method medians and means over `runs`.
+pub fn summarise(runs: &[LogRun]) -> Vec<MethodSummary> {
+    let median = |v: Vec<f64>| crate::eval::quantile(&v, 0.5);
+    LogMethod::ALL
+        .iter()
+        .enumerate()
+        .map(|(i, &method)| {
+            let m: Vec<LogMetrics> = runs.iter().map(|r| r.metrics[i]).collect();
+            let col = |f: fn(&LogMetrics) -> f64| m.iter().map(f).collect::<Vec<f64>>();
+            MethodSummary {
+                method,
+                logs: m.len(),
+                median_trans_rmse_mm: median(col(|x| x.trans_rmse_mm)),
+                median_rot_rmse_deg: median(col(|x| x.rot_rmse_deg)),
+                median_final_trans_mm: median(col(|x| x.final_trans_mm)),
+                median_final_rot_deg: median(col(|x| x.final_rot_deg)),
+                mean_trans_rmse_mm: col(|x| x.trans_rmse_mm).iter().sum::<f64>()
+                    / m.len().max(1) as f64,
+            }
+        })
         .collect()
 }

@@ -115,7 +115,9 @@ mod tests {
             format: PushLogFormat::MitPush,
             object: None,
             probe_radius: None,
-            tip: (0..20).map(|k| (k as f64 * 0.004, Pose2::identity())).collect(),
+            tip: (0..20)
+                .map(|k| (k as f64 * 0.004, Pose2::identity()))
+                .collect(),
             // 100 Hz with a dropout between 0.03 and 0.07.
             object_pose: [0.0, 0.01, 0.02, 0.03, 0.07, 0.08]
                 .iter()

@@ -1,0 +1,578 @@
+//! `track-log` (track recorded pushes against their motion capture) and `simulate-push` (write
+//! simulated pushes in the MIT Push and push-log formats).
+
+use crate::commands::{prepare_output, progress_bar, write_dir};
+use anyhow::{bail, Context, Result};
+use clap::{Args, ValueEnum};
+use std::path::{Path, PathBuf};
+use touchtrack_data::{read_push_log, write_push_log, ObjectSpec, PushLog, PushLogFormat};
+use touchtrack_geometry::{ObjectOutline, Pose2};
+use touchtrack_track::pushlog::{
+    summarise, track_log, ContactSignal, LogMethod, LogRun, LogTrackOptions,
+};
+use touchtrack_track::ContactModel;
+
+/// Shape names of a pushed object.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum ObjectShape {
+    /// A disc (`--size RADIUS`).
+    Disc,
+    /// A rectangle (`--size WIDTHxHEIGHT`).
+    #[value(alias = "rectangle")]
+    Rect,
+    /// An ellipse (`--size XxY`, full axes).
+    #[value(alias = "ellipse")]
+    Ellip,
+    /// A convex polygon (`--vertices x1,y1,x2,y2,…`).
+    Polygon,
+}
+
+/// The pushed object and the probe, from the command line.
+#[derive(Args, Debug, Clone)]
+pub struct ObjectFlags {
+    /// The object (overrides the log's; MIT Push logs name it only in the file name).
+    #[arg(long, value_enum)]
+    pub shape: Option<ObjectShape>,
+    /// Its size in metres: disc RADIUS, rect WIDTHxHEIGHT, ellip XxY (full axes).
+    #[arg(long)]
+    pub size: Option<String>,
+    /// A polygon's vertices in metres, object frame: x1,y1,x2,y2,… (either winding).
+    #[arg(long, allow_hyphen_values = true)]
+    pub vertices: Option<String>,
+    /// Corner rounding radius (m; rectangles and polygons).
+    #[arg(long)]
+    pub corner_radius: Option<f64>,
+    /// The pusher's probe radius (m; overrides the log's).
+    #[arg(long)]
+    pub probe_radius: Option<f64>,
+}
+
+impl ObjectFlags {
+    /// The object spec the flags give, if any.
+    fn spec(&self) -> Result<Option<ObjectSpec>> {
+        let Some(shape) = self.shape else {
+            if self.size.is_some() || self.vertices.is_some() {
+                bail!("--size and --vertices need --shape");
+            }
+            return Ok(None);
+        };
+        let pair = |s: &str| -> Result<[f64; 2]> {
+            let (a, b) = s
+                .split_once(['x', 'X'])
+                .with_context(|| format!("--size {s:?}: expected AxB in metres"))?;
+            Ok([a.trim().parse()?, b.trim().parse()?])
+        };
+        let size = || self.size.as_deref().context("this --shape needs --size");
+        let mut spec = ObjectSpec {
+            shape: String::new(),
+            size_m: None,
+            radius_m: None,
+            axes_m: None,
+            vertices_m: None,
+            corner_radius_m: self.corner_radius,
+        };
+        match shape {
+            ObjectShape::Disc => {
+                spec.shape = "disc".into();
+                spec.radius_m = Some(
+                    size()?
+                        .trim()
+                        .parse()
+                        .context("--size: a disc takes its radius")?,
+                );
+            }
+            ObjectShape::Rect => {
+                spec.shape = "rect".into();
+                spec.size_m = Some(pair(size()?)?);
+            }
+            ObjectShape::Ellip => {
+                spec.shape = "ellip".into();
+                spec.axes_m = Some(pair(size()?)?);
+            }
+            ObjectShape::Polygon => {
+                let text = self
+                    .vertices
+                    .as_deref()
+                    .context("--shape polygon needs --vertices")?;
+                let v: Vec<f64> = text
+                    .split(',')
+                    .map(|x| x.trim().parse::<f64>())
+                    .collect::<Result<_, _>>()
+                    .with_context(|| format!("--vertices {text:?}: expected numbers"))?;
+                if v.len() % 2 != 0 {
+                    bail!("--vertices: {} numbers is not a list of x,y pairs", v.len());
+                }
+                spec.shape = "polygon".into();
+                spec.vertices_m = Some(v.chunks(2).map(|c| [c[0], c[1]]).collect());
+            }
+        }
+        spec.outline()
+            .map_err(|e| anyhow::anyhow!("--shape: {e}"))?;
+        Ok(Some(spec))
+    }
+
+    /// The outline and probe radius for `log`: the flags', else the log's.
+    fn resolve(&self, log: &PushLog) -> Result<(ObjectOutline, f64)> {
+        let spec = match (self.spec()?, &log.object) {
+            (Some(s), _) => s,
+            (None, Some(s)) => s.clone(),
+            (None, None) => bail!(
+                "{}: a {} log does not say what was pushed: give --shape with --size or \
+                 --vertices",
+                log.path.display(),
+                log.format.name()
+            ),
+        };
+        let outline = spec
+            .outline()
+            .map_err(|e| anyhow::anyhow!("{}: object: {e}", log.path.display()))?;
+        let radius = self.probe_radius.or(log.probe_radius).with_context(|| {
+            format!(
+                "{}: a {} log does not give the probe: pass --probe-radius (m)",
+                log.path.display(),
+                log.format.name()
+            )
+        })?;
+        if !(radius.is_finite() && radius >= 0.0) {
+            bail!("--probe-radius {radius}: expected a radius ≥ 0 in metres");
+        }
+        Ok((outline, radius))
+    }
+}
+
+/// Contact signal names.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum ContactChoice {
+    /// The log's contact stream, else force, else geometry.
+    Auto,
+    /// Thresholded force at the probe (bias removed, hysteresis, minimum duration).
+    Force,
+    /// The log's `contact` stream.
+    Recorded,
+    /// The probe against the estimated object.
+    Geometry,
+}
+
+/// Contact physics names.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum PhysicsChoice {
+    /// Force along the normal, free sliding (no friction known).
+    Frictionless,
+    /// The contact point moves with the probe (the paper's factor).
+    Sticking,
+    /// The measured force's direction drives the limit surface.
+    Measured,
+}
+
+/// `touchtrack track-log`.
+#[derive(Args, Debug)]
+pub struct TrackLogArgs {
+    /// Log files (MIT Push JSON or push-log JSON), or folders of them.
+    #[arg(required = true)]
+    pub logs: Vec<PathBuf>,
+    /// Output folder: per log trajectory.csv, metrics.json, overlay.png; summary.json.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Print the summary as JSON on stdout.
+    #[arg(long)]
+    pub json: bool,
+    /// Replace an existing --out.
+    #[arg(long)]
+    pub force: bool,
+    /// The object and probe.
+    #[command(flatten)]
+    pub object: ObjectFlags,
+    /// Where contact comes from.
+    #[arg(long, value_enum, default_value = "auto")]
+    pub contact: ContactChoice,
+    /// The pushing physics the estimator assumes.
+    #[arg(long, value_enum, default_value = "frictionless")]
+    pub physics: PhysicsChoice,
+    /// Start from this object pose X,Y,THETA (m, m, rad) instead of the first motion-capture
+    /// pose (tracking then starts at the first tip row).
+    #[arg(long, allow_hyphen_values = true)]
+    pub initial_pose: Option<String>,
+    /// σ of the contact-force direction factor (rad); 0 turns it off.
+    #[arg(long, default_value_t = touchtrack_track::pushlog::DEFAULT_FORCE_DIRECTION_SIGMA)]
+    pub force_direction_sigma: f64,
+    /// σ of the SDF factor (m).
+    #[arg(long, default_value_t = touchtrack_track::pushlog::DEFAULT_SDF_SIGMA)]
+    pub sdf_sigma: f64,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+fn log_files(inputs: &[PathBuf]) -> Result<Vec<PathBuf>> {
+    let mut out = Vec::new();
+    for p in inputs {
+        if p.is_dir() {
+            let mut found: Vec<PathBuf> = std::fs::read_dir(p)
+                .with_context(|| format!("{}", p.display()))?
+                .filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|f| f.extension().is_some_and(|x| x == "json") && f.is_file())
+                .collect();
+            if found.is_empty() {
+                bail!("{}: no .json logs in this folder", p.display());
+            }
+            found.sort();
+            out.extend(found);
+        } else {
+            out.push(p.clone());
+        }
+    }
+    Ok(out)
+}
+
+fn parse_pose(s: &str) -> Result<Pose2> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|x| x.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .with_context(|| format!("--initial-pose {s:?}: expected X,Y,THETA"))?;
+    match v.as_slice() {
+        [x, y, t] if v.iter().all(|x| x.is_finite()) => Ok(Pose2::new(*x, *y, *t)),
+        _ => bail!("--initial-pose {s:?}: expected three finite numbers X,Y,THETA"),
+    }
+}
+
+impl TrackLogArgs {
+    fn options(&self, outline: ObjectOutline, radius: f64) -> Result<LogTrackOptions> {
+        let mut o = LogTrackOptions::new(outline, radius);
+        o.contact = match self.contact {
+            ContactChoice::Auto => ContactSignal::Auto,
+            ContactChoice::Force => ContactSignal::Force,
+            ContactChoice::Recorded => ContactSignal::Recorded,
+            ContactChoice::Geometry => ContactSignal::Geometry,
+        };
+        o.contact_model = match self.physics {
+            PhysicsChoice::Frictionless => ContactModel::Frictionless,
+            PhysicsChoice::Sticking => ContactModel::Sticking,
+            PhysicsChoice::Measured => ContactModel::Measured,
+        };
+        o.initial_pose = self.initial_pose.as_deref().map(parse_pose).transpose()?;
+        let positive = |v: f64| v.is_finite() && v > 0.0;
+        if !(positive(self.sdf_sigma)
+            && (self.force_direction_sigma == 0.0 || positive(self.force_direction_sigma)))
+        {
+            bail!("--sdf-sigma and --force-direction-sigma must be positive (0 turns the force direction off)");
+        }
+        o.sdf_sigma = self.sdf_sigma;
+        o.force_direction_sigma =
+            (self.force_direction_sigma > 0.0).then_some(self.force_direction_sigma);
+        Ok(o)
+    }
+}
+
+/// Runs `track-log`.
+pub fn run_track_log(args: &TrackLogArgs) -> Result<()> {
+    let files = log_files(&args.logs)?;
+    let inputs: Vec<&Path> = files.iter().map(|p| p.as_path()).collect();
+    let overwrite = prepare_output(&args.out, args.force, &inputs)?;
+    // Read and check every log before any work, so a bad file fails fast.
+    let mut jobs = Vec::with_capacity(files.len());
+    for f in &files {
+        let log = read_push_log(f)?;
+        let (outline, radius) = args.object.resolve(&log)?;
+        let opts = args.options(outline, radius)?;
+        jobs.push((log, opts));
+    }
+    let bar = progress_bar(jobs.len() as u64, "track-log", args.quiet)?;
+    let mut runs = Vec::with_capacity(jobs.len());
+    for (log, opts) in &jobs {
+        bar.set_message(log.path.display().to_string());
+        runs.push(track_log(log, opts)?);
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    let names = unique_names(&files);
+    let summary = summarise(&runs);
+    write_dir(&args.out, overwrite, |dir| {
+        for (((log, opts), run), name) in jobs.iter().zip(&runs).zip(&names) {
+            let sub = dir.join(name);
+            std::fs::create_dir_all(&sub)?;
+            touchtrack_data::write_atomic(
+                &sub.join("trajectory.csv"),
+                trajectory_csv(run).as_bytes(),
+            )?;
+            touchtrack_data::write_atomic(
+                &sub.join("metrics.json"),
+                &serde_json::to_vec_pretty(&run_json(log, run))?,
+            )?;
+            let png = crate::commands::report::push_overlay_plot(&opts.outline, run, name)?;
+            touchtrack_data::write_atomic(&sub.join("overlay.png"), &png)?;
+        }
+        let all = serde_json::json!({
+            "logs": jobs.iter().zip(&runs).zip(&names).map(|(((log, _), run), name)| {
+                serde_json::json!({"name": name, "file": log.path, "metrics": run_json(log, run)})
+            }).collect::<Vec<_>>(),
+            "summary": summary,
+        });
+        touchtrack_data::write_atomic(
+            &dir.join("summary.json"),
+            &serde_json::to_vec_pretty(&all)?,
+        )?;
+        Ok(())
+    })?;
+    // With --json, stdout is the JSON alone and the table goes to stderr.
+    let table = summary_text(&jobs, &runs, &names, &summary);
+    if args.json {
+        eprint!("{table}");
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+    } else {
+        print!("{table}");
+    }
+    eprintln!("wrote {}", args.out.display());
+    Ok(())
+}
+
+/// Folder names per log: the file stem, numbered where two logs share one.
+fn unique_names(files: &[PathBuf]) -> Vec<String> {
+    let stems: Vec<String> = files
+        .iter()
+        .map(|f| {
+            f.file_stem()
+                .map(|s| {
+                    s.to_string_lossy().replace(
+                        |c: char| {
+                            !c.is_ascii_alphanumeric()
+                                && c != '-'
+                                && c != '_'
+                                && c != '.'
+                                && c != '='
+                        },
+                        "_",
+                    )
+                })
+                .unwrap_or_else(|| "log".into())
+        })
+        .collect();
+    stems
+        .iter()
+        .enumerate()
+        .map(|(i, s)| {
+            if stems.iter().filter(|t| *t == s).count() > 1 {
+                format!("{s}_{i}")
+            } else {
+                s.clone()
+            }
+        })
+        .collect()
+}
+
+fn run_json(log: &PushLog, run: &LogRun) -> serde_json::Value {
+    let methods: serde_json::Map<String, serde_json::Value> = LogMethod::ALL
+        .iter()
+        .zip(&run.metrics)
+        .map(|(m, x)| (m.name().to_string(), serde_json::json!(x)))
+        .collect();
+    serde_json::json!({
+        "format": log.format.name(),
+        "steps": run.contact.len(),
+        "contact_steps": run.contact.iter().filter(|c| **c).count(),
+        "scored_steps": run.scored_steps,
+        "rate_hz": run.rate_hz,
+        "median_update_ms": run.median_update_ms,
+        "contact_source": run.contact_source,
+        "physics": run.physics,
+        "initial_pose": [run.initial.x, run.initial.y, run.initial.theta],
+        "methods": methods,
+    })
+}
+
+fn trajectory_csv(run: &LogRun) -> String {
+    let mut s = String::from("t,tip_x,tip_y,contact,truth_x,truth_y,truth_theta");
+    for m in LogMethod::ALL {
+        let n = m.name().replace('-', "_");
+        s.push_str(&format!(",{n}_x,{n}_y,{n}_theta"));
+    }
+    s.push('\n');
+    let t0 = run.timeline.times.first().copied().unwrap_or(0.0);
+    for k in 0..run.contact.len() {
+        let tip = run.timeline.tip[k];
+        s.push_str(&format!(
+            "{:.6},{:.6},{:.6},{}",
+            run.timeline.times[k] - t0,
+            tip.x,
+            tip.y,
+            u8::from(run.contact[k])
+        ));
+        match run.timeline.truth[k] {
+            Some(p) => s.push_str(&format!(",{:.6},{:.6},{:.6}", p.x, p.y, p.theta)),
+            None => s.push_str(",,,"),
+        }
+        for t in &run.trajectories {
+            s.push_str(&format!(",{:.6},{:.6},{:.6}", t[k].x, t[k].y, t[k].theta));
+        }
+        s.push('\n');
+    }
+    s
+}
+
+fn summary_text(
+    jobs: &[(PushLog, LogTrackOptions)],
+    runs: &[LogRun],
+    names: &[String],
+    summary: &[touchtrack_track::pushlog::MethodSummary],
+) -> String {
+    use std::fmt::Write;
+    let mut s = String::new();
+    for ((log, _), (run, name)) in jobs.iter().zip(runs.iter().zip(names)) {
+        let _ = writeln!(
+            s,
+            "{name} ({}, {} steps at {:.0} Hz, {} in contact, {} scored, {:.3} ms/step median)",
+            log.format.name(),
+            run.contact.len(),
+            run.rate_hz,
+            run.contact.iter().filter(|c| **c).count(),
+            run.scored_steps,
+            run.median_update_ms
+        );
+        let _ = writeln!(s, "  {}\n  {}", run.contact_source, run.physics);
+        for (m, x) in LogMethod::ALL.iter().zip(&run.metrics) {
+            let _ = writeln!(
+                s,
+                "  {:<9} RMSE {:7.2} mm {:6.2}°   final {:7.2} mm {:6.2}°",
+                m.name(),
+                x.trans_rmse_mm,
+                x.rot_rmse_deg,
+                x.final_trans_mm,
+                x.final_rot_deg
+            );
+        }
+    }
+    let _ = writeln!(
+        s,
+        "summary over {} logs (median; translation Euclidean):",
+        runs.len()
+    );
+    let _ = writeln!(s, "  method     RMSE mm  RMSE °   final mm  final °");
+    for m in summary {
+        let _ = writeln!(
+            s,
+            "  {:<9} {:8.2} {:7.2} {:9.2} {:8.2}",
+            m.method.name(),
+            m.median_trans_rmse_mm,
+            m.median_rot_rmse_deg,
+            m.median_final_trans_mm,
+            m.median_final_rot_deg
+        );
+    }
+    s
+}
+
+/// World presets of simulated pushes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum PushWorldChoice {
+    /// The estimator's own model.
+    Ideal,
+    /// Level 0.5.
+    Realistic,
+    /// Level 1.
+    Hard,
+}
+
+/// Which formats `simulate-push` writes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum LogFormatChoice {
+    /// MIT Push JSON (`mit-push/push_%04d.json`; the object and probe are not in the file).
+    MitPush,
+    /// Our push log (`push-log/push_%04d.json` with the object, probe and streams).
+    PushLog,
+    /// Both.
+    Both,
+}
+
+/// `touchtrack simulate-push`.
+#[derive(Args, Debug)]
+pub struct SimulatePushArgs {
+    /// Output folder: `mit-push/` and/or `push-log/` with `push_%04d.json`, and `worlds.json`
+    /// (what each push's world was, which the estimator is not told).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Replace an existing --out.
+    #[arg(long)]
+    pub force: bool,
+    /// The object and probe (default: MIT Push's 99 mm square block, a 4.75 mm probe).
+    #[command(flatten)]
+    pub object: ObjectFlags,
+    /// Pushes to simulate.
+    #[arg(long, default_value_t = 8)]
+    pub pushes: usize,
+    /// Seed of the first push (push k uses seed + k).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// How far the world departs from the estimator's model.
+    #[arg(long, value_enum, default_value = "realistic")]
+    pub world: PushWorldChoice,
+    /// Formats to write.
+    #[arg(long, value_enum, default_value = "both")]
+    pub format: LogFormatChoice,
+}
+
+/// Runs `simulate-push`.
+pub fn run_simulate_push(args: &SimulatePushArgs) -> Result<()> {
+    let overwrite = prepare_output(&args.out, args.force, &[])?;
+    let outline = match args.object.spec()? {
+        Some(s) => s.outline().map_err(|e| anyhow::anyhow!("--shape: {e}"))?,
+        None => mit_push_block(),
+    };
+    let radius = args.object.probe_radius.unwrap_or(0.00475);
+    let mut spec = touchtrack_sim::PushSpec::mit_push_like(outline, radius);
+    spec.level = match args.world {
+        PushWorldChoice::Ideal => 0.0,
+        PushWorldChoice::Realistic => 0.5,
+        PushWorldChoice::Hard => 1.0,
+    };
+    let mit = (PushLogFormat::MitPush, "mit-push");
+    let ours = (PushLogFormat::PushLog, "push-log");
+    let formats: &[(PushLogFormat, &str)] = match args.format {
+        LogFormatChoice::MitPush => &[mit],
+        LogFormatChoice::PushLog => &[ours],
+        LogFormatChoice::Both => &[mit, ours],
+    };
+    write_dir(&args.out, overwrite, |dir| {
+        let mut worlds = Vec::new();
+        for k in 0..args.pushes {
+            let sim = touchtrack_sim::simulate_push(&spec, args.seed + k as u64);
+            for (format, sub) in formats {
+                let d = dir.join(sub);
+                std::fs::create_dir_all(&d)?;
+                write_push_log(&d.join(format!("push_{k:04}.json")), &sim.log, *format)?;
+            }
+            worlds.push(serde_json::json!({
+                "push": k,
+                "seed": args.seed + k as u64,
+                "rotation_deg": touchtrack_sim::push::total_rotation(&sim.truth).to_degrees(),
+                "travel_m": touchtrack_sim::push::travel(&sim.truth),
+                "world": sim.world,
+            }));
+        }
+        let meta = serde_json::json!({
+            "object": ObjectSpec::of_outline(&spec.outline),
+            "probe_radius_m": radius,
+            "pushes": worlds,
+        });
+        touchtrack_data::write_atomic(
+            &dir.join("worlds.json"),
+            &serde_json::to_vec_pretty(&meta)?,
+        )?;
+        Ok(())
+    })?;
+    eprintln!(
+        "wrote {} pushes to {} (worlds.json records what the estimator is not told)",
+        args.pushes,
+        args.out.display()
+    );
+    Ok(())
+}
+
+/// MIT Push's `rect1`-like block: a 99 mm square (the issue's "~10 cm square block").
+pub fn mit_push_block() -> ObjectOutline {
+    let h = 0.0495;
+    let v =
+        [(-h, -h), (h, -h), (h, h), (-h, h)].map(|(x, y)| touchtrack_geometry::Vector2::new(x, y));
+    ObjectOutline::sharp(touchtrack_geometry::OutlineBase::Polygon(
+        touchtrack_geometry::Polygon::new(&v).expect("a square is a convex polygon"),
+    ))
+}
