@@ -43,11 +43,13 @@ pub enum Reader {
     MeanStdJson,
     /// `GraphDataset::read` (the paper's estimator input).
     GraphJson,
+    /// `read_push_log` and `track_log` (MIT Push JSON and push logs).
+    PushLog,
 }
 
 impl Reader {
     /// Every reader.
-    pub const ALL: [Reader; 12] = [
+    pub const ALL: [Reader; 13] = [
         Reader::G2o,
         Reader::SeqJson,
         Reader::PaperJson,
@@ -60,6 +62,7 @@ impl Reader {
         Reader::ObjectJson,
         Reader::MeanStdJson,
         Reader::GraphJson,
+        Reader::PushLog,
     ];
 
     /// Its name on the command line and in the corpus.
@@ -77,6 +80,7 @@ impl Reader {
             Reader::ObjectJson => "object-json",
             Reader::MeanStdJson => "mean-std-json",
             Reader::GraphJson => "graph-json",
+            Reader::PushLog => "push-log",
         }
     }
 
@@ -184,6 +188,21 @@ impl Scratch {
             }
             Reader::GraphJson => {
                 let _ = touchtrack_data::GraphDataset::read(&write("graph.json")?);
+            }
+            Reader::PushLog => {
+                // Read, then track: the tracker must refuse what the reader lets through.
+                if let Ok(log) = touchtrack_data::read_push_log(&write("push.json")?) {
+                    let outline = log
+                        .object
+                        .as_ref()
+                        .and_then(|o| o.outline().ok())
+                        .unwrap_or_else(touchtrack_sim::push::mit_push_block);
+                    let radius = log.probe_radius.unwrap_or(0.00475);
+                    let opts = touchtrack_track::pushlog::LogTrackOptions::new(outline, radius);
+                    if log.tip.len() <= 5000 {
+                        let _ = touchtrack_track::pushlog::track_log(&log, &opts);
+                    }
+                }
             }
         }
         Ok(())
@@ -351,6 +370,22 @@ EDGE_SE2 2 3 1 0 1.5707963267948966 100 0 0 100 0 1000\nEDGE_SE2 3 0 1 0 1.57079
         "flat.json",
         br#"{"params": {"obj_radius": 0.088}, "obj_poses_2d": [[0, 0, 0], [0.01, 0, 0.1]], "ee_poses_2d": [[-0.1, 0, 0], [-0.09, 0, 0.1]], "img_feats": [[0.5, 0.5], [0.52, 0.49]], "contact_flag": [1, [1]], "contact_episode": [0, 0]}"#,
     )?;
+    let mut spec =
+        touchtrack_sim::PushSpec::mit_push_like(touchtrack_sim::push::mit_push_block(), 0.00475);
+    spec.distance = (0.01, 0.02);
+    let push = touchtrack_sim::simulate_push(&spec, 5);
+    let mut log = push.log;
+    log.object_pose.truncate(40);
+    log.tip.truncate(100);
+    log.wrench.truncate(100);
+    for (format, name) in [
+        (touchtrack_data::PushLogFormat::PushLog, "push-log.json"),
+        (touchtrack_data::PushLogFormat::MitPush, "mit-push.json"),
+    ] {
+        let f = tmp.path().join(name);
+        touchtrack_data::write_push_log(&f, &log, format)?;
+        put("push-log", name, &std::fs::read(&f)?)?;
+    }
     let sdf = tmp.path().join("sdf.json");
     touchtrack_geometry::SdfGrid::from_shape(&Shape::PAPER_DISC, 0.02, 0.02)?
         .write_json(&sdf, touchtrack_io::Overwrite::Refuse)?;

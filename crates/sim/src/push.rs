@@ -324,3 +324,13 @@ pub fn travel(truth: &[Pose2]) -> f64 {
         _ => 0.0,
     }
 }
+
+/// MIT Push's `rect1`-like block: a 99 mm square polygon (the object of the simulated logs by
+/// default).
+pub fn mit_push_block() -> ObjectOutline {
+    let h = 0.0495;
+    let v = [(-h, -h), (h, -h), (h, h), (-h, h)].map(|(x, y)| Vector2::new(x, y));
+    ObjectOutline::sharp(OutlineBase::Polygon(
+        touchtrack_geometry::Polygon::new(&v).expect("a square is a convex polygon"),
+    ))
+}

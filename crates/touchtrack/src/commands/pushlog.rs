@@ -99,7 +99,7 @@ impl ObjectFlags {
                     .map(|x| x.trim().parse::<f64>())
                     .collect::<Result<_, _>>()
                     .with_context(|| format!("--vertices {text:?}: expected numbers"))?;
-                if v.len() % 2 != 0 {
+                if !v.len().is_multiple_of(2) {
                     bail!("--vertices: {} numbers is not a list of x,y pairs", v.len());
                 }
                 spec.shape = "polygon".into();
@@ -515,7 +515,7 @@ pub fn run_simulate_push(args: &SimulatePushArgs) -> Result<()> {
     let overwrite = prepare_output(&args.out, args.force, &[])?;
     let outline = match args.object.spec()? {
         Some(s) => s.outline().map_err(|e| anyhow::anyhow!("--shape: {e}"))?,
-        None => mit_push_block(),
+        None => touchtrack_sim::push::mit_push_block(),
     };
     let radius = args.object.probe_radius.unwrap_or(0.00475);
     let mut spec = touchtrack_sim::PushSpec::mit_push_like(outline, radius);
@@ -565,14 +565,4 @@ pub fn run_simulate_push(args: &SimulatePushArgs) -> Result<()> {
         args.out.display()
     );
     Ok(())
-}
-
-/// MIT Push's `rect1`-like block: a 99 mm square (the "~10 cm square block").
-pub fn mit_push_block() -> ObjectOutline {
-    let h = 0.0495;
-    let v =
-        [(-h, -h), (h, -h), (h, h), (-h, h)].map(|(x, y)| touchtrack_geometry::Vector2::new(x, y));
-    ObjectOutline::sharp(touchtrack_geometry::OutlineBase::Polygon(
-        touchtrack_geometry::Polygon::new(&v).expect("a square is a convex polygon"),
-    ))
 }
