@@ -335,6 +335,16 @@ mod tests {
     }
 
     #[test]
+    fn on_the_boundary_the_gradient_points_out() {
+        let o = ObjectOutline::sharp(OutlineBase::Polygon(square(0.1)));
+        for p in [Vector2::new(0.05, 0.01), Vector2::new(-0.02, -0.05)] {
+            let (d, g) = o.sdf_with_gradient(&p);
+            assert_eq!(d, 0.0);
+            assert!(g.dot(&p) > 0.0, "{p:?}: {g:?}");
+        }
+    }
+
+    #[test]
     fn bad_radii_are_refused() {
         let disc = OutlineBase::Shape(Shape::Disc { radius: 0.05 });
         assert!(ObjectOutline::rounded(disc, 0.01).is_err());

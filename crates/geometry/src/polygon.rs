@@ -208,9 +208,13 @@ mod tests {
                     3.0 * (i as f64 + 0.5) / k as f64,
                     4.0 * (j as f64 + 0.5) / k as f64,
                 );
-                if t.sdf(&p) < 0.0 {
-                    sum += p.norm() * (3.0 / k as f64) * (4.0 / k as f64);
-                }
+                // Grid points on the hypotenuse count half.
+                let inside = match t.sdf(&p) {
+                    d if d < 0.0 => 1.0,
+                    d if d == 0.0 => 0.5,
+                    _ => 0.0,
+                };
+                sum += inside * p.norm() * (3.0 / k as f64) * (4.0 / k as f64);
             }
         }
         let c = t.limit_surface_ratio();
@@ -229,9 +233,13 @@ mod tests {
                     1.0 + 3.0 * (i as f64 + 0.5) / k as f64,
                     1.0 + 4.0 * (j as f64 + 0.5) / k as f64,
                 );
-                if shifted.sdf(&p) < 0.0 {
-                    sum += p.norm() * (3.0 / k as f64) * (4.0 / k as f64);
-                }
+                // Grid points on the hypotenuse count half.
+                let inside = match shifted.sdf(&p) {
+                    d if d < 0.0 => 1.0,
+                    d if d == 0.0 => 0.5,
+                    _ => 0.0,
+                };
+                sum += inside * p.norm() * (3.0 / k as f64) * (4.0 / k as f64);
             }
         }
         let c = shifted.limit_surface_ratio();

@@ -177,6 +177,8 @@ impl Factor for ProbePushFactor {
 pub struct ContactForceFactor {
     keys: [Key; 2],
     force: Vector2,
+    /// Half-angle of the friction cone inside which the residual is zero (rad).
+    dead_zone: f64,
     sdf: Arc<dyn SignedDistance>,
     noise: NoiseModel,
 }
@@ -197,9 +199,17 @@ impl ContactForceFactor {
         Ok(Self {
             keys,
             force,
+            dead_zone: 0.0,
             sdf,
             noise,
         })
+    }
+
+    /// With a friction cone of half-angle `dead_zone` (rad): a force anywhere inside it costs
+    /// nothing (`max(|angle| − dead_zone, 0)`), as a friction of `tan(dead_zone)` allows.
+    pub fn with_dead_zone(mut self, dead_zone: f64) -> Self {
+        self.dead_zone = dead_zone.max(0.0);
+        self
     }
 
     /// The residual at explicit poses `(o_t, e_t)`.
@@ -207,7 +217,8 @@ impl ContactForceFactor {
         let q = o.transform_to(&e.translation());
         let (_, g) = self.sdf.distance(&q);
         let f = o.rotation().transpose() * self.force;
-        wrap_angle(f[1].atan2(f[0]) - (-g[1]).atan2(-g[0]))
+        let angle = wrap_angle(f[1].atan2(f[0]) - (-g[1]).atan2(-g[0]));
+        angle.signum() * (angle.abs() - self.dead_zone).max(0.0)
     }
 }
 
@@ -304,6 +315,35 @@ mod tests {
                 b[k]
             );
         }
+    }
+
+    #[test]
+    fn contact_force_along_the_normal_costs_nothing_and_turning_the_object_does() {
+        let square = Shape::Rect {
+            width: 0.1,
+            height: 0.1,
+        };
+        let f = ContactForceFactor::new(
+            [object_key(0), sensor_key(0)],
+            Vector2::new(1.0, 0.0),
+            Arc::new(square),
+            NoiseModel::isotropic(1, 0.1).unwrap(),
+        )
+        .unwrap();
+        // The probe on the left face, pushing +x: the force is along the inward normal.
+        let probe = Pose2::new(-0.055, 0.01, 0.0);
+        assert!(f.residual(&Pose2::identity(), &probe).abs() < 1e-12);
+        // The object turned by 0.05 rad: the force is 0.05 rad off the normal.
+        let turned = Pose2::new(0.0, 0.0, 0.05);
+        assert!((f.residual(&turned, &probe) + 0.05).abs() < 1e-9);
+        // Inside a 0.1 rad friction cone that costs nothing.
+        let cone = f.clone().with_dead_zone(0.1);
+        assert_eq!(cone.residual(&turned, &probe), 0.0);
+        let vars = [Variable::Pose2(turned), Variable::Pose2(probe)];
+        let refs: Vec<&Variable> = vars.iter().collect();
+        let j = touchtrack_graph::numerical::analytic_jacobians(&f, &refs).unwrap();
+        // d(residual)/dθ_o = −1 on a flat face.
+        assert!((j[0][(0, 2)] + 1.0).abs() < 1e-6, "{}", j[0]);
     }
 
     #[test]

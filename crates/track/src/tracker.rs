@@ -59,6 +59,9 @@ pub struct RoundProbe {
     /// with a measured force.
     #[serde(default)]
     pub force_direction_sigma: Option<f64>,
+    /// Friction-cone half-angle of that factor (rad): no cost inside it.
+    #[serde(default)]
+    pub friction_cone: f64,
 }
 
 fn default_gate() -> Option<MeasurementGate> {
@@ -569,12 +572,15 @@ impl Tracker {
         };
         if let (Some(probe), Some(f)) = (self.config.probe, force) {
             if let Some(sigma) = probe.force_direction_sigma {
-                g.add(ContactForceFactor::new(
-                    [object_key(t), sensor_key(t)],
-                    f,
-                    Arc::clone(&self.sdf),
-                    NoiseModel::isotropic(1, sigma)?,
-                )?);
+                g.add(
+                    ContactForceFactor::new(
+                        [object_key(t), sensor_key(t)],
+                        f,
+                        Arc::clone(&self.sdf),
+                        NoiseModel::isotropic(1, sigma)?,
+                    )?
+                    .with_dead_zone(probe.friction_cone),
+                );
             }
         }
         Ok(())

@@ -195,6 +195,10 @@ pub struct TrackLogArgs {
     /// σ of the contact-force direction factor (rad); 0 turns it off.
     #[arg(long, default_value_t = touchtrack_track::pushlog::DEFAULT_FORCE_DIRECTION_SIGMA)]
     pub force_direction_sigma: f64,
+    /// Friction-cone half-angle of the force direction factor (rad): a force within it of the
+    /// normal costs nothing.
+    #[arg(long, default_value_t = 0.0)]
+    pub friction_cone: f64,
     /// σ of the SDF factor (m).
     #[arg(long, default_value_t = touchtrack_track::pushlog::DEFAULT_SDF_SIGMA)]
     pub sdf_sigma: f64,
@@ -258,6 +262,13 @@ impl TrackLogArgs {
             bail!("--sdf-sigma and --force-direction-sigma must be positive (0 turns the force direction off)");
         }
         o.sdf_sigma = self.sdf_sigma;
+        if !(self.friction_cone.is_finite() && (0.0..1.5).contains(&self.friction_cone)) {
+            bail!(
+                "--friction-cone {}: expected an angle in [0, 1.5) rad",
+                self.friction_cone
+            );
+        }
+        o.friction_cone = self.friction_cone;
         o.force_direction_sigma =
             (self.force_direction_sigma > 0.0).then_some(self.force_direction_sigma);
         Ok(o)

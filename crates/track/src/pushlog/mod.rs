@@ -42,6 +42,8 @@ pub struct LogTrackOptions {
     pub sdf_sigma: f64,
     /// σ of the contact-force direction factor (rad; `None`: none), where force is measured.
     pub force_direction_sigma: Option<f64>,
+    /// Friction-cone half-angle of that factor (rad; 0: the force along the normal).
+    pub friction_cone: f64,
     /// σ of the quasi-static residual per second (m/s).
     pub quasi_static_per_second: f64,
     /// Geometric contact: the probe pushes at step `t` when, moved to its new pose, it would
@@ -67,6 +69,7 @@ impl LogTrackOptions {
             initial_pose: None,
             sdf_sigma: DEFAULT_SDF_SIGMA,
             force_direction_sigma: Some(DEFAULT_FORCE_DIRECTION_SIGMA),
+            friction_cone: 0.0,
             quasi_static_per_second: DEFAULT_QS_PER_SECOND,
             geometry_tolerance: 0.0,
         }
@@ -203,6 +206,7 @@ pub fn track_log(log: &PushLog, opts: &LogTrackOptions) -> Result<LogRun, TrackE
         radius: opts.probe_radius,
         contact: model,
         force_direction_sigma: opts.force_direction_sigma,
+        friction_cone: opts.friction_cone,
     };
     let mut config = TrackerConfig::for_probe(outline.limit_surface_ratio(), probe);
     config.sigmas.sdf = opts.sdf_sigma;
