@@ -209,10 +209,13 @@ mod tests {
                     4.0 * (j as f64 + 0.5) / k as f64,
                 );
                 // Grid points on the hypotenuse count half.
-                let inside = match t.sdf(&p) {
-                    d if d < 0.0 => 1.0,
-                    d if d == 0.0 => 0.5,
-                    _ => 0.0,
+                let d = t.sdf(&p);
+                let inside = if d < 0.0 {
+                    1.0
+                } else if d == 0.0 {
+                    0.5
+                } else {
+                    0.0
                 };
                 sum += inside * p.norm() * (3.0 / k as f64) * (4.0 / k as f64);
             }
@@ -234,10 +237,13 @@ mod tests {
                     1.0 + 4.0 * (j as f64 + 0.5) / k as f64,
                 );
                 // Grid points on the hypotenuse count half.
-                let inside = match shifted.sdf(&p) {
-                    d if d < 0.0 => 1.0,
-                    d if d == 0.0 => 0.5,
-                    _ => 0.0,
+                let d = shifted.sdf(&p);
+                let inside = if d < 0.0 {
+                    1.0
+                } else if d == 0.0 {
+                    0.5
+                } else {
+                    0.0
                 };
                 sum += inside * p.norm() * (3.0 / k as f64) * (4.0 / k as f64);
             }

@@ -27,6 +27,7 @@ mod linear_container;
 mod noise;
 pub mod numerical;
 mod optimizer;
+pub mod replay;
 mod sparse;
 pub mod synthetic;
 mod values;

@@ -39,11 +39,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             );
         }
     }
-    times.sort_by(f64::total_cmp);
     println!(
         "median {:.3} ms, max {:.3} ms",
-        times[times.len() / 2],
-        times[times.len() - 1]
+        touchtrack_track::eval::quantile(&times, 0.5),
+        touchtrack_track::eval::quantile(&times, 1.0)
     );
     Ok(())
 }

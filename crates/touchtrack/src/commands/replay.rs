@@ -3,13 +3,8 @@
 use super::solve::{SolveArgs, PRIOR_SIGMA};
 use anyhow::{Context, Result};
 use serde_json::json;
-use std::collections::BTreeMap;
-use std::time::Instant;
-use touchtrack_geometry::Pose2;
 use touchtrack_graph::g2o::G2oGraph;
-use touchtrack_graph::{
-    BetweenFactor, FactorGraph, Isam2, Isam2Params, Key, NoiseModel, PriorFactor, Values,
-};
+use touchtrack_graph::Isam2Params;
 
 /// Per-step timing summary (milliseconds).
 pub struct StepStats {
@@ -21,15 +16,15 @@ pub struct StepStats {
     pub max: f64,
 }
 
-/// Median, p99 and max of per-step times in ms.
+/// Median, p99 and max of per-step times in ms (the one quantile definition,
+/// [`touchtrack_track::eval::quantile`]: linear interpolation between order statistics; NaN
+/// for no steps).
 pub fn step_stats(ms: &[f64]) -> StepStats {
-    let mut s = ms.to_vec();
-    s.sort_by(f64::total_cmp);
-    let at = |q: f64| s[((s.len() as f64 - 1.0) * q).round() as usize];
+    let at = |q: f64| touchtrack_track::eval::quantile(ms, q);
     StepStats {
         median: at(0.5),
         p99: at(0.99),
-        max: *s.last().unwrap_or(&0.0),
+        max: at(1.0),
     }
 }
 
@@ -40,79 +35,21 @@ pub fn run(args: &SolveArgs) -> Result<()> {
         "--relin-threshold and --wildfire must be non-negative, --relin-skip at least 1"
     );
     let g2o = G2oGraph::read(&args.file)?;
-    let ids: Vec<u64> = g2o.vertices.keys().copied().collect();
-    let first = *ids
-        .first()
-        .with_context(|| format!("{}: no vertices", args.file.display()))?;
-    let mut edges_at: BTreeMap<u64, Vec<usize>> = BTreeMap::new();
-    for (i, e) in g2o.edges.iter().enumerate() {
-        edges_at.entry(e.from.max(e.to)).or_default().push(i);
-    }
     let params = Isam2Params {
         relinearize_threshold: args.relin_threshold,
         relinearize_skip: args.relin_skip,
         wildfire_threshold: args.wildfire,
         ..Default::default()
     };
-    let mut isam = Isam2::new(params);
-    let mut step_ms = Vec::with_capacity(ids.len());
-    let mut reeliminated = Vec::with_capacity(ids.len());
-    let start = Instant::now();
-    let mut prev: Option<(u64, Pose2)> = None;
-    for &k in &ids {
-        let mut graph = FactorGraph::new();
-        let mut values = Values::new();
-        let init = match prev {
-            None => g2o.vertices[&k],
-            Some((pk, pp)) => {
-                // Previous estimate composed with the odometry edge (k−1, k) when there is one,
-                // else with the file's own relative initial guess.
-                let odo = edges_at.get(&k).and_then(|es| {
-                    es.iter()
-                        .map(|&i| &g2o.edges[i])
-                        .find(|e| e.from == pk && e.to == k)
-                        .map(|e| e.measured)
-                });
-                pp.compose(&odo.unwrap_or_else(|| g2o.vertices[&pk].between(&g2o.vertices[&k])))
-            }
-        };
-        values.insert(Key(k), init);
-        if k == first {
-            graph.add(PriorFactor::new(
-                Key(k),
-                init,
-                NoiseModel::isotropic(3, PRIOR_SIGMA)?,
-            )?);
-        }
-        for &i in edges_at.get(&k).map(|v| v.as_slice()).unwrap_or(&[]) {
-            let e = &g2o.edges[i];
-            let noise = NoiseModel::from_information(&e.information)?;
-            graph.add(BetweenFactor::new(
-                Key(e.from),
-                Key(e.to),
-                e.measured,
-                noise,
-            )?);
-        }
-        let t = Instant::now();
-        let report = isam
-            .update(&graph, &values, &[])
-            .with_context(|| format!("{}: step {k}", args.file.display()))?;
-        // The full estimate after every step: maintained by the solver where it changed.
-        let pk = isam.current_estimate().pose2(Key(k)).unwrap_or(init);
-        step_ms.push(t.elapsed().as_secs_f64() * 1e3);
-        reeliminated.push(report.reeliminated_variables);
-        prev = Some((k, pk));
-    }
-    let replay_error = isam.error()?;
-    // Convergence iterations at the end of the stream, as a user of an incremental solver
-    // does before reading the final map.
-    let t = Instant::now();
-    let refine_updates = isam.refine(args.refine)?;
-    let refine_seconds = t.elapsed().as_secs_f64();
+    let replay = touchtrack_graph::replay::replay_incremental(&g2o, params, args.refine)
+        .with_context(|| format!("{}", args.file.display()))?;
+    let isam = &replay.solver;
     let estimate = isam.calculate_estimate();
-    let total_seconds = start.elapsed().as_secs_f64();
-    let final_error = isam.error()?;
+    let step_ms: Vec<f64> = replay.step_seconds.iter().map(|s| s * 1e3).collect();
+    let reeliminated = &replay.reeliminated;
+    let (replay_error, final_error) = (replay.replay_error, replay.final_error);
+    let (refine_updates, refine_seconds) = (replay.refine_updates, replay.refine_seconds);
+    let total_seconds = replay.total_seconds;
     let held_back = isam.held_back();
     if let Some(out) = &args.out {
         g2o.write(out, Some(&estimate), super::solve::output_policy(args)?)?;

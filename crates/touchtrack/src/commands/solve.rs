@@ -6,8 +6,8 @@ use serde_json::json;
 use std::path::PathBuf;
 use touchtrack_graph::g2o::G2oGraph;
 use touchtrack_graph::{
-    GaussNewton, GaussNewtonParams, Key, LevenbergMarquardt, LevenbergMarquardtParams, NoiseModel,
-    OptimizationResult, Optimizer, PriorFactor,
+    GaussNewton, GaussNewtonParams, LevenbergMarquardt, LevenbergMarquardtParams,
+    OptimizationResult, Optimizer,
 };
 
 /// Which optimiser to run.
@@ -62,7 +62,7 @@ pub struct SolveArgs {
 }
 
 /// σ of the gauge prior on the first pose.
-pub const PRIOR_SIGMA: f64 = 1e-6;
+pub const PRIOR_SIGMA: f64 = touchtrack_graph::replay::GAUGE_PRIOR_SIGMA;
 
 /// Reads a g2o file and builds the graph with the gauge prior on the first pose.
 pub fn load_with_prior(
@@ -73,19 +73,9 @@ pub fn load_with_prior(
     touchtrack_graph::Values,
 )> {
     let g2o = G2oGraph::read(file)?;
-    let (mut graph, values) = g2o
-        .to_factor_graph()
+    let (graph, values) = g2o
+        .to_factor_graph_with_gauge_prior()
         .with_context(|| format!("{}", file.display()))?;
-    let (&first, &pose) = g2o
-        .vertices
-        .iter()
-        .next()
-        .with_context(|| format!("{}: no vertices", file.display()))?;
-    graph.add(PriorFactor::new(
-        Key(first),
-        pose,
-        NoiseModel::isotropic(3, PRIOR_SIGMA)?,
-    )?);
     Ok((g2o, graph, values))
 }
 

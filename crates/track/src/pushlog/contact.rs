@@ -88,9 +88,8 @@ impl ForceContact {
             ));
         }
         let median = |c: usize| {
-            let mut v: Vec<f64> = wrench[..moves].iter().map(|w| w[c]).collect();
-            v.sort_by(f64::total_cmp);
-            v[v.len() / 2]
+            let v: Vec<f64> = wrench[..moves].iter().map(|w| w[c]).collect();
+            crate::eval::quantile(&v, 0.5)
         };
         let bias = [median(0), median(1)];
         let sigma = (wrench[..moves]

@@ -35,12 +35,11 @@ pub const MAX_GAP_PERIODS: f64 = 1.5;
 
 /// Median spacing of a stream's times (0 with fewer than two rows).
 pub fn median_period(times: &[f64]) -> f64 {
-    let mut d: Vec<f64> = times.windows(2).map(|w| w[1] - w[0]).collect();
+    let d: Vec<f64> = times.windows(2).map(|w| w[1] - w[0]).collect();
     if d.is_empty() {
         return 0.0;
     }
-    d.sort_by(f64::total_cmp);
-    d[d.len() / 2]
+    crate::eval::quantile(&d, 0.5)
 }
 
 /// Index `i` with `times[i] ≤ t < times[i + 1]` (or the last index at or before `t`).
