@@ -406,6 +406,7 @@ fn open_paper_root(
 ) -> Result<(), DatasetError> {
     let object = paper_object(root, opts)?;
     let mut found: Vec<(Split, PaperEpisode)> = Vec::new();
+    let mut skipped: Vec<PathBuf> = Vec::new();
     let has_validation = SPLIT_FOLDERS
         .iter()
         .any(|(n, s)| *s == Split::Validation && root.join(n).is_dir());
@@ -421,6 +422,7 @@ fn open_paper_root(
                 crate::paper::MIN_EPISODE_IMAGES
             ));
         }
+        skipped.extend(part.skipped.iter().cloned());
         for (k, ep) in part.episodes.into_iter().enumerate() {
             let split = if split == Split::Train
                 && !has_validation
@@ -439,7 +441,7 @@ fn open_paper_root(
             root.display()
         ));
     }
-    check_against_manifest(root, &found)?;
+    check_against_manifest(root, &found, &skipped)?;
     let backgrounds = paper_backgrounds(root, &found, out)?;
     for (split, ep) in &found {
         let bg = Arc::clone(&backgrounds[&ep.dir]);
@@ -457,10 +459,12 @@ fn open_paper_root(
 }
 
 /// When a manifest covers `root` and lists paper episodes, every one must be here, whole, and
-/// nothing else.
+/// nothing else; episodes the loader skipped as too short (`skipped`, their folders) count as
+/// here.
 fn check_against_manifest(
     root: &Path,
     found: &[(Split, PaperEpisode)],
+    skipped: &[PathBuf],
 ) -> Result<(), DatasetError> {
     let Some(mroot) = find_manifest_root(root) else {
         return Ok(());
@@ -500,7 +504,14 @@ fn check_against_manifest(
             .iter()
             .filter_map(|(_, e)| std::path::absolute(&e.poses_file).ok())
             .collect();
-        if let Some(missing) = listed.keys().find(|p| !have.contains(p)) {
+        let short: Vec<PathBuf> = skipped
+            .iter()
+            .filter_map(|d| std::path::absolute(d).ok())
+            .collect();
+        let present = |p: &PathBuf| {
+            have.contains(p) || p.parent().is_some_and(|d| short.iter().any(|s| s == d))
+        };
+        if let Some(missing) = listed.keys().find(|p| !present(p)) {
             return Err(invalid(
                 &path,
                 format!("episode {} is missing", missing.display()),

@@ -242,3 +242,23 @@ fn a_model_trained_at_64_tracks_240x320_recordings() {
     }
     std::fs::remove_dir_all(&d).ok();
 }
+
+#[test]
+fn episodes_too_short_for_the_loader_are_not_missing_from_the_manifest() {
+    // Short sequences leave contact episodes under 5 images: the manifest lists what was
+    // written, the loader skips them, and opening the paper layout notes it without an error.
+    let d = temp_dir("datasets", "short-episodes");
+    let data = d.join("data");
+    simulate(
+        &data,
+        &["--sequences", "2", "--steps", "150", "--image-size", "16x16", "--seed", "3"],
+    );
+    let opts = touchtrack_data::OpenOptions {
+        layout: Some(touchtrack_data::Layout::Paper),
+        shape: None,
+        contact_class: None,
+        split_rule: touchtrack_data::SplitRule::default(),
+    };
+    let ds = touchtrack_data::open(&data.join("disc"), &opts).unwrap();
+    assert!(ds.notes.iter().any(|n| n.contains("fewer than 5 images")), "{:?}", ds.notes);
+}

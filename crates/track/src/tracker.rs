@@ -308,6 +308,10 @@ pub struct StepResult {
     pub rejected_sensor: bool,
     /// Tactile measurements rejected as gross outliers (or non-finite).
     pub rejected_tactile: usize,
+    /// Tactile factors added.
+    pub tactile_factors: usize,
+    /// Whether the step was in contact.
+    pub contact: bool,
 }
 
 /// The online estimator of the object pose.
@@ -622,6 +626,7 @@ impl Tracker {
             NoiseModel::diagonal(&sensor_sigma)?,
         )?);
         let mut rejected_tactile = 0;
+        let mut tactile_factors = 0;
         if t == 0 {
             g.add(PriorFactor::new(
                 object_key(0),
@@ -680,6 +685,7 @@ impl Tracker {
                             TactileMeasurement::Full(_) => NoiseModel::diagonal(&sigma)?,
                         };
                         g.add(TactileRelativeFactor::new(t - k, t, m, noise)?);
+                        tactile_factors += 1;
                     }
                 }
             }
@@ -709,6 +715,8 @@ impl Tracker {
             reeliminated: report.reeliminated_variables,
             rejected_sensor,
             rejected_tactile,
+            tactile_factors,
+            contact: frame.contact,
         })
     }
 }

@@ -1,0 +1,91 @@
+"""The trackers from Python against the Rust command line on the same sequences."""
+
+import json
+
+import numpy as np
+import pytest
+
+import touchtrack as tt
+
+
+def test_streaming_estimate_equals_the_command_lines(cli, small_dataset, tmp_path):
+    out = tmp_path / "tracked"
+    cli("track", "--data", small_dataset, "--mode", "no-tactile", "--split", "all", "--out", out, "--json",
+        json_out=True)
+    recordings = tt.read_dataset(small_dataset)
+    assert len(recordings) == 3
+    for rec in recordings:
+        doc = json.loads((out / "disc" / f"{pathlib_stem(rec['source'])}.json").read_text())
+        steps = doc["steps"]
+        n = len(steps)
+        assert n == len(rec["times"]) == 300
+        config = {}
+        if rec["sensor_noise"] is not None:
+            config["sensor_noise"] = tuple(rec["sensor_noise"])
+        tr = tt.Tracker(rec["shape"], initial_pose=tuple(rec["object"][0]), sdf=rec["sdf"], **config)
+        episode = rec["episode"]
+        causal = []
+        for t, s in enumerate(steps):
+            new_episode = t > 0 and episode[t] >= 0 and episode[t] != episode[t - 1]
+            r = tr.step(tuple(rec["sensor_measured"][t]), float(rec["times"][t]), bool(s["contact_detected"]),
+                        new_episode=new_episode)
+            causal.append(r.pose)
+        rust = np.array([s["causal"] for s in steps])
+        assert np.abs(np.array(causal) - rust).max() < 1e-9
+        smoothed = np.array([s["estimate"] for s in steps])
+        assert np.abs(tr.trajectory() - smoothed).max() < 1e-9
+
+
+def pathlib_stem(path):
+    import pathlib
+
+    return pathlib.Path(path).stem
+
+
+def test_relative_poses_from_python_become_tactile_factors():
+    tr = tt.Tracker("disc", initial_pose=(0.0, 0.0, 0.0))
+    for t in range(60):
+        contact = t >= 5
+        rel = [(i, 0.0) for i in range(max(5, t - 40), t - 9)] if contact else None
+        r = tr.step((-0.0881 + 0.0005 * max(t - 5, 0), 0.0, 0.0), t / 30.0, contact, relative_poses=rel)
+        if contact and t >= 15:
+            assert r.tactile_factors > 0
+    assert tr.trajectory().shape == (60, 3)
+    assert np.isfinite(tr.batch_trajectory()).all()
+
+
+def test_bad_input_raises_with_the_rust_message():
+    with pytest.raises(tt.TouchtrackError, match="not finite"):
+        tt.Tracker("disc", initial_pose=(float("nan"), 0.0, 0.0))
+    with pytest.raises(tt.TouchtrackError, match="at least 3 vertices"):
+        tt.Tracker({"shape": "polygon", "vertices_m": [[0, 0], [1, 1]]}, initial_pose=(0, 0, 0))
+    with pytest.raises(tt.TouchtrackError, match="unknown tracker setting"):
+        tt.Tracker("disc", (0, 0, 0), sigma=1.0)
+    tr = tt.Tracker("rect", (0, 0, 0))
+    tr.step((-0.2, 0, 0), 1.0, False)
+    with pytest.raises(tt.TouchtrackError, match="not after the previous frame"):
+        tr.step((-0.2, 0, 0), 0.5, False)
+    with pytest.raises(tt.TouchtrackError, match="not before the step"):
+        tr.step((-0.2, 0, 0), 2.0, True, relative_poses=[(5, 0.1)])
+    with pytest.raises(tt.TouchtrackError):
+        tt.read_dataset("/nonexistent/folder")
+
+
+def test_touch_tracker_runs_a_trained_model_on_images(cli, small_dataset, tmp_path):
+    model = tmp_path / "model"
+    cli("train", "transform", "--data", small_dataset, "--features", "ellipse", "--out", model, "--epochs", "2", "--json",
+        json_out=True)
+    rec = tt.read_dataset(small_dataset)[0]
+    tr = tt.TouchTracker(rec["shape"], model, tuple(rec["object"][0]))
+    contacts = 0
+    for t in range(len(rec["times"])):
+        image = tt.read_image(rec["images"][t])
+        assert image.shape == (16, 16, 3) and image.dtype == np.uint8
+        r = tr.step(image, tuple(rec["sensor_measured"][t]), float(rec["times"][t]))
+        contacts += r.contact
+    assert contacts > 0
+    assert np.isfinite(tr.trajectory()).all()
+    with pytest.raises(tt.TouchtrackError, match="expected \\(H, W, 3\\)"):
+        tr.step(np.zeros((16, 16, 4), dtype=np.uint8), (0, 0, 0), 1e6)
+    with pytest.raises(tt.TouchtrackError):
+        tt.TouchTracker("disc", tmp_path / "no-model", (0, 0, 0))

@@ -1,0 +1,125 @@
+"""Type stubs of the native module (`touchtrack._touchtrack`)."""
+
+from os import PathLike
+from typing import Any, Mapping, Optional, Sequence, Tuple, Union
+
+import numpy as np
+import numpy.typing as npt
+
+__version__: str
+
+Pose = Tuple[float, float, float]
+Shape = Union[str, Mapping[str, Any]]
+"""A paper shape name ("disc", "rect", "ellip") or an object dict: {"shape": "rect", "size_m": [w, h]},
+{"shape": "disc", "radius_m": r}, {"shape": "ellip", "axes_m": [a, b]}, {"shape": "polygon",
+"vertices_m": [[x, y], ...]}, each with an optional "corner_radius_m"."""
+Path = Union[str, PathLike]
+
+class TouchtrackError(Exception):
+    """An error of touchtrack: bad input, a file that cannot be read or written, a solver failure."""
+
+class StepResult:
+    """What one tracking step did."""
+    pose: Pose
+    contact: bool
+    tactile_factors: int
+    rejected_sensor: bool
+    rejected_tactile: int
+    update_seconds: float
+    relinearized: int
+    reeliminated: int
+
+class Tracker:
+    """The online estimator of a pushed object's pose; contact flags and relative poses from the caller.
+
+    config: sensor_noise=(xy, theta), tactile_sigma=(sx, sy, stheta), quasi_static_sigma,
+    quasi_static_per_second, sdf_sigma, first_pose_sigma, at_rest_sigma, tactile_k=(kmin, kmax),
+    full_tactile, relinearize_threshold, relinearize_skip, gate, fixed_lag_steps, probe_radius,
+    contact_model ("frictionless" | "sticking" | "measured"), force_direction_sigma, c.
+    """
+    def __init__(self, shape: Shape, initial_pose: Pose, sdf: Optional[Path] = None, **config: Any) -> None: ...
+    def step(
+        self,
+        sensor_pose: Pose,
+        time: float,
+        contact: bool,
+        relative_poses: Optional[Sequence[Tuple[Any, ...]]] = None,
+        new_episode: bool = False,
+        force: Optional[Tuple[float, float]] = None,
+    ) -> StepResult:
+        """Adds one frame. relative_poses: [(i, theta) | (i, (x, y, theta)) | (i, (x, y, theta), (sx, sy, stheta))]."""
+    def trajectory(self) -> npt.NDArray[np.float64]:
+        """The smoothed trajectory so far, (N, 3)."""
+    def batch_trajectory(self) -> npt.NDArray[np.float64]:
+        """Levenberg-Marquardt on every factor so far, (N, 3)."""
+    @property
+    def steps(self) -> int: ...
+
+class TouchTracker:
+    """Tracking from tactile images with a model trained by `touchtrack train transform`."""
+    def __init__(self, shape: Shape, model_dir: Path, initial_pose: Pose, **config: Any) -> None: ...
+    def step(self, image: npt.NDArray[np.uint8], sensor_pose: Pose, time: float, cls: Optional[str] = None) -> StepResult:
+        """Adds one frame: an (H, W, 3) uint8 image; cls one of "disc", "rect-edges", "rect-corners", "ellip"."""
+    def trajectory(self) -> npt.NDArray[np.float64]: ...
+    @property
+    def steps(self) -> int: ...
+
+def solve_g2o(
+    path: Path,
+    method: str = "lm",
+    max_iters: int = 100,
+    rel_tol: float = 1e-5,
+    abs_tol: float = 1e-5,
+    relin_threshold: float = 0.01,
+    relin_skip: int = 1,
+    wildfire: float = 0.001,
+    refine: int = 10,
+) -> dict:
+    """Optimises a 2D g2o graph as `touchtrack solve` does; "poses" is an (N, 4) array of id, x, y, theta."""
+
+def symbol(letter: str, index: int) -> int:
+    """GTSAM's symbol key, e.g. symbol("x", 3)."""
+
+class NonlinearFactorGraph:
+    def __init__(self) -> None: ...
+    def add_prior(self, key: int, pose: Pose, sigmas: Pose) -> None: ...
+    def add_between(self, key1: int, key2: int, pose: Pose, sigmas: Pose) -> None: ...
+    def __len__(self) -> int: ...
+
+class Values:
+    def __init__(self) -> None: ...
+    def insert(self, key: int, pose: Pose) -> None: ...
+    def at(self, key: int) -> Pose: ...
+    def keys(self) -> list[int]: ...
+    def to_array(self) -> npt.NDArray[np.float64]: ...
+    def __len__(self) -> int: ...
+    def __contains__(self, key: int) -> bool: ...
+
+class ISAM2:
+    def __init__(self, relinearize_threshold: float = 0.1, relinearize_skip: int = 10, wildfire_threshold: float = 0.001) -> None: ...
+    def update(self, new_factors: NonlinearFactorGraph, new_values: Values) -> dict: ...
+    def calculate_estimate(self) -> Values: ...
+    def estimate(self) -> dict[int, Pose]: ...
+    def error(self) -> float: ...
+
+def read_dataset(path: Path, layout: Optional[str] = None, split_rule: str = "2:1:1") -> list[dict]:
+    """One dict per recording: times (N,), object/sensor/sensor_measured (N, 3), contact (N,), images, ..."""
+
+def simulate(
+    out: Path,
+    shapes: Sequence[str] = ("disc", "rect", "ellip"),
+    sequences: int = 10,
+    steps: int = 450,
+    image_size: Tuple[int, int] = (64, 64),
+    seed: int = 0,
+    world: str = "realistic",
+    split_rule: str = "2:1:1",
+    substeps: int = 10,
+    force: bool = False,
+) -> None: ...
+
+def read_push_log(path: Path) -> dict:
+    """A pushing log's streams as arrays (MIT Push JSON or push log)."""
+
+def read_image(path: Path) -> npt.NDArray[np.uint8]:
+    """A PNG as an (H, W, 3) uint8 array."""
