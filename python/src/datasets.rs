@@ -31,7 +31,13 @@ fn shape_dict<'py>(py: Python<'py>, spec: &ObjectSpec) -> PyResult<Bound<'py, Py
     d.set_item("vertices_m", spec.vertices_m.clone())?;
     d.set_item("corner_radius_m", spec.corner_radius_m)?;
     // Drop the fields this shape does not have.
-    for k in ["size_m", "radius_m", "axes_m", "vertices_m", "corner_radius_m"] {
+    for k in [
+        "size_m",
+        "radius_m",
+        "axes_m",
+        "vertices_m",
+        "corner_radius_m",
+    ] {
         if d.get_item(k)?.is_some_and(|v| v.is_none()) {
             d.del_item(k)?;
         }
@@ -55,7 +61,11 @@ fn recording<'py>(py: Python<'py>, r: &Recording) -> PyResult<Bound<'py, PyDict>
     d.set_item("sensor", poses(py, &r.sensor))?;
     d.set_item("sensor_measured", poses(py, &r.sensor_measured))?;
     d.set_item("contact", PyArray1::from_vec(py, r.contact.clone()))?;
-    let episode: Vec<i64> = r.episode.iter().map(|e| e.map_or(-1, |e| e as i64)).collect();
+    let episode: Vec<i64> = r
+        .episode
+        .iter()
+        .map(|e| e.map_or(-1, |e| e as i64))
+        .collect();
     d.set_item("episode", PyArray1::from_vec(py, episode))?;
     let images: Vec<String> = r.images.iter().map(|p| p.display().to_string()).collect();
     d.set_item("images", images)?;
@@ -129,8 +139,12 @@ fn simulate(
         "hard" => 1.0,
         other => return Err(err(format!("world {other:?}: ideal, realistic or hard"))),
     };
-    if kinds.is_empty() || !(1..=10_000).contains(&sequences) || !(60..=100_000).contains(&steps)
-        || !(10..=1000).contains(&substeps) || image_size.0 == 0 || image_size.1 == 0
+    if kinds.is_empty()
+        || !(1..=10_000).contains(&sequences)
+        || !(60..=100_000).contains(&steps)
+        || !(10..=1000).contains(&substeps)
+        || image_size.0 == 0
+        || image_size.1 == 0
     {
         return Err(err(
             "need a shape, 1–10000 sequences, 60–100000 steps, 10–1000 substeps, a non-empty image size",
@@ -177,10 +191,19 @@ fn read_push_log<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, PyD
     d.set_item("probe_radius_m", log.probe_radius)?;
     d.set_item("tip_pose", arr(rows(&log.tip), 4))?;
     d.set_item("object_pose", arr(rows(&log.object_pose), 4))?;
-    let w: Vec<Vec<f64>> = log.wrench.iter().map(|(t, w)| vec![*t, w[0], w[1], w[2]]).collect();
+    let w: Vec<Vec<f64>> = log
+        .wrench
+        .iter()
+        .map(|(t, w)| vec![*t, w[0], w[1], w[2]])
+        .collect();
     d.set_item("ft_wrench", arr(w, 4))?;
     let c = log.contact.as_ref().map(|c| {
-        arr(c.iter().map(|(t, f)| vec![*t, f64::from(u8::from(*f))]).collect(), 2)
+        arr(
+            c.iter()
+                .map(|(t, f)| vec![*t, f64::from(u8::from(*f))])
+                .collect(),
+            2,
+        )
     });
     d.set_item("contact", c)?;
     Ok(d)

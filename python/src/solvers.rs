@@ -26,7 +26,9 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
 #[pyfunction]
 fn symbol(letter: char, index: u64) -> PyResult<u64> {
     if !letter.is_ascii_alphabetic() || index >= 1 << 56 {
-        return Err(err(format!("symbol({letter:?}, {index}): a letter and an index below 2^56")));
+        return Err(err(format!(
+            "symbol({letter:?}, {index}): a letter and an index below 2^56"
+        )));
     }
     Ok(Key::symbol(letter, index).0)
 }
@@ -103,7 +105,9 @@ fn solve_g2o<'py>(
                 ..Default::default()
             };
             let replay = py
-                .allow_threads(|| touchtrack_graph::replay::replay_incremental(&g2o, params, refine))
+                .allow_threads(|| {
+                    touchtrack_graph::replay::replay_incremental(&g2o, params, refine)
+                })
                 .map_err(|e| err(format!("{}: {e}", path.display())))?;
             out.set_item("replay_error", replay.replay_error)?;
             out.set_item("final_error", replay.final_error)?;
@@ -138,7 +142,12 @@ impl NonlinearFactorGraph {
     }
 
     /// A prior on `key` at `pose` `(x, y, theta)` with σ `sigmas` `(sx, sy, stheta)`.
-    fn add_prior(&mut self, key: u64, pose_: (f64, f64, f64), sigmas: (f64, f64, f64)) -> PyResult<()> {
+    fn add_prior(
+        &mut self,
+        key: u64,
+        pose_: (f64, f64, f64),
+        sigmas: (f64, f64, f64),
+    ) -> PyResult<()> {
         let f = PriorFactor::new(Key(key), pose(pose_, "prior")?, noise(sigmas)?).map_err(err)?;
         self.graph.add(f);
         Ok(())
@@ -152,8 +161,13 @@ impl NonlinearFactorGraph {
         pose_: (f64, f64, f64),
         sigmas: (f64, f64, f64),
     ) -> PyResult<()> {
-        let f = BetweenFactor::new(Key(key1), Key(key2), pose(pose_, "between")?, noise(sigmas)?)
-            .map_err(err)?;
+        let f = BetweenFactor::new(
+            Key(key1),
+            Key(key2),
+            pose(pose_, "between")?,
+            noise(sigmas)?,
+        )
+        .map_err(err)?;
         self.graph.add(f);
         Ok(())
     }
@@ -221,9 +235,15 @@ pub struct ISAM2 {
 impl ISAM2 {
     #[new]
     #[pyo3(signature = (relinearize_threshold=0.1, relinearize_skip=10, wildfire_threshold=0.001))]
-    fn new(relinearize_threshold: f64, relinearize_skip: usize, wildfire_threshold: f64) -> PyResult<Self> {
+    fn new(
+        relinearize_threshold: f64,
+        relinearize_skip: usize,
+        wildfire_threshold: f64,
+    ) -> PyResult<Self> {
         if !(relinearize_threshold >= 0.0 && wildfire_threshold >= 0.0 && relinearize_skip >= 1) {
-            return Err(err("relinearize_threshold and wildfire_threshold ≥ 0, relinearize_skip ≥ 1"));
+            return Err(err(
+                "relinearize_threshold and wildfire_threshold ≥ 0, relinearize_skip ≥ 1",
+            ));
         }
         Ok(ISAM2 {
             isam: Isam2::new(Isam2Params {

@@ -159,13 +159,19 @@ fn config_of(c: f64, config: Option<&Bound<'_, PyDict>>) -> PyResult<TrackerConf
                 "frictionless" => ContactModel::Frictionless,
                 "sticking" => ContactModel::Sticking,
                 "measured" => ContactModel::Measured,
-                other => return Err(err(format!("contact_model {other:?}: frictionless, sticking or measured"))),
+                other => {
+                    return Err(err(format!(
+                        "contact_model {other:?}: frictionless, sticking or measured"
+                    )))
+                }
             },
         };
         let probe = RoundProbe {
             radius: v.extract()?,
             contact: model,
-            force_direction_sigma: get("force_direction_sigma").map(|v| v.extract()).transpose()?,
+            force_direction_sigma: get("force_direction_sigma")
+                .map(|v| v.extract())
+                .transpose()?,
             friction_cone: 0.0,
         };
         let c = cfg.c_squared.sqrt();
@@ -227,10 +233,14 @@ struct Provided {
 
 impl TactileSource for Provided {
     fn measure(&mut self, i: usize, j: usize) -> Option<TactileMeasurement> {
-        (j == self.step).then(|| self.by_step.get(&i).map(|m| m.0)).flatten()
+        (j == self.step)
+            .then(|| self.by_step.get(&i).map(|m| m.0))
+            .flatten()
     }
     fn sigma(&self, i: usize, j: usize) -> Option<[f64; 3]> {
-        (j == self.step).then(|| self.by_step.get(&i).and_then(|m| m.1)).flatten()
+        (j == self.step)
+            .then(|| self.by_step.get(&i).and_then(|m| m.1))
+            .flatten()
     }
 }
 
@@ -301,7 +311,8 @@ impl Tracker {
             Some(path) => Arc::new(SdfGrid::read_json(&path).map_err(err)?),
             None => Arc::new(outline),
         };
-        let inner = RustTracker::new(cfg, field, pose(initial_pose, "initial_pose")?).map_err(err)?;
+        let inner =
+            RustTracker::new(cfg, field, pose(initial_pose, "initial_pose")?).map_err(err)?;
         Ok(Tracker { inner })
     }
 
@@ -311,6 +322,7 @@ impl Tracker {
     /// `force` is the force on the object `(fx, fy)` (world) for a probe with measured
     /// physics. Returns the step's `StepResult`.
     #[pyo3(signature = (sensor_pose, time, contact, relative_poses=None, new_episode=false, force=None))]
+    #[allow(clippy::too_many_arguments)] // Python keyword arguments
     fn step(
         &mut self,
         py: Python<'_>,
@@ -378,7 +390,9 @@ impl TouchTracker {
     ) -> PyResult<Self> {
         let outline = outline_of(shape)?;
         let OutlineBase::Shape(shape) = outline.base() else {
-            return Err(err("TouchTracker tracks the paper's shapes (disc, rect, ellip)"));
+            return Err(err(
+                "TouchTracker tracks the paper's shapes (disc, rect, ellip)",
+            ));
         };
         let cfg = config_of(shape.limit_surface_ratio(), config)?;
         let model = touchtrack_learn::model::TactileModel::load(&model_dir, None).map_err(err)?;
@@ -407,7 +421,10 @@ impl TouchTracker {
         let a = image.as_array();
         let (h, w, ch) = a.dim();
         if ch != 3 || h == 0 || w == 0 {
-            return Err(err(format!("image: expected (H, W, 3) uint8, got {:?}", a.dim())));
+            return Err(err(format!(
+                "image: expected (H, W, 3) uint8, got {:?}",
+                a.dim()
+            )));
         }
         let raw: Vec<u8> = a.iter().copied().collect();
         let img = image::RgbImage::from_raw(w as u32, h as u32, raw)
@@ -415,7 +432,9 @@ impl TouchTracker {
         let class = cls
             .map(|c| {
                 touchtrack_data::ContactClass::parse(&c).ok_or_else(|| {
-                    err(format!("cls {c:?}: disc, rect-edges, rect-corners or ellip"))
+                    err(format!(
+                        "cls {c:?}: disc, rect-edges, rect-corners or ellip"
+                    ))
                 })
             })
             .transpose()?;

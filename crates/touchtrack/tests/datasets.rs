@@ -251,7 +251,16 @@ fn episodes_too_short_for_the_loader_are_not_missing_from_the_manifest() {
     let data = d.join("data");
     simulate(
         &data,
-        &["--sequences", "2", "--steps", "150", "--image-size", "16x16", "--seed", "3"],
+        &[
+            "--sequences",
+            "2",
+            "--steps",
+            "150",
+            "--image-size",
+            "16x16",
+            "--seed",
+            "3",
+        ],
     );
     let opts = touchtrack_data::OpenOptions {
         layout: Some(touchtrack_data::Layout::Paper),
@@ -260,5 +269,9 @@ fn episodes_too_short_for_the_loader_are_not_missing_from_the_manifest() {
         split_rule: touchtrack_data::SplitRule::default(),
     };
     let ds = touchtrack_data::open(&data.join("disc"), &opts).unwrap();
-    assert!(ds.notes.iter().any(|n| n.contains("fewer than 5 images")), "{:?}", ds.notes);
+    assert!(
+        ds.notes.iter().any(|n| n.contains("fewer than 5 images")),
+        "{:?}",
+        ds.notes
+    );
 }
