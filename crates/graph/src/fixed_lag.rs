@@ -48,7 +48,7 @@ impl FixedLagSmoother {
     /// A smoother with window `lag` (in the timestamps' unit).
     pub fn new(lag: f64, params: Isam2Params) -> Result<Self, GraphError> {
         if !(lag.is_finite() && lag >= 0.0) {
-            return Err(GraphError::InvalidNoise(format!(
+            return Err(GraphError::InvalidInput(format!(
                 "lag must be finite and non-negative, got {lag}"
             )));
         }

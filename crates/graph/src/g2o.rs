@@ -108,6 +108,60 @@ fn check_pose(path: &Path, line_no: usize, tag: &str, v: &[f64]) -> Result<(), G
     }
 }
 
+fn parse_error(path: &Path, line: usize, problem: String) -> GraphError {
+    GraphError::Parse {
+        path: path.to_path_buf(),
+        line,
+        problem,
+    }
+}
+
+/// An `EDGE_SE2 from to dx dy dθ I11 I12 I13 I22 I23 I33` line's fields.
+fn parse_edge(path: &Path, line_no: usize, rest: &[&str]) -> Result<G2oEdge, GraphError> {
+    let tag = "EDGE_SE2";
+    if rest.len() < 2 {
+        return Err(parse_error(
+            path,
+            line_no,
+            "EDGE_SE2 without two vertex ids".into(),
+        ));
+    }
+    let from = parse_id(path, line_no, tag, rest[0])?;
+    let to = parse_id(path, line_no, tag, rest[1])?;
+    let v = parse_fields(path, line_no, tag, &rest[2..], 9)?;
+    check_pose(path, line_no, tag, &v[..3])?;
+    if let Some(x) = v[3..].iter().find(|x| x.abs() > MAX_INFORMATION) {
+        return Err(parse_error(
+            path,
+            line_no,
+            format!(
+                "information entry {x:e} is out of range (|I| ≤ {MAX_INFORMATION:e}; \
+                 larger makes the linear system numerically singular)"
+            ),
+        ));
+    }
+    let information = Matrix::from_row_slice(
+        3,
+        3,
+        &[v[3], v[4], v[5], v[4], v[6], v[7], v[5], v[7], v[8]],
+    );
+    if from == to {
+        return Err(parse_error(
+            path,
+            line_no,
+            format!("edge from vertex {from} to itself"),
+        ));
+    }
+    NoiseModel::from_information(&information)
+        .map_err(|e| parse_error(path, line_no, format!("edge {from}–{to}: {e}")))?;
+    Ok(G2oEdge {
+        from,
+        to,
+        measured: Pose2::new(v[0], v[1], v[2]),
+        information,
+    })
+}
+
 fn parse_id(path: &Path, line_no: usize, tag: &str, s: &str) -> Result<u64, GraphError> {
     s.parse::<u64>().map_err(|_| GraphError::Parse {
         path: path.to_path_buf(),
@@ -140,74 +194,8 @@ impl G2oGraph {
             }
             let rest: Vec<&str> = it.collect();
             match tag {
-                "VERTEX_SE2" => {
-                    if rest.is_empty() {
-                        return Err(GraphError::Parse {
-                            path: path.to_path_buf(),
-                            line: line_no,
-                            problem: "VERTEX_SE2 without an id".into(),
-                        });
-                    }
-                    let id = parse_id(path, line_no, tag, rest[0])?;
-                    let v = parse_fields(path, line_no, tag, &rest[1..], 3)?;
-                    check_pose(path, line_no, tag, &v)?;
-                    if g.vertices
-                        .insert(id, Pose2::new(v[0], v[1], v[2]))
-                        .is_some()
-                    {
-                        return Err(GraphError::Parse {
-                            path: path.to_path_buf(),
-                            line: line_no,
-                            problem: format!("vertex {id} defined twice"),
-                        });
-                    }
-                }
-                "EDGE_SE2" => {
-                    if rest.len() < 2 {
-                        return Err(GraphError::Parse {
-                            path: path.to_path_buf(),
-                            line: line_no,
-                            problem: "EDGE_SE2 without two vertex ids".into(),
-                        });
-                    }
-                    let from = parse_id(path, line_no, tag, rest[0])?;
-                    let to = parse_id(path, line_no, tag, rest[1])?;
-                    let v = parse_fields(path, line_no, tag, &rest[2..], 9)?;
-                    check_pose(path, line_no, tag, &v[..3])?;
-                    if let Some(x) = v[3..].iter().find(|x| x.abs() > MAX_INFORMATION) {
-                        return Err(GraphError::Parse {
-                            path: path.to_path_buf(),
-                            line: line_no,
-                            problem: format!(
-                                "information entry {x:e} is out of range (|I| ≤ {MAX_INFORMATION:e}; \
-                                 larger makes the linear system numerically singular)"
-                            ),
-                        });
-                    }
-                    let information = Matrix::from_row_slice(
-                        3,
-                        3,
-                        &[v[3], v[4], v[5], v[4], v[6], v[7], v[5], v[7], v[8]],
-                    );
-                    if from == to {
-                        return Err(GraphError::Parse {
-                            path: path.to_path_buf(),
-                            line: line_no,
-                            problem: format!("edge from vertex {from} to itself"),
-                        });
-                    }
-                    NoiseModel::from_information(&information).map_err(|e| GraphError::Parse {
-                        path: path.to_path_buf(),
-                        line: line_no,
-                        problem: format!("edge {from}–{to}: {e}"),
-                    })?;
-                    g.edges.push(G2oEdge {
-                        from,
-                        to,
-                        measured: Pose2::new(v[0], v[1], v[2]),
-                        information,
-                    });
-                }
+                "VERTEX_SE2" => g.parse_vertex(path, line_no, &rest)?,
+                "EDGE_SE2" => g.edges.push(parse_edge(path, line_no, &rest)?),
                 other => {
                     let tag: String = other.chars().take(40).collect();
                     *g.skipped.entry(tag).or_insert(0) += 1
@@ -222,25 +210,58 @@ impl G2oGraph {
         }
         if g.vertices.is_empty() {
             g.chain_odometry(path)?;
-        } else if let Some(e) = g
-            .edges
-            .iter()
-            .find(|e| !g.vertices.contains_key(&e.from) || !g.vertices.contains_key(&e.to))
-        {
-            let missing = if g.vertices.contains_key(&e.from) {
-                e.to
-            } else {
-                e.from
-            };
-            return Err(GraphError::InvalidFile {
-                path: path.to_path_buf(),
-                problem: format!(
-                    "edge {}–{} refers to vertex {missing}, which has no VERTEX_SE2 line",
-                    e.from, e.to
-                ),
-            });
+        } else {
+            g.check_edge_vertices(path)?;
         }
         Ok(g)
+    }
+
+    /// A `VERTEX_SE2 id x y θ` line's fields.
+    fn parse_vertex(
+        &mut self,
+        path: &Path,
+        line_no: usize,
+        rest: &[&str],
+    ) -> Result<(), GraphError> {
+        let tag = "VERTEX_SE2";
+        if rest.is_empty() {
+            return Err(parse_error(
+                path,
+                line_no,
+                "VERTEX_SE2 without an id".into(),
+            ));
+        }
+        let id = parse_id(path, line_no, tag, rest[0])?;
+        let v = parse_fields(path, line_no, tag, &rest[1..], 3)?;
+        check_pose(path, line_no, tag, &v)?;
+        if self
+            .vertices
+            .insert(id, Pose2::new(v[0], v[1], v[2]))
+            .is_some()
+        {
+            return Err(parse_error(
+                path,
+                line_no,
+                format!("vertex {id} defined twice"),
+            ));
+        }
+        Ok(())
+    }
+
+    /// Every edge must join two vertices of the file.
+    fn check_edge_vertices(&self, path: &Path) -> Result<(), GraphError> {
+        let has = |id: &u64| self.vertices.contains_key(id);
+        let Some(e) = self.edges.iter().find(|e| !has(&e.from) || !has(&e.to)) else {
+            return Ok(());
+        };
+        let missing = if has(&e.from) { e.to } else { e.from };
+        Err(GraphError::InvalidFile {
+            path: path.to_path_buf(),
+            problem: format!(
+                "edge {}–{} refers to vertex {missing}, which has no VERTEX_SE2 line",
+                e.from, e.to
+            ),
+        })
     }
 
     /// Initial poses by composing the odometry edges `(i, i+1)` from the smallest id.

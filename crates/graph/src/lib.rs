@@ -29,6 +29,7 @@ pub mod numerical;
 mod optimizer;
 pub mod replay;
 mod sparse;
+#[cfg(feature = "synthetic")]
 pub mod synthetic;
 mod values;
 

@@ -30,7 +30,7 @@ impl LinearContainerFactor {
             || r.nrows() != d.len()
             || r.nrows() == 0
         {
-            return Err(GraphError::InvalidNoise(format!(
+            return Err(GraphError::InvalidInput(format!(
                 "linear container: {} keys, {} points, R {}×{}, d {}",
                 keys.len(),
                 linearization_point.len(),

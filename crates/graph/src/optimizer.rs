@@ -245,6 +245,80 @@ impl LevenbergMarquardt {
     }
 }
 
+/// Gain-ratio update of λ after an accepted step (Nielsen 1999): shrink λ by up to 3× when the
+/// quadratic model predicted the decrease well, keep it when it did not. A fixed ÷10 / ×10
+/// bang-bang oscillates on long, soft chains and crawls along their valleys far above the
+/// minimum.
+fn lambda_after_success(lambda: f64, prev: f64, new_error: f64, predicted: f64) -> f64 {
+    let rho = (prev - new_error) / predicted.max(f64::MIN_POSITIVE);
+    let shrink = (1.0 - (2.0 * rho - 1.0).powi(3)).max(1.0 / 3.0);
+    lambda * shrink.min(1.0)
+}
+
+impl LevenbergMarquardt {
+    /// One damped solve at `lambda` from the current linearisation: the step's variables, their
+    /// error and the decrease the model predicted, or `None` when the step does not lower the
+    /// error (or the damped system is singular while λ may still grow).
+    #[allow(clippy::type_complexity)]
+    fn try_step(
+        &self,
+        sys: &mut SparseSystem,
+        vars: &[crate::Variable],
+        lambda: f64,
+        error: f64,
+    ) -> Result<Option<(Vec<crate::Variable>, f64, f64)>, GraphError> {
+        let p = &self.params;
+        match sys.solve(lambda, p.diagonal_damping) {
+            Ok(delta) => {
+                let next = sys.retract(vars, &delta);
+                let predicted = sys.predicted_decrease(&delta);
+                match sys.error(&next) {
+                    Ok(e) if e < error => Ok(Some((next, e, predicted))),
+                    Ok(_) => Ok(None),
+                    // A step into a region where a factor is undefined is just a bad step.
+                    Err(GraphError::NonFinite { .. }) => Ok(None),
+                    Err(e) => Err(e),
+                }
+            }
+            // H + λI singular: only possible for tiny λ on a rank-deficient system.
+            Err(GraphError::IndeterminateSystem { key })
+                if lambda * p.lambda_factor > p.lambda_upper_bound =>
+            {
+                Err(GraphError::IndeterminateSystem { key })
+            }
+            Err(GraphError::IndeterminateSystem { .. }) => Ok(None),
+            Err(e) => Err(e),
+        }
+    }
+}
+
+impl LevenbergMarquardt {
+    /// Gauss-Newton steps after convergence, kept only when they lower the error further.
+    fn polish(
+        &self,
+        sys: &mut SparseSystem,
+        vars: &mut Vec<crate::Variable>,
+        error: &mut f64,
+        iterations: &mut Vec<IterationInfo>,
+    ) -> Result<(), GraphError> {
+        let p = &self.params;
+        let mut log = iterations.clone();
+        if let Some((better, e)) = gauss_newton_polish(
+            sys,
+            vars,
+            *error,
+            p.gauss_newton_polish,
+            (p.relative_tolerance, p.absolute_tolerance),
+            &mut log,
+        )? {
+            *vars = better;
+            *error = e;
+            *iterations = log;
+        }
+        Ok(())
+    }
+}
+
 impl Optimizer for LevenbergMarquardt {
     fn optimize(
         &self,
@@ -268,27 +342,7 @@ impl Optimizer for LevenbergMarquardt {
             let mut solves = 0;
             loop {
                 solves += 1;
-                let step = match sys.solve(lambda, p.diagonal_damping) {
-                    Ok(delta) => {
-                        let next = sys.retract(&vars, &delta);
-                        let predicted = sys.predicted_decrease(&delta);
-                        match sys.error(&next) {
-                            Ok(e) if e < error => Some((next, e, predicted)),
-                            Ok(_) => None,
-                            // A step into a region where a factor is undefined is just a bad step.
-                            Err(GraphError::NonFinite { .. }) => None,
-                            Err(e) => return Err(e),
-                        }
-                    }
-                    // H + λI singular: only possible for tiny λ on a rank-deficient system.
-                    Err(GraphError::IndeterminateSystem { key })
-                        if lambda * p.lambda_factor > p.lambda_upper_bound =>
-                    {
-                        return Err(GraphError::IndeterminateSystem { key })
-                    }
-                    Err(GraphError::IndeterminateSystem { .. }) => None,
-                    Err(e) => return Err(e),
-                };
+                let step = self.try_step(&mut sys, &vars, lambda, error)?;
                 match step {
                     Some((next, new_error, predicted)) => {
                         vars = next;
@@ -301,13 +355,8 @@ impl Optimizer for LevenbergMarquardt {
                             solves,
                             seconds: t.elapsed().as_secs_f64(),
                         });
-                        // Gain-ratio update (Nielsen 1999): shrink λ by up to 3× when the
-                        // quadratic model predicted the decrease well, keep it when it did
-                        // not. A fixed ÷10 / ×10 bang-bang oscillates on long, soft chains and
-                        // crawls along their valleys far above the minimum.
-                        let rho = (prev - new_error) / predicted.max(f64::MIN_POSITIVE);
-                        let shrink = (1.0 - (2.0 * rho - 1.0).powi(3)).max(1.0 / 3.0);
-                        lambda = (lambda * shrink.min(1.0)).max(p.lambda_lower_bound);
+                        lambda = lambda_after_success(lambda, prev, new_error, predicted)
+                            .max(p.lambda_lower_bound);
                         nu = 2.0;
                         if converged(p.relative_tolerance, p.absolute_tolerance, prev, new_error) {
                             done = true;
@@ -335,19 +384,7 @@ impl Optimizer for LevenbergMarquardt {
             }
         }
         if done && p.gauss_newton_polish > 0 {
-            let mut log = iterations.clone();
-            if let Some((better, e)) = gauss_newton_polish(
-                &mut sys,
-                &vars,
-                error,
-                p.gauss_newton_polish,
-                (p.relative_tolerance, p.absolute_tolerance),
-                &mut log,
-            )? {
-                vars = better;
-                error = e;
-                iterations = log;
-            }
+            self.polish(&mut sys, &mut vars, &mut error, &mut iterations)?;
         }
         Ok(OptimizationResult {
             values: sys.to_values(&vars),

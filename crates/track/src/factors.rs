@@ -200,7 +200,7 @@ impl QuasiStaticFactor {
     /// A factor between steps `t−1` and `t` with limit-surface ratio squared `c²`.
     pub fn new(t: usize, c_squared: f64, noise: NoiseModel) -> Result<Self, GraphError> {
         if t == 0 || !(c_squared.is_finite() && c_squared > 0.0) || noise.dim() != 3 {
-            return Err(GraphError::InvalidNoise(format!(
+            return Err(GraphError::InvalidInput(format!(
                 "quasi-static factor at step {t}: need t ≥ 1, c² > 0 and 3-d noise"
             )));
         }
@@ -223,7 +223,7 @@ impl QuasiStaticFactor {
         noise: NoiseModel,
     ) -> Result<Self, GraphError> {
         if !(c_squared.is_finite() && c_squared > 0.0) || noise.dim() != 3 {
-            return Err(GraphError::InvalidNoise(
+            return Err(GraphError::InvalidInput(
                 "quasi-static factor: need c² > 0 and 3-d noise".into(),
             ));
         }

@@ -2,20 +2,23 @@
 //!
 //! The structure (variable ordering, sparsity pattern, where each factor's blocks land, the
 //! symbolic Cholesky factorisation) depends only on the graph, so it is built once per solve and
-//! reused by every iteration; each iteration only refills the numbers.
+//! reused by every iteration; each iteration only refills the numbers. [`structure`] builds it
+//! (validation and gauge, scalar layout, pattern, block targets, symbolic factorisation),
+//! [`ordering`] orders the variables (AMD), and this module linearises and solves.
+
+mod ordering;
+mod structure;
+
+pub(crate) use ordering::amd_order;
 
 use crate::factor::{factor_cost, linearize_whitened};
 use crate::{Factor, GraphError, Key, Matrix, Values, Variable};
-use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
+use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::cholesky::llt::factor::{LltError, LltRegularization};
-use faer::sparse::linalg::amd;
-use faer::sparse::linalg::cholesky::{
-    factorize_symbolic_cholesky, CholeskySymbolicParams, SymbolicCholesky, SymmetricOrdering,
-};
+use faer::sparse::linalg::cholesky::SymbolicCholesky;
 use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
 use faer::{Conj, MatMut, Par, Side};
 use rayon::prelude::*;
-use std::collections::HashMap;
 use std::sync::Arc;
 
 /// Per-factor scratch reused across iterations.
@@ -56,7 +59,7 @@ pub(crate) struct SparseSystem {
 }
 
 /// Where a block `J_aᵀ J_b` goes.
-struct BlockTarget {
+pub(crate) struct BlockTarget {
     /// Local index (within the factor) of the row variable and of the column variable.
     a: usize,
     b: usize,
@@ -65,205 +68,53 @@ struct BlockTarget {
     col_starts: Vec<usize>,
 }
 
-fn union_find_root(parent: &mut [usize], mut i: usize) -> usize {
-    while parent[i] != i {
-        parent[i] = parent[parent[i]];
-        i = parent[i];
-    }
-    i
-}
-
 impl SparseSystem {
     /// Builds the structure for `factors` over `values`, checking that every factor's variables
     /// exist, every value is constrained, and every connected part has an absolute factor.
     pub fn new(factors: &[Arc<dyn Factor>], values: &Values) -> Result<Self, GraphError> {
-        if factors.is_empty() {
-            return Err(GraphError::EmptyGraph);
-        }
-        values.check_finite()?;
-        let keys: Vec<Key> = values.keys().collect();
-        let key_index: HashMap<Key, usize> =
-            keys.iter().enumerate().map(|(i, k)| (*k, i)).collect();
-        let nv = keys.len();
-        let dims: Vec<usize> = values.iter().map(|(_, v)| v.dim()).collect();
-
-        let mut factor_vars = Vec::with_capacity(factors.len());
-        let mut touched = vec![false; nv];
-        let mut parent: Vec<usize> = (0..nv).collect();
-        let mut anchored = vec![false; nv];
-        for (fi, f) in factors.iter().enumerate() {
-            let mut vs = Vec::with_capacity(f.keys().len());
-            for &k in f.keys() {
-                let v = *key_index
-                    .get(&k)
-                    .ok_or(GraphError::MissingVariable { factor: fi, key: k })?;
-                touched[v] = true;
-                vs.push(v);
-            }
-            for w in vs.windows(2) {
-                let (ra, rb) = (
-                    union_find_root(&mut parent, w[0]),
-                    union_find_root(&mut parent, w[1]),
-                );
-                if ra != rb {
-                    parent[ra] = rb;
-                }
-            }
-            if f.anchors_gauge() {
-                if let Some(&v) = vs.first() {
-                    anchored[v] = true;
-                }
-            }
-            factor_vars.push(vs);
-        }
-        if let Some(v) = touched.iter().position(|t| !t) {
-            return Err(GraphError::UnconstrainedVariable { key: keys[v] });
-        }
-        // Gauge: every connected part needs an absolute factor.
-        let mut part_anchored = vec![false; nv];
-        let mut part_size = vec![0usize; nv];
-        for (v, &a) in anchored.iter().enumerate() {
-            let r = union_find_root(&mut parent, v);
-            part_size[r] += 1;
-            part_anchored[r] |= a;
-        }
-        for (v, &key) in keys.iter().enumerate() {
-            let r = union_find_root(&mut parent, v);
-            if !part_anchored[r] {
-                return Err(GraphError::FreeGauge {
-                    key,
-                    size: part_size[r],
-                });
-            }
-        }
-
-        // Variable adjacency (each variable lists itself too) for the ordering.
-        let mut adj: Vec<Vec<usize>> = (0..nv).map(|v| vec![v]).collect();
-        for vs in &factor_vars {
-            for &a in vs {
-                for &b in vs {
-                    if a != b {
-                        adj[a].push(b);
-                    }
-                }
-            }
-        }
-        for l in adj.iter_mut() {
-            l.sort_unstable();
-            l.dedup();
-        }
+        // 1. Which variables each factor touches, and the checks on them.
+        let index = structure::GraphIndex::new(factors, values)?;
+        // 2. The elimination order (AMD on the variable graph) and the scalar layout.
+        let adj = ordering::variable_adjacency(index.keys.len(), &index.factor_vars);
         let position = amd_order(&adj)?;
-
-        // Scalar layout in elimination order.
-        let mut by_pos = vec![0usize; nv];
-        for (v, &p) in position.iter().enumerate() {
-            by_pos[p] = v;
-        }
-        let mut offsets = vec![0usize; nv];
-        let mut n = 0;
-        let mut scalar_owner = Vec::new();
-        for &v in &by_pos {
-            offsets[v] = n;
-            n += dims[v];
-            scalar_owner.extend(std::iter::repeat_n(v, dims[v]));
-        }
-
-        // Upper CSC pattern: column variable b has rows of every neighbour a with pos(a) ≤ pos(b).
-        let mut col_ptr = Vec::with_capacity(n + 1);
-        let mut row_idx = Vec::new();
-        let mut rel: HashMap<(usize, usize), usize> = HashMap::new(); // (a,b) → row offset in b's columns
-        col_ptr.push(0);
-        let mut diag_pos = vec![0usize; n];
-        for &b in &by_pos {
-            let mut rows: Vec<usize> = adj[b]
-                .iter()
-                .copied()
-                .filter(|&a| position[a] < position[b])
-                .collect();
-            rows.sort_unstable_by_key(|&a| position[a]);
-            let mut r = 0;
-            for &a in &rows {
-                rel.insert((a, b), r);
-                r += dims[a];
-            }
-            rel.insert((b, b), r);
-            for k in 0..dims[b] {
-                for &a in &rows {
-                    row_idx.extend(offsets[a]..offsets[a] + dims[a]);
-                }
-                row_idx.extend(offsets[b]..=offsets[b] + k);
-                diag_pos[offsets[b] + k] = row_idx.len() - 1;
-                col_ptr.push(row_idx.len());
-            }
-        }
-
-        let mut block_cols = Vec::with_capacity(factors.len());
-        for vs in &factor_vars {
-            let mut targets = Vec::new();
-            for i in 0..vs.len() {
-                for j in i..vs.len() {
-                    let (mut a, mut b) = (i, j);
-                    if position[vs[a]] > position[vs[b]] {
-                        std::mem::swap(&mut a, &mut b);
-                    }
-                    let (va, vb) = (vs[a], vs[b]);
-                    let r = rel[&(va, vb)];
-                    let col_starts = (0..dims[vb])
-                        .map(|k| col_ptr[offsets[vb] + k] + r)
-                        .collect();
-                    targets.push(BlockTarget {
-                        a,
-                        b,
-                        diagonal: va == vb,
-                        col_starts,
-                    });
-                }
-            }
-            block_cols.push(targets);
-        }
-
-        let sym = SymbolicSparseColMatRef::new_checked(n, n, &col_ptr, None, &row_idx);
-        let symbolic = factorize_symbolic_cholesky(
-            sym,
-            Side::Upper,
-            SymmetricOrdering::Identity,
-            CholeskySymbolicParams::default(),
-        )
-        .map_err(|e| GraphError::LinearAlgebra(format!("symbolic factorisation: {e:?}")))?;
-        // Measured on city10000 (2 cores): faer's sequential supernodal factorisation is ~2× faster
-        // than its rayon one for pose-graph-sized fronts, so parallelism goes to linearisation.
-        let par = Par::Seq;
-        let req = StackReq::any_of(&[
-            symbolic.factorize_numeric_llt_scratch::<f64>(par, Default::default()),
-            symbolic.solve_in_place_scratch::<f64>(1, par),
-        ]);
-        let mem =
-            MemBuffer::try_new(req).map_err(|e| GraphError::LinearAlgebra(format!("{e:?}")))?;
+        let layout = structure::ScalarLayout::new(&position, &index.dims);
+        // 3. The upper-triangle CSC pattern and where each factor's blocks land in it.
+        let pattern = structure::UpperPattern::new(&adj, &position, &layout, &index.dims);
+        let block_cols = structure::block_targets(
+            &index.factor_vars,
+            &position,
+            &pattern,
+            &layout,
+            &index.dims,
+        );
+        // 4. The symbolic Cholesky factorisation and its workspace.
+        let (symbolic, mem, par) = structure::symbolic_cholesky(layout.n, &pattern)?;
         let work = factors
             .iter()
-            .zip(&factor_vars)
+            .zip(&index.factor_vars)
             .map(|(f, vs)| FactorWork {
                 residual: vec![0.0; f.dim()],
                 jacobians: vs
                     .iter()
-                    .map(|&v| Matrix::zeros(f.dim(), dims[v]))
+                    .map(|&v| Matrix::zeros(f.dim(), index.dims[v]))
                     .collect(),
                 cost: 0.0,
             })
             .collect();
-        let nnz = row_idx.len();
+        let nnz = pattern.row_idx.len();
         let l_len = symbolic.len_val();
+        let n = layout.n;
         Ok(Self {
             factors: factors.to_vec(),
-            keys,
-            factor_vars,
-            offsets,
-            dims,
-            scalar_owner,
+            keys: index.keys,
+            factor_vars: index.factor_vars,
+            offsets: layout.offsets,
+            dims: index.dims,
+            scalar_owner: layout.scalar_owner,
             n,
-            col_ptr,
-            row_idx,
-            diag_pos,
+            col_ptr: pattern.col_ptr,
+            row_idx: pattern.row_idx,
+            diag_pos: pattern.diag_pos,
             block_cols,
             symbolic,
             work,
@@ -367,6 +218,9 @@ impl SparseSystem {
                 a[p] += lambda * d;
             }
         }
+        // SAFETY: `col_ptr` and `row_idx` are the pattern `new` built and checked with
+        // `SymbolicSparseColMatRef::new_checked` (in `structure::symbolic_cholesky`); neither
+        // changes after construction, so the invariants that check established still hold.
         let sym = unsafe {
             SymbolicSparseColMatRef::new_unchecked(
                 self.n,
@@ -453,31 +307,4 @@ pub(crate) fn with_refs<R>(
         let refs: Vec<&Variable> = idx.iter().map(|&i| &vars[i]).collect();
         f(&refs)
     }
-}
-
-/// Approximate minimum degree ordering of the variable graph: variable → elimination position.
-pub(crate) fn amd_order(adj: &[Vec<usize>]) -> Result<Vec<usize>, GraphError> {
-    let nv = adj.len();
-    let mut col_ptr = Vec::with_capacity(nv + 1);
-    let mut rows = Vec::new();
-    col_ptr.push(0usize);
-    for (c, l) in adj.iter().enumerate() {
-        rows.extend(l.iter().copied().filter(|&r| r <= c));
-        col_ptr.push(rows.len());
-    }
-    let sym = SymbolicSparseColMatRef::new_checked(nv, nv, &col_ptr, None, &rows);
-    let mut perm = vec![0usize; nv];
-    let mut perm_inv = vec![0usize; nv];
-    let mut mem = MemBuffer::try_new(amd::order_scratch::<usize>(nv, rows.len()))
-        .map_err(|e| GraphError::LinearAlgebra(format!("{e:?}")))?;
-    amd::order(
-        &mut perm,
-        &mut perm_inv,
-        sym,
-        amd::Control::default(),
-        MemStack::new(&mut mem),
-    )
-    .map_err(|e| GraphError::LinearAlgebra(format!("ordering: {e:?}")))?;
-    // perm[new] = old, perm_inv[old] = new.
-    Ok(perm_inv)
 }

@@ -1,0 +1,232 @@
+//! Dense kernels of one front: assembling symmetric blocks into its lower triangle, and the
+//! partial Cholesky that leaves the conditional on the frontal variables and the boundary
+//! factor (Schur complement) on the separator. On `faer`'s dense Cholesky and triangular solves.
+
+use super::Isam2;
+use crate::GraphError;
+use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::linalg::cholesky::llt::factor::{cholesky_in_place, cholesky_in_place_scratch, LltError};
+use faer::linalg::matmul::matmul;
+use faer::linalg::triangular_solve::solve_lower_triangular_in_place;
+use faer::reborrow::*;
+use faer::{Accum, Mat, MatMut, Par};
+
+/// The result of partially eliminating a front: the conditional `L₁₁ᵀ δ_F + L₂₁ᵀ δ_S = d` and
+/// the boundary factor `(H, b)` on the separator.
+pub(super) struct EliminatedFront {
+    pub(super) nf: usize,
+    /// The factored front: `L₁₁` (lower triangle of the top-left block), `L₂₁` (bottom-left) and
+    /// the boundary `H` (bottom-right); the top-right block is scratch.
+    pub(super) front: Mat<f64>,
+    /// `d` (first `nf` entries) and the boundary `b` (the rest).
+    pub(super) b: Vec<f64>,
+}
+
+impl EliminatedFront {
+    pub(super) fn ns(&self) -> usize {
+        self.front.nrows() - self.nf
+    }
+    pub(super) fn l11(&self) -> faer::MatRef<'_, f64> {
+        self.front.as_ref().submatrix(0, 0, self.nf, self.nf)
+    }
+    pub(super) fn l21(&self) -> faer::MatRef<'_, f64> {
+        self.front
+            .as_ref()
+            .submatrix(self.nf, 0, self.ns(), self.nf)
+    }
+    pub(super) fn boundary_h(&self) -> faer::MatRef<'_, f64> {
+        self.front
+            .as_ref()
+            .submatrix(self.nf, self.nf, self.ns(), self.ns())
+    }
+    pub(super) fn d(&self) -> &[f64] {
+        &self.b[..self.nf]
+    }
+    pub(super) fn boundary_b(&self) -> &[f64] {
+        &self.b[self.nf..]
+    }
+}
+
+impl Isam2 {
+    pub(super) fn reserve_mem(&mut self, dim: usize) {
+        let req = cholesky_in_place_scratch::<f64>(dim, Par::Seq, Default::default());
+        if self.mem.len() < req.unaligned_bytes_required() + 256 {
+            self.mem = MemBuffer::new(req.or(faer::dyn_stack::StackReq::new::<u8>(1 << 16)));
+        }
+    }
+
+    /// Partial Cholesky of a front: returns `L₁₁`, `L₂₁`, `d = L₁₁⁻¹b₁`, and the boundary
+    /// `(A₂₂ − L₂₁L₂₁ᵀ, b₂ − L₂₁d)`.
+    pub(super) fn partial_cholesky(
+        &mut self,
+        mut front: Mat<f64>,
+        mut b: Vec<f64>,
+        nf: usize,
+        frontals: &[usize],
+    ) -> Result<EliminatedFront, GraphError> {
+        let n = front.nrows();
+        let ns = n - nf;
+        self.reserve_mem(nf);
+        {
+            let (top, rest) = front.as_mut().split_at_row_mut(nf);
+            let (mut l11, _) = top.split_at_col_mut(nf);
+            if let Err(LltError::NonPositivePivot { index }) = cholesky_in_place(
+                l11.rb_mut(),
+                Default::default(),
+                Par::Seq,
+                MemStack::new(&mut self.mem),
+                Default::default(),
+            ) {
+                let mut acc = 0;
+                let mut key = self.var(frontals[0]).key;
+                for &v in frontals {
+                    if index < acc + self.var(v).dim {
+                        key = self.var(v).key;
+                        break;
+                    }
+                    acc += self.var(v).dim;
+                }
+                return Err(GraphError::IndeterminateSystem { key });
+            }
+            let (mut l21, mut a22) = rest.split_at_col_mut(nf);
+            if ns > 0 {
+                solve_lower_triangular_in_place(l11.rb(), l21.rb_mut().transpose_mut(), Par::Seq);
+                // Only the lower triangle of the Schur complement is used.
+                faer::linalg::matmul::triangular::matmul(
+                    a22.rb_mut(),
+                    faer::linalg::matmul::triangular::BlockStructure::TriangularLower,
+                    Accum::Add,
+                    l21.rb(),
+                    faer::linalg::matmul::triangular::BlockStructure::Rectangular,
+                    l21.rb().transpose(),
+                    faer::linalg::matmul::triangular::BlockStructure::Rectangular,
+                    -1.0,
+                    Par::Seq,
+                );
+            }
+            let (b1, b2) = b.split_at_mut(nf);
+            solve_lower_triangular_in_place(
+                l11.rb(),
+                MatMut::from_column_major_slice_mut(b1, nf, 1),
+                Par::Seq,
+            );
+            if ns > 0 {
+                matmul(
+                    MatMut::from_column_major_slice_mut(b2, ns, 1),
+                    Accum::Add,
+                    l21.rb(),
+                    faer::MatRef::from_column_major_slice(b1, nf, 1),
+                    -1.0,
+                    Par::Seq,
+                );
+            }
+        }
+        if b.iter().any(|v| !v.is_finite()) {
+            return Err(GraphError::NonFinite {
+                what: format!("elimination of variable {}", self.var(frontals[0]).key),
+            });
+        }
+        Ok(EliminatedFront { nf, front, b })
+    }
+}
+
+pub(super) fn add_boundary(
+    front: &mut Mat<f64>,
+    b: &mut [f64],
+    vars: &[usize],
+    h: faer::MatRef<'_, f64>,
+    hb: &[f64],
+    offset: &[usize],
+    dim: impl Fn(usize) -> usize,
+) {
+    // Boundaries keep only their lower triangle.
+    add_symmetric_lower(
+        front,
+        b,
+        vars,
+        |r, c| h[(r.max(c), r.min(c))],
+        hb,
+        offset,
+        dim,
+    );
+}
+
+/// Adds a symmetric matrix over `vars` (entries from `h(row, col)`, row ≥ col read) and its
+/// vector into the lower triangle of `front` at the variables' offsets. Fronts are used through
+/// their lower triangle only, so half the entries are never written.
+pub(super) fn add_symmetric_lower(
+    front: &mut Mat<f64>,
+    b: &mut [f64],
+    vars: &[usize],
+    h: impl Fn(usize, usize) -> f64,
+    hb: &[f64],
+    offset: &[usize],
+    dim: impl Fn(usize) -> usize,
+) {
+    let mut lj = 0;
+    for &vj in vars {
+        let (oj, dj) = (offset[vj], dim(vj));
+        for c in 0..dj {
+            let col = front.col_as_slice_mut(oj + c);
+            let mut li = 0;
+            for &vi in vars {
+                let (oi, di) = (offset[vi], dim(vi));
+                if oi + di > oj + c {
+                    // Rows at or below the diagonal of this column.
+                    let r0 = (oj + c).saturating_sub(oi);
+                    for r in r0..di {
+                        col[oi + r] += h(li + r, lj + c);
+                    }
+                }
+                li += di;
+            }
+        }
+        for r in 0..dj {
+            b[oj + r] += hb[lj + r];
+        }
+        lj += dj;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::Isam2Params;
+
+    #[test]
+    fn add_symmetric_lower_writes_the_lower_triangle_at_the_offsets() {
+        // Two 1-d variables at offsets 1 and 0 of a 2 × 2 front.
+        let mut front = Mat::<f64>::zeros(2, 2);
+        let mut b = vec![0.0; 2];
+        let h = [4.0, 1.0, 1.0, 3.0]; // column-major over (v0, v1)
+        add_symmetric_lower(
+            &mut front,
+            &mut b,
+            &[0, 1],
+            |r, c| h[c * 2 + r],
+            &[1.0, 2.0],
+            &[1, 0],
+            |_| 1,
+        );
+        assert_eq!(
+            (front[(1, 1)], front[(0, 0)], front[(1, 0)]),
+            (4.0, 3.0, 1.0)
+        );
+        assert_eq!(front[(0, 1)], 0.0, "the upper triangle is never written");
+        assert_eq!(b, vec![2.0, 1.0]);
+    }
+
+    #[test]
+    fn partial_cholesky_leaves_the_schur_complement() {
+        // [[4, 2], [2, 3]], b = [2, 1]: eliminating the first leaves 3 − 2²/4 = 2 and
+        // 1 − (2/2)·(2/2) = 0.
+        let mut isam = Isam2::new(Isam2Params::default());
+        let front = Mat::from_fn(2, 2, |r, c| [[4.0, 2.0], [2.0, 3.0]][r][c]);
+        let e = isam
+            .partial_cholesky(front, vec![2.0, 1.0], 1, &[])
+            .unwrap();
+        assert!((e.l11()[(0, 0)] - 2.0).abs() < 1e-15 && (e.l21()[(0, 0)] - 1.0).abs() < 1e-15);
+        assert!((e.boundary_h()[(0, 0)] - 2.0).abs() < 1e-15);
+        assert!((e.d()[0] - 1.0).abs() < 1e-15 && e.boundary_b()[0].abs() < 1e-15);
+    }
+}

@@ -1,0 +1,267 @@
+//! Steps 0–3 and the commit of an update: validating the input, adding the new variables and
+//! factors (held back until admitted), marking removed factors, fluid relinearisation, and
+//! linearising a factor into its cached information form.
+
+use super::undo::Undo;
+use super::{FactorSlot, Isam2, VarSlot, NONE};
+use crate::factor::linearize_whitened;
+use crate::sparse::with_refs;
+use crate::{Factor, FactorId, GraphError, Matrix, Values, Variable};
+use faer::MatMut;
+use std::sync::Arc;
+
+impl Isam2 {
+    /// Step 0: checks the input before anything changes; returns the slots of the factors to
+    /// remove, sorted and deduplicated.
+    pub(super) fn validate_update(
+        &self,
+        new_factors: &[Arc<dyn Factor>],
+        new_values: &Values,
+        remove: &[FactorId],
+    ) -> Result<Vec<usize>, GraphError> {
+        new_values.check_finite()?;
+        for (k, _) in new_values.iter() {
+            if self.key_slot.contains_key(&k) {
+                return Err(GraphError::WrongVariable {
+                    key: k,
+                    expected: "a new key (this variable already exists)".into(),
+                });
+            }
+        }
+        for (i, f) in new_factors.iter().enumerate() {
+            for &k in f.keys() {
+                if !self.key_slot.contains_key(&k) && !new_values.contains(k) {
+                    return Err(GraphError::MissingVariable { factor: i, key: k });
+                }
+            }
+        }
+        let mut slots: Vec<usize> = Vec::with_capacity(remove.len());
+        for id in remove {
+            if self.factors.get(id.0).is_none_or(|f| f.is_none()) {
+                return Err(GraphError::InvalidInput(format!(
+                    "factor id {} does not exist (already removed?)",
+                    id.0
+                )));
+            }
+            slots.push(id.0);
+        }
+        slots.sort_unstable();
+        slots.dedup();
+        Ok(slots)
+    }
+
+    /// Step 1a: the new variables, held back (not yet in the system).
+    pub(super) fn insert_variables(&mut self, new_values: &Values, undo: &mut Undo) {
+        for (k, v) in new_values.iter() {
+            let slot = VarSlot {
+                key: k,
+                dim: v.dim(),
+                delta: vec![0.0; v.dim()],
+                theta: v.clone(),
+                clique: NONE,
+                factors: Vec::new(),
+                in_system: false,
+                birth: self.births,
+            };
+            self.births += 1;
+            let s = match self.free_vars.pop() {
+                Some(s) => {
+                    self.vars[s] = Some(slot);
+                    s
+                }
+                None => {
+                    self.vars.push(Some(slot));
+                    self.vars.len() - 1
+                }
+            };
+            self.key_slot.insert(k, s);
+            self.touched.push(s);
+            undo.new_vars.push(s);
+        }
+        self.ensure_scratch();
+    }
+
+    /// Step 1b: the new factors, pending admission; returns their ids.
+    pub(super) fn insert_factors(
+        &mut self,
+        new_factors: &[Arc<dyn Factor>],
+        undo: &mut Undo,
+    ) -> Vec<FactorId> {
+        let mut ids = Vec::with_capacity(new_factors.len());
+        for f in new_factors {
+            let vars: Vec<usize> = f.keys().iter().map(|k| self.key_slot[k]).collect();
+            let slot = FactorSlot {
+                factor: Arc::clone(f),
+                vars: vars.clone(),
+                hess: Vec::new(),
+                b: Vec::new(),
+                in_system: false,
+            };
+            let s = match self.free_factors.pop() {
+                Some(s) => {
+                    self.factors[s] = Some(slot);
+                    s
+                }
+                None => {
+                    self.factors.push(Some(slot));
+                    self.factors.len() - 1
+                }
+            };
+            for &v in &vars {
+                self.var_mut(v).factors.push(s);
+            }
+            self.pending.push(s);
+            undo.new_factors.push(s);
+            ids.push(FactorId(s));
+        }
+        ids
+    }
+
+    /// Step 2: takes the removed factors out of the system; returns the variables they touched.
+    pub(super) fn mark_removed(&mut self, removed: &[usize], undo: &mut Undo) -> Vec<usize> {
+        let mut affected = Vec::new();
+        for &f in removed {
+            let fs = self.factors[f].as_mut().expect("checked");
+            if fs.in_system {
+                fs.in_system = false;
+                affected.extend(fs.vars.iter().copied());
+            }
+            undo.removed_factors.push(f);
+        }
+        affected
+    }
+
+    /// Step 3, fluid relinearisation (every `relinearize_skip` updates): every in-system
+    /// variable with some |Δ| > β moves its Θ to Θ ⊕ Δ and its factors are relinearised.
+    /// Returns how many variables moved.
+    pub(super) fn relinearize(
+        &mut self,
+        undo: &mut Undo,
+        affected: &mut Vec<usize>,
+    ) -> Result<usize, GraphError> {
+        self.update_count += 1;
+        if !self
+            .update_count
+            .is_multiple_of(self.params.relinearize_skip)
+        {
+            return Ok(0);
+        }
+        let beta = self.params.relinearize_threshold;
+        // The candidates are exactly the in-system variables with some |Δ| > β, in slot order,
+        // as a scan of every variable would find them.
+        let relin: Vec<usize> = self
+            .relin_candidates
+            .iter()
+            .copied()
+            .filter(|&v| {
+                self.vars[v]
+                    .as_ref()
+                    .is_some_and(|s| s.in_system && s.delta.iter().any(|d| d.abs() > beta))
+            })
+            .collect();
+        let mut refresh: Vec<usize> = Vec::new();
+        for &v in &relin {
+            let slot = self.var_mut(v);
+            let old_theta = slot.theta.clone();
+            let old_delta = std::mem::replace(&mut slot.delta, vec![0.0; slot.dim]);
+            slot.theta = old_theta.retract(&old_delta);
+            undo.relinearized.push((v, old_theta, old_delta));
+            self.touched.push(v);
+            affected.push(v);
+            refresh.extend(self.var(v).factors.iter().copied());
+        }
+        refresh.sort_unstable();
+        refresh.dedup();
+        self.refresh_linearizations(&refresh, undo, affected)?;
+        Ok(relin.len())
+    }
+
+    /// Relinearises the in-system factors among `factors` at the current Θ.
+    fn refresh_linearizations(
+        &mut self,
+        factors: &[usize],
+        undo: &mut Undo,
+        affected: &mut Vec<usize>,
+    ) -> Result<(), GraphError> {
+        for &f in factors {
+            if !self.fac(f).in_system {
+                continue;
+            }
+            let (h, b) = self.linearize_factor(self.fac(f))?;
+            affected.extend(self.fac(f).vars.iter().copied());
+            let fs = self.factors[f].as_mut().expect("live");
+            let old_h = std::mem::replace(&mut fs.hess, h);
+            let old_b = std::mem::replace(&mut fs.b, b);
+            undo.refreshed_factors.push((f, old_h, old_b));
+        }
+        Ok(())
+    }
+
+    /// Step 6: drops the removed factors and the forgotten variables left without factors.
+    pub(super) fn commit_removals(&mut self, removed: &[usize], forget: &[usize]) {
+        for &f in removed {
+            self.drop_factor(f);
+        }
+        for &v in forget {
+            if self.vars[v].as_ref().is_some_and(|s| s.factors.is_empty()) {
+                self.set_in_system(v, false);
+                let key = self.var(v).key;
+                self.key_slot.remove(&key);
+                self.estimate.remove(key);
+                self.vars[v] = None;
+                self.free_vars.push(v);
+            }
+        }
+    }
+
+    /// A factor's whitened linearisation at Θ in information form `(H = JᵀJ, b = −Jᵀr)`.
+    pub(super) fn linearize_factor(
+        &self,
+        f: &FactorSlot,
+    ) -> Result<(Vec<f64>, Vec<f64>), GraphError> {
+        let thetas: Vec<Variable> = f.vars.iter().map(|&v| self.var(v).theta.clone()).collect();
+        let m = f.factor.dim();
+        let mut r = vec![0.0; m];
+        let mut js: Vec<Matrix> = thetas.iter().map(|t| Matrix::zeros(m, t.dim())).collect();
+        let idx: Vec<usize> = (0..thetas.len()).collect();
+        with_refs(&thetas, &idx, |refs| {
+            linearize_whitened(f.factor.as_ref(), refs, &mut r, &mut js)
+        })?;
+        let n: usize = thetas.iter().map(|t| t.dim()).sum();
+        let mut j = Matrix::zeros(m, n);
+        let mut c = 0;
+        for jb in &js {
+            j.columns_mut(c, jb.ncols()).copy_from(jb);
+            c += jb.ncols();
+        }
+        let h = j.transpose() * &j;
+        let b = -(j.transpose() * crate::Vector::from_vec(r));
+        Ok((h.as_slice().to_vec(), b.as_slice().to_vec()))
+    }
+
+    /// Adds factor `f`'s cached information into `h`, `b` at the offsets in `scratch`.
+    pub(super) fn scatter_factor(&self, f: usize, mut h: MatMut<'_, f64>, b: &mut [f64]) {
+        let fs = self.fac(f);
+        let m = fs.b.len();
+        let mut local = 0;
+        for &vi in &fs.vars {
+            let di = self.var(vi).dim;
+            let oi = self.scratch[vi];
+            let mut localj = 0;
+            for &vj in &fs.vars {
+                let dj = self.var(vj).dim;
+                let oj = self.scratch[vj];
+                for c in 0..dj {
+                    for r in 0..di {
+                        h[(oi + r, oj + c)] += fs.hess[(localj + c) * m + local + r];
+                    }
+                }
+                localj += dj;
+            }
+            for r in 0..di {
+                b[oi + r] += fs.b[local + r];
+            }
+            local += di;
+        }
+    }
+}

@@ -1,0 +1,105 @@
+//! The elimination order of the re-eliminated top: the variables of the new factors last
+//! (constrained ordering), each group by approximate minimum degree or by insertion order.
+
+use super::{Isam2, NONE};
+use crate::{GraphError, TopOrdering};
+
+impl Isam2 {
+    /// The top's variables in elimination order: the unconstrained ones, then the `observed`
+    /// ones (those of the factors admitted now), each group ordered as the parameters say.
+    pub(super) fn constrained_order(
+        &mut self,
+        top: &[usize],
+        observed: &[usize],
+        items_f: &[usize],
+        orphans: &[usize],
+    ) -> Result<Vec<usize>, GraphError> {
+        let mut order = Vec::with_capacity(top.len());
+        for members in self.order_groups(top, observed) {
+            if members.is_empty() {
+                continue;
+            }
+            if self.params.ordering == TopOrdering::Insertion {
+                let mut m = members;
+                m.sort_by_key(|&v| self.var(v).birth);
+                order.extend(m);
+            } else {
+                order.extend(self.amd_of(&members, items_f, orphans)?);
+            }
+        }
+        Ok(order)
+    }
+
+    /// `top` split into the unconstrained variables and the observed ones, each in `top`'s order.
+    fn order_groups(&mut self, top: &[usize], observed: &[usize]) -> [Vec<usize>; 2] {
+        // scratch2 holds the group: 0 unconstrained, 1 observed.
+        for &v in top {
+            self.scratch2[v] = 0;
+        }
+        for &v in observed {
+            if self.scratch2[v] == 0 {
+                self.scratch2[v] = 1;
+            }
+        }
+        let group = |g: usize| -> Vec<usize> {
+            top.iter()
+                .copied()
+                .filter(|&v| self.scratch2[v] == g)
+                .collect()
+        };
+        let groups = [group(0), group(1)];
+        for &v in top {
+            self.scratch2[v] = NONE;
+        }
+        groups
+    }
+
+    /// `members` by approximate minimum degree on the graph the top's factors and the orphans'
+    /// separators make among them.
+    fn amd_of(
+        &mut self,
+        members: &[usize],
+        items_f: &[usize],
+        orphans: &[usize],
+    ) -> Result<Vec<usize>, GraphError> {
+        // scratch2 holds the local index.
+        for (i, &v) in members.iter().enumerate() {
+            self.scratch2[v] = i;
+        }
+        let local = &self.scratch2;
+        let mut adj: Vec<Vec<usize>> = (0..members.len()).map(|i| vec![i]).collect();
+        let mut connect = |vars: &[usize]| {
+            let l: Vec<usize> = vars
+                .iter()
+                .map(|&v| local[v])
+                .filter(|&i| i != NONE)
+                .collect();
+            for &a in &l {
+                for &b in &l {
+                    if a != b {
+                        adj[a].push(b);
+                    }
+                }
+            }
+        };
+        for &f in items_f {
+            connect(&self.fac(f).vars);
+        }
+        for &o in orphans {
+            connect(&self.clique(o).separator);
+        }
+        for l in adj.iter_mut() {
+            l.sort_unstable();
+            l.dedup();
+        }
+        for &v in members {
+            self.scratch2[v] = NONE;
+        }
+        let pos = crate::sparse::amd_order(&adj)?;
+        let mut by_pos = vec![0usize; members.len()];
+        for (i, &p) in pos.iter().enumerate() {
+            by_pos[p] = members[i];
+        }
+        Ok(by_pos)
+    }
+}
