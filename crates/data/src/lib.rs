@@ -14,6 +14,28 @@
 //! polygon objects and a round probe). SDF grids keep their JSON format in `touchtrack-geometry`
 //! (`SdfGrid::read_json`), since the estimator's SDF factor reads it without a dataset.
 //! Every file is written to a temporary name and renamed, so no reader sees half a file.
+//!
+//! ```
+//! use touchtrack_data::{read_push_log, write_push_log, PushLog, PushLogFormat};
+//! use touchtrack_geometry::Pose2;
+//! let log = PushLog {
+//!     path: Default::default(),
+//!     format: PushLogFormat::MitPush,
+//!     object: None,
+//!     probe_radius: None,
+//!     tip: vec![(0.0, Pose2::new(-0.1, 0.0, 0.0)), (0.004, Pose2::new(-0.0996, 0.0, 0.0))],
+//!     object_pose: vec![(0.0, Pose2::identity())],
+//!     wrench: vec![],
+//!     contact: None,
+//! };
+//! let path = std::env::temp_dir().join(format!("touchtrack-data-doc-{}.json", std::process::id()));
+//! write_push_log(&path, &log, PushLogFormat::MitPush)?;
+//! assert_eq!(read_push_log(&path)?.tip, log.tip);
+//! # std::fs::remove_file(&path).ok();
+//! # Ok::<(), touchtrack_data::DatasetError>(())
+//! ```
+
+#![warn(missing_docs)]
 
 pub mod class;
 pub mod compose;

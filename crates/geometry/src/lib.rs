@@ -10,6 +10,21 @@
 //! limit-surface ratio `c = τ_max / f_max` used by quasi-static pushing. Everything here is
 //! hand-written because it is small, performance-critical and must match the spec exactly; small
 //! fixed-size linear algebra comes from `nalgebra`.
+//!
+//! ```
+//! use touchtrack_geometry::{Pose2, Shape, Vector2};
+//! let a = Pose2::new(1.0, 2.0, 0.5);
+//! let b = Pose2::new(-0.3, 0.4, -1.2);
+//! // Exp/Log round trip and the relative pose.
+//! let back = Pose2::exp(&a.log());
+//! assert!((back.x - a.x).abs() < 1e-12 && (back.theta - a.theta).abs() < 1e-12);
+//! assert!((a.compose(&a.between(&b)).x - b.x).abs() < 1e-12);
+//! // Exact signed distances, positive outside.
+//! let disc = Shape::Disc { radius: 0.1 };
+//! assert!((disc.sdf(&Vector2::new(0.3, 0.0)) - 0.2).abs() < 1e-12);
+//! ```
+
+#![warn(missing_docs)]
 
 mod outline;
 mod polygon;

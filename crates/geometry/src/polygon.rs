@@ -200,15 +200,32 @@ mod tests {
         assert!((t.sdf(&Vector2::new(1.0, 1.0)) + 1.0).abs() < 1e-12);
         assert!((t.sdf(&Vector2::new(3.0, 4.0)) - 2.4).abs() < 1e-12);
         // The mean distance from the origin (a vertex), against a fine midpoint rule.
+        let c = t.limit_surface_ratio();
+        let q = mean_distance_by_quadrature(&t, (0.0, 0.0));
+        assert!((c - q).abs() < 2e-3, "{c} vs {q}");
+        // The origin outside the polygon: the far edges subtract.
+        let shifted = Polygon::new(&[
+            Vector2::new(1.0, 1.0),
+            Vector2::new(4.0, 1.0),
+            Vector2::new(1.0, 5.0),
+        ])
+        .unwrap();
+        let c = shifted.limit_surface_ratio();
+        let q = mean_distance_by_quadrature(&shifted, (1.0, 1.0));
+        assert!((c - q).abs() < 2e-3, "{c} vs {q}");
+    }
+
+    /// `(1/A) ∫ |r| dA` of a right triangle with legs 3 (x) and 4 (y), right angle at `(x0, y0)`, by a
+    /// 2000 × 2000 midpoint rule; grid points on the hypotenuse count half.
+    fn mean_distance_by_quadrature(t: &Polygon, (x0, y0): (f64, f64)) -> f64 {
         let k = 2000;
         let mut sum = 0.0;
         for i in 0..k {
             for j in 0..k {
                 let p = Vector2::new(
-                    3.0 * (i as f64 + 0.5) / k as f64,
-                    4.0 * (j as f64 + 0.5) / k as f64,
+                    x0 + 3.0 * (i as f64 + 0.5) / k as f64,
+                    y0 + 4.0 * (j as f64 + 0.5) / k as f64,
                 );
-                // Grid points on the hypotenuse count half.
                 let d = t.sdf(&p);
                 let inside = if d < 0.0 {
                     1.0
@@ -220,36 +237,7 @@ mod tests {
                 sum += inside * p.norm() * (3.0 / k as f64) * (4.0 / k as f64);
             }
         }
-        let c = t.limit_surface_ratio();
-        assert!((c - sum / 6.0).abs() < 2e-3, "{c} vs {}", sum / 6.0);
-        // The origin outside the polygon: the far edges subtract.
-        let shifted = Polygon::new(&[
-            Vector2::new(1.0, 1.0),
-            Vector2::new(4.0, 1.0),
-            Vector2::new(1.0, 5.0),
-        ])
-        .unwrap();
-        let mut sum = 0.0;
-        for i in 0..k {
-            for j in 0..k {
-                let p = Vector2::new(
-                    1.0 + 3.0 * (i as f64 + 0.5) / k as f64,
-                    1.0 + 4.0 * (j as f64 + 0.5) / k as f64,
-                );
-                // Grid points on the hypotenuse count half.
-                let d = shifted.sdf(&p);
-                let inside = if d < 0.0 {
-                    1.0
-                } else if d == 0.0 {
-                    0.5
-                } else {
-                    0.0
-                };
-                sum += inside * p.norm() * (3.0 / k as f64) * (4.0 / k as f64);
-            }
-        }
-        let c = shifted.limit_surface_ratio();
-        assert!((c - sum / 6.0).abs() < 2e-3, "{c} vs {}", sum / 6.0);
+        sum / 6.0
     }
 
     #[test]

@@ -13,6 +13,27 @@
 //! [`FixedLagSmoother`] on top of it; and reading / writing g2o pose graphs ([`g2o`]). The block-Hessian assembly, the
 //! optimiser loops and the whole Bayes tree (no crate has an incremental solver) are written
 //! here, on `faer`'s sparse Cholesky, AMD ordering and dense kernels.
+//!
+//! ```
+//! use touchtrack_geometry::Pose2;
+//! use touchtrack_graph::{
+//!     BetweenFactor, FactorGraph, Key, LevenbergMarquardt, NoiseModel, Optimizer, PriorFactor,
+//!     Values,
+//! };
+//! let noise = NoiseModel::isotropic(3, 0.1)?;
+//! let mut graph = FactorGraph::new();
+//! graph.add(PriorFactor::new(Key(0), Pose2::identity(), noise.clone())?);
+//! graph.add(BetweenFactor::new(Key(0), Key(1), Pose2::new(1.0, 0.0, 0.0), noise)?);
+//! let mut initial = Values::new();
+//! initial.insert(Key(0), Pose2::new(0.1, -0.1, 0.05));
+//! initial.insert(Key(1), Pose2::new(0.9, 0.2, 0.0));
+//! let result = LevenbergMarquardt::default().optimize(&graph, &initial)?;
+//! let x1 = result.values.pose2(Key(1)).expect("solved");
+//! assert!((x1.x - 1.0).abs() < 1e-6 && x1.y.abs() < 1e-6);
+//! # Ok::<(), touchtrack_graph::GraphError>(())
+//! ```
+
+#![warn(missing_docs)]
 
 mod conditioned;
 mod error;

@@ -8,6 +8,20 @@
 //! symbolic links, FIFOs, sockets and devices are never replaced; and
 //! [`check_outside_inputs`] refuses an output that is, contains or lies inside one of the
 //! command's inputs, since replacing it would delete the input.
+//!
+//! ```
+//! use touchtrack_io::{write_file, Overwrite};
+//! let path = std::env::temp_dir().join(format!("touchtrack-io-doc-{}.txt", std::process::id()));
+//! write_file(&path, b"first", Overwrite::Refuse)?;
+//! // A second write needs permission to replace, and then swaps the file whole.
+//! assert!(write_file(&path, b"second", Overwrite::Refuse).is_err());
+//! write_file(&path, b"second", Overwrite::Replace)?;
+//! assert_eq!(std::fs::read(&path)?, b"second");
+//! # std::fs::remove_file(&path)?;
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
+
+#![warn(missing_docs)]
 
 use std::io::Write;
 use std::path::{Component, Path, PathBuf};

@@ -11,6 +11,21 @@
 //! (CPU); weights are initialised from our own seeded generator so training is reproducible.
 //! The contact detector, Otsu, region growing and the ellipse fit are hand-written (small and
 //! exact); tensors, autograd and Adam are candle's.
+//!
+//! ```
+//! use image::RgbImage;
+//! use touchtrack_learn::contact::ContactDetector;
+//! // Background statistics from contact-free frames, then a decision per frame.
+//! let quiet: Vec<RgbImage> = (0..4u8).map(|k| RgbImage::from_pixel(8, 8, image::Rgb([100 + k % 2, 120, 90]))).collect();
+//! let refs: Vec<&RgbImage> = quiet.iter().collect();
+//! let detector = ContactDetector::fit(&refs, 0.02)?;
+//! assert!(!detector.is_contact(&quiet[0]));
+//! let pressed = RgbImage::from_pixel(8, 8, image::Rgb([200, 60, 30]));
+//! assert!(detector.is_contact(&pressed));
+//! # Ok::<(), touchtrack_learn::LearnError>(())
+//! ```
+
+#![warn(missing_docs)]
 
 pub mod autoencoder;
 pub mod checkpoint;

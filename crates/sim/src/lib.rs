@@ -13,6 +13,20 @@
 //! ([`record`]; the formats themselves are `touchtrack-data`'s) whole datasets
 //! ([`dataset`]), and pushing logs of a round probe as MIT Push records them ([`push`]). The physics, planner and renderer are hand-written (no crate models pushing,
 //! limit surfaces from support distributions, or gel sensors).
+//!
+//! ```
+//! use touchtrack_sim::{push::mit_push_block, simulate_push, PushSpec};
+//! // A 99 mm square block pushed by a 4.75 mm probe, as MIT Push records it.
+//! let mut spec = PushSpec::mit_push_like(mit_push_block(), 0.00475);
+//! spec.distance = (0.02, 0.03);
+//! let push = simulate_push(&spec, 7);
+//! assert_eq!(push.truth.len(), push.log.tip.len());
+//! assert!(push.touching.iter().any(|t| *t), "the probe reaches the block");
+//! // The same seed gives the same log.
+//! assert_eq!(simulate_push(&spec, 7).log, push.log);
+//! ```
+
+#![warn(missing_docs)]
 
 pub mod dataset;
 pub mod mechanics;

@@ -19,6 +19,30 @@
 //! motion capture. Jacobians are analytic and checked against central differences in the tests,
 //! except the probe factor's, which are central differences (its residual goes through the
 //! SDF's gradient).
+//!
+//! ```
+//! use std::sync::Arc;
+//! use touchtrack_geometry::{Pose2, Shape};
+//! use touchtrack_track::{NoTactile, Tracker, TrackerConfig, TrackerFrame};
+//! let disc = Shape::Disc { radius: 0.088 };
+//! let mut tracker = Tracker::new(TrackerConfig::new(disc.limit_surface_ratio()), Arc::new(disc), Pose2::identity())?;
+//! for t in 0..40 {
+//!     // 1 mm per frame along +x: 12 frames of approach, then it pushes the disc.
+//!     let x = -0.1 + 0.001 * t as f64;
+//!     let frame = TrackerFrame {
+//!         sensor: Pose2::new(x, 0.0, 0.0),
+//!         contact: x >= -0.088,
+//!         time: t as f64 / 30.0,
+//!         new_episode: false,
+//!     };
+//!     tracker.step(&frame, &mut NoTactile)?;
+//! }
+//! let last = tracker.trajectory()[39];
+//! assert!(last.x > 0.02 && last.y.abs() < 1e-3, "{last:?}");
+//! # Ok::<(), touchtrack_graph::GraphError>(())
+//! ```
+
+#![warn(missing_docs)]
 
 pub mod eval;
 mod factors;

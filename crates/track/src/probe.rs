@@ -65,6 +65,31 @@ pub struct ProbePushFactor {
 /// Tangent step of the central differences (rad or m): the residuals are smooth at 1e-9 m.
 const STEP: f64 = 1e-7;
 
+/// Jacobians of `residual` by central differences in every tangent direction of every pose;
+/// `difference` maps `r(x + h) − r(x − h)` (e.g. wraps an angle).
+fn central_differences(
+    poses: &[Pose2],
+    jacobians: &mut [Matrix],
+    residual: impl Fn(&[Pose2]) -> Vec<f64>,
+    difference: impl Fn(f64) -> f64,
+) {
+    let mut moved = poses.to_vec();
+    for (k, j) in jacobians.iter_mut().enumerate() {
+        for c in 0..3 {
+            let mut delta = Vector3::zeros();
+            delta[c] = STEP;
+            moved[k] = poses[k].retract(&delta);
+            let rp = residual(&moved);
+            moved[k] = poses[k].retract(&(-delta));
+            let rm = residual(&moved);
+            moved[k] = poses[k];
+            for (r, (p, m)) in rp.iter().zip(&rm).enumerate() {
+                j[(r, c)] = difference(p - m) / (2.0 * STEP);
+            }
+        }
+    }
+}
+
 impl ProbePushFactor {
     /// A factor on explicit keys `(o_{t−1}, o_t, e_{t−1}, e_t)`.
     pub fn new(
@@ -149,20 +174,8 @@ impl Factor for ProbePushFactor {
         }
         residual.copy_from_slice(&self.residual(&poses));
         if let Some(js) = jacobians {
-            for (k, j) in js.iter_mut().enumerate() {
-                for c in 0..3 {
-                    let mut delta = Vector3::zeros();
-                    delta[c] = STEP;
-                    let mut plus = poses;
-                    plus[k] = poses[k].retract(&delta);
-                    let mut minus = poses;
-                    minus[k] = poses[k].retract(&(-delta));
-                    let (rp, rm) = (self.residual(&plus), self.residual(&minus));
-                    for r in 0..3 {
-                        j[(r, c)] = (rp[r] - rm[r]) / (2.0 * STEP);
-                    }
-                }
-            }
+            let r = |p: &[Pose2]| self.residual(&[p[0], p[1], p[2], p[3]]).to_vec();
+            central_differences(&poses, js, r, |d| d);
         }
         Ok(())
     }
@@ -235,21 +248,14 @@ impl Factor for ContactForceFactor {
         residual: &mut [f64],
         jacobians: Option<&mut [Matrix]>,
     ) -> Result<(), GraphError> {
-        let o = vars[0].pose2_for(self.keys[0])?;
-        let e = vars[1].pose2_for(self.keys[1])?;
-        let r0 = self.residual(&o, &e);
-        residual[0] = r0;
+        let poses = [
+            vars[0].pose2_for(self.keys[0])?,
+            vars[1].pose2_for(self.keys[1])?,
+        ];
+        residual[0] = self.residual(&poses[0], &poses[1]);
         if let Some(js) = jacobians {
-            for c in 0..3 {
-                let mut delta = Vector3::zeros();
-                delta[c] = STEP;
-                let d_o = wrap_angle(self.residual(&o.retract(&delta), &e) - r0)
-                    - wrap_angle(self.residual(&o.retract(&(-delta)), &e) - r0);
-                let d_e = wrap_angle(self.residual(&o, &e.retract(&delta)) - r0)
-                    - wrap_angle(self.residual(&o, &e.retract(&(-delta))) - r0);
-                js[0][(0, c)] = d_o / (2.0 * STEP);
-                js[1][(0, c)] = d_e / (2.0 * STEP);
-            }
+            let r = |p: &[Pose2]| vec![self.residual(&p[0], &p[1])];
+            central_differences(&poses, js, r, wrap_angle);
         }
         Ok(())
     }

@@ -151,7 +151,7 @@ fn autoencoder_bench(a: &AutoencoderBenchArgs) -> Result<()> {
 pub struct SimulateBenchArgs {
     /// Image sizes to measure (WxH, repeatable).
     #[arg(long, default_values = ["64x64", "240x320"])]
-    pub image_size: Vec<String>,
+    pub image_size: Vec<super::simulate::ImageSize>,
     /// Sequences per shape and size.
     #[arg(long, default_value_t = 2)]
     pub sequences: usize,
@@ -169,7 +169,7 @@ fn simulate_bench(a: &SimulateBenchArgs) -> Result<()> {
         format!("fps {} threads", rayon::current_num_threads())
     );
     for size in &a.image_size {
-        let (w, h) = super::simulate::parse_size(size)?;
+        let super::simulate::ImageSize(w, h) = *size;
         let configs: Vec<SequenceConfig> = [ShapeKind::Disc, ShapeKind::Rect, ShapeKind::Ellip]
             .iter()
             .flat_map(|&k| (0..a.sequences).map(move |i| (k, i)))

@@ -28,7 +28,7 @@ pub struct DemoArgs {
     pub sequences: usize,
     /// Tactile image size WxH.
     #[arg(long, default_value = "64x64")]
-    pub image_size: String,
+    pub image_size: super::simulate::ImageSize,
     /// Auto-encoder epochs.
     #[arg(long, default_value_t = 6)]
     pub epochs: usize,
@@ -70,7 +70,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
     simulate::run(&SimulateArgs {
         sequences: args.sequences,
         seed: args.seed,
-        image_size: args.image_size.clone(),
+        image_size: args.image_size,
         world: args.world,
         quiet: true,
         ..args_with([OsStr::new("--out"), data.as_os_str()])?
@@ -123,7 +123,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
                 json: args.json,
                 ..args_with([OsStr::new("--data"), data.as_os_str()])?
             },
-            modes: None,
+            modes: Vec::new(),
             out: report.clone(),
         },
         args.json,

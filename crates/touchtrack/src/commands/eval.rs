@@ -194,9 +194,9 @@ pub enum SigmaChoice {
 pub struct TrackArgs {
     #[command(flatten)]
     pub run: RunOptions,
-    /// Mode: no-tactile, const, learnt or oracle.
-    #[arg(long, default_value = "learnt")]
-    pub mode: String,
+    /// Mode.
+    #[arg(long, value_enum, default_value = "learnt")]
+    pub mode: ModeName,
     /// Output folder: one estimate JSON per sequence and `summary.json`.
     #[arg(long)]
     pub out: PathBuf,
@@ -208,8 +208,8 @@ pub struct EvalArgs {
     #[command(flatten)]
     pub run: RunOptions,
     /// Modes, comma-separated (default: all four; without --model, no-tactile and oracle).
-    #[arg(long)]
-    pub modes: Option<String>,
+    #[arg(long, value_enum, value_delimiter = ',')]
+    pub modes: Vec<ModeName>,
     /// Report folder: `report.html` (self-contained), plots, `metrics.json`.
     #[arg(long)]
     pub out: PathBuf,
@@ -442,21 +442,39 @@ pub fn run_modes(opts: &RunOptions, modes: &[Mode]) -> Result<(Vec<SequenceRun>,
     Ok((runs, selection))
 }
 
-/// Parses a comma-separated mode list.
-pub fn parse_modes(s: &str) -> Result<Vec<Mode>> {
-    let mut out = Vec::new();
-    for name in s.split(',').map(str::trim).filter(|n| !n.is_empty()) {
-        let m = Mode::parse(name).with_context(|| {
-            format!("unknown mode {name:?} (no-tactile, const, learnt, oracle)")
-        })?;
-        if !out.contains(&m) {
-            out.push(m);
+/// Tracking modes on the command line.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum ModeName {
+    /// No tactile factors (physics, geometry and kinematics only).
+    NoTactile,
+    /// The mean training target for every pair.
+    Const,
+    /// The trained network.
+    Learnt,
+    /// The true relative sensor pose.
+    Oracle,
+}
+
+impl From<ModeName> for Mode {
+    fn from(m: ModeName) -> Mode {
+        match m {
+            ModeName::NoTactile => Mode::NoTactile,
+            ModeName::Const => Mode::Const,
+            ModeName::Learnt => Mode::Learnt,
+            ModeName::Oracle => Mode::Oracle,
         }
     }
-    if out.is_empty() {
-        bail!("no modes given");
+}
+
+/// The modes of a `--modes` list, each once, in the order given.
+pub fn modes_of(names: &[ModeName]) -> Vec<Mode> {
+    let mut out: Vec<Mode> = Vec::new();
+    for &m in names {
+        if !out.contains(&m.into()) {
+            out.push(m.into());
+        }
     }
-    Ok(out)
+    out
 }
 
 /// What the metrics mean, for the JSON and the report.
@@ -555,8 +573,7 @@ pub fn print_table(metrics: &serde_json::Value) {
 
 /// Runs `touchtrack track`.
 pub fn run_track(args: &TrackArgs) -> Result<()> {
-    let mode = parse_modes(&args.mode)?;
-    anyhow::ensure!(mode.len() == 1, "--mode takes one mode");
+    let mode = [Mode::from(args.mode)];
     args.run.validate()?;
     let overwrite = args.run.prepare_output(&args.out)?;
     let (runs, selection) = run_modes(&args.run, &mode)?;
@@ -607,10 +624,10 @@ pub fn run_track(args: &TrackArgs) -> Result<()> {
 
 /// Evaluates and writes the report; returns the metrics.
 pub fn evaluate(args: &EvalArgs, quiet: bool) -> Result<serde_json::Value> {
-    let modes = match &args.modes {
-        Some(s) => parse_modes(s)?,
-        None if args.run.model.is_some() => Mode::ALL.to_vec(),
-        None => vec![Mode::NoTactile, Mode::Oracle],
+    let modes = match modes_of(&args.modes) {
+        m if !m.is_empty() => m,
+        _ if args.run.model.is_some() => Mode::ALL.to_vec(),
+        _ => vec![Mode::NoTactile, Mode::Oracle],
     };
     args.run.validate()?;
     let overwrite = args.run.prepare_output(&args.out)?;

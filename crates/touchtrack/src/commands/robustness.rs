@@ -37,7 +37,7 @@ pub struct RobustnessArgs {
     pub long_steps: usize,
     /// Tactile image size.
     #[arg(long, default_value = "64x64")]
-    pub image_size: String,
+    pub image_size: super::simulate::ImageSize,
     /// Auto-encoder epochs.
     #[arg(long, default_value_t = 6)]
     pub epochs: usize,
@@ -92,7 +92,7 @@ fn simulate_into(
         sequences: n,
         seed,
         steps,
-        image_size: args.image_size.clone(),
+        image_size: args.image_size,
         world_level: Some(level),
         quiet: true,
         ..args_with([OsStr::new("--out"), dir.as_os_str()])?

@@ -1,6 +1,6 @@
 //! `touchtrack simulate`: seeded, parallel, deterministic dataset generation.
 
-use anyhow::{bail, Context, Result};
+use anyhow::{bail, Result};
 use clap::{Args, ValueEnum};
 use std::path::PathBuf;
 use touchtrack_data::SplitRule;
@@ -45,7 +45,7 @@ pub struct SimulateArgs {
     pub steps: usize,
     /// Stored image size WxH (native DIGIT is 240x320).
     #[arg(long, default_value = "64x64")]
-    pub image_size: String,
+    pub image_size: ImageSize,
     /// Physics substeps per frame (10 to 1000).
     #[arg(long, default_value_t = 10)]
     pub substeps: usize,
@@ -93,23 +93,31 @@ impl SimulateArgs {
     }
 }
 
-/// Parses `WxH`.
-pub fn parse_size(s: &str) -> Result<(u32, u32)> {
-    let (w, h) = s
-        .split_once(['x', 'X'])
-        .with_context(|| format!("--image-size {s:?}: expected WxH, e.g. 64x64"))?;
-    let w: u32 = w
-        .trim()
-        .parse()
-        .with_context(|| format!("--image-size {s:?}: bad width"))?;
-    let h: u32 = h
-        .trim()
-        .parse()
-        .with_context(|| format!("--image-size {s:?}: bad height"))?;
-    if !(8..=2048).contains(&w) || !(8..=2048).contains(&h) {
-        bail!("--image-size {s:?}: width and height must be between 8 and 2048");
+/// An image size `WxH` on the command line (8 to 2048 pixels each), parsed by clap.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ImageSize(pub u32, pub u32);
+
+impl std::str::FromStr for ImageSize {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        let (w, h) = s
+            .split_once(['x', 'X'])
+            .ok_or_else(|| format!("{s:?}: expected WxH, e.g. 64x64"))?;
+        let w: u32 = w.trim().parse().map_err(|_| format!("{s:?}: bad width"))?;
+        let h: u32 = h.trim().parse().map_err(|_| format!("{s:?}: bad height"))?;
+        if !(8..=2048).contains(&w) || !(8..=2048).contains(&h) {
+            return Err(format!(
+                "{s:?}: width and height must be between 8 and 2048"
+            ));
+        }
+        Ok(ImageSize(w, h))
     }
-    Ok((w, h))
+}
+
+impl std::fmt::Display for ImageSize {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}x{}", self.0, self.1)
+    }
 }
 
 /// Largest `--sequences` (per shape) and `--steps` accepted.
@@ -152,7 +160,7 @@ fn check_sizes(args: &SimulateArgs, size: (u32, u32)) -> Result<()> {
 
 /// Runs `simulate`.
 pub fn run(args: &SimulateArgs) -> Result<()> {
-    let size = parse_size(&args.image_size)?;
+    let size = (args.image_size.0, args.image_size.1);
     check_sizes(args, size)?;
     let rule =
         SplitRule::parse(&args.split_rule).map_err(|e| anyhow::anyhow!("--split-rule {e}"))?;

@@ -156,25 +156,34 @@ pub struct TransformArgs {
     pub seed: u64,
     /// Loss weights of tx, ty, cos θ, sin θ (comma-separated).
     #[arg(long, default_value = "1,1,1,1")]
-    pub loss_weights: String,
+    pub loss_weights: LossWeights,
     /// Print one JSON object at the end.
     #[arg(long)]
     pub json: bool,
 }
 
-fn parse_weights(s: &str) -> Result<[f64; 4]> {
-    let v: Vec<f64> = s
-        .split(',')
-        .map(|x| x.trim().parse::<f64>())
-        .collect::<Result<_, _>>()
-        .with_context(|| format!("--loss-weights {s:?}: expected four numbers"))?;
-    match v.as_slice() {
-        [a, b, c, d]
-            if v.iter().all(|w| w.is_finite() && *w >= 0.0) && v.iter().any(|w| *w > 0.0) =>
-        {
-            Ok([*a, *b, *c, *d])
+/// `--loss-weights` of tx, ty, cos θ, sin θ: four non-negative numbers, not all zero.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LossWeights(pub [f64; 4]);
+
+impl std::str::FromStr for LossWeights {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        let v: Vec<f64> = s
+            .split(',')
+            .map(|x| x.trim().parse::<f64>())
+            .collect::<Result<_, _>>()
+            .map_err(|_| format!("{s:?}: expected four numbers"))?;
+        match v.as_slice() {
+            [a, b, c, d]
+                if v.iter().all(|w| w.is_finite() && *w >= 0.0) && v.iter().any(|w| *w > 0.0) =>
+            {
+                Ok(LossWeights([*a, *b, *c, *d]))
+            }
+            _ => Err(format!(
+                "{s:?}: expected four non-negative numbers, not all zero"
+            )),
         }
-        _ => bail!("--loss-weights {s:?}: expected four non-negative numbers, not all zero"),
     }
 }
 
@@ -542,7 +551,7 @@ pub fn transform_model(a: &TransformArgs, quiet: bool) -> Result<serde_json::Val
     let mut inputs = vec![a.data.as_path()];
     inputs.extend(a.feature_model.as_deref());
     let overwrite = crate::commands::prepare_output(&a.out, a.force, &inputs)?;
-    let weights = parse_weights(&a.loss_weights)?;
+    let weights = a.loss_weights.0;
     let (ds, data) = load_data(&a.data, &a.dataset, 0, quiet)?;
     let (feats, ae_provenance) = load_features(&data, a.features, a.feature_model.as_deref())?;
     let pairs = pair_options(a.pairs, &ds);
