@@ -2,7 +2,7 @@
 
 use crate::commands::dataset::DataOptions;
 use crate::commands::progress_bar as bar;
-use anyhow::{bail, Context, Result};
+use anyhow::{Context, Result};
 use clap::builder::TypedValueParser as _;
 use clap::{Args, Subcommand, ValueEnum};
 use indicatif::ProgressBar;
@@ -10,14 +10,14 @@ use serde_json::json;
 use std::path::{Path, PathBuf};
 use touchtrack_data::{Dataset, Provenance, Split};
 use touchtrack_geometry::ShapeKind;
-use touchtrack_learn::autoencoder::{correlation, AutoencoderConfig, KeypointAutoencoder};
+use touchtrack_learn::autoencoder::KeypointAutoencoder;
 use touchtrack_learn::data::{PairOptions, TactileDataset};
 use touchtrack_learn::model::TactileModel;
-use touchtrack_learn::pipeline::{examples, features, FeatureSource};
-use touchtrack_learn::transform::{
-    const_baseline_mse, const_baseline_paper_metric, feature_stats, FeatureType, TransformConfig,
-    TransformModel, TransformNet,
+use touchtrack_learn::pipeline::{features, FeatureSource};
+use touchtrack_learn::training::{
+    train_autoencoder, AutoencoderJob, AutoencoderPreset, FittedTransform, TransformJob,
 };
+use touchtrack_learn::transform::{FeatureType, TransformModel};
 
 /// Arguments of `touchtrack train`.
 #[derive(Args, Debug)]
@@ -248,85 +248,28 @@ fn load_data(
     Ok((ds, data))
 }
 
-/// What an auto-encoder is trained with.
-struct AutoencoderJob {
-    preset: Preset,
-    epochs: Option<usize>,
-    keypoints: usize,
-    concentration: Option<f64>,
-    seed: u64,
-}
-
-/// Trains the auto-encoder on the training split; returns it with its report.
+/// The library's auto-encoder training with a progress bar; the report as JSON.
 fn fit_autoencoder(
     ds: &Dataset,
     data: &TactileDataset,
     job: &AutoencoderJob,
     quiet: bool,
 ) -> Result<(KeypointAutoencoder, serde_json::Value)> {
-    let AutoencoderJob {
-        preset,
-        epochs,
-        keypoints,
-        concentration,
-        seed,
-    } = *job;
-    let mut cfg = match preset {
-        Preset::Fast => AutoencoderConfig::fast(),
-        Preset::Paper => AutoencoderConfig::paper(),
-    };
-    cfg.input = data.size.0.min(data.size.1).min(64) as usize;
-    cfg.input -= cfg.input % (1 << (cfg.blocks.len() - 1));
-    cfg.keypoints = keypoints;
-    cfg.seed = seed;
-    if keypoints > 1 {
-        cfg.separation_weight = 1.0;
-    }
-    if let Some(e) = epochs {
-        cfg.epochs = e;
-    }
-    if let Some(w) = concentration {
-        anyhow::ensure!(w.is_finite() && w >= 0.0, "--concentration must be ≥ 0");
-        cfg.concentration_weight = w;
-    }
-    let train = data.split(Split::Train, None);
-    let val = data.split(Split::Validation, None);
-    cfg.provenance = Some(Provenance::new(
-        &ds.split_rule,
-        &ds.split(Split::Train),
-        &[],
-    ));
-    let mut net = KeypointAutoencoder::new(cfg.clone())?;
-    let steps = train.len().div_ceil(cfg.batch) * cfg.epochs;
-    let pb = bar(steps as u64, "auto-encoder", quiet)?;
-    let start = std::time::Instant::now();
-    let losses = net.train(data, &train, |e, _, _, l| {
-        pb.inc(1);
+    let pb = bar(0, "auto-encoder", quiet)?;
+    let (net, report) = train_autoencoder(ds, data, job, &mut |done, total, e, l| {
+        pb.set_length(total as u64);
+        pb.set_position(done as u64);
         pb.set_message(format!("epoch {} loss {l:.5}", e + 1));
     })?;
     pb.finish_and_clear();
-    let seconds = start.elapsed().as_secs_f64();
-    let val_loss = net.evaluate(data, &val)?;
-    // The learnt keypoint should follow the patch: correlate its x with the gel contact
-    // location, where the data records it (simulated data does, recordings do not).
-    let u: Option<Vec<f64>> = val.iter().map(|&i| data.samples[i].gel_u).collect();
-    let corr = match u {
-        Some(u) => {
-            let kp = net.keypoints(data, &val)?;
-            let kx: Vec<f64> = kp.iter().map(|k| k[0]).collect();
-            Some(correlation(&kx, &u).abs())
-        }
-        None => None,
-    };
-    let report = json!({
-        "train_images": train.len(), "val_images": val.len(), "epochs": cfg.epochs,
-        "epoch_losses": losses, "val_loss": val_loss, "train_seconds": seconds,
-        "seconds_per_epoch": seconds / cfg.epochs.max(1) as f64,
-        "keypoint_gel_correlation": corr,
-        "keypoint_gel_correlation_note": if corr.is_none() { "skipped: the data records no gel contact location (gel_u)" } else { "" },
-        "trained_on": ds.split(Split::Train).len(),
-    });
-    Ok((net, report))
+    Ok((net, serde_json::to_value(&report)?))
+}
+
+fn preset_of(p: Preset) -> AutoencoderPreset {
+    match p {
+        Preset::Fast => AutoencoderPreset::Fast,
+        Preset::Paper => AutoencoderPreset::Paper,
+    }
 }
 
 fn contact_report(data: &TactileDataset) -> serde_json::Value {
@@ -346,7 +289,7 @@ pub fn features_model(a: &FeaturesArgs, quiet: bool) -> Result<serde_json::Value
     let overwrite = crate::commands::prepare_output(&a.out, a.force, &[&a.data])?;
     let (ds, data) = load_data(&a.data, &a.dataset, a.max_per_sequence, quiet)?;
     let job = AutoencoderJob {
-        preset: a.preset,
+        preset: preset_of(a.preset),
         epochs: a.epochs,
         keypoints: a.keypoints,
         concentration: a.concentration,
@@ -412,101 +355,30 @@ fn model_of(m: ModelChoice) -> TransformModel {
     }
 }
 
-/// One transform network's fit and its validation figures.
-struct FittedTransform {
-    net: TransformNet,
-    val_mse: f64,
-    const_mse: f64,
-    paper_metric: f64,
-    const_paper_metric: f64,
-    /// Training and validation pairs per contact class (one-hot order).
-    pairs_by_class: Vec<(&'static str, usize, usize)>,
-}
-
-/// Pairs per contact class of `train` and `val`.
-fn pairs_by_class(
-    train: &[touchtrack_learn::transform::PairExample],
-    val: &[touchtrack_learn::transform::PairExample],
-) -> Vec<(&'static str, usize, usize)> {
-    touchtrack_data::ContactClass::ALL
-        .iter()
-        .map(|c| {
-            let n = |v: &[touchtrack_learn::transform::PairExample]| {
-                v.iter().filter(|e| e.class == *c).count()
-            };
-            (c.name(), n(train), n(val))
-        })
-        .collect()
-}
-
-/// What one transform network is fitted with.
-struct TransformJob<'a> {
-    feats: &'a [Vec<f64>],
-    ft: FeatureType,
-    model: ModelChoice,
-    shape: Option<ShapeKind>,
-    epochs: usize,
-    seed: u64,
-    weights: [f64; 4],
-    pairs: PairOptions,
-}
-
-/// Trains one transform network on the training split of `shape` (None = all) and calibrates
-/// it on the validation split.
+/// The library's transform training, its epochs on the progress bar `pb`.
 fn fit_transform(
     data: &TactileDataset,
     job: &TransformJob,
     pb: &ProgressBar,
 ) -> Result<FittedTransform> {
-    let train_idx = data.split(Split::Train, job.shape);
-    let val_idx = data.split(Split::Validation, job.shape);
-    let train = examples(data, &train_idx, job.feats, &job.pairs);
-    let val = examples(data, &val_idx, job.feats, &job.pairs);
-    if train.is_empty() || val.is_empty() {
-        bail!(
-            "not enough pairs (train {}, validation {}, {}): simulate more sequences",
-            train.len(),
-            val.len(),
-            job.pairs.label()
-        );
-    }
-    let train_feats: Vec<Vec<f64>> = train_idx.iter().map(|&i| job.feats[i].clone()).collect();
-    let (mean, std) = feature_stats(&train_feats);
-    let mut cfg = TransformConfig::new(job.ft, model_of(job.model), mean, std);
-    cfg.epochs = job.epochs;
-    cfg.seed = job.seed;
-    cfg.loss_weights = job.weights;
-    cfg.pairs = Some(job.pairs);
-    let mut net = TransformNet::new(cfg)?;
     let what = format!(
-        "{:?} {:?} {}",
+        "{:?} {} {}",
         job.ft,
-        job.model,
+        match job.model {
+            TransformModel::Linear => "linear",
+            TransformModel::Nonlinear { .. } => "nonlinear",
+        },
         job.shape
             .map(|k| format!("{k:?}"))
             .unwrap_or_else(|| "combined".into())
     )
     .to_lowercase();
     let epochs = job.epochs;
-    net.train(&train, |e, l| {
-        pb.set_message(format!("{what}: epoch {}/{epochs} loss {l:.3e}", e + 1))
-    })?;
-    let val_mse = net.validation_mse(&val)?;
-    let paper_metric = net.validation_paper_metric(&val)?;
-    // The validation errors become the tactile factor's noise when tracking.
-    net.calibrate(&val)?;
-    let (const_mse, const_paper_metric) = (
-        const_baseline_mse(&train, &val),
-        const_baseline_paper_metric(&train, &val),
-    );
-    Ok(FittedTransform {
-        net,
-        val_mse,
-        const_mse,
-        paper_metric,
-        const_paper_metric,
-        pairs_by_class: pairs_by_class(&train, &val),
-    })
+    Ok(touchtrack_learn::training::fit_transform(
+        data,
+        job,
+        &mut |e, l| pb.set_message(format!("{what}: epoch {}/{epochs} loss {l:.3e}", e + 1)),
+    )?)
 }
 
 fn pair_options(choice: Option<PairChoice>, ds: &Dataset) -> PairOptions {
@@ -559,7 +431,7 @@ pub fn transform_model(a: &TransformArgs, quiet: bool) -> Result<serde_json::Val
     let job = TransformJob {
         feats: &feats,
         ft: feature_type(a.features),
-        model: a.model,
+        model: model_of(a.model),
         shape: None,
         epochs: a.epochs,
         seed: a.seed,
@@ -587,8 +459,8 @@ pub fn transform_model(a: &TransformArgs, quiet: bool) -> Result<serde_json::Val
         "model": a.out.display().to_string(), "val_mse": fit.val_mse, "const_val_mse": fit.const_mse,
         "paper_metric": fit.paper_metric, "const_paper_metric": fit.const_paper_metric,
         "pairs": pairs.label(), "layout": ds.layout,
-        "pairs_by_class": fit.pairs_by_class.iter().map(|(c, t, v)| (c.to_string(), json!({"train": t, "validation": v}))).collect::<serde_json::Map<_, _>>(),
-        "untrained_classes": fit.pairs_by_class.iter().filter(|(_, t, v)| *t == 0 && *v > 0).map(|(c, _, _)| *c).collect::<Vec<_>>(),
+        "pairs_by_class": fit.pairs_by_class.iter().map(|c| (c.class.to_string(), json!(c))).collect::<serde_json::Map<_, _>>(),
+        "untrained_classes": fit.untrained_classes(),
         "trained_on_recordings": trained_on, "calibrated_on_recordings": calibrated_on,
         "residual_sigma": c.residual_sigma, "const_residual_sigma": c.const_residual_sigma,
     }))
@@ -636,7 +508,7 @@ fn train_table(a: &TableArgs) -> Result<()> {
         Some(dir) => KeypointAutoencoder::load(dir)?,
         None => {
             let job = AutoencoderJob {
-                preset: Preset::Fast,
+                preset: AutoencoderPreset::Fast,
                 epochs: a.feature_epochs,
                 keypoints: 1,
                 concentration: None,
@@ -683,7 +555,7 @@ fn train_table(a: &TableArgs) -> Result<()> {
             let job = TransformJob {
                 feats,
                 ft,
-                model: *model,
+                model: model_of(*model),
                 shape: *shape,
                 epochs: a.epochs,
                 seed: a.seed,
