@@ -136,7 +136,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
             "out": args.out.display().to_string(),
             "report": report.join("report.html").display().to_string(),
             "seconds": {"simulate": t_sim, "autoencoder": t_ae - t_sim, "transform": t_tf - t_ae, "eval": total - t_tf, "total": total},
-            "autoencoder": ae, "transform": tf, "eval": metrics,
+            "autoencoder": ae, "transform": tf, "eval": metrics.to_json(),
         });
         println!("{}", serde_json::to_string_pretty(&doc)?);
     } else {

@@ -480,52 +480,101 @@ pub fn modes_of(names: &[ModeName]) -> Vec<Mode> {
 /// What the metrics mean, for the JSON and the report.
 pub const METRICS_DOC: &str = "Final-step values over sequences (median, IQR). rmse_trans_mm: smoothed Euclidean translation RMSE over the whole trajectory as held after the last step (mm); rmse_trans_axis_mm: the paper's per-axis figure sqrt(mean of dx² and dy² pooled) (mm, √2 smaller for isotropic errors); rmse_rot_deg: smoothed wrapped rotation RMSE (deg); causal_*: RMSE over the sequence of the pose of step t as estimated at step t; runtime_ms: wall time of each incremental update (add factors + iSAM2 update + current estimate, + marginalisation with --fixed-lag). The error-over-time curve of a sequence longer than 2000 steps is scored about 2000 times, held in between; final values are exact.";
 
-/// The metrics JSON of an evaluation.
-pub fn metrics_json(
-    runs: &[SequenceRun],
-    selection: &Selection,
-    opts: &RunOptions,
-) -> serde_json::Value {
-    let summary = summarize(runs);
-    let sequences = selection.recordings.len();
-    let ids: Vec<serde_json::Value> = selection
+/// One scored recording: its id, and the episodes it was composed of.
+#[derive(Clone, Debug, serde::Serialize)]
+#[serde(untagged)]
+pub enum ScoredRecording {
+    /// A recording tracked as it is.
+    Recorded(String),
+    /// A sequence composed of episodes.
+    Composed {
+        /// Its id.
+        id: String,
+        /// Its episodes.
+        parts: Vec<String>,
+    },
+}
+
+/// What `eval` and `track` report: the run's settings and the typed summary.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct EvalMetrics {
+    /// The dataset.
+    pub data: String,
+    /// The tactile model, if any.
+    pub model: Option<String>,
+    /// The split scored.
+    pub split: &'static str,
+    /// The split rule.
+    pub split_rule: String,
+    /// The dataset's layout.
+    pub layout: touchtrack_data::Layout,
+    /// The tracking protocol.
+    pub protocol: String,
+    /// Whether seen data was allowed.
+    pub overlap_allowed: bool,
+    /// The recordings scored.
+    pub recordings: Vec<ScoredRecording>,
+    /// The tactile factor variant.
+    pub tactile_factor: String,
+    /// Where its σ came from.
+    pub tactile_sigma: String,
+    /// The σ scale.
+    pub sigma_scale: f64,
+    /// The fixed lag, if any.
+    pub fixed_lag_steps: Option<usize>,
+    /// Sequences scored.
+    pub sequences: usize,
+    /// What the figures mean.
+    pub metrics: &'static str,
+    /// The figures.
+    #[serde(flatten)]
+    pub summary: touchtrack_track::eval::EvalSummary,
+}
+
+impl EvalMetrics {
+    /// As JSON, keys sorted (the files' and `--json`'s form).
+    pub fn to_json(&self) -> serde_json::Value {
+        serde_json::to_value(self).unwrap_or(serde_json::Value::Null)
+    }
+}
+
+/// The metrics of `runs` with the settings they ran under.
+pub fn metrics_json(runs: &[SequenceRun], selection: &Selection, opts: &RunOptions) -> EvalMetrics {
+    let recordings = selection
         .recordings
         .iter()
         .map(|r| {
             if r.parts.is_empty() {
-                json!(r.id)
+                ScoredRecording::Recorded(r.id.clone())
             } else {
-                json!({"id": r.id, "parts": r.parts})
+                ScoredRecording::Composed {
+                    id: r.id.clone(),
+                    parts: r.parts.clone(),
+                }
             }
         })
         .collect();
-    json!({
-        "data": opts.data.display().to_string(),
-        "model": opts.model.as_ref().map(|m| m.display().to_string()),
-        "split": opts.split.name(),
-        "split_rule": opts.dataset.split_rule,
-        "layout": selection.layout,
-        "protocol": format!("{:?}", selection.protocol).to_lowercase(),
-        "overlap_allowed": opts.allow_overlap,
-        "recordings": ids,
-        "tactile_factor": format!("{:?}", opts.tactile).to_lowercase(),
-        "tactile_sigma": format!("{:?}", opts.tactile_sigma).to_lowercase(),
-        "sigma_scale": opts.sigma_scale,
-        "fixed_lag_steps": opts.fixed_lag,
-        "sequences": sequences,
-        "metrics": METRICS_DOC,
-        "shapes": summary.shapes,
-        "runtime_ms_median": summary.runtime_ms_median,
-        "runtime_ms_p99": summary.runtime_ms_p99,
-        "runtime_ms_max": summary.runtime_ms_max,
-        "updates": summary.updates,
-        "runtime_ms_contact_median": summary.runtime_ms_contact_median,
-        "runtime_ms_contact_p99": summary.runtime_ms_contact_p99,
-    })
+    EvalMetrics {
+        data: opts.data.display().to_string(),
+        model: opts.model.as_ref().map(|m| m.display().to_string()),
+        split: opts.split.name(),
+        split_rule: opts.dataset.split_rule.clone(),
+        layout: selection.layout,
+        protocol: format!("{:?}", selection.protocol).to_lowercase(),
+        overlap_allowed: opts.allow_overlap,
+        recordings,
+        tactile_factor: format!("{:?}", opts.tactile).to_lowercase(),
+        tactile_sigma: format!("{:?}", opts.tactile_sigma).to_lowercase(),
+        sigma_scale: opts.sigma_scale,
+        fixed_lag_steps: opts.fixed_lag,
+        sequences: selection.recordings.len(),
+        metrics: METRICS_DOC,
+        summary: summarize(runs),
+    }
 }
 
-/// Prints the table of a metrics JSON.
-pub fn print_table(metrics: &serde_json::Value) {
+/// Prints the table of an evaluation's metrics.
+pub fn print_table(metrics: &EvalMetrics) {
     println!(
         "{:<6} {:<11} {:>4} {:>16} {:>16} {:>14} {:>12} {:>12}",
         "shape",
@@ -537,8 +586,8 @@ pub fn print_table(metrics: &serde_json::Value) {
         "causal mm",
         "causal deg"
     );
-    let f = |v: &serde_json::Value| v.as_f64().unwrap_or(f64::NAN);
-    for (shape, modes) in metrics["shapes"].as_object().into_iter().flatten() {
+    let summary = &metrics.summary;
+    for (shape, modes) in &summary.shapes {
         for m in Mode::ALL {
             let Some(s) = modes.get(m.name()) else {
                 continue;
@@ -547,27 +596,27 @@ pub fn print_table(metrics: &serde_json::Value) {
                 "{:<6} {:<11} {:>4} {:>6.2} ({:>4.1}-{:>4.1}) {:>16.2} {:>5.2} ({:.1}-{:.1}) {:>12.2} {:>12.2}",
                 shape,
                 m.name(),
-                s["sequences"],
-                f(&s["rmse_trans_mm_median"]),
-                f(&s["rmse_trans_mm_iqr"][0]),
-                f(&s["rmse_trans_mm_iqr"][1]),
-                f(&s["rmse_trans_axis_mm_median"]),
-                f(&s["rmse_rot_deg_median"]),
-                f(&s["rmse_rot_deg_iqr"][0]),
-                f(&s["rmse_rot_deg_iqr"][1]),
-                f(&s["causal_trans_mm_median"]),
-                f(&s["causal_rot_deg_median"]),
+                s.sequences,
+                s.rmse_trans_mm_median,
+                s.rmse_trans_mm_iqr[0],
+                s.rmse_trans_mm_iqr[1],
+                s.rmse_trans_axis_mm_median,
+                s.rmse_rot_deg_median,
+                s.rmse_rot_deg_iqr[0],
+                s.rmse_rot_deg_iqr[1],
+                s.causal_trans_mm_median,
+                s.causal_rot_deg_median,
             );
         }
     }
     println!(
         "update time: median {:.3} ms, p99 {:.3} ms, max {:.3} ms over {} updates (in contact: median {:.3} ms, p99 {:.3} ms)",
-        f(&metrics["runtime_ms_median"]),
-        f(&metrics["runtime_ms_p99"]),
-        f(&metrics["runtime_ms_max"]),
-        metrics["updates"],
-        f(&metrics["runtime_ms_contact_median"]),
-        f(&metrics["runtime_ms_contact_p99"]),
+        summary.runtime_ms_median,
+        summary.runtime_ms_p99,
+        summary.runtime_ms_max,
+        summary.updates,
+        summary.runtime_ms_contact_median,
+        summary.runtime_ms_contact_p99,
     );
 }
 
@@ -609,12 +658,12 @@ pub fn run_track(args: &TrackArgs) -> Result<()> {
         }
         std::fs::write(
             dir.join("summary.json"),
-            serde_json::to_string_pretty(&metrics)?,
+            serde_json::to_string_pretty(&metrics.to_json())?,
         )?;
         Ok(())
     })?;
     if args.run.json {
-        println!("{}", serde_json::to_string_pretty(&metrics)?);
+        println!("{}", serde_json::to_string_pretty(&metrics.to_json())?);
     } else {
         print_table(&metrics);
         println!("estimates → {}", args.out.display());
@@ -623,7 +672,7 @@ pub fn run_track(args: &TrackArgs) -> Result<()> {
 }
 
 /// Evaluates and writes the report; returns the metrics.
-pub fn evaluate(args: &EvalArgs, quiet: bool) -> Result<serde_json::Value> {
+pub fn evaluate(args: &EvalArgs, quiet: bool) -> Result<EvalMetrics> {
     let modes = match modes_of(&args.modes) {
         m if !m.is_empty() => m,
         _ if args.run.model.is_some() => Mode::ALL.to_vec(),
@@ -645,7 +694,7 @@ pub fn evaluate(args: &EvalArgs, quiet: bool) -> Result<serde_json::Value> {
 pub fn run_eval(args: &EvalArgs) -> Result<()> {
     let metrics = evaluate(args, args.run.json)?;
     if args.run.json {
-        println!("{}", serde_json::to_string_pretty(&metrics)?);
+        println!("{}", serde_json::to_string_pretty(&metrics.to_json())?);
     } else {
         print_table(&metrics);
         println!("report → {}", args.out.join("report.html").display());

@@ -1,5 +1,6 @@
 //! `touchtrack inspect`: dataset summary, contact sheet and trajectory plots.
 
+use crate::commands::plots::outline;
 use anyhow::Result;
 use clap::Args;
 use image::{Rgb, RgbImage};
@@ -7,7 +8,7 @@ use serde_json::json;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use touchtrack_data::{read_seq_dataset, write_png, SeqOnDisk};
-use touchtrack_geometry::{Pose2, Shape, Vector2};
+use touchtrack_geometry::Pose2;
 
 /// Arguments of `touchtrack inspect`.
 #[derive(Args, Debug)]
@@ -163,26 +164,6 @@ fn draw_line(img: &mut RgbImage, a: (f64, f64), b: (f64, f64), color: Rgb<u8>) {
         if x >= 0.0 && y >= 0.0 && (x as u32) < img.width() && (y as u32) < img.height() {
             img.put_pixel(x as u32, y as u32, color);
         }
-    }
-}
-
-/// The outline of `shape` in its own frame (closed polyline).
-pub(crate) fn outline(shape: &Shape) -> Vec<Vector2> {
-    let h = shape.half_extents();
-    match shape {
-        Shape::Rect { .. } => vec![
-            Vector2::new(h[0], h[1]),
-            Vector2::new(-h[0], h[1]),
-            Vector2::new(-h[0], -h[1]),
-            Vector2::new(h[0], -h[1]),
-            Vector2::new(h[0], h[1]),
-        ],
-        _ => (0..=48)
-            .map(|i| {
-                let a = i as f64 / 48.0 * std::f64::consts::TAU;
-                Vector2::new(h[0] * a.cos(), h[1] * a.sin())
-            })
-            .collect(),
     }
 }
 

@@ -5,6 +5,7 @@ pub mod dataset;
 pub mod demo;
 pub mod eval;
 pub mod inspect;
+pub mod plots;
 pub mod pushlog;
 pub mod replay;
 pub mod report;

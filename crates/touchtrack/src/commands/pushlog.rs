@@ -310,7 +310,7 @@ pub fn run_track_log(args: &TrackLogArgs) -> Result<()> {
                 &sub.join("metrics.json"),
                 &serde_json::to_vec_pretty(&run_json(log, run))?,
             )?;
-            let png = crate::commands::report::push_overlay_plot(&opts.outline, run, name)?;
+            let png = crate::commands::plots::push_overlay_plot(&opts.outline, run, name)?;
             touchtrack_data::write_atomic(&sub.join("overlay.png"), &png)?;
         }
         let all = serde_json::json!({

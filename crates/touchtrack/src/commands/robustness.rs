@@ -293,7 +293,7 @@ pub fn run(args: &RobustnessArgs) -> Result<()> {
     .context("writing robustness.json")?;
     std::fs::write(
         root.join("robustness.png"),
-        crate::commands::report::robustness_plot(&table)?,
+        crate::commands::plots::robustness_plot(&table)?,
     )
     .context("writing robustness.png")?;
     out.commit()?;
