@@ -81,14 +81,29 @@ impl SyntheticPoseGraph {
     }
 }
 
+/// `n` poses of a walk of unit steps that turns by ±90° one step in ten.
+fn grid_walk(n: usize, rng: &mut ChaCha8Rng) -> Vec<Pose2> {
+    let mut poses = vec![Pose2::identity()];
+    for _ in 1..n {
+        let turn = match rng.random_range(0..10) {
+            0 => std::f64::consts::FRAC_PI_2,
+            1 => -std::f64::consts::FRAC_PI_2,
+            _ => 0.0,
+        };
+        let last = *poses.last().expect("non-empty");
+        poses.push(last.compose(&Pose2::new(1.0, 0.0, turn)));
+    }
+    poses
+}
+
 /// Generates a random walk on a grid-like path (unit steps, random turns) with noisy
 /// measurements.
 pub fn pose_graph(spec: &PoseGraphSpec) -> Result<SyntheticPoseGraph, GraphError> {
     let mut rng = ChaCha8Rng::seed_from_u64(spec.seed);
     let nt = Normal::new(0.0, spec.sigma_translation)
-        .map_err(|e| GraphError::InvalidNoise(e.to_string()))?;
+        .map_err(|e| GraphError::InvalidInput(e.to_string()))?;
     let nr = Normal::new(0.0, spec.sigma_rotation)
-        .map_err(|e| GraphError::InvalidNoise(e.to_string()))?;
+        .map_err(|e| GraphError::InvalidInput(e.to_string()))?;
     let noise = NoiseModel::diagonal(&[
         spec.sigma_translation,
         spec.sigma_translation,
@@ -99,16 +114,7 @@ pub fn pose_graph(spec: &PoseGraphSpec) -> Result<SyntheticPoseGraph, GraphError
     let mut graph = FactorGraph::new();
     let mut edges = Vec::new();
     let mut measurements = Vec::new();
-    let mut poses = vec![Pose2::identity()];
-    for _ in 1..spec.poses {
-        let turn = match rng.random_range(0..10) {
-            0 => std::f64::consts::FRAC_PI_2,
-            1 => -std::f64::consts::FRAC_PI_2,
-            _ => 0.0,
-        };
-        let last = *poses.last().expect("non-empty");
-        poses.push(last.compose(&Pose2::new(1.0, 0.0, turn)));
-    }
+    let poses = grid_walk(spec.poses, &mut rng);
     for (i, p) in poses.iter().enumerate() {
         truth.insert(Key(i as u64), *p);
     }
