@@ -12,6 +12,7 @@ use rand::seq::SliceRandom;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
+use std::collections::HashMap;
 use std::path::Path;
 
 /// Architecture and training settings.
@@ -418,6 +419,45 @@ impl KeypointAutoencoder {
         checkpoint::save_folder(dir, overwrite, |d| {
             checkpoint::save_into(d, &config, &self.varmap)
         })
+    }
+
+    /// Every weight tensor with its name, sorted by name.
+    pub fn named_tensors(&self) -> Vec<(String, Tensor)> {
+        let data = self.varmap.data().lock().unwrap_or_else(|p| p.into_inner());
+        let mut out: Vec<(String, Tensor)> = data
+            .iter()
+            .map(|(k, v)| (k.clone(), v.as_tensor().clone()))
+            .collect();
+        out.sort_by(|a, b| a.0.cmp(&b.0));
+        out
+    }
+
+    /// Replaces every weight by the tensor of the same name; all must be there, with the same
+    /// shapes.
+    pub fn set_tensors(&mut self, tensors: &HashMap<String, Tensor>) -> Result<(), String> {
+        let data = self.varmap.data().lock().unwrap_or_else(|p| p.into_inner());
+        for (name, var) in data.iter() {
+            let t = tensors
+                .get(name)
+                .ok_or_else(|| format!("{name} is missing"))?;
+            if t.dims() != var.dims() {
+                return Err(format!(
+                    "{name} is {:?}, expected {:?}",
+                    t.dims(),
+                    var.dims()
+                ));
+            }
+            let t = t.to_dtype(DType::F32).map_err(|e| e.to_string())?;
+            var.set(&t).map_err(|e| e.to_string())?;
+        }
+        if tensors.len() != data.len() {
+            return Err(format!(
+                "{} tensors given, the model has {}",
+                tensors.len(),
+                data.len()
+            ));
+        }
+        Ok(())
     }
 
     /// Loads from a model folder.

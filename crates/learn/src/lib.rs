@@ -8,7 +8,8 @@
 //! `[tx, ty, cos θ, sin θ]`); the [`data`] pipeline (sequences → samples → training pairs); and
 //! checkpoints as safetensors plus a JSON config ([`checkpoint`]); and the [`model`] bundle the
 //! tracker loads (feature extractor + transform network in one folder); [`training`] runs both
-//! trainings as library calls with typed reports. Networks run on `candle`
+//! trainings as library calls with typed reports, and [`torch_weights`] moves auto-encoder
+//! weights to and from the repository's PyTorch reference model. Networks run on `candle`
 //! (CPU); weights are initialised from our own seeded generator so training is reproducible.
 //! The contact detector, Otsu, region growing and the ellipse fit are hand-written (small and
 //! exact); tensors, autograd and Adam are candle's.
@@ -36,6 +37,7 @@ pub mod data;
 pub mod ellipse;
 pub mod model;
 pub mod pipeline;
+pub mod torch_weights;
 pub mod training;
 pub mod transform;
 

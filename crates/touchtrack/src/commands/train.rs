@@ -35,6 +35,71 @@ pub enum What {
     Transform(TransformArgs),
     /// Every model of the paper's Table I on disc, rect, ellip and combined; prints the table.
     Table(TableArgs),
+    /// Writes an auto-encoder's weights under the PyTorch reference model's names
+    /// (`bench/autoencoder_torch.py`), with a check input and its reconstruction.
+    ExportTorch(ExportTorchArgs),
+    /// Reads PyTorch-named auto-encoder weights into a model folder shaped like `--like`.
+    ImportTorch(ImportTorchArgs),
+}
+
+/// Arguments of `touchtrack train export-torch`.
+#[derive(Args, Debug)]
+pub struct ExportTorchArgs {
+    /// Auto-encoder folder (from `train features`).
+    #[arg(long)]
+    pub model: PathBuf,
+    /// The safetensors file to write.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Replace an existing --out.
+    #[arg(long)]
+    pub force: bool,
+}
+
+/// Arguments of `touchtrack train import-torch`.
+#[derive(Args, Debug)]
+pub struct ImportTorchArgs {
+    /// PyTorch-named safetensors weights.
+    #[arg(long)]
+    pub weights: PathBuf,
+    /// An auto-encoder folder with the same configuration (its weights are replaced).
+    #[arg(long)]
+    pub like: PathBuf,
+    /// The model folder to write.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Replace an existing --out.
+    #[arg(long)]
+    pub force: bool,
+}
+
+fn export_torch(a: &ExportTorchArgs) -> Result<()> {
+    let overwrite = crate::commands::prepare_output(&a.out, a.force, &[&a.model])?;
+    let net = KeypointAutoencoder::load(&a.model)?;
+    // Written beside, then moved into place whole.
+    let tmp = a.out.with_extension("safetensors.tmp");
+    touchtrack_learn::torch_weights::export_torch(&net, &tmp)?;
+    let bytes = std::fs::read(&tmp).with_context(|| format!("{}", tmp.display()))?;
+    std::fs::remove_file(&tmp).ok();
+    touchtrack_io::write_file(&a.out, &bytes, overwrite)?;
+    eprintln!(
+        "wrote {} (PyTorch names, with check.input / check.output)",
+        a.out.display()
+    );
+    Ok(())
+}
+
+fn import_torch(a: &ImportTorchArgs) -> Result<()> {
+    let overwrite = crate::commands::prepare_output(&a.out, a.force, &[&a.weights, &a.like])?;
+    let mut net = KeypointAutoencoder::load(&a.like)?;
+    touchtrack_learn::torch_weights::import_torch(&mut net, &a.weights)?;
+    net.save(
+        &a.out,
+        json!({"imported_from": a.weights.display().to_string()}),
+        overwrite,
+    )?;
+    eprintln!("wrote {}", a.out.display());
+    Ok(())
 }
 
 /// Auto-encoder presets.
@@ -221,6 +286,8 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         What::Features(a) => train_features(a),
         What::Transform(a) => train_transform(a),
         What::Table(a) => train_table(a),
+        What::ExportTorch(a) => export_torch(a),
+        What::ImportTorch(a) => import_torch(a),
     }
 }
 
