@@ -23,6 +23,14 @@ pub struct G2oEdge {
     pub information: Matrix,
 }
 
+impl G2oEdge {
+    /// The edge as a factor: `BetweenFactor(from, to)` with its information as the noise.
+    pub fn factor(&self) -> Result<BetweenFactor, GraphError> {
+        let noise = NoiseModel::from_information(&self.information)?;
+        BetweenFactor::new(Key(self.from), Key(self.to), self.measured, noise)
+    }
+}
+
 /// A 2D pose graph as stored in a g2o file.
 #[derive(Clone, Debug, Default)]
 pub struct G2oGraph {
@@ -295,13 +303,7 @@ impl G2oGraph {
     pub fn to_factor_graph(&self) -> Result<(FactorGraph, Values), GraphError> {
         let mut graph = FactorGraph::new();
         for e in &self.edges {
-            let noise = NoiseModel::from_information(&e.information)?;
-            graph.add(BetweenFactor::new(
-                Key(e.from),
-                Key(e.to),
-                e.measured,
-                noise,
-            )?);
+            graph.add(e.factor()?);
         }
         let mut values = Values::new();
         for (&id, &p) in &self.vertices {

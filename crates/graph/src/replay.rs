@@ -2,10 +2,7 @@
 //! and the incremental replay (pose `k` arrives with every edge whose larger index is `k`).
 
 use crate::g2o::G2oGraph;
-use crate::{
-    BetweenFactor, FactorGraph, GraphError, Isam2, Isam2Params, Key, NoiseModel, PriorFactor,
-    Values,
-};
+use crate::{FactorGraph, GraphError, Isam2, Isam2Params, Key, NoiseModel, PriorFactor, Values};
 use std::collections::BTreeMap;
 use std::time::Instant;
 use touchtrack_geometry::Pose2;
@@ -89,14 +86,7 @@ pub fn replay_incremental(
             )?);
         }
         for &i in edges {
-            let e = &g2o.edges[i];
-            let noise = NoiseModel::from_information(&e.information)?;
-            graph.add(BetweenFactor::new(
-                Key(e.from),
-                Key(e.to),
-                e.measured,
-                noise,
-            )?);
+            graph.add(g2o.edges[i].factor()?);
         }
         let t = Instant::now();
         let report = isam.update(&graph, &values, &[])?;

@@ -87,8 +87,9 @@ fn check_input(size: usize) -> candle_core::Result<Tensor> {
     Tensor::from_vec(v, (2, 3, size, size), &Device::Cpu)
 }
 
-/// Writes `net`'s weights under the PyTorch names, with the check pair, as safetensors.
-pub fn export_torch(net: &KeypointAutoencoder, path: &Path) -> Result<(), LearnError> {
+/// `net`'s weights under the PyTorch names, with the check pair, as safetensors bytes (the
+/// caller writes them, atomically).
+pub fn export_torch(net: &KeypointAutoencoder) -> Result<Vec<u8>, LearnError> {
     let blocks = &net.config.blocks;
     let mut out: HashMap<String, Tensor> = HashMap::new();
     for (name, var) in net.named_tensors() {
@@ -100,10 +101,8 @@ pub fn export_torch(net: &KeypointAutoencoder, path: &Path) -> Result<(), LearnE
     let output = net.decode(&net.encode(&input)?)?;
     out.insert("check.input".into(), input);
     out.insert("check.output".into(), output);
-    candle_core::safetensors::save(&out, path).map_err(|e| LearnError::Model {
-        path: path.to_path_buf(),
-        problem: e.to_string(),
-    })
+    safetensors::tensor::serialize(&out, None)
+        .map_err(|e| LearnError::Invalid(format!("safetensors: {e}")))
 }
 
 /// Loads PyTorch-named weights (as [`export_torch`] writes them, or from
@@ -169,7 +168,7 @@ mod tests {
             "touchtrack-torch-{}.safetensors",
             std::process::id()
         ));
-        export_torch(&a, &path).unwrap();
+        std::fs::write(&path, export_torch(&a).unwrap()).unwrap();
         cfg.seed += 1; // different initial weights, replaced by the import
         let mut b = KeypointAutoencoder::new(cfg).unwrap();
         import_torch(&mut b, &path).unwrap();

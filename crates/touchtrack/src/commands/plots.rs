@@ -54,6 +54,39 @@ fn mode_color(m: Mode) -> RGBColor {
     }
 }
 
+/// A chart of the square `side` × `side` (m) centred on `centre`, with metre axes.
+fn square_xy_chart<'a, 'b>(
+    area: &'a DrawingArea<BitMapBackend<'b>, plotters::coord::Shift>,
+    caption: &str,
+    (cx, cy): (f64, f64),
+    side: f64,
+) -> Result<
+    ChartContext<
+        'a,
+        BitMapBackend<'b>,
+        Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
+    >,
+> {
+    let mut chart = ChartBuilder::on(area)
+        .caption(caption, ("sans-serif", 16))
+        .margin(8)
+        .x_label_area_size(28)
+        .y_label_area_size(40)
+        .build_cartesian_2d(
+            (cx - side / 2.0)..(cx + side / 2.0),
+            (cy - side / 2.0)..(cy + side / 2.0),
+        )
+        .map_err(pe)?;
+    chart
+        .configure_mesh()
+        .x_desc("x (m)")
+        .y_desc("y (m)")
+        .light_line_style(WHITE)
+        .draw()
+        .map_err(pe)?;
+    Ok(chart)
+}
+
 /// Renders with plotters into an RGB buffer and encodes it as PNG.
 fn render(
     (w, h): (u32, u32),
@@ -114,26 +147,12 @@ pub(crate) fn trajectory_plot(runs: &[SequenceRun]) -> Result<Vec<u8>> {
             let pad = 0.12;
             let side = (x1 - x0).max(y1 - y0) + 2.0 * pad;
             let (cx, cy) = (0.5 * (x0 + x1), 0.5 * (y0 + y1));
-            let mut chart = ChartBuilder::on(area)
-                .caption(
-                    format!("{} — {}", shape_name(*k), any.name),
-                    ("sans-serif", 16),
-                )
-                .margin(8)
-                .x_label_area_size(28)
-                .y_label_area_size(40)
-                .build_cartesian_2d(
-                    (cx - side / 2.0)..(cx + side / 2.0),
-                    (cy - side / 2.0)..(cy + side / 2.0),
-                )
-                .map_err(pe)?;
-            chart
-                .configure_mesh()
-                .x_desc("x (m)")
-                .y_desc("y (m)")
-                .light_line_style(WHITE)
-                .draw()
-                .map_err(pe)?;
+            let mut chart = square_xy_chart(
+                area,
+                &format!("{} — {}", shape_name(*k), any.name),
+                (cx, cy),
+                side,
+            )?;
             let shape_outline = outline(&any.geometry);
             let draw_outline = |p: &touchtrack_geometry::Pose2| -> Vec<(f64, f64)> {
                 shape_outline
@@ -579,26 +598,12 @@ pub fn push_overlay_plot(
     let (cx, cy) = (0.5 * (x0 + x1), 0.5 * (y0 + y1));
     let every = ((0.5 * run.rate_hz.max(1.0)) as usize).max(1);
     render((640, 680), |root| {
-        let mut chart = ChartBuilder::on(&root)
-            .caption(
-                format!("{name}: motion capture (grey), estimate (blue)"),
-                ("sans-serif", 16),
-            )
-            .margin(10)
-            .x_label_area_size(30)
-            .y_label_area_size(45)
-            .build_cartesian_2d(
-                (cx - side / 2.0)..(cx + side / 2.0),
-                (cy - side / 2.0)..(cy + side / 2.0),
-            )
-            .map_err(pe)?;
-        chart
-            .configure_mesh()
-            .x_desc("x (m)")
-            .y_desc("y (m)")
-            .light_line_style(WHITE)
-            .draw()
-            .map_err(pe)?;
+        let mut chart = square_xy_chart(
+            &root,
+            &format!("{name}: motion capture (grey), estimate (blue)"),
+            (cx, cy),
+            side,
+        )?;
         let closed = |p: &touchtrack_geometry::Pose2| -> Vec<(f64, f64)> {
             let mut v: Vec<(f64, f64)> = outline_at(outline, p, 96)
                 .iter()

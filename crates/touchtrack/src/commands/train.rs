@@ -76,11 +76,7 @@ pub struct ImportTorchArgs {
 fn export_torch(a: &ExportTorchArgs) -> Result<()> {
     let overwrite = crate::commands::prepare_output(&a.out, a.force, &[&a.model])?;
     let net = KeypointAutoencoder::load(&a.model)?;
-    // Written beside, then moved into place whole.
-    let tmp = a.out.with_extension("safetensors.tmp");
-    touchtrack_learn::torch_weights::export_torch(&net, &tmp)?;
-    let bytes = std::fs::read(&tmp).with_context(|| format!("{}", tmp.display()))?;
-    std::fs::remove_file(&tmp).ok();
+    let bytes = touchtrack_learn::torch_weights::export_torch(&net)?;
     touchtrack_io::write_file(&a.out, &bytes, overwrite)?;
     eprintln!(
         "wrote {} (PyTorch names, with check.input / check.output)",
