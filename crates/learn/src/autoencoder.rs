@@ -3,7 +3,7 @@
 //! reconstruction loss plus a keypoint-separation loss, with Adam.
 
 use crate::checkpoint;
-use crate::conv::{fast_conv2d, FastConv2d as Conv2d};
+use crate::conv::{add_relu, fast_conv2d, FastConv2d as Conv2d};
 use crate::data::TactileDataset;
 use crate::LearnError;
 use candle_core::{DType, Device, Module, Tensor, D};
@@ -118,7 +118,7 @@ impl ResBlock {
             Some(c) => c.forward(x)?,
             None => x.clone(),
         };
-        (y + s)?.relu()
+        add_relu(&y, &s)
     }
 }
 
@@ -364,6 +364,7 @@ impl KeypointAutoencoder {
         if train.is_empty() {
             return Err(LearnError::Invalid("no training images".into()));
         }
+        crate::allocator::keep_freed_buffers();
         let mut opt = checkpoint::adam(&self.varmap, self.config.learning_rate)?;
         let mut rng = ChaCha8Rng::seed_from_u64(self.config.seed ^ 0xB47C);
         let mut order = train.to_vec();

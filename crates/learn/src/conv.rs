@@ -362,6 +362,54 @@ impl CustomOp2 for ConvBackwardWeight {
     }
 }
 
+/// `relu(a + b)` in one pass, whose backward is one masking pass shared by both inputs (the
+/// residual join of a ResNet block; candle's composed add, ReLU and their backward take five
+/// element-wise passes and as many temporary tensors).
+struct AddRelu;
+
+impl CustomOp2 for AddRelu {
+    fn name(&self) -> &'static str {
+        "add-relu"
+    }
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> candle_core::Result<(CpuStorage, Shape)> {
+        let a = contiguous(s1, l1, "add-relu")?;
+        let b = contiguous(s2, l2, "add-relu")?;
+        if a.len() != b.len() || l1.dims() != l2.dims() {
+            candle_core::bail!("add-relu: shapes differ");
+        }
+        let mut out = vec![0f32; a.len()];
+        out.par_chunks_mut(1 << 14)
+            .zip(a.par_chunks(1 << 14).zip(b.par_chunks(1 << 14)))
+            .for_each(|(o, (a, b))| {
+                for ((o, a), b) in o.iter_mut().zip(a).zip(b) {
+                    *o = (a + b).max(0.0);
+                }
+            });
+        Ok((CpuStorage::F32(out), l1.shape().clone()))
+    }
+    fn bwd(
+        &self,
+        _a: &Tensor,
+        _b: &Tensor,
+        res: &Tensor,
+        grad: &Tensor,
+    ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>)> {
+        let g = grad.contiguous()?.apply_op2_no_bwd(res, &ReluMask)?;
+        Ok((Some(g.clone()), Some(g)))
+    }
+}
+
+/// `relu(a + b)` for tensors of one shape, fused forward and backward.
+pub fn add_relu(a: &Tensor, b: &Tensor) -> candle_core::Result<Tensor> {
+    a.contiguous()?.apply_op2(&b.contiguous()?, AddRelu)
+}
+
 /// A square-kernel convolution with "same"-style padding `k / 2`.
 #[derive(Clone, Debug)]
 pub struct FastConv2d {
@@ -426,6 +474,31 @@ impl Module for FastConv2d {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn add_relu_matches_the_composed_ops_forward_and_backward() {
+        let dev = candle_core::Device::Cpu;
+        let a = Var::from_vec(vec![-1.0f32, 0.5, 2.0, -0.2, 0.1, -3.0], (2, 3), &dev).unwrap();
+        let b = Var::from_vec(vec![0.5f32, -1.0, 1.0, 0.3, -0.05, 4.0], (2, 3), &dev).unwrap();
+        let w = Tensor::from_vec(vec![1.0f32, 2.0, 3.0, 4.0, 5.0, 6.0], (2, 3), &dev).unwrap();
+        let fused = add_relu(a.as_tensor(), b.as_tensor()).unwrap();
+        let composed = (a.as_tensor() + b.as_tensor()).unwrap().relu().unwrap();
+        let f: Vec<f32> = fused.flatten_all().unwrap().to_vec1().unwrap();
+        let c: Vec<f32> = composed.flatten_all().unwrap().to_vec1().unwrap();
+        assert_eq!(f, c);
+        let gf = (fused * &w).unwrap().sum_all().unwrap().backward().unwrap();
+        let gc = (composed * &w)
+            .unwrap()
+            .sum_all()
+            .unwrap()
+            .backward()
+            .unwrap();
+        for v in [&a, &b] {
+            let x: Vec<f32> = gf.get(v).unwrap().flatten_all().unwrap().to_vec1().unwrap();
+            let y: Vec<f32> = gc.get(v).unwrap().flatten_all().unwrap().to_vec1().unwrap();
+            assert_eq!(x, y);
+        }
+    }
     use candle_core::{DType, Device, Var};
     use candle_nn::{Conv2dConfig, VarMap};
 

@@ -29,7 +29,9 @@
 
 #![warn(missing_docs)]
 
+pub mod allocator;
 pub mod autoencoder;
+pub mod calibration;
 pub mod checkpoint;
 pub mod contact;
 pub mod conv;

@@ -35,18 +35,20 @@ pub fn features(
     }
 }
 
-/// Examples for all pairs of `subset` chosen by `pairs` whose two images have one contact
-/// class (a pair that spans an edge → corner change relates two different contact geometries;
-/// the tracker does not use such pairs either).
+/// Examples for all pairs of `subset` chosen by `pairs`; with `same_class`, only those whose
+/// two images have one contact class (a pair that spans an edge → corner change relates two
+/// different contact geometries; a class-conditioned tracker does not use such pairs either).
+/// A class-free network gets every pair: no label decides anything.
 pub fn examples(
     data: &TactileDataset,
     subset: &[usize],
     feats: &[Vec<f64>],
     pairs: &PairOptions,
+    same_class: bool,
 ) -> Vec<PairExample> {
     data.pairs(subset, pairs)
         .into_iter()
-        .filter(|&(i, j)| data.samples[i].class == data.samples[j].class)
+        .filter(|&(i, j)| !same_class || data.samples[i].class == data.samples[j].class)
         .map(|(i, j)| PairExample {
             fi: feats[i].clone(),
             fj: feats[j].clone(),
@@ -55,6 +57,8 @@ pub fn examples(
                 &data.samples[i].sensor_in_object,
                 &data.samples[j].sensor_in_object,
             ),
+            shared_image: j,
+            episode: data.samples[j].seq * 1_000_000 + data.samples[j].episode,
         })
         .collect()
 }

@@ -4,11 +4,12 @@
 //! progress and prints.
 
 use crate::autoencoder::{correlation, AutoencoderConfig, KeypointAutoencoder};
+use crate::calibration::Calibration;
 use crate::data::{PairOptions, TactileDataset};
 use crate::pipeline::examples;
 use crate::transform::{
     const_baseline_mse, const_baseline_paper_metric, feature_stats, FeatureType, PairExample,
-    TransformConfig, TransformModel, TransformNet,
+    TransformConfig, TransformModel, TransformNet, Uncertainty,
 };
 use crate::LearnError;
 use serde::Serialize;
@@ -168,6 +169,10 @@ pub struct TransformJob<'a> {
     pub weights: [f64; 4],
     /// Which pairs train and validate.
     pub pairs: PairOptions,
+    /// Give the network an uncertainty head (per-pair σ, β-NLL training).
+    pub uncertainty: bool,
+    /// Leave the one-hot class out of the input (the image alone decides).
+    pub class_free: bool,
 }
 
 /// Training and validation pairs of one contact class.
@@ -196,6 +201,9 @@ pub struct FittedTransform {
     pub const_paper_metric: f64,
     /// Pairs per contact class (one-hot order).
     pub pairs_by_class: Vec<ClassPairs>,
+    /// Calibration of the σ it reports on the validation pairs, after calibration there (so
+    /// in-sample for the temperature; the test split's is the honest one).
+    pub calibration: Option<Calibration>,
 }
 
 impl FittedTransform {
@@ -219,8 +227,8 @@ pub fn fit_transform(
 ) -> Result<FittedTransform, LearnError> {
     let train_idx = data.split(Split::Train, job.shape);
     let val_idx = data.split(Split::Validation, job.shape);
-    let train = examples(data, &train_idx, job.feats, &job.pairs);
-    let val = examples(data, &val_idx, job.feats, &job.pairs);
+    let train = examples(data, &train_idx, job.feats, &job.pairs, !job.class_free);
+    let val = examples(data, &val_idx, job.feats, &job.pairs, !job.class_free);
     if train.is_empty() || val.is_empty() {
         return Err(LearnError::Invalid(format!(
             "not enough pairs (train {}, validation {}, {}): simulate more sequences",
@@ -236,13 +244,17 @@ pub fn fit_transform(
     cfg.seed = job.seed;
     cfg.loss_weights = job.weights;
     cfg.pairs = Some(job.pairs);
+    cfg.class_conditioned = !job.class_free;
+    cfg.uncertainty = job.uncertainty.then(Uncertainty::new);
     let mut net = TransformNet::new(cfg)?;
     net.train(&train, progress)?;
     let val_mse = net.validation_mse(&val)?;
     let paper_metric = net.validation_paper_metric(&val)?;
     // The validation errors become the tactile factor's noise when tracking.
     net.calibrate(&val)?;
+    let calibration = net.calibration(&val)?;
     Ok(FittedTransform {
+        calibration,
         net,
         val_mse,
         const_mse: const_baseline_mse(&train, &val),

@@ -1,7 +1,14 @@
 //! Transform prediction networks (SPEC §5): normalised features of images i and j, outer product
-//! with the one-hot class, → `[tx, ty, cos θ, sin θ]` of `T_ij`, trained with a symmetric loss
-//! over (i, j) and (j, i).
+//! with the one-hot class (or not: class-free), → `[tx, ty, cos θ, sin θ]` of `T_ij`, trained
+//! with a symmetric loss over (i, j) and (j, i). With an [`Uncertainty`] head the network also
+//! predicts a per-pair log-variance of `[tx, ty, θ]` and trains on a β-NLL (Seitzer et al.,
+//! ICLR 2022): the Gaussian NLL weighted by the detached σ^{2β}, so the mean keeps learning
+//! where the variance is large.
 
+use crate::calibration::{
+    calibration, episode_design_effect, fit_temperature, shared_image_correlation, Calibration,
+    PairError,
+};
 use crate::checkpoint;
 use crate::data::PairOptions;
 use crate::LearnError;
@@ -93,6 +100,130 @@ pub struct TransformConfig {
     /// What it was trained and calibrated on (the overlap check of `eval` and `track`).
     #[serde(default)]
     pub provenance: Option<Provenance>,
+    /// The per-pair uncertainty head, when the network has one.
+    #[serde(default)]
+    pub uncertainty: Option<Uncertainty>,
+    /// The one-hot contact class multiplies the input (the paper's); class-free otherwise: the
+    /// image alone decides, and any two images of one contact episode make a pair.
+    #[serde(default = "class_conditioned_default")]
+    pub class_conditioned: bool,
+}
+
+fn class_conditioned_default() -> bool {
+    true
+}
+
+/// The uncertainty head of a transform network: it predicts `log σ²` of `[tx, ty, θ]` per pair.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Uncertainty {
+    /// β of the β-NLL: 0 is the plain Gaussian NLL, 1 gives the mean MSE-like gradients.
+    pub beta: f64,
+    /// Scales of `[tx, ty, θ]` (the std of the training targets): the network's translation
+    /// and log-variance outputs are in these units, so they are O(1); set by training.
+    pub scale: [f64; 3],
+    /// Validation temperature per component: the σ multiplier that makes the validation
+    /// coverage Gaussian ([`crate::calibration::fit_temperature`]); set by calibration.
+    #[serde(default)]
+    pub temperature: Option<[f64; 3]>,
+    /// The same per contact class (one-hot order; `None`: the overall one), for a
+    /// class-conditioned network: the head's σ level is learnt on training pairs, and how far
+    /// validation errors exceed it differs by class.
+    #[serde(default)]
+    pub temperature_by_class: Vec<Option<[f64; 3]>>,
+    /// Correlation ρ, per component, of the whitened validation errors of pairs that share
+    /// their later image ([`crate::calibration::shared_image_correlation`]); set by
+    /// calibration. The tracker inflates each factor's variance by `1 + (n − 1) ρ` for the n
+    /// factors of one step.
+    #[serde(default)]
+    pub shared_image_correlation: Option<[f64; 3]>,
+    /// The episode design effect per contact class (one-hot order; `None`: too few pairs)
+    /// and component ([`crate::calibration::episode_design_effect`]), on the validation
+    /// pairs; set by calibration. The tracker inflates each factor's variance by it: errors
+    /// that persist through an episode (a corner's unobservable pivot, a world the simulator
+    /// did not model) cannot be averaged away by more factors.
+    #[serde(default)]
+    pub design_effect_by_class: Vec<Option<[f64; 3]>>,
+    /// The same over every class (a class-free network's).
+    #[serde(default)]
+    pub design_effect: Option<[f64; 3]>,
+}
+
+impl Uncertainty {
+    /// The default head: β = 0.5, unit scales until training sets them.
+    pub fn new() -> Self {
+        Self {
+            beta: 0.5,
+            scale: [1.0; 3],
+            temperature: None,
+            temperature_by_class: Vec::new(),
+            shared_image_correlation: None,
+            design_effect_by_class: Vec::new(),
+            design_effect: None,
+        }
+    }
+
+    fn validate(&self) -> Result<(), String> {
+        let positive = |v: &[f64]| v.iter().all(|x| x.is_finite() && *x > 0.0);
+        if !(0.0..=1.0).contains(&self.beta) {
+            return Err(format!("uncertainty.beta {} is not in [0, 1]", self.beta));
+        }
+        if !positive(&self.scale) {
+            return Err("uncertainty.scale must be finite and > 0".into());
+        }
+        if self.temperature.is_some_and(|t| !positive(&t))
+            || self
+                .temperature_by_class
+                .iter()
+                .any(|t| t.is_some_and(|t| !positive(&t)))
+        {
+            return Err("uncertainty.temperature must be finite and > 0".into());
+        }
+        let at_least_one = |d: &[f64; 3]| d.iter().all(|v| v.is_finite() && *v >= 1.0);
+        if self.design_effect.is_some_and(|d| !at_least_one(&d))
+            || self
+                .design_effect_by_class
+                .iter()
+                .any(|d| d.is_some_and(|d| !at_least_one(&d)))
+        {
+            return Err("uncertainty.design_effect must be finite and ≥ 1".into());
+        }
+        if !self.temperature_by_class.is_empty()
+            && self.temperature_by_class.len() != ContactClass::ALL.len()
+        {
+            return Err(format!(
+                "uncertainty.temperature_by_class has {} entries for {} classes",
+                self.temperature_by_class.len(),
+                ContactClass::ALL.len()
+            ));
+        }
+        if self
+            .shared_image_correlation
+            .is_some_and(|r| !r.iter().all(|v| (0.0..=1.0).contains(v)))
+        {
+            return Err("uncertainty.shared_image_correlation must be in [0, 1]".into());
+        }
+        Ok(())
+    }
+}
+
+impl Default for Uncertainty {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+/// Log-variance outputs are clamped to this range (in the head's units) so that one bad batch
+/// cannot send a σ to zero or infinity.
+const LOG_VARIANCE_RANGE: (f32, f32) = (-16.0, 8.0);
+
+/// A network's prediction for one pair.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Prediction {
+    /// `[tx, ty, cos θ, sin θ]` of `T_ij` (m, m, –, –).
+    pub mean: [f64; 4],
+    /// σ of `[tx, ty, θ]` (m, m, rad), with the validation temperature, when the network has an
+    /// uncertainty head.
+    pub sigma: Option<[f64; 3]>,
 }
 
 impl TransformConfig {
@@ -127,6 +258,8 @@ impl TransformConfig {
             angle_from_sin: false,
             pairs: None,
             provenance: None,
+            uncertainty: None,
+            class_conditioned: true,
         }
     }
 
@@ -212,11 +345,30 @@ impl TransformConfig {
                 ));
             }
         }
+        if let Some(u) = &self.uncertainty {
+            u.validate()?;
+        }
         Ok(())
     }
 
     fn input_dim(&self) -> usize {
-        (2 * self.feature_dim + 1) * ContactClass::ALL.len()
+        (2 * self.feature_dim + 1) * self.one_hot_width()
+    }
+
+    fn one_hot_width(&self) -> usize {
+        if self.class_conditioned {
+            ContactClass::ALL.len()
+        } else {
+            1
+        }
+    }
+
+    fn output_dim(&self) -> usize {
+        if self.uncertainty.is_some() {
+            7
+        } else {
+            4
+        }
     }
 }
 
@@ -252,6 +404,10 @@ pub struct PairExample {
     pub class: ContactClass,
     /// `[tx, ty, cos θ, sin θ]` of `T_ij`.
     pub target: [f32; 4],
+    /// Index of the pair's later image (the image the pairs of one tracker step share).
+    pub shared_image: usize,
+    /// Which contact episode the pair lies in.
+    pub episode: usize,
 }
 
 impl PairExample {
@@ -265,6 +421,8 @@ impl PairExample {
             fj: self.fi.clone(),
             class: self.class,
             target: [ix, iy, c, -s],
+            shared_image: self.shared_image,
+            episode: self.episode,
         }
     }
 }
@@ -297,7 +455,7 @@ impl TransformNet {
         if let TransformModel::Nonlinear { hidden } = &config.model {
             dims.extend(hidden);
         }
-        dims.push(4);
+        dims.push(config.output_dim());
         let layers = dims
             .windows(2)
             .enumerate()
@@ -323,10 +481,15 @@ impl TransformNet {
             })
             .chain(std::iter::once(1.0))
             .collect();
+        let width = c.one_hot_width();
+        let ci = if c.class_conditioned {
+            class.index()
+        } else {
+            0
+        };
         let mut x = vec![0f32; c.input_dim()];
-        let ci = class.index();
         for (k, v) in z.iter().enumerate() {
-            x[k * ContactClass::ALL.len() + ci] = *v as f32;
+            x[k * width + ci] = *v as f32;
         }
         x
     }
@@ -361,18 +524,65 @@ impl TransformNet {
         fj: &[f64],
         class: ContactClass,
     ) -> Result<[f64; 4], LearnError> {
+        Ok(self.predict_with_sigma(fi, fj, class)?.mean)
+    }
+
+    /// The prediction with its σ, when the network has an uncertainty head.
+    pub fn predict_with_sigma(
+        &self,
+        fi: &[f64],
+        fj: &[f64],
+        class: ContactClass,
+    ) -> Result<Prediction, LearnError> {
         let x = Tensor::from_vec(
             self.input(fi, fj, class),
             (1, self.config.input_dim()),
             &Device::Cpu,
         )?;
         let y: Vec<Vec<f32>> = self.forward(&x)?.to_vec2()?;
-        Ok([
-            y[0][0] as f64,
-            y[0][1] as f64,
-            y[0][2] as f64,
-            y[0][3] as f64,
-        ])
+        Ok(self.prediction_of(&y[0], class))
+    }
+
+    /// Predictions for a batch of pairs (in chunks).
+    pub fn predict_batch(&self, ex: &[&PairExample]) -> Result<Vec<Prediction>, LearnError> {
+        let mut out = Vec::with_capacity(ex.len());
+        for chunk in ex.chunks(1024) {
+            let (x, _) = self.tensors(chunk)?;
+            let y: Vec<Vec<f32>> = self.forward(&x)?.to_vec2()?;
+            out.extend(
+                y.iter()
+                    .zip(chunk)
+                    .map(|(row, e)| self.prediction_of(row, e.class)),
+            );
+        }
+        Ok(out)
+    }
+
+    /// A prediction from one row of raw network outputs.
+    fn prediction_of(&self, row: &[f32], class: ContactClass) -> Prediction {
+        let r: Vec<f64> = row.iter().map(|v| *v as f64).collect();
+        match &self.config.uncertainty {
+            None => Prediction {
+                mean: [r[0], r[1], r[2], r[3]],
+                sigma: None,
+            },
+            Some(u) => {
+                let by_class = self
+                    .config
+                    .class_conditioned
+                    .then(|| u.temperature_by_class.get(class.index()).copied().flatten())
+                    .flatten();
+                let t = by_class.or(u.temperature).unwrap_or([1.0; 3]);
+                let (lo, hi) = LOG_VARIANCE_RANGE;
+                let sigma = std::array::from_fn(|k| {
+                    u.scale[k] * (0.5 * r[4 + k].clamp(lo as f64, hi as f64)).exp() * t[k]
+                });
+                Prediction {
+                    mean: [r[0] * u.scale[0], r[1] * u.scale[1], r[2], r[3]],
+                    sigma: Some(sigma),
+                }
+            }
+        }
     }
 
     /// The predicted relative rotation: θ = atan2(ŝ, ĉ), or asin(ŝ) for a model whose config
@@ -399,21 +609,20 @@ impl TransformNet {
     /// The paper's validation metric: 0.5 × the mean of (ŝ − sin θ)² over both orders of each
     /// pair (what its loss is under its config, loss weights `[0, 0, 0, 1]`).
     pub fn validation_paper_metric(&self, val: &[PairExample]) -> Result<f64, LearnError> {
-        let reversed: Vec<PairExample> = val.iter().map(|e| e.reversed()).collect();
-        let all: Vec<&PairExample> = val.iter().chain(&reversed).collect();
-        let (mut total, mut n) = (0.0, 0usize);
-        for chunk in all.chunks(1024) {
-            let (x, _) = self.tensors(chunk)?;
-            let y: Vec<Vec<f32>> = self.forward(&x)?.to_vec2()?;
-            for (p, e) in y.iter().zip(chunk) {
-                total += (p[3] as f64 - e.target[3] as f64).powi(2);
-                n += 1;
-            }
-        }
-        Ok(0.5 * total / n.max(1) as f64)
+        let all = both_orders(val);
+        let refs: Vec<&PairExample> = all.iter().collect();
+        let p = self.predict_batch(&refs)?;
+        let total: f64 = p
+            .iter()
+            .zip(&all)
+            .map(|(p, e)| (p.mean[3] - e.target[3] as f64).powi(2))
+            .sum();
+        Ok(0.5 * total / all.len().max(1) as f64)
     }
 
-    /// Trains with the symmetric loss on `train` (each pair is used in both orders).
+    /// Trains with the symmetric loss on `train` (each pair is used in both orders): the
+    /// weighted MSE of `[tx, ty, cos θ, sin θ]`, or with an uncertainty head the β-NLL of
+    /// `[tx, ty, θ]` plus the weighted MSE of `[cos θ, sin θ]` (which keeps their norm near 1).
     pub fn train(
         &mut self,
         train: &[PairExample],
@@ -428,9 +637,13 @@ impl TransformNet {
             &Device::Cpu,
         )?;
         let mut opt = checkpoint::adam(&self.varmap, self.config.learning_rate)?;
+        crate::allocator::keep_freed_buffers();
         let mut rng = ChaCha8Rng::seed_from_u64(self.config.seed ^ 0x7EA1);
         let reversed: Vec<PairExample> = train.iter().map(|e| e.reversed()).collect();
         self.config.mean_target = Some(mean_target(train));
+        if let Some(u) = &mut self.config.uncertainty {
+            u.scale = target_scale(train);
+        }
         let mut idx: Vec<usize> = (0..train.len()).collect();
         let mut losses = Vec::new();
         for epoch in 0..self.config.epochs {
@@ -443,10 +656,11 @@ impl TransformNet {
                     .flat_map(|&i| [&train[i], &reversed[i]])
                     .collect();
                 let (x, y) = self.tensors(&ex)?;
-                let loss = (self.forward(&x)? - y)?
-                    .sqr()?
-                    .broadcast_mul(&w)?
-                    .mean_all()?;
+                let out = self.forward(&x)?;
+                let loss = match &self.config.uncertainty {
+                    None => (out - y)?.sqr()?.broadcast_mul(&w)?.mean_all()?,
+                    Some(u) => beta_nll_loss(&out, &y, u, &w)?,
+                };
                 opt.backward_step(&loss)?;
                 let l = loss.to_scalar::<f32>()? as f64;
                 running = if s == 0 { l } else { 0.9 * running + 0.1 * l };
@@ -459,23 +673,57 @@ impl TransformNet {
 
     /// Validation MSE: the mean over both orders of each pair and over the four components.
     pub fn validation_mse(&self, val: &[PairExample]) -> Result<f64, LearnError> {
-        let mut total = 0.0;
-        let mut n = 0usize;
-        let reversed: Vec<PairExample> = val.iter().map(|e| e.reversed()).collect();
-        let all: Vec<&PairExample> = val.iter().chain(&reversed).collect();
-        for chunk in all.chunks(1024) {
-            let (x, y) = self.tensors(chunk)?;
-            total += (self.forward(&x)? - y)?
-                .sqr()?
-                .sum_all()?
-                .to_scalar::<f32>()? as f64;
-            n += chunk.len() * 4;
-        }
-        Ok(total / n.max(1) as f64)
+        let all = both_orders(val);
+        let refs: Vec<&PairExample> = all.iter().collect();
+        let p = self.predict_batch(&refs)?;
+        let total: f64 = p
+            .iter()
+            .zip(&all)
+            .map(|(p, e)| {
+                (0..4)
+                    .map(|k| (p.mean[k] - e.target[k] as f64).powi(2))
+                    .sum::<f64>()
+            })
+            .sum();
+        Ok(total / (4 * all.len()).max(1) as f64)
+    }
+
+    /// Errors `[tx, ty, θ]` of every pair of `val` in both orders, with the σ the model reports
+    /// for it: its uncertainty head's, else its validation RMS for the pair's class (the
+    /// homoscedastic σ it was calibrated with), else NaN.
+    pub fn pair_errors(&self, val: &[PairExample]) -> Result<Vec<PairError>, LearnError> {
+        let all = both_orders(val);
+        let refs: Vec<&PairExample> = all.iter().collect();
+        let p = self.predict_batch(&refs)?;
+        let c = &self.config;
+        Ok(p.iter()
+            .zip(&all)
+            .enumerate()
+            .map(|(n, (p, e))| {
+                let t = e.target.map(|v| v as f64);
+                let angle =
+                    touchtrack_geometry::wrap_angle(self.angle_of(&p.mean) - t[3].atan2(t[2]));
+                let homoscedastic = c
+                    .residual_sigma_by_class
+                    .get(e.class.index())
+                    .copied()
+                    .flatten()
+                    .or(c.residual_sigma);
+                PairError {
+                    error: [p.mean[0] - t[0], p.mean[1] - t[1], angle],
+                    sigma: p.sigma.or(homoscedastic).unwrap_or([f64::NAN; 3]),
+                    shared_image: e.shared_image,
+                    episode: e.episode,
+                    forward: n < val.len(),
+                }
+            })
+            .collect())
     }
 
     /// RMS errors `[tx, ty, θ]` (angle wrapped) of the network and of the mean-target `const`
-    /// prediction over both orders of `val`; records them in the config.
+    /// prediction over both orders of `val`, overall and per class; records them in the
+    /// config. A network with an uncertainty head also gets its validation temperature and the
+    /// correlation of pairs sharing an image.
     pub fn calibrate(&mut self, val: &[PairExample]) -> Result<([f64; 3], [f64; 3]), LearnError> {
         if val.is_empty() {
             return Err(LearnError::Invalid(
@@ -489,32 +737,23 @@ impl TransformNet {
         let mut net = vec![[0.0f64; 3]; classes + 1];
         let mut cst = vec![[0.0f64; 3]; classes + 1];
         let mut count = vec![0usize; classes + 1];
-        let reversed: Vec<PairExample> = val.iter().map(|e| e.reversed()).collect();
-        let all: Vec<&PairExample> = val.iter().chain(&reversed).collect();
-        for chunk in all.chunks(1024) {
-            let (x, _) = self.tensors(chunk)?;
-            let y: Vec<Vec<f32>> = self.forward(&x)?.to_vec2()?;
-            for (e, p) in chunk.iter().zip(&y) {
-                let p: [f32; 4] = [p[0], p[1], p[2], p[3]];
-                let t = e.target.map(|v| v as f64);
-                let angle = t[3].atan2(t[2]);
-                let pa = self.angle_of(&p.map(|v| v as f64));
-                let n = [
-                    (p[0] as f64 - t[0]).powi(2),
-                    (p[1] as f64 - t[1]).powi(2),
-                    touchtrack_geometry::wrap_angle(pa - angle).powi(2),
-                ];
-                let c = [
-                    (mean[0] - t[0]).powi(2),
-                    (mean[1] - t[1]).powi(2),
-                    touchtrack_geometry::wrap_angle(const_angle - angle).powi(2),
-                ];
-                for slot in [e.class.index(), classes] {
-                    count[slot] += 1;
-                    for k in 0..3 {
-                        net[slot][k] += n[k];
-                        cst[slot][k] += c[k];
-                    }
+        if let Some(u) = &mut self.config.uncertainty {
+            u.temperature = None;
+            u.temperature_by_class = Vec::new();
+        }
+        let errors = self.pair_errors(val)?;
+        for (e, err) in both_orders(val).iter().zip(&errors) {
+            let t = e.target.map(|v| v as f64);
+            let c = [
+                mean[0] - t[0],
+                mean[1] - t[1],
+                touchtrack_geometry::wrap_angle(const_angle - t[3].atan2(t[2])),
+            ];
+            for slot in [e.class.index(), classes] {
+                count[slot] += 1;
+                for k in 0..3 {
+                    net[slot][k] += err.error[k].powi(2);
+                    cst[slot][k] += c[k].powi(2);
                 }
             }
         }
@@ -532,7 +771,56 @@ impl TransformNet {
         self.config.const_residual_sigma = Some(cst_all);
         self.config.residual_sigma_by_class = by_class(&net);
         self.config.const_residual_sigma_by_class = by_class(&cst);
+        if self.config.uncertainty.is_some() {
+            let temperature = fit_temperature(&errors);
+            let rho = shared_image_correlation(&errors);
+            let all = both_orders(val);
+            let of_class = |c: ContactClass| -> Vec<PairError> {
+                errors
+                    .iter()
+                    .zip(&all)
+                    .filter(|(_, e)| e.class == c)
+                    .map(|(err, _)| *err)
+                    .collect()
+            };
+            // Fewer pairs than this say little about a class's tails.
+            let enough = |e: &[PairError]| self.config.class_conditioned && e.len() >= 100;
+            let mut by_class: Vec<Option<[f64; 3]>> = Vec::new();
+            let mut design_by_class: Vec<Option<[f64; 3]>> = Vec::new();
+            for c in ContactClass::ALL {
+                let mut e = of_class(c);
+                let t = enough(&e).then(|| fit_temperature(&e));
+                if let Some(t) = t {
+                    // The design effect of the σ the tracker will use.
+                    for p in &mut e {
+                        p.sigma = std::array::from_fn(|k| p.sigma[k] * t[k]);
+                    }
+                }
+                by_class.push(t);
+                design_by_class.push(t.map(|_| episode_design_effect(&e)));
+            }
+            let scaled: Vec<PairError> = errors
+                .iter()
+                .map(|p| PairError {
+                    sigma: std::array::from_fn(|k| p.sigma[k] * temperature[k]),
+                    ..*p
+                })
+                .collect();
+            let design = episode_design_effect(&scaled);
+            if let Some(u) = &mut self.config.uncertainty {
+                u.temperature = Some(temperature);
+                u.temperature_by_class = by_class;
+                u.design_effect_by_class = design_by_class;
+                u.design_effect = Some(design);
+                u.shared_image_correlation = Some(rho);
+            }
+        }
         Ok((net_all, cst_all))
+    }
+
+    /// The calibration of the σ this network reports on `pairs` (both orders).
+    pub fn calibration(&self, pairs: &[PairExample]) -> Result<Option<Calibration>, LearnError> {
+        Ok(calibration(&self.pair_errors(pairs)?))
     }
 
     /// Saves to a model folder, whole or not at all.
@@ -617,4 +905,63 @@ pub fn const_baseline_paper_metric(train: &[PairExample], val: &[PairExample]) -
         .map(|s| (mean[3] - s as f64).powi(2))
         .sum();
     0.5 * sum / (2 * val.len()).max(1) as f64
+}
+
+/// Every pair of `pairs` followed by every pair reversed.
+fn both_orders(pairs: &[PairExample]) -> Vec<PairExample> {
+    pairs
+        .iter()
+        .cloned()
+        .chain(pairs.iter().map(PairExample::reversed))
+        .collect()
+}
+
+/// The std of `[tx, ty, θ]` over both orders of `train` (floored): the uncertainty head's units.
+fn target_scale(train: &[PairExample]) -> [f64; 3] {
+    let all: Vec<[f64; 3]> = train
+        .iter()
+        .flat_map(|e| [e.target, e.reversed().target])
+        .map(|t| [t[0] as f64, t[1] as f64, (t[3] as f64).atan2(t[2] as f64)])
+        .collect();
+    let n = all.len().max(1) as f64;
+    std::array::from_fn(|k| {
+        let mean = all.iter().map(|t| t[k]).sum::<f64>() / n;
+        let var = all.iter().map(|t| (t[k] - mean).powi(2)).sum::<f64>() / n;
+        var.sqrt().max(1e-6)
+    })
+}
+
+/// The β-NLL of one batch: raw outputs `out` (B × 7: translation in the head's units, ĉ, ŝ,
+/// log-variances), targets `y` (B × 4), loss weights `w` (1 × 4; those of ĉ, ŝ weigh their MSE).
+/// The angle residual is 2 sin((θ̂ − θ)/2), from sin and cos of θ̂ − θ.
+fn beta_nll_loss(
+    out: &Tensor,
+    y: &Tensor,
+    u: &Uncertainty,
+    w: &Tensor,
+) -> candle_core::Result<Tensor> {
+    let inv_scale = Tensor::from_vec(
+        vec![(1.0 / u.scale[0]) as f32, (1.0 / u.scale[1]) as f32],
+        (1, 2),
+        &Device::Cpu,
+    )?;
+    let r_t = (out.narrow(1, 0, 2)? - y.narrow(1, 0, 2)?.broadcast_mul(&inv_scale)?)?;
+    let (ch, sh) = (out.narrow(1, 2, 1)?, out.narrow(1, 3, 1)?);
+    let (c, s) = (y.narrow(1, 2, 1)?, y.narrow(1, 3, 1)?);
+    let norm = (ch.sqr()? + sh.sqr()?)?.affine(1.0, 1e-6)?.sqrt()?;
+    let sin_d = (((&sh * &c)? - (&ch * &s)?)? / &norm)?;
+    let cos_d = (((&ch * &c)? + (&sh * &s)?)? / &norm)?;
+    // 2 sin(Δ/2) = sin Δ / cos(Δ/2): signed, with one minimum (sin Δ alone has one at Δ = π too).
+    let cos_half = cos_d.affine(0.5, 0.5)?.relu()?.affine(1.0, 1e-6)?.sqrt()?;
+    let r_th = (sin_d / cos_half)?.affine(1.0 / u.scale[2], 0.0)?;
+    let r = Tensor::cat(&[&r_t, &r_th], 1)?;
+    let (lo, hi) = LOG_VARIANCE_RANGE;
+    let lv = out.narrow(1, 4, 3)?.clamp(lo, hi)?;
+    let nll = ((&lv + (r.sqr()? * lv.neg()?.exp()?)?)? * 0.5)?;
+    let weight = (&lv * u.beta)?.exp()?.detach();
+    let cs = (out.narrow(1, 2, 2)? - y.narrow(1, 2, 2)?)?
+        .sqr()?
+        .broadcast_mul(&w.narrow(1, 2, 2)?)?
+        .mean_all()?;
+    (nll * weight)?.mean_all()? + cs
 }

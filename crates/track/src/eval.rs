@@ -295,7 +295,13 @@ pub fn run_sequence(
         config = config.with_sensor_noise(noise);
     }
     // The const baseline gets the same σ policy as the network (its own validation errors).
-    if let (TactileSigma::Model(scale), Some(m), Mode::Const) = (tactile_sigma, model, mode) {
+    let const_scale = match tactile_sigma {
+        TactileSigma::Model(scale) => Some(scale),
+        // The const baseline has no per-pair σ: it gets the default per-class policy.
+        TactileSigma::Learned { .. } => Some(crate::perception::DEFAULT_SIGMA_SCALE),
+        TactileSigma::Paper => None,
+    };
+    if let (Some(scale), Some(m), Mode::Const) = (const_scale, model, mode) {
         let c = &m.transform.config;
         let scaled = |s| scale_sigma(s, scale);
         if let Some(s) = c.const_residual_sigma {

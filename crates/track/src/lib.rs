@@ -49,6 +49,7 @@ mod factors;
 mod perception;
 mod probe;
 pub mod pushlog;
+pub mod tactile_calibration;
 mod tracker;
 
 pub use perception::{
@@ -81,4 +82,5 @@ pub use probe::{ContactForceFactor, ContactModel, ProbePushFactor};
 pub use tracker::{
     trajectory_error, ClassSigma, ConstTactile, MeasurementGate, NoTactile, OracleTactile,
     RoundProbe, StepResult, TactileSource, Tracker, TrackerConfig, TrackerFrame, TrajectoryError,
+    DEFAULT_TACTILE_WINDOW,
 };

@@ -8,6 +8,7 @@ use image::RgbImage;
 use std::sync::Arc;
 use touchtrack_data::ContactClass;
 use touchtrack_geometry::{Pose2, Shape};
+use touchtrack_learn::calibration::correlation_inflation;
 use touchtrack_learn::contact::ContactDetector;
 use touchtrack_learn::data::{default_contact_threshold, BACKGROUND_FRAMES};
 use touchtrack_learn::model::TactileModel;
@@ -102,6 +103,15 @@ pub enum TactileSigma {
     /// time) times this scale; classes where the network does not beat the constant prediction
     /// by 2× in rotation are dropped.
     Model(f64),
+    /// The network's own σ for each pair (its uncertainty head, with the validation
+    /// temperature), its variance inflated by the validated episode design effect of its class
+    /// (how much the errors of one contact episode's pairs are shared), or, for a model
+    /// without one, by `1 + (n − 1) ρ` for the n pairs of one step that share an image, ρ
+    /// their validated error correlation. No class is dropped.
+    Learned {
+        /// Pairs one step adds (the tracker's tactile window `k_max − k_min`).
+        pairs_per_step: usize,
+    },
 }
 
 impl Default for TactileSigma {
@@ -110,8 +120,23 @@ impl Default for TactileSigma {
     }
 }
 
+impl TactileSigma {
+    /// The default for `model`: its own σ when it has an uncertainty head, its validation
+    /// error × √30 otherwise.
+    pub fn default_for(model: &TactileModel) -> Self {
+        if model.transform.config.uncertainty.is_some() {
+            let (kmin, kmax) = crate::tracker::DEFAULT_TACTILE_WINDOW;
+            TactileSigma::Learned {
+                pairs_per_step: kmax - kmin,
+            }
+        } else {
+            TactileSigma::default()
+        }
+    }
+}
+
 /// Tactile measurements from a trained model: features per step (pushed as frames arrive), the
-/// network's `T_ij` on request, with the model's per-class σ.
+/// network's `T_ij` on request, with the model's σ (per class, or per pair).
 pub struct LearntTactile {
     model: Arc<TactileModel>,
     features: Vec<Option<Vec<f64>>>,
@@ -121,48 +146,45 @@ pub struct LearntTactile {
     sigma_by_class: Vec<Option<[f64; 3]>>,
     /// Classes the network cannot measure.
     skip_class: Vec<bool>,
+    /// Multipliers of the network's per-pair σ per class index (`None`: the per-class σ
+    /// policy).
+    pair_sigma_scale: Option<Vec<[f64; 3]>>,
+    /// The σ of the last measurement, `(i, j, σ)`.
+    last_sigma: Option<(usize, usize, [f64; 3])>,
 }
 
 impl LearntTactile {
-    /// An empty history, with the default σ ([`TactileSigma::default`]).
+    /// An empty history, with the model's default σ ([`TactileSigma::default_for`]).
     pub fn new(model: Arc<TactileModel>) -> Self {
-        Self::with_sigma(model, TactileSigma::default())
+        let sigma = TactileSigma::default_for(&model);
+        Self::with_sigma(model, sigma)
     }
 
-    /// An empty history with the given σ policy.
+    /// An empty history with the given σ policy. [`TactileSigma::Learned`] on a model without
+    /// an uncertainty head falls back to the default per-class policy.
     pub fn with_sigma(model: Arc<TactileModel>, sigma: TactileSigma) -> Self {
         let c = &model.transform.config;
         let classes = ContactClass::ALL.len();
-        let (sigma_by_class, skip_class) = match sigma {
-            TactileSigma::Paper => (vec![None; classes], vec![false; classes]),
-            TactileSigma::Model(scale) => {
-                let scaled = |s| scale_sigma(s, scale);
-                let sigma = (0..classes)
-                    .map(|k| {
-                        c.residual_sigma_by_class
-                            .get(k)
-                            .copied()
-                            .flatten()
-                            .or(c.residual_sigma)
-                            .map(scaled)
-                    })
-                    .collect();
-                // A class where the network does not beat the constant prediction by 2× in
-                // rotation carries no tactile information (rect corners: the patch barely
-                // changes as the sensor pivots about a vertex); its factors would mislead.
-                let skip = (0..classes)
-                    .map(|k| {
-                        match (
-                            c.residual_sigma_by_class.get(k).copied().flatten(),
-                            c.const_residual_sigma_by_class.get(k).copied().flatten(),
-                        ) {
-                            (Some(n), Some(k)) => n[2] > 0.5 * k[2],
-                            _ => false,
-                        }
-                    })
-                    .collect();
-                (sigma, skip)
+        let mut pair_sigma_scale = None;
+        let (sigma_by_class, skip_class) = match (sigma, &c.uncertainty) {
+            (TactileSigma::Paper, _) => (vec![None; classes], vec![false; classes]),
+            (TactileSigma::Learned { pairs_per_step }, Some(u)) => {
+                let rho = u.shared_image_correlation.unwrap_or([1.0; 3]);
+                let shared = rho.map(|r| correlation_inflation(r, pairs_per_step));
+                let overall = u.design_effect.unwrap_or(shared);
+                pair_sigma_scale = Some(
+                    (0..classes)
+                        .map(|k| {
+                            let d = u.design_effect_by_class.get(k).copied().flatten();
+                            let d = if c.class_conditioned { d } else { None };
+                            d.unwrap_or(overall).map(f64::sqrt)
+                        })
+                        .collect(),
+                );
+                (vec![None; classes], vec![false; classes])
             }
+            (TactileSigma::Model(scale), _) => per_class_sigma(c, scale),
+            (TactileSigma::Learned { .. }, None) => per_class_sigma(c, DEFAULT_SIGMA_SCALE),
         };
         Self {
             model,
@@ -171,9 +193,10 @@ impl LearntTactile {
             failures: 0,
             sigma_by_class,
             skip_class,
+            pair_sigma_scale,
+            last_sigma: None,
         }
     }
-
     /// Records step `t = len()`'s features (`None` out of contact) and contact class.
     pub fn push(&mut self, features: Option<Vec<f64>>, class: ContactClass) {
         self.features.push(features);
@@ -196,25 +219,77 @@ impl LearntTactile {
     }
 }
 
+/// The per-class σ policy ([`TactileSigma::Model`]): σ and the classes to skip.
+fn per_class_sigma(
+    c: &touchtrack_learn::transform::TransformConfig,
+    scale: f64,
+) -> (Vec<Option<[f64; 3]>>, Vec<bool>) {
+    let scaled = |s| scale_sigma(s, scale);
+    let classes = ContactClass::ALL.len();
+    let sigma = (0..classes)
+        .map(|k| {
+            c.residual_sigma_by_class
+                .get(k)
+                .copied()
+                .flatten()
+                .or(c.residual_sigma)
+                .map(scaled)
+        })
+        .collect();
+    // A class where the network does not beat the constant prediction by 2× in rotation
+    // carries no tactile information (rect corners: the patch barely changes as the sensor
+    // pivots about a vertex); its factors would mislead.
+    let skip = (0..classes)
+        .map(|k| {
+            match (
+                c.residual_sigma_by_class.get(k).copied().flatten(),
+                c.const_residual_sigma_by_class.get(k).copied().flatten(),
+            ) {
+                (Some(n), Some(k)) => n[2] > 0.5 * k[2],
+                _ => false,
+            }
+        })
+        .collect();
+    (sigma, skip)
+}
+
 impl TactileSource for LearntTactile {
     fn measure(&mut self, i: usize, j: usize) -> Option<TactileMeasurement> {
         let fi = self.features.get(i)?.as_ref()?;
         let fj = self.features.get(j)?.as_ref()?;
-        // The network relates two images of one contact class (as it was trained).
-        if self.classes[i] != self.classes[j] || self.skip_class[self.classes[i].index()] {
+        let net = &self.model.transform;
+        // A class-conditioned network relates two images of one contact class (as it was
+        // trained); a class-free one any two.
+        let (ci, cj) = (self.classes[i], self.classes[j]);
+        if net.config.class_conditioned && (ci != cj || self.skip_class[ci.index()]) {
             return None;
         }
-        match self.model.relative_pose(fi, fj, self.classes[i]) {
-            Ok(p) if p.is_finite() => Some(TactileMeasurement::Full(p)),
-            _ => {
+        self.last_sigma = None;
+        match net.predict_with_sigma(fi, fj, ci) {
+            Ok(p) => {
+                let pose = Pose2::new(p.mean[0], p.mean[1], net.angle_of(&p.mean));
+                if !pose.is_finite() {
+                    self.failures += 1;
+                    return None;
+                }
+                if let (Some(s), Some(scale)) = (p.sigma, &self.pair_sigma_scale) {
+                    let scale = scale[ci.index()];
+                    self.last_sigma = Some((i, j, std::array::from_fn(|k| s[k] * scale[k])));
+                }
+                Some(TactileMeasurement::Full(pose))
+            }
+            Err(_) => {
                 self.failures += 1;
                 None
             }
         }
     }
 
-    fn sigma(&self, i: usize, _j: usize) -> Option<[f64; 3]> {
-        self.sigma_by_class[self.classes.get(i)?.index()]
+    fn sigma(&self, i: usize, j: usize) -> Option<[f64; 3]> {
+        match self.last_sigma {
+            Some((a, b, s)) if (a, b) == (i, j) => Some(s),
+            _ => self.sigma_by_class[self.classes.get(i)?.index()],
+        }
     }
 }
 

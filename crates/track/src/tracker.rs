@@ -15,6 +15,9 @@ use touchtrack_graph::{
     Optimizer, PriorFactor, TopOrdering, Values,
 };
 
+/// The paper's tactile window: factors from step t back to t − k for k in `[10, 40)`.
+pub const DEFAULT_TACTILE_WINDOW: (usize, usize) = (10, 40);
+
 /// Settings of a [`Tracker`]; defaults are the paper's sigmas and windows.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct TrackerConfig {
@@ -170,7 +173,7 @@ impl TrackerConfig {
     pub fn new(c: f64) -> Self {
         Self {
             sigmas: FactorSigmas::default(),
-            tactile_k: (10, 40),
+            tactile_k: DEFAULT_TACTILE_WINDOW,
             c_squared: c * c,
             sdf_offset: 0.0,
             full_tactile: false,

@@ -13,10 +13,12 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use touchtrack_data::{ComposeOptions, ContactSource, Recording};
 use touchtrack_geometry::ShapeKind;
+use touchtrack_learn::calibration::Calibration;
 use touchtrack_learn::model::TactileModel;
 use touchtrack_track::eval::{
     perceive, run_sequence, shape_name, summarize, Mode, SequenceRun, TactileSigma,
 };
+use touchtrack_track::tactile_calibration::calibration_by_shape;
 use touchtrack_track::TrackerConfig;
 
 /// Which recordings to run.
@@ -67,6 +69,8 @@ pub enum Protocol {
 /// Tactile factor variant.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum TactileFactor {
+    /// Full SE(2) when the model reports its own uncertainty, rotation only otherwise.
+    Auto,
     /// Rotation only (the paper's).
     Rotation,
     /// Full SE(2).
@@ -113,10 +117,11 @@ pub struct RunOptions {
     #[arg(long, default_value_t = 0)]
     pub max_sequences: usize,
     /// Tactile factor variant.
-    #[arg(long, value_enum, default_value = "rotation")]
+    #[arg(long, value_enum, default_value = "auto")]
     pub tactile: TactileFactor,
-    /// σ of the learnt and const tactile factors: the model's validation error or the paper's.
-    #[arg(long, value_enum, default_value = "model")]
+    /// σ of the learnt and const tactile factors: the network's own per pair, the model's
+    /// validation error, or the paper's.
+    #[arg(long, value_enum, default_value = "auto")]
     pub tactile_sigma: SigmaChoice,
     /// With `--tactile-sigma model`: multiply the model's validation error by this. The ~30
     /// pairs of one step share its image, so their errors are correlated; the default √30
@@ -179,10 +184,16 @@ impl RunOptions {
 }
 
 pub use touchtrack_track::DEFAULT_SIGMA_SCALE;
+use touchtrack_track::DEFAULT_TACTILE_WINDOW;
 
 /// Tactile σ choice.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum SigmaChoice {
+    /// `learned` when the model has an uncertainty head, `model` otherwise.
+    Auto,
+    /// The network's σ per pair (uncertainty head, validation temperature), inflated for the
+    /// validated correlation of the pairs of one step.
+    Learned,
     /// The model's RMS error on its validation pairs.
     Model,
     /// The paper's [1, 1, 1e-5].
@@ -223,6 +234,9 @@ pub struct Selection {
     pub layout: touchtrack_data::Layout,
     /// The protocol used.
     pub protocol: Protocol,
+    /// The tactile model's σ calibration on these recordings' pairs, per shape (filled by
+    /// [`run_modes`] when the learnt mode ran).
+    pub calibration: BTreeMap<String, Calibration>,
 }
 
 /// The recordings of `opts.split` under `opts.protocol`, at most `opts.max_sequences` per
@@ -298,6 +312,7 @@ pub fn select_recordings(opts: &RunOptions) -> Result<Selection> {
         recordings,
         layout: ds.layout,
         protocol,
+        calibration: BTreeMap::new(),
     })
 }
 
@@ -401,7 +416,14 @@ pub fn run_modes(opts: &RunOptions, modes: &[Mode]) -> Result<(Vec<SequenceRun>,
         })
         .collect::<Result<Vec<_>, _>>()?;
     pb.finish_and_clear();
-    let full = opts.tactile == TactileFactor::Full;
+    let learned_sigma = model
+        .as_deref()
+        .is_some_and(|m| m.transform.config.uncertainty.is_some());
+    let full = match opts.tactile {
+        TactileFactor::Auto => learned_sigma,
+        TactileFactor::Rotation => false,
+        TactileFactor::Full => true,
+    };
     let jobs: Vec<(usize, Mode)> = (0..seqs.len())
         .flat_map(|i| modes.iter().map(move |m| (i, *m)))
         .collect();
@@ -418,8 +440,13 @@ pub fn run_modes(opts: &RunOptions, modes: &[Mode]) -> Result<(Vec<SequenceRun>,
         c.relinearize_skip = relin_skip;
         c.fixed_lag_steps = fixed_lag;
     };
+    let learned = TactileSigma::Learned {
+        pairs_per_step: DEFAULT_TACTILE_WINDOW.1 - DEFAULT_TACTILE_WINDOW.0,
+    };
     let sigma = match opts.tactile_sigma {
-        SigmaChoice::Model => TactileSigma::Model(opts.sigma_scale),
+        SigmaChoice::Auto if learned_sigma => learned,
+        SigmaChoice::Learned => learned,
+        SigmaChoice::Auto | SigmaChoice::Model => TactileSigma::Model(opts.sigma_scale),
         SigmaChoice::Paper => TactileSigma::Paper,
     };
     let runs = jobs
@@ -439,6 +466,10 @@ pub fn run_modes(opts: &RunOptions, modes: &[Mode]) -> Result<(Vec<SequenceRun>,
         })
         .collect::<Result<Vec<_>, _>>()?;
     pb.finish_and_clear();
+    let mut selection = selection;
+    if let (Some(m), true) = (model.as_deref(), use_model) {
+        selection.calibration = calibration_by_shape(&selection.recordings, &perceived, m)?;
+    }
     Ok((runs, selection))
 }
 
@@ -529,6 +560,8 @@ pub struct EvalMetrics {
     /// The figures.
     #[serde(flatten)]
     pub summary: touchtrack_track::eval::EvalSummary,
+    /// Calibration of the tactile model's σ on the scored recordings' pairs, per shape.
+    pub tactile_calibration: BTreeMap<String, Calibration>,
 }
 
 impl EvalMetrics {
@@ -570,6 +603,34 @@ pub fn metrics_json(runs: &[SequenceRun], selection: &Selection, opts: &RunOptio
         sequences: selection.recordings.len(),
         metrics: METRICS_DOC,
         summary: summarize(runs),
+        tactile_calibration: selection.calibration.clone(),
+    }
+}
+
+/// Prints the calibration of the model's σ per shape.
+fn print_calibration(metrics: &EvalMetrics) {
+    if metrics.tactile_calibration.is_empty() {
+        return;
+    }
+    println!(
+        "tactile σ calibration on the {} pairs ([tx, ty, θ]; Gaussian: 68.3 / 95.4 per component, 19.9 / 73.9 in 3-D)",
+        metrics.split
+    );
+    let pct = |v: &[f64]| {
+        v.iter()
+            .map(|x| format!("{:.1}", 100.0 * x))
+            .collect::<Vec<_>>()
+            .join(" ")
+    };
+    for (shape, c) in &metrics.tactile_calibration {
+        println!(
+            "{shape:<6} pairs {:>6}  within 1σ {:<16} within 2σ {:<16} 3-D ellipsoids {:<10} NLL {:.2}",
+            c.pairs,
+            pct(&c.within_1sigma),
+            pct(&c.within_2sigma),
+            pct(&c.within_ellipsoid),
+            c.nll
+        );
     }
 }
 
@@ -618,6 +679,7 @@ pub fn print_table(metrics: &EvalMetrics) {
         summary.runtime_ms_contact_median,
         summary.runtime_ms_contact_p99,
     );
+    print_calibration(metrics);
 }
 
 /// Runs `touchtrack track`.

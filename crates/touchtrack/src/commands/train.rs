@@ -215,12 +215,29 @@ pub struct TransformArgs {
     /// Seed.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Loss weights of tx, ty, cos θ, sin θ (comma-separated).
+    /// Loss weights of tx, ty, cos θ, sin θ (comma-separated; with `--loss beta-nll` only
+    /// those of cos θ, sin θ count).
     #[arg(long, default_value = "1,1,1,1")]
     pub loss_weights: LossWeights,
+    /// Training loss: `beta-nll` gives the network an uncertainty head (a σ per pair), `mse`
+    /// is the paper's.
+    #[arg(long, value_enum, default_value = "beta-nll")]
+    pub loss: LossChoice,
+    /// Leave the contact class out of the input: the image alone decides.
+    #[arg(long)]
+    pub class_free: bool,
     /// Print one JSON object at the end.
     #[arg(long)]
     pub json: bool,
+}
+
+/// The transform network's training loss.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum LossChoice {
+    /// Weighted MSE of `[tx, ty, cos θ, sin θ]` (the paper's); σ from validation RMS.
+    Mse,
+    /// β-NLL (β = 0.5) of `[tx, ty, θ]` with a predicted log-variance per pair.
+    BetaNll,
 }
 
 /// `--loss-weights` of tx, ty, cos θ, sin θ: four non-negative numbers, not all zero.
@@ -500,6 +517,8 @@ pub fn transform_model(a: &TransformArgs, quiet: bool) -> Result<serde_json::Val
         seed: a.seed,
         weights,
         pairs,
+        uncertainty: a.loss == LossChoice::BetaNll,
+        class_free: a.class_free,
     };
     let mut fit = fit_transform(&data, &job, &pb)?;
     pb.finish_and_clear();
@@ -526,6 +545,8 @@ pub fn transform_model(a: &TransformArgs, quiet: bool) -> Result<serde_json::Val
         "untrained_classes": fit.untrained_classes(),
         "trained_on_recordings": trained_on, "calibrated_on_recordings": calibrated_on,
         "residual_sigma": c.residual_sigma, "const_residual_sigma": c.const_residual_sigma,
+        "loss": format!("{:?}", a.loss).to_lowercase(), "class_conditioned": c.class_conditioned,
+        "uncertainty": c.uncertainty, "validation_calibration": fit.calibration,
     }))
 }
 
@@ -589,23 +610,38 @@ fn train_table(a: &TableArgs) -> Result<()> {
         ("ellip", Some(ShapeKind::Ellip)),
         ("combined", None),
     ];
+    // (name, network, learnt features, β-NLL with an uncertainty head)
     let methods = [
-        ("linear, eng-feat", ModelChoice::Linear, false),
-        ("linear, learnt-feat", ModelChoice::Linear, true),
-        ("nonlinear, eng-feat", ModelChoice::Nonlinear, false),
-        ("nonlinear, learnt-feat", ModelChoice::Nonlinear, true),
+        ("linear, eng-feat", ModelChoice::Linear, false, false),
+        ("linear, learnt-feat", ModelChoice::Linear, true, false),
+        ("nonlinear, eng-feat", ModelChoice::Nonlinear, false, false),
+        (
+            "nonlinear, learnt-feat",
+            ModelChoice::Nonlinear,
+            true,
+            false,
+        ),
+        ("linear, eng-feat, β-NLL", ModelChoice::Linear, false, true),
+        ("linear, learnt, β-NLL", ModelChoice::Linear, true, true),
+        ("nonlinear, eng, β-NLL", ModelChoice::Nonlinear, false, true),
+        (
+            "nonlinear, learnt, β-NLL",
+            ModelChoice::Nonlinear,
+            true,
+            true,
+        ),
     ];
     let pb = bar((subsets.len() * methods.len()) as u64, "table", a.json)?;
     let names: Vec<String> = std::iter::once("const".to_string())
         .chain(methods.iter().map(|m| m.0.to_string()))
         .collect();
-    // [metric][row][subset]: 0 = our MSE, 1 = the paper's metric.
-    let mut tables = vec![vec![vec![f64::NAN; subsets.len()]; names.len()]; 2];
+    // [metric][row][subset]: our MSE, the paper's metric, NLL, % within 1σ, % within 2σ.
+    let mut tables = vec![vec![vec![f64::NAN; subsets.len()]; names.len()]; 5];
     for (si, (_, shape)) in subsets.iter().enumerate() {
         let present = [Split::Train, Split::Validation]
             .iter()
             .all(|sp| !data.split(*sp, *shape).is_empty());
-        for (mi, (_, model, learned)) in methods.iter().enumerate() {
+        for (mi, (_, model, learned, uncertainty)) in methods.iter().enumerate() {
             pb.inc(1);
             if !present {
                 continue;
@@ -624,18 +660,29 @@ fn train_table(a: &TableArgs) -> Result<()> {
                 seed: a.seed,
                 weights: [1.0; 4],
                 pairs,
+                uncertainty: *uncertainty,
+                class_free: false,
             };
             let fit = fit_transform(&data, &job, &pb)?;
             tables[0][mi + 1][si] = fit.val_mse;
             tables[1][mi + 1][si] = fit.paper_metric;
             tables[0][0][si] = fit.const_mse;
             tables[1][0][si] = fit.const_paper_metric;
+            if let Some(c) = &fit.calibration {
+                let mean = |v: &[f64; 3]| 100.0 * v.iter().sum::<f64>() / 3.0;
+                tables[2][mi + 1][si] = c.nll;
+                tables[3][mi + 1][si] = mean(&c.within_1sigma);
+                tables[4][mi + 1][si] = mean(&c.within_2sigma);
+            }
         }
     }
     pb.finish_and_clear();
     let titles = [
         format!("validation MSE of [tx, ty, cos θ, sin θ] of T_ij (tx, ty in m), mean over components and both pair orders, pairs {}", pairs.label()),
         "the paper's metric: 0.5 × mean (ŝ − sin θ)² over both pair orders (its Table I's loss)".to_string(),
+        "Gaussian NLL of [tx, ty, θ] per pair (nats, m and rad), with the σ the model reports: its own per pair (β-NLL rows, after the validation temperature) or its validation RMS (MSE rows); in-sample for both".to_string(),
+        "% of validation errors within 1σ, mean over tx, ty, θ (Gaussian 68.3)".to_string(),
+        "% within 2σ (Gaussian 95.4)".to_string(),
     ];
     if a.json {
         let table_json = |t: &Vec<Vec<f64>>| -> serde_json::Value {
@@ -657,6 +704,9 @@ fn train_table(a: &TableArgs) -> Result<()> {
             serde_json::to_string_pretty(&json!({
                 "metric": titles[0], "table": table_json(&tables[0]),
                 "paper_metric": titles[1], "paper_table": table_json(&tables[1]),
+                "nll": titles[2], "nll_table": table_json(&tables[2]),
+                "within_1sigma": titles[3], "within_1sigma_table": table_json(&tables[3]),
+                "within_2sigma": titles[4], "within_2sigma_table": table_json(&tables[4]),
                 "splits": "fitted on the train split, scored on the validation split",
             }))?
         );
@@ -664,12 +714,12 @@ fn train_table(a: &TableArgs) -> Result<()> {
         for (title, t) in titles.iter().zip(&tables) {
             println!("{title}");
             println!(
-                "{:<24} {:>10} {:>10} {:>10} {:>10}",
+                "{:<26} {:>10} {:>10} {:>10} {:>10}",
                 "method", "disc", "rect", "ellip", "combined"
             );
             for (name, v) in names.iter().zip(t) {
                 println!(
-                    "{:<24} {:>10.3e} {:>10.3e} {:>10.3e} {:>10.3e}",
+                    "{:<26} {:>10.3e} {:>10.3e} {:>10.3e} {:>10.3e}",
                     name, v[0], v[1], v[2], v[3]
                 );
             }
