@@ -3,7 +3,7 @@
 //! reconstruction loss plus a keypoint-separation loss, with Adam.
 
 use crate::checkpoint;
-use crate::conv::{add_relu, fast_conv2d, FastConv2d as Conv2d};
+use crate::conv::{add_relu, fast_conv2d, upsample_2x, FastConv2d as Conv2d};
 use crate::data::TactileDataset;
 use crate::LearnError;
 use candle_core::{DType, Device, Module, Tensor, D};
@@ -254,8 +254,7 @@ impl KeypointAutoencoder {
                 h = b.forward(&h)?;
             }
             if s + 1 < stages {
-                let (_, _, hh, ww) = h.dims4()?;
-                h = h.upsample_nearest2d(hh * 2, ww * 2)?;
+                h = upsample_2x(&h)?;
             }
         }
         self.out.forward(&h)

@@ -63,6 +63,8 @@ pub struct Calibration {
     pub nll: f64,
     /// Observed against expected coverage.
     pub reliability: Vec<ReliabilityPoint>,
+    /// Median reported σ per component (m, m, rad).
+    pub median_sigma: [f64; 3],
 }
 
 impl Calibration {
@@ -109,7 +111,13 @@ pub fn calibration(errors: &[PairError]) -> Option<Calibration> {
             observed: per_component(gaussian_interval(p)),
         })
         .collect();
+    let median_sigma = std::array::from_fn(|k| {
+        let mut v: Vec<f64> = errors.iter().map(|e| e.sigma[k]).collect();
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    });
     Some(Calibration {
+        median_sigma,
         pairs: errors.len(),
         within_1sigma: per_component(1.0),
         within_2sigma: per_component(2.0),

@@ -7,7 +7,7 @@
 //! per-thread im2col buffer, samples in parallel — no batch-sized column matrices. Weight names match
 //! `candle_nn::conv2d` (`weight`, `bias`).
 
-use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout, Module, Shape, Tensor};
+use candle_core::{CpuStorage, CustomOp1, CustomOp2, CustomOp3, Layout, Module, Shape, Tensor};
 use candle_nn::VarBuilder;
 use rayon::prelude::*;
 
@@ -410,6 +410,75 @@ pub fn add_relu(a: &Tensor, b: &Tensor) -> candle_core::Result<Tensor> {
     a.contiguous()?.apply_op2(&b.contiguous()?, AddRelu)
 }
 
+/// Nearest-neighbour 2× upsampling of `(B, C, H, W)` maps, whose backward is a 2×2 sum pool
+/// (candle's goes through a grouped convolution, one small convolution per channel).
+struct Upsample2x;
+/// The 2×2 sum pool: `(B, C, 2H, 2W)` → `(B, C, H, W)`.
+struct SumPool2x;
+
+impl CustomOp1 for Upsample2x {
+    fn name(&self) -> &'static str {
+        "upsample-2x"
+    }
+    fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> candle_core::Result<(CpuStorage, Shape)> {
+        let x = contiguous(s, l, "upsample")?;
+        let &[b, c, h, w] = l.dims() else {
+            candle_core::bail!("upsample: expected (B, C, H, W)");
+        };
+        let mut y = vec![0f32; b * c * 4 * h * w];
+        y.par_chunks_mut(4 * h * w)
+            .zip(x.par_chunks(h * w))
+            .for_each(|(ym, xm)| {
+                for (i, row) in xm.chunks(w).enumerate() {
+                    let out = &mut ym[2 * i * 2 * w..(2 * i + 1) * 2 * w];
+                    for (o, v) in out.chunks_mut(2).zip(row) {
+                        o.fill(*v);
+                    }
+                    ym.copy_within(2 * i * 2 * w..(2 * i + 1) * 2 * w, (2 * i + 1) * 2 * w);
+                }
+            });
+        Ok((CpuStorage::F32(y), Shape::from((b, c, 2 * h, 2 * w))))
+    }
+    fn bwd(
+        &self,
+        _x: &Tensor,
+        _res: &Tensor,
+        grad: &Tensor,
+    ) -> candle_core::Result<Option<Tensor>> {
+        Ok(Some(grad.contiguous()?.apply_op1_no_bwd(&SumPool2x)?))
+    }
+}
+
+impl CustomOp1 for SumPool2x {
+    fn name(&self) -> &'static str {
+        "sum-pool-2x"
+    }
+    fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> candle_core::Result<(CpuStorage, Shape)> {
+        let g = contiguous(s, l, "sum pool")?;
+        let &[b, c, h2, w2] = l.dims() else {
+            candle_core::bail!("sum pool: expected (B, C, H, W)");
+        };
+        let (h, w) = (h2 / 2, w2 / 2);
+        let mut x = vec![0f32; b * c * h * w];
+        x.par_chunks_mut(h * w)
+            .zip(g.par_chunks(h2 * w2))
+            .for_each(|(xm, gm)| {
+                for i in 0..h {
+                    let (r0, r1) = (&gm[2 * i * w2..][..w2], &gm[(2 * i + 1) * w2..][..w2]);
+                    for (j, o) in xm[i * w..(i + 1) * w].iter_mut().enumerate() {
+                        *o = r0[2 * j] + r0[2 * j + 1] + r1[2 * j] + r1[2 * j + 1];
+                    }
+                }
+            });
+        Ok((CpuStorage::F32(x), Shape::from((b, c, h, w))))
+    }
+}
+
+/// Nearest-neighbour 2× upsampling of `(B, C, H, W)`, with a fast backward.
+pub fn upsample_2x(x: &Tensor) -> candle_core::Result<Tensor> {
+    x.contiguous()?.apply_op1(Upsample2x)
+}
+
 /// A square-kernel convolution with "same"-style padding `k / 2`.
 #[derive(Clone, Debug)]
 pub struct FastConv2d {
@@ -474,6 +543,43 @@ impl Module for FastConv2d {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn upsample_2x_matches_candle_forward_and_backward() {
+        let dev = candle_core::Device::Cpu;
+        let v: Vec<f32> = (0..2 * 3 * 4 * 5)
+            .map(|i| (i as f32 * 0.37).sin())
+            .collect();
+        let x = Var::from_vec(v, (2, 3, 4, 5), &dev).unwrap();
+        let w: Vec<f32> = (0..2 * 3 * 8 * 10)
+            .map(|i| (i as f32 * 0.11).cos())
+            .collect();
+        let w = Tensor::from_vec(w, (2, 3, 8, 10), &dev).unwrap();
+        let fast = upsample_2x(x.as_tensor()).unwrap();
+        let slow = x.as_tensor().upsample_nearest2d(8, 10).unwrap();
+        let f: Vec<f32> = fast.flatten_all().unwrap().to_vec1().unwrap();
+        let s: Vec<f32> = slow.flatten_all().unwrap().to_vec1().unwrap();
+        assert_eq!(f, s);
+        let gf = (fast * &w).unwrap().sum_all().unwrap().backward().unwrap();
+        let gs = (slow * &w).unwrap().sum_all().unwrap().backward().unwrap();
+        let a: Vec<f32> = gf
+            .get(&x)
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .to_vec1()
+            .unwrap();
+        let b: Vec<f32> = gs
+            .get(&x)
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .to_vec1()
+            .unwrap();
+        for (a, b) in a.iter().zip(&b) {
+            assert!((a - b).abs() < 1e-5, "{a} vs {b}");
+        }
+    }
 
     #[test]
     fn add_relu_matches_the_composed_ops_forward_and_backward() {

@@ -965,3 +965,89 @@ fn beta_nll_loss(
         .mean_all()?;
     (nll * weight)?.mean_all()? + cs
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::Rng;
+
+    /// Pairs whose tx follows the features exactly while ty is noise the features cannot see
+    /// (a sensor sliding along a flat edge), θ a little noisier on one class than another.
+    fn pairs(n: usize, seed: u64) -> Vec<PairExample> {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        (0..n)
+            .map(|k| {
+                let fi = vec![rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)];
+                let fj = vec![rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)];
+                let tx = 1e-3 * (fj[0] - fi[0]);
+                let ty = 5e-3 * rng.random_range(-1.0f64..1.0);
+                let th = 0.05 * (fj[1] - fi[1]) + 0.002 * rng.random_range(-1.0f64..1.0);
+                PairExample {
+                    fi,
+                    fj,
+                    class: ContactClass::RectEdges,
+                    target: [tx as f32, ty as f32, th.cos() as f32, th.sin() as f32],
+                    shared_image: k,
+                    episode: k / 10,
+                }
+            })
+            .collect()
+    }
+
+    fn net(class_conditioned: bool) -> TransformNet {
+        let mut cfg = TransformConfig::new(
+            FeatureType::Ellipse,
+            TransformModel::Nonlinear {
+                hidden: vec![32, 32],
+            },
+            vec![0.0; 2],
+            vec![0.5; 2],
+        );
+        cfg.epochs = 30;
+        cfg.pairs_per_epoch = 4000;
+        cfg.batch = 128;
+        cfg.uncertainty = Some(Uncertainty::new());
+        cfg.class_conditioned = class_conditioned;
+        TransformNet::new(cfg).unwrap()
+    }
+
+    #[test]
+    fn the_uncertainty_head_reports_what_the_features_cannot_see() {
+        let (train, val) = (pairs(4000, 1), pairs(1000, 2));
+        let mut net = net(true);
+        net.train(&train, |_, _| {}).unwrap();
+        net.calibrate(&val).unwrap();
+        let c = net.calibration(&pairs(1000, 3)).unwrap().unwrap();
+        // Invisible sliding: σ along y ≥ 10× σ along x.
+        assert!(
+            c.median_sigma[1] > 10.0 * c.median_sigma[0],
+            "median σ {:?}",
+            c.median_sigma
+        );
+        // Fresh pairs from the same distribution: coverage near the Gaussian's at 1σ.
+        for k in 0..3 {
+            assert!(
+                (c.within_1sigma[k] - crate::calibration::GAUSSIAN_1SIGMA).abs() < 0.08,
+                "{c:?}"
+            );
+        }
+        let u = net.config.uncertainty.as_ref().unwrap();
+        assert!(u.temperature.is_some() && u.design_effect.is_some());
+        assert!(net.config.validate().is_ok());
+    }
+
+    #[test]
+    fn a_class_free_network_ignores_the_class() {
+        let mut net = net(false);
+        net.config.epochs = 2;
+        let train = pairs(500, 4);
+        net.train(&train, |_, _| {}).unwrap();
+        let e = &train[0];
+        let a = net.predict(&e.fi, &e.fj, ContactClass::Disc).unwrap();
+        let b = net
+            .predict(&e.fi, &e.fj, ContactClass::RectCorners)
+            .unwrap();
+        assert_eq!(a, b);
+        assert_eq!(net.config.input_dim(), 5);
+    }
+}

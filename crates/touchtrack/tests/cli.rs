@@ -164,7 +164,17 @@ fn demo_runs_the_whole_pipeline_and_is_deterministic() {
         }
     }
     let html = std::fs::read_to_string(d.join("a/report/report.html")).unwrap();
-    assert_eq!(html.matches("src=\"data:image/png;base64,").count(), 4);
+    // Four tracking plots and the tactile σ's reliability diagram.
+    assert_eq!(html.matches("src=\"data:image/png;base64,").count(), 5);
+    // The default transform network reports its own σ, calibrated per shape on the test pairs.
+    assert!(v["transform"]["uncertainty"]["temperature"].is_array());
+    for shape in ["disc", "rect", "ellip"] {
+        let c = &v["eval"]["tactile_calibration"][shape];
+        assert!(c["pairs"].as_u64().unwrap() > 0, "{shape}: {c}");
+        for f in c["within_1sigma"].as_array().unwrap() {
+            assert!((0.0..=1.0).contains(&f.as_f64().unwrap()));
+        }
+    }
     let b = run(&d.join("b"));
     assert!(b.status.success(), "{}", String::from_utf8_lossy(&b.stderr));
     // Same seed, same results (timings and paths aside).
@@ -173,6 +183,7 @@ fn demo_runs_the_whole_pipeline_and_is_deterministic() {
         (
             v["eval"]["shapes"].clone(),
             v["transform"]["val_mse"].clone(),
+            v["eval"]["tactile_calibration"].clone(),
         )
     };
     assert_eq!(strip(&a), strip(&b));

@@ -82,7 +82,7 @@ fn tiny_training_lowers_the_loss_and_save_load_is_exact() {
 
     // Transform network on engineered features: trains, beats nothing-learnt, round-trips.
     let feats = features(&data, &FeatureSource::Ellipse).unwrap();
-    let ex = examples(&data, &train, &feats, &PairOptions::OURS);
+    let ex = examples(&data, &train, &feats, &PairOptions::OURS, true);
     assert!(!ex.is_empty());
     let tf: Vec<Vec<f64>> = train.iter().map(|&i| feats[i].clone()).collect();
     let (m, s) = feature_stats(&tf);

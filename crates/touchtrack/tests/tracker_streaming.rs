@@ -40,7 +40,7 @@ fn streaming_tracker_matches_the_evaluation_path() {
     let (_, data) = TactileDataset::open(&dir, &Default::default(), 0).unwrap();
     let feats = features(&data, &FeatureSource::Ellipse).unwrap();
     let all: Vec<usize> = (0..data.samples.len()).collect();
-    let ex = examples(&data, &all, &feats, &PairOptions::OURS);
+    let ex = examples(&data, &all, &feats, &PairOptions::OURS, true);
     let (mean, std) = feature_stats(&feats);
     let mut cfg = TransformConfig::new(FeatureType::Ellipse, TransformModel::Linear, mean, std);
     cfg.epochs = 30;

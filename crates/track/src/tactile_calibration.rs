@@ -66,8 +66,8 @@ pub fn scored_pairs(
     out
 }
 
-/// The calibration of the model's σ per shape name (and `"all"`), over both orders of every
-/// scored pair of `recs`.
+/// The calibration of the model's σ per shape name, per contact class name (`class:NAME`)
+/// and over everything (`"all"`), over both orders of every scored pair of `recs`.
 pub fn calibration_by_shape(
     recs: &[Recording],
     perceived: &[Perceived],
@@ -77,6 +77,13 @@ pub fn calibration_by_shape(
     for (rec, p) in recs.iter().zip(perceived) {
         let pairs = scored_pairs(rec, p, model);
         let e = model.transform.pair_errors(&pairs)?;
+        // Both orders: the forward pairs, then the same pairs reversed.
+        for (err, pair) in e.iter().zip(pairs.iter().chain(&pairs)) {
+            errors
+                .entry(format!("class:{}", pair.class.name()))
+                .or_default()
+                .push(*err);
+        }
         errors
             .entry(shape_name(rec.shape.kind()).to_string())
             .or_default()

@@ -624,12 +624,23 @@ fn print_calibration(metrics: &EvalMetrics) {
     };
     for (shape, c) in &metrics.tactile_calibration {
         println!(
-            "{shape:<6} pairs {:>6}  within 1σ {:<16} within 2σ {:<16} 3-D ellipsoids {:<10} NLL {:.2}",
+            "{shape:<18} pairs {:>6}  within 1σ {:<16} within 2σ {:<16} 3-D ellipsoids {:<10} NLL {:>7.2}  median σ {:.2} mm {:.2} mm {:.2}°",
             c.pairs,
             pct(&c.within_1sigma),
             pct(&c.within_2sigma),
             pct(&c.within_ellipsoid),
-            c.nll
+            c.nll,
+            1e3 * c.median_sigma[0],
+            1e3 * c.median_sigma[1],
+            c.median_sigma[2].to_degrees()
+        );
+    }
+    // +y of the sensor runs along a flat edge it presses on: sliding there leaves the image
+    // unchanged, so the learnt σ along the edge should dwarf the σ across it.
+    if let Some(c) = metrics.tactile_calibration.get("class:rect_edges") {
+        println!(
+            "rect edges: median σ along the edge (ty) / across it (tx) = {:.1}",
+            c.median_sigma[1] / c.median_sigma[0]
         );
     }
 }

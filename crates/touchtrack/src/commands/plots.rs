@@ -664,3 +664,69 @@ pub fn push_overlay_plot(
         Ok(())
     })
 }
+
+/// The reliability diagram of the tactile model's σ: one panel per component `[tx, ty, θ]`,
+/// the observed fraction of errors inside each central Gaussian interval against the expected
+/// fraction, one line per shape; the diagonal is perfect calibration.
+pub(crate) fn reliability_plot(
+    calibration: &std::collections::BTreeMap<String, touchtrack_learn::calibration::Calibration>,
+) -> Result<Vec<u8>> {
+    let shapes: Vec<(&String, &touchtrack_learn::calibration::Calibration)> = calibration
+        .iter()
+        .filter(|(k, _)| !k.starts_with("class:"))
+        .collect();
+    let colors = [
+        RGBColor(31, 119, 180),
+        RGBColor(255, 127, 14),
+        RGBColor(44, 160, 44),
+        RGBColor(0, 0, 0),
+    ];
+    let panel = 340u32;
+    render((panel * 3, panel + 20), |root| {
+        let areas = root.split_evenly((1, 3));
+        for (k, (area, name)) in areas.iter().zip(["tx", "ty", "θ"]).enumerate() {
+            let mut chart = ChartBuilder::on(area)
+                .caption(
+                    format!("{name}: observed vs expected coverage"),
+                    ("sans-serif", 15),
+                )
+                .margin(8)
+                .x_label_area_size(28)
+                .y_label_area_size(36)
+                .build_cartesian_2d(0.0..1.0f64, 0.0..1.0f64)
+                .map_err(pe)?;
+            chart
+                .configure_mesh()
+                .x_desc("expected")
+                .y_desc("observed")
+                .light_line_style(WHITE)
+                .draw()
+                .map_err(pe)?;
+            chart
+                .draw_series(LineSeries::new([(0.0, 0.0), (1.0, 1.0)], BLACK.mix(0.3)))
+                .map_err(pe)?;
+            for ((shape, c), color) in shapes.iter().zip(colors.iter().cycle()) {
+                let points: Vec<(f64, f64)> = c
+                    .reliability
+                    .iter()
+                    .map(|p| (p.expected, p.observed[k]))
+                    .collect();
+                chart
+                    .draw_series(LineSeries::new(points, color.stroke_width(2)))
+                    .map_err(pe)?
+                    .label(shape.as_str())
+                    .legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 16, y)], color.stroke_width(2))
+                    });
+            }
+            chart
+                .configure_series_labels()
+                .position(SeriesLabelPosition::LowerRight)
+                .background_style(WHITE.mix(0.8))
+                .border_style(BLACK.mix(0.3))
+                .draw()
+                .map_err(pe)?;
+        }
+        Ok(())
+    })
+}

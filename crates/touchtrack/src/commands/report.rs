@@ -4,7 +4,7 @@
 
 use crate::commands::eval::{EvalMetrics, ScoredRecording, METRICS_DOC};
 use crate::commands::plots::{
-    error_over_time_plot, final_error_plot, runtime_plot, trajectory_plot,
+    error_over_time_plot, final_error_plot, reliability_plot, runtime_plot, trajectory_plot,
 };
 use anyhow::{Context, Result};
 use base64::Engine;
@@ -123,12 +123,19 @@ pub fn write_report(
     metrics: &EvalMetrics,
 ) -> Result<()> {
     anyhow::ensure!(!runs.is_empty(), "nothing to report: no runs");
-    let plots = vec![
+    let mut plots = vec![
         ("trajectories.png", "Trajectories: true outline every 50 steps (black), smoothed estimates per mode, sensor path (grey)", trajectory_plot(runs)?),
         ("error_over_time.png", "Smoothed error after each step, mean ± std over sequences", error_over_time_plot(runs)?),
         ("final_errors.png", "Final smoothed errors per sequence (box: IQR, line: median, whiskers: min–max, dots: sequences)", final_error_plot(runs)?),
         ("runtime.png", "Incremental update time per step", runtime_plot(runs)?),
     ];
+    if !metrics.tactile_calibration.is_empty() {
+        plots.push((
+            "reliability.png",
+            "Reliability of the tactile model's σ on the scored pairs: observed fraction of errors inside each central Gaussian interval vs the expected fraction, per shape (diagonal: perfect calibration)",
+            reliability_plot(&metrics.tactile_calibration)?,
+        ));
+    }
     let page = html(metrics, &plots);
     crate::commands::write_dir(dir, overwrite, |tmp| {
         for (file, _, png) in &plots {
