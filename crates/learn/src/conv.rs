@@ -31,39 +31,65 @@ impl Geometry {
     }
 }
 
-/// `C = A·B` (or `C += A·B`) for row-major `f32` matrices, `A` `m×k` (or its transpose stored
-/// `k×m`), `B` `k×n` (or its transpose stored `n×k`), single-threaded (callers parallelise
-/// over samples).
+/// A row-major `f32` matrix view: `rows × cols`, rows `stride` apart, or (with `transposed`)
+/// the transpose of such a view stored `cols × rows`.
+#[derive(Clone, Copy)]
+struct View<'a> {
+    data: &'a [f32],
+    stride: usize,
+    transposed: bool,
+}
+
+impl<'a> View<'a> {
+    fn new(data: &'a [f32], stride: usize) -> Self {
+        Self {
+            data,
+            stride,
+            transposed: false,
+        }
+    }
+    fn t(self) -> Self {
+        Self {
+            transposed: true,
+            ..self
+        }
+    }
+    fn mat(&self, rows: usize, cols: usize) -> faer::MatRef<'a, f32> {
+        if self.transposed {
+            faer::MatRef::from_row_major_slice_with_stride(self.data, cols, rows, self.stride)
+                .transpose()
+        } else {
+            faer::MatRef::from_row_major_slice_with_stride(self.data, rows, cols, self.stride)
+        }
+    }
+}
+
+/// `C = A·B` (or `C += A·B`) with `A` `m×k`, `B` `k×n` and `C` `m×n` row-major with row
+/// stride `ldc`, single-threaded (callers parallelise over samples).
 #[allow(clippy::too_many_arguments)]
 fn sgemm(
-    m: usize,
-    n: usize,
-    k: usize,
+    (m, n, k): (usize, usize, usize),
     c: &mut [f32],
+    ldc: usize,
     accumulate: bool,
-    a: &[f32],
-    a_transposed: bool,
-    b: &[f32],
-    b_transposed: bool,
+    a: View,
+    b: View,
 ) {
-    assert!(c.len() >= m * n && a.len() >= m * k && b.len() >= k * n);
-    let lhs = if a_transposed {
-        faer::MatRef::from_row_major_slice(&a[..m * k], k, m).transpose()
-    } else {
-        faer::MatRef::from_row_major_slice(&a[..m * k], m, k)
-    };
-    let rhs = if b_transposed {
-        faer::MatRef::from_row_major_slice(&b[..k * n], n, k).transpose()
-    } else {
-        faer::MatRef::from_row_major_slice(&b[..k * n], k, n)
-    };
-    let dst = faer::MatMut::from_row_major_slice_mut(&mut c[..m * n], m, n);
+    // Built as the transpose of a column-major view: faer 0.24.4's
+    // `from_row_major_slice_with_stride_mut` swaps the two strides.
+    let dst = faer::MatMut::from_column_major_slice_with_stride_mut(c, n, m, ldc).transpose_mut();
     let accum = if accumulate {
         faer::Accum::Add
     } else {
         faer::Accum::Replace
     };
-    faer::linalg::matmul::matmul(dst, accum, lhs, rhs, 1.0f32, faer::Par::Seq);
+    faer::linalg::matmul::matmul(dst, accum, a.mat(m, k), b.mat(k, n), 1.0f32, faer::Par::Seq);
+}
+
+/// Output rows per tile: the tile's im2col columns (`kk` rows of `rows · wo`) stay within
+/// ~512 KiB, so they are still in cache when the GEMM (or col2im) reads them back.
+fn tile_rows(kk: usize, wo: usize, ho: usize) -> usize {
+    ((128 * 1024) / (kk * wo).max(1)).clamp(1, ho)
 }
 
 /// Output columns `ox` whose input column `ox·stride + kj − pad` lies inside `[0, w)`.
@@ -77,16 +103,19 @@ fn valid_columns(g: &Geometry, kj: usize, wo: usize) -> (usize, usize) {
     (lo, hi.max(lo))
 }
 
-fn im2col(g: &Geometry, x: &[f32], col: &mut [f32]) {
-    let (ho, wo) = g.out();
+/// The im2col columns of output rows `rows` of sample `x` into `col` (`C·k·k` rows of
+/// `rows.len() · wo`).
+fn im2col(g: &Geometry, x: &[f32], rows: std::ops::Range<usize>, col: &mut [f32]) {
+    let (_, wo) = g.out();
+    let tl = rows.len() * wo;
     for c in 0..g.c {
         for ki in 0..g.k {
             for kj in 0..g.k {
                 let row = (c * g.k + ki) * g.k + kj;
-                let dst = &mut col[row * ho * wo..(row + 1) * ho * wo];
+                let dst = &mut col[row * tl..(row + 1) * tl];
                 let (lo, hi) = valid_columns(g, kj, wo);
-                for oy in 0..ho {
-                    let d = &mut dst[oy * wo..(oy + 1) * wo];
+                for (r, oy) in rows.clone().enumerate() {
+                    let d = &mut dst[r * wo..(r + 1) * wo];
                     let y = (oy * g.stride + ki) as isize - g.pad as isize;
                     if y < 0 || y >= g.h as isize || lo >= hi {
                         d.fill(0.0);
@@ -109,25 +138,27 @@ fn im2col(g: &Geometry, x: &[f32], col: &mut [f32]) {
     }
 }
 
-fn col2im(g: &Geometry, col: &[f32], x: &mut [f32]) {
-    let (ho, wo) = g.out();
-    x.fill(0.0);
+/// Adds the im2col columns `col` of output rows `rows` back into sample `x` (the adjoint of
+/// [`im2col`]).
+fn col2im(g: &Geometry, col: &[f32], rows: std::ops::Range<usize>, x: &mut [f32]) {
+    let (_, wo) = g.out();
+    let tl = rows.len() * wo;
     for c in 0..g.c {
         for ki in 0..g.k {
             for kj in 0..g.k {
                 let row = (c * g.k + ki) * g.k + kj;
-                let src = &col[row * ho * wo..(row + 1) * ho * wo];
+                let src = &col[row * tl..(row + 1) * tl];
                 let (lo, hi) = valid_columns(g, kj, wo);
                 if lo >= hi {
                     continue;
                 }
-                for oy in 0..ho {
+                for (r, oy) in rows.clone().enumerate() {
                     let y = (oy * g.stride + ki) as isize - g.pad as isize;
                     if y < 0 || y >= g.h as isize {
                         continue;
                     }
                     let dst = &mut x[c * g.h * g.w + y as usize * g.w..][..g.w];
-                    let s = &src[oy * wo + lo..oy * wo + hi];
+                    let s = &src[r * wo + lo..r * wo + hi];
                     let x0 = lo * g.stride + kj - g.pad;
                     if g.stride == 1 {
                         for (d, v) in dst[x0..x0 + (hi - lo)].iter_mut().zip(s) {
@@ -142,6 +173,13 @@ fn col2im(g: &Geometry, col: &[f32], x: &mut [f32]) {
             }
         }
     }
+}
+
+/// The output-row tiles of a convolution with `kk` im2col rows.
+fn tiles(g: &Geometry, kk: usize) -> impl Iterator<Item = std::ops::Range<usize>> {
+    let (ho, wo) = g.out();
+    let t = tile_rows(kk, wo, ho);
+    (0..ho.div_ceil(t)).map(move |i| i * t..((i + 1) * t).min(ho))
 }
 
 thread_local! {
@@ -178,7 +216,8 @@ struct ConvForward {
 }
 /// `dx_n = col2im(Wᵀ · dy_n)`: `(B, Cout, L)`, `(Cout, C·k·k)` → `(B, C, H, W)`.
 struct ConvBackwardData(Geometry);
-/// `dW = Σ_n dy_n · im2col(x_n)ᵀ`: `(B, C, H, W)`, `(B, Cout, L)` → `(Cout, C·k·k)`.
+/// `dW = Σ_n dy_n · im2col(x_n)ᵀ` and `db = Σ_n dy_n · 1`: `(B, C, H, W)`, `(B, Cout, L)` →
+/// `(Cout, C·k·k + 1)`, db in the last column.
 struct ConvBackwardWeight(Geometry);
 /// The ReLU's backward: `dy ⊙ [y > 0]`, `(…)`, `(…)` → `(…)`.
 struct ReluMask;
@@ -210,10 +249,16 @@ impl CustomOp3 for ConvForward {
             for (row, bv) in yn.chunks_mut(l).zip(bias) {
                 row.fill(*bv);
             }
-            with_cols(kk * l, |col| {
-                im2col(&g, &x[n * per_x..(n + 1) * per_x], col);
-                sgemm(cout, l, kk, yn, true, w, false, col, false);
-            });
+            let xn = &x[n * per_x..(n + 1) * per_x];
+            for rows in tiles(&g, kk) {
+                let tl = rows.len() * wo;
+                with_cols(kk * tl, |col| {
+                    im2col(&g, xn, rows.clone(), col);
+                    let yt = &mut yn[rows.start * wo..];
+                    let (wm, cm) = (View::new(w, kk), View::new(col, tl));
+                    sgemm((cout, tl, kk), yt, l, true, wm, cm);
+                });
+            }
             if self.relu {
                 yn.iter_mut().for_each(|v| *v = v.max(0.0));
             }
@@ -235,8 +280,11 @@ impl CustomOp3 for ConvForward {
             grad
         };
         let dx = grad.apply_op2_no_bwd(w, &ConvBackwardData(self.g))?;
-        let dw = x.apply_op2_no_bwd(&grad, &ConvBackwardWeight(self.g))?;
-        let db = grad.sum(2)?.sum(0)?;
+        // One pass gives dW and, in its last column, db.
+        let dwb = x.apply_op2_no_bwd(&grad, &ConvBackwardWeight(self.g))?;
+        let kk = dwb.dim(1)? - 1;
+        let dw = dwb.narrow(1, 0, kk)?.contiguous()?;
+        let db = dwb.narrow(1, kk, 1)?.squeeze(1)?.contiguous()?;
         Ok((Some(dx), Some(dw), Some(db)))
     }
 }
@@ -290,20 +338,15 @@ impl CustomOp2 for ConvBackwardData {
         let per_x = g.c * g.h * g.w;
         let mut dx = vec![0f32; b * per_x];
         dx.par_chunks_mut(per_x).enumerate().for_each(|(n, dxn)| {
-            with_cols(kk * l, |col| {
-                sgemm(
-                    kk,
-                    l,
-                    cout,
-                    col,
-                    false,
-                    w,
-                    true,
-                    &dy[n * cout * l..(n + 1) * cout * l],
-                    false,
-                );
-                col2im(&g, col, dxn);
-            })
+            let dy_n = &dy[n * cout * l..(n + 1) * cout * l];
+            for rows in tiles(&g, kk) {
+                let tl = rows.len() * wo;
+                with_cols(kk * tl, |col| {
+                    let (wt, dyt) = (View::new(w, kk).t(), View::new(&dy_n[rows.start * wo..], l));
+                    sgemm((kk, tl, cout), col, tl, false, wt, dyt);
+                    col2im(&g, col, rows.clone(), dxn);
+                })
+            }
         });
         Ok((CpuStorage::F32(dx), Shape::from((b, g.c, g.h, g.w))))
     }
@@ -330,35 +373,47 @@ impl CustomOp2 for ConvBackwardWeight {
         let per_x = g.c * g.h * g.w;
         // One partial sum per chunk of samples, then a fixed-order reduction (deterministic).
         let chunk = b.div_ceil(rayon::current_num_threads().max(1)).max(1);
-        let partials: Vec<Vec<f32>> = (0..b)
+        let partials: Vec<(Vec<f32>, Vec<f32>)> = (0..b)
             .collect::<Vec<_>>()
             .par_chunks(chunk)
             .map(|ns| {
                 let mut dw = vec![0f32; cout * kk];
-                with_cols(kk * l, |col| {
-                    for &n in ns {
-                        im2col(&g, &x[n * per_x..(n + 1) * per_x], col);
-                        sgemm(
-                            cout,
-                            kk,
-                            l,
-                            &mut dw,
-                            true,
-                            &dy[n * cout * l..(n + 1) * cout * l],
-                            false,
-                            col,
-                            true,
-                        );
+                let mut db = vec![0f32; cout];
+                for &n in ns {
+                    let (dy_n, xn) = (
+                        &dy[n * cout * l..(n + 1) * cout * l],
+                        &x[n * per_x..(n + 1) * per_x],
+                    );
+                    for rows in tiles(&g, kk) {
+                        let tl = rows.len() * wo;
+                        with_cols(kk * tl, |col| {
+                            im2col(&g, xn, rows.clone(), col);
+                            let dyt = View::new(&dy_n[rows.start * wo..], l);
+                            sgemm(
+                                (cout, kk, tl),
+                                &mut dw,
+                                kk,
+                                true,
+                                dyt,
+                                View::new(col, tl).t(),
+                            );
+                        });
                     }
-                });
-                dw
+                    for (b, row) in db.iter_mut().zip(dy_n.chunks(l)) {
+                        *b += row.iter().sum::<f32>();
+                    }
+                }
+                (dw, db)
             })
             .collect();
-        let mut dw = vec![0f32; cout * kk];
-        for p in partials {
-            dw.iter_mut().zip(p).for_each(|(a, b)| *a += b);
+        let mut dwb = vec![0f32; cout * (kk + 1)];
+        for (pw, pb) in partials {
+            for (o, (row, b)) in dwb.chunks_mut(kk + 1).zip(pw.chunks(kk).zip(pb)) {
+                o[..kk].iter_mut().zip(row).for_each(|(a, v)| *a += v);
+                o[kk] += b;
+            }
         }
-        Ok((CpuStorage::F32(dw), Shape::from((cout, kk))))
+        Ok((CpuStorage::F32(dwb), Shape::from((cout, kk + 1))))
     }
 }
 

@@ -454,6 +454,31 @@ fn train_commands_run_end_to_end_on_a_tiny_dataset() {
         v["val_mse"].as_f64().unwrap().is_finite()
             && v["const_val_mse"].as_f64().unwrap().is_finite()
     );
+    // The default network reports its own σ, calibrated on the validation split.
+    let cal = &v["validation_calibration"];
+    assert_eq!(cal["within_1sigma"].as_array().unwrap().len(), 3, "{v}");
+    assert!(v["uncertainty"]["design_effect"].is_array(), "{v}");
+    // The table gains NLL and coverage tables, with a value for every β-NLL row.
+    let o = bin()
+        .args([
+            "train",
+            "table",
+            "--data",
+            data.to_str().unwrap(),
+            "--feature-model",
+            ae.to_str().unwrap(),
+            "--epochs",
+            "1",
+            "--json",
+        ])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let t: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    for table in ["nll_table", "within_1sigma_table", "within_2sigma_table"] {
+        let row = &t[table]["nonlinear, learnt, β-NLL"]["combined"];
+        assert!(row.as_f64().is_some_and(f64::is_finite), "{table}: {t}");
+    }
     // Keypoint features without a feature model, or with a transform model in its place, are errors.
     let o = bin()
         .args([

@@ -637,7 +637,7 @@ fn print_calibration(metrics: &EvalMetrics) {
     }
     // +y of the sensor runs along a flat edge it presses on: sliding there leaves the image
     // unchanged, so the learnt σ along the edge should dwarf the σ across it.
-    if let Some(c) = metrics.tactile_calibration.get("class:rect_edges") {
+    if let Some(c) = metrics.tactile_calibration.get("class:rect-edges") {
         println!(
             "rect edges: median σ along the edge (ty) / across it (tx) = {:.1}",
             c.median_sigma[1] / c.median_sigma[0]
