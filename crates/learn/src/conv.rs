@@ -219,6 +219,19 @@ struct ConvBackwardData(Geometry);
 /// `dW = Σ_n dy_n · im2col(x_n)ᵀ` and `db = Σ_n dy_n · 1`: `(B, C, H, W)`, `(B, Cout, L)` →
 /// `(Cout, C·k·k + 1)`, db in the last column.
 struct ConvBackwardWeight(Geometry);
+/// `f(a_i, b_i)` for every element of two equal-length slices, in parallel chunks.
+fn zip_map(a: &[f32], b: &[f32], f: impl Fn(f32, f32) -> f32 + Sync) -> Vec<f32> {
+    let mut out = vec![0f32; a.len()];
+    out.par_chunks_mut(1 << 14)
+        .zip(a.par_chunks(1 << 14).zip(b.par_chunks(1 << 14)))
+        .for_each(|(o, (a, b))| {
+            for ((o, a), b) in o.iter_mut().zip(a).zip(b) {
+                *o = f(*a, *b);
+            }
+        });
+    out
+}
+
 /// The ReLU's backward: `dy ⊙ [y > 0]`, `(…)`, `(…)` → `(…)`.
 struct ReluMask;
 
@@ -305,14 +318,7 @@ impl CustomOp2 for ReluMask {
         if dy.len() != y.len() {
             candle_core::bail!("relu mask: shapes differ");
         }
-        let mut out = vec![0f32; dy.len()];
-        out.par_chunks_mut(1 << 14)
-            .zip(dy.par_chunks(1 << 14).zip(y.par_chunks(1 << 14)))
-            .for_each(|(o, (d, y))| {
-                for ((o, d), y) in o.iter_mut().zip(d).zip(y) {
-                    *o = if *y > 0.0 { *d } else { 0.0 };
-                }
-            });
+        let out = zip_map(dy, y, |d, y| if y > 0.0 { d } else { 0.0 });
         Ok((CpuStorage::F32(out), l1.shape().clone()))
     }
 }
@@ -438,14 +444,7 @@ impl CustomOp2 for AddRelu {
         if a.len() != b.len() || l1.dims() != l2.dims() {
             candle_core::bail!("add-relu: shapes differ");
         }
-        let mut out = vec![0f32; a.len()];
-        out.par_chunks_mut(1 << 14)
-            .zip(a.par_chunks(1 << 14).zip(b.par_chunks(1 << 14)))
-            .for_each(|(o, (a, b))| {
-                for ((o, a), b) in o.iter_mut().zip(a).zip(b) {
-                    *o = (a + b).max(0.0);
-                }
-            });
+        let out = zip_map(a, b, |a, b| (a + b).max(0.0));
         Ok((CpuStorage::F32(out), l1.shape().clone()))
     }
     fn bwd(

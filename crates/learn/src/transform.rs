@@ -170,21 +170,20 @@ impl Uncertainty {
         if !positive(&self.scale) {
             return Err("uncertainty.scale must be finite and > 0".into());
         }
-        if self.temperature.is_some_and(|t| !positive(&t))
-            || self
-                .temperature_by_class
-                .iter()
-                .any(|t| t.is_some_and(|t| !positive(&t)))
-        {
+        // The overall value and every per-class one must pass `ok`.
+        let all_ok =
+            |one: &Option<[f64; 3]>, per_class: &[Option<[f64; 3]>], ok: &dyn Fn(f64) -> bool| {
+                std::iter::once(one)
+                    .chain(per_class)
+                    .flatten()
+                    .all(|v| v.iter().all(|x| x.is_finite() && ok(*x)))
+            };
+        if !all_ok(&self.temperature, &self.temperature_by_class, &|x| x > 0.0) {
             return Err("uncertainty.temperature must be finite and > 0".into());
         }
-        let at_least_one = |d: &[f64; 3]| d.iter().all(|v| v.is_finite() && *v >= 1.0);
-        if self.design_effect.is_some_and(|d| !at_least_one(&d))
-            || self
-                .design_effect_by_class
-                .iter()
-                .any(|d| d.is_some_and(|d| !at_least_one(&d)))
-        {
+        if !all_ok(&self.design_effect, &self.design_effect_by_class, &|x| {
+            x >= 1.0
+        }) {
             return Err("uncertainty.design_effect must be finite and ≥ 1".into());
         }
         if !self.temperature_by_class.is_empty()
@@ -1034,6 +1033,19 @@ mod tests {
         let u = net.config.uncertainty.as_ref().unwrap();
         assert!(u.temperature.is_some() && u.design_effect.is_some());
         assert!(net.config.validate().is_ok());
+    }
+
+    #[test]
+    fn bad_uncertainty_settings_are_named() {
+        let mut c = net(true).config;
+        c.uncertainty.as_mut().unwrap().temperature_by_class = vec![Some([1.0, -1.0, 1.0]); 4];
+        assert!(c.validate().unwrap_err().contains("temperature"));
+        let mut c = net(true).config;
+        c.uncertainty.as_mut().unwrap().design_effect = Some([0.5, 1.0, f64::NAN]);
+        assert!(c.validate().unwrap_err().contains("design_effect"));
+        let mut c = net(true).config;
+        c.uncertainty.as_mut().unwrap().beta = 2.0;
+        assert!(c.validate().unwrap_err().contains("beta"));
     }
 
     #[test]

@@ -69,11 +69,10 @@ pub enum Protocol {
 /// Tactile factor variant.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum TactileFactor {
-    /// Full SE(2) when the model reports its own uncertainty, rotation only otherwise.
-    Auto,
-    /// Rotation only (the paper's).
+    /// Rotation only (the paper's; with a β-NLL model, its learnt σ of θ).
     Rotation,
-    /// Full SE(2).
+    /// Full SE(2) (with a β-NLL model, its learnt σ of `[tx, ty, θ]`; measured no better than
+    /// rotation only on validation, see the README).
     Full,
 }
 
@@ -117,7 +116,7 @@ pub struct RunOptions {
     #[arg(long, default_value_t = 0)]
     pub max_sequences: usize,
     /// Tactile factor variant.
-    #[arg(long, value_enum, default_value = "auto")]
+    #[arg(long, value_enum, default_value = "rotation")]
     pub tactile: TactileFactor,
     /// σ of the learnt and const tactile factors: the network's own per pair, the model's
     /// validation error, or the paper's.
@@ -419,11 +418,7 @@ pub fn run_modes(opts: &RunOptions, modes: &[Mode]) -> Result<(Vec<SequenceRun>,
     let learned_sigma = model
         .as_deref()
         .is_some_and(|m| m.transform.config.uncertainty.is_some());
-    let full = match opts.tactile {
-        TactileFactor::Auto => learned_sigma,
-        TactileFactor::Rotation => false,
-        TactileFactor::Full => true,
-    };
+    let full = opts.tactile == TactileFactor::Full;
     let jobs: Vec<(usize, Mode)> = (0..seqs.len())
         .flat_map(|i| modes.iter().map(move |m| (i, *m)))
         .collect();

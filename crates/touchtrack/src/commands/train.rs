@@ -574,14 +574,21 @@ fn train_transform(a: &TransformArgs) -> Result<()> {
 }
 
 /// Says which classes have validation pairs but no training pairs: their outputs are untrained
-/// and dominate the validation MSE; tracking gives them no tactile factors (their validation
-/// error does not beat `const`'s).
+/// and dominate the validation MSE. Tracking gives them no tactile factors with an MSE network
+/// (their validation error does not beat `const`'s) and factors with their validated, large σ
+/// with a β-NLL one.
 pub fn print_untrained(doc: &serde_json::Value) {
+    let learnt_sigma = doc["uncertainty"].is_object();
     for c in doc["untrained_classes"].as_array().into_iter().flatten() {
         let c = c.as_str().unwrap_or("");
         println!(
-            "note: {c} has no training pairs but {} validation pairs: its outputs are untrained and dominate the validation MSE (tracking gives it no tactile factors)",
-            doc["pairs_by_class"][c]["validation"]
+            "note: {c} has no training pairs but {} validation pairs: its outputs are untrained and dominate the validation MSE ({})",
+            doc["pairs_by_class"][c]["validation"],
+            if learnt_sigma {
+                "its σ is scaled on validation, so its tactile factors weigh little"
+            } else {
+                "tracking gives it no tactile factors"
+            }
         );
     }
 }
