@@ -617,26 +617,19 @@ fn train_table(a: &TableArgs) -> Result<()> {
         ("ellip", Some(ShapeKind::Ellip)),
         ("combined", None),
     ];
-    // (name, network, learnt features, β-NLL with an uncertainty head)
+    // (name, network, learnt features, β-NLL with an uncertainty head, class-free)
+    let row = |name, model, learnt, nll, class_free| (name, model, learnt, nll, class_free);
+    let (lin, nonlin) = (ModelChoice::Linear, ModelChoice::Nonlinear);
     let methods = [
-        ("linear, eng-feat", ModelChoice::Linear, false, false),
-        ("linear, learnt-feat", ModelChoice::Linear, true, false),
-        ("nonlinear, eng-feat", ModelChoice::Nonlinear, false, false),
-        (
-            "nonlinear, learnt-feat",
-            ModelChoice::Nonlinear,
-            true,
-            false,
-        ),
-        ("linear, eng-feat, β-NLL", ModelChoice::Linear, false, true),
-        ("linear, learnt, β-NLL", ModelChoice::Linear, true, true),
-        ("nonlinear, eng, β-NLL", ModelChoice::Nonlinear, false, true),
-        (
-            "nonlinear, learnt, β-NLL",
-            ModelChoice::Nonlinear,
-            true,
-            true,
-        ),
+        row("linear, eng-feat", lin, false, false, false),
+        row("linear, learnt-feat", lin, true, false, false),
+        row("nonlinear, eng-feat", nonlin, false, false, false),
+        row("nonlinear, learnt-feat", nonlin, true, false, false),
+        row("linear, eng-feat, β-NLL", lin, false, true, false),
+        row("linear, learnt, β-NLL", lin, true, true, false),
+        row("nonlinear, eng, β-NLL", nonlin, false, true, false),
+        row("nonlinear, learnt, β-NLL", nonlin, true, true, false),
+        row("nonlin, learnt, β-NLL, cf", nonlin, true, true, true),
     ];
     let pb = bar((subsets.len() * methods.len()) as u64, "table", a.json)?;
     let names: Vec<String> = std::iter::once("const".to_string())
@@ -648,7 +641,7 @@ fn train_table(a: &TableArgs) -> Result<()> {
         let present = [Split::Train, Split::Validation]
             .iter()
             .all(|sp| !data.split(*sp, *shape).is_empty());
-        for (mi, (_, model, learned, uncertainty)) in methods.iter().enumerate() {
+        for (mi, (_, model, learned, uncertainty, class_free)) in methods.iter().enumerate() {
             pb.inc(1);
             if !present {
                 continue;
@@ -668,7 +661,7 @@ fn train_table(a: &TableArgs) -> Result<()> {
                 weights: [1.0; 4],
                 pairs,
                 uncertainty: *uncertainty,
-                class_free: false,
+                class_free: *class_free,
             };
             let fit = fit_transform(&data, &job, &pb)?;
             tables[0][mi + 1][si] = fit.val_mse;
