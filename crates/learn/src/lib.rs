@@ -4,13 +4,17 @@
 //! background statistics; [`ellipse`] engineered features (background subtraction, Otsu
 //! threshold, largest connected region, direct least-squares ellipse fit); the keypoint
 //! [`autoencoder`] (ResNet-style encoder, spatial soft-argmax keypoints, Gaussian-blob bottleneck,
-//! convolutional decoder); the [`transform`] networks (features of two images ⊗ one-hot class →
-//! `[tx, ty, cos θ, sin θ]`); the [`data`] pipeline (sequences → samples → training pairs); and
+//! convolutional decoder); the [`transform`] networks (features of two images ⊗ one-hot class,
+//! or class-free → `[tx, ty, cos θ, sin θ]`, optionally with a β-NLL-trained log-variance of
+//! `[tx, ty, θ]` per pair); [`calibration`] (coverage, NLL, reliability, the validated temperature
+//! and episode design effect of that σ); the [`data`] pipeline (sequences → samples → training pairs); and
 //! checkpoints as safetensors plus a JSON config ([`checkpoint`]); and the [`model`] bundle the
 //! tracker loads (feature extractor + transform network in one folder); [`training`] runs both
 //! trainings as library calls with typed reports, and [`torch_weights`] moves auto-encoder
 //! weights to and from the repository's PyTorch reference model. Networks run on `candle`
-//! (CPU); weights are initialised from our own seeded generator so training is reproducible.
+//! (CPU) with our own fused ops where candle's are slow ([`conv`]: tiled im2col convolution,
+//! add-ReLU, 2× upsampling) and glibc told to keep freed buffers ([`allocator`]); weights are
+//! initialised from our own seeded generator so training is reproducible.
 //! The contact detector, Otsu, region growing and the ellipse fit are hand-written (small and
 //! exact); tensors, autograd and Adam are candle's.
 //!

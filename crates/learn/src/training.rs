@@ -19,9 +19,9 @@ use touchtrack_geometry::ShapeKind;
 /// The auto-encoder's size.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum AutoencoderPreset {
-    /// Sized for 2 CPU cores: blocks [1,1,1], width 8.
+    /// Sized for 2 CPU cores: blocks `[1, 1, 1]`, width 8.
     Fast,
-    /// The paper's: blocks [2,2,2], width 24.
+    /// The paper's: blocks `[2, 2, 2]`, width 24.
     Paper,
 }
 

@@ -12,8 +12,10 @@
 //! ([`MeasurementGate`]: a robot glitch is reported and bridged, never fused), optionally over a
 //! fixed lag for endless streams; [`trajectory_error`] gives the paper's metrics. [`TouchTracker`] is the
 //! streaming API from raw frames (image, sensor pose, time): contact detection calibrated on the
-//! first frames, features and the trained network ([`LearntTactile`]). [`eval`] runs every mode
-//! on simulated sequences and summarises them as SPEC §8 asks. A round probe
+//! first frames, features and the trained network ([`LearntTactile`], with the network's own σ
+//! per pair inflated by its validated design effect, or the per-class rule: [`TactileSigma`]).
+//! [`eval`] runs every mode on simulated sequences and summarises them as SPEC §8 asks;
+//! [`tactile_calibration`] scores a model's σ on the pairs of the scored recordings. A round probe
 //! pushes through [`ProbePushFactor`] (the contact at the surface point nearest the probe
 //! centre, sticking or frictionless), and [`pushlog`] tracks recorded pushing logs against their
 //! motion capture. Jacobians are analytic and checked against central differences in the tests,

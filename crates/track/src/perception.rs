@@ -317,7 +317,7 @@ pub struct TouchTracker {
 }
 
 impl TouchTracker {
-    /// A tracker for `shape`, using `model` (with its per-class σ, [`TactileSigma::default`]),
+    /// A tracker for `shape`, using `model` (with its default σ, [`TactileSigma::default_for`]),
     /// starting at `initial_object`. The first [`BACKGROUND_FRAMES`] frames calibrate the
     /// contact detector; the sensor must not touch the object then.
     pub fn new(
