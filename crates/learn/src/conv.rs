@@ -219,6 +219,20 @@ struct ConvBackwardData(Geometry);
 /// `dW = Σ_n dy_n · im2col(x_n)ᵀ` and `db = Σ_n dy_n · 1`: `(B, C, H, W)`, `(B, Cout, L)` →
 /// `(Cout, C·k·k + 1)`, db in the last column.
 struct ConvBackwardWeight(Geometry);
+/// The data of two contiguous `f32` inputs of one shape.
+fn same_shape<'a>(
+    s1: &'a CpuStorage,
+    l1: &Layout,
+    s2: &'a CpuStorage,
+    l2: &Layout,
+    what: &str,
+) -> candle_core::Result<(&'a [f32], &'a [f32])> {
+    if l1.dims() != l2.dims() {
+        candle_core::bail!("{what}: shapes differ");
+    }
+    Ok((contiguous(s1, l1, what)?, contiguous(s2, l2, what)?))
+}
+
 /// `f(a_i, b_i)` for every element of two equal-length slices, in parallel chunks.
 fn zip_map(a: &[f32], b: &[f32], f: impl Fn(f32, f32) -> f32 + Sync) -> Vec<f32> {
     let mut out = vec![0f32; a.len()];
@@ -313,11 +327,7 @@ impl CustomOp2 for ReluMask {
         s2: &CpuStorage,
         l2: &Layout,
     ) -> candle_core::Result<(CpuStorage, Shape)> {
-        let dy = contiguous(s1, l1, "relu mask")?;
-        let y = contiguous(s2, l2, "relu mask")?;
-        if dy.len() != y.len() {
-            candle_core::bail!("relu mask: shapes differ");
-        }
+        let (dy, y) = same_shape(s1, l1, s2, l2, "relu mask")?;
         let out = zip_map(dy, y, |d, y| if y > 0.0 { d } else { 0.0 });
         Ok((CpuStorage::F32(out), l1.shape().clone()))
     }
@@ -439,11 +449,7 @@ impl CustomOp2 for AddRelu {
         s2: &CpuStorage,
         l2: &Layout,
     ) -> candle_core::Result<(CpuStorage, Shape)> {
-        let a = contiguous(s1, l1, "add-relu")?;
-        let b = contiguous(s2, l2, "add-relu")?;
-        if a.len() != b.len() || l1.dims() != l2.dims() {
-            candle_core::bail!("add-relu: shapes differ");
-        }
+        let (a, b) = same_shape(s1, l1, s2, l2, "add-relu")?;
         let out = zip_map(a, b, |a, b| (a + b).max(0.0));
         Ok((CpuStorage::F32(out), l1.shape().clone()))
     }

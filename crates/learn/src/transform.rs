@@ -557,12 +557,23 @@ impl TransformNet {
         Ok(out)
     }
 
+    /// Every pair of `pairs` in both orders (see [`both_orders`]) with its prediction.
+    fn predict_both_orders(
+        &self,
+        pairs: &[PairExample],
+    ) -> Result<(Vec<PairExample>, Vec<Prediction>), LearnError> {
+        let all = both_orders(pairs);
+        let refs: Vec<&PairExample> = all.iter().collect();
+        let p = self.predict_batch(&refs)?;
+        Ok((all, p))
+    }
+
     /// A prediction from one row of raw network outputs.
     fn prediction_of(&self, row: &[f32], class: ContactClass) -> Prediction {
-        let r: Vec<f64> = row.iter().map(|v| *v as f64).collect();
+        let r = |k: usize| row[k] as f64;
         match &self.config.uncertainty {
             None => Prediction {
-                mean: [r[0], r[1], r[2], r[3]],
+                mean: [r(0), r(1), r(2), r(3)],
                 sigma: None,
             },
             Some(u) => {
@@ -574,10 +585,10 @@ impl TransformNet {
                 let t = by_class.or(u.temperature).unwrap_or([1.0; 3]);
                 let (lo, hi) = LOG_VARIANCE_RANGE;
                 let sigma = std::array::from_fn(|k| {
-                    u.scale[k] * (0.5 * r[4 + k].clamp(lo as f64, hi as f64)).exp() * t[k]
+                    u.scale[k] * (0.5 * r(4 + k).clamp(lo as f64, hi as f64)).exp() * t[k]
                 });
                 Prediction {
-                    mean: [r[0] * u.scale[0], r[1] * u.scale[1], r[2], r[3]],
+                    mean: [r(0) * u.scale[0], r(1) * u.scale[1], r(2), r(3)],
                     sigma: Some(sigma),
                 }
             }
@@ -608,9 +619,7 @@ impl TransformNet {
     /// The paper's validation metric: 0.5 × the mean of (ŝ − sin θ)² over both orders of each
     /// pair (what its loss is under its config, loss weights `[0, 0, 0, 1]`).
     pub fn validation_paper_metric(&self, val: &[PairExample]) -> Result<f64, LearnError> {
-        let all = both_orders(val);
-        let refs: Vec<&PairExample> = all.iter().collect();
-        let p = self.predict_batch(&refs)?;
+        let (all, p) = self.predict_both_orders(val)?;
         let total: f64 = p
             .iter()
             .zip(&all)
@@ -672,9 +681,7 @@ impl TransformNet {
 
     /// Validation MSE: the mean over both orders of each pair and over the four components.
     pub fn validation_mse(&self, val: &[PairExample]) -> Result<f64, LearnError> {
-        let all = both_orders(val);
-        let refs: Vec<&PairExample> = all.iter().collect();
-        let p = self.predict_batch(&refs)?;
+        let (all, p) = self.predict_both_orders(val)?;
         let total: f64 = p
             .iter()
             .zip(&all)
@@ -691,11 +698,18 @@ impl TransformNet {
     /// for it: its uncertainty head's, else its validation RMS for the pair's class (the
     /// homoscedastic σ it was calibrated with), else NaN.
     pub fn pair_errors(&self, val: &[PairExample]) -> Result<Vec<PairError>, LearnError> {
-        let all = both_orders(val);
-        let refs: Vec<&PairExample> = all.iter().collect();
-        let p = self.predict_batch(&refs)?;
+        Ok(self.pair_errors_with_pairs(val)?.0)
+    }
+
+    /// [`Self::pair_errors`] and the pairs in both orders they belong to.
+    fn pair_errors_with_pairs(
+        &self,
+        val: &[PairExample],
+    ) -> Result<(Vec<PairError>, Vec<PairExample>), LearnError> {
+        let (all, p) = self.predict_both_orders(val)?;
         let c = &self.config;
-        Ok(p.iter()
+        let errors = p
+            .iter()
             .zip(&all)
             .enumerate()
             .map(|(n, (p, e))| {
@@ -716,7 +730,8 @@ impl TransformNet {
                     forward: n < val.len(),
                 }
             })
-            .collect())
+            .collect();
+        Ok((errors, all))
     }
 
     /// RMS errors `[tx, ty, θ]` (angle wrapped) of the network and of the mean-target `const`
@@ -740,8 +755,8 @@ impl TransformNet {
             u.temperature = None;
             u.temperature_by_class = Vec::new();
         }
-        let errors = self.pair_errors(val)?;
-        for (e, err) in both_orders(val).iter().zip(&errors) {
+        let (errors, all) = self.pair_errors_with_pairs(val)?;
+        for (e, err) in all.iter().zip(&errors) {
             let t = e.target.map(|v| v as f64);
             let c = [
                 mean[0] - t[0],
@@ -773,7 +788,6 @@ impl TransformNet {
         if self.config.uncertainty.is_some() {
             let temperature = fit_temperature(&errors);
             let rho = shared_image_correlation(&errors);
-            let all = both_orders(val);
             let of_class = |c: ContactClass| -> Vec<PairError> {
                 errors
                     .iter()
