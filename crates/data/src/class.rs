@@ -81,6 +81,19 @@ impl ContactClass {
         }
     }
 
+    /// Whether a contact on `shape` can be of this class (a disc has no corners).
+    pub fn fits(&self, shape: &Shape) -> bool {
+        matches!(
+            (self, shape),
+            (ContactClass::Disc, Shape::Disc { .. })
+                | (
+                    ContactClass::RectEdges | ContactClass::RectCorners,
+                    Shape::Rect { .. }
+                )
+                | (ContactClass::Ellip, Shape::Ellip { .. })
+        )
+    }
+
     /// The class a shape's contacts have when nothing else says (rect: edges).
     pub fn default_for(shape: &Shape) -> ContactClass {
         match shape {

@@ -52,14 +52,20 @@ use std::path::PathBuf;
 
 pub use class::{ContactClass, CORNER_ZONE};
 pub use compose::{compose, episodes_of, fit_background, ComposeOptions};
-pub use files::{pose3, pose_of, read_png, write_atomic, write_png};
+pub use files::{
+    checksum, decode_png, pose3, pose_of, read_png, read_png_bytes, short_number, write_atomic,
+    write_png, MAX_ANGLE_RAD, MAX_JSON_BYTES, MAX_PNG_BYTES, MAX_POSITION_M,
+};
 pub use graph_dataset::GraphDataset;
-pub use manifest::{read_seq_dataset, Manifest, ManifestEntry, MANIFEST, MANIFEST_FORMAT};
+pub use manifest::{
+    read_seq_dataset, read_seq_dataset_checked, DatasetChecksums, Manifest, ManifestEntry,
+    MANIFEST, MANIFEST_FORMAT,
+};
 pub use paper::{
     parse_shape, read_paper_split, write_paper_episode, MeanStdImage, ObjectFile, PaperEpisode,
     PaperPoses, PaperSplit, MEAN_STD_IMG, OBJECT_FILE,
 };
-pub use pushlog::{read_push_log, write_push_log, ObjectSpec, PushLog, PushLogFormat};
+pub use pushlog::{check_setup, read_push_log, write_push_log, ObjectSpec, PushLog, PushLogFormat};
 pub use recording::{open, ContactSource, Dataset, Layout, OpenOptions, Recording};
 pub use seq::{find_seq_files, read_seq, write_seq, SeqOnDisk, SeqRecord, SEQ_FORMAT};
 pub use splits::{fingerprint, Provenance, Split, SplitRule};
@@ -94,6 +100,17 @@ pub enum DatasetError {
     /// An output cannot be written safely.
     #[error(transparent)]
     Output(#[from] touchtrack_io::OutputError),
+    /// A file differs from the checksum its dataset's manifest records.
+    #[error(
+        "{path} differs from the checksum in {manifest}: the dataset changed while it was \
+         read (replaced by another run?); read it again once that run has finished"
+    )]
+    Changed {
+        /// The file.
+        path: PathBuf,
+        /// The manifest.
+        manifest: PathBuf,
+    },
     /// Contents are inconsistent (lengths, NaN, missing images …).
     #[error("{path}: {problem}")]
     Invalid {

@@ -1,10 +1,11 @@
 //! The manifest: a dataset's table of contents, written last, so a folder without it (or whose
 //! files disagree with it) is not a complete dataset; and the reader of complete `seq` datasets.
 
-use crate::files::{invalid, io_error, read_json, write_atomic};
+use crate::files::{checksum, invalid, io_error, read_json, write_atomic};
 use crate::seq::{find_seq_files, read_seq, SeqOnDisk};
 use crate::DatasetError;
 use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 /// File name of a dataset's manifest, at its root.
@@ -33,6 +34,11 @@ pub struct Manifest {
     /// Every episode of the dataset's paper layout (its poses JSON), when it has one.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub episodes: Vec<ManifestEntry>,
+    /// FNV-1a checksum (16 hex digits) of every other file of the dataset, by path from the
+    /// root: readers verify each file they read against it, so a dataset replaced while it is
+    /// read (`simulate --force`) gives an error, never old poses with new images.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub checksums: BTreeMap<String, String>,
     /// Free-form description (generator, seed, layouts …).
     #[serde(flatten)]
     pub info: serde_json::Map<String, serde_json::Value>,
@@ -49,6 +55,7 @@ impl Manifest {
             format: MANIFEST_FORMAT.into(),
             sequences: entries(root, sequences),
             episodes: Vec::new(),
+            checksums: BTreeMap::new(),
             info,
         }
     }
@@ -59,10 +66,13 @@ impl Manifest {
         self
     }
 
-    /// Writes `<root>/manifest.json` (pretty, atomically). Write it after everything else.
+    /// Writes `<root>/manifest.json` (pretty, atomically), with the checksum of every other
+    /// file under `root`. Write it after everything else.
     pub fn write(&self, root: &Path) -> Result<(), DatasetError> {
         let path = root.join(MANIFEST);
-        let text = serde_json::to_string_pretty(self).map_err(|source| DatasetError::Json {
+        let mut this = self.clone();
+        this.checksums = checksum_tree(root)?;
+        let text = serde_json::to_string_pretty(&this).map_err(|source| DatasetError::Json {
             path: path.clone(),
             source,
         })?;
@@ -78,16 +88,109 @@ impl Manifest {
                 format!("format is {:?}, expected {MANIFEST_FORMAT:?}", m.format),
             ));
         }
-        for e in m.sequences.iter().chain(&m.episodes) {
-            let p = Path::new(&e.path);
-            if p.is_absolute() || p.components().any(|c| c == std::path::Component::ParentDir) {
-                return Err(invalid(
-                    path,
-                    format!("sequence path {:?} leaves the dataset", e.path),
-                ));
+        for list in [&m.sequences, &m.episodes] {
+            let mut seen = std::collections::HashSet::new();
+            for e in list {
+                let p = Path::new(&e.path);
+                if p.is_absolute() || p.components().any(|c| c == std::path::Component::ParentDir) {
+                    return Err(invalid(
+                        path,
+                        format!("sequence path {:?} leaves the dataset", e.path),
+                    ));
+                }
+                let normal: PathBuf = p
+                    .components()
+                    .filter(|c| *c != std::path::Component::CurDir)
+                    .collect();
+                if !seen.insert(normal) {
+                    return Err(invalid(
+                        path,
+                        format!(
+                            "lists {:?} twice: each recording must be listed once (a repeated \
+                             one would be scored twice, or land in two splits)",
+                            e.path
+                        ),
+                    ));
+                }
             }
         }
+        if let Some((k, v)) = m
+            .checksums
+            .iter()
+            .find(|(_, v)| v.len() != 16 || !v.bytes().all(|b| b.is_ascii_hexdigit()))
+        {
+            return Err(invalid(
+                path,
+                format!("checksum of {k:?} is {v:?}, not 16 hex digits"),
+            ));
+        }
         Ok(m)
+    }
+}
+
+/// The checksum of every regular file under `root` but the manifest, by `/`-separated path.
+fn checksum_tree(root: &Path) -> Result<BTreeMap<String, String>, DatasetError> {
+    let mut out = BTreeMap::new();
+    let mut stack = vec![root.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).map_err(io_error(&d))? {
+            let e = e.map_err(io_error(&d))?;
+            let ft = e.file_type().map_err(io_error(&d))?;
+            let p = e.path();
+            if ft.is_dir() {
+                stack.push(p);
+            } else if ft.is_file() && p != root.join(MANIFEST) {
+                let bytes = std::fs::read(&p).map_err(io_error(&p))?;
+                let rel = p.strip_prefix(root).unwrap_or(&p);
+                out.insert(relative_slash_path(rel), checksum(&bytes));
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// The checksums of one manifest, to verify files against as they are read: a file whose
+/// bytes differ, or that the manifest does not know, was changed or replaced after the
+/// manifest was written — typically a `--force` run replacing the dataset under the reader.
+#[derive(Clone, Debug)]
+pub struct DatasetChecksums {
+    root: PathBuf,
+    manifest: PathBuf,
+    files: BTreeMap<String, String>,
+}
+
+impl DatasetChecksums {
+    /// The checksums `manifest` (read from `root`) records; `None` when it records none (a
+    /// dataset written before checksums, or by another tool).
+    pub fn of(root: &Path, manifest: &Manifest) -> Option<std::sync::Arc<DatasetChecksums>> {
+        if manifest.checksums.is_empty() {
+            return None;
+        }
+        Some(std::sync::Arc::new(DatasetChecksums {
+            root: std::path::absolute(root).unwrap_or_else(|_| root.to_path_buf()),
+            manifest: root.join(MANIFEST),
+            files: manifest.checksums.clone(),
+        }))
+    }
+
+    /// Checks that `sum` is what the manifest records for `path`.
+    pub fn verify(&self, path: &Path, sum: &str) -> Result<(), DatasetError> {
+        let abs = std::path::absolute(path).map_err(io_error(path))?;
+        let rel = abs
+            .strip_prefix(&self.root)
+            .map(relative_slash_path)
+            .map_err(|_| invalid(path, "is outside the dataset its manifest describes"))?;
+        match self.files.get(&rel) {
+            Some(want) if want == sum => Ok(()),
+            Some(_) => Err(DatasetError::Changed {
+                path: path.to_path_buf(),
+                manifest: self.manifest.clone(),
+            }),
+            None => Err(invalid(
+                path,
+                format!("is not listed in {}'s checksums", self.manifest.display()),
+            )),
+        }
     }
 }
 
@@ -124,20 +227,33 @@ pub fn find_manifest_root(dir: &Path) -> Option<PathBuf> {
 /// manifest (here or above), every sequence it lists present with its frame count and
 /// images, and no sequence file it does not list. Sorted by path.
 pub fn read_seq_dataset(dir: &Path) -> Result<Vec<SeqOnDisk>, DatasetError> {
+    Ok(read_seq_dataset_checked(dir)?.0)
+}
+
+/// [`read_seq_dataset`], with the manifest's checksums (every sequence JSON already verified
+/// against them; the images are verified as they are read).
+pub fn read_seq_dataset_checked(
+    dir: &Path,
+) -> Result<(Vec<SeqOnDisk>, Option<std::sync::Arc<DatasetChecksums>>), DatasetError> {
     if !dir.is_dir() {
         return Err(invalid(dir, "not a folder"));
     }
     let root = find_manifest_root(dir).ok_or_else(|| {
-        invalid(
-            dir,
+        let why = if find_seq_files(dir).is_ok_and(|f| !f.is_empty()) {
             format!(
-                "no {MANIFEST} here or above: not a complete touchtrack dataset \
-                 (`simulate` writes it last, so an interrupted run leaves none)"
-            ),
-        )
+                "no {MANIFEST} here or above: not a complete touchtrack dataset (`simulate` \
+                 writes it last, so an interrupted run leaves none)"
+            )
+        } else {
+            "no touchtrack seq dataset here (no <shape>/seq/seq_*.json and no manifest.json); \
+             a recording in the paper's layout is read by `train`, `eval` and `track`"
+                .to_string()
+        };
+        invalid(dir, why)
     })?;
     let manifest_path = root.join(MANIFEST);
     let manifest = Manifest::read(&manifest_path)?;
+    let checksums = DatasetChecksums::of(&root, &manifest);
     let abs_dir = std::path::absolute(dir).map_err(io_error(dir))?;
     let listed: Vec<PathBuf> = manifest
         .sequences
@@ -177,6 +293,9 @@ pub fn read_seq_dataset(dir: &Path) -> Result<Vec<SeqOnDisk>, DatasetError> {
             ));
         }
         let s = read_seq(&path)?;
+        if let Some(c) = &checksums {
+            c.verify(&path, &s.checksum)?;
+        }
         if s.record.len() != e.frames {
             return Err(invalid(
                 &path,
@@ -190,5 +309,5 @@ pub fn read_seq_dataset(dir: &Path) -> Result<Vec<SeqOnDisk>, DatasetError> {
         out.push(s);
     }
     out.sort_by(|a, b| a.json.cmp(&b.json));
-    Ok(out)
+    Ok((out, checksums))
 }

@@ -11,7 +11,9 @@
 //!   recording says, the contact class (the paper records rect edges and rect corners as two
 //!   datasets).
 
-use crate::files::{check_poses, invalid, io_error, pose3, read_json, write_json, write_png};
+use crate::files::{
+    check_poses, invalid, io_error, pose3, read_json_hashed, write_json, write_png,
+};
 use crate::{ContactClass, DatasetError};
 use image::RgbImage;
 use serde::{Deserialize, Serialize};
@@ -78,6 +80,8 @@ pub struct PaperEpisode {
     pub images: Vec<PathBuf>,
     /// Poses, one per image.
     pub poses: PaperPoses,
+    /// Checksum of the poses JSON bytes read.
+    pub poses_checksum: String,
 }
 
 /// The episodes of one split folder.
@@ -165,7 +169,7 @@ pub fn read_paper_split(root: &Path, split: &str) -> Result<PaperSplit, DatasetE
                 ),
             ));
         };
-        let poses: PaperPoses = read_json(&poses_file)?;
+        let (poses, poses_checksum): (PaperPoses, String) = read_json_hashed(&poses_file)?;
         poses.validate(&poses_file)?;
         let n = poses.len();
         let images: Vec<PathBuf> = (0..n).map(|i| ep_dir.join(format!("{i:04}.png"))).collect();
@@ -195,6 +199,7 @@ pub fn read_paper_split(root: &Path, split: &str) -> Result<PaperSplit, DatasetE
             poses_file,
             images,
             poses,
+            poses_checksum,
         });
     }
     Ok(out)
@@ -284,7 +289,16 @@ impl MeanStdImage {
 
     /// Reads a `mean_std_img.json`.
     pub fn read(path: &Path) -> Result<MeanStdImage, DatasetError> {
-        let f: MeanStdFile = read_json(path)?;
+        Ok(MeanStdImage::read_hashed(path)?.0)
+    }
+
+    /// [`MeanStdImage::read`] and the checksum of the bytes read.
+    pub fn read_hashed(path: &Path) -> Result<(MeanStdImage, String), DatasetError> {
+        let (f, sum): (MeanStdFile, String) = read_json_hashed(path)?;
+        Ok((MeanStdImage::from_file(path, f)?, sum))
+    }
+
+    fn from_file(path: &Path, f: MeanStdFile) -> Result<MeanStdImage, DatasetError> {
         let grid =
             |name: &str, g: &[Vec<[f32; 3]>]| -> Result<(u32, u32, Vec<f32>), DatasetError> {
                 let h = g.len();
@@ -416,9 +430,31 @@ impl ObjectFile {
 
     /// Reads and checks `object.json`.
     pub fn read(path: &Path) -> Result<ObjectFile, DatasetError> {
-        let f: ObjectFile = read_json(path)?;
-        f.shape().map_err(|p| invalid(path, p))?;
-        f.contact_class().map_err(|p| invalid(path, p))?;
+        Ok(ObjectFile::read_hashed(path)?.0)
+    }
+
+    /// [`ObjectFile::read`] and the checksum of the bytes read.
+    pub fn read_hashed(path: &Path) -> Result<(ObjectFile, String), DatasetError> {
+        let (f, sum): (ObjectFile, String) = read_json_hashed(path)?;
+        let shape = f.shape().map_err(|p| invalid(path, p))?;
+        if let Some(c) = f.contact_class().map_err(|p| invalid(path, p))? {
+            if !c.fits(&shape) {
+                return Err(invalid(
+                    path,
+                    format!(
+                        "contact_class {:?} cannot occur on a {} (its classes: {})",
+                        c.name(),
+                        f.shape,
+                        ContactClass::ALL
+                            .iter()
+                            .filter(|k| k.fits(&shape))
+                            .map(|k| k.name())
+                            .collect::<Vec<_>>()
+                            .join(", ")
+                    ),
+                ));
+            }
+        }
         if let Some(r) = f.rate_hz {
             if !(r.is_finite() && r > 0.0) {
                 return Err(invalid(
@@ -427,7 +463,7 @@ impl ObjectFile {
                 ));
             }
         }
-        Ok(f)
+        Ok((f, sum))
     }
 
     /// Writes it (atomically).
@@ -481,7 +517,7 @@ pub fn parse_shape(
     };
     if !shape.is_valid() {
         return Err(format!(
-            "{shape:?} has a dimension that is not finite and > 0"
+            "a {name}'s dimensions must be finite and > 0 (metres)"
         ));
     }
     Ok(shape)

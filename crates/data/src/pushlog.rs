@@ -16,7 +16,9 @@
 //! are simply missing `object_pose` rows. Python's `json.dump` writes `NaN` and `Infinity`,
 //! which are not JSON: they are read as non-finite values so the error names the stream and row.
 
-use crate::files::{invalid, io_error, write_atomic};
+use crate::files::{
+    input_error, invalid, non_finite_to_null, short_number, write_atomic, MAX_JSON_BYTES,
+};
 use crate::{parse_shape, DatasetError};
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
@@ -101,12 +103,10 @@ impl ObjectSpec {
             let pts: Vec<Vector2> = v.iter().map(|p| Vector2::new(p[0], p[1])).collect();
             OutlineBase::Polygon(Polygon::new(&pts)?)
         } else {
-            OutlineBase::Shape(parse_shape(
-                &self.shape,
-                self.size_m,
-                self.radius_m,
-                self.axes_m,
-            )?)
+            OutlineBase::Shape(
+                parse_shape(&self.shape, self.size_m, self.radius_m, self.axes_m)
+                    .map_err(|e| e.replace("ellip or ellipse)", "ellip or ellipse, polygon)"))?,
+            )
         };
         ObjectOutline::rounded(base, self.corner_radius_m.unwrap_or(0.0))
     }
@@ -149,9 +149,10 @@ pub const CONTACT: &str = "contact";
 
 /// Reads a log in either format (detected from its keys).
 pub fn read_push_log(path: &Path) -> Result<PushLog, DatasetError> {
-    let text = std::fs::read_to_string(path).map_err(io_error(path))?;
+    let text = touchtrack_io::read_input_text(path, MAX_JSON_BYTES).map_err(input_error)?;
+    let text = text.strip_prefix('\u{feff}').unwrap_or(&text);
     let value: Value =
-        serde_json::from_str(&non_finite_to_null(&text)).map_err(|source| DatasetError::Json {
+        serde_json::from_str(&non_finite_to_null(text)).map_err(|source| DatasetError::Json {
             path: path.to_path_buf(),
             source,
         })?;
@@ -229,6 +230,7 @@ pub fn read_push_log(path: &Path) -> Result<PushLog, DatasetError> {
             "stream \"ft_wrench\" is empty (leave it out when there is no force sensor)",
         ));
     }
+    check_streams(&tip, &object_pose, &wrench).map_err(|p| invalid(path, p))?;
     Ok(PushLog {
         path: path.to_path_buf(),
         format,
@@ -242,6 +244,109 @@ pub fn read_push_log(path: &Path) -> Result<PushLog, DatasetError> {
 }
 
 /// The rows of one stream: arrays of `width` finite numbers, times strictly increasing.
+/// Largest |x|, |y| of a pose row (m): a pushing rig spans metres.
+pub const MAX_LOG_POSITION_M: f64 = 100.0;
+/// Largest |f| of a force row (N) and |τ| (N·m): far beyond any F/T sensor that pushes blocks.
+pub const MAX_LOG_FORCE_N: f64 = 1e4;
+/// Fastest a pusher or object may move between two rows (m/s).
+pub const MAX_LOG_SPEED_M_S: f64 = 10.0;
+/// Longest median time step of the tip stream (s): slower means times are not in seconds.
+pub const MAX_LOG_PERIOD_S: f64 = 0.5;
+/// Shortest median time step of any stream (s): faster than 100 kHz means another unit.
+pub const MIN_LOG_PERIOD_S: f64 = 1e-5;
+
+/// Refuses streams whose magnitudes, rates or jumps cannot be a tabletop push in metres,
+/// radians, newtons and seconds, saying which row and what looks wrong.
+fn check_streams(
+    tip: &[StampedPose],
+    object: &[StampedPose],
+    wrench: &[(f64, [f64; 3])],
+) -> Result<(), String> {
+    for (name, poses) in [(TIP_POSE, tip), (OBJECT_POSE, object)] {
+        let is_tip = name == TIP_POSE;
+        if let Some(k) = poses
+            .iter()
+            .position(|(_, p)| p.x.abs() > MAX_LOG_POSITION_M || p.y.abs() > MAX_LOG_POSITION_M)
+        {
+            let p = poses[k].1;
+            return Err(format!(
+                "stream \"{name}\": row {k} is at ({}, {}) m, beyond {MAX_LOG_POSITION_M} m: a \
+                 corrupt row, or positions not in metres",
+                short_number(p.x),
+                short_number(p.y)
+            ));
+        }
+        let times: Vec<f64> = poses.iter().map(|r| r.0).collect();
+        check_period(name, &times, is_tip)?;
+        // Motion capture may glitch for a frame (a swapped marker); the robot's own
+        // kinematics may not.
+        for k in (1..poses.len()).filter(|_| is_tip) {
+            let (t0, a) = poses[k - 1];
+            let (t1, b) = poses[k];
+            let speed = (b.translation() - a.translation()).norm() / (t1 - t0);
+            if speed > MAX_LOG_SPEED_M_S {
+                return Err(format!(
+                    "stream \"{name}\": row {k} moves {} m in {} s ({} m/s, more than \
+                     {MAX_LOG_SPEED_M_S} m/s): a corrupt row, or times not in seconds",
+                    short_number((b.translation() - a.translation()).norm()),
+                    short_number(t1 - t0),
+                    short_number(speed)
+                ));
+            }
+        }
+    }
+    if let Some(k) = wrench.iter().position(|(_, w)| {
+        w[0].abs() > MAX_LOG_FORCE_N || w[1].abs() > MAX_LOG_FORCE_N || w[2].abs() > MAX_LOG_FORCE_N
+    }) {
+        let w = wrench[k].1;
+        return Err(format!(
+            "stream \"{FT_WRENCH}\": row {k} is ({}, {}, {}), beyond {MAX_LOG_FORCE_N} N: a \
+             corrupt row, or force not in newtons",
+            short_number(w[0]),
+            short_number(w[1]),
+            short_number(w[2])
+        ));
+    }
+    if !wrench.is_empty() {
+        let times: Vec<f64> = wrench.iter().map(|r| r.0).collect();
+        check_period(FT_WRENCH, &times, false)?;
+    }
+    Ok(())
+}
+
+/// The median step of `times` must be a plausible sensor period in seconds.
+fn check_period(name: &str, times: &[f64], is_tip: bool) -> Result<(), String> {
+    if times.len() < 2 {
+        return Ok(());
+    }
+    let mut steps: Vec<f64> = times.windows(2).map(|w| w[1] - w[0]).collect();
+    steps.sort_by(f64::total_cmp);
+    let median = steps[steps.len() / 2];
+    let unit_hint = if (1.0..=1000.0).contains(&median) {
+        " (timestamps in milliseconds?)"
+    } else if median > 1000.0 {
+        " (timestamps in micro- or nanoseconds?)"
+    } else {
+        ""
+    };
+    if is_tip && median > MAX_LOG_PERIOD_S {
+        return Err(format!(
+            "stream \"{name}\": the median time step is {} s ({} Hz), longer than \
+             {MAX_LOG_PERIOD_S} s: times must be in seconds{unit_hint}",
+            short_number(median),
+            short_number(1.0 / median)
+        ));
+    }
+    if median < MIN_LOG_PERIOD_S {
+        return Err(format!(
+            "stream \"{name}\": the median time step is {} s, faster than 100 kHz: times \
+             must be in seconds",
+            short_number(median)
+        ));
+    }
+    Ok(())
+}
+
 fn stream_rows(v: &Value, width: usize) -> Result<Vec<(f64, Vec<f64>)>, String> {
     let Value::Array(rows) = v else {
         return Err("expected a list of rows".into());
@@ -278,8 +383,10 @@ fn stream_rows(v: &Value, width: usize) -> Result<Vec<(f64, Vec<f64>)>, String> 
             if t <= *prev {
                 let what = if t == *prev { "duplicate" } else { "unsorted" };
                 return Err(format!(
-                    "row {k}: time {t} is not after row {}'s {prev} ({what} timestamps)",
-                    k - 1
+                    "row {k}: time {} is not after row {}'s {} ({what} timestamps)",
+                    short_number(t),
+                    k - 1,
+                    short_number(*prev)
                 ));
             }
         }
@@ -289,33 +396,118 @@ fn stream_rows(v: &Value, width: usize) -> Result<Vec<(f64, Vec<f64>)>, String> 
 }
 
 /// `NaN`, `Infinity` and `-Infinity` tokens outside strings replaced by `null`.
-fn non_finite_to_null(text: &str) -> String {
-    let mut out = String::with_capacity(text.len());
-    let (mut in_string, mut escaped) = (false, false);
-    let mut rest = text;
-    while let Some(c) = rest.chars().next() {
-        if in_string {
-            if escaped {
-                escaped = false;
-            } else if c == '\\' {
-                escaped = true;
-            } else if c == '"' {
-                in_string = false;
-            }
-        } else if c == '"' {
-            in_string = true;
-        } else {
-            let token = ["-Infinity", "Infinity", "NaN"]
-                .into_iter()
-                .find(|t| rest.starts_with(t));
-            if let Some(t) = token {
-                out.push_str("null");
-                rest = &rest[t.len()..];
-                continue;
-            }
+/// Largest distance from the centroid to the outline (m) an object may have.
+pub const MAX_OBJECT_RADIUS_M: f64 = 2.0;
+/// Smallest distance from the centroid to the outline (m) an object may have.
+pub const MIN_OBJECT_INRADIUS_M: f64 = 5e-4;
+
+/// What [`check_setup`] found that is odd but trackable (each also printed by the caller).
+pub type SetupWarnings = Vec<String>;
+
+/// Checks the object, the probe and the log against each other before tracking: the object
+/// must be table-sized ([`MIN_OBJECT_INRADIUS_M`] to [`MAX_OBJECT_RADIUS_M`] from its
+/// centroid to its outline), its frame's origin must lie within its circumscribed circle
+/// (vertices given in the motion-capture marker's frame), and the probe no larger than the
+/// object (refused). The probe's distance to the motion-captured outline is then checked:
+/// a probe that never comes within max(20 mm, half the object's radius) of the outline, or
+/// that sinks deeper than half its inradius into it, is warned about (a wrong size, unit or
+/// frame, or a motion-capture offset).
+pub fn check_setup(
+    log: &PushLog,
+    outline: &ObjectOutline,
+    probe_radius: f64,
+) -> Result<SetupWarnings, String> {
+    let mm = |v: f64| short_number((v * 1e3 * 10.0).round() / 10.0);
+    let centroid = outline.centroid();
+    let boundary = outline.boundary(256);
+    let radius = boundary
+        .iter()
+        .map(|p| (p - centroid).norm())
+        .fold(0.0, f64::max);
+    let inradius = -outline.sdf(&centroid);
+    if radius.is_nan() || radius > MAX_OBJECT_RADIUS_M {
+        return Err(format!(
+            "the object reaches {} m from its centroid, more than {MAX_OBJECT_RADIUS_M} m: \
+             sizes must be in metres",
+            short_number(radius)
+        ));
+    }
+    if inradius.is_nan() || inradius < MIN_OBJECT_INRADIUS_M {
+        return Err(format!(
+            "the object is {} mm from its centroid to its nearest side, less than {} mm: \
+             sizes must be in metres (a zero or tiny axis?)",
+            short_number(inradius.max(0.0) * 1e3),
+            MIN_OBJECT_INRADIUS_M * 1e3
+        ));
+    }
+    if centroid.norm() > radius {
+        return Err(format!(
+            "the object's centroid is {} mm from its frame's origin, farther than the object \
+             reaches ({} mm): the vertices must be in the object's (motion-capture) frame",
+            mm(centroid.norm()),
+            mm(radius)
+        ));
+    }
+    if probe_radius > radius {
+        return Err(format!(
+            "the probe radius {} mm is larger than the object ({} mm from its centroid to its \
+             farthest point): probe radius in metres?",
+            mm(probe_radius),
+            mm(radius)
+        ));
+    }
+    Ok(probe_distance_warnings(
+        log,
+        outline,
+        probe_radius,
+        radius,
+        inradius,
+    ))
+}
+
+/// The probe against the motion-captured outline (see [`check_setup`]).
+fn probe_distance_warnings(
+    log: &PushLog,
+    outline: &ObjectOutline,
+    probe_radius: f64,
+    radius: f64,
+    inradius: f64,
+) -> SetupWarnings {
+    let mm = |v: f64| short_number((v * 1e3 * 10.0).round() / 10.0);
+    let mut j = 0;
+    let mut gaps: Vec<f64> = Vec::new();
+    for (t, tip) in &log.tip {
+        while j + 1 < log.object_pose.len() && log.object_pose[j + 1].0 <= *t {
+            j += 1;
         }
-        out.push(c);
-        rest = &rest[c.len_utf8()..];
+        let (to, object) = log.object_pose[j];
+        if (to - t).abs() > 0.1 {
+            continue;
+        }
+        let local = object.transform_to(&tip.translation());
+        gaps.push(outline.sdf(&local) - probe_radius);
+    }
+    let mut out = Vec::new();
+    if gaps.is_empty() {
+        return out;
+    }
+    let closest = gaps.iter().copied().fold(f64::INFINITY, f64::min);
+    let far = (0.5 * radius).max(0.02);
+    if closest > far {
+        out.push(format!(
+            "the probe never comes within {} mm of the motion-captured object (closest {} \
+             mm): wrong object size, probe radius, units or frames?",
+            mm(far),
+            mm(closest)
+        ));
+    }
+    if closest < -0.5 * inradius {
+        out.push(format!(
+            "the probe sinks {} mm into the motion-captured object (half its inradius is {} \
+             mm): object or probe too large, or a motion-capture offset?",
+            mm(-closest),
+            mm(0.5 * inradius)
+        ));
     }
     out
 }

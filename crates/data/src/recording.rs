@@ -3,7 +3,9 @@
 //! splits and derives what a layout does not store (contact classes, backgrounds).
 
 use crate::files::{invalid, pose_of};
-use crate::manifest::{find_manifest_root, read_seq_dataset, Manifest, MANIFEST};
+use crate::manifest::{
+    find_manifest_root, read_seq_dataset_checked, DatasetChecksums, Manifest, MANIFEST,
+};
 use crate::paper::{
     read_paper_split, MeanStdImage, ObjectFile, PaperEpisode, OBJECT_FILE, PAPER_RATE_HZ,
 };
@@ -80,6 +82,8 @@ pub struct Recording {
     /// The stated noise (std) of the measured sensor poses `[xy (m), θ (rad)]`, when the data
     /// says: nominal, what the estimator's priors use.
     pub sensor_noise: Option<[f64; 2]>,
+    /// The checksums of its dataset's manifest, which every image read is verified against.
+    pub checksums: Option<Arc<DatasetChecksums>>,
 }
 
 impl Recording {
@@ -101,7 +105,11 @@ impl Recording {
                 format!("frame {i} is past the end ({})", self.len()),
             )
         })?;
-        crate::files::read_png(path)
+        let bytes = crate::files::read_png_bytes(path)?;
+        if let Some(c) = &self.checksums {
+            c.verify(path, &crate::files::checksum(&bytes))?;
+        }
+        crate::files::decode_png(path, &bytes)
     }
 
     /// A short name (the last part of the id).
@@ -111,6 +119,17 @@ impl Recording {
 
     /// A recording of our `seq` layout.
     pub fn from_seq(s: &SeqOnDisk, id: String, split: Split, sdf: Option<PathBuf>) -> Recording {
+        Recording::from_seq_checked(s, id, split, sdf, None)
+    }
+
+    /// [`Recording::from_seq`] whose images are verified against `checksums`.
+    pub fn from_seq_checked(
+        s: &SeqOnDisk,
+        id: String,
+        split: Split,
+        sdf: Option<PathBuf>,
+        checksums: Option<Arc<DatasetChecksums>>,
+    ) -> Recording {
         let r = &s.record;
         let poses = |v: &[[f64; 3]]| v.iter().map(pose_of).collect::<Vec<_>>();
         let episode: Vec<Option<usize>> = r
@@ -139,6 +158,7 @@ impl Recording {
             sdf,
             parts: Vec::new(),
             sensor_noise: Some(r.ee_noise),
+            checksums,
         }
     }
 
@@ -149,6 +169,7 @@ impl Recording {
         split: Split,
         object: &PaperObject,
         background: Arc<MeanStdImage>,
+        checksums: Option<Arc<DatasetChecksums>>,
     ) -> Recording {
         let p = &ep.poses;
         let n = p.len();
@@ -181,6 +202,7 @@ impl Recording {
             episode_fingerprints: vec![fingerprint(&p.obj_poses2d__world)],
             parts: Vec::new(),
             sensor_noise: object.sensor_noise,
+            checksums,
         }
     }
 }
@@ -232,8 +254,23 @@ impl Dataset {
     }
 }
 
-/// Reads the dataset at `dir` in either layout.
+/// How often [`open`] reads a dataset again that changed while it was read.
+const OPEN_ATTEMPTS: usize = 3;
+
+/// Reads the dataset at `dir` in either layout. A dataset whose files stop matching its
+/// manifest's checksums while it is read (another run replacing it) is read again from its
+/// new manifest, up to three times, so the result is always one dataset, never a mix.
 pub fn open(dir: &Path, opts: &OpenOptions) -> Result<Dataset, DatasetError> {
+    let mut attempt = 1;
+    loop {
+        match open_once(dir, opts) {
+            Err(DatasetError::Changed { .. }) if attempt < OPEN_ATTEMPTS => attempt += 1,
+            other => return other,
+        }
+    }
+}
+
+fn open_once(dir: &Path, opts: &OpenOptions) -> Result<Dataset, DatasetError> {
     if !dir.is_dir() {
         return Err(invalid(dir, "not a folder"));
     }
@@ -261,7 +298,7 @@ fn relative_id(dir: &Path, file: &Path) -> String {
 }
 
 fn open_seq(dir: &Path, opts: &OpenOptions) -> Result<Dataset, DatasetError> {
-    let seqs = read_seq_dataset(dir)?;
+    let (seqs, checksums) = read_seq_dataset_checked(dir)?;
     let mut position: BTreeMap<touchtrack_geometry::ShapeKind, usize> = BTreeMap::new();
     let recordings = seqs
         .iter()
@@ -275,7 +312,7 @@ fn open_seq(dir: &Path, opts: &OpenOptions) -> Result<Dataset, DatasetError> {
                 .and_then(Path::parent)
                 .map(|d| d.join("sdf.json"))
                 .filter(|f| f.is_file());
-            Recording::from_seq(s, relative_id(dir, &s.json), split, sdf)
+            Recording::from_seq_checked(s, relative_id(dir, &s.json), split, sdf, checksums.clone())
         })
         .collect();
     Ok(Dataset {
@@ -291,6 +328,8 @@ fn open_seq(dir: &Path, opts: &OpenOptions) -> Result<Dataset, DatasetError> {
 
 /// The object of one paper-layout root.
 struct PaperObject {
+    /// The object file read and its checksum, for the manifest check.
+    checksums: Vec<(PathBuf, String)>,
     sensor_noise: Option<[f64; 2]>,
     shape: Shape,
     class: Option<ContactClass>,
@@ -341,10 +380,11 @@ fn paper_roots(dir: &Path) -> Result<Vec<PathBuf>, DatasetError> {
 
 fn paper_object(root: &Path, opts: &OpenOptions) -> Result<PaperObject, DatasetError> {
     let file = root.join(OBJECT_FILE);
-    let stored = if file.is_file() {
-        Some(ObjectFile::read(&file)?)
+    let (stored, checksums) = if file.is_file() {
+        let (f, sum) = ObjectFile::read_hashed(&file)?;
+        (Some(f), vec![(file.clone(), sum)])
     } else {
-        None
+        (None, Vec::new())
     };
     let shape = match (opts.shape, &stored) {
         (Some(s), _) => s,
@@ -364,8 +404,19 @@ fn paper_object(root: &Path, opts: &OpenOptions) -> Result<PaperObject, DatasetE
         (None, Some(f)) => f.contact_class().map_err(|p| invalid(&file, p))?,
         (None, None) => None,
     };
+    if let Some(c) = class.filter(|c| !c.fits(&shape)) {
+        return Err(invalid(
+            root,
+            format!(
+                "contact class {} cannot occur on this object ({}): a disc has no corners",
+                c.name(),
+                shape.kind().name()
+            ),
+        ));
+    }
     let sdf = Some(root.join("sdf.json")).filter(|p| p.is_file());
     Ok(PaperObject {
+        checksums,
         sensor_noise: stored.as_ref().and_then(|f| f.sensor_noise),
         shape,
         class,
@@ -441,13 +492,27 @@ fn open_paper_root(
             root.display()
         ));
     }
-    check_against_manifest(root, &found, &skipped)?;
-    let backgrounds = paper_backgrounds(root, &found, out)?;
+    let checksums = check_against_manifest(root, &found, &skipped)?;
+    if let Some(c) = &checksums {
+        for (_, ep) in &found {
+            c.verify(&ep.poses_file, &ep.poses_checksum)?;
+        }
+        for (file, sum) in &object.checksums {
+            c.verify(file, sum)?;
+        }
+    }
+    let backgrounds = paper_backgrounds(root, &found, out, checksums.as_deref())?;
     for (split, ep) in &found {
         let bg = Arc::clone(&backgrounds[&ep.dir]);
         let id = relative_id(dir, &ep.dir);
-        out.recordings
-            .push(Recording::from_paper(ep, id, *split, &object, bg));
+        out.recordings.push(Recording::from_paper(
+            ep,
+            id,
+            *split,
+            &object,
+            bg,
+            checksums.clone(),
+        ));
     }
     if object.class.is_none() && matches!(object.shape, Shape::Rect { .. }) {
         out.notes.push(format!(
@@ -465,15 +530,16 @@ fn check_against_manifest(
     root: &Path,
     found: &[(Split, PaperEpisode)],
     skipped: &[PathBuf],
-) -> Result<(), DatasetError> {
+) -> Result<Option<Arc<DatasetChecksums>>, DatasetError> {
     let Some(mroot) = find_manifest_root(root) else {
-        return Ok(());
+        return Ok(None);
     };
     let path = mroot.join(MANIFEST);
     let manifest = Manifest::read(&path)?;
     if manifest.episodes.is_empty() {
-        return Ok(());
+        return Ok(None);
     }
+    let checksums = DatasetChecksums::of(&mroot, &manifest);
     let abs_root = std::path::absolute(root).map_err(crate::files::io_error(root))?;
     let listed: BTreeMap<PathBuf, usize> = manifest
         .episodes
@@ -518,7 +584,7 @@ fn check_against_manifest(
             ));
         }
     }
-    Ok(())
+    Ok(checksums)
 }
 
 /// Most images the fallback background (per-pixel median) is taken over.
@@ -530,6 +596,7 @@ fn paper_backgrounds(
     root: &Path,
     found: &[(Split, PaperEpisode)],
     out: &mut Dataset,
+    checksums: Option<&DatasetChecksums>,
 ) -> Result<BTreeMap<PathBuf, Arc<MeanStdImage>>, DatasetError> {
     let mut by_file: BTreeMap<PathBuf, Arc<MeanStdImage>> = BTreeMap::new();
     let mut result = BTreeMap::new();
@@ -539,7 +606,11 @@ fn paper_backgrounds(
             Some(file) => match by_file.get(&file) {
                 Some(b) => Arc::clone(b),
                 None => {
-                    let b = Arc::new(MeanStdImage::read(&file)?);
+                    let (b, sum) = MeanStdImage::read_hashed(&file)?;
+                    if let Some(c) = checksums {
+                        c.verify(&file, &sum)?;
+                    }
+                    let b = Arc::new(b);
                     by_file.insert(file, Arc::clone(&b));
                     b
                 }

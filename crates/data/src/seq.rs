@@ -4,7 +4,9 @@
 //! coordinate, shape and physics. The JSON is written last, so a sequence without it is
 //! incomplete and is not listed.
 
-use crate::files::{check_poses, invalid, io_error, read_json, read_png, write_json, write_png};
+use crate::files::{
+    check_poses, invalid, io_error, read_json_hashed, read_png, write_json, write_png,
+};
 use crate::{ContactClass, DatasetError};
 use image::RgbImage;
 use serde::{Deserialize, Serialize};
@@ -160,6 +162,8 @@ pub struct SeqOnDisk {
     pub frames_dir: PathBuf,
     /// Its record.
     pub record: SeqRecord,
+    /// Checksum of the JSON bytes read (see [`crate::manifest::DatasetChecksums`]).
+    pub checksum: String,
 }
 
 impl SeqOnDisk {
@@ -200,7 +204,7 @@ pub fn write_seq(
 
 /// Reads one sequence JSON and checks that every frame image exists.
 pub fn read_seq(json: &Path) -> Result<SeqOnDisk, DatasetError> {
-    let record: SeqRecord = read_json(json)?;
+    let (record, checksum): (SeqRecord, String) = read_json_hashed(json)?;
     record.validate(json)?;
     let stem = json
         .file_stem()
@@ -211,6 +215,7 @@ pub fn read_seq(json: &Path) -> Result<SeqOnDisk, DatasetError> {
         json: json.to_path_buf(),
         frames_dir,
         record,
+        checksum,
     };
     for i in 0..s.record.len() {
         let p = s.image_path(i);

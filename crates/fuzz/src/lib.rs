@@ -158,6 +158,10 @@ impl Scratch {
             }
             Reader::Manifest => {
                 let _ = touchtrack_data::Manifest::read(&write("manifest.json")?);
+                // The same manifest over a dataset folder: listing, duplicates, checksums.
+                write("seq/manifest.json")?;
+                let _ = touchtrack_data::read_seq_dataset_checked(&self.path("seq"));
+                let _ = std::fs::remove_file(self.path("seq/manifest.json"));
             }
             Reader::TransformConfig => {
                 write("transform/config.json")?;
@@ -198,8 +202,10 @@ impl Scratch {
                         .and_then(|o| o.outline().ok())
                         .unwrap_or_else(touchtrack_sim::push::mit_push_block);
                     let radius = log.probe_radius.unwrap_or(0.00475);
+                    // The geometry checks run first, as `track-log` runs them.
+                    let plausible = touchtrack_data::check_setup(&log, &outline, radius).is_ok();
                     let opts = touchtrack_track::pushlog::LogTrackOptions::new(outline, radius);
-                    if log.tip.len() <= 5000 {
+                    if plausible && log.tip.len() <= 5000 {
                         let _ = touchtrack_track::pushlog::track_log(&log, &opts);
                     }
                 }

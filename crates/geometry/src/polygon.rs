@@ -14,6 +14,9 @@ fn cross(a: &Vector2, b: &Vector2) -> f64 {
     a[0] * b[1] - a[1] * b[0]
 }
 
+/// Most vertices a [`Polygon`] may have.
+pub const MAX_POLYGON_VERTICES: usize = 1024;
+
 impl Polygon {
     /// A convex polygon from at least 3 finite vertices in either order; refuses repeated,
     /// collinear-only or non-convex vertex lists with the reason.
@@ -21,6 +24,13 @@ impl Polygon {
         if vertices.len() < 3 {
             return Err(format!(
                 "a polygon needs at least 3 vertices, got {}",
+                vertices.len()
+            ));
+        }
+        if vertices.len() > MAX_POLYGON_VERTICES {
+            return Err(format!(
+                "{} vertices is more than the {MAX_POLYGON_VERTICES} a polygon may have \
+                 (every SDF query visits each edge)",
                 vertices.len()
             ));
         }
@@ -47,6 +57,21 @@ impl Polygon {
             if cross(&(b - a), &(c - b)) < -1e-12 {
                 return Err(format!("not convex at vertex {}", (i + 1) % n));
             }
+        }
+        // Left turns everywhere still allow a star (a pentagram turns twice round): a convex
+        // outline turns once.
+        let turning: f64 = (0..n)
+            .map(|i| {
+                let (a, b, c) = (v[i], v[(i + 1) % n], v[(i + 2) % n]);
+                let (e, f) = (b - a, c - b);
+                cross(&e, &f).atan2(e.dot(&f))
+            })
+            .sum();
+        let turns = turning / std::f64::consts::TAU;
+        if turns > 1.0 + 1e-6 {
+            return Err(format!(
+                "the outline crosses itself (it winds {turns:.0} times round): not a convex polygon"
+            ));
         }
         Ok(Polygon { vertices: v })
     }
@@ -158,6 +183,33 @@ mod tests {
             Vector2::new(-a, b),
         ])
         .unwrap()
+    }
+
+    #[test]
+    fn a_star_and_a_huge_vertex_list_are_refused() {
+        // A pentagram: vertices of a regular pentagon visited two apart, all left turns.
+        let star: Vec<Vector2> = (0..5)
+            .map(|k| {
+                let a = std::f64::consts::TAU * (2 * k) as f64 / 5.0;
+                Vector2::new(0.05 * a.cos(), 0.05 * a.sin())
+            })
+            .collect();
+        let e = Polygon::new(&star).unwrap_err();
+        assert!(e.contains("crosses itself"), "{e}");
+        let pentagon: Vec<Vector2> = (0..5)
+            .map(|k| {
+                let a = std::f64::consts::TAU * k as f64 / 5.0;
+                Vector2::new(0.05 * a.cos(), 0.05 * a.sin())
+            })
+            .collect();
+        Polygon::new(&pentagon).unwrap();
+        let many: Vec<Vector2> = (0..MAX_POLYGON_VERTICES + 1)
+            .map(|k| {
+                let a = std::f64::consts::TAU * k as f64 / (MAX_POLYGON_VERTICES + 1) as f64;
+                Vector2::new(a.cos(), a.sin())
+            })
+            .collect();
+        assert!(Polygon::new(&many).unwrap_err().contains("more than"));
     }
 
     #[test]

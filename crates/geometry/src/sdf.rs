@@ -173,9 +173,10 @@ impl SdfGrid {
 
     /// Reads the paper's SDF JSON.
     pub fn read_json(path: &Path) -> Result<SdfGrid, SdfError> {
-        let text = std::fs::read_to_string(path).map_err(|source| SdfError::Io {
+        // An SDF grid is a few MB; a device or a huge file is refused before reading.
+        let text = touchtrack_io::read_input_text(path, 512 << 20).map_err(|e| SdfError::Io {
             path: path.to_path_buf(),
-            source,
+            source: e.into_io(),
         })?;
         let raw: SdfJson = serde_json::from_str(&text).map_err(|source| SdfError::Json {
             path: path.to_path_buf(),

@@ -15,6 +15,17 @@ pub enum ShapeKind {
     Ellip,
 }
 
+impl ShapeKind {
+    /// Its name in files and messages (`disc`, `rect`, `ellip`).
+    pub fn name(&self) -> &'static str {
+        match self {
+            ShapeKind::Disc => "disc",
+            ShapeKind::Rect => "rect",
+            ShapeKind::Ellip => "ellip",
+        }
+    }
+}
+
 /// A planar object outline in its own frame (centred on the origin, axis-aligned).
 ///
 /// Signed distances are exact, positive outside, in metres.

@@ -67,7 +67,15 @@ pub(crate) fn factor_cost(factor: &dyn Factor, vars: &[&Variable]) -> Result<f64
     let c = factor.noise().cost_in_place(r);
     if !c.is_finite() {
         return Err(GraphError::NonFinite {
-            what: format!("residual of factor on {:?}", factor.keys()),
+            what: format!(
+                "residual of factor on {}",
+                factor
+                    .keys()
+                    .iter()
+                    .map(|k| k.to_string())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ),
         });
     }
     Ok(c)

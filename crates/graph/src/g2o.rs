@@ -178,13 +178,17 @@ fn parse_id(path: &Path, line_no: usize, tag: &str, s: &str) -> Result<u64, Grap
     })
 }
 
+/// Largest g2o file [`G2oGraph::read`] accepts (bytes); it is held in memory whole.
+pub const MAX_G2O_BYTES: u64 = 2 << 30;
+
 impl G2oGraph {
-    /// Reads a g2o file.
+    /// Reads a g2o file (a regular file of at most [`MAX_G2O_BYTES`]).
     pub fn read(path: &Path) -> Result<G2oGraph, GraphError> {
-        let text = std::fs::read_to_string(path).map_err(|source| GraphError::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
+        let text =
+            touchtrack_io::read_input_text(path, MAX_G2O_BYTES).map_err(|e| GraphError::Io {
+                path: path.to_path_buf(),
+                source: e.into_io(),
+            })?;
         Self::parse(&text, path)
     }
 

@@ -245,6 +245,76 @@ fn aside_name(parent: &Path, name: &str) -> PathBuf {
     }
 }
 
+/// The process id in an aside name `.NAME.old-PID-NANOS-I`, when `entry` is one for `name`.
+fn aside_pid(entry: &str, name: &str) -> Option<u32> {
+    let rest = entry.strip_prefix(&format!(".{name}.old-"))?;
+    rest.split('-').next()?.parse().ok()
+}
+
+/// Whether process `pid` is running (`None`: cannot tell on this system).
+fn process_alive(pid: u32) -> Option<bool> {
+    let proc = Path::new("/proc");
+    if !proc.join("self").exists() {
+        return None;
+    }
+    Some(pid == std::process::id() || proc.join(pid.to_string()).exists())
+}
+
+/// Finishes a swap that a killed run left half done. The swap renames the old output to
+/// `.NAME.old-PID-…`, renames the new one into place, then deletes the old one; a kill
+/// between the renames leaves no output and the old one aside. A later run that finds such
+/// a folder from a process that no longer runs restores it when the output is missing (the
+/// previous output comes back, so `--force` is needed again), and deletes it when the output
+/// is in place (it was already replaced). Both are said on stderr. Folders of a running
+/// process are left alone: that swap is still in progress.
+pub fn recover_interrupted_swap(target: &Path) -> Result<Vec<String>, OutputError> {
+    let Some(name) = target.file_name().map(|n| n.to_string_lossy().into_owned()) else {
+        return Ok(Vec::new());
+    };
+    let parent = match target.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    let Ok(entries) = std::fs::read_dir(&parent) else {
+        return Ok(Vec::new());
+    };
+    let mut stale: Vec<PathBuf> = entries
+        .filter_map(|e| e.ok())
+        .filter(|e| {
+            let entry = e.file_name().to_string_lossy().into_owned();
+            aside_pid(&entry, &name).is_some_and(|pid| process_alive(pid) == Some(false))
+        })
+        .map(|e| e.path())
+        .collect();
+    stale.sort();
+    let mut said = Vec::new();
+    for aside in stale {
+        let kind = std::fs::symlink_metadata(&aside).map_err(io_error(&aside))?;
+        let present = std::fs::symlink_metadata(target).is_ok();
+        let note = if present {
+            if kind.is_dir() {
+                std::fs::remove_dir_all(&aside).map_err(io_error(&aside))?;
+            } else {
+                std::fs::remove_file(&aside).map_err(io_error(&aside))?;
+            }
+            format!(
+                "removed {}: the previous output, already replaced, left by a killed run",
+                aside.display()
+            )
+        } else {
+            std::fs::rename(&aside, target).map_err(io_error(target))?;
+            format!(
+                "restored {} from {}: a run was killed while replacing it",
+                target.display(),
+                aside.display()
+            )
+        };
+        eprintln!("note: {note}");
+        said.push(note);
+    }
+    Ok(said)
+}
+
 /// Moves `staged` onto `target`, putting an existing `target` aside first and deleting it
 /// only once the new one is in place (restoring it if the second rename fails).
 fn swap_in(
@@ -276,6 +346,7 @@ pub fn write_file_with(
     overwrite: Overwrite,
     fill: impl FnOnce(&mut dyn Write) -> std::io::Result<()>,
 ) -> Result<(), OutputError> {
+    recover_interrupted_swap(path)?;
     if check_target(path, overwrite)? == Some(ExistingKind::Dir) {
         return Err(OutputError::NotRegular {
             path: path.to_path_buf(),
@@ -316,6 +387,7 @@ pub struct OutputDir {
 impl OutputDir {
     /// Starts building `target`, failing now (before any work) if it may not be written.
     pub fn create(target: &Path, overwrite: Overwrite) -> Result<OutputDir, OutputError> {
+        recover_interrupted_swap(target)?;
         check_target(target, overwrite)?;
         let (parent, name) = parent_and_name(target)?;
         let prefix = format!(".{name}.tmp-");
@@ -349,6 +421,205 @@ impl OutputDir {
         }
         Ok(self.target)
     }
+}
+
+/// `raw` made safe as one file or folder name inside an output: characters other than
+/// ASCII letters, digits, `-`, `_`, `.` and `=` become `_`, a leading `.` (which would make
+/// `..`, `.` or a hidden name) becomes `_`, and an empty name becomes `_`. The result never
+/// leaves the folder it is joined to.
+pub fn safe_name(raw: &str) -> String {
+    let mut s: String = raw
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.' | '=') {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect();
+    if s.starts_with('.') {
+        s.replace_range(0..1, "_");
+    }
+    if s.is_empty() {
+        s.push('_');
+    }
+    s
+}
+
+/// A relative path made of [`safe_name`] components (split at `/` and `\`), so an input's
+/// own sub-path can name its output without escaping `--out` (`a/../b` becomes `a/__/b`).
+pub fn safe_relative_path(raw: &str) -> PathBuf {
+    raw.split(['/', '\\'])
+        .filter(|c| !c.is_empty())
+        .map(safe_name)
+        .collect::<PathBuf>()
+}
+
+/// One distinct name per entry of `raw`, in order: each made safe with [`safe_name`] (or,
+/// `as_paths`, [`safe_relative_path`]); a name more than one entry shares becomes
+/// `NAME-1`, `NAME-2` … (by position, skipping any name already taken), so two inputs can
+/// never write the same output, whatever they are called. Compared case-insensitively, as
+/// on macOS and Windows file systems.
+pub fn unique_names(raw: &[String], as_paths: bool) -> Vec<String> {
+    let base: Vec<String> = raw
+        .iter()
+        .map(|r| {
+            if as_paths {
+                let p = safe_relative_path(r);
+                let parts: Vec<String> = p
+                    .components()
+                    .map(|c| c.as_os_str().to_string_lossy().into_owned())
+                    .collect();
+                if parts.is_empty() {
+                    "_".into()
+                } else {
+                    parts.join("/")
+                }
+            } else {
+                safe_name(r)
+            }
+        })
+        .collect();
+    let key = |s: &str| s.to_lowercase();
+    let mut count: std::collections::HashMap<String, usize> = std::collections::HashMap::new();
+    for b in &base {
+        *count.entry(key(b)).or_default() += 1;
+    }
+    let mut taken: std::collections::HashSet<String> = base
+        .iter()
+        .filter(|b| count[&key(b)] == 1)
+        .map(|b| key(b))
+        .collect();
+    let mut out = Vec::with_capacity(base.len());
+    for b in &base {
+        if count[&key(b)] == 1 {
+            out.push(b.clone());
+            continue;
+        }
+        let mut k = 1usize;
+        loop {
+            let candidate = format!("{b}-{k}");
+            if taken.insert(key(&candidate)) {
+                out.push(candidate);
+                break;
+            }
+            k += 1;
+        }
+    }
+    out
+}
+
+/// An input file cannot be read safely.
+#[derive(Debug, thiserror::Error)]
+pub enum InputError {
+    /// Not a regular file (a FIFO, device, socket or folder).
+    #[error("{}: {kind}, not a regular file", path.display())]
+    NotRegular {
+        /// The path.
+        path: PathBuf,
+        /// What it is.
+        kind: &'static str,
+    },
+    /// Larger than the reader accepts.
+    #[error("{}: {size} bytes is more than the {limit} this reader accepts", path.display())]
+    TooLarge {
+        /// The path.
+        path: PathBuf,
+        /// Its size.
+        size: u64,
+        /// The limit.
+        limit: u64,
+    },
+    /// The operating system refused.
+    #[error("{}: {source}", path.display())]
+    Io {
+        /// The path.
+        path: PathBuf,
+        /// The cause.
+        source: std::io::Error,
+    },
+}
+
+/// Checks that `path` is a regular file (following links) of at most `limit` bytes and
+/// returns its size: devices such as `/dev/zero` and FIFOs never end, so they are refused
+/// before a byte is read.
+pub fn check_input_file(path: &Path, limit: u64) -> Result<u64, InputError> {
+    let meta = std::fs::metadata(path).map_err(|source| InputError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let ft = meta.file_type();
+    if !ft.is_file() {
+        return Err(InputError::NotRegular {
+            path: path.to_path_buf(),
+            kind: if ft.is_dir() {
+                "a folder"
+            } else {
+                "a FIFO, socket or device"
+            },
+        });
+    }
+    if meta.len() > limit {
+        return Err(InputError::TooLarge {
+            path: path.to_path_buf(),
+            size: meta.len(),
+            limit,
+        });
+    }
+    Ok(meta.len())
+}
+
+/// Reads a whole regular file of at most `limit` bytes (see [`check_input_file`]); the read
+/// itself stops at `limit + 1` bytes, should the file grow meanwhile.
+pub fn read_input_file(path: &Path, limit: u64) -> Result<Vec<u8>, InputError> {
+    use std::io::Read;
+    let size = check_input_file(path, limit)?;
+    let io = |source| InputError::Io {
+        path: path.to_path_buf(),
+        source,
+    };
+    let file = std::fs::File::open(path).map_err(io)?;
+    let mut bytes = Vec::with_capacity(size.min(limit) as usize);
+    file.take(limit + 1)
+        .read_to_end(&mut bytes)
+        .map_err(|source| InputError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+    if bytes.len() as u64 > limit {
+        return Err(InputError::TooLarge {
+            path: path.to_path_buf(),
+            size: bytes.len() as u64,
+            limit,
+        });
+    }
+    Ok(bytes)
+}
+
+impl InputError {
+    /// As an `std::io::Error` (for readers whose error type wraps one), message kept.
+    pub fn into_io(self) -> std::io::Error {
+        match self {
+            InputError::Io { source, .. } => source,
+            other => {
+                let text = other.to_string();
+                let problem = text
+                    .split_once(": ")
+                    .map_or(text.clone(), |(_, p)| p.to_string());
+                std::io::Error::new(std::io::ErrorKind::InvalidInput, problem)
+            }
+        }
+    }
+}
+
+/// [`read_input_file`] as UTF-8 text.
+pub fn read_input_text(path: &Path, limit: u64) -> Result<String, InputError> {
+    let bytes = read_input_file(path, limit)?;
+    String::from_utf8(bytes).map_err(|e| InputError::Io {
+        path: path.to_path_buf(),
+        source: std::io::Error::new(std::io::ErrorKind::InvalidData, e),
+    })
 }
 
 #[cfg(test)]
@@ -451,5 +722,94 @@ mod tests {
         }
         check_outside_inputs(&root.path().join("elsewhere"), &[&data]).unwrap();
         check_outside_inputs(&root.path().join("data2"), &[&data]).unwrap();
+    }
+
+    #[test]
+    fn safe_names_never_leave_the_folder() {
+        for (raw, want) in [
+            ("..", "_."),
+            (".", "_"),
+            ("", "_"),
+            (".hidden", "_hidden"),
+            ("a/b", "a_b"),
+            ("x y:z", "x_y_z"),
+            ("push_0001", "push_0001"),
+        ] {
+            assert_eq!(safe_name(raw), want, "{raw:?}");
+        }
+        assert_eq!(safe_relative_path("a/../b"), PathBuf::from("a/_./b"));
+        assert_eq!(safe_relative_path("/abs/x"), PathBuf::from("abs/x"));
+        for raw in ["..", "../..", "/", "a/../../b", "..\\x"] {
+            let p = safe_relative_path(raw);
+            assert!(
+                p.components().all(|c| matches!(c, Component::Normal(_))),
+                "{raw:?} → {p:?}"
+            );
+        }
+    }
+
+    #[test]
+    fn unique_names_cannot_collide() {
+        let raw: Vec<String> = ["x", "x", "x-1", "X", "..", "."]
+            .iter()
+            .map(|s| s.to_string())
+            .collect();
+        let names = unique_names(&raw, false);
+        let lower: std::collections::HashSet<String> =
+            names.iter().map(|n| n.to_lowercase()).collect();
+        assert_eq!(lower.len(), names.len(), "{names:?}");
+        assert_eq!(names[2], "x-1", "a unique name keeps itself: {names:?}");
+        let paths: Vec<String> = [
+            "rect_edges/train/episode_0000",
+            "rect_corners/train/episode_0000",
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+        assert_eq!(unique_names(&paths, true), paths);
+    }
+
+    #[cfg(target_os = "linux")]
+    #[test]
+    fn an_interrupted_swap_is_restored_or_cleared() {
+        let root = tempfile::tempdir().unwrap();
+        let target = root.path().join("out");
+        // A swap killed between its renames: no output, the old one aside, its process gone.
+        let aside = root.path().join(".out.old-4000000000-1-0");
+        std::fs::create_dir(&aside).unwrap();
+        std::fs::write(aside.join("keep.txt"), b"old").unwrap();
+        let e = OutputDir::create(&target, Overwrite::Refuse).unwrap_err();
+        assert!(matches!(e, OutputError::Exists { .. }), "{e}");
+        assert_eq!(std::fs::read(target.join("keep.txt")).unwrap(), b"old");
+        assert!(!aside.exists());
+        // Killed after the second rename: the aside copy is stale and goes.
+        std::fs::create_dir(&aside).unwrap();
+        recover_interrupted_swap(&target).unwrap();
+        assert!(!aside.exists() && target.join("keep.txt").exists());
+        // A running process's aside folder is left alone.
+        let live = root
+            .path()
+            .join(format!(".out.old-{}-1-0", std::process::id()));
+        std::fs::create_dir(&live).unwrap();
+        std::fs::remove_dir_all(&target).unwrap();
+        recover_interrupted_swap(&target).unwrap();
+        assert!(live.exists() && !target.exists());
+    }
+
+    #[cfg(unix)]
+    #[test]
+    fn devices_and_large_files_are_refused_as_inputs() {
+        let e = read_input_file(Path::new("/dev/zero"), 1 << 20).unwrap_err();
+        assert!(e.to_string().contains("not a regular file"), "{e}");
+        let root = tempfile::tempdir().unwrap();
+        let f = root.path().join("big");
+        std::fs::write(&f, vec![b'x'; 100]).unwrap();
+        assert!(read_input_file(&f, 99)
+            .unwrap_err()
+            .to_string()
+            .contains("more than"));
+        assert_eq!(read_input_file(&f, 100).unwrap().len(), 100);
+        let e = read_input_file(root.path(), 100).unwrap_err();
+        assert!(e.to_string().contains("a folder"), "{e}");
     }
 }

@@ -467,7 +467,11 @@ impl KeypointAutoencoder {
         if cfg.get("kind").and_then(|k| k.as_str()) != Some("keypoint-autoencoder") {
             return Err(LearnError::Model {
                 path,
-                problem: format!("not a keypoint auto-encoder (kind {:?})", cfg.get("kind")),
+                problem: format!(
+                    "not a keypoint auto-encoder (kind {})",
+                    cfg.get("kind")
+                        .map_or("missing".to_string(), |k| k.to_string())
+                ),
             });
         }
         let config: AutoencoderConfig = serde_json::from_value(cfg["architecture"].clone())
@@ -488,12 +492,16 @@ impl KeypointAutoencoder {
             || !config.input.is_multiple_of(1 << (config.blocks.len() - 1))
             || !(config.blob_sigma.is_finite() && config.blob_sigma > 0.0)
         {
-            return Err(bad(format!("architecture is out of range: {config:?}")));
+            return Err(bad(format!(
+                "architecture is out of range: {}",
+                serde_json::to_string(&config).unwrap_or_default()
+            )));
         }
         let dim = cfg.get("feature_dim").and_then(|d| d.as_u64());
         if dim != Some(2 * config.keypoints as u64) {
             return Err(bad(format!(
-                "feature_dim {dim:?} does not match {} keypoints",
+                "feature_dim {} does not match {} keypoints",
+                dim.map_or("missing".to_string(), |d| d.to_string()),
                 config.keypoints
             )));
         }

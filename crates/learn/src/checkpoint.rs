@@ -96,6 +96,9 @@ pub fn save_into(
         path: weights_path.clone(),
         problem: e.to_string(),
     })?;
+    // Rewritten through our writer: the serialiser's own file is private (0600), every
+    // other output is an ordinary 0644 file.
+    touchtrack_data::write_atomic(&weights_path, &weights)?;
     let mut config = config.clone();
     let stamp = fingerprints(&config, &weights);
     if let Some(o) = config.as_object_mut() {

@@ -71,6 +71,43 @@ impl FeatureExtractor {
     }
 }
 
+/// FNV-1a over a feature folder's config then weights bytes (16 hex digits).
+pub fn features_checksum(dir: &Path) -> Result<String, LearnError> {
+    let mut bytes = Vec::new();
+    for f in [checkpoint::CONFIG, checkpoint::WEIGHTS] {
+        let path = dir.join(f);
+        let b = touchtrack_io::read_input_file(&path, 1 << 32).map_err(|e| LearnError::Model {
+            path: path.clone(),
+            problem: format!("cannot read: {e}"),
+        })?;
+        bytes.extend_from_slice(&(b.len() as u64).to_le_bytes());
+        bytes.extend_from_slice(&b);
+    }
+    Ok(touchtrack_data::checksum(&bytes))
+}
+
+/// Refuses a `features/` folder other than the one the transform network was trained on.
+fn check_features_checksum(fdir: &Path, expected: Option<&str>) -> Result<(), LearnError> {
+    let Some(expected) = expected else {
+        return Err(LearnError::Model {
+            path: fdir.to_path_buf(),
+            problem: "the transform network records no checksum of its auto-encoder (saved by \
+                      an older touchtrack), so features/ cannot be checked: retrain the \
+                      transform network"
+                .into(),
+        });
+    };
+    if features_checksum(fdir)? != expected {
+        return Err(LearnError::Model {
+            path: fdir.to_path_buf(),
+            problem: "is not the auto-encoder this transform network was trained with \
+                      (checksum mismatch): restore it or retrain the transform network"
+                .into(),
+        });
+    }
+    Ok(())
+}
+
 /// Feature extractor + transform network: from two tactile images to `T_ij`.
 pub struct TactileModel {
     /// Image → features.
@@ -93,6 +130,7 @@ impl TactileModel {
                         problem: "keypoint model without its auto-encoder (expected features/config.json)".into(),
                     });
                 }
+                check_features_checksum(&fdir, transform.config.features_fnv1a64.as_deref())?;
                 let ae = KeypointAutoencoder::load(&fdir)?;
                 if 2 * ae.config.keypoints != transform.config.feature_dim {
                     return Err(LearnError::Model {
@@ -114,7 +152,8 @@ impl TactileModel {
     }
 
     /// Saves the transform network into `dir` and, for keypoint features, a copy of the
-    /// auto-encoder folder `autoencoder_dir` into `dir/features`.
+    /// auto-encoder folder `autoencoder_dir` into `dir/features`; the network's config must
+    /// then carry that folder's [`features_checksum`] (set it before saving).
     pub fn save_bundle(
         transform: &TransformNet,
         autoencoder_dir: Option<&Path>,
@@ -136,6 +175,12 @@ impl TactileModel {
             let src = autoencoder_dir.ok_or_else(|| {
                 LearnError::Invalid("a keypoint transform model needs its auto-encoder".into())
             })?;
+            if transform.config.features_fnv1a64.as_deref() != Some(&features_checksum(src)?) {
+                return Err(LearnError::Invalid(format!(
+                    "the transform network's features_fnv1a64 is not the checksum of {}",
+                    src.display()
+                )));
+            }
             let dst = dir.join(FEATURES_DIR);
             std::fs::create_dir_all(&dst).map_err(|e| LearnError::Model {
                 path: dst.clone(),

@@ -107,6 +107,25 @@ pub struct TransformConfig {
     /// image alone decides, and any two images of one contact episode make a pair.
     #[serde(default = "class_conditioned_default")]
     pub class_conditioned: bool,
+    /// What it was trained on (shapes, classes, image size): `eval` and `track` warn when
+    /// used outside it, and refuse another image size.
+    #[serde(default)]
+    pub domain: Option<ModelDomain>,
+    /// Checksum of its feature extractor's files (`features/config.json` then
+    /// `features/model.safetensors`), so a swapped auto-encoder is refused.
+    #[serde(default)]
+    pub features_fnv1a64: Option<String>,
+}
+
+/// The data a tactile model was trained on, to check later inputs against.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ModelDomain {
+    /// Shapes of the training recordings (`disc`, `rect`, `ellip`).
+    pub shapes: Vec<String>,
+    /// Contact classes with training pairs (an untrained class's outputs mean nothing).
+    pub classes: Vec<String>,
+    /// Tactile image size `[width, height]`.
+    pub image_size: [u32; 2],
 }
 
 fn class_conditioned_default() -> bool {
@@ -259,6 +278,8 @@ impl TransformConfig {
             provenance: None,
             uncertainty: None,
             class_conditioned: true,
+            domain: None,
+            features_fnv1a64: None,
         }
     }
 

@@ -48,7 +48,7 @@ fn seq_layout_round_trips_and_rejects_bad_files() {
     check(&v.to_string(), "contact_flag has");
     let mut v: serde_json::Value = serde_json::from_str(&text).unwrap();
     v["obj_poses2d__world"][3][0] = serde_json::json!(null);
-    check(&v.to_string(), "invalid JSON");
+    check(&v.to_string(), "field obj_poses2d__world[3][0]");
     let mut v: serde_json::Value = serde_json::from_str(&text).unwrap();
     for k in [
         "obj_poses2d__world",

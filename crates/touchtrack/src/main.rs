@@ -45,21 +45,26 @@ enum Command {
 
 fn main() {
     let cli = Cli::parse();
+    let ok = |r: anyhow::Result<()>| r.map(|()| 0);
     let result = match cli.command {
-        Command::Solve(args) => commands::solve::run(&args),
-        Command::Demo(args) => commands::demo::run(&args),
-        Command::Simulate(args) => commands::simulate::run(&args),
-        Command::Train(args) => commands::train::run(&args),
-        Command::Inspect(args) => commands::inspect::run(&args),
-        Command::Bench(args) => commands::bench::run(&args),
-        Command::Track(args) => commands::eval::run_track(&args),
-        Command::Eval(args) => commands::eval::run_eval(&args),
+        Command::Solve(args) => ok(commands::solve::run(&args)),
+        Command::Demo(args) => ok(commands::demo::run(&args)),
+        Command::Simulate(args) => ok(commands::simulate::run(&args)),
+        Command::Train(args) => ok(commands::train::run(&args)),
+        Command::Inspect(args) => ok(commands::inspect::run(&args)),
+        Command::Bench(args) => ok(commands::bench::run(&args)),
+        Command::Track(args) => ok(commands::eval::run_track(&args)),
+        Command::Eval(args) => ok(commands::eval::run_eval(&args)),
         Command::TrackLog(args) => commands::pushlog::run_track_log(&args),
-        Command::SimulatePush(args) => commands::pushlog::run_simulate_push(&args),
+        Command::SimulatePush(args) => ok(commands::pushlog::run_simulate_push(&args)),
     };
-    if let Err(e) = result {
-        eprintln!("error: {}", error_message(&e));
-        std::process::exit(1);
+    match result {
+        Ok(0) => {}
+        Ok(status) => std::process::exit(status),
+        Err(e) => {
+            eprintln!("error: {}", error_message(&e));
+            std::process::exit(1);
+        }
     }
 }
 

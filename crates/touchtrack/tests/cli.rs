@@ -163,7 +163,16 @@ fn demo_runs_the_whole_pipeline_and_is_deterministic() {
             );
         }
     }
+    // The report names where its data and model are, and which world the data came from.
+    assert_eq!(
+        v["eval"]["data_provenance"]["world"], "realistic",
+        "{}",
+        v["eval"]
+    );
+    assert!(v["eval"]["data"].as_str().unwrap().ends_with("a/data"));
+    assert!(!v.to_string().contains(".tmp-"), "a staging path leaked");
     let html = std::fs::read_to_string(d.join("a/report/report.html")).unwrap();
+    assert!(html.contains("realistic world"));
     // Four tracking plots and the tactile σ's reliability diagram.
     assert_eq!(html.matches("src=\"data:image/png;base64,").count(), 5);
     // The default transform network reports its own σ, calibrated per shape on the test pairs.
@@ -592,9 +601,10 @@ fn track_and_eval_on(
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let est: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(tracked.join("rect/seq_0001.json")).unwrap())
-            .unwrap();
+    let est: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(tracked.join("rect/seq/seq_0001.json")).unwrap(),
+    )
+    .unwrap();
     assert_eq!(est["steps"].as_array().unwrap().len(), 300);
     assert!(tracked.join("summary.json").is_file());
 

@@ -177,11 +177,15 @@ fn track_log_and_simulate_push_from_the_command_line() {
     args.push(&mit);
     let summary = ok(&args);
     assert_eq!(
-        summary
+        summary["summary"]
             .as_array()
             .expect("stdout is the JSON summary")
             .len(),
         4
+    );
+    assert_eq!(
+        (summary["n_scored"].as_u64(), summary["n_failed"].as_u64()),
+        (Some(2), Some(0))
     );
     for f in [
         "summary.json",

@@ -126,6 +126,10 @@ fn a_realistic_world_is_recorded_and_the_estimator_never_reads_it() {
     // Rewrite the recorded world: nothing the estimator reports may change.
     rec["world"] = serde_json::json!({"level": 99, "support": [], "note": "not read"});
     std::fs::write(&json, serde_json::to_string(&rec).unwrap()).unwrap();
+    // The manifest's checksums would refuse the edited file; write it anew over the edit.
+    let manifest = touchtrack_data::Manifest::read(&data.join("manifest.json")).unwrap();
+    std::fs::remove_file(data.join("manifest.json")).unwrap();
+    manifest.write(&data).unwrap();
     assert_eq!(before, eval("r2"));
     std::fs::remove_dir_all(&d).ok();
 }

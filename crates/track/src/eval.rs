@@ -401,12 +401,12 @@ pub fn object_sdf(seq: &Recording) -> Result<Arc<dyn SignedDistance>, TrackError
             let stored = grid.sample(&p).value;
             if (exact - stored).abs() > tolerance {
                 return Err(TrackError::Invalid(format!(
-                    "{}: the SDF is {stored:.4} m at ({:.3}, {:.3}) but the shape {:?} recorded in {} \
+                    "{}: the SDF is {stored:.4} m at ({:.3}, {:.3}) but the {} recorded in {} \
                      gives {exact:.4} m: not this object's SDF",
                     path.display(),
                     p.x,
                     p.y,
-                    shape,
+                    shape.kind().name(),
                     seq.source.display()
                 )));
             }

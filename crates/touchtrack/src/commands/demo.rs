@@ -7,6 +7,7 @@ use crate::commands::eval::{self, EvalArgs, RunOptions};
 use crate::commands::simulate::{self, SimulateArgs, WorldChoice};
 use crate::commands::train::{self, FeaturesArgs, TransformArgs};
 use anyhow::Result;
+use clap::builder::TypedValueParser;
 use clap::Args;
 use serde_json::json;
 use std::ffi::OsStr;
@@ -29,8 +30,8 @@ pub struct DemoArgs {
     /// Tactile image size WxH.
     #[arg(long, default_value = "64x64")]
     pub image_size: super::simulate::ImageSize,
-    /// Auto-encoder epochs.
-    #[arg(long, default_value_t = 6)]
+    /// Auto-encoder epochs, 1 to 10000.
+    #[arg(long, default_value_t = 6, value_parser = clap::value_parser!(u64).range(1..=10_000).map(|v| v as usize))]
     pub epochs: usize,
     /// The world the sequences are simulated in.
     #[arg(long, value_enum, default_value = "realistic")]
@@ -113,6 +114,15 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         args.json,
     )?;
     let t_tf = start.elapsed().as_secs_f64();
+    // The reports name where the model will be, not the staging folder it is built in.
+    let (mut ae, mut tf) = (ae, tf);
+    ae["model"] = json!(args
+        .out
+        .join("models")
+        .join("autoencoder")
+        .display()
+        .to_string());
+    tf["model"] = json!(args.out.join("models").join("learnt").display().to_string());
     say("[4/4] tracking the test sequences (used neither for training nor for calibration) in every mode".into());
     let report = out.path().join("report");
     let metrics = eval::evaluate(
@@ -121,6 +131,10 @@ pub fn run(args: &DemoArgs) -> Result<()> {
                 seed: args.seed,
                 model: Some(tf_dir.clone()),
                 json: args.json,
+                final_paths: Some(eval::FinalPaths {
+                    data: args.out.join("data"),
+                    model: Some(args.out.join("models").join("learnt")),
+                }),
                 ..args_with([OsStr::new("--data"), data.as_os_str()])?
             },
             modes: Vec::new(),

@@ -143,6 +143,20 @@ pub struct RunOptions {
     /// endless streams; default: smooth the whole sequence.
     #[arg(long, value_parser = clap::value_parser!(u64).range(41..=1_000_000_000).map(|v| v as usize))]
     pub fixed_lag: Option<usize>,
+    /// Where the data and model will be once the caller's output is in place (`demo` builds
+    /// them in a staging folder): the paths the report names.
+    #[arg(skip)]
+    pub final_paths: Option<FinalPaths>,
+}
+
+/// The paths a report names for its data and model, when they differ from where they are
+/// read now.
+#[derive(Clone, Debug, Default)]
+pub struct FinalPaths {
+    /// The dataset.
+    pub data: PathBuf,
+    /// The model.
+    pub model: Option<PathBuf>,
 }
 
 impl RunOptions {
@@ -236,6 +250,8 @@ pub struct Selection {
     /// The tactile model's σ calibration on these recordings' pairs, per shape (filled by
     /// [`run_modes`] when the learnt mode ran).
     pub calibration: BTreeMap<String, Calibration>,
+    /// What looked wrong but did not stop the run (a model used outside its training data).
+    pub warnings: Vec<String>,
 }
 
 /// The recordings of `opts.split` under `opts.protocol`, at most `opts.max_sequences` per
@@ -312,6 +328,7 @@ pub fn select_recordings(opts: &RunOptions) -> Result<Selection> {
         layout: ds.layout,
         protocol,
         calibration: BTreeMap::new(),
+        warnings: Vec::new(),
     })
 }
 
@@ -379,6 +396,96 @@ fn check_overlap(model: &TactileModel, recordings: &[Recording], opts: &RunOptio
     )
 }
 
+/// Checks the recordings against what the model was trained on: another image size, a
+/// shape or a contact class the model never trained on is warned about (its tactile factors
+/// are then extrapolation), as is a model that does not record its domain.
+fn domain_warnings(model: &TactileModel, recordings: &[Recording]) -> Result<Vec<String>> {
+    let Some(d) = &model.transform.config.domain else {
+        return Ok(vec![
+            "the tactile model does not record what it was trained on (saved by an older \
+             touchtrack), so its use on these recordings cannot be checked"
+                .into(),
+        ]);
+    };
+    let mut shapes = std::collections::BTreeSet::new();
+    let mut classes = std::collections::BTreeSet::new();
+    let mut sizes = std::collections::BTreeSet::new();
+    for r in recordings {
+        if let Some(i) = r.images.first() {
+            let (w, h) = image::image_dimensions(i)
+                .map_err(|e| anyhow::anyhow!("{}: not a readable image: {e}", i.display()))?;
+            if [w, h] != d.image_size {
+                sizes.insert(format!("{w}×{h}"));
+            }
+        }
+        let kind = r.shape.kind().name();
+        if !d.shapes.iter().any(|s| s == kind) {
+            shapes.insert(kind);
+        }
+        for c in r.class.iter().flatten() {
+            if !d.classes.iter().any(|k| k == c.name()) {
+                classes.insert(c.name());
+            }
+        }
+    }
+    let mut out = Vec::new();
+    let list =
+        |v: &std::collections::BTreeSet<&str>| v.iter().copied().collect::<Vec<_>>().join(", ");
+    if !shapes.is_empty() {
+        out.push(format!(
+            "the tactile model was trained on {} only, not on {}: its tactile factors there are \
+             extrapolation",
+            d.shapes.join(", "),
+            list(&shapes)
+        ));
+    }
+    if !sizes.is_empty() {
+        out.push(format!(
+            "tactile images are {}, the model was trained on {}×{}: features come from images \
+             resampled to the network's input, which the model never saw at this size",
+            sizes.iter().cloned().collect::<Vec<_>>().join(", "),
+            d.image_size[0],
+            d.image_size[1]
+        ));
+    }
+    if !classes.is_empty() {
+        out.push(format!(
+            "the tactile model had no training pairs of contact class {} (trained: {}): its \
+             factors for those contacts are extrapolation",
+            list(&classes),
+            d.classes.join(", ")
+        ));
+    }
+    Ok(out)
+}
+
+/// The dataset's provenance as its manifest states it (generator, seed, world), for reports.
+pub fn data_provenance(data: &Path) -> serde_json::Map<String, serde_json::Value> {
+    let manifest = touchtrack_data::manifest::find_manifest_root(data).and_then(|root| {
+        touchtrack_data::Manifest::read(&root.join(touchtrack_data::MANIFEST)).ok()
+    });
+    let Some(m) = manifest else {
+        let mut out = serde_json::Map::new();
+        out.insert(
+            "note".into(),
+            json!("no manifest.json: a recording, not a touchtrack simulation; its world is the real one"),
+        );
+        return out;
+    };
+    let mut info = m.info.clone();
+    if let Some(level) = info.get("world_level").and_then(|v| v.as_f64()) {
+        let name = match level {
+            0.0 => "ideal".to_string(),
+            0.5 => "realistic".to_string(),
+            1.0 => "hard".to_string(),
+            l => format!("level {l}"),
+        };
+        info.insert("world".into(), json!(name));
+    }
+    info.remove("layouts");
+    info
+}
+
 /// Loads the model, perceives every sequence once and runs each mode on each.
 pub fn run_modes(opts: &RunOptions, modes: &[Mode]) -> Result<(Vec<SequenceRun>, Selection)> {
     opts.validate()?;
@@ -402,6 +509,13 @@ pub fn run_modes(opts: &RunOptions, modes: &[Mode]) -> Result<(Vec<SequenceRun>,
         .filter(|_| modes.iter().any(|m| m.needs_model()))
     {
         check_overlap(m, &selection.recordings, opts)?;
+    }
+    let mut selection = selection;
+    if let Some(m) = model.as_deref() {
+        selection.warnings = domain_warnings(m, &selection.recordings)?;
+        for w in &selection.warnings {
+            eprintln!("warning: {w}");
+        }
     }
     let seqs = &selection.recordings;
     let pb = progress_bar(seqs.len() as u64, "perceive", opts.json)?;
@@ -461,7 +575,6 @@ pub fn run_modes(opts: &RunOptions, modes: &[Mode]) -> Result<(Vec<SequenceRun>,
         })
         .collect::<Result<Vec<_>, _>>()?;
     pb.finish_and_clear();
-    let mut selection = selection;
     if let (Some(m), true) = (model.as_deref(), use_model) {
         selection.calibration = calibration_by_shape(&selection.recordings, &perceived, m)?;
     }
@@ -557,6 +670,10 @@ pub struct EvalMetrics {
     pub summary: touchtrack_track::eval::EvalSummary,
     /// Calibration of the tactile model's σ on the scored recordings' pairs, per shape.
     pub tactile_calibration: BTreeMap<String, Calibration>,
+    /// Where the data came from, as its manifest says (generator, seed, world …).
+    pub data_provenance: serde_json::Map<String, serde_json::Value>,
+    /// What looked wrong but did not stop the run.
+    pub warnings: Vec<String>,
 }
 
 impl EvalMetrics {
@@ -582,9 +699,15 @@ pub fn metrics_json(runs: &[SequenceRun], selection: &Selection, opts: &RunOptio
             }
         })
         .collect();
+    let (data, model) = match &opts.final_paths {
+        Some(f) => (f.data.clone(), f.model.clone()),
+        None => (opts.data.clone(), opts.model.clone()),
+    };
     EvalMetrics {
-        data: opts.data.display().to_string(),
-        model: opts.model.as_ref().map(|m| m.display().to_string()),
+        data: data.display().to_string(),
+        model: model.as_ref().map(|m| m.display().to_string()),
+        data_provenance: data_provenance(&opts.data),
+        warnings: selection.warnings.clone(),
         split: opts.split.name(),
         split_rule: opts.dataset.split_rule.clone(),
         layout: selection.layout,
@@ -695,8 +818,15 @@ pub fn run_track(args: &TrackArgs) -> Result<()> {
     let overwrite = args.run.prepare_output(&args.out)?;
     let (runs, selection) = run_modes(&args.run, &mode)?;
     let metrics = metrics_json(&runs, &selection, &args.run);
+    // One file per recording, named by its path in the dataset (ids are unique there; the
+    // names are made safe and distinct again, so no two estimates can share a file).
+    let ids: Vec<String> = runs.iter().map(|r| r.id.clone()).collect();
+    let files: Vec<String> = touchtrack_io::unique_names(&ids, true)
+        .into_iter()
+        .map(|n| format!("{n}.json"))
+        .collect();
     crate::commands::write_dir(&args.out, overwrite, |dir| {
-        for r in &runs {
+        for (r, file) in runs.iter().zip(&files) {
             let rows: Vec<serde_json::Value> = (0..r.truth.len())
                 .map(|t| {
                     json!({
@@ -713,20 +843,25 @@ pub fn run_track(args: &TrackArgs) -> Result<()> {
                 })
                 .collect();
             let doc = json!({
-                "sequence": r.name, "shape": shape_name(r.shape), "mode": r.mode.name(),
-                "final": r.final_smoothed(), "causal_rmse": r.causal_rmse(),
-                "steps": rows,
+                "sequence": r.name, "id": r.id, "shape": shape_name(r.shape),
+                "mode": r.mode.name(), "final": r.final_smoothed(),
+                "causal_rmse": r.causal_rmse(), "steps": rows,
             });
-            let sub = dir.join(shape_name(r.shape));
-            std::fs::create_dir_all(&sub)?;
-            std::fs::write(
-                sub.join(format!("{}.json", r.name)),
-                serde_json::to_string_pretty(&doc)?,
-            )?;
+            let path = dir.join(file);
+            if let Some(parent) = path.parent() {
+                std::fs::create_dir_all(parent)?;
+            }
+            std::fs::write(&path, serde_json::to_string_pretty(&doc)?)?;
         }
+        let mut summary = metrics.to_json();
+        summary["estimates"] = runs
+            .iter()
+            .zip(&files)
+            .map(|(r, f)| json!({"id": r.id, "file": f}))
+            .collect();
         std::fs::write(
             dir.join("summary.json"),
-            serde_json::to_string_pretty(&metrics.to_json())?,
+            serde_json::to_string_pretty(&summary)?,
         )?;
         Ok(())
     })?;

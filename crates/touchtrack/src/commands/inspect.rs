@@ -7,7 +7,7 @@ use image::{Rgb, RgbImage};
 use serde_json::json;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use touchtrack_data::{read_seq_dataset, write_png, SeqOnDisk};
+use touchtrack_data::{read_seq_dataset_checked, write_png, DatasetChecksums, SeqOnDisk};
 use touchtrack_geometry::Pose2;
 
 /// Arguments of `touchtrack inspect`.
@@ -39,7 +39,8 @@ fn default_out(dir: &Path) -> PathBuf {
 pub fn run(args: &InspectArgs) -> Result<()> {
     let out_dir = args.out.clone().unwrap_or_else(|| default_out(&args.dir));
     let overwrite = crate::commands::prepare_output(&out_dir, args.force, &[&args.dir])?;
-    let seqs: Vec<SeqOnDisk> = read_seq_dataset(&args.dir)?;
+    let (seqs, checksums) = read_seq_dataset_checked(&args.dir)?;
+    check_frames(&args.dir, &seqs, checksums.as_deref())?;
     let mut frames = 0usize;
     let mut contact = 0usize;
     let mut episodes_hist: BTreeMap<usize, usize> = BTreeMap::new();
@@ -62,7 +63,7 @@ pub fn run(args: &InspectArgs) -> Result<()> {
             *class_hist.entry(c.name().to_string()).or_default() += 1;
         }
         *shape_hist
-            .entry(format!("{:?}", r.shape.kind()).to_lowercase())
+            .entry(r.shape.kind().name().to_string())
             .or_default() += 1;
     }
     let sheet = out_dir.join("contact_sheet.png");
@@ -115,6 +116,50 @@ pub fn run(args: &InspectArgs) -> Result<()> {
                 .join(", ")
         );
         println!("wrote          {} and {}", sheet.display(), traj.display());
+    }
+    Ok(())
+}
+
+/// Every frame image must lie inside the dataset (a link to a file elsewhere is refused),
+/// match the manifest's checksum and decode as a PNG of the recorded size: a healthy dataset
+/// is one that every reader can read whole.
+fn check_frames(
+    dir: &Path,
+    seqs: &[SeqOnDisk],
+    checksums: Option<&DatasetChecksums>,
+) -> Result<()> {
+    let root = touchtrack_data::manifest::find_manifest_root(dir)
+        .unwrap_or_else(|| dir.to_path_buf())
+        .canonicalize()?;
+    for s in seqs {
+        for i in 0..s.record.len() {
+            let p = s.image_path(i);
+            let real = p
+                .canonicalize()
+                .map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
+            if !real.starts_with(&root) {
+                anyhow::bail!(
+                    "{}: leads to {}, outside the dataset {} (a link to another file)",
+                    p.display(),
+                    real.display(),
+                    root.display()
+                );
+            }
+            let bytes = touchtrack_data::read_png_bytes(&p)?;
+            if let Some(c) = checksums {
+                c.verify(&p, &touchtrack_data::checksum(&bytes))?;
+            }
+            let img = touchtrack_data::decode_png(&p, &bytes)?;
+            let [w, h] = s.record.image_size;
+            if img.dimensions() != (w, h) {
+                anyhow::bail!(
+                    "{}: is {}×{}, the sequence says {w}×{h}",
+                    p.display(),
+                    img.width(),
+                    img.height()
+                );
+            }
+        }
     }
     Ok(())
 }

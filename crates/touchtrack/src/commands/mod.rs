@@ -21,7 +21,17 @@ pub fn prepare_output(
     force: bool,
     inputs: &[&std::path::Path],
 ) -> anyhow::Result<touchtrack_io::Overwrite> {
-    touchtrack_io::check_outside_inputs(out, inputs)?;
+    // A sub-folder of a dataset (`data/sim/disc`) is read through the manifest above it, so
+    // the whole dataset is the input.
+    let roots: Vec<std::path::PathBuf> = inputs
+        .iter()
+        .filter(|p| p.is_dir())
+        .filter_map(|p| touchtrack_data::manifest::find_manifest_root(p))
+        .collect();
+    let mut all: Vec<&std::path::Path> = inputs.to_vec();
+    all.extend(roots.iter().map(|p| p.as_path()));
+    touchtrack_io::check_outside_inputs(out, &all)?;
+    touchtrack_io::recover_interrupted_swap(out)?;
     let overwrite = touchtrack_io::Overwrite::from_force(force);
     touchtrack_io::check_target(out, overwrite)?;
     Ok(overwrite)

@@ -3,6 +3,7 @@
 
 use crate::commands::{prepare_output, progress_bar, write_dir};
 use anyhow::{bail, Context, Result};
+use clap::builder::TypedValueParser;
 use clap::{Args, ValueEnum};
 use std::path::{Path, PathBuf};
 use touchtrack_data::{read_push_log, write_push_log, ObjectSpec, PushLog, PushLogFormat};
@@ -40,10 +41,10 @@ pub struct ObjectFlags {
     #[arg(long, allow_hyphen_values = true)]
     pub vertices: Option<String>,
     /// Corner rounding radius (m; rectangles and polygons).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub corner_radius: Option<f64>,
     /// The pusher's probe radius (m; overrides the log's).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub probe_radius: Option<f64>,
 }
 
@@ -134,7 +135,10 @@ impl ObjectFlags {
             )
         })?;
         if !(radius.is_finite() && radius >= 0.0) {
-            bail!("--probe-radius {radius}: expected a radius ≥ 0 in metres");
+            bail!(
+                "--probe-radius {}: expected a radius ≥ 0 in metres",
+                touchtrack_data::short_number(radius)
+            );
         }
         Ok((outline, radius))
     }
@@ -193,19 +197,22 @@ pub struct TrackLogArgs {
     #[arg(long, allow_hyphen_values = true)]
     pub initial_pose: Option<String>,
     /// σ of the contact-force direction factor (rad); 0 turns it off.
-    #[arg(long, default_value_t = touchtrack_track::pushlog::DEFAULT_FORCE_DIRECTION_SIGMA)]
+    #[arg(long, allow_negative_numbers = true, default_value_t = touchtrack_track::pushlog::DEFAULT_FORCE_DIRECTION_SIGMA)]
     pub force_direction_sigma: f64,
     /// Friction-cone half-angle of the force direction factor (rad): a force within it of the
     /// normal costs nothing.
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, allow_negative_numbers = true, default_value_t = 0.0)]
     pub friction_cone: f64,
     /// σ of the SDF factor (m).
-    #[arg(long, default_value_t = touchtrack_track::pushlog::DEFAULT_SDF_SIGMA)]
+    #[arg(long, allow_negative_numbers = true, default_value_t = touchtrack_track::pushlog::DEFAULT_SDF_SIGMA)]
     pub sdf_sigma: f64,
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
 }
+
+/// Most logs one `track-log` run takes.
+const MAX_LOGS: usize = 100_000;
 
 fn log_files(inputs: &[PathBuf]) -> Result<Vec<PathBuf>> {
     let mut out = Vec::new();
@@ -223,6 +230,9 @@ fn log_files(inputs: &[PathBuf]) -> Result<Vec<PathBuf>> {
             out.extend(found);
         } else {
             out.push(p.clone());
+        }
+        if out.len() > MAX_LOGS {
+            bail!("more than {MAX_LOGS} logs: run them in batches");
         }
     }
     Ok(out)
@@ -275,100 +285,158 @@ impl TrackLogArgs {
     }
 }
 
-/// Runs `track-log`.
-pub fn run_track_log(args: &TrackLogArgs) -> Result<()> {
-    let files = log_files(&args.logs)?;
-    let inputs: Vec<&Path> = files.iter().map(|p| p.as_path()).collect();
-    let overwrite = prepare_output(&args.out, args.force, &inputs)?;
-    // Read and check every log before any work, so a bad file fails fast.
-    let mut jobs = Vec::with_capacity(files.len());
-    for f in &files {
-        let log = read_push_log(f)?;
-        let (outline, radius) = args.object.resolve(&log)?;
-        let opts = args.options(outline, radius)?;
-        jobs.push((log, opts));
-    }
-    let bar = progress_bar(jobs.len() as u64, "track-log", args.quiet)?;
-    let mut runs = Vec::with_capacity(jobs.len());
-    for (log, opts) in &jobs {
-        bar.set_message(log.path.display().to_string());
-        runs.push(track_log(log, opts)?);
-        bar.inc(1);
-    }
-    bar.finish_and_clear();
-    let names = unique_names(&files);
-    let summary = summarise(&runs);
-    write_dir(&args.out, overwrite, |dir| {
-        for (((log, opts), run), name) in jobs.iter().zip(&runs).zip(&names) {
-            let sub = dir.join(name);
-            std::fs::create_dir_all(&sub)?;
-            touchtrack_data::write_atomic(
-                &sub.join("trajectory.csv"),
-                trajectory_csv(run).as_bytes(),
-            )?;
-            touchtrack_data::write_atomic(
-                &sub.join("metrics.json"),
-                &serde_json::to_vec_pretty(&run_json(log, run))?,
-            )?;
-            let png = crate::commands::plots::push_overlay_plot(&opts.outline, run, name)?;
-            touchtrack_data::write_atomic(&sub.join("overlay.png"), &png)?;
-        }
-        let all = serde_json::json!({
-            "logs": jobs.iter().zip(&runs).zip(&names).map(|(((log, _), run), name)| {
-                serde_json::json!({"name": name, "file": log.path, "metrics": run_json(log, run)})
-            }).collect::<Vec<_>>(),
-            "summary": summary,
-        });
-        touchtrack_data::write_atomic(
-            &dir.join("summary.json"),
-            &serde_json::to_vec_pretty(&all)?,
-        )?;
-        Ok(())
-    })?;
-    // With --json, stdout is the JSON alone and the table goes to stderr.
-    let table = summary_text(&jobs, &runs, &names, &summary);
-    if args.json {
-        eprint!("{table}");
-        println!("{}", serde_json::to_string_pretty(&summary)?);
-    } else {
-        print!("{table}");
-    }
-    eprintln!("wrote {}", args.out.display());
-    Ok(())
+/// One log of a batch: tracked, or the reason it could not be.
+struct LogOutcome {
+    file: PathBuf,
+    name: String,
+    warnings: Vec<String>,
+    result: std::result::Result<(PushLog, LogTrackOptions, LogRun), String>,
 }
 
-/// Folder names per log: the file stem, numbered where two logs share one.
-fn unique_names(files: &[PathBuf]) -> Vec<String> {
+/// Reads, checks and tracks one log; its setup warnings are collected in `warnings`.
+fn track_one(
+    args: &TrackLogArgs,
+    file: &Path,
+    warnings: &mut Vec<String>,
+) -> Result<(PushLog, LogTrackOptions, LogRun)> {
+    let log = read_push_log(file)?;
+    let (outline, radius) = args.object.resolve(&log)?;
+    let found = touchtrack_data::check_setup(&log, &outline, radius)
+        .map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
+    warnings.extend(found);
+    let opts = args.options(outline, radius)?;
+    let run = track_log(&log, &opts)?;
+    Ok((log, opts, run))
+}
+
+/// Exit status of a batch in which some logs failed (0: all tracked; none tracked is an
+/// error, status 1).
+pub const SOME_FAILED: i32 = 2;
+
+/// Runs `track-log`: every log it can, each failure reported beside the others. Returns the
+/// exit status.
+pub fn run_track_log(args: &TrackLogArgs) -> Result<i32> {
+    // Flags are checked once, before any log is read.
+    args.object.spec()?;
+    let files = log_files(&args.logs)?;
+    let mut inputs: Vec<&Path> = files.iter().map(|p| p.as_path()).collect();
+    inputs.extend(args.logs.iter().map(|p| p.as_path()));
+    let overwrite = prepare_output(&args.out, args.force, &inputs)?;
     let stems: Vec<String> = files
         .iter()
         .map(|f| {
             f.file_stem()
-                .map(|s| {
-                    s.to_string_lossy().replace(
-                        |c: char| {
-                            !c.is_ascii_alphanumeric()
-                                && c != '-'
-                                && c != '_'
-                                && c != '.'
-                                && c != '='
-                        },
-                        "_",
-                    )
-                })
-                .unwrap_or_else(|| "log".into())
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_default()
         })
         .collect();
-    stems
-        .iter()
-        .enumerate()
-        .map(|(i, s)| {
-            if stems.iter().filter(|t| *t == s).count() > 1 {
-                format!("{s}_{i}")
-            } else {
-                s.clone()
+    let names = touchtrack_io::unique_names(&stems, false);
+    let bar = progress_bar(files.len() as u64, "track-log", args.quiet)?;
+    let mut outcomes = Vec::with_capacity(files.len());
+    for (file, name) in files.iter().zip(names) {
+        bar.set_message(file.display().to_string());
+        let mut warnings = Vec::new();
+        let result = track_one(args, file, &mut warnings).map_err(|e| crate::error_message(&e));
+        bar.suspend(|| {
+            for w in &warnings {
+                eprintln!("warning: {}: {w}", file.display());
             }
+            if let Err(e) = &result {
+                eprintln!("error: {e}");
+            }
+        });
+        outcomes.push(LogOutcome {
+            file: file.clone(),
+            name,
+            warnings,
+            result,
+        });
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    let runs: Vec<LogRun> = outcomes
+        .iter()
+        .filter_map(|o| o.result.as_ref().ok())
+        .map(|r| r.2.clone())
+        .collect();
+    if runs.is_empty() {
+        bail!(
+            "none of the {} logs could be tracked (each error is above); nothing written",
+            outcomes.len()
+        );
+    }
+    let n_failed = outcomes.len() - runs.len();
+    let summary = summarise(&runs);
+    write_dir(&args.out, overwrite, |dir| {
+        write_outcomes(dir, &outcomes, &summary)
+    })?;
+    let table = summary_text(&outcomes, &summary);
+    // With --json, stdout is the JSON alone and the table goes to stderr.
+    if args.json {
+        eprint!("{table}");
+        let json = batch_json(&outcomes, &summary);
+        println!("{}", serde_json::to_string_pretty(&json)?);
+    } else {
+        print!("{table}");
+    }
+    eprintln!("wrote {}", args.out.display());
+    Ok(if n_failed > 0 { SOME_FAILED } else { 0 })
+}
+
+/// Per tracked log `<name>/{trajectory.csv,metrics.json,overlay.png}`, and `summary.json`.
+fn write_outcomes(
+    dir: &Path,
+    outcomes: &[LogOutcome],
+    summary: &[touchtrack_track::pushlog::MethodSummary],
+) -> Result<()> {
+    for o in outcomes {
+        let Ok((log, opts, run)) = &o.result else {
+            continue;
+        };
+        let sub = dir.join(&o.name);
+        std::fs::create_dir_all(&sub)?;
+        touchtrack_data::write_atomic(&sub.join("trajectory.csv"), trajectory_csv(run).as_bytes())?;
+        touchtrack_data::write_atomic(
+            &sub.join("metrics.json"),
+            &serde_json::to_vec_pretty(&run_json(log, run))?,
+        )?;
+        let png = crate::commands::plots::push_overlay_plot(&opts.outline, run, &o.name)?;
+        touchtrack_data::write_atomic(&sub.join("overlay.png"), &png)?;
+    }
+    touchtrack_data::write_atomic(
+        &dir.join("summary.json"),
+        &serde_json::to_vec_pretty(&batch_json(outcomes, summary))?,
+    )?;
+    Ok(())
+}
+
+/// `summary.json` (and `--json`): `n_scored`, `n_failed`, one entry per input in order
+/// (`file`, `name` — its folder under `--out` —, `warnings`, and `metrics` or `error`),
+/// and the per-method medians over the scored logs.
+fn batch_json(
+    outcomes: &[LogOutcome],
+    summary: &[touchtrack_track::pushlog::MethodSummary],
+) -> serde_json::Value {
+    let n_scored = outcomes.iter().filter(|o| o.result.is_ok()).count();
+    let logs: Vec<serde_json::Value> = outcomes
+        .iter()
+        .map(|o| {
+            let mut e = serde_json::json!({
+                "file": o.file, "name": o.name, "warnings": o.warnings,
+            });
+            match &o.result {
+                Ok((log, _, run)) => e["metrics"] = run_json(log, run),
+                Err(msg) => e["error"] = serde_json::json!(msg),
+            }
+            e
         })
-        .collect()
+        .collect();
+    serde_json::json!({
+        "n_scored": n_scored,
+        "n_failed": outcomes.len() - n_scored,
+        "logs": logs,
+        "summary": summary,
+    })
 }
 
 fn run_json(log: &PushLog, run: &LogRun) -> serde_json::Value {
@@ -421,14 +489,20 @@ fn trajectory_csv(run: &LogRun) -> String {
 }
 
 fn summary_text(
-    jobs: &[(PushLog, LogTrackOptions)],
-    runs: &[LogRun],
-    names: &[String],
+    outcomes: &[LogOutcome],
     summary: &[touchtrack_track::pushlog::MethodSummary],
 ) -> String {
     use std::fmt::Write;
     let mut s = String::new();
-    for ((log, _), (run, name)) in jobs.iter().zip(runs.iter().zip(names)) {
+    for o in outcomes {
+        let name = &o.name;
+        let (log, run) = match &o.result {
+            Ok((log, _, run)) => (log, run),
+            Err(e) => {
+                let _ = writeln!(s, "{name}: FAILED: {e}");
+                continue;
+            }
+        };
         let _ = writeln!(
             s,
             "{name} ({}, {} steps at {:.0} Hz, {} in contact, {} scored, {:.3} ms/step median)",
@@ -440,6 +514,9 @@ fn summary_text(
             run.median_update_ms
         );
         let _ = writeln!(s, "  {}\n  {}", run.contact_source, run.physics);
+        for w in &o.warnings {
+            let _ = writeln!(s, "  warning: {w}");
+        }
         for (m, x) in LogMethod::ALL.iter().zip(&run.metrics) {
             let _ = writeln!(
                 s,
@@ -452,10 +529,16 @@ fn summary_text(
             );
         }
     }
+    let scored = outcomes.iter().filter(|o| o.result.is_ok()).count();
+    let failed = outcomes.len() - scored;
     let _ = writeln!(
         s,
-        "summary over {} logs (median; translation Euclidean):",
-        runs.len()
+        "summary over {scored} logs{} (median; translation Euclidean):",
+        if failed > 0 {
+            format!(", {failed} failed")
+        } else {
+            String::new()
+        }
     );
     let _ = writeln!(s, "  method     RMSE mm  RMSE °   final mm  final °");
     for m in summary {
@@ -507,8 +590,8 @@ pub struct SimulatePushArgs {
     /// The object and probe (default: MIT Push's 99 mm square block, a 4.75 mm probe).
     #[command(flatten)]
     pub object: ObjectFlags,
-    /// Pushes to simulate.
-    #[arg(long, default_value_t = 8)]
+    /// Pushes to simulate (1–10000).
+    #[arg(long, default_value_t = 8, value_parser = clap::value_parser!(u64).range(1..=10_000).map(|v| v as usize))]
     pub pushes: usize,
     /// Seed of the first push (push k uses seed + k).
     #[arg(long, default_value_t = 0)]
@@ -529,6 +612,12 @@ pub fn run_simulate_push(args: &SimulatePushArgs) -> Result<()> {
         None => touchtrack_sim::push::mit_push_block(),
     };
     let radius = args.object.probe_radius.unwrap_or(0.00475);
+    if !(radius.is_finite() && radius > 0.0 && radius < 0.5) {
+        bail!(
+            "--probe-radius {}: expected a radius in (0, 0.5) m",
+            touchtrack_data::short_number(radius)
+        );
+    }
     let mut spec = touchtrack_sim::PushSpec::mit_push_like(outline, radius);
     spec.level = match args.world {
         PushWorldChoice::Ideal => 0.0,

@@ -103,9 +103,13 @@ pub fn run(args: &SolveArgs) -> Result<()> {
         println!("total time    {total_seconds:.3} s");
         if !held_back.is_empty() {
             println!(
-                "held back     {} poses never constrained: {:?}",
+                "held back     {} poses never constrained: {}",
                 held_back.len(),
                 held_back
+                    .iter()
+                    .map(|k| k.to_string())
+                    .collect::<Vec<_>>()
+                    .join(", ")
             );
         }
     }

@@ -59,8 +59,8 @@ small {{ color: #666; }}
 </style></head>
 <body data-images="pending">
 <h1>touchtrack evaluation</h1>
-<p>Data <code>{data}</code> ({layout} layout), model <code>{model}</code>, tactile factor <code>{tactile}</code>, {seqs} sequences ({protocol}) of the <b>{split} split</b> (split rule {rule}; {overlap}).</p>
-<details><summary>Recordings scored</summary><p><small>{ids}</small></p></details>
+<p>Data <code>{data}</code> ({layout} layout; {provenance}), model <code>{model}</code>, tactile factor <code>{tactile}</code>, {seqs} sequences ({protocol}) of the <b>{split} split</b> (split rule {rule}; {overlap}).</p>
+{warnings}<details><summary>Recordings scored</summary><p><small>{ids}</small></p></details>
 <h2>Final-step errors (median, IQR over sequences)</h2>
 <table>
 <tr><th>shape</th><th>mode</th><th>sequences</th><th>smoothed trans (mm)</th><th>per-axis (mm)</th><th>smoothed rot (deg)</th><th>causal trans (mm)</th><th>causal rot (deg)</th></tr>
@@ -79,6 +79,12 @@ window.addEventListener('load', function () {{
 </body></html>
 "#,
         data = esc(&metrics.data),
+        provenance = esc(&provenance_text(metrics)),
+        warnings = metrics
+            .warnings
+            .iter()
+            .map(|w| format!("<p><b>Warning:</b> {}</p>\n", esc(w)))
+            .collect::<String>(),
         model = esc(metrics.model.as_deref().unwrap_or("none")),
         split = esc(metrics.split),
         layout = esc(metrics.to_json()["layout"].as_str().unwrap_or("")),
@@ -148,4 +154,23 @@ pub fn write_report(
         std::fs::write(tmp.join("report.html"), page)?;
         Ok(())
     })
+}
+
+/// The data's provenance in one line: world, generator, seed and the rest of the manifest.
+fn provenance_text(metrics: &EvalMetrics) -> String {
+    let p = &metrics.data_provenance;
+    let mut parts: Vec<String> = Vec::new();
+    if let Some(w) = p.get("world").and_then(|v| v.as_str()) {
+        parts.push(format!("{w} world"));
+    }
+    for (k, v) in p {
+        if k != "world" {
+            let text = match v {
+                serde_json::Value::String(s) => s.clone(),
+                other => other.to_string(),
+            };
+            parts.push(format!("{k} {text}"));
+        }
+    }
+    parts.join(", ")
 }

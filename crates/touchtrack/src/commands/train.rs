@@ -279,11 +279,11 @@ pub struct TableArgs {
     /// Auto-encoder model folder; trained first (fast preset) when absent.
     #[arg(long)]
     pub feature_model: Option<PathBuf>,
-    /// Epochs of each transform network.
-    #[arg(long, default_value_t = 40)]
+    /// Epochs of each transform network, 1 to 100000.
+    #[arg(long, default_value_t = 40, value_parser = clap::value_parser!(u64).range(1..=100_000).map(|v| v as usize))]
     pub epochs: usize,
-    /// Epochs of the auto-encoder when it is trained here.
-    #[arg(long)]
+    /// Epochs of the auto-encoder when it is trained here, 1 to 10000.
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..=10_000).map(|v| v as usize))]
     pub feature_epochs: Option<usize>,
     /// Seed.
     #[arg(long, default_value_t = 0)]
@@ -494,11 +494,42 @@ fn load_features(
     }
 }
 
+/// What a transform network was trained on: the training split's shapes, the classes with
+/// training pairs, the image size.
+fn model_domain(
+    ds: &touchtrack_data::Dataset,
+    data: &TactileDataset,
+    fit: &touchtrack_learn::training::FittedTransform,
+) -> touchtrack_learn::transform::ModelDomain {
+    let mut shapes: Vec<String> = ds
+        .split(Split::Train)
+        .iter()
+        .map(|r| r.shape.kind().name().to_string())
+        .collect();
+    shapes.sort();
+    shapes.dedup();
+    touchtrack_learn::transform::ModelDomain {
+        shapes,
+        classes: fit
+            .pairs_by_class
+            .iter()
+            .filter(|c| c.train > 0)
+            .map(|c| c.class.to_string())
+            .collect(),
+        image_size: [data.size.0, data.size.1],
+    }
+}
+
 /// Trains and saves the transform network of `a`; returns its report.
 pub fn transform_model(a: &TransformArgs, quiet: bool) -> Result<serde_json::Value> {
     anyhow::ensure!(
         a.features != FeatureChoice::Keypoint || a.feature_model.is_some(),
         "--features keypoint needs --feature-model DIR (from `touchtrack train features`)"
+    );
+    anyhow::ensure!(
+        a.features == FeatureChoice::Keypoint || a.feature_model.is_none(),
+        "--feature-model is for --features keypoint; ellipse features use no model (drop \
+         --feature-model, or pass --features keypoint)"
     );
     let mut inputs = vec![a.data.as_path()];
     inputs.extend(a.feature_model.as_deref());
@@ -534,6 +565,10 @@ pub fn transform_model(a: &TransformArgs, quiet: bool) -> Result<serde_json::Val
     let trained_on = provenance.trained_on.len();
     let calibrated_on = provenance.calibrated_on.len();
     fit.net.config.provenance = Some(provenance);
+    fit.net.config.domain = Some(model_domain(&ds, &data, &fit));
+    if let Some(dir) = a.feature_model.as_deref() {
+        fit.net.config.features_fnv1a64 = Some(touchtrack_learn::model::features_checksum(dir)?);
+    }
     // Keypoint models carry their auto-encoder, so the folder alone is enough to track with.
     TactileModel::save_bundle(&fit.net, a.feature_model.as_deref(), &a.out, overwrite)?;
     let c = &fit.net.config;
