@@ -114,6 +114,24 @@ pub struct TactileDataset {
     pub samples: Vec<Sample>,
 }
 
+/// The mean colour `[r, g, b]` (0–255) of a recording's contact-free background: its stored
+/// one, or one fitted on its first contact-free frames. A tactile model records its training
+/// data's, so that a sensor with another gel or lighting is noticed.
+pub fn background_rgb(r: &Recording) -> Result<[f32; 3], LearnError> {
+    let bg = match r.background.as_ref().and_then(|b| b.first()) {
+        Some(b) => (**b).clone(),
+        None => touchtrack_data::fit_background(r)?,
+    };
+    let mut sum = [0f64; 3];
+    for px in bg.mean.chunks_exact(3) {
+        for c in 0..3 {
+            sum[c] += px[c] as f64;
+        }
+    }
+    let n = (bg.mean.len() / 3).max(1) as f64;
+    Ok(sum.map(|v| (v / n) as f32))
+}
+
 /// The contact detector of a recording: its stored background, or one fitted on its first
 /// contact-free frames.
 fn detector_of(r: &Recording) -> Result<ContactDetector, LearnError> {

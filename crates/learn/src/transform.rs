@@ -126,7 +126,15 @@ pub struct ModelDomain {
     pub classes: Vec<String>,
     /// Tactile image size `[width, height]`.
     pub image_size: [u32; 2],
+    /// Mean colour `[r, g, b]` (0–255) of the training recordings' contact-free backgrounds
+    /// (the sensor's gel and lighting).
+    #[serde(default)]
+    pub background_rgb: Option<[f32; 3]>,
 }
+
+/// How far (0–255, any channel) a recording's background colour may be from the training
+/// data's before `eval` warns that the sensor differs.
+pub const BACKGROUND_TOLERANCE: f32 = 30.0;
 
 fn class_conditioned_default() -> bool {
     true

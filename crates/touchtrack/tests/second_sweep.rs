@@ -640,6 +640,22 @@ fn a_disc_declared_with_a_corner_class_is_refused() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
+/// Adds `by` to every channel of every PNG under `dir`.
+fn brighten_pngs(dir: &Path, by: u8) {
+    for e in std::fs::read_dir(dir).unwrap() {
+        let p = e.unwrap().path();
+        if p.is_dir() {
+            brighten_pngs(&p, by);
+        } else if p.extension().is_some_and(|x| x == "png") {
+            let mut img = image::open(&p).unwrap().to_rgb8();
+            for v in img.iter_mut() {
+                *v = v.saturating_add(by);
+            }
+            img.save(&p).unwrap();
+        }
+    }
+}
+
 #[test]
 fn a_model_used_outside_its_training_data_is_warned_about_or_refused() {
     let dir = temp_dir(GROUP, "domain");
@@ -691,6 +707,29 @@ fn a_model_used_outside_its_training_data_is_warned_about_or_refused() {
     assert!(warnings.contains("rect-edges"), "{warnings}");
     // The report states its data's world.
     assert_eq!(m["data_provenance"]["world"], "realistic");
+    // Another sensor: the same recordings 60 grey levels brighter.
+    let bright = dir.join("bright");
+    copy_tree(&disc, &bright);
+    brighten_pngs(&bright, 60);
+    let manifest = touchtrack_data::Manifest::read(&bright.join("manifest.json")).unwrap();
+    std::fs::remove_file(bright.join("manifest.json")).unwrap();
+    manifest.write(&bright).unwrap();
+    let o = run(&[
+        "eval",
+        "--data",
+        &s(&bright),
+        "--model",
+        &s(&model),
+        "--modes",
+        "learnt",
+        "--split",
+        "test",
+        "--out",
+        &s(&dir.join("r-bright")),
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    assert!(err.contains("contact-free background"), "{err}");
     // Another image size is warned about (the features come from resampled images).
     let big = dir.join("big");
     ok(&[

@@ -410,12 +410,22 @@ fn domain_warnings(model: &TactileModel, recordings: &[Recording]) -> Result<Vec
     let mut shapes = std::collections::BTreeSet::new();
     let mut classes = std::collections::BTreeSet::new();
     let mut sizes = std::collections::BTreeSet::new();
+    let mut backgrounds: Vec<(String, f32)> = Vec::new();
     for r in recordings {
         if let Some(i) = r.images.first() {
             let (w, h) = image::image_dimensions(i)
                 .map_err(|e| anyhow::anyhow!("{}: not a readable image: {e}", i.display()))?;
             if [w, h] != d.image_size {
                 sizes.insert(format!("{w}×{h}"));
+            }
+        }
+        if let Some(want) = d.background_rgb {
+            let have = touchtrack_learn::data::background_rgb(r)?;
+            let off = (0..3)
+                .map(|c| (have[c] - want[c]).abs())
+                .fold(0.0, f32::max);
+            if off > touchtrack_learn::transform::BACKGROUND_TOLERANCE {
+                backgrounds.push((r.id.clone(), off));
             }
         }
         let kind = r.shape.kind().name();
@@ -446,6 +456,22 @@ fn domain_warnings(model: &TactileModel, recordings: &[Recording]) -> Result<Vec
             sizes.iter().cloned().collect::<Vec<_>>().join(", "),
             d.image_size[0],
             d.image_size[1]
+        ));
+    }
+    if let (Some((worst, off)), Some(want)) = (
+        backgrounds.iter().max_by(|a, b| a.1.total_cmp(&b.1)),
+        d.background_rgb,
+    ) {
+        out.push(format!(
+            "{} of {} recordings have a contact-free background more than {} grey levels from \
+             the training sensor's (mean RGB {:.0}, {:.0}, {:.0}; worst {worst}, {off:.0} off): \
+             another gel or lighting, which the model never saw",
+            backgrounds.len(),
+            recordings.len(),
+            touchtrack_learn::transform::BACKGROUND_TOLERANCE,
+            want[0],
+            want[1],
+            want[2]
         ));
     }
     if !classes.is_empty() {

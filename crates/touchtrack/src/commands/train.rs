@@ -500,7 +500,7 @@ fn model_domain(
     ds: &touchtrack_data::Dataset,
     data: &TactileDataset,
     fit: &touchtrack_learn::training::FittedTransform,
-) -> touchtrack_learn::transform::ModelDomain {
+) -> Result<touchtrack_learn::transform::ModelDomain> {
     let mut shapes: Vec<String> = ds
         .split(Split::Train)
         .iter()
@@ -508,7 +508,15 @@ fn model_domain(
         .collect();
     shapes.sort();
     shapes.dedup();
-    touchtrack_learn::transform::ModelDomain {
+    let train = ds.split(Split::Train);
+    let mut rgb = [0f32; 3];
+    for r in &train {
+        let c = touchtrack_learn::data::background_rgb(r)?;
+        for k in 0..3 {
+            rgb[k] += c[k] / train.len() as f32;
+        }
+    }
+    Ok(touchtrack_learn::transform::ModelDomain {
         shapes,
         classes: fit
             .pairs_by_class
@@ -517,7 +525,8 @@ fn model_domain(
             .map(|c| c.class.to_string())
             .collect(),
         image_size: [data.size.0, data.size.1],
-    }
+        background_rgb: (!train.is_empty()).then_some(rgb),
+    })
 }
 
 /// Trains and saves the transform network of `a`; returns its report.
@@ -565,7 +574,7 @@ pub fn transform_model(a: &TransformArgs, quiet: bool) -> Result<serde_json::Val
     let trained_on = provenance.trained_on.len();
     let calibrated_on = provenance.calibrated_on.len();
     fit.net.config.provenance = Some(provenance);
-    fit.net.config.domain = Some(model_domain(&ds, &data, &fit));
+    fit.net.config.domain = Some(model_domain(&ds, &data, &fit)?);
     if let Some(dir) = a.feature_model.as_deref() {
         fit.net.config.features_fnv1a64 = Some(touchtrack_learn::model::features_checksum(dir)?);
     }
