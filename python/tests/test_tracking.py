@@ -14,8 +14,10 @@ def test_streaming_estimate_equals_the_command_lines(cli, small_dataset, tmp_pat
         json_out=True)
     recordings = tt.read_dataset(small_dataset)
     assert len(recordings) == 3
+    # summary.json maps each recording id (its path in the dataset) to its estimate file.
+    files = {e["id"]: e["file"] for e in json.loads((out / "summary.json").read_text())["estimates"]}
     for rec in recordings:
-        doc = json.loads((out / "disc" / f"{pathlib_stem(rec['source'])}.json").read_text())
+        doc = json.loads((out / files[f"disc/seq/{pathlib_stem(rec['source'])}"]).read_text())
         steps = doc["steps"]
         n = len(steps)
         assert n == len(rec["times"]) == 300

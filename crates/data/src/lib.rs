@@ -103,7 +103,8 @@ pub enum DatasetError {
     /// A file differs from the checksum its dataset's manifest records.
     #[error(
         "{path} differs from the checksum in {manifest}: the dataset changed while it was \
-         read (replaced by another run?); read it again once that run has finished"
+         read (replaced by another run?); read it again once that run has finished (a file \
+         edited on purpose: delete the manifest's \"checksums\" entry)"
     )]
     Changed {
         /// The file.
