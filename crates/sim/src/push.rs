@@ -39,7 +39,16 @@ pub struct PushSpec {
     pub ft_rate_hz: f64,
     /// World level (0 ideal, 0.5 realistic, 1 hard).
     pub level: f64,
+    /// The F/T sensor: noise σ (N) and the largest drift of its bias (N/s per axis, drawn
+    /// uniformly in ±it per push). `None`: the simulator's sensor, 0.05 N and no drift. A
+    /// real rig's is about [`REAL_FT_NOISE_N`] and [`REAL_FT_DRIFT_N_PER_S`].
+    pub ft_sensor: Option<[f64; 2]>,
 }
+
+/// Noise σ of a real 6-axis F/T sensor on a pushing rig (N).
+pub const REAL_FT_NOISE_N: f64 = 0.25;
+/// Bias drift of a real F/T sensor over a push (N/s per axis, at most).
+pub const REAL_FT_DRIFT_N_PER_S: f64 = 0.15;
 
 impl PushSpec {
     /// Pushes like MIT Push's: 0.1–0.2 m/s for 20–40 cm, within 20° of the face normal, tip
@@ -55,6 +64,7 @@ impl PushSpec {
             mocap_rate_hz: 100.0,
             ft_rate_hz: 250.0,
             level: 0.5,
+            ft_sensor: None,
         }
     }
 }
@@ -72,10 +82,13 @@ pub struct PushWorld {
     pub friction_force_n: f64,
     /// Motion-capture noise σ `[xy (m), θ (rad)]`.
     pub mocap_noise: [f64; 2],
-    /// Force noise σ (N) and the constant bias `[fx, fy]` (N).
+    /// Force noise σ (N).
     pub ft_noise_n: f64,
-    /// Force bias (N).
+    /// Force bias at the log's start `[fx, fy]` (N).
     pub ft_bias_n: [f64; 2],
+    /// Slow drift of that bias `[fx, fy]` (N/s).
+    #[serde(default)]
+    pub ft_drift_n_per_s: [f64; 2],
     /// Motion-capture dropouts `[start, end)` (s from the tip clock's origin).
     pub dropouts: Vec<[f64; 2]>,
     /// Push speed (m/s), length (m) and angle to the normal (rad).
@@ -122,7 +135,11 @@ pub fn simulate_push(spec: &PushSpec, seed: u64) -> SimulatedPush {
         Vector2::new(c * inward[0] - s * inward[1], s * inward[0] + c * inward[1])
     };
     let start = target - dir * (APPROACH_GAP + spec.probe_radius) / dir.dot(&-normal).max(0.3);
-    let world = sample_push_world(spec, level, &mut rng, [speed, distance, angle]);
+    let mut world = sample_push_world(spec, level, &mut rng, [speed, distance, angle]);
+    // Its own stream, so the drift leaves every other draw (and the motion) as it was.
+    let mut drift_rng = ChaCha8Rng::seed_from_u64(seed ^ 0x00D2_1F70);
+    let drift = spec.ft_sensor.map_or(0.0, |s| s[1]);
+    world.ft_drift_n_per_s = [0; 2].map(|_| drift * drift_rng.random_range(-1.0..=1.0));
     let support = SupportFriction::new(
         &world
             .support
@@ -165,7 +182,9 @@ pub fn simulate_push(spec: &PushSpec, seed: u64) -> SimulatedPush {
         }
         tip.push((t, sim.sensor));
         truth.push(sim.object);
-        touching.push(sim.contact().distance < 1e-4);
+        // In contact: at the surface, or pushing during the step (sliding round a vertex,
+        // the penetration resolution can leave the probe a hair off the surface).
+        touching.push(sim.contact().distance < 1e-4 || sim.force.norm() > 0.0);
         force.push(sim.force * world.friction_force_n);
     }
     let log = record_streams(spec, &world, &tip, &truth, &force, seed);
@@ -235,13 +254,14 @@ fn sample_push_world(
         support,
         friction_force_n: 2.0 * (1.0 + level * rng.random_range(-0.5..=0.5)),
         mocap_noise: [1e-3 * level, 1f64.to_radians() * level],
-        ft_noise_n: 0.05,
+        ft_noise_n: spec.ft_sensor.map_or(0.05, |s| s[0]),
         ft_bias_n: [
             rng.random_range(-0.5..=0.5) * level,
             rng.random_range(-0.5..=0.5) * level,
         ],
         dropouts,
         push,
+        ft_drift_n_per_s: [0.0; 2],
     }
 }
 
@@ -292,8 +312,9 @@ fn record_streams(
     let mut t = ft_phase;
     while t <= end {
         let f = force[((t / dt).round() as usize).min(force.len() - 1)];
-        let fx = f[0] + world.ft_bias_n[0] + ft.sample(&mut rng);
-        let fy = f[1] + world.ft_bias_n[1] + ft.sample(&mut rng);
+        let [dx, dy] = world.ft_drift_n_per_s.map(|d| d * t);
+        let fx = f[0] + world.ft_bias_n[0] + dx + ft.sample(&mut rng);
+        let fy = f[1] + world.ft_bias_n[1] + dy + ft.sample(&mut rng);
         wrench.push((CLOCK_ORIGIN + t, [fx, fy, 1e-3 * ft.sample(&mut rng)]));
         t += 1.0 / spec.ft_rate_hz;
     }

@@ -268,3 +268,53 @@ fn bad_logs_are_refused_naming_the_file_and_the_stream() {
         &s(&path),
     ]);
 }
+
+#[test]
+fn filtered_force_contact_finds_light_pushes_at_a_real_sensors_noise() {
+    use touchtrack_track::pushlog::{contact_counts, ContactCounts, ContactSignal};
+    let disc = ObjectOutline::sharp(OutlineBase::Shape(touchtrack_geometry::Shape::Disc {
+        radius: 0.05,
+    }));
+    let (mut today, mut filtered) = (ContactCounts::default(), ContactCounts::default());
+    for outline in [square_block(), disc] {
+        let mut spec = PushSpec::mit_push_like(outline.clone(), PROBE);
+        spec.ft_rate_hz = 100.0;
+        spec.ft_sensor = Some([
+            touchtrack_sim::push::REAL_FT_NOISE_N,
+            touchtrack_sim::push::REAL_FT_DRIFT_N_PER_S,
+        ]);
+        for seed in 6000..6004 {
+            let sim = simulate_push(&spec, seed);
+            for (signal, counts) in [
+                (ContactSignal::Force, &mut today),
+                (ContactSignal::FilteredForce, &mut filtered),
+            ] {
+                let mut opts = LogTrackOptions::new(outline.clone(), PROBE);
+                opts.contact = signal;
+                let Ok(run) = track_log(&sim.log, &opts) else {
+                    // Today's detector may find no contact at all at this noise.
+                    assert_eq!(signal, ContactSignal::Force);
+                    continue;
+                };
+                let first = sim
+                    .log
+                    .tip
+                    .iter()
+                    .position(|(t, _)| *t >= run.timeline.times[0])
+                    .unwrap();
+                let truth = &sim.touching[first..first + run.contact.len()];
+                *counts = *counts + contact_counts(&run.timeline.times, &run.contact, truth, 0.025);
+            }
+        }
+    }
+    assert!(
+        filtered.precision() >= 0.95 && filtered.recall() >= 0.95,
+        "filtered: precision {:.3} recall {:.3}",
+        filtered.precision(),
+        filtered.recall()
+    );
+    assert!(
+        filtered.recall() > today.recall(),
+        "{filtered:?} vs {today:?}"
+    );
+}

@@ -36,6 +36,9 @@ pub enum Which {
     /// How every tracking mode degrades as the simulated world departs from the estimator's
     /// model: levels from ideal to hard, 15 s and 5 min horizons, a plot and a JSON table.
     Robustness(crate::commands::robustness::RobustnessArgs),
+    /// Precision and recall of contact from force, per sample, against the simulator's truth,
+    /// on pushes of six objects at a real F/T sensor's noise (realistic and hard worlds).
+    ForceContact(crate::commands::contact_bench::ForceContactArgs),
 }
 
 /// Arguments of `touchtrack bench chain`.
@@ -233,6 +236,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         Which::Autoencoder(a) => autoencoder_bench(a),
         Which::Chain(a) => chain(a),
         Which::Robustness(a) => crate::commands::robustness::run(a),
+        Which::ForceContact(a) => crate::commands::contact_bench::run(a),
     }
 }
 

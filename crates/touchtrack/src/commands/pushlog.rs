@@ -151,6 +151,9 @@ pub enum ContactChoice {
     Auto,
     /// Thresholded force at the probe (bias removed, hysteresis, minimum duration).
     Force,
+    /// The force averaged over 40 ms, its drifting bias followed, confirmed by the probe's
+    /// distance to the estimated object: for a real F/T sensor's noise (σ ≈ 0.25 N).
+    FilteredForce,
     /// The log's `contact` stream.
     Recorded,
     /// The probe against the estimated object.
@@ -256,6 +259,7 @@ impl TrackLogArgs {
         o.contact = match self.contact {
             ContactChoice::Auto => ContactSignal::Auto,
             ContactChoice::Force => ContactSignal::Force,
+            ContactChoice::FilteredForce => ContactSignal::FilteredForce,
             ContactChoice::Recorded => ContactSignal::Recorded,
             ContactChoice::Geometry => ContactSignal::Geometry,
         };
@@ -602,6 +606,13 @@ pub struct SimulatePushArgs {
     /// Formats to write.
     #[arg(long, value_enum, default_value = "both")]
     pub format: LogFormatChoice,
+    /// F/T noise σ (N) instead of the simulator's 0.05 N (a real rig's is about 0.25 N).
+    #[arg(long)]
+    pub ft_noise: Option<f64>,
+    /// Largest F/T bias drift (N/s per axis, uniform per push) instead of none (a real
+    /// rig's is about 0.15 N/s).
+    #[arg(long)]
+    pub ft_drift: Option<f64>,
 }
 
 /// Runs `simulate-push`.
@@ -619,6 +630,14 @@ pub fn run_simulate_push(args: &SimulatePushArgs) -> Result<()> {
         );
     }
     let mut spec = touchtrack_sim::PushSpec::mit_push_like(outline, radius);
+    if args.ft_noise.is_some() || args.ft_drift.is_some() {
+        let (noise, drift) = (args.ft_noise.unwrap_or(0.05), args.ft_drift.unwrap_or(0.0));
+        anyhow::ensure!(
+            (0.0..=100.0).contains(&noise) && (0.0..=100.0).contains(&drift),
+            "--ft-noise and --ft-drift must be between 0 and 100"
+        );
+        spec.ft_sensor = Some([noise, drift]);
+    }
     spec.level = match args.world {
         PushWorldChoice::Ideal => 0.0,
         PushWorldChoice::Realistic => 0.5,

@@ -6,6 +6,13 @@
 //! in-plane force magnitude (bias removed) exceeds `max(min_on_n, on_sigmas · σ)` and off when
 //! it falls below `off_fraction` of that (hysteresis); contacts shorter than `min_duration_s`
 //! are dropped and breaks shorter than it bridged, so a chattering contact is one contact.
+//!
+//! [`ForceContact::filtered`] is for a real F/T sensor's noise (σ ≈ 0.25 N, as large as a
+//! light push's force over six): the force is averaged over 40 ms before thresholding, the
+//! bias follows the averaged force while even a lower threshold is off (it drifts), a
+//! backward pass from the bias of the final rest cuts the drift tail of the last contact,
+//! and the tracker confirms each contact by the probe's distance to the estimated object.
+//! [`precision_recall`] scores any of them against a simulator's truth.
 
 use serde::{Deserialize, Serialize};
 use touchtrack_geometry::Pose2;
@@ -17,8 +24,12 @@ pub enum ContactSignal {
     /// The log's `contact` stream, else the force signal, else geometry.
     #[default]
     Auto,
-    /// Thresholded force at the probe.
+    /// Thresholded force at the probe (raw samples, the bias of the first rest).
     Force,
+    /// The force averaged and its drifting bias followed ([`ForceContact::filtered`]),
+    /// confirmed by the probe's distance to the estimated object: for a real F/T sensor's
+    /// noise.
+    FilteredForce,
     /// The log's contact stream.
     Recorded,
     /// The probe against the estimated object (causal: the estimate so far decides).
@@ -38,6 +49,19 @@ pub struct ForceContact {
     pub min_duration_s: f64,
     /// Fewest pre-push samples the bias needs.
     pub min_bias_samples: usize,
+    /// Width of the centred moving average the force is smoothed with before thresholding
+    /// (s): a real F/T sensor's noise (σ ≈ 0.25 N) is as large as a light push's force
+    /// divided by six, so single samples cannot be thresholded.
+    pub smooth_s: f64,
+    /// Time constant (s) with which the bias follows the smoothed force while out of
+    /// contact: F/T bias drifts.
+    pub bias_tau_s: f64,
+    /// The lower on-threshold in noise σ that counts where the probe is at the estimated
+    /// surface ([`ForceContactResult::near_flags`]): geometry vouches for a light push.
+    pub near_sigmas: f64,
+    /// Cut the drift tail of the last contact with a backward pass from the bias at the end
+    /// (when the tip rests there).
+    pub trim_tail: bool,
 }
 
 impl Default for ForceContact {
@@ -50,6 +74,28 @@ impl Default for ForceContact {
             off_fraction: 0.5,
             min_duration_s: 0.025,
             min_bias_samples: 5,
+            smooth_s: 0.0,
+            bias_tau_s: 0.0,
+            near_sigmas: 8.0,
+            trim_tail: false,
+        }
+    }
+}
+
+impl ForceContact {
+    /// The detector for a real F/T sensor's noise (σ ≈ 0.25 N, drifting bias): the force
+    /// averaged over 40 ms, on above 6σ of that (3.5σ where the probe is at the estimated
+    /// surface), the bias followed out of contact (1 s) and the last contact's drift tail cut
+    /// by a backward pass; contacts under 50 ms (longer than the average) dropped.
+    pub fn filtered() -> ForceContact {
+        ForceContact {
+            on_sigmas: 6.0,
+            min_duration_s: 0.05,
+            smooth_s: 0.04,
+            bias_tau_s: 1.0,
+            near_sigmas: 3.5,
+            trim_tail: true,
+            ..ForceContact::default()
         }
     }
 }
@@ -59,6 +105,23 @@ impl Default for ForceContact {
 pub struct ForceContactResult {
     /// Flag per step.
     pub flags: Vec<bool>,
+    /// Flag per step at the lower threshold `near_sigmas · σ`, for steps where the probe is
+    /// at the estimated surface.
+    pub near_flags: Vec<bool>,
+    /// The lower on-threshold (N).
+    pub near_on_n: f64,
+    /// The smoothed bias-free force per step in noise σ of the smoothed signal.
+    pub sigmas: Vec<f64>,
+    /// The smoothed force per step with the (followed) bias removed `[fx, fy]` (N).
+    pub force: Vec<[f64; 2]>,
+    /// Noise σ of the smoothed force, per axis (N).
+    pub sigma_n: f64,
+    /// The raw force's bias (median before the tip moves) and the raw on-threshold
+    /// `max(min_on_n, 8σ)` of unsmoothed samples: what the force factors and the open-loop
+    /// baseline use, unchanged by the contact detector's smoothing.
+    pub raw_bias: [f64; 2],
+    /// See [`ForceContactResult::raw_bias`] (N).
+    pub raw_on_n: f64,
     /// Force bias removed `[fx, fy]` (N).
     pub bias: [f64; 2],
     /// On-threshold (N).
@@ -87,43 +150,259 @@ impl ForceContact {
                 self.min_bias_samples
             ));
         }
-        let median = |c: usize| {
+        let raw_median = |c: usize| {
             let v: Vec<f64> = wrench[..moves].iter().map(|w| w[c]).collect();
             crate::eval::quantile(&v, 0.5)
         };
+        let raw_bias = [raw_median(0), raw_median(1)];
+        let raw_sigma = (wrench[..moves]
+            .iter()
+            .map(|w| (w[0] - raw_bias[0]).powi(2) + (w[1] - raw_bias[1]).powi(2))
+            .sum::<f64>()
+            / (2.0 * moves as f64))
+            .sqrt();
+        let smoothed = moving_average(times, wrench, self.smooth_s);
+        let median = |c: usize| {
+            let v: Vec<f64> = smoothed[..moves].iter().map(|w| w[c]).collect();
+            crate::eval::quantile(&v, 0.5)
+        };
         let bias = [median(0), median(1)];
-        let sigma = (wrench[..moves]
+        // The noise of the smoothed signal, which is what is thresholded.
+        let sigma = (smoothed[..moves]
             .iter()
             .map(|w| (w[0] - bias[0]).powi(2) + (w[1] - bias[1]).powi(2))
             .sum::<f64>()
             / (2.0 * moves as f64))
             .sqrt();
         let on_n = self.min_on_n.max(self.on_sigmas * sigma);
-        let magnitude: Vec<f64> = wrench
-            .iter()
-            .map(|w| (w[0] - bias[0]).hypot(w[1] - bias[1]))
-            .collect();
-        let mut on = false;
-        let mut flags: Vec<bool> = magnitude
-            .iter()
-            .map(|&f| {
-                on = if on {
-                    f >= self.off_fraction * on_n
-                } else {
-                    f > on_n
-                };
-                on
-            })
-            .collect();
+        let near_on_n = self.min_on_n.max(self.near_sigmas * sigma).min(on_n);
+        // The lower threshold turns off well above the noise (a 2-D magnitude exceeds 3σ in
+        // 1% of samples), or noise would hold it on after the push.
+        let near_off_n = (self.off_fraction * near_on_n)
+            .max(3.0 * sigma)
+            .min(near_on_n);
+        let thresholds = ([on_n, self.off_fraction * on_n], [near_on_n, near_off_n]);
+        let (mut flags, mut near_flags, magnitude, force) =
+            self.hysteresis(times, &smoothed, bias, thresholds.0, thresholds.1);
+        // The bias drifts during a long contact, where it cannot be followed, so the forward
+        // pass may stay on after the push. When the tip rests at the end, the same detector
+        // run backwards from the bias there finds where the last contact really ends, and
+        // the forward flags after it are cut.
+        let trim = self
+            .trim_tail
+            .then(|| self.backward_pass(times, tip, &smoothed, thresholds))
+            .flatten();
+        if let Some(last) = trim {
+            for f in [&mut flags, &mut near_flags] {
+                f.iter_mut().skip(last + 1).for_each(|x| *x = false);
+            }
+        }
         // Bridge short breaks first, then drop short contacts.
-        fill_runs(&mut flags, times, false, self.min_duration_s);
-        fill_runs(&mut flags, times, true, self.min_duration_s);
+        for f in [&mut flags, &mut near_flags] {
+            fill_runs(f, times, false, self.min_duration_s);
+            fill_runs(f, times, true, self.min_duration_s);
+        }
         Ok(ForceContactResult {
+            sigmas: magnitude.iter().map(|f| f / sigma.max(1e-12)).collect(),
+            force,
+            sigma_n: sigma,
+            raw_bias,
+            raw_on_n: self.min_on_n.max(RAW_ON_SIGMAS * raw_sigma),
             flags,
+            near_flags,
+            near_on_n,
             bias,
             on_n,
             peak_n: magnitude.iter().copied().fold(0.0, f64::max),
         })
+    }
+}
+
+impl ForceContact {
+    /// The last step in contact by the detector run from the end backwards, when the tip
+    /// rests there long enough to take the bias (`None` otherwise, or with no contact seen).
+    fn backward_pass(
+        &self,
+        times: &[f64],
+        tip: &[Pose2],
+        smoothed: &[[f64; 2]],
+        (strict, near): ([f64; 2], [f64; 2]),
+    ) -> Option<usize> {
+        let end = tip.last()?.translation();
+        let rests = tip
+            .iter()
+            .rev()
+            .position(|p| (p.translation() - end).norm() > 1e-3)
+            .unwrap_or(tip.len());
+        if rests < self.min_bias_samples {
+            return None;
+        }
+        let tail = &smoothed[smoothed.len() - rests..];
+        let median = |c: usize| {
+            let v: Vec<f64> = tail.iter().map(|w| w[c]).collect();
+            crate::eval::quantile(&v, 0.5)
+        };
+        let rev_times: Vec<f64> = times.iter().rev().map(|t| -t).collect();
+        let rev: Vec<[f64; 2]> = smoothed.iter().rev().copied().collect();
+        let (_, back_near, _, _) =
+            self.hysteresis(&rev_times, &rev, [median(0), median(1)], strict, near);
+        // The first contact seen going backwards is the last one going forwards.
+        let from_end = back_near.iter().position(|f| *f)?;
+        Some(times.len() - 1 - from_end)
+    }
+
+    /// Contact flags with hysteresis at two thresholds (`[on, off]` each: the strict one and
+    /// the lower one), and the bias-free magnitudes. The bias follows the smoothed force
+    /// only while even the lower threshold is off: a weak contact must not become the bias.
+    fn hysteresis(
+        &self,
+        times: &[f64],
+        smoothed: &[[f64; 2]],
+        mut bias: [f64; 2],
+        strict: [f64; 2],
+        near: [f64; 2],
+    ) -> (Vec<bool>, Vec<bool>, Vec<f64>, Vec<[f64; 2]>) {
+        let (mut on, mut near_on) = (false, false);
+        let mut magnitude = Vec::with_capacity(smoothed.len());
+        let mut force = Vec::with_capacity(smoothed.len());
+        let (mut flags, mut near_flags) = (Vec::new(), Vec::new());
+        for (k, w) in smoothed.iter().enumerate() {
+            let f = (w[0] - bias[0]).hypot(w[1] - bias[1]);
+            force.push([w[0] - bias[0], w[1] - bias[1]]);
+            on = if on { f >= strict[1] } else { f > strict[0] };
+            near_on = if near_on { f >= near[1] } else { f > near[0] };
+            // Out of contact the force is the bias: follow its drift.
+            if !near_on && k > 0 && self.bias_tau_s > 0.0 {
+                let a = ((times[k] - times[k - 1]) / self.bias_tau_s).clamp(0.0, 1.0);
+                bias[0] += a * (w[0] - bias[0]);
+                bias[1] += a * (w[1] - bias[1]);
+            }
+            magnitude.push(f);
+            flags.push(on);
+            near_flags.push(near_on);
+        }
+        (flags, near_flags, magnitude, force)
+    }
+}
+
+/// The centred moving average of the in-plane force over `width_s` (at least one sample).
+fn moving_average(times: &[f64], wrench: &[[f64; 3]], width_s: f64) -> Vec<[f64; 2]> {
+    let mut prefix = vec![[0.0f64; 2]; wrench.len() + 1];
+    for (k, w) in wrench.iter().enumerate() {
+        prefix[k + 1] = [prefix[k][0] + w[0], prefix[k][1] + w[1]];
+    }
+    (0..wrench.len())
+        .map(|k| {
+            let lo = times.partition_point(|t| *t < times[k] - 0.5 * width_s);
+            let hi = times
+                .partition_point(|t| *t <= times[k] + 0.5 * width_s)
+                .max(lo + 1);
+            let n = (hi - lo) as f64;
+            [
+                (prefix[hi][0] - prefix[lo][0]) / n,
+                (prefix[hi][1] - prefix[lo][1]) / n,
+            ]
+        })
+        .collect()
+}
+
+/// The raw force's on-threshold in noise σ (see [`ForceContactResult::raw_on_n`]).
+pub const RAW_ON_SIGMAS: f64 = 8.0;
+
+/// Per-sample precision and recall of `predicted` against `truth`, both at `times`: a
+/// predicted contact sample is right when the truth is in contact within `tolerance_s` of it,
+/// and a true contact sample is found when the prediction is in contact within `tolerance_s`
+/// (contact boundaries are uncertain by that much). 1 where there is nothing to count.
+pub fn precision_recall(
+    times: &[f64],
+    predicted: &[bool],
+    truth: &[bool],
+    tolerance_s: f64,
+) -> (f64, f64) {
+    let c = contact_counts(times, predicted, truth, tolerance_s);
+    (c.precision(), c.recall())
+}
+
+/// The sample counts behind [`precision_recall`], to pool over many logs.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct ContactCounts {
+    /// Predicted contact samples with the truth in contact within the tolerance.
+    pub right: usize,
+    /// Predicted contact samples.
+    pub predicted: usize,
+    /// True contact samples with a predicted contact within the tolerance.
+    pub found: usize,
+    /// True contact samples.
+    pub truth: usize,
+}
+
+impl ContactCounts {
+    /// right / predicted (1 with none predicted).
+    pub fn precision(&self) -> f64 {
+        if self.predicted == 0 {
+            1.0
+        } else {
+            self.right as f64 / self.predicted as f64
+        }
+    }
+
+    /// found / truth (1 with no true contact).
+    pub fn recall(&self) -> f64 {
+        if self.truth == 0 {
+            1.0
+        } else {
+            self.found as f64 / self.truth as f64
+        }
+    }
+}
+
+impl std::ops::Add for ContactCounts {
+    type Output = ContactCounts;
+
+    /// The counts of both, pooled.
+    fn add(self, o: ContactCounts) -> ContactCounts {
+        ContactCounts {
+            right: self.right + o.right,
+            predicted: self.predicted + o.predicted,
+            found: self.found + o.found,
+            truth: self.truth + o.truth,
+        }
+    }
+}
+
+/// The counts of [`precision_recall`].
+pub fn contact_counts(
+    times: &[f64],
+    predicted: &[bool],
+    truth: &[bool],
+    tolerance_s: f64,
+) -> ContactCounts {
+    // Prefix counts, so "any contact within ±tolerance" is a difference of two of them.
+    let prefix = |flags: &[bool]| {
+        let mut c = Vec::with_capacity(flags.len() + 1);
+        c.push(0usize);
+        for f in flags {
+            c.push(c.last().copied().unwrap_or(0) + usize::from(*f));
+        }
+        c
+    };
+    let (pp, pt) = (prefix(predicted), prefix(truth));
+    let near = |counts: &[usize], i: usize| {
+        let lo = times.partition_point(|t| *t < times[i] - tolerance_s);
+        let hi = times.partition_point(|t| *t <= times[i] + tolerance_s);
+        counts[hi] > counts[lo]
+    };
+    let count = |of: &[bool], counts: &[usize]| {
+        let idx: Vec<usize> = (0..times.len()).filter(|&i| of[i]).collect();
+        (idx.iter().filter(|&&i| near(counts, i)).count(), idx.len())
+    };
+    let (right, predicted) = count(predicted, &pt);
+    let (found, truth) = count(truth, &pp);
+    ContactCounts {
+        right,
+        predicted,
+        found,
+        truth,
     }
 }
 
@@ -174,6 +453,22 @@ mod tests {
         assert!((r.bias[0] - 0.71).abs() < 0.02 && (r.bias[1] + 0.3).abs() < 1e-12);
         let on: Vec<usize> = (0..n).filter(|&k| r.flags[k]).collect();
         assert_eq!((on[0], *on.last().unwrap(), on.len()), (100, 199, 100));
+    }
+
+    #[test]
+    fn precision_and_recall_allow_the_boundary_tolerance() {
+        let times: Vec<f64> = (0..100).map(|k| k as f64 * 0.01).collect();
+        let truth: Vec<bool> = (0..100).map(|k| (20..60).contains(&k)).collect();
+        // Two samples late at each end: within ±25 ms, so perfect.
+        let late: Vec<bool> = (0..100).map(|k| (22..62).contains(&k)).collect();
+        assert_eq!(precision_recall(&times, &late, &truth, 0.025), (1.0, 1.0));
+        // A false contact of 10 samples far away and a missed half.
+        let bad: Vec<bool> = (0..100)
+            .map(|k| (20..40).contains(&k) || (80..90).contains(&k))
+            .collect();
+        let (p, r) = precision_recall(&times, &bad, &truth, 0.025);
+        assert!((p - 20.0 / 30.0).abs() < 1e-12, "{p}");
+        assert!((r - 22.0 / 40.0).abs() < 1e-12, "{r}");
     }
 
     #[test]

@@ -18,7 +18,7 @@ use std::sync::Arc;
 use touchtrack_data::PushLog;
 use touchtrack_geometry::{ObjectOutline, Pose2, Vector2};
 
-pub use contact::{ContactSignal, ForceContact};
+pub use contact::{contact_counts, precision_recall, ContactCounts, ContactSignal, ForceContact};
 pub use timeline::{resample, Timeline};
 
 /// How to track a log.
@@ -217,17 +217,24 @@ pub fn track_log(log: &PushLog, opts: &LogTrackOptions) -> Result<LogRun, TrackE
     let mut contact = Vec::with_capacity(timeline.times.len());
     let mut update_ms = Vec::with_capacity(timeline.times.len());
     for (k, (&time, tip)) in timeline.times.iter().zip(&timeline.tip).enumerate() {
-        let touching = match &flags {
-            Some(f) => f[k],
-            None => {
-                let last = causal
-                    .last()
-                    .copied()
-                    .unwrap_or(initial.compose(&to_centroid));
-                outline.sdf(&last.transform_to(&tip.translation())) - opts.probe_radius
-                    <= opts.geometry_tolerance
+        let last = causal
+            .last()
+            .copied()
+            .unwrap_or(initial.compose(&to_centroid));
+        // How far the probe is from the object held at its previous estimate, and how fast
+        // it moves into it.
+        let local = last.transform_to(&tip.translation());
+        let (distance, outward) = outline.sdf_with_gradient(&local);
+        let gap = distance - opts.probe_radius;
+        let inward = match (k, timeline.tip.get(k.wrapping_sub(1))) {
+            (1.., Some(prev)) if time > timeline.times[k - 1] => {
+                let v = (tip.translation() - prev.translation()) / (time - timeline.times[k - 1]);
+                -(last.rotation() * outward).dot(&v)
             }
+            _ => 0.0,
         };
+        let was = contact.last().copied().unwrap_or(false);
+        let touching = flags.at(k, gap, inward, was, opts);
         let frame = TrackerFrame {
             sensor: *tip,
             contact: touching,
@@ -284,12 +291,68 @@ pub fn track_log(log: &PushLog, opts: &LogTrackOptions) -> Result<LogRun, TrackE
     })
 }
 
-/// The contact flags (`None`: geometric, decided online) and how they were decided.
+/// A force above the on-threshold is a contact only where the probe is within this of the
+/// estimated object (m): a spike while the probe is in free air is not.
+pub const FORCE_GATE_M: f64 = 0.02;
+/// A force above the lower (near) threshold is a contact where the probe is within this of
+/// the estimated surface (m).
+pub const NEAR_GATE_M: f64 = 0.005;
+
+/// A contact holds on a weak force (above [`HOLD_SIGMAS`] noise σ) while the probe stays
+/// within this of the estimated surface (m) and keeps moving into it ([`HOLD_SPEED_M_S`]):
+/// a probe moving into an object it touches pushes it, however weak the force reads.
+pub const HOLD_GATE_M: f64 = 0.002;
+/// The speed into the estimated surface (m/s) a held contact needs.
+pub const HOLD_SPEED_M_S: f64 = 0.005;
+/// The force, in noise σ, a held contact needs (noise alone exceeds it in 14% of samples).
+pub const HOLD_SIGMAS: f64 = 2.0;
+
+/// How each step's contact is decided.
+enum ContactFlags {
+    /// Given per step (the log's contact stream).
+    Fixed(Vec<bool>),
+    /// From force, confirmed by the probe's distance to the estimated object.
+    Force {
+        /// Above the on-threshold.
+        strict: Vec<bool>,
+        /// Above the lower threshold.
+        near: Vec<bool>,
+        /// The force in noise σ.
+        sigmas: Vec<f64>,
+    },
+    /// From geometry alone (no force or contact stream).
+    Geometry,
+}
+
+impl ContactFlags {
+    /// Contact at step `k`, the probe `gap` from the estimated object, moving into it at
+    /// `inward` m/s; `was`: in contact the step before.
+    fn at(&self, k: usize, gap: f64, inward: f64, was: bool, opts: &LogTrackOptions) -> bool {
+        match self {
+            ContactFlags::Fixed(f) => f[k],
+            ContactFlags::Force {
+                strict,
+                near,
+                sigmas,
+            } => {
+                (strict[k] && gap <= FORCE_GATE_M)
+                    || (near[k] && gap <= NEAR_GATE_M)
+                    || (was
+                        && gap <= HOLD_GATE_M
+                        && inward > HOLD_SPEED_M_S
+                        && sigmas[k] >= HOLD_SIGMAS)
+            }
+            ContactFlags::Geometry => gap <= opts.geometry_tolerance,
+        }
+    }
+}
+
+/// The contact flags and how they were decided.
 fn decide_contact(
     log: &PushLog,
     timeline: &Timeline,
     opts: &LogTrackOptions,
-) -> Result<(Option<Vec<bool>>, String), TrackError> {
+) -> Result<(ContactFlags, String), TrackError> {
     let choice = match opts.contact {
         ContactSignal::Auto if timeline.recorded_contact.is_some() => ContactSignal::Recorded,
         ContactSignal::Auto if timeline.wrench.is_some() => ContactSignal::Force,
@@ -302,32 +365,62 @@ fn decide_contact(
                 invalid(log, "has no \"contact\" stream (--contact recorded)".into())
             })?;
             Ok((
-                Some(flags),
+                ContactFlags::Fixed(flags),
                 "contact from the log's \"contact\" stream".into(),
             ))
         }
-        ContactSignal::Force => {
+        ContactSignal::Force | ContactSignal::FilteredForce => {
+            let filtered = choice == ContactSignal::FilteredForce;
             let wrench = timeline.wrench.as_ref().ok_or_else(|| {
                 invalid(log, "has no \"ft_wrench\" stream (--contact force)".into())
             })?;
-            let r = opts
-                .force
+            let detector = if filtered {
+                ForceContact::filtered()
+            } else {
+                opts.force
+            };
+            let r = detector
                 .detect(&timeline.times, &timeline.tip, wrench)
                 .map_err(|e| invalid(log, format!("stream \"ft_wrench\": {e}")))?;
+            if !filtered {
+                let text = format!(
+                    "contact from \"ft_wrench\": bias [{:.3}, {:.3}] N removed, on above {:.3} \
+                     N, off below {:.3} N, at least {:.0} ms; peak {:.3} N",
+                    r.bias[0],
+                    r.bias[1],
+                    r.on_n,
+                    r.on_n * detector.off_fraction,
+                    detector.min_duration_s * 1e3,
+                    r.peak_n
+                );
+                return Ok((ContactFlags::Fixed(r.flags), text));
+            }
             let text = format!(
-                "contact from \"ft_wrench\": bias [{:.3}, {:.3}] N removed, on above {:.3} N, \
-                 off below {:.3} N, at least {:.0} ms; peak {:.3} N",
+                "contact from \"ft_wrench\" ({:.0} ms average, bias [{:.3}, {:.3}] N removed \
+                 and followed out of contact): on above {:.3} N within {:.0} mm of the \
+                 estimated object or {:.3} N within {:.0} mm, off below half that, at least {:.0} \
+                 ms; peak {:.3} N",
+                detector.smooth_s * 1e3,
                 r.bias[0],
                 r.bias[1],
                 r.on_n,
-                r.on_n * opts.force.off_fraction,
-                opts.force.min_duration_s * 1e3,
+                FORCE_GATE_M * 1e3,
+                r.near_on_n,
+                NEAR_GATE_M * 1e3,
+                detector.min_duration_s * 1e3,
                 r.peak_n
             );
-            Ok((Some(r.flags), text))
+            Ok((
+                ContactFlags::Force {
+                    strict: r.flags,
+                    near: r.near_flags,
+                    sigmas: r.sigmas,
+                },
+                text,
+            ))
         }
         ContactSignal::Geometry | ContactSignal::Auto => Ok((
-            None,
+            ContactFlags::Geometry,
             format!(
                 "contact from geometry: the probe would come within {:.1} mm of the object \
                  held at its previous estimate (no force or contact stream)",
@@ -344,18 +437,20 @@ fn decide_contact(
 fn forces_on_object(timeline: &Timeline, force: &ForceContact) -> Option<Vec<Option<Vector2>>> {
     let wrench = timeline.wrench.as_ref()?;
     let r = force.detect(&timeline.times, &timeline.tip, wrench).ok()?;
+    // The raw samples against the raw threshold: the force factors and the open-loop baseline
+    // stay as they were, whatever the contact detector does.
     let f: Vec<Vector2> = wrench
         .iter()
-        .map(|w| Vector2::new(w[0] - r.bias[0], w[1] - r.bias[1]))
+        .map(|w| Vector2::new(w[0] - r.raw_bias[0], w[1] - r.raw_bias[1]))
         .collect();
     let work: f64 = (1..f.len())
-        .filter(|&k| f[k].norm() > r.on_n)
+        .filter(|&k| f[k].norm() > r.raw_on_n)
         .map(|k| f[k].dot(&(timeline.tip[k].translation() - timeline.tip[k - 1].translation())))
         .sum();
     let sign = if work < 0.0 { -1.0 } else { 1.0 };
     Some(
         f.iter()
-            .map(|f| (f.norm() > r.on_n).then_some(f * sign))
+            .map(|f| (f.norm() > r.raw_on_n).then_some(f * sign))
             .collect(),
     )
 }
