@@ -150,30 +150,11 @@ impl ForceContact {
                 self.min_bias_samples
             ));
         }
-        let raw_median = |c: usize| {
-            let v: Vec<f64> = wrench[..moves].iter().map(|w| w[c]).collect();
-            crate::eval::quantile(&v, 0.5)
-        };
-        let raw_bias = [raw_median(0), raw_median(1)];
-        let raw_sigma = (wrench[..moves]
-            .iter()
-            .map(|w| (w[0] - raw_bias[0]).powi(2) + (w[1] - raw_bias[1]).powi(2))
-            .sum::<f64>()
-            / (2.0 * moves as f64))
-            .sqrt();
+        let raw: Vec<[f64; 2]> = wrench[..moves].iter().map(|w| [w[0], w[1]]).collect();
+        let (raw_bias, raw_sigma) = rest_statistics(&raw);
         let smoothed = moving_average(times, wrench, self.smooth_s);
-        let median = |c: usize| {
-            let v: Vec<f64> = smoothed[..moves].iter().map(|w| w[c]).collect();
-            crate::eval::quantile(&v, 0.5)
-        };
-        let bias = [median(0), median(1)];
         // The noise of the smoothed signal, which is what is thresholded.
-        let sigma = (smoothed[..moves]
-            .iter()
-            .map(|w| (w[0] - bias[0]).powi(2) + (w[1] - bias[1]).powi(2))
-            .sum::<f64>()
-            / (2.0 * moves as f64))
-            .sqrt();
+        let (bias, sigma) = rest_statistics(&smoothed[..moves]);
         let on_n = self.min_on_n.max(self.on_sigmas * sigma);
         let near_on_n = self.min_on_n.max(self.near_sigmas * sigma).min(on_n);
         // The lower threshold turns off well above the noise (a 2-D magnitude exceeds 3σ in
@@ -237,15 +218,10 @@ impl ForceContact {
         if rests < self.min_bias_samples {
             return None;
         }
-        let tail = &smoothed[smoothed.len() - rests..];
-        let median = |c: usize| {
-            let v: Vec<f64> = tail.iter().map(|w| w[c]).collect();
-            crate::eval::quantile(&v, 0.5)
-        };
+        let (end_bias, _) = rest_statistics(&smoothed[smoothed.len() - rests..]);
         let rev_times: Vec<f64> = times.iter().rev().map(|t| -t).collect();
         let rev: Vec<[f64; 2]> = smoothed.iter().rev().copied().collect();
-        let (_, back_near, _, _) =
-            self.hysteresis(&rev_times, &rev, [median(0), median(1)], strict, near);
+        let (_, back_near, _, _) = self.hysteresis(&rev_times, &rev, end_bias, strict, near);
         // The first contact seen going backwards is the last one going forwards.
         let from_end = back_near.iter().position(|f| *f)?;
         Some(times.len() - 1 - from_end)
@@ -283,6 +259,22 @@ impl ForceContact {
         }
         (flags, near_flags, magnitude, force)
     }
+}
+
+/// The per-axis median (the bias) and the per-axis RMS spread about it (the noise σ) of
+/// in-plane force samples taken at rest.
+fn rest_statistics(samples: &[[f64; 2]]) -> ([f64; 2], f64) {
+    let median = |c: usize| {
+        let v: Vec<f64> = samples.iter().map(|w| w[c]).collect();
+        crate::eval::quantile(&v, 0.5)
+    };
+    let bias = [median(0), median(1)];
+    let spread = samples
+        .iter()
+        .map(|w| (w[0] - bias[0]).powi(2) + (w[1] - bias[1]).powi(2))
+        .sum::<f64>()
+        / (2.0 * samples.len().max(1) as f64);
+    (bias, spread.sqrt())
 }
 
 /// The centred moving average of the in-plane force over `width_s` (at least one sample).
