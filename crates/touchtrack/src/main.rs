@@ -53,8 +53,8 @@ fn main() {
         Command::Train(args) => ok(commands::train::run(&args)),
         Command::Inspect(args) => ok(commands::inspect::run(&args)),
         Command::Bench(args) => ok(commands::bench::run(&args)),
-        Command::Track(args) => ok(commands::eval::run_track(&args)),
-        Command::Eval(args) => ok(commands::eval::run_eval(&args)),
+        Command::Track(args) => commands::eval::run_track(&args),
+        Command::Eval(args) => commands::eval::run_eval(&args),
         Command::TrackLog(args) => commands::pushlog::run_track_log(&args),
         Command::SimulatePush(args) => ok(commands::pushlog::run_simulate_push(&args)),
     };

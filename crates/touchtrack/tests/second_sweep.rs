@@ -818,3 +818,52 @@ fn a_keypoint_model_with_another_auto_encoder_is_refused() {
     );
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn an_eval_scores_every_recording_it_can_and_lists_the_others() {
+    let dir = temp_dir(GROUP, "eval-batch");
+    let ds = dir.join("ds");
+    simulate(&ds, "disc", "4", "17");
+    // One image cut short, with the manifest's checksums removed so only that recording fails
+    // (and only when its images are read).
+    let manifest = ds.join("manifest.json");
+    let mut m: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&manifest).unwrap()).unwrap();
+    m.as_object_mut().unwrap().remove("checksums");
+    std::fs::write(&manifest, m.to_string()).unwrap();
+    let frame = ds.join("disc/seq/seq_0002/0100.png");
+    let bytes = std::fs::read(&frame).unwrap();
+    std::fs::write(&frame, &bytes[..bytes.len() / 2]).unwrap();
+    let out = dir.join("report");
+    let o = run(&[
+        "eval",
+        "--data",
+        &s(&ds),
+        "--split",
+        "all",
+        "--modes",
+        "no-tactile,oracle",
+        "--json",
+        "--out",
+        &s(&out),
+    ]);
+    assert_eq!(
+        o.status.code(),
+        Some(2),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(
+        (v["n_scored"].as_u64(), v["n_failed"].as_u64()),
+        (Some(3), Some(1))
+    );
+    assert!(v["failed"][0]["id"].as_str().unwrap().ends_with("seq_0002"));
+    assert!(v["failed"][0]["error"]
+        .as_str()
+        .unwrap()
+        .contains("0100.png"));
+    let html = std::fs::read_to_string(out.join("report.html")).unwrap();
+    assert!(html.contains("Not tracked"));
+    std::fs::remove_dir_all(&dir).ok();
+}

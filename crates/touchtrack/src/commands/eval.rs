@@ -252,6 +252,8 @@ pub struct Selection {
     pub calibration: BTreeMap<String, Calibration>,
     /// What looked wrong but did not stop the run (a model used outside its training data).
     pub warnings: Vec<String>,
+    /// Recordings that could not be tracked, left out of the figures.
+    pub failed: Vec<FailedRecording>,
 }
 
 /// The recordings of `opts.split` under `opts.protocol`, at most `opts.max_sequences` per
@@ -329,6 +331,7 @@ pub fn select_recordings(opts: &RunOptions) -> Result<Selection> {
         protocol,
         calibration: BTreeMap::new(),
         warnings: Vec::new(),
+        failed: Vec::new(),
     })
 }
 
@@ -546,20 +549,21 @@ pub fn run_modes(opts: &RunOptions, modes: &[Mode]) -> Result<(Vec<SequenceRun>,
     let seqs = &selection.recordings;
     let pb = progress_bar(seqs.len() as u64, "perceive", opts.json)?;
     let use_model = modes.contains(&Mode::Learnt);
-    let perceived = seqs
+    let perceived: Vec<Result<_, String>> = seqs
         .par_iter()
         .map(|s| {
             let p = perceive(s, if use_model { model.as_deref() } else { None });
             pb.inc(1);
-            p
+            p.map_err(|e| e.to_string())
         })
-        .collect::<Result<Vec<_>, _>>()?;
+        .collect();
     pb.finish_and_clear();
     let learned_sigma = model
         .as_deref()
         .is_some_and(|m| m.transform.config.uncertainty.is_some());
     let full = opts.tactile == TactileFactor::Full;
     let jobs: Vec<(usize, Mode)> = (0..seqs.len())
+        .filter(|&i| perceived[i].is_ok())
         .flat_map(|i| modes.iter().map(move |m| (i, *m)))
         .collect();
     let pb = progress_bar(jobs.len() as u64, "track", opts.json)?;
@@ -584,27 +588,92 @@ pub fn run_modes(opts: &RunOptions, modes: &[Mode]) -> Result<(Vec<SequenceRun>,
         SigmaChoice::Auto | SigmaChoice::Model => TactileSigma::Model(opts.sigma_scale),
         SigmaChoice::Paper => TactileSigma::Paper,
     };
-    let runs = jobs
+    let results: Vec<(usize, Result<SequenceRun, String>)> = jobs
         .par_iter()
         .map(|&(i, m)| {
-            let r = run_sequence(
-                &seqs[i],
-                &perceived[i],
-                m,
-                model.as_ref(),
-                sigma,
-                &configure,
-            );
+            let r = match &perceived[i] {
+                Ok(p) => run_sequence(&seqs[i], p, m, model.as_ref(), sigma, &configure)
+                    .map_err(|e| format!("mode {}: {e}", m.name())),
+                Err(e) => Err(e.clone()),
+            };
             pb.inc(1);
             pb.set_message(format!("{} {}", seqs[i].id, m.name()));
-            r
+            (i, r)
         })
-        .collect::<Result<Vec<_>, _>>()?;
+        .collect();
     pb.finish_and_clear();
+    let (runs, perceived) = keep_scored(&mut selection, perceived, results)?;
     if let (Some(m), true) = (model.as_deref(), use_model) {
         selection.calibration = calibration_by_shape(&selection.recordings, &perceived, m)?;
     }
     Ok((runs, selection))
+}
+
+/// One recording that could not be tracked, and why.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct FailedRecording {
+    /// Its id.
+    pub id: String,
+    /// Its file.
+    pub file: String,
+    /// The error.
+    pub error: String,
+}
+
+/// Keeps the recordings every mode tracked (a recording scored in some modes only would skew
+/// the comparison between them) and moves the others, with their error, to
+/// `selection.failed`; refuses when none is left.
+fn keep_scored(
+    selection: &mut Selection,
+    perceived: Vec<Result<touchtrack_track::eval::Perceived, String>>,
+    results: Vec<(usize, Result<SequenceRun, String>)>,
+) -> Result<(Vec<SequenceRun>, Vec<touchtrack_track::eval::Perceived>)> {
+    let mut error: BTreeMap<usize, String> = BTreeMap::new();
+    for (i, p) in perceived.iter().enumerate() {
+        if let Err(e) = p {
+            error.insert(i, e.clone());
+        }
+    }
+    for (i, r) in &results {
+        if let Err(e) = r {
+            error.entry(*i).or_insert_with(|| e.clone());
+        }
+    }
+    let recordings = std::mem::take(&mut selection.recordings);
+    if error.len() == recordings.len() {
+        let list: Vec<String> = error.values().take(5).cloned().collect();
+        bail!(
+            "none of the {} recordings could be tracked: {}",
+            recordings.len(),
+            list.join("; ")
+        );
+    }
+    for (i, e) in &error {
+        eprintln!(
+            "error: {}: {e} (left out of the figures)",
+            recordings[*i].id
+        );
+    }
+    let mut kept_perceived = Vec::new();
+    for (i, (rec, p)) in recordings.into_iter().zip(perceived).enumerate() {
+        match (error.get(&i), p) {
+            (None, Ok(p)) => {
+                selection.recordings.push(rec);
+                kept_perceived.push(p);
+            }
+            (e, _) => selection.failed.push(FailedRecording {
+                id: rec.id.clone(),
+                file: rec.source.display().to_string(),
+                error: e.cloned().unwrap_or_default(),
+            }),
+        }
+    }
+    let runs = results
+        .into_iter()
+        .filter(|(i, _)| !error.contains_key(i))
+        .filter_map(|(_, r)| r.ok())
+        .collect();
+    Ok((runs, kept_perceived))
 }
 
 /// Tracking modes on the command line.
@@ -700,6 +769,12 @@ pub struct EvalMetrics {
     pub data_provenance: serde_json::Map<String, serde_json::Value>,
     /// What looked wrong but did not stop the run.
     pub warnings: Vec<String>,
+    /// Recordings scored.
+    pub n_scored: usize,
+    /// Recordings that could not be tracked (each in `failed`, left out of the figures).
+    pub n_failed: usize,
+    /// Those recordings, with their error.
+    pub failed: Vec<FailedRecording>,
 }
 
 impl EvalMetrics {
@@ -734,6 +809,9 @@ pub fn metrics_json(runs: &[SequenceRun], selection: &Selection, opts: &RunOptio
         model: model.as_ref().map(|m| m.display().to_string()),
         data_provenance: data_provenance(&opts.data),
         warnings: selection.warnings.clone(),
+        n_scored: selection.recordings.len(),
+        n_failed: selection.failed.len(),
+        failed: selection.failed.clone(),
         split: opts.split.name(),
         split_rule: opts.dataset.split_rule.clone(),
         layout: selection.layout,
@@ -838,7 +916,7 @@ pub fn print_table(metrics: &EvalMetrics) {
 }
 
 /// Runs `touchtrack track`.
-pub fn run_track(args: &TrackArgs) -> Result<()> {
+pub fn run_track(args: &TrackArgs) -> Result<i32> {
     let mode = [Mode::from(args.mode)];
     args.run.validate()?;
     let overwrite = args.run.prepare_output(&args.out)?;
@@ -897,7 +975,24 @@ pub fn run_track(args: &TrackArgs) -> Result<()> {
         print_table(&metrics);
         println!("estimates → {}", args.out.display());
     }
-    Ok(())
+    Ok(exit_status(&metrics))
+}
+
+/// 0 when every recording was scored, 2 when some could not be tracked (they are listed in
+/// `failed`; all failing is an error, status 1).
+pub fn exit_status(metrics: &EvalMetrics) -> i32 {
+    if metrics.n_failed > 0 {
+        eprintln!(
+            "{} of {} recordings could not be tracked (listed under \"failed\"); the figures \
+             are over the other {}",
+            metrics.n_failed,
+            metrics.n_failed + metrics.n_scored,
+            metrics.n_scored
+        );
+        crate::commands::pushlog::SOME_FAILED
+    } else {
+        0
+    }
 }
 
 /// Evaluates and writes the report; returns the metrics.
@@ -919,8 +1014,8 @@ pub fn evaluate(args: &EvalArgs, quiet: bool) -> Result<EvalMetrics> {
     Ok(metrics)
 }
 
-/// Runs `touchtrack eval`.
-pub fn run_eval(args: &EvalArgs) -> Result<()> {
+/// Runs `touchtrack eval`; returns the exit status ([`exit_status`]).
+pub fn run_eval(args: &EvalArgs) -> Result<i32> {
     let metrics = evaluate(args, args.run.json)?;
     if args.run.json {
         println!("{}", serde_json::to_string_pretty(&metrics.to_json())?);
@@ -928,5 +1023,5 @@ pub fn run_eval(args: &EvalArgs) -> Result<()> {
         print_table(&metrics);
         println!("report → {}", args.out.join("report.html").display());
     }
-    Ok(())
+    Ok(exit_status(&metrics))
 }

@@ -84,6 +84,13 @@ window.addEventListener('load', function () {{
             .warnings
             .iter()
             .map(|w| format!("<p><b>Warning:</b> {}</p>\n", esc(w)))
+            .chain(metrics.failed.iter().map(|f| {
+                format!(
+                    "<p><b>Not tracked</b> (left out of the figures): <code>{}</code>: {}</p>\n",
+                    esc(&f.id),
+                    esc(&f.error)
+                )
+            }))
             .collect::<String>(),
         model = esc(metrics.model.as_deref().unwrap_or("none")),
         split = esc(metrics.split),
