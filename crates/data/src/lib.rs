@@ -102,9 +102,10 @@ pub enum DatasetError {
     Output(#[from] touchtrack_io::OutputError),
     /// A file differs from the checksum its dataset's manifest records.
     #[error(
-        "{path} differs from the checksum in {manifest}: the dataset changed while it was \
-         read (replaced by another run?); read it again once that run has finished (a file \
-         edited on purpose: delete the manifest's \"checksums\" entry)"
+        "{path} differs from the checksum in {manifest}: the file changed after the dataset \
+         was written — replaced by another run while this one read it (read it again once that \
+         run has finished), corrupted, or edited (on purpose: delete the manifest's \
+         \"checksums\" entry)"
     )]
     Changed {
         /// The file.

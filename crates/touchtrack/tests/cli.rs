@@ -670,19 +670,27 @@ fn track_and_eval_on(
     copy_tree(data, &bad);
     let png = bad.join("rect/seq/seq_0003/0100.png");
     std::fs::write(&png, b"not a png").unwrap();
-    fails(
-        &[
+    // The other recordings are scored; the broken one is listed, and the status says so.
+    let partial = d.join("partial");
+    let o = bin()
+        .args([
             "eval",
             "--data",
             &s(&bad),
             "--model",
             &s(tf),
+            "--json",
             "--out",
-            &s(&out),
-        ],
-        "0100.png",
-        &out,
-    );
+            &s(&partial),
+        ])
+        .output()
+        .unwrap();
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{e}");
+    assert!(e.contains("0100.png") && !e.contains("panicked"), "{e}");
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["n_failed"], 1);
+    assert!(v["failed"][0]["id"].as_str().unwrap().ends_with("seq_0003"));
     // An empty sequence.
     let empty = d.join("empty-data");
     copy_tree(data, &empty);
@@ -709,25 +717,12 @@ fn track_and_eval_on(
         &out,
     );
     // A failed run keeps an earlier report whole.
-    fails(
-        &[
-            "eval",
-            "--data",
-            &s(&bad),
-            "--model",
-            &s(tf),
-            "--out",
-            &s(&out),
-        ],
-        "0100.png",
-        &out,
-    );
     let before = std::fs::read(report.join("report.html")).unwrap();
     let o = bin()
         .args([
             "eval",
             "--data",
-            &s(&bad),
+            &s(&empty),
             "--model",
             &s(tf),
             "--out",
@@ -737,6 +732,6 @@ fn track_and_eval_on(
         .output()
         .unwrap();
     assert_eq!(o.status.code(), Some(1));
-    assert!(String::from_utf8_lossy(&o.stderr).contains("0100.png"));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("seq_0001.json"));
     assert_eq!(std::fs::read(report.join("report.html")).unwrap(), before);
 }
