@@ -23,11 +23,7 @@ pub(crate) fn io_error(path: &Path) -> impl FnOnce(std::io::Error) -> DatasetErr
 /// Writes bytes atomically into a folder being built (an [`touchtrack_io::OutputDir`]'s
 /// staging folder, where replacing is ours to do).
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), DatasetError> {
-    Ok(touchtrack_io::write_file(
-        path,
-        bytes,
-        touchtrack_io::Overwrite::Replace,
-    )?)
+    Ok(touchtrack_io::write_staged(path, bytes)?)
 }
 
 /// Writes a PNG atomically.

@@ -347,6 +347,21 @@ pub fn write_file_with(
     fill: impl FnOnce(&mut dyn Write) -> std::io::Result<()>,
 ) -> Result<(), OutputError> {
     recover_interrupted_swap(path)?;
+    write_without_recovery(path, overwrite, fill)
+}
+
+/// Writes `bytes` to `path` inside a folder being built ([`OutputDir::path`]), replacing
+/// what is there: no interrupted swap can lie in a fresh staging folder, so its listing is
+/// not scanned for one (a dataset writes thousands of files there).
+pub fn write_staged(path: &Path, bytes: &[u8]) -> Result<(), OutputError> {
+    write_without_recovery(path, Overwrite::Replace, |w| w.write_all(bytes))
+}
+
+fn write_without_recovery(
+    path: &Path,
+    overwrite: Overwrite,
+    fill: impl FnOnce(&mut dyn Write) -> std::io::Result<()>,
+) -> Result<(), OutputError> {
     if check_target(path, overwrite)? == Some(ExistingKind::Dir) {
         return Err(OutputError::NotRegular {
             path: path.to_path_buf(),
