@@ -276,13 +276,26 @@ fn open_once(dir: &Path, opts: &OpenOptions) -> Result<Dataset, DatasetError> {
     }
     let layout = match opts.layout {
         Some(l) => l,
-        None if has_seq_files(dir)? => Layout::Seq,
+        None if manifest_lists_sequences(dir) || has_seq_files(dir)? => Layout::Seq,
         None => Layout::Paper,
     };
     match layout {
         Layout::Seq => open_seq(dir, opts),
         Layout::Paper => open_paper(dir, opts),
     }
+}
+
+/// Whether a manifest covering `dir` lists `seq` sequences under it: the layout its writer
+/// recorded, which a folder scan racing a replacement cannot get wrong.
+fn manifest_lists_sequences(dir: &Path) -> bool {
+    let (Some(root), Ok(abs)) = (find_manifest_root(dir), std::path::absolute(dir)) else {
+        return false;
+    };
+    Manifest::read(&root.join(MANIFEST)).is_ok_and(|m| {
+        m.sequences
+            .iter()
+            .any(|e| root.join(&e.path).starts_with(&abs))
+    })
 }
 
 fn has_seq_files(dir: &Path) -> Result<bool, DatasetError> {

@@ -238,7 +238,12 @@ pub fn find_seq_files(root: &Path) -> Result<Vec<PathBuf>, DatasetError> {
         for e in rd {
             let e = e.map_err(io_error(&d))?;
             let p = e.path();
-            if p.is_dir() {
+            // The type as listed: an entry that vanishes mid-walk (the dataset swapped by a
+            // `--force` run) then fails its own listing, instead of reading as "no sequences"
+            // and letting the layout be guessed wrong. Links are followed.
+            let ft = e.file_type().map_err(io_error(&p))?;
+            let is_dir = ft.is_dir() || (ft.is_symlink() && p.is_dir());
+            if is_dir {
                 stack.push(p);
             } else if p.extension().is_some_and(|x| x == "json")
                 && p.parent()

@@ -314,7 +314,22 @@ fn a_reader_racing_a_forced_replacement_never_mixes_two_datasets() {
         while !done.load(std::sync::atomic::Ordering::SeqCst) || pure + refused < rounds {
             match touchtrack_data::open(&live, &opts).and_then(|ds| identity(&ds)) {
                 Ok(id) => {
-                    assert!(id == id_a || id == id_b, "a mixed answer");
+                    if !(id == id_a || id == id_b) {
+                        let diff_a: Vec<usize> = (0..id.len().max(id_a.len()))
+                            .filter(|&i| id.get(i) != id_a.get(i))
+                            .collect();
+                        let diff_b: Vec<usize> = (0..id.len().max(id_b.len()))
+                            .filter(|&i| id.get(i) != id_b.get(i))
+                            .collect();
+                        panic!(
+                            "a mixed answer: len {} (a {}, b {}); differs from a at {:?}, from b at {:?}",
+                            id.len(),
+                            id_a.len(),
+                            id_b.len(),
+                            &diff_a[..diff_a.len().min(10)],
+                            &diff_b[..diff_b.len().min(10)]
+                        );
+                    }
                     pure += 1;
                 }
                 Err(_) => refused += 1,
