@@ -59,6 +59,24 @@ fn simulate(out: &Path, shape: &str, sequences: &str, seed: &str) {
     ]);
 }
 
+/// Removes a manifest's checksums (so a deliberately edited file is read, not refused).
+fn drop_checksums(manifest: &Path) {
+    let mut m: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(manifest).unwrap()).unwrap();
+    m.as_object_mut().unwrap().remove("checksums");
+    std::fs::write(manifest, m.to_string()).unwrap();
+}
+
+/// A simulated disc dataset's paper layout alone under `dir/paper` (no manifest, no seq).
+fn paper_copy(dir: &Path, seed: &str) -> PathBuf {
+    let ds = dir.join("ds");
+    simulate(&ds, "disc", "4", seed);
+    let paper = dir.join("paper");
+    copy_tree(&ds.join("disc"), &paper);
+    std::fs::remove_dir_all(paper.join("seq")).unwrap();
+    paper
+}
+
 fn run(args: &[&str]) -> std::process::Output {
     bin().args(args).output().unwrap()
 }
@@ -511,10 +529,7 @@ fn messages_name_the_field_and_print_numbers_short() {
     let broken = format!("{}NaN{}", &text[..at], &text[end..]);
     std::fs::write(&seq, broken).unwrap();
     let manifest = ds.join("manifest.json");
-    let mut m: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(&manifest).unwrap()).unwrap();
-    m.as_object_mut().unwrap().remove("checksums");
-    std::fs::write(&manifest, m.to_string()).unwrap();
+    drop_checksums(&manifest);
     let e = fails(
         &["inspect", &s(&ds), "--out", &s(&dir.join("i"))],
         "obj_poses2d__world[0]",
@@ -538,10 +553,7 @@ fn inspect_decodes_every_frame_and_refuses_links_out_of_the_dataset() {
     );
     // Without checksums, the truncated PNG is still found by decoding it.
     let manifest = ds.join("manifest.json");
-    let mut m: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(&manifest).unwrap()).unwrap();
-    m.as_object_mut().unwrap().remove("checksums");
-    std::fs::write(&manifest, m.to_string()).unwrap();
+    drop_checksums(&manifest);
     fails(
         &["inspect", &s(&ds), "--out", &s(&dir.join("i2"))],
         "not a readable PNG",
@@ -564,12 +576,8 @@ fn inspect_decodes_every_frame_and_refuses_links_out_of_the_dataset() {
 #[test]
 fn a_paper_layout_pose_of_1e300_is_refused_naming_the_file() {
     let dir = temp_dir(GROUP, "paper");
-    let ds = dir.join("ds");
-    simulate(&ds, "disc", "4", "10");
     // The paper layout on its own, as a user's recording comes (no manifest).
-    let paper = dir.join("paper");
-    copy_tree(&ds.join("disc"), &paper);
-    std::fs::remove_dir_all(paper.join("seq")).unwrap();
+    let paper = paper_copy(&dir, "10");
     let poses = std::fs::read_dir(paper.join("test"))
         .unwrap()
         .map(|e| e.unwrap().path())
@@ -639,11 +647,8 @@ fn zero_epochs_and_ignored_flags_are_refused() {
 #[test]
 fn a_disc_declared_with_a_corner_class_is_refused() {
     let dir = temp_dir(GROUP, "class");
-    let ds = dir.join("ds");
-    simulate(&ds, "disc", "4", "12");
-    let paper = dir.join("paper");
-    copy_tree(&ds.join("disc"), &paper);
-    std::fs::remove_dir_all(paper.join("seq")).unwrap();
+    // The paper layout on its own, as a user's recording comes (no manifest).
+    let paper = paper_copy(&dir, "12");
     let file = paper.join("object.json");
     let mut v: serde_json::Value = serde_json::from_slice(&std::fs::read(&file).unwrap()).unwrap();
     v["contact_class"] = serde_json::json!("rect-corners");
@@ -842,10 +847,7 @@ fn an_eval_scores_every_recording_it_can_and_lists_the_others() {
     // One image cut short, with the manifest's checksums removed so only that recording fails
     // (and only when its images are read).
     let manifest = ds.join("manifest.json");
-    let mut m: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(&manifest).unwrap()).unwrap();
-    m.as_object_mut().unwrap().remove("checksums");
-    std::fs::write(&manifest, m.to_string()).unwrap();
+    drop_checksums(&manifest);
     let frame = ds.join("disc/seq/seq_0002/0100.png");
     let bytes = std::fs::read(&frame).unwrap();
     std::fs::write(&frame, &bytes[..bytes.len() / 2]).unwrap();
