@@ -66,7 +66,7 @@ fn streaming_tracker_matches_the_evaluation_path() {
         Mode::Learnt,
         Some(&model),
         TactileSigma::default(),
-        &|_| {},
+        &|_, _| {},
     )
     .unwrap();
     assert!(batch.tactile_factors > 0);
@@ -108,7 +108,7 @@ fn streaming_tracker_matches_the_evaluation_path() {
             m,
             Some(&model),
             TactileSigma::Model(1.0),
-            &|_| {},
+            &|_, _| {},
         )
         .unwrap()
         .final_smoothed()

@@ -238,7 +238,7 @@ pub fn run_sequence(
     mode: Mode,
     model: Option<&Arc<TactileModel>>,
     tactile_sigma: TactileSigma,
-    configure: &dyn Fn(&mut TrackerConfig),
+    configure: &dyn Fn(&mut TrackerConfig, &Recording),
 ) -> Result<SequenceRun, TrackError> {
     let r = seq;
     let n = r.len();
@@ -317,7 +317,7 @@ pub fn run_sequence(
                 .collect(),
         });
     }
-    configure(&mut config);
+    configure(&mut config, seq);
     let mut tracker = Tracker::new(config, object_sdf(seq)?, truth[0])?;
     let mut counting = Counting {
         inner: source.as_mut(),

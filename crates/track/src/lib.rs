@@ -17,7 +17,9 @@
 //! [`eval`] runs every mode on simulated sequences and summarises them as SPEC §8 asks;
 //! [`tactile_calibration`] scores a model's σ on the pairs of the scored recordings. A round probe
 //! pushes through [`ProbePushFactor`] (the contact at the surface point nearest the probe
-//! centre, sticking or frictionless), and [`pushlog`] tracks recorded pushing logs against their
+//! centre, sticking, frictionless, along a measured force, or sticking-or-sliding on the
+//! motion cone with a friction μ that [`friction`] fits on training recordings; at radius 0
+//! the gel's sliding contact), and [`pushlog`] tracks recorded pushing logs against their
 //! motion capture. Jacobians are analytic and checked against central differences in the tests,
 //! except the probe factor's, which are central differences (its residual goes through the
 //! SDF's gradient).
@@ -48,6 +50,7 @@
 
 pub mod eval;
 mod factors;
+pub mod friction;
 mod perception;
 mod probe;
 pub mod pushlog;
@@ -80,9 +83,9 @@ pub use factors::{
     object_key, sensor_key, FactorSigmas, QuasiStaticFactor, SdfFactor, SignedDistance,
     TactileMeasurement, TactileRelativeFactor,
 };
-pub use probe::{ContactForceFactor, ContactModel, ProbePushFactor};
+pub use probe::{motion_cone_twist, ContactForceFactor, ContactModel, ProbePushFactor};
 pub use tracker::{
     trajectory_error, ClassSigma, ConstTactile, MeasurementGate, NoTactile, OracleTactile,
-    RoundProbe, StepResult, TactileSource, Tracker, TrackerConfig, TrackerFrame, TrajectoryError,
-    DEFAULT_TACTILE_WINDOW,
+    RobustLoss, RoundProbe, StepResult, TactileSource, Tracker, TrackerConfig, TrackerFrame,
+    TrajectoryError, DEFAULT_TACTILE_WINDOW,
 };

@@ -1,7 +1,9 @@
 //! Pushing with a round probe (SPEC §6 generalised): the contact point is the object surface
 //! point nearest the probe centre, not the pusher's reference point, and the contact may be
-//! sticking (the paper's model) or frictionless (the default for logs, where the pusher–object
-//! friction is unknown).
+//! sticking (the paper's model), frictionless, along a measured force, or sticking-or-sliding
+//! with a friction coefficient μ (the motion cone of Mason and Lynch: a pusher motion outside
+//! the cone slides along its edge). A radius of 0 is the gel pusher, whose contact point is
+//! the sensor's reference point. The motion cone is written here by hand (no crate has it).
 
 use crate::factors::SignedDistance;
 use serde::{Deserialize, Serialize};
@@ -23,6 +25,11 @@ pub enum ContactModel {
     /// friction: the object moves along the limit surface's normal at that wrench, and the
     /// normal velocities agree. Steps without a usable force are frictionless.
     Measured,
+    /// Coulomb friction μ at the contact on the ellipsoidal limit surface: a pusher motion
+    /// inside the motion cone sticks (the paper's model), one outside it slides along the
+    /// surface with the force on the friction cone's edge; the object moves as
+    /// [`motion_cone_twist`] predicts. μ → ∞ is `sticking`, μ = 0 `frictionless`.
+    Sliding,
 }
 
 impl ContactModel {
@@ -32,6 +39,7 @@ impl ContactModel {
             ContactModel::Sticking => "sticking",
             ContactModel::Frictionless => "frictionless",
             ContactModel::Measured => "measured",
+            ContactModel::Sliding => "sliding",
         }
     }
 }
@@ -46,7 +54,9 @@ impl ContactModel {
 ///   and only the normal velocity is transmitted: `[n × v, cω − (p×n)(n·v)/c,
 ///   (v + ω×p − V_p)·n]`, every row a length;
 /// - measured: the same with the measured force direction `f̂` (world, turned into the frame
-///   of `o_t`) in place of `n` in the first two rows.
+///   of `o_t`) in place of `n` in the first two rows;
+/// - sliding: `[v − v*, c(ω − ω*)]` with `(v*, ω*)` the [`motion_cone_twist`] of `V_p` at
+///   friction μ (sticks inside the motion cone, slides along its edge outside).
 ///
 /// The residual goes through the SDF's gradient, whose derivative (the outline's curvature) a
 /// sampled grid does not have, so the Jacobians are central differences on the manifold
@@ -60,6 +70,40 @@ pub struct ProbePushFactor {
     noise: NoiseModel,
     /// Measured force on the object (world), for [`ContactModel::Measured`].
     force: Option<Vector2>,
+    /// Pusher–object friction μ, for [`ContactModel::Sliding`].
+    friction: f64,
+}
+
+/// The object's displacement `(v, ω)` (frame of the object) that a pusher displacement `vp`
+/// at contact point `p` with inward normal `n` causes, on the ellipsoidal limit surface of
+/// ratio² `c2` with Coulomb friction `mu` at the contact (Lynch and Mason's motion cone).
+///
+/// The force `f` is what it takes for the contact to stick: with `u = (−p_y, p_x)` the contact
+/// moves at `M·f`, `M = I + u·uᵀ/c²`, so `f = M⁻¹·vp`. Inside the friction cone
+/// (`|f·t| ≤ μ·f·n`) the object moves with `(f, u·f/c²)`; outside, the force lies on the
+/// cone's edge on the side it left by, scaled so the normal velocities agree, and the contact
+/// slides. A pusher moving off the surface moves nothing. Continuous in every argument; a
+/// kink where the contact starts to slide.
+pub fn motion_cone_twist(p: &Vector2, n: &Vector2, vp: &Vector2, c2: f64, mu: f64) -> Vector3 {
+    let u = Vector2::new(-p[1], p[0]);
+    let twist = |f: &Vector2| Vector3::new(f[0], f[1], u.dot(f) / c2);
+    let contact_velocity = |f: &Vector2| f + u * (u.dot(f) / c2);
+    let stick = vp - u * (u.dot(vp) / (c2 + u.norm_squared()));
+    let t = Vector2::new(-n[1], n[0]);
+    let (normal, tangential) = (stick.dot(n), stick.dot(&t));
+    if normal <= 0.0 {
+        return Vector3::zeros();
+    }
+    if tangential.abs() <= mu * normal {
+        return twist(&stick);
+    }
+    let edge = n + t * (mu * tangential.signum());
+    let along = contact_velocity(&edge).dot(n);
+    let push = vp.dot(n);
+    if along <= 1e-12 || push <= 0.0 {
+        return Vector3::zeros();
+    }
+    twist(&edge) * (push / along)
 }
 
 /// Tangent step of the central differences (rad or m): the residuals are smooth at 1e-9 m.
@@ -111,7 +155,14 @@ impl ProbePushFactor {
             sdf,
             noise,
             force: None,
+            friction: 0.0,
         })
+    }
+
+    /// With pusher–object friction `mu` (≥ 0; used by [`ContactModel::Sliding`]).
+    pub fn with_friction(mut self, mu: f64) -> Self {
+        self.friction = if mu.is_finite() { mu.max(0.0) } else { 0.0 };
+        self
     }
 
     /// With the force measured on the object at this step (world frame; used by
@@ -137,6 +188,15 @@ impl ProbePushFactor {
             ContactModel::Sticking => {
                 let r = contact_velocity - vp;
                 [r[0], r[1], cross(&p, &v) - self.c_squared * w]
+            }
+            ContactModel::Sliding => {
+                let predicted = motion_cone_twist(&p, &(-g), &vp, self.c_squared, self.friction);
+                let c = self.c_squared.sqrt();
+                [
+                    v[0] - predicted[0],
+                    v[1] - predicted[1],
+                    c * (w - predicted[2]),
+                ]
             }
             ContactModel::Frictionless | ContactModel::Measured => {
                 let n = -g;
@@ -379,5 +439,100 @@ mod tests {
         let mut short = ps;
         short[3] = Pose2::new(-0.054, 0.0, 0.0);
         assert!((f.residual(&short)[2] - 0.001).abs() < 1e-9);
+    }
+
+    fn cross(a: &Vector2, b: &Vector2) -> f64 {
+        a[0] * b[1] - a[1] * b[0]
+    }
+
+    #[test]
+    fn the_motion_cone_sticks_inside_slides_outside_and_spans_the_other_models() {
+        let c2 = 0.03f64.powi(2);
+        let (p, n) = (Vector2::new(-0.05, 0.02), Vector2::new(1.0, 0.0));
+        let u = Vector2::new(-p[1], p[0]);
+        let contact = |v: &Vector3| Vector2::new(v[0], v[1]) + u * v[2];
+        // Head-on: sticks at any μ > 0; the contact moves with the pusher and the force acts
+        // at the contact (p × v = c²ω).
+        let vp = Vector2::new(1e-3, 0.0);
+        let v = motion_cone_twist(&p, &n, &vp, c2, 0.3);
+        assert!((contact(&v) - vp).norm() < 1e-15);
+        assert!((cross(&p, &Vector2::new(v[0], v[1])) - c2 * v[2]).abs() < 1e-15);
+        // Steeply oblique: slides; normal velocities still agree, the force is on the cone's
+        // edge (|f_t| = μ f_n, f ∝ v) and the contact lags the pusher along the surface.
+        let vp = Vector2::new(1e-3, 2e-3);
+        let v = motion_cone_twist(&p, &n, &vp, c2, 0.3);
+        assert!((contact(&v).dot(&n) - vp.dot(&n)).abs() < 1e-15);
+        assert!((v[1] / v[0] - 0.3).abs() < 1e-12, "{v}");
+        assert!(contact(&v)[1] < vp[1]);
+        // μ → ∞ is the paper's sticking, μ = 0 frictionless (force along the normal).
+        let stick = motion_cone_twist(&p, &n, &vp, c2, 1e9);
+        assert!((contact(&stick) - vp).norm() < 1e-15);
+        let free = motion_cone_twist(&p, &n, &vp, c2, 0.0);
+        assert!(free[1].abs() < 1e-18 && (contact(&free)[0] - vp[0]).abs() < 1e-15);
+        // Continuous where it starts to slide; nothing moves when the pusher leaves.
+        let edge = 0.3 * 1e-3 * (c2 + p.norm_squared()) / c2;
+        let a = motion_cone_twist(&p, &n, &Vector2::new(1e-3, edge * 0.999_999), c2, 0.3);
+        let b = motion_cone_twist(&p, &n, &Vector2::new(1e-3, edge * 1.000_001), c2, 0.3);
+        assert!((a - b).norm() < 1e-8, "{a} {b}");
+        assert_eq!(
+            motion_cone_twist(&p, &n, &Vector2::new(-1e-3, 0.0), c2, 0.3),
+            Vector3::zeros()
+        );
+    }
+
+    /// Poses `(o_0, o_1, e_0, e_1)` where the object moved exactly as the sliding model says
+    /// for the probe's displacement (a fixed point: the contact geometry is in `o_1`'s frame).
+    fn sliding_consistent(f: &ProbePushFactor, e1: Pose2, mu: f64) -> [Pose2; 4] {
+        let (a, e0) = (Pose2::new(0.0, 0.0, 0.05), Pose2::new(-0.055, 0.01, 0.0));
+        let mut b = a;
+        for _ in 0..100 {
+            let rbt = b.rotation().transpose();
+            let q = rbt * (e1.translation() - b.translation());
+            let (d, g) = f.sdf.distance(&q);
+            let vp = rbt * (e1.translation() - e0.translation());
+            let v = motion_cone_twist(&(q - g * d), &(-g), &vp, f.c_squared, mu);
+            let theta = a.theta + v[2];
+            let r = Pose2::new(0.0, 0.0, theta).rotation();
+            let t = a.translation() + r * Vector2::new(v[0], v[1]);
+            b = Pose2::new(t[0], t[1], theta);
+        }
+        [a, b, e0, e1]
+    }
+
+    #[test]
+    fn sliding_residual_vanishes_on_the_model_and_its_jacobians_are_derivatives() {
+        let square = Shape::Rect {
+            width: 0.1,
+            height: 0.1,
+        };
+        let mu = 0.25;
+        let f = ProbePushFactor::new(
+            keys(),
+            0.03f64.powi(2),
+            ContactModel::Sliding,
+            Arc::new(square),
+            NoiseModel::isotropic(3, 1e-3).unwrap(),
+        )
+        .unwrap()
+        .with_friction(mu);
+        // Sticking (head-on) and sliding (steeply oblique) pushes.
+        for e1 in [
+            Pose2::new(-0.0535, 0.0102, 0.0),
+            Pose2::new(-0.0540, 0.0130, 0.0),
+        ] {
+            let ps = sliding_consistent(&f, e1, mu);
+            let r = f.residual(&ps);
+            assert!(r.iter().all(|x| x.abs() < 1e-12), "{r:?}");
+            // Another μ does not explain the oblique push.
+            let other = f.clone().with_friction(0.05);
+            if e1.y > 0.012 {
+                assert!(other.residual(&ps).iter().any(|x| x.abs() > 1e-5));
+            }
+            // Jacobians (central differences at 1e-7) against a coarser difference.
+            let vars: Vec<Variable> = ps.iter().map(|p| Variable::Pose2(*p)).collect();
+            let refs: Vec<&Variable> = vars.iter().collect();
+            let err = touchtrack_graph::numerical::max_jacobian_error(&f, &refs, 1e-5).unwrap();
+            assert!(err < 1e-4, "Jacobian error {err}");
+        }
     }
 }

@@ -12,7 +12,7 @@ use std::time::Instant;
 use touchtrack_geometry::{Pose2, Vector2};
 use touchtrack_graph::{
     BetweenFactor, FactorGraph, GraphError, Isam2, Isam2Params, LevenbergMarquardt, NoiseModel,
-    Optimizer, PriorFactor, TopOrdering, Values,
+    Optimizer, PriorFactor, RobustKernel, TopOrdering, Values,
 };
 
 /// The paper's tactile window: factors from step t back to t − k for k in `[10, 40)`.
@@ -48,6 +48,54 @@ pub struct TrackerConfig {
     /// whose contact point is its reference point).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub probe: Option<RoundProbe>,
+    /// The gel pusher's contact: `None` sticks (the paper's [`QuasiStaticFactor`]); `Some(μ)`
+    /// sticks or slides with pusher–object friction μ ([`ContactModel::Sliding`] at the
+    /// sensor's reference point). A probe has its own contact model.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gel_friction: Option<f64>,
+    /// Robust kernel on the measurement factors (pushing, SDF, force direction, tactile);
+    /// priors and the at-rest link stay Gaussian.
+    #[serde(default)]
+    pub robust: RobustLoss,
+}
+
+/// A robust loss on the whitened residual: a residual many σ out (an impact, a lost contact,
+/// a slip the model cannot explain) costs a bounded amount instead of bending the trajectory.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase", tag = "loss", content = "k")]
+pub enum RobustLoss {
+    /// Gaussian (least squares).
+    #[default]
+    None,
+    /// Huber with threshold `k` σ (1.345: 95% efficiency on Gaussian noise).
+    Huber(f64),
+    /// Cauchy with scale `k` σ (2.385: 95% efficiency on Gaussian noise).
+    Cauchy(f64),
+}
+
+impl RobustLoss {
+    /// Huber at its 95%-efficiency threshold.
+    pub const HUBER: RobustLoss = RobustLoss::Huber(1.345);
+    /// Cauchy at its 95%-efficiency scale.
+    pub const CAUCHY: RobustLoss = RobustLoss::Cauchy(2.385);
+
+    /// `noise` with this loss.
+    pub fn apply(self, noise: NoiseModel) -> NoiseModel {
+        match self {
+            RobustLoss::None => noise,
+            RobustLoss::Huber(k) => noise.with_robust(RobustKernel::Huber(k)),
+            RobustLoss::Cauchy(k) => noise.with_robust(RobustKernel::Cauchy(k)),
+        }
+    }
+
+    /// Its name on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            RobustLoss::None => "none",
+            RobustLoss::Huber(_) => "huber",
+            RobustLoss::Cauchy(_) => "cauchy",
+        }
+    }
 }
 
 /// A round probe as the pusher: the SDF factor keeps its centre `radius` off the surface and
@@ -65,6 +113,9 @@ pub struct RoundProbe {
     /// Friction-cone half-angle of that factor (rad): no cost inside it.
     #[serde(default)]
     pub friction_cone: f64,
+    /// Pusher–object friction μ of [`ContactModel::Sliding`].
+    #[serde(default)]
+    pub friction: f64,
 }
 
 fn default_gate() -> Option<MeasurementGate> {
@@ -184,6 +235,8 @@ impl TrackerConfig {
             gate: default_gate(),
             fixed_lag_steps: None,
             probe: None,
+            gel_friction: None,
+            robust: RobustLoss::None,
         }
     }
 
@@ -557,24 +610,26 @@ impl Tracker {
             (Some(per_second), Some(last)) => per_second * (time - last),
             _ => s.quasi_static,
         };
-        let noise = NoiseModel::isotropic(3, sigma)?;
+        let robust = self.config.robust;
+        let noise = robust.apply(NoiseModel::isotropic(3, sigma)?);
         let c2 = self.config.c_squared;
-        match self.config.probe {
-            None => g.add(QuasiStaticFactor::new(t, c2, noise)?),
-            Some(probe) => g.add(
-                ProbePushFactor::new(
-                    [
-                        object_key(t - 1),
-                        object_key(t),
-                        sensor_key(t - 1),
-                        sensor_key(t),
-                    ],
-                    c2,
-                    probe.contact,
-                    Arc::clone(&self.sdf),
-                    noise,
-                )?
-                .with_force(force),
+        let keys = [
+            object_key(t - 1),
+            object_key(t),
+            sensor_key(t - 1),
+            sensor_key(t),
+        ];
+        let sdf = Arc::clone(&self.sdf);
+        match (self.config.probe, self.config.gel_friction) {
+            (None, None) => g.add(QuasiStaticFactor::new(t, c2, noise)?),
+            (None, Some(mu)) => g.add(
+                ProbePushFactor::new(keys, c2, ContactModel::Sliding, sdf, noise)?
+                    .with_friction(mu),
+            ),
+            (Some(probe), _) => g.add(
+                ProbePushFactor::new(keys, c2, probe.contact, sdf, noise)?
+                    .with_force(force)
+                    .with_friction(probe.friction),
             ),
         };
         if let (Some(probe), Some(f)) = (self.config.probe, force) {
@@ -584,7 +639,7 @@ impl Tracker {
                         [object_key(t), sensor_key(t)],
                         f,
                         Arc::clone(&self.sdf),
-                        NoiseModel::isotropic(1, sigma)?,
+                        robust.apply(NoiseModel::isotropic(1, sigma)?),
                     )?
                     .with_dead_zone(probe.friction_cone),
                 );
@@ -663,7 +718,7 @@ impl Tracker {
                 t,
                 Arc::clone(&self.sdf),
                 self.config.sdf_offset,
-                NoiseModel::isotropic(1, s.sdf)?,
+                self.config.robust.apply(NoiseModel::isotropic(1, s.sdf)?),
             )?);
             if let Some(start) = self.episode_start {
                 let (kmin, kmax) = self.config.tactile_k;
@@ -683,10 +738,10 @@ impl Tracker {
                             rejected_tactile += 1;
                             continue;
                         }
-                        let noise = match m {
+                        let noise = self.config.robust.apply(match m {
                             TactileMeasurement::Rotation(_) => NoiseModel::isotropic(1, sigma[2])?,
                             TactileMeasurement::Full(_) => NoiseModel::diagonal(&sigma)?,
-                        };
+                        });
                         g.add(TactileRelativeFactor::new(t - k, t, m, noise)?);
                         tactile_factors += 1;
                     }

@@ -39,6 +39,9 @@ pub enum Which {
     /// Precision and recall of contact from force, per sample, against the simulator's truth,
     /// on pushes of six objects at a real F/T sensor's noise (realistic and hard worlds).
     ForceContact(crate::commands::contact_bench::ForceContactArgs),
+    /// Does fusion beat its own physics: simulated pushes of six objects (realistic and hard
+    /// worlds, F/T at real noise), smoothed, causal and open loop against the true pose.
+    Pushing(crate::commands::push_bench::PushingBenchArgs),
 }
 
 /// Arguments of `touchtrack bench chain`.
@@ -236,6 +239,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         Which::Autoencoder(a) => autoencoder_bench(a),
         Which::Chain(a) => chain(a),
         Which::Robustness(a) => crate::commands::robustness::run(a),
+        Which::Pushing(a) => crate::commands::push_bench::run(a),
         Which::ForceContact(a) => crate::commands::contact_bench::run(a),
     }
 }

@@ -66,6 +66,17 @@ pub enum Protocol {
     Composed,
 }
 
+/// The gel pusher's contact physics.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum GelPhysics {
+    /// The contact point moves with the sensor (the paper's quasi-static factor).
+    Sticking,
+    /// Coulomb friction μ (`--friction`, or fitted on the train split): sticks inside the
+    /// motion cone, slides along its edge outside.
+    Sliding,
+}
+
 /// Tactile factor variant.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum TactileFactor {
@@ -143,6 +154,16 @@ pub struct RunOptions {
     /// endless streams; default: smooth the whole sequence.
     #[arg(long, value_parser = clap::value_parser!(u64).range(41..=1_000_000_000).map(|v| v as usize))]
     pub fixed_lag: Option<usize>,
+    /// The gel pusher's contact physics.
+    #[arg(long, value_enum, default_value = "sticking")]
+    pub physics: GelPhysics,
+    /// Pusher–object friction μ of `--physics sliding` (default: fitted per shape on the
+    /// dataset's train split, from its poses).
+    #[arg(long)]
+    pub friction: Option<f64>,
+    /// Robust loss on the pushing, SDF and tactile factors.
+    #[arg(long, value_enum, default_value = "none")]
+    pub robust: crate::commands::pushlog::RobustChoice,
     /// Where the data and model will be once the caller's output is in place (`demo` builds
     /// them in a staging folder): the paths the report names.
     #[arg(skip)]
@@ -176,6 +197,12 @@ impl RunOptions {
             anyhow::ensure!(
                 n.len() == 2 && n.iter().all(|v| v.is_finite() && *v > 0.0),
                 "--sensor-noise takes two positive numbers XY,THETA (m, rad)"
+            );
+        }
+        if let Some(mu) = self.friction {
+            anyhow::ensure!(
+                mu.is_finite() && (0.0..=10.0).contains(&mu),
+                "--friction {mu}: expected μ in [0, 10]"
             );
         }
         anyhow::ensure!(
@@ -254,6 +281,8 @@ pub struct Selection {
     pub warnings: Vec<String>,
     /// Recordings that could not be tracked, left out of the figures.
     pub failed: Vec<FailedRecording>,
+    /// The sliding contact's μ per shape (empty with sticking physics).
+    pub friction: BTreeMap<String, f64>,
 }
 
 /// The recordings of `opts.split` under `opts.protocol`, at most `opts.max_sequences` per
@@ -332,7 +361,48 @@ pub fn select_recordings(opts: &RunOptions) -> Result<Selection> {
         calibration: BTreeMap::new(),
         warnings: Vec::new(),
         failed: Vec::new(),
+        friction: BTreeMap::new(),
     })
+}
+
+/// Without `--friction`, fall back to this μ for a shape the train split has no pushes of.
+pub const DEFAULT_GEL_FRICTION: f64 = 0.4;
+
+/// The sliding contact's μ for each shape of `selection`: `--friction`, or fitted on the train
+/// split's poses (never on the scored recordings, unless they are the train split).
+fn friction_by_shape(opts: &RunOptions, selection: &Selection) -> Result<BTreeMap<ShapeKind, f64>> {
+    let shapes: std::collections::BTreeSet<ShapeKind> = selection
+        .recordings
+        .iter()
+        .map(|r| r.shape.kind())
+        .collect();
+    if let Some(mu) = opts.friction {
+        return Ok(shapes.into_iter().map(|k| (k, mu)).collect());
+    }
+    let ds = opts.dataset.open(&opts.data, true)?;
+    let mut out = BTreeMap::new();
+    for kind in shapes {
+        let mut steps = Vec::new();
+        let mut c2 = f64::NAN;
+        for r in ds
+            .recordings
+            .iter()
+            .filter(|r| r.split == touchtrack_data::Split::Train && r.shape.kind() == kind)
+        {
+            let sdf = touchtrack_track::eval::object_sdf(r)?;
+            steps.extend(touchtrack_track::friction::push_steps(r, sdf.as_ref()));
+            c2 = r.shape.limit_surface_ratio().powi(2);
+        }
+        let mu = touchtrack_track::friction::fit_friction(&steps, c2).unwrap_or_else(|| {
+            eprintln!(
+                "warning: no pushes of the {} in the train split to fit μ on: μ = {DEFAULT_GEL_FRICTION}",
+                shape_name(kind)
+            );
+            DEFAULT_GEL_FRICTION
+        });
+        out.insert(kind, mu);
+    }
+    Ok(out)
 }
 
 /// Every contact episode of `chosen`, each on its own.
@@ -570,7 +640,16 @@ pub fn run_modes(opts: &RunOptions, modes: &[Mode]) -> Result<(Vec<SequenceRun>,
     let (relin_threshold, relin_skip) = (opts.relin_threshold, opts.relin_skip);
     let fixed_lag = opts.fixed_lag;
     let sensor_noise = opts.sensor_noise.clone();
-    let configure = move |c: &mut TrackerConfig| {
+    let friction = match opts.physics {
+        GelPhysics::Sticking => BTreeMap::new(),
+        GelPhysics::Sliding => friction_by_shape(opts, &selection)?,
+    };
+    selection.friction = friction
+        .iter()
+        .map(|(k, mu)| (shape_name(*k).to_string(), *mu))
+        .collect();
+    let robust = opts.robust.loss();
+    let configure = move |c: &mut TrackerConfig, r: &Recording| {
         if let Some(n) = &sensor_noise {
             c.sigmas.ee_prior = [n[0], n[0], n[1]];
         }
@@ -578,6 +657,8 @@ pub fn run_modes(opts: &RunOptions, modes: &[Mode]) -> Result<(Vec<SequenceRun>,
         c.relinearize_threshold = relin_threshold;
         c.relinearize_skip = relin_skip;
         c.fixed_lag_steps = fixed_lag;
+        c.gel_friction = friction.get(&r.shape.kind()).copied();
+        c.robust = robust;
     };
     let learned = TactileSigma::Learned {
         pairs_per_step: DEFAULT_TACTILE_WINDOW.1 - DEFAULT_TACTILE_WINDOW.0,
@@ -773,6 +854,12 @@ pub struct EvalMetrics {
     pub n_scored: usize,
     /// Recordings that could not be tracked (each in `failed`, left out of the figures).
     pub n_failed: usize,
+    /// The gel pusher's contact physics.
+    pub physics: GelPhysics,
+    /// The sliding contact's μ per shape (empty with sticking physics).
+    pub friction: BTreeMap<String, f64>,
+    /// The robust loss on the pushing, SDF and tactile factors.
+    pub robust: String,
     /// Those recordings, with their error.
     pub failed: Vec<FailedRecording>,
 }
@@ -811,6 +898,9 @@ pub fn metrics_json(runs: &[SequenceRun], selection: &Selection, opts: &RunOptio
         warnings: selection.warnings.clone(),
         n_scored: selection.recordings.len(),
         n_failed: selection.failed.len(),
+        physics: opts.physics,
+        friction: selection.friction.clone(),
+        robust: opts.robust.loss().name().to_string(),
         failed: selection.failed.clone(),
         split: opts.split.name(),
         split_rule: opts.dataset.split_rule.clone(),

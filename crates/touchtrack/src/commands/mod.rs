@@ -7,6 +7,7 @@ pub mod demo;
 pub mod eval;
 pub mod inspect;
 pub mod plots;
+pub mod push_bench;
 pub mod pushlog;
 pub mod replay;
 pub mod report;

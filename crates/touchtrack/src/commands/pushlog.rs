@@ -11,7 +11,7 @@ use touchtrack_geometry::{ObjectOutline, Pose2};
 use touchtrack_track::pushlog::{
     summarise, track_log, ContactSignal, LogMethod, LogRun, LogTrackOptions,
 };
-use touchtrack_track::ContactModel;
+use touchtrack_track::{ContactModel, RobustLoss};
 
 /// Shape names of a pushed object.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -169,6 +169,9 @@ pub enum PhysicsChoice {
     Sticking,
     /// The measured force's direction drives the limit surface.
     Measured,
+    /// Coulomb friction μ (`--friction`): sticks inside the motion cone, slides along its
+    /// edge outside.
+    Sliding,
 }
 
 /// `touchtrack track-log`.
@@ -189,16 +192,27 @@ pub struct TrackLogArgs {
     /// The object and probe.
     #[command(flatten)]
     pub object: ObjectFlags,
+    /// The estimator's settings.
+    #[command(flatten)]
+    pub estimator: LogEstimatorFlags,
+    /// Start from this object pose X,Y,THETA (m, m, rad) instead of the first motion-capture
+    /// pose (tracking then starts at the first tip row).
+    #[arg(long, allow_hyphen_values = true)]
+    pub initial_pose: Option<String>,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// The estimator's settings on a log (shared by `track-log` and `bench pushing`).
+#[derive(Args, Debug, Clone)]
+pub struct LogEstimatorFlags {
     /// Where contact comes from.
     #[arg(long, value_enum, default_value = "auto")]
     pub contact: ContactChoice,
     /// The pushing physics the estimator assumes.
     #[arg(long, value_enum, default_value = "frictionless")]
     pub physics: PhysicsChoice,
-    /// Start from this object pose X,Y,THETA (m, m, rad) instead of the first motion-capture
-    /// pose (tracking then starts at the first tip row).
-    #[arg(long, allow_hyphen_values = true)]
-    pub initial_pose: Option<String>,
     /// σ of the contact-force direction factor (rad); 0 turns it off.
     #[arg(long, allow_negative_numbers = true, default_value_t = touchtrack_track::pushlog::DEFAULT_FORCE_DIRECTION_SIGMA)]
     pub force_direction_sigma: f64,
@@ -209,9 +223,34 @@ pub struct TrackLogArgs {
     /// σ of the SDF factor (m).
     #[arg(long, allow_negative_numbers = true, default_value_t = touchtrack_track::pushlog::DEFAULT_SDF_SIGMA)]
     pub sdf_sigma: f64,
-    /// No progress bar.
-    #[arg(long)]
-    pub quiet: bool,
+    /// Pusher–object friction μ of `--physics sliding`.
+    #[arg(long, allow_negative_numbers = true, default_value_t = touchtrack_track::pushlog::DEFAULT_PROBE_FRICTION)]
+    pub friction: f64,
+    /// Robust loss on the pushing, SDF and force-direction factors.
+    #[arg(long, value_enum, default_value = "none")]
+    pub robust: RobustChoice,
+}
+
+/// Robust loss names.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum RobustChoice {
+    /// Least squares.
+    None,
+    /// Huber at 1.345 σ.
+    Huber,
+    /// Cauchy at 2.385 σ.
+    Cauchy,
+}
+
+impl RobustChoice {
+    /// The loss.
+    pub fn loss(self) -> RobustLoss {
+        match self {
+            RobustChoice::None => RobustLoss::None,
+            RobustChoice::Huber => RobustLoss::HUBER,
+            RobustChoice::Cauchy => RobustLoss::CAUCHY,
+        }
+    }
 }
 
 /// Most logs one `track-log` run takes.
@@ -255,6 +294,15 @@ fn parse_pose(s: &str) -> Result<Pose2> {
 
 impl TrackLogArgs {
     fn options(&self, outline: ObjectOutline, radius: f64) -> Result<LogTrackOptions> {
+        let mut o = self.estimator.options(outline, radius)?;
+        o.initial_pose = self.initial_pose.as_deref().map(parse_pose).transpose()?;
+        Ok(o)
+    }
+}
+
+impl LogEstimatorFlags {
+    /// The tracking options for `outline` pushed by a probe of `radius`.
+    pub fn options(&self, outline: ObjectOutline, radius: f64) -> Result<LogTrackOptions> {
         let mut o = LogTrackOptions::new(outline, radius);
         o.contact = match self.contact {
             ContactChoice::Auto => ContactSignal::Auto,
@@ -267,8 +315,13 @@ impl TrackLogArgs {
             PhysicsChoice::Frictionless => ContactModel::Frictionless,
             PhysicsChoice::Sticking => ContactModel::Sticking,
             PhysicsChoice::Measured => ContactModel::Measured,
+            PhysicsChoice::Sliding => ContactModel::Sliding,
         };
-        o.initial_pose = self.initial_pose.as_deref().map(parse_pose).transpose()?;
+        if !(self.friction.is_finite() && (0.0..=10.0).contains(&self.friction)) {
+            bail!("--friction {}: expected μ in [0, 10]", self.friction);
+        }
+        o.friction = self.friction;
+        o.robust = self.robust.loss();
         let positive = |v: f64| v.is_finite() && v > 0.0;
         if !(positive(self.sdf_sigma)
             && (self.force_direction_sigma == 0.0 || positive(self.force_direction_sigma)))

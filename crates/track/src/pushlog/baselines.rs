@@ -7,13 +7,14 @@ use touchtrack_geometry::{ObjectOutline, Pose2, Vector2, Vector3};
 /// The object twist (frame of the object, per step) that quasi-static pushing predicts for a
 /// probe displacement `vp` at the contact point `p` with inward normal `n`, on the
 /// ellipsoidal limit surface of ratio² `c2`; zero when the probe moves away. `force` is the
-/// measured force direction (object frame) for [`ContactModel::Measured`].
+/// measured force direction (object frame) for [`ContactModel::Measured`]; `friction` the μ
+/// of [`ContactModel::Sliding`].
 pub fn quasi_static_twist(
     p: &Vector2,
     n: &Vector2,
     vp: &Vector2,
     c2: f64,
-    model: ContactModel,
+    (model, friction): (ContactModel, f64),
     force: Option<Vector2>,
 ) -> Vector3 {
     if vp.dot(n) <= 0.0 {
@@ -37,6 +38,7 @@ pub fn quasi_static_twist(
             let k = vp.dot(n) / along;
             Vector3::new(k * f[0], k * f[1], k * mf / c2)
         }
+        ContactModel::Sliding => crate::probe::motion_cone_twist(p, n, vp, c2, friction),
         ContactModel::Sticking => {
             let d = c2 + x * x + y * y;
             let vx = ((c2 + x * x) * vp[0] + x * y * vp[1]) / d;
@@ -69,7 +71,7 @@ pub fn open_loop(
             let vp = o.rotation().transpose() * (tip[k].translation() - tip[k - 1].translation());
             let rt = o.rotation().transpose();
             let f = force.get(k).copied().flatten().map(|f| rt * f);
-            o = o.retract(&quasi_static_twist(&p, &(-g), &vp, c2, model, f));
+            o = o.retract(&quasi_static_twist(&p, &(-g), &vp, c2, (model, 0.0), f));
         }
         out.push(o);
     }
@@ -102,7 +104,11 @@ mod tests {
     fn central_push_translates_and_off_centre_push_turns() {
         let n = Vector2::new(1.0, 0.0);
         let vp = Vector2::new(0.001, 0.0);
-        for model in [ContactModel::Frictionless, ContactModel::Sticking] {
+        for model in [
+            (ContactModel::Frictionless, 0.0),
+            (ContactModel::Sticking, 0.0),
+            (ContactModel::Sliding, 0.3),
+        ] {
             let v = quasi_static_twist(&Vector2::new(-0.05, 0.0), &n, &vp, 1e-3, model, None);
             assert!((v[0] - 0.001).abs() < 1e-12 && v[1].abs() < 1e-15 && v[2].abs() < 1e-15);
             // Pushing +x below the centre turns the object counter-clockwise.

@@ -11,7 +11,7 @@ pub mod contact;
 pub mod timeline;
 
 use crate::probe::ContactModel;
-use crate::tracker::{NoTactile, RoundProbe, Tracker, TrackerConfig, TrackerFrame};
+use crate::tracker::{NoTactile, RobustLoss, RoundProbe, Tracker, TrackerConfig, TrackerFrame};
 use crate::TrackError;
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
@@ -51,6 +51,10 @@ pub struct LogTrackOptions {
     /// penetrate). A probe merely near the surface is not pushing: counting it would let the
     /// SDF factor drag the estimate along with a probe that has slid off.
     pub geometry_tolerance: f64,
+    /// Pusher–object friction μ of [`ContactModel::Sliding`].
+    pub friction: f64,
+    /// Robust loss on the pushing, SDF and force-direction factors.
+    pub robust: RobustLoss,
 }
 
 impl LogTrackOptions {
@@ -72,6 +76,8 @@ impl LogTrackOptions {
             friction_cone: 0.0,
             quasi_static_per_second: DEFAULT_QS_PER_SECOND,
             geometry_tolerance: 0.0,
+            friction: DEFAULT_PROBE_FRICTION,
+            robust: RobustLoss::None,
         }
     }
 }
@@ -82,6 +88,9 @@ pub const DEFAULT_SDF_SIGMA: f64 = 1e-3;
 /// angle (μ 0.1–0.3 for a steel probe on plastic), 0.1 rad measured best on validation pushes
 /// (0.05–0.25 within 1 mm of it).
 pub const DEFAULT_FORCE_DIRECTION_SIGMA: f64 = 0.1;
+/// Pusher–object friction μ of the sliding contact when none is given: a steel or plastic
+/// probe on a metal or plastic block is μ 0.1–0.3; the middle of that range.
+pub const DEFAULT_PROBE_FRICTION: f64 = 0.2;
 /// Quasi-static σ per second (m/s): the paper's 1e-3 per 30 Hz step.
 pub const DEFAULT_QS_PER_SECOND: f64 = 0.03;
 
@@ -151,6 +160,8 @@ pub struct LogRun {
     pub scored_steps: usize,
     /// Median update time per step (ms).
     pub median_update_ms: f64,
+    /// 99th percentile of the update time per step (ms).
+    pub p99_update_ms: f64,
     /// Tip rate (Hz).
     pub rate_hz: f64,
     /// The initial pose used.
@@ -194,7 +205,10 @@ pub fn track_log(log: &PushLog, opts: &LogTrackOptions) -> Result<LogRun, TrackE
     let forces = forces.unwrap_or_else(|| vec![None; timeline.times.len()]);
     let physics = format!(
         "quasi-static pushing, {} contact, c = {:.2} mm from the shape; {}",
-        model.name(),
+        match model {
+            ContactModel::Sliding => format!("sliding (μ {:.2})", opts.friction),
+            m => m.name().to_string(),
+        },
         outline.limit_surface_ratio() * 1e3,
         match (with_force, opts.force_direction_sigma) {
             (true, Some(s)) => format!("force direction along the normal, σ {s:.2} rad"),
@@ -207,10 +221,12 @@ pub fn track_log(log: &PushLog, opts: &LogTrackOptions) -> Result<LogRun, TrackE
         contact: model,
         force_direction_sigma: opts.force_direction_sigma,
         friction_cone: opts.friction_cone,
+        friction: opts.friction,
     };
     let mut config = TrackerConfig::for_probe(outline.limit_surface_ratio(), probe);
     config.sigmas.sdf = opts.sdf_sigma;
     config.sigmas.quasi_static_per_second = Some(opts.quasi_static_per_second);
+    config.robust = opts.robust;
     let sdf = Arc::new(outline.clone());
     let mut tracker = Tracker::new(config, sdf, initial.compose(&to_centroid))?;
     let mut causal = Vec::with_capacity(timeline.times.len());
@@ -280,6 +296,7 @@ pub fn track_log(log: &PushLog, opts: &LogTrackOptions) -> Result<LogRun, TrackE
     Ok(LogRun {
         scored_steps: timeline.truth.iter().flatten().count(),
         median_update_ms: crate::eval::quantile(&update_ms, 0.5),
+        p99_update_ms: crate::eval::quantile(&update_ms, 0.99),
         rate_hz: if period > 0.0 { 1.0 / period } else { 0.0 },
         contact,
         contact_source,

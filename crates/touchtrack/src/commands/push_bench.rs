@@ -1,0 +1,223 @@
+//! `touchtrack bench pushing`: does fusion beat its own physics? Simulated pushes of six
+//! objects in the realistic and hard worlds, F/T at a real sensor's noise, tracked as
+//! `track-log` tracks them, every method scored against the simulator's *true* pose (not its
+//! noisy motion capture).
+
+use crate::commands::contact_bench::bench_objects;
+use crate::commands::pushlog::LogEstimatorFlags;
+use anyhow::Result;
+use clap::Args;
+use serde_json::json;
+use touchtrack_geometry::Pose2;
+use touchtrack_sim::{simulate_push, PushSpec};
+use touchtrack_track::eval::quantile;
+use touchtrack_track::pushlog::{track_log, LogMethod};
+
+/// Arguments of `touchtrack bench pushing`.
+#[derive(Args, Debug)]
+pub struct PushingBenchArgs {
+    /// Pushes per shape and world (1–1000).
+    #[arg(long, default_value_t = 8, value_parser = clap::value_parser!(u64).range(1..=1000))]
+    pub pushes: u64,
+    /// Seed of the first push (validation pushes 100–111 chose the log defaults; score others).
+    #[arg(long, default_value_t = 9000)]
+    pub seed: u64,
+    /// The estimator's settings.
+    #[command(flatten)]
+    pub estimator: LogEstimatorFlags,
+    /// Print JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// One push's errors (mm, degrees) per method, against the true pose.
+struct PushScore {
+    trans: [f64; 3],
+    rot: [f64; 3],
+    step_ms: (f64, f64),
+}
+
+/// Smoothed, causal and open loop, in that order.
+const METHODS: [LogMethod; 3] = [LogMethod::Smoothed, LogMethod::Causal, LogMethod::OpenLoop];
+
+fn rmse(est: &[Pose2], truth: &[Pose2]) -> (f64, f64) {
+    let e = touchtrack_track::trajectory_error(est, truth);
+    (e.trans_euclidean * 1e3, e.rot.to_degrees())
+}
+
+fn score_push(spec: &PushSpec, seed: u64, flags: &LogEstimatorFlags) -> Result<PushScore> {
+    let sim = simulate_push(spec, seed);
+    let opts = flags.options(spec.outline.clone(), spec.probe_radius)?;
+    let run = track_log(&sim.log, &opts)?;
+    let first = sim
+        .log
+        .tip
+        .iter()
+        .position(|(t, _)| *t >= run.timeline.times[0])
+        .unwrap_or(0);
+    let truth = &sim.truth[first..];
+    let (mut trans, mut rot) = ([0.0; 3], [0.0; 3]);
+    for (k, m) in METHODS.iter().enumerate() {
+        let i = LogMethod::ALL
+            .iter()
+            .position(|x| x == m)
+            .unwrap_or_default();
+        (trans[k], rot[k]) = rmse(&run.trajectories[i], truth);
+    }
+    Ok(PushScore {
+        trans,
+        rot,
+        step_ms: (run.median_update_ms, run.p99_update_ms),
+    })
+}
+
+/// Runs the benchmark.
+pub fn run(a: &PushingBenchArgs) -> Result<()> {
+    if let Ok(v) = std::env::var("TT_DEBUG_PUSH") {
+        let mut it = v.split(',');
+        let (name, level, seed) = (
+            it.next().unwrap_or("disc"),
+            it.next().unwrap_or("0.5").parse::<f64>()?,
+            it.next().unwrap_or("9000").parse::<u64>()?,
+        );
+        let outline = bench_objects()
+            .into_iter()
+            .find(|(n, _)| *n == name)
+            .map(|x| x.1)
+            .ok_or_else(|| anyhow::anyhow!("no such object"))?;
+        let mut spec = PushSpec::mit_push_like(outline, 0.00475);
+        spec.level = level;
+        spec.ft_sensor = Some([
+            touchtrack_sim::push::REAL_FT_NOISE_N,
+            touchtrack_sim::push::REAL_FT_DRIFT_N_PER_S,
+        ]);
+        return debug_push(&spec, seed, &a.estimator);
+    }
+    let mut rows = Vec::new();
+    let mut all: Vec<(String, PushScore)> = Vec::new();
+    if !a.json {
+        println!(
+            "RMSE against the true pose, median over pushes: translation mm (smoothed / causal / open loop), rotation ° (same)"
+        );
+        println!("world      object        pushes | trans S / C / OL        | rot S / C / OL          | S<OL  S/C max");
+    }
+    for (world, level) in [("realistic", 0.5), ("hard", 1.0)] {
+        for (name, outline) in bench_objects() {
+            let mut spec = PushSpec::mit_push_like(outline, 0.00475);
+            spec.level = level;
+            spec.ft_sensor = Some([
+                touchtrack_sim::push::REAL_FT_NOISE_N,
+                touchtrack_sim::push::REAL_FT_DRIFT_N_PER_S,
+            ]);
+            let mut scores = Vec::new();
+            for k in 0..a.pushes {
+                match score_push(&spec, a.seed + k, &a.estimator) {
+                    Ok(s) => scores.push(s),
+                    Err(e) => eprintln!("{world} {name} seed {}: {e:#}", a.seed + k),
+                }
+            }
+            let col = |f: &dyn Fn(&PushScore) -> f64| scores.iter().map(f).collect::<Vec<_>>();
+            let med = |f: &dyn Fn(&PushScore) -> f64| quantile(&col(f), 0.5);
+            let beats = scores.iter().filter(|s| s.trans[0] < s.trans[2]).count();
+            let worst_sc = col(&|s| s.trans[0] / s.trans[1].max(1e-9))
+                .into_iter()
+                .fold(0.0f64, f64::max);
+            let t: Vec<f64> = (0..3).map(|m| med(&|s| s.trans[m])).collect();
+            let r: Vec<f64> = (0..3).map(|m| med(&|s| s.rot[m])).collect();
+            if !a.json {
+                println!(
+                    "{world:<10} {name:<13} {:>6} | {:>6.2} / {:>6.2} / {:>6.2} | {:>6.2} / {:>6.2} / {:>6.2} | {beats:>2}/{:<2} {worst_sc:.2}",
+                    scores.len(), t[0], t[1], t[2], r[0], r[1], r[2], scores.len()
+                );
+            }
+            rows.push(json!({
+                "world": world, "object": name, "pushes": scores.len(),
+                "trans_mm_median": {"smoothed": t[0], "causal": t[1], "open_loop": t[2]},
+                "rot_deg_median": {"smoothed": r[0], "causal": r[1], "open_loop": r[2]},
+                "smoothed_beats_open_loop": beats, "smoothed_over_causal_max": worst_sc,
+            }));
+            all.extend(scores.into_iter().map(|s| (name.to_string(), s)));
+        }
+    }
+    let summary = summarise(&all);
+    if a.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&json!({"rows": rows, "summary": summary}))?
+        );
+    } else {
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+    }
+    Ok(())
+}
+
+/// The acceptance figures over every push.
+fn summarise(all: &[(String, PushScore)]) -> serde_json::Value {
+    let n = all.len();
+    let beats = all.iter().filter(|(_, s)| s.trans[0] < s.trans[2]).count();
+    let ratio_t: Vec<f64> = all
+        .iter()
+        .map(|(_, s)| s.trans[0] / s.trans[2].max(1e-9))
+        .collect();
+    let ratio_r: Vec<f64> = all
+        .iter()
+        .filter(|(name, _)| name != "disc")
+        .map(|(_, s)| s.rot[0] / s.rot[2].max(1e-9))
+        .collect();
+    let sc: Vec<f64> = all
+        .iter()
+        .map(|(_, s)| s.trans[0] / s.trans[1].max(1e-9))
+        .collect();
+    let over = sc.iter().filter(|r| **r > 1.1).count();
+    let med_ms: Vec<f64> = all.iter().map(|(_, s)| s.step_ms.0).collect();
+    let p99_ms: Vec<f64> = all.iter().map(|(_, s)| s.step_ms.1).collect();
+    json!({
+        "pushes": n,
+        "smoothed_beats_open_loop_fraction": beats as f64 / n.max(1) as f64,
+        "median_trans_ratio_smoothed_over_open_loop": quantile(&ratio_t, 0.5),
+        "median_rot_ratio_smoothed_over_open_loop_no_disc": quantile(&ratio_r, 0.5),
+        "smoothed_over_causal_max": sc.iter().copied().fold(0.0f64, f64::max),
+        "pushes_smoothed_over_1_1_causal": over,
+        "median_smoothed_trans_mm": quantile(&all.iter().map(|(_, s)| s.trans[0]).collect::<Vec<_>>(), 0.5),
+        "median_open_loop_trans_mm": quantile(&all.iter().map(|(_, s)| s.trans[2]).collect::<Vec<_>>(), 0.5),
+        "step_ms_median_of_medians": quantile(&med_ms, 0.5),
+        "step_ms_p99_median": quantile(&p99_ms, 0.5),
+    })
+}
+
+/// Temporary debugging aid.
+pub fn debug_push(spec: &PushSpec, seed: u64, flags: &LogEstimatorFlags) -> Result<()> {
+    let sim = simulate_push(spec, seed);
+    let opts = flags.options(spec.outline.clone(), spec.probe_radius)?;
+    let run = track_log(&sim.log, &opts)?;
+    let first = sim
+        .log
+        .tip
+        .iter()
+        .position(|(t, _)| *t >= run.timeline.times[0])
+        .unwrap_or(0);
+    let truth = &sim.truth[first..];
+    let n = run.trajectories[0].len();
+    for k in (0..n).step_by((n / 40).max(1)) {
+        let t = truth[k];
+        let e = |m: usize| {
+            let p = run.trajectories[m][k];
+            (
+                (p.x - t.x).hypot(p.y - t.y) * 1e3,
+                (p.theta - t.theta).to_degrees(),
+            )
+        };
+        eprintln!(
+            "{k:5} c{} truth-c{} | C {:6.2} {:6.2} | S {:6.2} {:6.2} | OL {:6.2} {:6.2}",
+            run.contact[k] as u8,
+            sim.touching[first + k] as u8,
+            e(0).0,
+            e(0).1,
+            e(1).0,
+            e(1).1,
+            e(2).0,
+            e(2).1
+        );
+    }
+    Ok(())
+}
