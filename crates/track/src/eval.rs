@@ -200,6 +200,8 @@ pub struct SequenceRun {
     pub contact: Vec<bool>,
     /// Tactile factors added.
     pub tactile_factors: usize,
+    /// Steps at which the tactile stream disagreed with the physics and was down-weighted.
+    pub tactile_flagged_steps: usize,
 }
 
 impl SequenceRun {
@@ -339,6 +341,7 @@ pub fn run_sequence(
         solver_work: Vec::with_capacity(n),
         contact: perceived.contact.clone(),
         tactile_factors: 0,
+        tactile_flagged_steps: 0,
     };
     let smoothed_every = n.div_ceil(SMOOTHED_ERROR_SAMPLES).max(1);
     for t in 0..n {
@@ -352,6 +355,7 @@ pub fn run_sequence(
             .step(&frame, &mut counting)
             .map_err(|e| TrackError::Invalid(format!("{}: step {t}: {e}", seq.source.display())))?;
         out.update_ms.push(step.seconds * 1e3);
+        out.tactile_flagged_steps += step.tactile_flagged as usize;
         out.solver_work.push([step.relinearized, step.reeliminated]);
         out.causal.push(step.object);
         out.causal_error.push([
@@ -476,6 +480,12 @@ pub struct ModeSummary {
     pub causal_rot_deg_median: f64,
     /// Mean tactile factors per sequence.
     pub tactile_factors_mean: f64,
+    /// Sequences in which the tactile stream was flagged (disagreeing with the physics).
+    #[serde(default)]
+    pub tactile_flagged_sequences: usize,
+    /// Mean steps per sequence at which it was flagged and down-weighted.
+    #[serde(default)]
+    pub tactile_flagged_steps_mean: f64,
 }
 
 /// The summary of an evaluation.
@@ -537,6 +547,15 @@ pub fn summarize(runs: &[SequenceRun]) -> EvalSummary {
                 causal_trans_mm_median: mm(c.iter().map(|e| e.trans_euclidean).collect()).median,
                 causal_rot_deg_median: deg(c.iter().map(|e| e.rot).collect()).median,
                 tactile_factors_mean: rs.iter().map(|r| r.tactile_factors as f64).sum::<f64>()
+                    / rs.len() as f64,
+                tactile_flagged_sequences: rs
+                    .iter()
+                    .filter(|r| r.tactile_flagged_steps > 0)
+                    .count(),
+                tactile_flagged_steps_mean: rs
+                    .iter()
+                    .map(|r| r.tactile_flagged_steps as f64)
+                    .sum::<f64>()
                     / rs.len() as f64,
             },
         );

@@ -86,8 +86,11 @@ pub enum TactileMeasurement {
 #[derive(Clone, Debug)]
 pub struct TactileRelativeFactor {
     keys: [Key; 4],
+    steps: (usize, usize),
     measured: TactileMeasurement,
     noise: NoiseModel,
+    /// The measurement's own σ `[x, y, θ]`, before any down-weighting.
+    sigma: [f64; 3],
 }
 
 impl TactileRelativeFactor {
@@ -125,9 +128,27 @@ impl TactileRelativeFactor {
         }
         Ok(Self {
             keys: [object_key(i), sensor_key(i), object_key(j), sensor_key(j)],
+            steps: (i, j),
             measured,
             noise,
+            sigma: [f64::NAN; 3],
         })
+    }
+
+    /// Records the measurement's own σ (before any down-weighting of its noise model).
+    pub fn with_sigma(mut self, sigma: [f64; 3]) -> Self {
+        self.sigma = sigma;
+        self
+    }
+
+    /// The measurement's own σ, as recorded by [`Self::with_sigma`] (NaN when not).
+    pub fn sigma(&self) -> [f64; 3] {
+        self.sigma
+    }
+
+    /// The steps `(i, j)` it links.
+    pub fn steps(&self) -> (usize, usize) {
+        self.steps
     }
 
     /// The measurement.

@@ -4,7 +4,7 @@
 //! recordings in the paper's layout fit as well as simulated ones.
 
 use crate::factors::SignedDistance;
-use crate::probe::motion_cone_twist;
+use crate::probe::motion_cone_in_contact;
 use touchtrack_data::Recording;
 use touchtrack_geometry::{wrap_angle, Vector2, Vector3};
 
@@ -54,7 +54,7 @@ fn cost(steps: &[PushStep], c2: f64, mu: f64) -> f64 {
     steps
         .iter()
         .map(|s| {
-            let p = motion_cone_twist(&s.contact, &s.normal, &s.pusher, c2, mu);
+            let p = motion_cone_in_contact(&s.contact, &s.normal, &s.pusher, c2, mu);
             let d = s.object - p;
             d[0] * d[0] + d[1] * d[1] + (c * d[2]).powi(2)
         })
@@ -93,7 +93,7 @@ mod tests {
                 contact,
                 normal: n,
                 pusher,
-                object: motion_cone_twist(&contact, &n, &pusher, c2, 0.35),
+                object: crate::probe::motion_cone_twist(&contact, &n, &pusher, c2, 0.35),
             });
         }
         let mu = fit_friction(&steps, c2).unwrap_or(f64::NAN);

@@ -83,9 +83,11 @@ pub use factors::{
     object_key, sensor_key, FactorSigmas, QuasiStaticFactor, SdfFactor, SignedDistance,
     TactileMeasurement, TactileRelativeFactor,
 };
-pub use probe::{motion_cone_twist, ContactForceFactor, ContactModel, ProbePushFactor};
+pub use probe::{
+    motion_cone_in_contact, motion_cone_twist, ContactForceFactor, ContactModel, ProbePushFactor,
+};
 pub use tracker::{
     trajectory_error, ClassSigma, ConstTactile, MeasurementGate, NoTactile, OracleTactile,
-    RobustLoss, RoundProbe, StepResult, TactileSource, Tracker, TrackerConfig, TrackerFrame,
-    TrajectoryError, DEFAULT_TACTILE_WINDOW,
+    RobustLoss, RoundProbe, StepResult, TactileConsistency, TactileSource, Tracker, TrackerConfig,
+    TrackerFrame, TrajectoryError, DEFAULT_TACTILE_WINDOW,
 };

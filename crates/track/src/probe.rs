@@ -55,8 +55,9 @@ impl ContactModel {
 ///   (v + ω×p − V_p)·n]`, every row a length;
 /// - measured: the same with the measured force direction `f̂` (world, turned into the frame
 ///   of `o_t`) in place of `n` in the first two rows;
-/// - sliding: `[v − v*, c(ω − ω*)]` with `(v*, ω*)` the [`motion_cone_twist`] of `V_p` at
-///   friction μ (sticks inside the motion cone, slides along its edge outside).
+/// - sliding: the sticking rows with `v*_c`, the contact velocity of the motion cone's
+///   prediction ([`motion_cone_in_contact`] of `V_p` at friction μ), for `V_p`: equal to it
+///   inside the cone, sliding along the surface outside it.
 ///
 /// The residual goes through the SDF's gradient, whose derivative (the outline's curvature) a
 /// sampled grid does not have, so the Jacobians are central differences on the manifold
@@ -85,25 +86,38 @@ pub struct ProbePushFactor {
 /// slides. A pusher moving off the surface moves nothing. Continuous in every argument; a
 /// kink where the contact starts to slide.
 pub fn motion_cone_twist(p: &Vector2, n: &Vector2, vp: &Vector2, c2: f64, mu: f64) -> Vector3 {
+    if (p_inverse_force(p, vp, c2)).dot(n) <= 0.0 || vp.dot(n) <= 0.0 {
+        return Vector3::zeros();
+    }
+    motion_cone_in_contact(p, n, vp, c2, mu)
+}
+
+/// The force (up to scale) that makes the contact at `p` move with `vp`: `M⁻¹·vp`.
+fn p_inverse_force(p: &Vector2, vp: &Vector2, c2: f64) -> Vector2 {
+    let u = Vector2::new(-p[1], p[0]);
+    vp - u * (u.dot(vp) / (c2 + u.norm_squared()))
+}
+
+/// [`motion_cone_twist`] for a contact known to hold (the detector says so): a pusher
+/// displacement that reads as pulling (measurement noise on a slow push) moves the object
+/// as the opposite push would, backwards (`V(−vp) = −V(vp)`), as the paper's linear factor
+/// does, instead of not at all — no flat region where the residual's gradient vanishes.
+pub fn motion_cone_in_contact(p: &Vector2, n: &Vector2, vp: &Vector2, c2: f64, mu: f64) -> Vector3 {
     let u = Vector2::new(-p[1], p[0]);
     let twist = |f: &Vector2| Vector3::new(f[0], f[1], u.dot(f) / c2);
     let contact_velocity = |f: &Vector2| f + u * (u.dot(f) / c2);
-    let stick = vp - u * (u.dot(vp) / (c2 + u.norm_squared()));
+    let stick = p_inverse_force(p, vp, c2);
     let t = Vector2::new(-n[1], n[0]);
     let (normal, tangential) = (stick.dot(n), stick.dot(&t));
-    if normal <= 0.0 {
-        return Vector3::zeros();
-    }
-    if tangential.abs() <= mu * normal {
+    if tangential.abs() <= mu * normal.abs() {
         return twist(&stick);
     }
-    let edge = n + t * (mu * tangential.signum());
+    let edge = n * normal.signum() + t * (mu * tangential.signum());
     let along = contact_velocity(&edge).dot(n);
-    let push = vp.dot(n);
-    if along <= 1e-12 || push <= 0.0 {
-        return Vector3::zeros();
+    if along.abs() <= 1e-12 {
+        return twist(&stick);
     }
-    twist(&edge) * (push / along)
+    twist(&edge) * (vp.dot(n) / along)
 }
 
 /// Tangent step of the central differences (rad or m): the residuals are smooth at 1e-9 m.
@@ -190,13 +204,13 @@ impl ProbePushFactor {
                 [r[0], r[1], cross(&p, &v) - self.c_squared * w]
             }
             ContactModel::Sliding => {
-                let predicted = motion_cone_twist(&p, &(-g), &vp, self.c_squared, self.friction);
-                let c = self.c_squared.sqrt();
-                [
-                    v[0] - predicted[0],
-                    v[1] - predicted[1],
-                    c * (w - predicted[2]),
-                ]
+                // The paper's rows with the contact's predicted velocity in place of the
+                // pusher's: equal to it while sticking, lagging it along the surface when
+                // sliding. μ → ∞ is the sticking factor.
+                let m = motion_cone_in_contact(&p, &(-g), &vp, self.c_squared, self.friction);
+                let predicted = Vector2::new(m[0] - m[2] * p[1], m[1] + m[2] * p[0]);
+                let r = contact_velocity - predicted;
+                [r[0], r[1], cross(&p, &v) - self.c_squared * w]
             }
             ContactModel::Frictionless | ContactModel::Measured => {
                 let n = -g;

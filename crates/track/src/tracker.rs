@@ -11,8 +11,8 @@ use std::sync::Arc;
 use std::time::Instant;
 use touchtrack_geometry::{Pose2, Vector2};
 use touchtrack_graph::{
-    BetweenFactor, FactorGraph, GraphError, Isam2, Isam2Params, LevenbergMarquardt, NoiseModel,
-    Optimizer, PriorFactor, RobustKernel, TopOrdering, Values,
+    BetweenFactor, FactorGraph, FactorId, GraphError, Isam2, Isam2Params, Key, LevenbergMarquardt,
+    NoiseModel, Optimizer, PriorFactor, RobustKernel, TopOrdering, Values,
 };
 
 /// The paper's tactile window: factors from step t back to t − k for k in `[10, 40)`.
@@ -57,6 +57,41 @@ pub struct TrackerConfig {
     /// priors and the at-rest link stay Gaussian.
     #[serde(default)]
     pub robust: RobustLoss,
+    /// Compare the tactile stream with the physics alone and down-weight it while the two
+    /// persistently disagree (`None`: trust it as its σ says).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub consistency: Option<TactileConsistency>,
+}
+
+/// The check that a tactile stream agrees with the physics. A physics-only tracker runs
+/// beside the fused one (a no-tactile step costs ~2% of a tactile one); each tactile
+/// measurement's rotation is compared with the relative rotation that tracker estimates
+/// over the same pair of steps (10–40 steps apart: short enough that the physics' drift is
+/// small). While the median disagreement of the last `window` contact steps exceeds
+/// `threshold`, the stream is flagged and its factors' σ multiplied by `inflation`, so a
+/// model that is wrong on this contact costs a bounded amount instead of steering the track.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TactileConsistency {
+    /// Contact steps whose disagreements are pooled (median).
+    pub window: usize,
+    /// Disagreement that flags the stream (rad).
+    pub threshold: f64,
+    /// σ multiplier of the tactile factors while flagged.
+    pub inflation: f64,
+}
+
+impl Default for TactileConsistency {
+    /// Chosen on validation sequences (realistic world, 4 per shape) with the demo's model, a
+    /// model trained on another shape and the `const` baseline: 8° leaves good models alone
+    /// (the physics' own relative rotation over 10–40 steps is off by up to ~6° on discs),
+    /// and ×1000 bounds a wrong model at the physics' error (×10 and ×100 did not).
+    fn default() -> Self {
+        Self {
+            window: 30,
+            threshold: 8f64.to_radians(),
+            inflation: 1000.0,
+        }
+    }
 }
 
 /// A robust loss on the whitened residual: a residual many σ out (an impact, a lost contact,
@@ -212,6 +247,27 @@ impl GateState {
     }
 }
 
+/// One step's tactile factors: the step, and per factor its id in the solver (`None`: left
+/// out while flagged) and the factor.
+type RecentTactile = (usize, Vec<(Option<FactorId>, TactileRelativeFactor)>);
+
+/// The noise of a tactile measurement with σ `sigma × inflation`.
+fn tactile_noise(
+    m: &TactileMeasurement,
+    sigma: [f64; 3],
+    inflation: f64,
+) -> Result<Option<NoiseModel>, GraphError> {
+    if inflation.is_infinite() {
+        return Ok(None);
+    }
+    let sigma = sigma.map(|x| x * inflation);
+    match m {
+        TactileMeasurement::Rotation(_) => NoiseModel::isotropic(1, sigma[2]),
+        TactileMeasurement::Full(_) => NoiseModel::diagonal(&sigma),
+    }
+    .map(Some)
+}
+
 impl TrackerConfig {
     /// With the kinematic prior as tight as the measured sensor poses' stated noise
     /// `[xy (m), θ (rad)]` (never below 1e-6).
@@ -237,6 +293,7 @@ impl TrackerConfig {
             probe: None,
             gel_friction: None,
             robust: RobustLoss::None,
+            consistency: None,
         }
     }
 
@@ -366,6 +423,8 @@ pub struct StepResult {
     pub rejected_tactile: usize,
     /// Tactile factors added.
     pub tactile_factors: usize,
+    /// The tactile stream disagreed with the physics and was down-weighted at this step.
+    pub tactile_flagged: bool,
     /// Whether the step was in contact.
     pub contact: bool,
 }
@@ -385,6 +444,16 @@ pub struct Tracker {
     rejected_run: usize,
     /// Object poses of the steps already dropped (fixed lag), as last estimated.
     frozen: Vec<Pose2>,
+    /// The physics-only tracker of the consistency check.
+    shadow: Option<Box<Tracker>>,
+    /// Median disagreement of each recent contact step with measurements (rad).
+    disagreement: std::collections::VecDeque<f64>,
+    /// The tactile factors of the last `window` steps, as added (id, factor): re-weighted when
+    /// the stream's flag changes, so the steps before the check could tell are covered too.
+    /// `None`: left out (flagged with an infinite inflation).
+    recent_tactile: std::collections::VecDeque<RecentTactile>,
+    /// Whether the stream is flagged now.
+    flagged: bool,
 }
 
 impl std::fmt::Debug for Tracker {
@@ -437,7 +506,128 @@ impl Tracker {
             gate: GateState::default(),
             rejected_run: 0,
             frozen: Vec::new(),
+            shadow: None,
+            disagreement: std::collections::VecDeque::new(),
+            recent_tactile: std::collections::VecDeque::new(),
+            flagged: false,
         })
+        .and_then(|mut tracker: Tracker| {
+            if tracker.config.consistency.is_some() {
+                let mut physics = tracker.config.clone();
+                physics.consistency = None;
+                let shadow = Tracker::new(physics, Arc::clone(&tracker.sdf), initial_object)?;
+                tracker.shadow = Some(Box::new(shadow));
+            }
+            Ok(tracker)
+        })
+    }
+
+    /// The physics-only estimate of the sensor's rotation relative to the object from step
+    /// `i` to step `t` (consistency check).
+    fn physics_relative_rotation(&self, i: usize, t: usize) -> Option<f64> {
+        let shadow = self.shadow.as_deref()?;
+        let theta = |k: Key| {
+            shadow
+                .isam
+                .estimate(k)
+                .and_then(|v| v.as_pose2().map(|p| p.theta))
+        };
+        let rel = |k: usize| Some(theta(sensor_key(k))? - theta(object_key(k))?);
+        Some(rel(t)? - rel(i)?)
+    }
+
+    /// σ multiplier of the tactile factors for this flag.
+    fn tactile_inflation(&self, flagged: bool) -> f64 {
+        match (flagged, self.config.consistency) {
+            (true, Some(c)) => c.inflation,
+            _ => 1.0,
+        }
+    }
+
+    /// The tactile factor between steps `i` and `t` at its own σ, and as added now (σ ×
+    /// `inflation`; `None`: left out).
+    fn tactile_factor(
+        &self,
+        i: usize,
+        t: usize,
+        m: TactileMeasurement,
+        sigma: [f64; 3],
+        inflation: f64,
+    ) -> Result<(TactileRelativeFactor, Option<TactileRelativeFactor>), GraphError> {
+        let make = |noise: NoiseModel| -> Result<TactileRelativeFactor, GraphError> {
+            Ok(
+                TactileRelativeFactor::new(i, t, m, self.config.robust.apply(noise))?
+                    .with_sigma(sigma),
+            )
+        };
+        let own = tactile_noise(&m, sigma, 1.0)?.ok_or_else(|| {
+            GraphError::InvalidNoise(format!("tactile σ {sigma:?} between steps {i} and {t}"))
+        })?;
+        let added = tactile_noise(&m, sigma, inflation)?.map(make).transpose()?;
+        Ok((make(own)?, added))
+    }
+
+    /// Keeps this step's tactile factors (and the re-weighted recent ones) with their ids,
+    /// for the consistency check's window.
+    fn remember_tactile(
+        &mut self,
+        t: usize,
+        ids: &[FactorId],
+        first: usize,
+        added: Vec<(TactileRelativeFactor, Option<TactileRelativeFactor>)>,
+        readded: usize,
+    ) {
+        let Some(check) = self.config.consistency else {
+            return;
+        };
+        let mut ids = ids[first..].iter().copied();
+        let mut fresh = Vec::with_capacity(added.len());
+        for (own, now) in added {
+            match now {
+                Some(f) => fresh.push((ids.next(), f)),
+                None => fresh.push((None, own)),
+            }
+        }
+        if readded > 0 {
+            for (_, factors) in self.recent_tactile.iter_mut() {
+                for (id, _) in factors.iter_mut() {
+                    *id = ids.next();
+                }
+            }
+        }
+        if !fresh.is_empty() {
+            self.recent_tactile.push_back((t, fresh));
+        }
+        while self
+            .recent_tactile
+            .front()
+            .is_some_and(|(k, _)| k + check.window.max(1) <= t)
+        {
+            self.recent_tactile.pop_front();
+        }
+    }
+
+    /// Records this step's disagreements; whether the stream is flagged now (as before until
+    /// half a window of contact steps has been compared).
+    fn flag_tactile(&mut self, disagreements: &mut [f64]) -> bool {
+        let Some(check) = self.config.consistency else {
+            return false;
+        };
+        if disagreements.is_empty() {
+            return self.flagged;
+        }
+        disagreements.sort_by(f64::total_cmp);
+        self.disagreement
+            .push_back(disagreements[disagreements.len() / 2]);
+        while self.disagreement.len() > check.window.max(1) {
+            self.disagreement.pop_front();
+        }
+        if self.disagreement.len() * 2 < check.window {
+            return self.flagged;
+        }
+        let mut recent: Vec<f64> = self.disagreement.iter().copied().collect();
+        recent.sort_by(f64::total_cmp);
+        recent[recent.len() / 2] > check.threshold
     }
 
     /// Fixed lag: once `2 · lag` steps are held, drops the oldest `lag` of them at once
@@ -671,6 +861,9 @@ impl Tracker {
             self.gate.accepted.clear();
             self.gate.rejected.clear();
         }
+        if let Some(shadow) = self.shadow.as_deref_mut() {
+            shadow.step_with_force(frame, &mut NoTactile, force)?;
+        }
         let (sensor, sensor_sigma, rejected_sensor) = self.gated_sensor(frame);
         let s = self.config.sigmas.clone();
         let t = self.t;
@@ -684,7 +877,9 @@ impl Tracker {
             NoiseModel::diagonal(&sensor_sigma)?,
         )?);
         let mut rejected_tactile = 0;
-        let mut tactile_factors = 0;
+        let mut tactile_flagged = self.flagged;
+        let mut new_tactile: Vec<(TactileRelativeFactor, Option<TactileRelativeFactor>)> =
+            Vec::new();
         if t == 0 {
             g.add(PriorFactor::new(
                 object_key(0),
@@ -722,6 +917,8 @@ impl Tracker {
             )?);
             if let Some(start) = self.episode_start {
                 let (kmin, kmax) = self.config.tactile_k;
+                let mut measured = Vec::with_capacity(kmax - kmin);
+                let mut disagreements = Vec::with_capacity(kmax - kmin);
                 for k in kmin..kmax {
                     if t < k || t - k < start {
                         break;
@@ -738,18 +935,65 @@ impl Tracker {
                             rejected_tactile += 1;
                             continue;
                         }
-                        let noise = self.config.robust.apply(match m {
-                            TactileMeasurement::Rotation(_) => NoiseModel::isotropic(1, sigma[2])?,
-                            TactileMeasurement::Full(_) => NoiseModel::diagonal(&sigma)?,
-                        });
-                        g.add(TactileRelativeFactor::new(t - k, t, m, noise)?);
-                        tactile_factors += 1;
+                        if let Some(phys) = self.physics_relative_rotation(t - k, t) {
+                            let theta = match m {
+                                TactileMeasurement::Rotation(th) => th,
+                                TactileMeasurement::Full(p) => p.theta,
+                            };
+                            disagreements.push(touchtrack_geometry::wrap_angle(theta - phys).abs());
+                        }
+                        measured.push((t - k, m, sigma));
+                    }
+                }
+                tactile_flagged = self.flag_tactile(&mut disagreements);
+                let inflation = self.tactile_inflation(tactile_flagged);
+                for (i, m, sigma) in measured {
+                    new_tactile.push(self.tactile_factor(i, t, m, sigma, inflation)?);
+                }
+            }
+        }
+        // The stream's flag changed: the recent tactile factors go back in at the new weight
+        // (or stay out, at an infinite inflation).
+        let mut remove = Vec::new();
+        let mut readded = Vec::new();
+        if tactile_flagged != self.flagged && self.config.fixed_lag_steps.is_none() {
+            let inflation = self.tactile_inflation(tactile_flagged);
+            for (_, factors) in self.recent_tactile.iter_mut() {
+                for (id, f) in factors.iter_mut() {
+                    remove.extend(id.take());
+                    let noise = tactile_noise(&f.measured(), f.sigma(), inflation)?;
+                    if let Some(noise) = noise {
+                        let (i, j) = f.steps();
+                        *f = TactileRelativeFactor::new(
+                            i,
+                            j,
+                            f.measured(),
+                            self.config.robust.apply(noise),
+                        )?
+                        .with_sigma(f.sigma());
+                        readded.push(f.clone());
                     }
                 }
             }
         }
+        self.flagged = tactile_flagged;
+        let tactile_factors = new_tactile.iter().filter(|(_, f)| f.is_some()).count();
+        let first_tactile = g.len();
+        for f in new_tactile.iter().filter_map(|(_, f)| f.as_ref()) {
+            g.add(f.clone());
+        }
+        for f in &readded {
+            g.add(f.clone());
+        }
         let start = Instant::now();
-        let report = self.isam.update(&g, &v, &[])?;
+        let report = self.isam.update(&g, &v, &remove)?;
+        self.remember_tactile(
+            t,
+            &report.factor_ids,
+            first_tactile,
+            new_tactile,
+            readded.len(),
+        );
         let object = self
             .isam
             .estimate(object_key(t))
@@ -774,6 +1018,7 @@ impl Tracker {
             rejected_sensor,
             rejected_tactile,
             tactile_factors,
+            tactile_flagged,
             contact: frame.contact,
         })
     }
@@ -806,5 +1051,80 @@ pub fn trajectory_error(est: &[Pose2], truth: &[Pose2]) -> TrajectoryError {
         trans_euclidean: (st / n).sqrt(),
         trans_per_axis: (st / (2.0 * n)).sqrt(),
         rot: (sr / n).sqrt(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use touchtrack_geometry::Shape;
+
+    /// Every pair says the sensor turned 0.3 rad in the object frame (it did not).
+    struct Wrong;
+
+    impl TactileSource for Wrong {
+        fn measure(&mut self, _i: usize, _j: usize) -> Option<TactileMeasurement> {
+            Some(TactileMeasurement::Rotation(0.3))
+        }
+        fn sigma(&self, _i: usize, _j: usize) -> Option<[f64; 3]> {
+            Some([1.0, 1.0, 0.05])
+        }
+    }
+
+    /// Final rotation error of a straight central push of a square under `tactile`, and the
+    /// steps flagged.
+    fn push_square(
+        consistency: Option<TactileConsistency>,
+        tactile: &mut dyn TactileSource,
+    ) -> (f64, usize) {
+        let square = Shape::Rect {
+            width: 0.1,
+            height: 0.1,
+        };
+        let mut config = TrackerConfig::new(square.limit_surface_ratio());
+        config.consistency = consistency;
+        let mut tracker = Tracker::new(config, Arc::new(square), Pose2::identity()).unwrap();
+        let mut flagged = 0;
+        for t in 0..120 {
+            let x = -0.06 + 0.001 * t as f64;
+            let frame = TrackerFrame {
+                sensor: Pose2::new(x, 0.0, 0.0),
+                contact: x >= -0.05,
+                time: t as f64 / 30.0,
+                new_episode: false,
+            };
+            flagged += tracker.step(&frame, tactile).unwrap().tactile_flagged as usize;
+        }
+        (tracker.trajectory()[119].theta.abs(), flagged)
+    }
+
+    #[test]
+    fn a_tactile_stream_that_fights_the_physics_is_flagged_and_bounded() {
+        // Trusted, the wrong stream turns the square far from the truth (no rotation).
+        let (physics, _) = push_square(None, &mut NoTactile);
+        let (trusted, none) = push_square(None, &mut Wrong);
+        assert!(
+            physics < 1e-3 && trusted > 0.5 && none == 0,
+            "{physics} {trusted} {none}"
+        );
+        // Checked, it is flagged within half a window; left out, the track is back to the
+        // physics' alone, the steps before the flag included (to the solver's relinearisation
+        // threshold).
+        let drop = TactileConsistency {
+            inflation: f64::INFINITY,
+            ..Default::default()
+        };
+        let (dropped, flagged) = push_square(Some(drop), &mut Wrong);
+        assert!((dropped - physics).abs() < 0.02, "{dropped} vs {physics}");
+        assert!(flagged > 80, "flagged {flagged} steps");
+        // Down-weighted by the default ×1000 it pulls less.
+        let (weighted, _) = push_square(Some(TactileConsistency::default()), &mut Wrong);
+        assert!(weighted < 0.7 * trusted, "{weighted} vs {trusted}");
+        // A stream that agrees with the physics is never flagged.
+        let (agrees, flagged) = push_square(
+            Some(TactileConsistency::default()),
+            &mut ConstTactile(TactileMeasurement::Rotation(0.0)),
+        );
+        assert!(agrees < 1e-3 && flagged == 0, "{agrees} {flagged}");
     }
 }

@@ -164,6 +164,13 @@ pub struct RunOptions {
     /// Robust loss on the pushing, SDF and tactile factors.
     #[arg(long, value_enum, default_value = "none")]
     pub robust: crate::commands::pushlog::RobustChoice,
+    /// Check the tactile stream against the physics alone and down-weight it while they
+    /// disagree by more than this (degrees, median over 30 contact steps; 0: no check).
+    #[arg(long, default_value_t = touchtrack_track::TactileConsistency::default().threshold.to_degrees())]
+    pub tactile_check_deg: f64,
+    /// σ multiplier of a tactile stream the check flags.
+    #[arg(long, default_value_t = touchtrack_track::TactileConsistency::default().inflation)]
+    pub tactile_check_inflation: f64,
     /// Where the data and model will be once the caller's output is in place (`demo` builds
     /// them in a staging folder): the paths the report names.
     #[arg(skip)]
@@ -199,6 +206,13 @@ impl RunOptions {
                 "--sensor-noise takes two positive numbers XY,THETA (m, rad)"
             );
         }
+        anyhow::ensure!(
+            self.tactile_check_deg.is_finite()
+                && (0.0..=180.0).contains(&self.tactile_check_deg)
+                && self.tactile_check_inflation.is_finite()
+                && self.tactile_check_inflation >= 1.0,
+            "--tactile-check-deg must be in [0, 180] and --tactile-check-inflation ≥ 1"
+        );
         if let Some(mu) = self.friction {
             anyhow::ensure!(
                 mu.is_finite() && (0.0..=10.0).contains(&mu),
@@ -649,6 +663,12 @@ pub fn run_modes(opts: &RunOptions, modes: &[Mode]) -> Result<(Vec<SequenceRun>,
         .map(|(k, mu)| (shape_name(*k).to_string(), *mu))
         .collect();
     let robust = opts.robust.loss();
+    let consistency =
+        (opts.tactile_check_deg > 0.0).then(|| touchtrack_track::TactileConsistency {
+            threshold: opts.tactile_check_deg.to_radians(),
+            inflation: opts.tactile_check_inflation,
+            ..Default::default()
+        });
     let configure = move |c: &mut TrackerConfig, r: &Recording| {
         if let Some(n) = &sensor_noise {
             c.sigmas.ee_prior = [n[0], n[0], n[1]];
@@ -659,6 +679,7 @@ pub fn run_modes(opts: &RunOptions, modes: &[Mode]) -> Result<(Vec<SequenceRun>,
         c.fixed_lag_steps = fixed_lag;
         c.gel_friction = friction.get(&r.shape.kind()).copied();
         c.robust = robust;
+        c.consistency = consistency;
     };
     let learned = TactileSigma::Learned {
         pairs_per_step: DEFAULT_TACTILE_WINDOW.1 - DEFAULT_TACTILE_WINDOW.0,

@@ -112,7 +112,15 @@ pub fn run(a: &PushingBenchArgs) -> Result<()> {
             let mut scores = Vec::new();
             for k in 0..a.pushes {
                 match score_push(&spec, a.seed + k, &a.estimator) {
-                    Ok(s) => scores.push(s),
+                    Ok(s) => {
+                        if s.trans[0] > 1.1 * s.trans[1] || s.trans[0] >= s.trans[2] {
+                            eprintln!(
+                                "{world} {name} seed {}: translation smoothed {:.2} causal {:.2} open loop {:.2} mm",
+                                a.seed + k, s.trans[0], s.trans[1], s.trans[2]
+                            );
+                        }
+                        scores.push(s)
+                    }
                     Err(e) => eprintln!("{world} {name} seed {}: {e:#}", a.seed + k),
                 }
             }

@@ -229,6 +229,9 @@ pub struct LogEstimatorFlags {
     /// Robust loss on the pushing, SDF and force-direction factors.
     #[arg(long, value_enum, default_value = "none")]
     pub robust: RobustChoice,
+    /// Incremental solver: relinearise a variable when its update exceeds this (m or rad).
+    #[arg(long)]
+    pub relin_threshold: Option<f64>,
 }
 
 /// Robust loss names.
@@ -322,6 +325,12 @@ impl LogEstimatorFlags {
         }
         o.friction = self.friction;
         o.robust = self.robust.loss();
+        if let Some(t) = self.relin_threshold {
+            if !(t.is_finite() && t >= 0.0) {
+                bail!("--relin-threshold {t}: expected a finite number ≥ 0");
+            }
+            o.relinearize_threshold = t;
+        }
         let positive = |v: f64| v.is_finite() && v > 0.0;
         if !(positive(self.sdf_sigma)
             && (self.force_direction_sigma == 0.0 || positive(self.force_direction_sigma)))

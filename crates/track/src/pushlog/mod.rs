@@ -55,6 +55,8 @@ pub struct LogTrackOptions {
     pub friction: f64,
     /// Robust loss on the pushing, SDF and force-direction factors.
     pub robust: RobustLoss,
+    /// Incremental solver: relinearise a variable whose update exceeds this.
+    pub relinearize_threshold: f64,
 }
 
 impl LogTrackOptions {
@@ -78,6 +80,7 @@ impl LogTrackOptions {
             geometry_tolerance: 0.0,
             friction: DEFAULT_PROBE_FRICTION,
             robust: RobustLoss::None,
+            relinearize_threshold: TrackerConfig::new(1.0).relinearize_threshold,
         }
     }
 }
@@ -227,6 +230,7 @@ pub fn track_log(log: &PushLog, opts: &LogTrackOptions) -> Result<LogRun, TrackE
     config.sigmas.sdf = opts.sdf_sigma;
     config.sigmas.quasi_static_per_second = Some(opts.quasi_static_per_second);
     config.robust = opts.robust;
+    config.relinearize_threshold = opts.relinearize_threshold;
     let sdf = Arc::new(outline.clone());
     let mut tracker = Tracker::new(config, sdf, initial.compose(&to_centroid))?;
     let mut causal = Vec::with_capacity(timeline.times.len());
