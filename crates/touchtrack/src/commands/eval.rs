@@ -168,7 +168,7 @@ pub struct RunOptions {
     /// disagree by more than this (degrees, median over 30 contact steps; 0: no check).
     #[arg(long, default_value_t = touchtrack_track::TactileConsistency::default().threshold.to_degrees())]
     pub tactile_check_deg: f64,
-    /// σ multiplier of a tactile stream the check flags.
+    /// σ multiplier of a tactile stream the check flags (`inf`: leave it out).
     #[arg(long, default_value_t = touchtrack_track::TactileConsistency::default().inflation)]
     pub tactile_check_inflation: f64,
     /// Where the data and model will be once the caller's output is in place (`demo` builds
@@ -209,9 +209,8 @@ impl RunOptions {
         anyhow::ensure!(
             self.tactile_check_deg.is_finite()
                 && (0.0..=180.0).contains(&self.tactile_check_deg)
-                && self.tactile_check_inflation.is_finite()
                 && self.tactile_check_inflation >= 1.0,
-            "--tactile-check-deg must be in [0, 180] and --tactile-check-inflation ≥ 1"
+            "--tactile-check-deg must be in [0, 180] and --tactile-check-inflation ≥ 1 (inf: leave a flagged stream out)"
         );
         if let Some(mu) = self.friction {
             anyhow::ensure!(
