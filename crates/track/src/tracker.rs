@@ -770,6 +770,13 @@ impl Tracker {
             .collect()
     }
 
+    /// Convergence at the end of a run: full back-substitution and relinearisation of whatever
+    /// moved, up to `iterations` times (robust weights are re-evaluated with it). Returns the
+    /// iterations done.
+    pub fn refine(&mut self, iterations: usize) -> Result<usize, GraphError> {
+        self.isam.refine(iterations)
+    }
+
     /// The batch reference: Levenberg-Marquardt to convergence on every factor the tracker has
     /// added, from its current estimate; the smoothed object trajectory `o_0..o_t`.
     pub fn batch_trajectory(&self) -> Result<Vec<Pose2>, GraphError> {

@@ -73,26 +73,6 @@ fn score_push(spec: &PushSpec, seed: u64, flags: &LogEstimatorFlags) -> Result<P
 
 /// Runs the benchmark.
 pub fn run(a: &PushingBenchArgs) -> Result<()> {
-    if let Ok(v) = std::env::var("TT_DEBUG_PUSH") {
-        let mut it = v.split(',');
-        let (name, level, seed) = (
-            it.next().unwrap_or("disc"),
-            it.next().unwrap_or("0.5").parse::<f64>()?,
-            it.next().unwrap_or("9000").parse::<u64>()?,
-        );
-        let outline = bench_objects()
-            .into_iter()
-            .find(|(n, _)| *n == name)
-            .map(|x| x.1)
-            .ok_or_else(|| anyhow::anyhow!("no such object"))?;
-        let mut spec = PushSpec::mit_push_like(outline, 0.00475);
-        spec.level = level;
-        spec.ft_sensor = Some([
-            touchtrack_sim::push::REAL_FT_NOISE_N,
-            touchtrack_sim::push::REAL_FT_DRIFT_N_PER_S,
-        ]);
-        return debug_push(&spec, seed, &a.estimator);
-    }
     let mut rows = Vec::new();
     let mut all: Vec<(String, PushScore)> = Vec::new();
     if !a.json {
@@ -193,39 +173,3 @@ fn summarise(all: &[(String, PushScore)]) -> serde_json::Value {
     })
 }
 
-/// Temporary debugging aid.
-pub fn debug_push(spec: &PushSpec, seed: u64, flags: &LogEstimatorFlags) -> Result<()> {
-    let sim = simulate_push(spec, seed);
-    let opts = flags.options(spec.outline.clone(), spec.probe_radius)?;
-    let run = track_log(&sim.log, &opts)?;
-    let first = sim
-        .log
-        .tip
-        .iter()
-        .position(|(t, _)| *t >= run.timeline.times[0])
-        .unwrap_or(0);
-    let truth = &sim.truth[first..];
-    let n = run.trajectories[0].len();
-    for k in (0..n).step_by((n / 40).max(1)) {
-        let t = truth[k];
-        let e = |m: usize| {
-            let p = run.trajectories[m][k];
-            (
-                (p.x - t.x).hypot(p.y - t.y) * 1e3,
-                (p.theta - t.theta).to_degrees(),
-            )
-        };
-        eprintln!(
-            "{k:5} c{} truth-c{} | C {:6.2} {:6.2} | S {:6.2} {:6.2} | OL {:6.2} {:6.2}",
-            run.contact[k] as u8,
-            sim.touching[first + k] as u8,
-            e(0).0,
-            e(0).1,
-            e(1).0,
-            e(1).1,
-            e(2).0,
-            e(2).1
-        );
-    }
-    Ok(())
-}

@@ -147,7 +147,7 @@ impl ObjectFlags {
 /// Contact signal names.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum ContactChoice {
-    /// The log's contact stream, else force, else geometry.
+    /// The log's contact stream, else the filtered force (`filtered-force`), else geometry.
     Auto,
     /// Thresholded force at the probe (bias removed, hysteresis, minimum duration).
     Force,
@@ -232,6 +232,9 @@ pub struct LogEstimatorFlags {
     /// Incremental solver: relinearise a variable when its update exceeds this (m or rad).
     #[arg(long)]
     pub relin_threshold: Option<f64>,
+    /// σ of the quasi-static residual per second (m/s).
+    #[arg(long, default_value_t = touchtrack_track::pushlog::DEFAULT_QS_PER_SECOND)]
+    pub quasi_static_sigma: f64,
 }
 
 /// Robust loss names.
@@ -325,6 +328,10 @@ impl LogEstimatorFlags {
         }
         o.friction = self.friction;
         o.robust = self.robust.loss();
+        if !(self.quasi_static_sigma.is_finite() && self.quasi_static_sigma > 0.0) {
+            bail!("--quasi-static-sigma {}: expected a positive number (m/s)", self.quasi_static_sigma);
+        }
+        o.quasi_static_per_second = self.quasi_static_sigma;
         if let Some(t) = self.relin_threshold {
             if !(t.is_finite() && t >= 0.0) {
                 bail!("--relin-threshold {t}: expected a finite number ≥ 0");
@@ -668,11 +675,12 @@ pub struct SimulatePushArgs {
     /// Formats to write.
     #[arg(long, value_enum, default_value = "both")]
     pub format: LogFormatChoice,
-    /// F/T noise σ (N) instead of the simulator's 0.05 N (a real rig's is about 0.25 N).
+    /// F/T noise σ (N). Default: a real rig's (0.25 N) in the realistic and hard worlds, the
+    /// estimator's own 0.05 N in the ideal one.
     #[arg(long)]
     pub ft_noise: Option<f64>,
-    /// Largest F/T bias drift (N/s per axis, uniform per push) instead of none (a real
-    /// rig's is about 0.15 N/s).
+    /// Largest F/T bias drift (N/s per axis, uniform per push). Default: a real rig's (0.15
+    /// N/s) in the realistic and hard worlds, none in the ideal one.
     #[arg(long)]
     pub ft_drift: Option<f64>,
 }
@@ -692,8 +700,16 @@ pub fn run_simulate_push(args: &SimulatePushArgs) -> Result<()> {
         );
     }
     let mut spec = touchtrack_sim::PushSpec::mit_push_like(outline, radius);
-    if args.ft_noise.is_some() || args.ft_drift.is_some() {
-        let (noise, drift) = (args.ft_noise.unwrap_or(0.05), args.ft_drift.unwrap_or(0.0));
+    let real = args.world != PushWorldChoice::Ideal;
+    let (noise, drift) = match real {
+        true => (
+            touchtrack_sim::push::REAL_FT_NOISE_N,
+            touchtrack_sim::push::REAL_FT_DRIFT_N_PER_S,
+        ),
+        false => (0.05, 0.0),
+    };
+    if real || args.ft_noise.is_some() || args.ft_drift.is_some() {
+        let (noise, drift) = (args.ft_noise.unwrap_or(noise), args.ft_drift.unwrap_or(drift));
         anyhow::ensure!(
             (0.0..=100.0).contains(&noise) && (0.0..=100.0).contains(&drift),
             "--ft-noise and --ft-drift must be between 0 and 100"

@@ -21,7 +21,8 @@ use touchtrack_geometry::Pose2;
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum ContactSignal {
-    /// The log's `contact` stream, else the force signal, else geometry.
+    /// The log's `contact` stream, else the filtered force ([`Self::FilteredForce`]), else
+    /// geometry.
     #[default]
     Auto,
     /// Thresholded force at the probe (raw samples, the bias of the first rest).

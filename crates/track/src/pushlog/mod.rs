@@ -376,7 +376,7 @@ fn decide_contact(
 ) -> Result<(ContactFlags, String), TrackError> {
     let choice = match opts.contact {
         ContactSignal::Auto if timeline.recorded_contact.is_some() => ContactSignal::Recorded,
-        ContactSignal::Auto if timeline.wrench.is_some() => ContactSignal::Force,
+        ContactSignal::Auto if timeline.wrench.is_some() => ContactSignal::FilteredForce,
         ContactSignal::Auto => ContactSignal::Geometry,
         other => other,
     };
