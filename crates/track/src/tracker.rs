@@ -868,9 +868,15 @@ impl Tracker {
             self.gate.accepted.clear();
             self.gate.rejected.clear();
         }
-        if let Some(shadow) = self.shadow.as_deref_mut() {
-            shadow.step_with_force(frame, &mut NoTactile, force)?;
-        }
+        // The consistency check's physics-only step is part of this step's cost.
+        let shadow_seconds = match self.shadow.as_deref_mut() {
+            Some(shadow) => {
+                shadow
+                    .step_with_force(frame, &mut NoTactile, force)?
+                    .seconds
+            }
+            None => 0.0,
+        };
         let (sensor, sensor_sigma, rejected_sensor) = self.gated_sensor(frame);
         let s = self.config.sigmas.clone();
         let t = self.t;
@@ -1015,7 +1021,7 @@ impl Tracker {
         };
         self.t += 1;
         self.slide_window()?;
-        let seconds = start.elapsed().as_secs_f64();
+        let seconds = start.elapsed().as_secs_f64() + shadow_seconds;
         Ok(StepResult {
             object,
             seconds,

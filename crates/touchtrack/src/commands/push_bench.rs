@@ -172,4 +172,3 @@ fn summarise(all: &[(String, PushScore)]) -> serde_json::Value {
         "step_ms_p99_median": quantile(&p99_ms, 0.5),
     })
 }
-

@@ -329,7 +329,10 @@ impl LogEstimatorFlags {
         o.friction = self.friction;
         o.robust = self.robust.loss();
         if !(self.quasi_static_sigma.is_finite() && self.quasi_static_sigma > 0.0) {
-            bail!("--quasi-static-sigma {}: expected a positive number (m/s)", self.quasi_static_sigma);
+            bail!(
+                "--quasi-static-sigma {}: expected a positive number (m/s)",
+                self.quasi_static_sigma
+            );
         }
         o.quasi_static_per_second = self.quasi_static_sigma;
         if let Some(t) = self.relin_threshold {
@@ -709,7 +712,10 @@ pub fn run_simulate_push(args: &SimulatePushArgs) -> Result<()> {
         false => (0.05, 0.0),
     };
     if real || args.ft_noise.is_some() || args.ft_drift.is_some() {
-        let (noise, drift) = (args.ft_noise.unwrap_or(noise), args.ft_drift.unwrap_or(drift));
+        let (noise, drift) = (
+            args.ft_noise.unwrap_or(noise),
+            args.ft_drift.unwrap_or(drift),
+        );
         anyhow::ensure!(
             (0.0..=100.0).contains(&noise) && (0.0..=100.0).contains(&drift),
             "--ft-noise and --ft-drift must be between 0 and 100"
