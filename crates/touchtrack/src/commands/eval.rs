@@ -159,7 +159,7 @@ pub struct RunOptions {
     pub physics: GelPhysics,
     /// Pusher–object friction μ of `--physics sliding` (default: fitted per shape on the
     /// dataset's train split, from its poses).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub friction: Option<f64>,
     /// Robust loss on the pushing, SDF and tactile factors.
     #[arg(long, value_enum, default_value = "none")]
@@ -1022,6 +1022,27 @@ pub fn print_table(metrics: &EvalMetrics) {
         summary.runtime_ms_contact_median,
         summary.runtime_ms_contact_p99,
     );
+    let flagged: Vec<String> = summary
+        .shapes
+        .iter()
+        .flat_map(|(shape, modes)| {
+            modes
+                .iter()
+                .filter(|(_, s)| s.tactile_flagged_sequences > 0)
+                .map(move |(mode, s)| {
+                    format!(
+                        "{shape} {mode} {}/{} ({:.0} steps each)",
+                        s.tactile_flagged_sequences, s.sequences, s.tactile_flagged_steps_mean
+                    )
+                })
+        })
+        .collect();
+    if !flagged.is_empty() {
+        println!(
+            "tactile stream flagged as disagreeing with the physics (down-weighted) in: {}",
+            flagged.join(", ")
+        );
+    }
     print_calibration(metrics);
 }
 

@@ -59,13 +59,13 @@ small {{ color: #666; }}
 </style></head>
 <body data-images="pending">
 <h1>touchtrack evaluation</h1>
-<p>Data <code>{data}</code> ({layout} layout; {provenance}), model <code>{model}</code>, tactile factor <code>{tactile}</code>, {seqs} sequences ({protocol}) of the <b>{split} split</b> (split rule {rule}; {overlap}).</p>
+<p>Data <code>{data}</code> ({layout} layout; {provenance}), model <code>{model}</code>, tactile factor <code>{tactile}</code>, gel contact {physics}, {seqs} sequences ({protocol}) of the <b>{split} split</b> (split rule {rule}; {overlap}).</p>
 {warnings}<details><summary>Recordings scored</summary><p><small>{ids}</small></p></details>
 <h2>Final-step errors (median, IQR over sequences)</h2>
 <table>
 <tr><th>shape</th><th>mode</th><th>sequences</th><th>smoothed trans (mm)</th><th>per-axis (mm)</th><th>smoothed rot (deg)</th><th>causal trans (mm)</th><th>causal rot (deg)</th></tr>
 {rows}</table>
-<p>Update time: median {med:.3} ms, p99 {p99:.3} ms, max {max:.3} ms over {updates} updates.</p>
+{flagged}<p>Update time: median {med:.3} ms, p99 {p99:.3} ms, max {max:.3} ms over {updates} updates.</p>
 <p><small>{doc}</small></p>
 <h2>Plots</h2>
 {figs}
@@ -104,8 +104,10 @@ window.addEventListener('load', function () {{
         },
         ids = esc(&recording_ids(metrics)),
         tactile = esc(&metrics.tactile_factor),
+        physics = esc(&physics_text(metrics)),
         seqs = metrics.sequences,
         rows = rows,
+        flagged = flagged_html(metrics),
         med = metrics.summary.runtime_ms_median,
         p99 = metrics.summary.runtime_ms_p99,
         max = metrics.summary.runtime_ms_max,
@@ -180,4 +182,46 @@ fn provenance_text(metrics: &EvalMetrics) -> String {
         }
     }
     parts.join(", ")
+}
+
+/// The gel contact physics in words: the model, μ per shape, the robust loss.
+fn physics_text(metrics: &EvalMetrics) -> String {
+    let mu: Vec<String> = metrics
+        .friction
+        .iter()
+        .map(|(shape, mu)| format!("{shape} {mu:.2}"))
+        .collect();
+    let model = match mu.is_empty() {
+        true => format!("{:?}", metrics.physics).to_lowercase(),
+        false => format!("sliding (μ {})", mu.join(", ")),
+    };
+    format!("{model}, robust loss {}", metrics.robust)
+}
+
+/// Where the tactile check flagged the stream, as a paragraph (empty when nowhere).
+fn flagged_html(metrics: &EvalMetrics) -> String {
+    let parts: Vec<String> = metrics
+        .summary
+        .shapes
+        .iter()
+        .flat_map(|(shape, modes)| {
+            modes
+                .iter()
+                .filter(|(_, s)| s.tactile_flagged_sequences > 0)
+                .map(move |(mode, s)| {
+                    format!(
+                        "{shape} {mode}: {}/{}",
+                        s.tactile_flagged_sequences, s.sequences
+                    )
+                })
+        })
+        .collect();
+    match parts.is_empty() {
+        true => String::new(),
+        false => format!(
+            "<p>Tactile stream flagged as disagreeing with the physics (down-weighted), \
+             sequences: {}</p>\n",
+            esc(&parts.join("; "))
+        ),
+    }
 }

@@ -1,0 +1,154 @@
+//! Fusion against its own physics from the command line: the sliding contact and robust
+//! losses on pushing logs, the pushing benchmark, and `eval`'s sliding gel contact (μ fitted
+//! on the train split) and tactile consistency check.
+
+mod common;
+
+use common::{fails, ok, s, temp_dir};
+
+#[test]
+fn track_log_takes_the_sliding_contact_and_robust_losses() {
+    let dir = temp_dir("fusion", "track-log");
+    let sims = dir.join("sims");
+    ok(&[
+        "simulate-push",
+        "--pushes",
+        "2",
+        "--seed",
+        "11",
+        "--out",
+        &s(&sims),
+    ]);
+    let logs = s(&sims.join("push-log"));
+    let out = s(&dir.join("tracked"));
+    let summary = ok(&[
+        "track-log",
+        "--json",
+        "--quiet",
+        "--physics",
+        "sliding",
+        "--friction",
+        "0.3",
+        "--robust",
+        "huber",
+        "--out",
+        &out,
+        &logs,
+    ]);
+    assert_eq!(summary["n_scored"].as_u64(), Some(2), "{summary}");
+    for log in summary["logs"].as_array().unwrap() {
+        let m = &log["metrics"];
+        assert!(
+            m["physics"].as_str().unwrap().contains("sliding (μ 0.30)"),
+            "{m}"
+        );
+        // At a real sensor's noise the filtered force decides contact.
+        assert!(
+            m["contact_source"]
+                .as_str()
+                .unwrap()
+                .contains("40 ms average"),
+            "{m}"
+        );
+        let smoothed = m["methods"]["smoothed"]["trans_rmse_mm"].as_f64().unwrap();
+        assert!(smoothed.is_finite() && smoothed < 100.0, "{m}");
+    }
+    for bad in [
+        ["--friction", "-1"],
+        ["--friction", "NaN"],
+        ["--quasi-static-sigma", "0"],
+    ] {
+        let mut args = vec!["track-log", "--out", &out, "--force"];
+        args.extend(bad);
+        args.push(&logs);
+        fails(&args, bad[0]);
+    }
+}
+
+#[test]
+fn the_pushing_benchmark_scores_every_method_against_the_true_pose() {
+    let v = ok(&[
+        "bench", "pushing", "--pushes", "1", "--seed", "9100", "--json",
+    ]);
+    let rows = v["rows"].as_array().unwrap();
+    assert_eq!(rows.len(), 12, "six objects in two worlds");
+    let sum = &v["summary"];
+    assert_eq!(sum["pushes"].as_u64(), Some(12), "{sum}");
+    let beats = sum["smoothed_beats_open_loop_fraction"].as_f64().unwrap();
+    assert!((0.0..=1.0).contains(&beats));
+    for key in [
+        "median_trans_ratio_smoothed_over_open_loop",
+        "smoothed_over_causal_max",
+        "step_ms_p99_median",
+    ] {
+        assert!(sum[key].as_f64().unwrap() > 0.0, "{key}: {sum}");
+    }
+}
+
+#[test]
+fn eval_fits_the_sliding_friction_on_the_train_split_and_reports_the_check() {
+    let dir = temp_dir("fusion", "eval");
+    let data = dir.join("data");
+    ok(&[
+        "simulate",
+        "--shape",
+        "disc",
+        "--sequences",
+        "4",
+        "--steps",
+        "120",
+        "--image-size",
+        "16x16",
+        "--seed",
+        "5",
+        "--quiet",
+        "--out",
+        &s(&data),
+    ]);
+    let run = |extra: &[&str]| {
+        let (out, data_s) = (dir.join("eval"), s(&data));
+        let mut args = vec![
+            "eval",
+            "--data",
+            &data_s,
+            "--modes",
+            "no-tactile,oracle",
+            "--json",
+            "--force",
+        ];
+        let out_s = s(&out);
+        args.extend(["--out", &out_s]);
+        args.extend(extra);
+        ok(&args)
+    };
+    let sliding = run(&["--physics", "sliding"]);
+    assert_eq!(sliding["physics"], "sliding");
+    let mu = sliding["friction"]["disc"].as_f64().unwrap();
+    assert!((0.0..=1.5).contains(&mu), "{mu}");
+    let given = run(&["--physics", "sliding", "--friction", "0.7"]);
+    assert_eq!(given["friction"]["disc"].as_f64(), Some(0.7));
+    // The check reports, per shape and mode, how often it flagged the stream.
+    let sticking = run(&[]);
+    assert_eq!(sticking["physics"], "sticking");
+    assert!(sticking["friction"].as_object().unwrap().is_empty());
+    let oracle = &sticking["shapes"]["disc"]["oracle"];
+    assert!(
+        oracle["tactile_flagged_steps_mean"].as_f64().is_some(),
+        "{oracle}"
+    );
+    let (data_s, x) = (s(&data), s(&dir.join("x")));
+    fails(
+        &[
+            "eval",
+            "--data",
+            &data_s,
+            "--modes",
+            "no-tactile",
+            "--out",
+            &x,
+            "--friction",
+            "-0.1",
+        ],
+        "--friction",
+    );
+}
