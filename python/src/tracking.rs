@@ -10,8 +10,9 @@ use std::sync::Arc;
 use touchtrack_data::ObjectSpec;
 use touchtrack_geometry::{ObjectOutline, OutlineBase, Pose2, SdfGrid, Shape, ShapeKind};
 use touchtrack_track::{
-    ContactModel, RoundProbe, SignedDistance, StepResult as RustStep, TactileMeasurement,
-    TactileSource, TouchFrame, Tracker as RustTracker, TrackerConfig, TrackerFrame,
+    ContactModel, RobustLoss, RoundProbe, SignedDistance, StepResult as RustStep,
+    TactileConsistency, TactileMeasurement, TactileSource, TouchFrame, Tracker as RustTracker,
+    TrackerConfig, TrackerFrame,
 };
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -35,6 +36,9 @@ pub struct StepResult {
     pub rejected_sensor: bool,
     /// Tactile measurements rejected as gross outliers.
     pub rejected_tactile: usize,
+    /// The tactile stream disagreed with the physics and was down-weighted at this step
+    /// (`tactile_check_deg`).
+    pub tactile_flagged: bool,
     /// Wall time of the incremental update (s).
     pub update_seconds: f64,
     /// Variables relinearised by the update.
@@ -69,6 +73,7 @@ impl From<RustStep> for StepResult {
             tactile_factors: s.tactile_factors,
             rejected_sensor: s.rejected_sensor,
             rejected_tactile: s.rejected_tactile,
+            tactile_flagged: s.tactile_flagged,
             update_seconds: s.seconds,
             relinearized: s.relinearized,
             reeliminated: s.reeliminated,
@@ -129,6 +134,10 @@ const CONFIG_KEYS: &[&str] = &[
     "probe_radius",
     "contact_model",
     "force_direction_sigma",
+    "friction",
+    "gel_friction",
+    "robust",
+    "tactile_check_deg",
     "c",
 ];
 
@@ -159,9 +168,10 @@ fn config_of(c: f64, config: Option<&Bound<'_, PyDict>>) -> PyResult<TrackerConf
                 "frictionless" => ContactModel::Frictionless,
                 "sticking" => ContactModel::Sticking,
                 "measured" => ContactModel::Measured,
+                "sliding" => ContactModel::Sliding,
                 other => {
                     return Err(err(format!(
-                        "contact_model {other:?}: frictionless, sticking or measured"
+                        "contact_model {other:?}: frictionless, sticking, measured or sliding"
                     )))
                 }
             },
@@ -173,6 +183,10 @@ fn config_of(c: f64, config: Option<&Bound<'_, PyDict>>) -> PyResult<TrackerConf
                 .map(|v| v.extract())
                 .transpose()?,
             friction_cone: 0.0,
+            friction: get("friction")
+                .map(|v| v.extract())
+                .transpose()?
+                .unwrap_or(0.2),
         };
         let c = cfg.c_squared.sqrt();
         cfg = TrackerConfig {
@@ -221,6 +235,27 @@ fn config_of(c: f64, config: Option<&Bound<'_, PyDict>>) -> PyResult<TrackerConf
     }
     if let Some(v) = get("fixed_lag_steps") {
         cfg.fixed_lag_steps = v.extract()?;
+    }
+    if let Some(v) = get("gel_friction") {
+        cfg.gel_friction = v.extract()?;
+    }
+    if let Some(v) = get("robust") {
+        cfg.robust = match v.extract::<String>()?.as_str() {
+            "none" => RobustLoss::None,
+            "huber" => RobustLoss::HUBER,
+            "cauchy" => RobustLoss::CAUCHY,
+            other => return Err(err(format!("robust {other:?}: none, huber or cauchy"))),
+        };
+    }
+    if let Some(v) = get("tactile_check_deg") {
+        let deg: f64 = v.extract()?;
+        if !(deg.is_finite() && (0.0..=180.0).contains(&deg)) {
+            return Err(err(format!("tactile_check_deg {deg}: expected 0 to 180")));
+        }
+        cfg.consistency = (deg > 0.0).then(|| TactileConsistency {
+            threshold: deg.to_radians(),
+            ..Default::default()
+        });
     }
     Ok(cfg)
 }
@@ -288,8 +323,11 @@ fn trajectory_array<'py>(py: Python<'py>, poses: &[Pose2]) -> Bound<'py, PyArray
 /// outline; `config` any of `sensor_noise=(xy, theta)`, `tactile_sigma=(sx, sy, stheta)`,
 /// `quasi_static_sigma`, `quasi_static_per_second`, `sdf_sigma`, `first_pose_sigma`,
 /// `at_rest_sigma`, `tactile_k=(kmin, kmax)`, `full_tactile`, `relinearize_threshold`,
-/// `relinearize_skip`, `gate`, `fixed_lag_steps`, `probe_radius`, `contact_model`,
-/// `force_direction_sigma`, `c`.
+/// `relinearize_skip`, `gate`, `fixed_lag_steps`, `probe_radius`, `contact_model`
+/// (`frictionless`, `sticking`, `measured`, `sliding`), `force_direction_sigma`, `friction`
+/// (μ of a sliding probe), `gel_friction` (μ of the gel's sliding contact; absent: sticking),
+/// `robust` (`none`, `huber`, `cauchy`), `tactile_check_deg` (the tactile consistency check's
+/// threshold; 0 or absent: off), `c`.
 #[pyclass(module = "touchtrack")]
 pub struct Tracker {
     inner: RustTracker,

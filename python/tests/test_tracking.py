@@ -56,6 +56,30 @@ def test_relative_poses_from_python_become_tactile_factors():
     assert np.isfinite(tr.batch_trajectory()).all()
 
 
+def test_sliding_contact_robust_loss_and_the_tactile_check_from_python():
+    def push(**config):
+        tr = tt.Tracker("rect", initial_pose=(0.0, 0.0, 0.0), **config)
+        flagged = 0
+        for t in range(120):
+            contact = t >= 10
+            # Every pair says the sensor turned 0.3 rad in the object frame; it did not.
+            rel = [(i, 0.3) for i in range(max(10, t - 40), t - 9)] if contact else None
+            r = tr.step((-0.06 + 0.001 * t, 0.0, 0.0), t / 30.0, contact, relative_poses=rel)
+            flagged += r.tactile_flagged
+        return abs(tr.trajectory()[-1][2]), flagged
+
+    trusted, none = push()
+    checked, flagged = push(tactile_check_deg=8.0)
+    assert none == 0 and flagged > 80 and checked < trusted
+    sliding, _ = push(gel_friction=0.4, robust="huber", tactile_check_deg=8.0)
+    assert np.isfinite(sliding)
+    tt.Tracker("disc", (0, 0, 0), probe_radius=0.005, contact_model="sliding", friction=0.3)
+    with pytest.raises(tt.TouchtrackError, match="robust"):
+        tt.Tracker("disc", (0, 0, 0), robust="tukey")
+    with pytest.raises(tt.TouchtrackError, match="sliding"):
+        tt.Tracker("disc", (0, 0, 0), probe_radius=0.005, contact_model="rolling")
+
+
 def test_bad_input_raises_with_the_rust_message():
     with pytest.raises(tt.TouchtrackError, match="not finite"):
         tt.Tracker("disc", initial_pose=(float("nan"), 0.0, 0.0))
