@@ -39,6 +39,9 @@ pub struct StepResult {
     /// The tactile stream disagreed with the physics and was down-weighted at this step
     /// (`tactile_check_deg`).
     pub tactile_flagged: bool,
+    /// Marginal covariance of the pose `[x, y, theta]` (3×3 nested lists, tangent space), or
+    /// `None` when the solver cannot read it off the Bayes tree's root.
+    pub covariance: Option<[[f64; 3]; 3]>,
     /// Wall time of the incremental update (s).
     pub update_seconds: f64,
     /// Variables relinearised by the update.
@@ -74,6 +77,7 @@ impl From<RustStep> for StepResult {
             rejected_sensor: s.rejected_sensor,
             rejected_tactile: s.rejected_tactile,
             tactile_flagged: s.tactile_flagged,
+            covariance: s.covariance,
             update_seconds: s.seconds,
             relinearized: s.relinearized,
             reeliminated: s.reeliminated,

@@ -54,6 +54,9 @@ def test_relative_poses_from_python_become_tactile_factors():
             assert r.tactile_factors > 0
     assert tr.trajectory().shape == (60, 3)
     assert np.isfinite(tr.batch_trajectory()).all()
+    # The pose's marginal covariance, from the Bayes tree's root.
+    cov = np.array(r.covariance)
+    assert cov.shape == (3, 3) and np.all(np.linalg.eigvalsh(cov) > 0)
 
 
 def test_sliding_contact_robust_loss_and_the_tactile_check_from_python():

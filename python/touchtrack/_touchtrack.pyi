@@ -1,7 +1,7 @@
 """Type stubs of the native module (`touchtrack._touchtrack`)."""
 
 from os import PathLike
-from typing import Any, Mapping, Optional, Sequence, Tuple, Union
+from typing import Any, List, Mapping, Optional, Sequence, Tuple, Union
 
 import numpy as np
 import numpy.typing as npt
@@ -25,6 +25,8 @@ class StepResult:
     tactile_factors: int
     rejected_sensor: bool
     rejected_tactile: int
+    tactile_flagged: bool
+    covariance: Optional[List[List[float]]]
     update_seconds: float
     relinearized: int
     reeliminated: int
@@ -35,7 +37,8 @@ class Tracker:
     config: sensor_noise=(xy, theta), tactile_sigma=(sx, sy, stheta), quasi_static_sigma,
     quasi_static_per_second, sdf_sigma, first_pose_sigma, at_rest_sigma, tactile_k=(kmin, kmax),
     full_tactile, relinearize_threshold, relinearize_skip, gate, fixed_lag_steps, probe_radius,
-    contact_model ("frictionless" | "sticking" | "measured"), force_direction_sigma, c.
+    contact_model ("frictionless" | "sticking" | "measured" | "sliding"), force_direction_sigma,
+    friction, gel_friction, robust ("none" | "huber" | "cauchy"), tactile_check_deg, c.
     """
     def __init__(self, shape: Shape, initial_pose: Pose, sdf: Optional[Path] = None, **config: Any) -> None: ...
     def step(

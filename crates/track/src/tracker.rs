@@ -425,6 +425,9 @@ pub struct StepResult {
     pub tactile_factors: usize,
     /// The tactile stream disagreed with the physics and was down-weighted at this step.
     pub tactile_flagged: bool,
+    /// Marginal covariance of this step's object pose `[x, y, θ]` (tangent space, from the
+    /// Bayes tree's root: a 6×6 solve per step); `None` when the pose is not in the root.
+    pub covariance: Option<[[f64; 3]; 3]>,
     /// Whether the step was in contact.
     pub contact: bool,
 }
@@ -1022,7 +1025,13 @@ impl Tracker {
         self.t += 1;
         self.slide_window()?;
         let seconds = start.elapsed().as_secs_f64() + shadow_seconds;
+        let covariance = self
+            .isam
+            .root_marginal_covariance(object_key(t))
+            .filter(|m| m.nrows() == 3 && m.ncols() == 3)
+            .map(|m| std::array::from_fn(|r| std::array::from_fn(|c| m[(r, c)])));
         Ok(StepResult {
+            covariance,
             object,
             seconds,
             factors: g.len(),
@@ -1139,5 +1148,39 @@ mod tests {
             &mut ConstTactile(TactileMeasurement::Rotation(0.0)),
         );
         assert!(agrees < 1e-3 && flagged == 0, "{agrees} {flagged}");
+    }
+
+    #[test]
+    fn every_step_reports_the_current_poses_marginal_covariance() {
+        let square = Shape::Rect {
+            width: 0.1,
+            height: 0.1,
+        };
+        let config = TrackerConfig::new(square.limit_surface_ratio());
+        let mut tracker = Tracker::new(config, Arc::new(square), Pose2::identity()).unwrap();
+        let mut variances = Vec::new();
+        for t in 0..80 {
+            let x = -0.06 + 0.001 * t as f64;
+            let frame = TrackerFrame {
+                sensor: Pose2::new(x, 0.0, 0.0),
+                contact: x >= -0.05,
+                time: t as f64 / 30.0,
+                new_episode: false,
+            };
+            let step = tracker.step(&frame, &mut NoTactile).unwrap();
+            let c = step.covariance.expect("the newest pose is in the root");
+            for r in 0..3 {
+                assert!(c[r][r] > 0.0 && c[r][r].is_finite(), "step {t}: {c:?}");
+                for k in 0..3 {
+                    assert!((c[r][k] - c[k][r]).abs() <= 1e-12 * c[r][r].max(c[k][k]));
+                }
+            }
+            variances.push(c[0][0]);
+        }
+        // At rest the object keeps the first pose's certainty; pushing adds uncertainty.
+        assert!(
+            variances[5] < 1e-9 && variances[79] > variances[15],
+            "{variances:?}"
+        );
     }
 }

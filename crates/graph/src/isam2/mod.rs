@@ -30,6 +30,7 @@
 //! list of steps.
 
 mod admit;
+mod covariance;
 mod elimination;
 mod front;
 mod gather;
