@@ -202,6 +202,9 @@ pub struct SequenceRun {
     pub tactile_factors: usize,
     /// Steps at which the tactile stream disagreed with the physics and was down-weighted.
     pub tactile_flagged_steps: usize,
+    /// Per step, the causal error in the estimate's tangent space divided by the marginal σ
+    /// of each component `[x, y, θ]` (`None` where the solver gave no covariance).
+    pub causal_z: Vec<Option<[f64; 3]>>,
 }
 
 impl SequenceRun {
@@ -342,6 +345,7 @@ pub fn run_sequence(
         contact: perceived.contact.clone(),
         tactile_factors: 0,
         tactile_flagged_steps: 0,
+        causal_z: Vec::with_capacity(n),
     };
     let smoothed_every = n.div_ceil(SMOOTHED_ERROR_SAMPLES).max(1);
     for t in 0..n {
@@ -356,6 +360,10 @@ pub fn run_sequence(
             .map_err(|e| TrackError::Invalid(format!("{}: step {t}: {e}", seq.source.display())))?;
         out.update_ms.push(step.seconds * 1e3);
         out.tactile_flagged_steps += step.tactile_flagged as usize;
+        out.causal_z.push(step.covariance.map(|c| {
+            let e = step.object.local(&truth[t]);
+            std::array::from_fn(|k| e[k] / c[k][k].max(f64::MIN_POSITIVE).sqrt())
+        }));
         out.solver_work.push([step.relinearized, step.reeliminated]);
         out.causal.push(step.object);
         out.causal_error.push([
@@ -486,6 +494,26 @@ pub struct ModeSummary {
     /// Mean steps per sequence at which it was flagged and down-weighted.
     #[serde(default)]
     pub tactile_flagged_steps_mean: f64,
+    /// Fraction of causal poses (all steps of all sequences) whose error lies within 1σ of
+    /// the solver's marginal, per component `[x, y, θ]` (Gaussian: 0.683).
+    #[serde(default)]
+    pub causal_within_1sigma: [f64; 3],
+    /// The same within 2σ (Gaussian: 0.954).
+    #[serde(default)]
+    pub causal_within_2sigma: [f64; 3],
+}
+
+/// Fraction of the causal poses of `runs` whose error is within `k` marginal σ, per
+/// component.
+fn coverage(runs: &[&SequenceRun], k: f64) -> [f64; 3] {
+    let zs: Vec<[f64; 3]> = runs
+        .iter()
+        .flat_map(|r| r.causal_z.iter().flatten().copied())
+        .collect();
+    std::array::from_fn(|c| {
+        let inside = zs.iter().filter(|z| z[c].abs() <= k).count();
+        inside as f64 / zs.len().max(1) as f64
+    })
 }
 
 /// The summary of an evaluation.
@@ -548,6 +576,8 @@ pub fn summarize(runs: &[SequenceRun]) -> EvalSummary {
                 causal_rot_deg_median: deg(c.iter().map(|e| e.rot).collect()).median,
                 tactile_factors_mean: rs.iter().map(|r| r.tactile_factors as f64).sum::<f64>()
                     / rs.len() as f64,
+                causal_within_1sigma: coverage(&rs, 1.0),
+                causal_within_2sigma: coverage(&rs, 2.0),
                 tactile_flagged_sequences: rs
                     .iter()
                     .filter(|r| r.tactile_flagged_steps > 0)
