@@ -773,6 +773,22 @@ impl Tracker {
             .collect()
     }
 
+    /// The marginal covariance of every object pose the solver holds (`[x, y, θ]`, tangent
+    /// space), from one pass down the Bayes tree (`Isam2::marginal_covariances`): for the end
+    /// of a run — its cost is the cube of each clique's size (the tactile window makes cliques
+    /// of up to ~240 dimensions), not flat per step. `None` for dropped (fixed-lag) steps, or
+    /// all `None` if a conditional is singular.
+    pub fn smoothed_covariances(&self) -> Vec<Option<[[f64; 3]; 3]>> {
+        let all = self.isam.marginal_covariances().unwrap_or_default();
+        (0..self.t)
+            .map(|k| {
+                all.get(&object_key(k))
+                    .filter(|m| m.nrows() == 3 && m.ncols() == 3)
+                    .map(|m| std::array::from_fn(|r| std::array::from_fn(|c| m[(r, c)])))
+            })
+            .collect()
+    }
+
     /// Convergence at the end of a run: full back-substitution and relinearisation of whatever
     /// moved, up to `iterations` times (robust weights are re-evaluated with it). Returns the
     /// iterations done.

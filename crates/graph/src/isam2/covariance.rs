@@ -1,9 +1,11 @@
-//! Marginal covariances read off the Bayes tree's root: the newest variables (insertion
-//! ordering puts them there) have their marginal in the root's conditional alone, so the
-//! current pose's uncertainty costs a few-by-few triangular solve per step.
+//! Marginal covariances from the Bayes tree: the newest variables (insertion ordering puts
+//! them in the root) have theirs in the root's conditional alone, so the current pose's
+//! uncertainty costs a few-by-few triangular solve per step; every variable's comes from one
+//! pass down the tree (each clique's joint covariance from its conditional and its parent's).
 
 use super::{Isam2, NONE};
 use crate::{Key, Matrix};
+use std::collections::HashMap;
 
 impl Isam2 {
     /// The marginal covariance of `key` (in the tangent space at its linearisation point, the
@@ -57,6 +59,103 @@ impl Isam2 {
         let lead = x.columns(0, d);
         let cov = lead.transpose() * lead;
         cov.iter().all(|v| v.is_finite()).then_some(cov)
+    }
+}
+
+/// `L⁻¹` of a lower-triangular `l` (n×n) by forward substitution.
+fn lower_inverse(l: &Matrix) -> Option<Matrix> {
+    let n = l.nrows();
+    let mut x = Matrix::zeros(n, n);
+    for col in 0..n {
+        for i in col..n {
+            let mut v = if i == col { 1.0 } else { 0.0 };
+            for k in col..i {
+                v -= l[(i, k)] * x[(k, col)];
+            }
+            let pivot = l[(i, i)];
+            if pivot.abs() < f64::MIN_POSITIVE || !pivot.is_finite() {
+                return None;
+            }
+            x[(i, col)] = v / pivot;
+        }
+    }
+    Some(x)
+}
+
+impl Isam2 {
+    /// The marginal covariance of every variable in the system (tangent space at its
+    /// linearisation point), in one pass down the Bayes tree: a clique's conditional
+    /// `L₁₁ᵀ δ_F + L₂₁ᵀ δ_S = d` gives `δ_F = A δ_S + L₁₁⁻ᵀ ε` with `A = −L₁₁⁻ᵀ L₂₁ᵀ`, so
+    /// `Σ_FF = (L₁₁L₁₁ᵀ)⁻¹ + A Σ_SS Aᵀ` and `Σ_FS = A Σ_SS`, `Σ_SS` read from the parent's
+    /// joint covariance (a separator lies in its parent clique). Cost: the cube of each
+    /// clique's size, summed — for the end of a run, not per step. `None` if a conditional is
+    /// singular.
+    pub fn marginal_covariances(&self) -> Option<HashMap<Key, Matrix>> {
+        let mut out = HashMap::new();
+        // Per clique: its variables (slot, offset, dim) and their joint covariance.
+        let mut joint: HashMap<usize, (Vec<(usize, usize, usize)>, Matrix)> = HashMap::new();
+        let mut stack: Vec<usize> = (0..self.cliques.len())
+            .filter(|&c| self.cliques[c].as_ref().is_some_and(|k| k.parent == NONE))
+            .collect();
+        while let Some(c) = stack.pop() {
+            let clique = self.clique(c);
+            let nf = clique.elim.nf;
+            let lf = clique.elim.l11();
+            let l11 = Matrix::from_fn(nf, nf, |i, j| if j <= i { lf[(i, j)] } else { 0.0 });
+            let linv = lower_inverse(&l11)?;
+            let own = linv.transpose() * &linv;
+            let mut vars = Vec::new();
+            let mut off = 0;
+            for &v in clique.frontals.iter().chain(&clique.separator) {
+                let d = self.var(v).dim;
+                vars.push((v, off, d));
+                off += d;
+            }
+            let ns = off - nf;
+            let mut sigma = Matrix::zeros(off, off);
+            if ns == 0 {
+                sigma.view_mut((0, 0), (nf, nf)).copy_from(&own);
+            } else {
+                let (pvars, pcov) = joint.get(&clique.parent)?;
+                let at = |slot: usize| pvars.iter().find(|(s, _, _)| *s == slot).copied();
+                let mut sss = Matrix::zeros(ns, ns);
+                let seps = &vars[clique.frontals.len()..];
+                for &(a, oa, da) in seps {
+                    let (_, pa, _) = at(a)?;
+                    for &(b, ob, db) in seps {
+                        let (_, pb, _) = at(b)?;
+                        sss.view_mut((oa - nf, ob - nf), (da, db))
+                            .copy_from(&pcov.view((pa, pb), (da, db)));
+                    }
+                }
+                let l21 = clique.elim.l21();
+                let l21 = Matrix::from_fn(ns, nf, |i, j| l21[(i, j)]);
+                let a = -(linv.transpose() * l21.transpose());
+                let sfs = &a * &sss;
+                let sff = own + &sfs * a.transpose();
+                sigma.view_mut((0, 0), (nf, nf)).copy_from(&sff);
+                sigma.view_mut((0, nf), (nf, ns)).copy_from(&sfs);
+                sigma
+                    .view_mut((nf, 0), (ns, nf))
+                    .copy_from(&sfs.transpose());
+                sigma.view_mut((nf, nf), (ns, ns)).copy_from(&sss);
+            }
+            for &(v, o, d) in &vars[..clique.frontals.len()] {
+                out.insert(self.var(v).key, sigma.view((o, o), (d, d)).into_owned());
+            }
+            stack.extend(clique.children.iter().copied());
+            joint.insert(c, (vars, sigma));
+            // A clique's joint is needed only by its children: drop the parent's when done.
+            if clique.parent != NONE {
+                let parent = self.clique(clique.parent);
+                if parent.children.iter().all(|k| joint.contains_key(k)) {
+                    joint.remove(&clique.parent);
+                }
+            }
+        }
+        out.values()
+            .all(|m| m.iter().all(|x| x.is_finite()))
+            .then_some(out)
     }
 }
 
@@ -116,11 +215,17 @@ mod tests {
     }
 
     #[test]
-    fn the_root_marginal_is_the_dense_inverse_of_the_information() {
-        // Poses around a bend with a loop closure, at a linearisation point off the optimum.
+    fn the_marginals_are_the_dense_inverse_of_the_information() {
+        for n in [8, 40] {
+            check_against_dense(n);
+        }
+    }
+
+    /// Poses around a bend with loop closures, at a linearisation point off the optimum: the
+    /// root's and every pose's marginal against the dense inverse of the information.
+    fn check_against_dense(n: u64) {
         let key = |k: u64| Key::symbol('x', k);
         let mut isam = Isam2::new(Isam2Params::default());
-        let n = 8u64;
         for k in 0..n {
             let mut g = FactorGraph::new();
             let mut v = Values::new();
@@ -136,10 +241,10 @@ mod tests {
                 let step = Pose2::new(0.3, 0.02, 0.2);
                 g.add(BetweenFactor::new(key(k - 1), key(k), step, odo).unwrap());
             }
-            if k == n - 1 {
+            if k == n - 1 || (k >= 6 && k % 7 == 0) {
                 let close = NoiseModel::isotropic(3, 0.3).unwrap();
                 let m = Pose2::new(1.5, 1.0, 1.3);
-                g.add(BetweenFactor::new(key(1), key(k), m, close).unwrap());
+                g.add(BetweenFactor::new(key(k - 6), key(k), m, close).unwrap());
             }
             isam.update(&g, &v, &[]).unwrap();
         }
