@@ -62,6 +62,9 @@ impl Isam2 {
     }
 }
 
+/// A clique's variables (slot, offset, dimension) and their joint covariance.
+type CliqueJoint = (Vec<(usize, usize, usize)>, Matrix);
+
 /// `L⁻¹` of a lower-triangular `l` (n×n) by forward substitution.
 fn lower_inverse(l: &Matrix) -> Option<Matrix> {
     let n = l.nrows();
@@ -93,7 +96,7 @@ impl Isam2 {
     pub fn marginal_covariances(&self) -> Option<HashMap<Key, Matrix>> {
         let mut out = HashMap::new();
         // Per clique: its variables (slot, offset, dim) and their joint covariance.
-        let mut joint: HashMap<usize, (Vec<(usize, usize, usize)>, Matrix)> = HashMap::new();
+        let mut joint: HashMap<usize, CliqueJoint> = HashMap::new();
         let mut stack: Vec<usize> = (0..self.cliques.len())
             .filter(|&c| self.cliques[c].as_ref().is_some_and(|k| k.parent == NONE))
             .collect();
