@@ -205,6 +205,9 @@ pub struct SequenceRun {
     /// Per step, the causal error in the estimate's tangent space divided by the marginal σ
     /// of each component `[x, y, θ]` (`None` where the solver gave no covariance).
     pub causal_z: Vec<Option<[f64; 3]>>,
+    /// The same for the smoothed trajectory after the last step, against every pose's
+    /// marginal ([`Tracker::smoothed_covariances`]).
+    pub smoothed_z: Vec<Option<[f64; 3]>>,
 }
 
 impl SequenceRun {
@@ -346,6 +349,7 @@ pub fn run_sequence(
         tactile_factors: 0,
         tactile_flagged_steps: 0,
         causal_z: Vec::with_capacity(n),
+        smoothed_z: Vec::new(),
     };
     let smoothed_every = n.div_ceil(SMOOTHED_ERROR_SAMPLES).max(1);
     for t in 0..n {
@@ -360,10 +364,10 @@ pub fn run_sequence(
             .map_err(|e| TrackError::Invalid(format!("{}: step {t}: {e}", seq.source.display())))?;
         out.update_ms.push(step.seconds * 1e3);
         out.tactile_flagged_steps += step.tactile_flagged as usize;
-        out.causal_z.push(step.covariance.map(|c| {
-            let e = step.object.local(&truth[t]);
-            std::array::from_fn(|k| e[k] / c[k][k].max(f64::MIN_POSITIVE).sqrt())
-        }));
+        out.causal_z.push(
+            step.covariance
+                .map(|c| standardised(&step.object, &truth[t], &c)),
+        );
         out.solver_work.push([step.relinearized, step.reeliminated]);
         out.causal.push(step.object);
         out.causal_error.push([
@@ -385,6 +389,13 @@ pub fn run_sequence(
         }
     }
     out.tactile_factors = counting.count;
+    out.smoothed_z = out
+        .estimate
+        .iter()
+        .zip(&truth)
+        .zip(tracker.smoothed_covariances())
+        .map(|((e, t), c)| c.map(|c| standardised(e, t, &c)))
+        .collect();
     Ok(out)
 }
 
@@ -501,14 +512,30 @@ pub struct ModeSummary {
     /// The same within 2σ (Gaussian: 0.954).
     #[serde(default)]
     pub causal_within_2sigma: [f64; 3],
+    /// Fraction of smoothed poses (the trajectory after the last step) within 1σ of their
+    /// marginal, per component.
+    #[serde(default)]
+    pub smoothed_within_1sigma: [f64; 3],
+    /// The same within 2σ.
+    #[serde(default)]
+    pub smoothed_within_2sigma: [f64; 3],
 }
 
-/// Fraction of the causal poses of `runs` whose error is within `k` marginal σ, per
-/// component.
-fn coverage(runs: &[&SequenceRun], k: f64) -> [f64; 3] {
+/// The error of `estimate` against `truth` in the estimate's tangent space, per component in
+/// units of the marginal σ of `covariance`.
+fn standardised(estimate: &Pose2, truth: &Pose2, covariance: &[[f64; 3]; 3]) -> [f64; 3] {
+    let e = estimate.local(truth);
+    std::array::from_fn(|k| e[k] / covariance[k][k].max(f64::MIN_POSITIVE).sqrt())
+}
+
+/// The standardised errors a coverage is taken over.
+type Standardised = fn(&SequenceRun) -> &[Option<[f64; 3]>];
+
+/// Fraction of the standardised errors `zs` of `runs` within `k` σ, per component.
+fn coverage(runs: &[&SequenceRun], k: f64, zs: Standardised) -> [f64; 3] {
     let zs: Vec<[f64; 3]> = runs
         .iter()
-        .flat_map(|r| r.causal_z.iter().flatten().copied())
+        .flat_map(|r| zs(r).iter().flatten().copied())
         .collect();
     std::array::from_fn(|c| {
         let inside = zs.iter().filter(|z| z[c].abs() <= k).count();
@@ -576,8 +603,10 @@ pub fn summarize(runs: &[SequenceRun]) -> EvalSummary {
                 causal_rot_deg_median: deg(c.iter().map(|e| e.rot).collect()).median,
                 tactile_factors_mean: rs.iter().map(|r| r.tactile_factors as f64).sum::<f64>()
                     / rs.len() as f64,
-                causal_within_1sigma: coverage(&rs, 1.0),
-                causal_within_2sigma: coverage(&rs, 2.0),
+                causal_within_1sigma: coverage(&rs, 1.0, |r| &r.causal_z[..]),
+                causal_within_2sigma: coverage(&rs, 2.0, |r| &r.causal_z[..]),
+                smoothed_within_1sigma: coverage(&rs, 1.0, |r| &r.smoothed_z[..]),
+                smoothed_within_2sigma: coverage(&rs, 2.0, |r| &r.smoothed_z[..]),
                 tactile_flagged_sequences: rs
                     .iter()
                     .filter(|r| r.tactile_flagged_steps > 0)
