@@ -1109,6 +1109,18 @@ mod tests {
         }
     }
 
+    /// Step `t` of a straight central push at 1 mm per frame, touching the 10 cm square from
+    /// step 10 on.
+    fn square_push_frame(t: usize) -> TrackerFrame {
+        let x = -0.06 + 0.001 * t as f64;
+        TrackerFrame {
+            sensor: Pose2::new(x, 0.0, 0.0),
+            contact: x >= -0.05,
+            time: t as f64 / 30.0,
+            new_episode: false,
+        }
+    }
+
     /// Final rotation error of a straight central push of a square under `tactile`, and the
     /// steps flagged.
     fn push_square(
@@ -1124,13 +1136,7 @@ mod tests {
         let mut tracker = Tracker::new(config, Arc::new(square), Pose2::identity()).unwrap();
         let mut flagged = 0;
         for t in 0..120 {
-            let x = -0.06 + 0.001 * t as f64;
-            let frame = TrackerFrame {
-                sensor: Pose2::new(x, 0.0, 0.0),
-                contact: x >= -0.05,
-                time: t as f64 / 30.0,
-                new_episode: false,
-            };
+            let frame = square_push_frame(t);
             flagged += tracker.step(&frame, tactile).unwrap().tactile_flagged as usize;
         }
         (tracker.trajectory()[119].theta.abs(), flagged)
@@ -1176,13 +1182,7 @@ mod tests {
         let mut tracker = Tracker::new(config, Arc::new(square), Pose2::identity()).unwrap();
         let mut variances = Vec::new();
         for t in 0..80 {
-            let x = -0.06 + 0.001 * t as f64;
-            let frame = TrackerFrame {
-                sensor: Pose2::new(x, 0.0, 0.0),
-                contact: x >= -0.05,
-                time: t as f64 / 30.0,
-                new_episode: false,
-            };
+            let frame = square_push_frame(t);
             let step = tracker.step(&frame, &mut NoTactile).unwrap();
             let c = step.covariance.expect("the newest pose is in the root");
             for r in 0..3 {

@@ -83,6 +83,25 @@ pub fn bench_objects() -> Vec<(&'static str, ObjectOutline)> {
     ]
 }
 
+/// The row of the simulated push's tip stream (and of its truth) where `run`'s timeline
+/// starts: tracking starts at the first motion-capture pose.
+pub fn first_tip_row(
+    sim: &touchtrack_sim::SimulatedPush,
+    run: &touchtrack_track::pushlog::LogRun,
+) -> usize {
+    let start = run
+        .timeline
+        .times
+        .first()
+        .copied()
+        .unwrap_or(f64::NEG_INFINITY);
+    sim.log
+        .tip
+        .iter()
+        .position(|(t, _)| *t >= start)
+        .unwrap_or(0)
+}
+
 /// Runs the benchmark.
 pub fn run(a: &ForceContactArgs) -> Result<()> {
     anyhow::ensure!(
@@ -132,12 +151,7 @@ pub fn run(a: &ForceContactArgs) -> Result<()> {
                 let mut opts = LogTrackOptions::new(spec.outline.clone(), spec.probe_radius);
                 opts.contact = ContactSignal::FilteredForce;
                 let run = track_log(&sim.log, &opts)?;
-                let first = sim
-                    .log
-                    .tip
-                    .iter()
-                    .position(|(t, _)| *t >= run.timeline.times[0])
-                    .unwrap_or(0);
+                let first = first_tip_row(&sim, &run);
                 let truth = &sim.touching[first..first + run.contact.len()];
                 let (p, rc) =
                     precision_recall(&run.timeline.times, &run.contact, truth, a.tolerance_s);

@@ -1022,21 +1022,7 @@ pub fn print_table(metrics: &EvalMetrics) {
         summary.runtime_ms_contact_median,
         summary.runtime_ms_contact_p99,
     );
-    let flagged: Vec<String> = summary
-        .shapes
-        .iter()
-        .flat_map(|(shape, modes)| {
-            modes
-                .iter()
-                .filter(|(_, s)| s.tactile_flagged_sequences > 0)
-                .map(move |(mode, s)| {
-                    format!(
-                        "{shape} {mode} {}/{} ({:.0} steps each)",
-                        s.tactile_flagged_sequences, s.sequences, s.tactile_flagged_steps_mean
-                    )
-                })
-        })
-        .collect();
+    let flagged = flagged_streams(metrics);
     if !flagged.is_empty() {
         println!(
             "tactile stream flagged as disagreeing with the physics (down-weighted) in: {}",
@@ -1044,6 +1030,24 @@ pub fn print_table(metrics: &EvalMetrics) {
         );
     }
     print_calibration(metrics);
+}
+
+/// Where the tactile check flagged the stream: `shape mode n/m (k steps each)` per shape and
+/// mode with a flagged sequence.
+pub fn flagged_streams(metrics: &EvalMetrics) -> Vec<String> {
+    let mut out = Vec::new();
+    for (shape, modes) in &metrics.summary.shapes {
+        for (mode, s) in modes
+            .iter()
+            .filter(|(_, s)| s.tactile_flagged_sequences > 0)
+        {
+            out.push(format!(
+                "{shape} {mode} {}/{} ({:.0} steps each)",
+                s.tactile_flagged_sequences, s.sequences, s.tactile_flagged_steps_mean
+            ));
+        }
+    }
+    out
 }
 
 /// Runs `touchtrack track`.

@@ -3,7 +3,7 @@
 //! `track-log` tracks them, every method scored against the simulator's *true* pose (not its
 //! noisy motion capture).
 
-use crate::commands::contact_bench::bench_objects;
+use crate::commands::contact_bench::{bench_objects, first_tip_row};
 use crate::commands::pushlog::LogEstimatorFlags;
 use anyhow::Result;
 use clap::Args;
@@ -49,13 +49,7 @@ fn score_push(spec: &PushSpec, seed: u64, flags: &LogEstimatorFlags) -> Result<P
     let sim = simulate_push(spec, seed);
     let opts = flags.options(spec.outline.clone(), spec.probe_radius)?;
     let run = track_log(&sim.log, &opts)?;
-    let first = sim
-        .log
-        .tip
-        .iter()
-        .position(|(t, _)| *t >= run.timeline.times[0])
-        .unwrap_or(0);
-    let truth = &sim.truth[first..];
+    let truth = &sim.truth[first_tip_row(&sim, &run)..];
     let (mut trans, mut rot) = ([0.0; 3], [0.0; 3]);
     for (k, m) in METHODS.iter().enumerate() {
         let i = LogMethod::ALL

@@ -200,22 +200,7 @@ fn physics_text(metrics: &EvalMetrics) -> String {
 
 /// Where the tactile check flagged the stream, as a paragraph (empty when nowhere).
 fn flagged_html(metrics: &EvalMetrics) -> String {
-    let parts: Vec<String> = metrics
-        .summary
-        .shapes
-        .iter()
-        .flat_map(|(shape, modes)| {
-            modes
-                .iter()
-                .filter(|(_, s)| s.tactile_flagged_sequences > 0)
-                .map(move |(mode, s)| {
-                    format!(
-                        "{shape} {mode}: {}/{}",
-                        s.tactile_flagged_sequences, s.sequences
-                    )
-                })
-        })
-        .collect();
+    let parts = crate::commands::eval::flagged_streams(metrics);
     match parts.is_empty() {
         true => String::new(),
         false => format!(
