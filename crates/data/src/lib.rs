@@ -47,6 +47,7 @@ pub mod pushlog;
 pub mod recording;
 pub mod seq;
 pub mod splits;
+pub mod tracker_params;
 
 use std::path::PathBuf;
 
@@ -69,6 +70,7 @@ pub use pushlog::{check_setup, read_push_log, write_push_log, ObjectSpec, PushLo
 pub use recording::{open, ContactSource, Dataset, Layout, OpenOptions, Recording};
 pub use seq::{find_seq_files, read_seq, write_seq, SeqOnDisk, SeqRecord, SEQ_FORMAT};
 pub use splits::{fingerprint, Provenance, Split, SplitRule};
+pub use tracker_params::{Param, TrackerParams, TrackerParamsFile};
 
 /// A dataset file is missing, unreadable or inconsistent.
 #[derive(Debug, thiserror::Error)]

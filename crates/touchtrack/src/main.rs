@@ -37,6 +37,9 @@ enum Command {
     TrackLog(commands::pushlog::TrackLogArgs),
     /// Simulate pushes by a round probe, written as MIT Push JSON and as push logs.
     SimulatePush(commands::pushlog::SimulatePushArgs),
+    /// Fit the tracker's weights θ (σ's, c², μ, tactile temperature) on recordings with ground
+    /// truth: a gel dataset's train/validation splits or push logs; writes `tracker.json`.
+    Fit(commands::fit::FitArgs),
     /// Run the main job on an embedded default and print a report.
     Demo(commands::demo::DemoArgs),
     /// Benchmarks that print figures.
@@ -48,6 +51,7 @@ fn main() {
     let ok = |r: anyhow::Result<()>| r.map(|()| 0);
     let result = match cli.command {
         Command::Solve(args) => ok(commands::solve::run(&args)),
+        Command::Fit(args) => ok(commands::fit::run(&args)),
         Command::Demo(args) => ok(commands::demo::run(&args)),
         Command::Simulate(args) => ok(commands::simulate::run(&args)),
         Command::Train(args) => ok(commands::train::run(&args)),

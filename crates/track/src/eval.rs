@@ -208,6 +208,10 @@ pub struct SequenceRun {
     /// The same for the smoothed trajectory after the last step, against every pose's
     /// marginal ([`Tracker::smoothed_covariances`]).
     pub smoothed_z: Vec<Option<[f64; 3]>>,
+    /// Mean over the smoothed poses of the negative log-likelihood of the truth under each
+    /// pose's 1-D marginals `[x, y, θ]` (summed over the components; `None` without them).
+    #[serde(default)]
+    pub smoothed_nll: Option<f64>,
 }
 
 impl SequenceRun {
@@ -350,6 +354,7 @@ pub fn run_sequence(
         tactile_flagged_steps: 0,
         causal_z: Vec::with_capacity(n),
         smoothed_z: Vec::new(),
+        smoothed_nll: None,
     };
     let smoothed_every = n.div_ceil(SMOOTHED_ERROR_SAMPLES).max(1);
     for t in 0..n {
@@ -389,13 +394,15 @@ pub fn run_sequence(
         }
     }
     out.tactile_factors = counting.count;
+    let covariances = tracker.smoothed_covariances();
     out.smoothed_z = out
         .estimate
         .iter()
         .zip(&truth)
-        .zip(tracker.smoothed_covariances())
+        .zip(&covariances)
         .map(|((e, t), c)| c.map(|c| standardised(e, t, &c)))
         .collect();
+    out.smoothed_nll = mean_nll(&out.smoothed_z, &covariances);
     Ok(out)
 }
 
@@ -526,6 +533,23 @@ pub struct ModeSummary {
 fn standardised(estimate: &Pose2, truth: &Pose2, covariance: &[[f64; 3]; 3]) -> [f64; 3] {
     let e = estimate.local(truth);
     std::array::from_fn(|k| e[k] / covariance[k][k].max(f64::MIN_POSITIVE).sqrt())
+}
+
+/// Mean over poses of `Σ_c ½ z_c² + ln σ_c` (the 1-D Gaussian NLL up to a constant).
+fn mean_nll(zs: &[Option<[f64; 3]>], covariances: &[Option<[[f64; 3]; 3]>]) -> Option<f64> {
+    let per: Vec<f64> = zs
+        .iter()
+        .zip(covariances)
+        .filter_map(|(z, c)| {
+            let (z, c) = (z.as_ref()?, c.as_ref()?);
+            Some(
+                (0..3)
+                    .map(|k| 0.5 * z[k] * z[k] + 0.5 * c[k][k].max(f64::MIN_POSITIVE).ln())
+                    .sum::<f64>(),
+            )
+        })
+        .collect();
+    (!per.is_empty()).then(|| per.iter().sum::<f64>() / per.len() as f64)
 }
 
 /// The standardised errors a coverage is taken over.

@@ -38,6 +38,27 @@ pub struct FactorSigmas {
     /// elimination next to 1e-5 priors that is 1e18 information and loses positive
     /// definiteness to rounding, so the default is 1e-5 (as tight as the other priors).
     pub at_rest: f64,
+    /// Per-row multipliers of the quasi-static σ `[along x, along y, rotation]` (fitted by
+    /// `touchtrack fit`; 1 by default).
+    #[serde(default = "unit3", skip_serializing_if = "is_unit3")]
+    pub quasi_static_axes: [f64; 3],
+    /// Temperature of the tactile σ: multiplies whatever σ the tactile source gives (the
+    /// model's own, its per-class σ or `tactile`); 1 by default.
+    #[serde(default = "unit", skip_serializing_if = "is_unit")]
+    pub tactile_scale: f64,
+}
+
+fn unit3() -> [f64; 3] {
+    [1.0; 3]
+}
+fn is_unit3(v: &[f64; 3]) -> bool {
+    *v == [1.0; 3]
+}
+fn unit() -> f64 {
+    1.0
+}
+fn is_unit(v: &f64) -> bool {
+    *v == 1.0
 }
 
 impl Default for FactorSigmas {
@@ -50,6 +71,8 @@ impl Default for FactorSigmas {
             ee_prior: [1e-5; 3],
             first_pose: 1e-5,
             at_rest: 1e-5,
+            quasi_static_axes: [1.0; 3],
+            tactile_scale: 1.0,
         }
     }
 }

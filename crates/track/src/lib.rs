@@ -51,6 +51,7 @@
 pub mod eval;
 mod factors;
 pub mod friction;
+pub mod params;
 mod perception;
 mod probe;
 pub mod pushlog;

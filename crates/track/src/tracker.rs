@@ -827,7 +827,11 @@ impl Tracker {
             _ => s.quasi_static,
         };
         let robust = self.config.robust;
-        let noise = robust.apply(NoiseModel::isotropic(3, sigma)?);
+        let noise = robust.apply(if s.quasi_static_axes == [1.0; 3] {
+            NoiseModel::isotropic(3, sigma)?
+        } else {
+            NoiseModel::diagonal(&s.quasi_static_axes.map(|a| a * sigma))?
+        });
         let c2 = self.config.c_squared;
         let keys = [
             object_key(t - 1),
@@ -956,7 +960,10 @@ impl Tracker {
                         break;
                     }
                     if let Some(m) = tactile.measure(t - k, t) {
-                        let sigma = tactile.sigma(t - k, t).unwrap_or(s.tactile);
+                        let sigma = tactile
+                            .sigma(t - k, t)
+                            .unwrap_or(s.tactile)
+                            .map(|x| x * s.tactile_scale);
                         let m = match m {
                             TactileMeasurement::Full(p) if !self.config.full_tactile => {
                                 TactileMeasurement::Rotation(p.theta)

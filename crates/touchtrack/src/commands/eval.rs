@@ -12,6 +12,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use touchtrack_data::{ComposeOptions, ContactSource, Recording};
+use touchtrack_data::{TrackerParams, TrackerParamsFile};
 use touchtrack_geometry::ShapeKind;
 use touchtrack_learn::calibration::Calibration;
 use touchtrack_learn::model::TactileModel;
@@ -120,6 +121,10 @@ pub struct RunOptions {
     /// Tactile model folder (from `touchtrack train transform`); needed by `learnt` and `const`.
     #[arg(long)]
     pub model: Option<PathBuf>,
+    /// Fitted tracker weights θ (`tracker.json` from `touchtrack fit`; default: the built-in
+    /// σ's and physics). Refused on recordings θ was fitted on, unless --allow-overlap.
+    #[arg(long)]
+    pub params: Option<PathBuf>,
     /// Which sequences.
     #[arg(long, value_enum, default_value = "test")]
     pub split: Split,
@@ -598,8 +603,50 @@ pub fn data_provenance(data: &Path) -> serde_json::Map<String, serde_json::Value
     info
 }
 
-/// Loads the model, perceives every sequence once and runs each mode on each.
-pub fn run_modes(opts: &RunOptions, modes: &[Mode]) -> Result<(Vec<SequenceRun>, Selection)> {
+/// The tracker settings `eval` and `track` apply to every recording (on top of the
+/// defaults), and θ from `--params`.
+#[derive(Clone, Debug)]
+struct TrackSettings {
+    sensor_noise: Option<Vec<f64>>,
+    full_tactile: bool,
+    relin_threshold: f64,
+    relin_skip: usize,
+    fixed_lag: Option<usize>,
+    friction: BTreeMap<ShapeKind, f64>,
+    robust: touchtrack_track::RobustLoss,
+    consistency: Option<touchtrack_track::TactileConsistency>,
+}
+
+impl TrackSettings {
+    fn configure(&self, c: &mut TrackerConfig, r: &Recording, params: &TrackerParams) {
+        if let Some(n) = &self.sensor_noise {
+            c.sigmas.ee_prior = [n[0], n[0], n[1]];
+        }
+        c.full_tactile = self.full_tactile;
+        c.relinearize_threshold = self.relin_threshold;
+        c.relinearize_skip = self.relin_skip;
+        c.fixed_lag_steps = self.fixed_lag;
+        c.gel_friction = self.friction.get(&r.shape.kind()).copied();
+        c.robust = self.robust;
+        c.consistency = self.consistency;
+        touchtrack_track::params::apply(params, c);
+    }
+}
+
+/// A selection of recordings perceived once, ready to be tracked in any mode with any θ.
+pub struct Prepared {
+    /// The tactile model (`--model`).
+    pub model: Option<Arc<TactileModel>>,
+    /// The recordings.
+    pub selection: Selection,
+    /// Each recording's perception (or why it failed).
+    pub perceived: Vec<std::result::Result<touchtrack_track::eval::Perceived, String>>,
+    sigma: TactileSigma,
+    settings: TrackSettings,
+}
+
+/// Loads the model, selects the recordings and perceives each once.
+pub fn prepare(opts: &RunOptions, modes: &[Mode]) -> Result<Prepared> {
     opts.validate()?;
     let model = match &opts.model {
         Some(dir) => Some(Arc::new(TactileModel::load(dir, None).with_context(
@@ -615,14 +662,13 @@ pub fn run_modes(opts: &RunOptions, modes: &[Mode]) -> Result<(Vec<SequenceRun>,
             );
         }
     }
-    let selection = select_recordings(opts)?;
+    let mut selection = select_recordings(opts)?;
     if let Some(m) = model
         .as_deref()
         .filter(|_| modes.iter().any(|m| m.needs_model()))
     {
         check_overlap(m, &selection.recordings, opts)?;
     }
-    let mut selection = selection;
     if let Some(m) = model.as_deref() {
         selection.warnings = domain_warnings(m, &selection.recordings)?;
         for w in &selection.warnings {
@@ -632,7 +678,7 @@ pub fn run_modes(opts: &RunOptions, modes: &[Mode]) -> Result<(Vec<SequenceRun>,
     let seqs = &selection.recordings;
     let pb = progress_bar(seqs.len() as u64, "perceive", opts.json)?;
     let use_model = modes.contains(&Mode::Learnt);
-    let perceived: Vec<Result<_, String>> = seqs
+    let perceived: Vec<std::result::Result<_, String>> = seqs
         .par_iter()
         .map(|s| {
             let p = perceive(s, if use_model { model.as_deref() } else { None });
@@ -641,18 +687,6 @@ pub fn run_modes(opts: &RunOptions, modes: &[Mode]) -> Result<(Vec<SequenceRun>,
         })
         .collect();
     pb.finish_and_clear();
-    let learned_sigma = model
-        .as_deref()
-        .is_some_and(|m| m.transform.config.uncertainty.is_some());
-    let full = opts.tactile == TactileFactor::Full;
-    let jobs: Vec<(usize, Mode)> = (0..seqs.len())
-        .filter(|&i| perceived[i].is_ok())
-        .flat_map(|i| modes.iter().map(move |m| (i, *m)))
-        .collect();
-    let pb = progress_bar(jobs.len() as u64, "track", opts.json)?;
-    let (relin_threshold, relin_skip) = (opts.relin_threshold, opts.relin_skip);
-    let fixed_lag = opts.fixed_lag;
-    let sensor_noise = opts.sensor_noise.clone();
     let friction = match opts.physics {
         GelPhysics::Sticking => BTreeMap::new(),
         GelPhysics::Sliding => friction_by_shape(opts, &selection)?,
@@ -661,25 +695,23 @@ pub fn run_modes(opts: &RunOptions, modes: &[Mode]) -> Result<(Vec<SequenceRun>,
         .iter()
         .map(|(k, mu)| (shape_name(*k).to_string(), *mu))
         .collect();
-    let robust = opts.robust.loss();
-    let consistency =
-        (opts.tactile_check_deg > 0.0).then(|| touchtrack_track::TactileConsistency {
+    let settings = TrackSettings {
+        sensor_noise: opts.sensor_noise.clone(),
+        full_tactile: opts.tactile == TactileFactor::Full,
+        relin_threshold: opts.relin_threshold,
+        relin_skip: opts.relin_skip,
+        fixed_lag: opts.fixed_lag,
+        friction,
+        robust: opts.robust.loss(),
+        consistency: (opts.tactile_check_deg > 0.0).then(|| touchtrack_track::TactileConsistency {
             threshold: opts.tactile_check_deg.to_radians(),
             inflation: opts.tactile_check_inflation,
             ..Default::default()
-        });
-    let configure = move |c: &mut TrackerConfig, r: &Recording| {
-        if let Some(n) = &sensor_noise {
-            c.sigmas.ee_prior = [n[0], n[0], n[1]];
-        }
-        c.full_tactile = full;
-        c.relinearize_threshold = relin_threshold;
-        c.relinearize_skip = relin_skip;
-        c.fixed_lag_steps = fixed_lag;
-        c.gel_friction = friction.get(&r.shape.kind()).copied();
-        c.robust = robust;
-        c.consistency = consistency;
+        }),
     };
+    let learned_sigma = model
+        .as_deref()
+        .is_some_and(|m| m.transform.config.uncertainty.is_some());
     let learned = TactileSigma::Learned {
         pairs_per_step: DEFAULT_TACTILE_WINDOW.1 - DEFAULT_TACTILE_WINDOW.0,
     };
@@ -689,22 +721,92 @@ pub fn run_modes(opts: &RunOptions, modes: &[Mode]) -> Result<(Vec<SequenceRun>,
         SigmaChoice::Auto | SigmaChoice::Model => TactileSigma::Model(opts.sigma_scale),
         SigmaChoice::Paper => TactileSigma::Paper,
     };
-    let results: Vec<(usize, Result<SequenceRun, String>)> = jobs
-        .par_iter()
-        .map(|&(i, m)| {
-            let r = match &perceived[i] {
-                Ok(p) => run_sequence(&seqs[i], p, m, model.as_ref(), sigma, &configure)
-                    .map_err(|e| format!("mode {}: {e}", m.name())),
-                Err(e) => Err(e.clone()),
-            };
-            pb.inc(1);
-            pb.set_message(format!("{} {}", seqs[i].id, m.name()));
-            (i, r)
-        })
-        .collect();
+    Ok(Prepared {
+        model,
+        selection,
+        perceived,
+        sigma,
+        settings,
+    })
+}
+
+impl Prepared {
+    /// Tracks every perceived recording in every mode with θ, in parallel; per job the
+    /// recording's index and the run (or its error), in recording-then-mode order.
+    pub fn track(
+        &self,
+        modes: &[Mode],
+        params: &TrackerParams,
+        pb: &indicatif::ProgressBar,
+    ) -> Vec<(usize, std::result::Result<SequenceRun, String>)> {
+        let seqs = &self.selection.recordings;
+        let jobs: Vec<(usize, Mode)> = (0..seqs.len())
+            .filter(|&i| self.perceived[i].is_ok())
+            .flat_map(|i| modes.iter().map(move |m| (i, *m)))
+            .collect();
+        let configure =
+            |c: &mut TrackerConfig, r: &Recording| self.settings.configure(c, r, params);
+        jobs.par_iter()
+            .map(|&(i, m)| {
+                let r = match &self.perceived[i] {
+                    Ok(p) => {
+                        run_sequence(&seqs[i], p, m, self.model.as_ref(), self.sigma, &configure)
+                            .map_err(|e| format!("mode {}: {e}", m.name()))
+                    }
+                    Err(e) => Err(e.clone()),
+                };
+                pb.inc(1);
+                pb.set_message(format!("{} {}", seqs[i].id, m.name()));
+                (i, r)
+            })
+            .collect()
+    }
+
+    /// Jobs one [`Prepared::track`] runs.
+    pub fn jobs(&self, modes: &[Mode]) -> usize {
+        self.perceived.iter().filter(|p| p.is_ok()).count() * modes.len()
+    }
+}
+
+/// θ from `--params` (the defaults without it), refused when it was fitted on a recording
+/// to be scored, unless `--allow-overlap`.
+fn load_params(opts: &RunOptions, recordings: &[Recording]) -> Result<TrackerParams> {
+    let Some(path) = &opts.params else {
+        return Ok(TrackerParams::default());
+    };
+    let file = TrackerParamsFile::read(path)?;
+    let refs: Vec<&Recording> = recordings.iter().collect();
+    let seen = file.overlap(&refs);
+    if !seen.is_empty() && !opts.allow_overlap {
+        let names: Vec<&str> = seen.iter().take(5).map(|r| r.id.as_str()).collect();
+        bail!(
+            "{}: θ was fitted or validated on {} of the {} recordings to report on ({}{}): \
+             score another split or dataset, or pass --allow-overlap",
+            path.display(),
+            seen.len(),
+            recordings.len(),
+            names.join(", "),
+            if seen.len() > 5 { ", …" } else { "" }
+        );
+    }
+    Ok(file.params)
+}
+
+/// Loads the model, perceives every sequence once and runs each mode on each.
+pub fn run_modes(opts: &RunOptions, modes: &[Mode]) -> Result<(Vec<SequenceRun>, Selection)> {
+    let prepared = prepare(opts, modes)?;
+    let params = load_params(opts, &prepared.selection.recordings)?;
+    let pb = progress_bar(prepared.jobs(modes) as u64, "track", opts.json)?;
+    let results = prepared.track(modes, &params, &pb);
     pb.finish_and_clear();
+    let Prepared {
+        model,
+        mut selection,
+        perceived,
+        ..
+    } = prepared;
     let (runs, perceived) = keep_scored(&mut selection, perceived, results)?;
-    if let (Some(m), true) = (model.as_deref(), use_model) {
+    if let (Some(m), true) = (model.as_deref(), modes.contains(&Mode::Learnt)) {
         selection.calibration = calibration_by_shape(&selection.recordings, &perceived, m)?;
     }
     Ok((runs, selection))

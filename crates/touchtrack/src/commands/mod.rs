@@ -5,6 +5,7 @@ pub mod contact_bench;
 pub mod dataset;
 pub mod demo;
 pub mod eval;
+pub mod fit;
 pub mod inspect;
 pub mod plots;
 pub mod push_bench;

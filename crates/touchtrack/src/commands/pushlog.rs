@@ -113,7 +113,8 @@ impl ObjectFlags {
     }
 
     /// The outline and probe radius for `log`: the flags', else the log's.
-    fn resolve(&self, log: &PushLog) -> Result<(ObjectOutline, f64)> {
+    /// The object outline and probe radius for `log`, from the flags or the log.
+    pub fn resolve(&self, log: &PushLog) -> Result<(ObjectOutline, f64)> {
         let spec = match (self.spec()?, &log.object) {
             (Some(s), _) => s,
             (None, Some(s)) => s.clone(),
@@ -235,6 +236,13 @@ pub struct LogEstimatorFlags {
     /// σ of the quasi-static residual per second (m/s).
     #[arg(long, default_value_t = touchtrack_track::pushlog::DEFAULT_QS_PER_SECOND)]
     pub quasi_static_sigma: f64,
+    /// Fitted weights θ (`tracker.json` from `touchtrack fit --logs`), multiplying the σ's,
+    /// c² and μ above. Refused on a log θ was fitted on, unless --allow-overlap.
+    #[arg(long)]
+    pub params: Option<PathBuf>,
+    /// Track logs θ was fitted or validated on.
+    #[arg(long)]
+    pub allow_overlap: bool,
 }
 
 /// Robust loss names.
@@ -262,7 +270,8 @@ impl RobustChoice {
 /// Most logs one `track-log` run takes.
 const MAX_LOGS: usize = 100_000;
 
-fn log_files(inputs: &[PathBuf]) -> Result<Vec<PathBuf>> {
+/// The logs named by `inputs` (files, and the `.json` files of folders, sorted).
+pub fn log_files(inputs: &[PathBuf]) -> Result<Vec<PathBuf>> {
     let mut out = Vec::new();
     for p in inputs {
         if p.is_dir() {
@@ -357,6 +366,9 @@ impl LogEstimatorFlags {
         o.friction_cone = self.friction_cone;
         o.force_direction_sigma =
             (self.force_direction_sigma > 0.0).then_some(self.force_direction_sigma);
+        if let Some(p) = &self.params {
+            o.params = touchtrack_data::TrackerParamsFile::read(p)?.params;
+        }
         Ok(o)
     }
 }
@@ -376,6 +388,17 @@ fn track_one(
     warnings: &mut Vec<String>,
 ) -> Result<(PushLog, LogTrackOptions, LogRun)> {
     let log = read_push_log(file)?;
+    if let Some(p) = &args.estimator.params {
+        if !args.estimator.allow_overlap
+            && touchtrack_data::TrackerParamsFile::read(p)?.saw_log(&log)
+        {
+            bail!(
+                "{}: θ ({}) was fitted or validated on this log: track another, or pass --allow-overlap",
+                file.display(),
+                p.display()
+            );
+        }
+    }
     let (outline, radius) = args.object.resolve(&log)?;
     let found = touchtrack_data::check_setup(&log, &outline, radius)
         .map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;

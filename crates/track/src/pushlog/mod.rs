@@ -57,6 +57,9 @@ pub struct LogTrackOptions {
     pub robust: RobustLoss,
     /// Incremental solver: relinearise a variable whose update exceeds this.
     pub relinearize_threshold: f64,
+    /// Fitted multipliers of the estimator's weights and physics (`touchtrack fit`); the
+    /// open-loop baseline keeps the defaults, so it does not move with the estimator.
+    pub params: touchtrack_data::TrackerParams,
 }
 
 impl LogTrackOptions {
@@ -81,6 +84,7 @@ impl LogTrackOptions {
             friction: DEFAULT_PROBE_FRICTION,
             robust: RobustLoss::None,
             relinearize_threshold: TrackerConfig::new(1.0).relinearize_threshold,
+            params: touchtrack_data::TrackerParams::default(),
         }
     }
 }
@@ -231,6 +235,7 @@ pub fn track_log(log: &PushLog, opts: &LogTrackOptions) -> Result<LogRun, TrackE
     config.sigmas.quasi_static_per_second = Some(opts.quasi_static_per_second);
     config.robust = opts.robust;
     config.relinearize_threshold = opts.relinearize_threshold;
+    crate::params::apply(&opts.params, &mut config);
     let sdf = Arc::new(outline.clone());
     let mut tracker = Tracker::new(config, sdf, initial.compose(&to_centroid))?;
     let mut causal = Vec::with_capacity(timeline.times.len());
