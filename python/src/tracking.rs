@@ -122,6 +122,7 @@ pub fn outline_of(shape: &Bound<'_, PyAny>) -> PyResult<ObjectOutline> {
 
 /// The keyword arguments every tracker takes.
 const CONFIG_KEYS: &[&str] = &[
+    "params",
     "sensor_noise",
     "tactile_sigma",
     "quasi_static_sigma",
@@ -260,6 +261,13 @@ fn config_of(c: f64, config: Option<&Bound<'_, PyDict>>) -> PyResult<TrackerConf
             threshold: deg.to_radians(),
             ..Default::default()
         });
+    }
+    // θ from `touchtrack fit` multiplies whatever the other keys set.
+    if let Some(v) = get("params") {
+        let path: std::path::PathBuf = v.extract()?;
+        let file =
+            touchtrack_data::TrackerParamsFile::read(&path).map_err(|e| err(e.to_string()))?;
+        touchtrack_track::params::apply(&file.params, &mut cfg);
     }
     Ok(cfg)
 }

@@ -118,3 +118,39 @@ def test_touch_tracker_runs_a_trained_model_on_images(cli, small_dataset, tmp_pa
         tr.step(np.zeros((16, 16, 4), dtype=np.uint8), (0, 0, 0), 1e6)
     with pytest.raises(tt.TouchtrackError):
         tt.TouchTracker("disc", tmp_path / "no-model", (0, 0, 0))
+
+
+def test_fitted_params_from_a_tracker_json(tmp_path):
+    theta = {
+        "format": "touchtrack-tracker-params",
+        "version": 1,
+        "params": {
+            "quasi_static": [0.25, 0.25, 0.25],
+            "sdf": 0.25,
+            "force_direction": 0.25,
+            "tactile": 0.25,
+            "limit_surface": 1.0,
+            "friction": 1.0,
+        },
+        "method": "test",
+        "data": {"kind": "gel", "source": [], "fitted_on": [], "validated_on": [], "fingerprints": []},
+        "default_validation_loss": 1.0,
+        "validation_loss": 1.0,
+        "rounds": [],
+        "seconds": 0.0,
+    }
+    path = tmp_path / "tracker.json"
+    path.write_text(json.dumps(theta))
+
+    def last_sigma(**config):
+        tr = tt.Tracker("disc", initial_pose=(0.0, 0.0, 0.0), **config)
+        for t in range(40):
+            r = tr.step((-0.0881 + 0.0005 * max(t - 5, 0), 0.0, 0.0), t / 30.0, t >= 5)
+        return np.sqrt(np.diag(np.array(r.covariance)))
+
+    # Every object factor's σ × 0.25: the pose's marginal σ shrinks.
+    assert np.all(last_sigma(params=str(path)) < 0.5 * last_sigma())
+    theta["format"] = "other"
+    path.write_text(json.dumps(theta))
+    with pytest.raises(tt.TouchtrackError, match="tracker.json"):
+        tt.Tracker("disc", (0, 0, 0), params=str(path))

@@ -232,11 +232,7 @@ impl TrackerParamsFile {
         let seen = self.seen();
         recordings
             .iter()
-            .filter(|r| {
-                r.episode_fingerprints
-                    .iter()
-                    .any(|p| seen.contains(&format!("{p:016x}")))
-            })
+            .filter(|r| prints_of(r).iter().any(|p| seen.contains(p)))
             .copied()
             .collect()
     }
@@ -262,12 +258,21 @@ pub fn log_fingerprint(log: &PushLog) -> String {
     format!("{:016x}", fingerprint(&poses))
 }
 
-/// The fingerprints (hex) of recordings' contact episodes.
-pub fn recording_fingerprints(recordings: &[&Recording]) -> Vec<String> {
-    let mut v: Vec<String> = recordings
+/// A recording's fingerprints (hex): its contact episodes' and its whole object trajectory's
+/// (a recording without contact has only the latter).
+fn prints_of(r: &Recording) -> Vec<String> {
+    let whole: Vec<[f64; 3]> = r.object.iter().map(|p| [p.x, p.y, p.theta]).collect();
+    r.episode_fingerprints
         .iter()
-        .flat_map(|r| r.episode_fingerprints.iter().map(|p| format!("{p:016x}")))
-        .collect();
+        .copied()
+        .chain([fingerprint(&whole)])
+        .map(|p| format!("{p:016x}"))
+        .collect()
+}
+
+/// The fingerprints (hex) of recordings: their contact episodes and whole trajectories.
+pub fn recording_fingerprints(recordings: &[&Recording]) -> Vec<String> {
+    let mut v: Vec<String> = recordings.iter().flat_map(|r| prints_of(r)).collect();
     v.sort();
     v.dedup();
     v

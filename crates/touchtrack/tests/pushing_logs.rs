@@ -197,6 +197,15 @@ fn track_log_and_simulate_push_from_the_command_line() {
     }
     let csv = std::fs::read_to_string(out.join("push_0000/trajectory.csv")).unwrap();
     assert!(csv.starts_with("t,tip_x,tip_y,contact,truth_x"));
+    // Every smoothed pose carries its marginal σ, positive and finite.
+    let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+    let col = header
+        .iter()
+        .position(|h| *h == "smoothed_sigma_theta")
+        .unwrap();
+    let last: Vec<&str> = csv.lines().last().unwrap().split(',').collect();
+    let sigma: f64 = last[col].parse().unwrap();
+    assert!(sigma.is_finite() && sigma > 0.0, "{sigma}");
     // An existing output is kept unless --force.
     fails(
         &["track-log", "--out", &out_s, &s(&sims.join("push-log"))],

@@ -212,6 +212,10 @@ pub struct SequenceRun {
     /// pose's 1-D marginals `[x, y, θ]` (summed over the components; `None` without them).
     #[serde(default)]
     pub smoothed_nll: Option<f64>,
+    /// Every smoothed object pose's marginal covariance (tangent space `[x, y, θ]`) after the
+    /// last step, from the Bayes tree (`None` where the solver gave none).
+    #[serde(default)]
+    pub smoothed_covariance: Vec<Option<[[f64; 3]; 3]>>,
 }
 
 impl SequenceRun {
@@ -355,6 +359,7 @@ pub fn run_sequence(
         causal_z: Vec::with_capacity(n),
         smoothed_z: Vec::new(),
         smoothed_nll: None,
+        smoothed_covariance: Vec::new(),
     };
     let smoothed_every = n.div_ceil(SMOOTHED_ERROR_SAMPLES).max(1);
     for t in 0..n {
@@ -403,6 +408,7 @@ pub fn run_sequence(
         .map(|((e, t), c)| c.map(|c| standardised(e, t, &c)))
         .collect();
     out.smoothed_nll = mean_nll(&out.smoothed_z, &covariances);
+    out.smoothed_covariance = covariances;
     Ok(out)
 }
 

@@ -4,6 +4,7 @@
 
 use crate::commands::args_with;
 use crate::commands::eval::{self, EvalArgs, RunOptions};
+use crate::commands::fit::{self, FitArgs};
 use crate::commands::simulate::{self, SimulateArgs, WorldChoice};
 use crate::commands::train::{self, FeaturesArgs, TransformArgs};
 use anyhow::Result;
@@ -13,6 +14,7 @@ use serde_json::json;
 use std::ffi::OsStr;
 use std::path::PathBuf;
 use std::time::Instant;
+use touchtrack_track::eval::EvalSummary;
 
 /// Arguments of `touchtrack demo`.
 #[derive(Args, Debug)]
@@ -63,7 +65,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         }
     };
     say(format!(
-        "[1/4] simulating {} sequences per shape ({} px) → {}",
+        "[1/5] simulating {} sequences per shape ({} px) → {}",
         args.sequences,
         args.image_size,
         args.out.join("data").display()
@@ -77,7 +79,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         ..args_with([OsStr::new("--out"), data.as_os_str()])?
     })?;
     let t_sim = start.elapsed().as_secs_f64();
-    say("[2/4] training the keypoint auto-encoder (fast preset)".into());
+    say("[2/5] training the keypoint auto-encoder (fast preset)".into());
     let ae_dir = models.join("autoencoder");
     let ae = train::features_model(
         &FeaturesArgs {
@@ -94,7 +96,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         args.json,
     )?;
     let t_ae = start.elapsed().as_secs_f64();
-    say("[3/4] training the transform network (linear, learnt features)".into());
+    say("[3/5] training the transform network (linear, learnt features)".into());
     let tf_dir = models.join("learnt");
     let tf = train::transform_model(
         &TransformArgs {
@@ -123,25 +125,46 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         .display()
         .to_string());
     tf["model"] = json!(args.out.join("models").join("learnt").display().to_string());
-    say("[4/4] tracking the test sequences (used neither for training nor for calibration) in every mode".into());
+    say("[4/5] fitting the tracker's weights θ on the train and validation splits".into());
+    let params = models.join("tracker.json");
+    let theta = fit::fit(&FitArgs {
+        json: true,
+        ..args_with([
+            OsStr::new("--data"),
+            data.as_os_str(),
+            OsStr::new("--model"),
+            tf_dir.as_os_str(),
+            OsStr::new("--out"),
+            params.as_os_str(),
+        ])?
+    })?;
+    let t_fit = start.elapsed().as_secs_f64();
+    say("[5/5] tracking the test sequences (used neither for training nor for calibration) in every mode, with the default and the fitted θ".into());
     let report = out.path().join("report");
+    let run = |params: Option<PathBuf>| -> Result<RunOptions> {
+        Ok(RunOptions {
+            seed: args.seed,
+            model: Some(tf_dir.clone()),
+            params,
+            json: args.json,
+            final_paths: Some(eval::FinalPaths {
+                data: args.out.join("data"),
+                model: Some(args.out.join("models").join("learnt")),
+            }),
+            ..args_with([OsStr::new("--data"), data.as_os_str()])?
+        })
+    };
     let metrics = eval::evaluate(
         &EvalArgs {
-            run: RunOptions {
-                seed: args.seed,
-                model: Some(tf_dir.clone()),
-                json: args.json,
-                final_paths: Some(eval::FinalPaths {
-                    data: args.out.join("data"),
-                    model: Some(args.out.join("models").join("learnt")),
-                }),
-                ..args_with([OsStr::new("--data"), data.as_os_str()])?
-            },
+            run: run(Some(params.clone()))?,
             modes: Vec::new(),
             out: report.clone(),
         },
         args.json,
     )?;
+    let modes = touchtrack_track::eval::Mode::ALL;
+    let (default_runs, _) = eval::run_modes(&run(None)?, &modes)?;
+    let default_summary = touchtrack_track::eval::summarize(&default_runs);
     out.commit()?;
     let report = args.out.join("report");
     let total = start.elapsed().as_secs_f64();
@@ -149,8 +172,9 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         let doc = json!({
             "out": args.out.display().to_string(),
             "report": report.join("report.html").display().to_string(),
-            "seconds": {"simulate": t_sim, "autoencoder": t_ae - t_sim, "transform": t_tf - t_ae, "eval": total - t_tf, "total": total},
-            "autoencoder": ae, "transform": tf, "eval": metrics.to_json(),
+            "seconds": {"simulate": t_sim, "autoencoder": t_ae - t_sim, "transform": t_tf - t_ae, "fit": t_fit - t_tf, "eval": total - t_fit, "total": total},
+            "autoencoder": ae, "transform": tf, "fit": theta, "eval": metrics.to_json(),
+            "eval_default_params": default_summary,
         });
         println!("{}", serde_json::to_string_pretty(&doc)?);
     } else {
@@ -162,13 +186,35 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         );
         train::print_untrained(&tf);
         eval::print_table(&metrics);
+        fit::print_table(&theta, &args.out.join("models").join("tracker.json"));
+        print_default_vs_fitted(&default_summary, &metrics.summary);
         println!(
-            "done in {total:.0} s (simulate {t_sim:.0} s, auto-encoder {:.0} s, transform {:.0} s, eval {:.0} s); report → {}",
+            "done in {total:.0} s (simulate {t_sim:.0} s, auto-encoder {:.0} s, transform {:.0} s, fit {:.0} s, eval {:.0} s); report → {}",
             t_ae - t_sim,
             t_tf - t_ae,
-            total - t_tf,
+            t_fit - t_tf,
+            total - t_fit,
             report.join("report.html").display()
         );
     }
     Ok(())
+}
+
+/// Smoothed translation / rotation RMSE medians per shape and mode, default θ against fitted.
+fn print_default_vs_fitted(default: &EvalSummary, fitted: &EvalSummary) {
+    println!("test split, smoothed RMSE median (mm / deg): default θ → fitted θ");
+    for (shape, modes) in &fitted.shapes {
+        for (mode, f) in modes {
+            let Some(d) = default.shapes.get(shape).and_then(|m| m.get(mode)) else {
+                continue;
+            };
+            println!(
+                "  {shape:<6} {mode:<11} {:>6.2} / {:>5.2}  →  {:>6.2} / {:>5.2}",
+                d.rmse_trans_mm_median,
+                d.rmse_rot_deg_median,
+                f.rmse_trans_mm_median,
+                f.rmse_rot_deg_median
+            );
+        }
+    }
 }

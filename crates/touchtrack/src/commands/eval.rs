@@ -301,6 +301,8 @@ pub struct Selection {
     pub failed: Vec<FailedRecording>,
     /// The sliding contact's μ per shape (empty with sticking physics).
     pub friction: BTreeMap<String, f64>,
+    /// θ from `--params` (`None`: the defaults).
+    pub params: Option<TrackerParams>,
 }
 
 /// The recordings of `opts.split` under `opts.protocol`, at most `opts.max_sequences` per
@@ -380,6 +382,7 @@ pub fn select_recordings(opts: &RunOptions) -> Result<Selection> {
         warnings: Vec::new(),
         failed: Vec::new(),
         friction: BTreeMap::new(),
+        params: None,
     })
 }
 
@@ -796,6 +799,7 @@ fn load_params(opts: &RunOptions, recordings: &[Recording]) -> Result<TrackerPar
 pub fn run_modes(opts: &RunOptions, modes: &[Mode]) -> Result<(Vec<SequenceRun>, Selection)> {
     let prepared = prepare(opts, modes)?;
     let params = load_params(opts, &prepared.selection.recordings)?;
+    let fitted = opts.params.is_some().then(|| params.clone());
     let pb = progress_bar(prepared.jobs(modes) as u64, "track", opts.json)?;
     let results = prepared.track(modes, &params, &pb);
     pb.finish_and_clear();
@@ -806,6 +810,7 @@ pub fn run_modes(opts: &RunOptions, modes: &[Mode]) -> Result<(Vec<SequenceRun>,
         ..
     } = prepared;
     let (runs, perceived) = keep_scored(&mut selection, perceived, results)?;
+    selection.params = fitted;
     if let (Some(m), true) = (model.as_deref(), modes.contains(&Mode::Learnt)) {
         selection.calibration = calibration_by_shape(&selection.recordings, &perceived, m)?;
     }
@@ -984,6 +989,10 @@ pub struct EvalMetrics {
     pub robust: String,
     /// Those recordings, with their error.
     pub failed: Vec<FailedRecording>,
+    /// The file θ came from (`--params`) and θ (`null`: the defaults).
+    pub params_file: Option<String>,
+    /// θ.
+    pub params: Option<TrackerParams>,
 }
 
 impl EvalMetrics {
@@ -1024,6 +1033,8 @@ pub fn metrics_json(runs: &[SequenceRun], selection: &Selection, opts: &RunOptio
         friction: selection.friction.clone(),
         robust: opts.robust.loss().name().to_string(),
         failed: selection.failed.clone(),
+        params_file: opts.params.as_ref().map(|p| p.display().to_string()),
+        params: selection.params.clone(),
         split: opts.split.name(),
         split_rule: opts.dataset.split_rule.clone(),
         layout: selection.layout,
@@ -1178,6 +1189,7 @@ pub fn run_track(args: &TrackArgs) -> Result<i32> {
                         "truth": [r.truth[t].x, r.truth[t].y, r.truth[t].theta],
                         "sensor_measured": [r.sensor[t].x, r.sensor[t].y, r.sensor[t].theta],
                         "update_ms": r.update_ms[t],
+                        "smoothed_covariance": r.smoothed_covariance.get(t).copied().flatten(),
                         "relinearized": r.solver_work[t][0],
                         "reeliminated": r.solver_work[t][1],
                     })

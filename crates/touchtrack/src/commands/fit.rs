@@ -86,6 +86,17 @@ impl ObjectiveChoice {
 
 /// Runs `fit`.
 pub fn run(args: &FitArgs) -> Result<()> {
+    let file = fit(args)?;
+    if args.json {
+        println!("{}", file.to_json());
+    } else {
+        print_table(&file, &args.out);
+    }
+    Ok(())
+}
+
+/// Fits θ as `args` say and writes `args.out`; the file written.
+pub fn fit(args: &FitArgs) -> Result<TrackerParamsFile> {
     let mut inputs: Vec<&Path> = args.logs.iter().map(PathBuf::as_path).collect();
     inputs.extend(args.validation.iter().map(PathBuf::as_path));
     inputs.extend(args.data.as_deref());
@@ -108,12 +119,7 @@ pub fn run(args: &FitArgs) -> Result<()> {
     file.seconds = start.elapsed().as_secs_f64();
     touchtrack_io::write_file(&args.out, file.to_json().as_bytes(), overwrite)
         .with_context(|| format!("writing {}", args.out.display()))?;
-    if args.json {
-        println!("{}", file.to_json());
-    } else {
-        print_table(&file, &args.out);
-    }
-    Ok(())
+    Ok(file)
 }
 
 /// Options of `eval` on `split` of the gel dataset, every other flag at its default.
@@ -449,7 +455,8 @@ fn names(active: &[Param]) -> String {
         .join(", ")
 }
 
-fn print_table(file: &TrackerParamsFile, out: &Path) {
+/// Prints θ beside the defaults and the validation losses.
+pub fn print_table(file: &TrackerParamsFile, out: &Path) {
     println!(
         "θ fitted on {} ({} recordings, {} validating) in {:.0} s:",
         file.data.kind,

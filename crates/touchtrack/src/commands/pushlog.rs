@@ -564,6 +564,8 @@ fn trajectory_csv(run: &LogRun) -> String {
         let n = m.name().replace('-', "_");
         s.push_str(&format!(",{n}_x,{n}_y,{n}_theta"));
     }
+    // The smoothed pose's marginal σ in its own frame (along the object's axes, rotation).
+    s.push_str(",smoothed_sigma_x,smoothed_sigma_y,smoothed_sigma_theta");
     s.push('\n');
     let t0 = run.timeline.times.first().copied().unwrap_or(0.0);
     for k in 0..run.contact.len() {
@@ -581,6 +583,15 @@ fn trajectory_csv(run: &LogRun) -> String {
         }
         for t in &run.trajectories {
             s.push_str(&format!(",{:.6},{:.6},{:.6}", t[k].x, t[k].y, t[k].theta));
+        }
+        match run.smoothed_covariance.get(k).copied().flatten() {
+            Some(c) => s.push_str(&format!(
+                ",{:.3e},{:.3e},{:.3e}",
+                c[(0, 0)].max(0.0).sqrt(),
+                c[(1, 1)].max(0.0).sqrt(),
+                c[(2, 2)].max(0.0).sqrt()
+            )),
+            None => s.push_str(",,,"),
         }
         s.push('\n');
     }

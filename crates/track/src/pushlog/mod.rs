@@ -16,7 +16,7 @@ use crate::TrackError;
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 use touchtrack_data::PushLog;
-use touchtrack_geometry::{ObjectOutline, Pose2, Vector2};
+use touchtrack_geometry::{Matrix3, ObjectOutline, Pose2, Vector2};
 
 pub use contact::{contact_counts, precision_recall, ContactCounts, ContactSignal, ForceContact};
 pub use timeline::{resample, Timeline};
@@ -173,6 +173,9 @@ pub struct LogRun {
     pub rate_hz: f64,
     /// The initial pose used.
     pub initial: Pose2,
+    /// Each smoothed pose's marginal covariance in its tangent space `[x, y, θ]` (the log's
+    /// object frame), from the Bayes tree after the last step.
+    pub smoothed_covariance: Vec<Option<Matrix3>>,
 }
 
 fn invalid(log: &PushLog, problem: String) -> TrackError {
@@ -281,6 +284,18 @@ pub fn track_log(log: &PushLog, opts: &LogTrackOptions) -> Result<LogRun, TrackE
     // 5. Baselines, and everything back in the log's object frame.
     let smoothed = tracker.trajectory();
     let from_centroid = to_centroid.inverse();
+    // o ∘ T perturbed in o's tangent is (o ∘ T) ∘ exp(Ad(T⁻¹) δ).
+    let ad = from_centroid.adjoint();
+    let smoothed_covariance = tracker
+        .smoothed_covariances()
+        .into_iter()
+        .map(|c| {
+            c.map(|c| {
+                let m = Matrix3::from_fn(|r, k| c[r][k]);
+                ad * m * ad.transpose()
+            })
+        })
+        .collect();
     let centred_initial = initial.compose(&to_centroid);
     // The strongest rollout there is: the measured force's direction where there is one.
     let open = baselines::open_loop(
@@ -314,6 +329,7 @@ pub fn track_log(log: &PushLog, opts: &LogTrackOptions) -> Result<LogRun, TrackE
         metrics,
         timeline,
         initial,
+        smoothed_covariance,
     })
 }
 
