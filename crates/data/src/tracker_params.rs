@@ -9,7 +9,7 @@ use crate::files::{invalid, read_json};
 use crate::splits::fingerprint;
 use crate::{DatasetError, PushLog, Recording};
 use serde::{Deserialize, Serialize};
-use std::collections::HashSet;
+use std::collections::{BTreeMap, HashSet};
 use std::path::Path;
 
 /// The `format` field of a `tracker.json`.
@@ -164,6 +164,9 @@ pub struct FitData {
 /// One round of the search.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct FitRound {
+    /// The shape it fitted (`None`: every recording).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub shape: Option<String>,
     /// θ after the round.
     pub params: TrackerParams,
     /// Loss on the fit recordings.
@@ -179,8 +182,11 @@ pub struct TrackerParamsFile {
     pub format: String,
     /// [`TRACKER_PARAMS_VERSION`].
     pub version: u32,
-    /// θ.
+    /// θ for any shape `by_shape` does not name (and for push logs).
     pub params: TrackerParams,
+    /// θ fitted per shape (by shape name: `disc`, `rect`, `ellip` …).
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub by_shape: BTreeMap<String, TrackerParams>,
     /// The search method and objective, in words.
     pub method: String,
     /// What it was fitted on.
@@ -218,7 +224,23 @@ impl TrackerParamsFile {
             ));
         }
         f.params.check().map_err(|e| invalid(path, e))?;
+        for (shape, p) in &f.by_shape {
+            p.check()
+                .map_err(|e| invalid(path, format!("by_shape.{shape}: {e}")))?;
+        }
         Ok(f)
+    }
+
+    /// θ for the shape named `shape`.
+    pub fn for_shape(&self, shape: &str) -> &TrackerParams {
+        self.by_shape.get(shape).unwrap_or(&self.params)
+    }
+
+    /// Every θ the file holds, by shape name (`"*"`: any other shape).
+    pub fn params_by_shape(&self) -> BTreeMap<String, TrackerParams> {
+        let mut out = self.by_shape.clone();
+        out.insert("*".into(), self.params.clone());
+        out
     }
 
     /// Serialised, pretty.
@@ -290,6 +312,7 @@ mod tests {
                 sdf: 0.5,
                 ..Default::default()
             },
+            by_shape: BTreeMap::new(),
             method: "test".into(),
             data: FitData::default(),
             default_validation_loss: 1.0,

@@ -198,6 +198,7 @@ pub fn pattern_search<E>(
         }
         let v = validation_loss(&theta)?;
         out.rounds.push(FitRound {
+            shape: None,
             params: theta.clone(),
             fit_loss: loss,
             validation_loss: v,

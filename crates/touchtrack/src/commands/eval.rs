@@ -301,8 +301,8 @@ pub struct Selection {
     pub failed: Vec<FailedRecording>,
     /// The sliding contact's μ per shape (empty with sticking physics).
     pub friction: BTreeMap<String, f64>,
-    /// θ from `--params` (`None`: the defaults).
-    pub params: Option<TrackerParams>,
+    /// θ from `--params`, per shape name (`"*"`: any other shape; `None`: the defaults).
+    pub params: Option<BTreeMap<String, TrackerParams>>,
 }
 
 /// The recordings of `opts.split` under `opts.protocol`, at most `opts.max_sequences` per
@@ -734,21 +734,23 @@ pub fn prepare(opts: &RunOptions, modes: &[Mode]) -> Result<Prepared> {
 }
 
 impl Prepared {
-    /// Tracks every perceived recording in every mode with θ, in parallel; per job the
-    /// recording's index and the run (or its error), in recording-then-mode order.
+    /// Tracks every perceived recording (of `subset`, or all) in every mode with θ (per
+    /// recording: `params` picks it, e.g. by shape), in parallel; per job the recording's
+    /// index and the run (or its error), in recording-then-mode order.
     pub fn track(
         &self,
         modes: &[Mode],
-        params: &TrackerParams,
+        params: &(dyn Fn(&Recording) -> TrackerParams + Sync),
+        subset: Option<&[usize]>,
         pb: &indicatif::ProgressBar,
     ) -> Vec<(usize, std::result::Result<SequenceRun, String>)> {
         let seqs = &self.selection.recordings;
         let jobs: Vec<(usize, Mode)> = (0..seqs.len())
-            .filter(|&i| self.perceived[i].is_ok())
+            .filter(|&i| self.perceived[i].is_ok() && subset.is_none_or(|s| s.contains(&i)))
             .flat_map(|i| modes.iter().map(move |m| (i, *m)))
             .collect();
         let configure =
-            |c: &mut TrackerConfig, r: &Recording| self.settings.configure(c, r, params);
+            |c: &mut TrackerConfig, r: &Recording| self.settings.configure(c, r, &params(r));
         jobs.par_iter()
             .map(|&(i, m)| {
                 let r = match &self.perceived[i] {
@@ -771,11 +773,11 @@ impl Prepared {
     }
 }
 
-/// θ from `--params` (the defaults without it), refused when it was fitted on a recording
-/// to be scored, unless `--allow-overlap`.
-fn load_params(opts: &RunOptions, recordings: &[Recording]) -> Result<TrackerParams> {
+/// θ from `--params` (`None` without it), refused when it was fitted on a recording to be
+/// scored, unless `--allow-overlap`.
+fn load_params(opts: &RunOptions, recordings: &[Recording]) -> Result<Option<TrackerParamsFile>> {
     let Some(path) = &opts.params else {
-        return Ok(TrackerParams::default());
+        return Ok(None);
     };
     let file = TrackerParamsFile::read(path)?;
     let refs: Vec<&Recording> = recordings.iter().collect();
@@ -792,16 +794,20 @@ fn load_params(opts: &RunOptions, recordings: &[Recording]) -> Result<TrackerPar
             if seen.len() > 5 { ", …" } else { "" }
         );
     }
-    Ok(file.params)
+    Ok(Some(file))
 }
 
 /// Loads the model, perceives every sequence once and runs each mode on each.
 pub fn run_modes(opts: &RunOptions, modes: &[Mode]) -> Result<(Vec<SequenceRun>, Selection)> {
     let prepared = prepare(opts, modes)?;
-    let params = load_params(opts, &prepared.selection.recordings)?;
-    let fitted = opts.params.is_some().then(|| params.clone());
+    let file = load_params(opts, &prepared.selection.recordings)?;
+    let params = |r: &Recording| match &file {
+        Some(f) => f.for_shape(shape_name(r.shape.kind())).clone(),
+        None => TrackerParams::default(),
+    };
     let pb = progress_bar(prepared.jobs(modes) as u64, "track", opts.json)?;
-    let results = prepared.track(modes, &params, &pb);
+    let results = prepared.track(modes, &params, None, &pb);
+    let fitted = file.map(|f| f.params_by_shape());
     pb.finish_and_clear();
     let Prepared {
         model,
@@ -991,8 +997,8 @@ pub struct EvalMetrics {
     pub failed: Vec<FailedRecording>,
     /// The file θ came from (`--params`) and θ (`null`: the defaults).
     pub params_file: Option<String>,
-    /// θ.
-    pub params: Option<TrackerParams>,
+    /// θ per shape (`"*"`: any other shape).
+    pub params: Option<BTreeMap<String, TrackerParams>>,
 }
 
 impl EvalMetrics {

@@ -7,13 +7,15 @@ use crate::commands::{args_with, progress_bar};
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use rayon::prelude::*;
+use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
+use touchtrack_data::tracker_params::FitRound;
 use touchtrack_data::tracker_params::{
     log_fingerprint, recording_fingerprints, FitData, TRACKER_PARAMS_FORMAT, TRACKER_PARAMS_VERSION,
 };
 use touchtrack_data::{read_push_log, Param, PushLog, TrackerParams, TrackerParamsFile};
-use touchtrack_track::eval::Mode;
+use touchtrack_track::eval::{shape_name, Mode};
 use touchtrack_track::params::{
     log_loss, pattern_search, sequence_loss, FitObjective, SearchOutcome, SearchSettings,
 };
@@ -145,88 +147,106 @@ fn gel_options(args: &FitArgs, data: &Path, split: &str) -> Result<RunOptions> {
     args_with::<RunOptions>(argv)
 }
 
-/// The loss of `prepared`'s recordings (those in `subset`, or all) in `mode` with θ.
+/// The loss of `prepared`'s recordings in `subset` in `mode`, each shape with its θ.
 fn gel_loss(
     prepared: &Prepared,
     mode: Mode,
-    subset: Option<&[usize]>,
+    subset: &[usize],
     objective: FitObjective,
-    theta: &TrackerParams,
+    theta: &(dyn Fn(&touchtrack_data::Recording) -> TrackerParams + Sync),
     pb: &indicatif::ProgressBar,
 ) -> f64 {
-    let runs: Vec<_> = prepared
-        .track(&[mode], theta, &indicatif::ProgressBar::hidden())
+    let runs: Option<Vec<_>> = prepared
+        .track(
+            &[mode],
+            theta,
+            Some(subset),
+            &indicatif::ProgressBar::hidden(),
+        )
         .into_iter()
-        .filter(|(i, _)| subset.is_none_or(|s| s.contains(i)))
         .map(|(_, r)| r.ok())
         .collect();
     pb.inc(1);
-    match runs.into_iter().collect::<Option<Vec<_>>>() {
+    match runs {
         Some(runs) if !runs.is_empty() => sequence_loss(&runs, objective),
         _ => f64::INFINITY,
     }
 }
 
-fn fit_gel(args: &FitArgs, data: &Path, settings: &SearchSettings) -> Result<TrackerParamsFile> {
+/// The indices of `prepared`'s recordings of the shape named `shape`.
+fn of_shape(prepared: &Prepared, shape: &str) -> Vec<usize> {
+    (0..prepared.selection.recordings.len())
+        .filter(|&i| shape_name(prepared.selection.recordings[i].shape.kind()) == shape)
+        .collect()
+}
+
+/// What one shape's fit found.
+struct ShapeFit {
+    theta: TrackerParams,
+    rounds: Vec<FitRound>,
+    posterior_scale: Option<f64>,
+}
+
+/// Fits θ for one shape: its train recordings `train_idx`, validation `val_idx`.
+fn fit_gel_shape(
+    args: &FitArgs,
+    settings: &SearchSettings,
+    (train, train_idx): (&Prepared, &[usize]),
+    (validation, val_idx): (&Prepared, &[usize]),
+    pb: &indicatif::ProgressBar,
+) -> Result<ShapeFit> {
     let objective = args.objective.objective();
-    let mut modes = vec![Mode::NoTactile];
-    if args.model.is_some() {
-        modes.push(Mode::Learnt);
-    }
-    let train = prepare(&gel_options(args, data, "train")?, &[Mode::NoTactile])?;
-    let validation = prepare(&gel_options(args, data, "validation")?, &modes)?;
-    let pb = progress_bar(0, "fit", args.json)?;
-    pb.set_message("physics and geometry");
     // 1. Physics and geometry on the train split, without tactile factors.
-    let mut active = vec![
-        Param::QuasiStaticX,
-        Param::QuasiStaticY,
-        Param::QuasiStaticTheta,
-        Param::Sdf,
-        Param::LimitSurface,
-    ];
+    let mut active = PHYSICS.to_vec();
     if args.gel_physics == GelPhysics::Sliding {
         active.push(Param::Friction);
     }
-    pb.set_length((settings.max_rounds * active.len() * 2 + 2) as u64);
-    let no_tactile = |p: &Prepared, theta: &TrackerParams| {
-        Ok::<f64, anyhow::Error>(gel_loss(p, Mode::NoTactile, None, objective, theta, &pb))
+    let no_tactile = |p: &Prepared, idx: &[usize], t: &TrackerParams| {
+        let t = t.clone();
+        Ok::<f64, anyhow::Error>(gel_loss(
+            p,
+            Mode::NoTactile,
+            idx,
+            objective,
+            &move |_| t.clone(),
+            pb,
+        ))
     };
     let physics = pattern_search(
         &TrackerParams::default(),
         &active,
         settings,
-        &mut |t| no_tactile(&train, t),
-        &mut |t| no_tactile(&validation, t),
+        &mut |t| no_tactile(train, train_idx, t),
+        &mut |t| no_tactile(validation, val_idx, t),
     )?;
     let mut theta = physics.best.clone();
-    let mut rounds = physics.rounds.clone();
-    let mut method = format!(
-        "compass search in log space, the tracker in the loop; loss: {}. Physics and \
-         geometry ({}) on the train split without tactile factors, selected on the validation \
-         split",
-        objective.describe(),
-        names(&active)
-    );
+    let mut rounds = physics.rounds;
     // 2. The tactile temperature, cross-fitted on the halves of the validation split.
+    let mode = if args.model.is_some() {
+        Mode::Learnt
+    } else {
+        Mode::NoTactile
+    };
     if args.model.is_some() {
-        pb.set_message("tactile temperature");
-        let n = validation.selection.recordings.len();
-        let halves: [Vec<usize>; 2] = [(0..n).step_by(2).collect(), (1..n).step_by(2).collect()];
-        let mut temperatures = Vec::new();
+        let halves: [Vec<usize>; 2] = [
+            val_idx.iter().copied().step_by(2).collect(),
+            val_idx.iter().copied().skip(1).step_by(2).collect(),
+        ];
+        let mut ln = Vec::new();
         for k in 0..2 {
             let (fit, check) = (&halves[k], &halves[1 - k]);
             if fit.is_empty() || check.is_empty() {
                 continue;
             }
             let learnt = |subset: &[usize], t: &TrackerParams| {
+                let t = t.clone();
                 Ok::<f64, anyhow::Error>(gel_loss(
-                    &validation,
+                    validation,
                     Mode::Learnt,
-                    Some(subset),
+                    subset,
                     objective,
-                    t,
-                    &pb,
+                    &move |_| t.clone(),
+                    pb,
                 ))
             };
             let out: SearchOutcome = pattern_search(
@@ -236,47 +256,129 @@ fn fit_gel(args: &FitArgs, data: &Path, settings: &SearchSettings) -> Result<Tra
                 &mut |t| learnt(fit, t),
                 &mut |t| learnt(check, t),
             )?;
-            temperatures.push(out.best.tactile);
+            ln.push(out.best.tactile.ln());
             rounds.extend(out.rounds);
         }
-        if !temperatures.is_empty() {
-            let ln: f64 =
-                temperatures.iter().map(|t| t.ln()).sum::<f64>() / temperatures.len() as f64;
-            theta.tactile = ln.exp();
+        if !ln.is_empty() {
+            theta.tactile = (ln.iter().sum::<f64>() / ln.len() as f64).exp();
         }
-        method.push_str(
-            "; the tactile temperature by the same search on each half of the validation split, \
-             selected on the other half (learnt mode), their geometric mean",
-        );
     }
     // 3. The posterior's scale: the MAP depends (almost) only on the ratios of the object
     //    factors' σ's — the kinematic prior pins the sensor poses — so scaling all of them by
     //    one s leaves the estimate and scales every marginal σ by s. s is chosen on the
     //    validation split so that 68.3% of the standardised errors fall within 1σ.
-    let mode = *modes.last().unwrap_or(&Mode::NoTactile);
-    if let Some(s) = posterior_scale(&validation, mode, &theta) {
+    let scale = posterior_scale(validation, val_idx, mode, &theta);
+    if let Some(s) = scale {
         for v in theta.quasi_static.iter_mut() {
             *v *= s;
         }
         theta.sdf *= s;
         theta.tactile *= s;
         theta.force_direction *= s;
-        method.push_str(&format!(
-            "; then every object factor's σ × {s:.3}, so that the smoothed poses' 1σ \
-             marginals cover 68.3% of the validation split's errors"
-        ));
     }
-    // 4. The validation score of the defaults and of θ, in the mode the model serves.
+    Ok(ShapeFit {
+        theta,
+        rounds,
+        posterior_scale: scale,
+    })
+}
+
+/// The physics and geometry multipliers every fit searches.
+const PHYSICS: [Param; 5] = [
+    Param::QuasiStaticX,
+    Param::QuasiStaticY,
+    Param::QuasiStaticTheta,
+    Param::Sdf,
+    Param::LimitSurface,
+];
+
+fn fit_gel(args: &FitArgs, data: &Path, settings: &SearchSettings) -> Result<TrackerParamsFile> {
+    let objective = args.objective.objective();
+    let mut modes = vec![Mode::NoTactile];
+    if args.model.is_some() {
+        modes.push(Mode::Learnt);
+    }
+    let train = prepare(&gel_options(args, data, "train")?, &[Mode::NoTactile])?;
+    let validation = prepare(&gel_options(args, data, "validation")?, &modes)?;
+    let shapes: BTreeSet<&str> = train
+        .selection
+        .recordings
+        .iter()
+        .map(|r| shape_name(r.shape.kind()))
+        .collect();
+    let per_shape_evals = settings.max_rounds * (PHYSICS.len() + 1) * 2 * 2;
+    let pb = progress_bar((shapes.len() * per_shape_evals) as u64, "fit", args.json)?;
+    let mut by_shape = BTreeMap::new();
+    let mut rounds = Vec::new();
+    let mut scales = Vec::new();
+    for shape in &shapes {
+        pb.set_message(shape.to_string());
+        let (ti, vi) = (of_shape(&train, shape), of_shape(&validation, shape));
+        if vi.is_empty() {
+            eprintln!(
+                "warning: no validation recordings of the {shape}: its θ stays at the defaults"
+            );
+            continue;
+        }
+        let f = fit_gel_shape(args, settings, (&train, &ti), (&validation, &vi), &pb)?;
+        scales.push(format!("{shape} {:.3}", f.posterior_scale.unwrap_or(1.0)));
+        rounds.extend(f.rounds.into_iter().map(|mut r| {
+            r.shape = Some(shape.to_string());
+            r
+        }));
+        by_shape.insert(shape.to_string(), f.theta);
+    }
+    // Any other shape: the geometric mean of the shapes'.
+    let mut params = TrackerParams::default();
+    for p in Param::ALL {
+        let ln: Vec<f64> = by_shape
+            .values()
+            .map(|t: &TrackerParams| t.get(p).ln())
+            .collect();
+        if !ln.is_empty() {
+            *params.get_mut(p) = (ln.iter().sum::<f64>() / ln.len() as f64).exp();
+        }
+    }
+    // The validation score of the defaults and of θ, in the mode the model serves.
+    let mode = *modes.last().unwrap_or(&Mode::NoTactile);
+    let all: Vec<usize> = (0..validation.selection.recordings.len()).collect();
     let default_loss = gel_loss(
         &validation,
         mode,
-        None,
+        &all,
         objective,
-        &TrackerParams::default(),
+        &|_| TrackerParams::default(),
         &pb,
     );
-    let loss = gel_loss(&validation, mode, None, objective, &theta, &pb);
+    let fitted = |r: &touchtrack_data::Recording| {
+        by_shape
+            .get(shape_name(r.shape.kind()))
+            .unwrap_or(&params)
+            .clone()
+    };
+    let loss = gel_loss(&validation, mode, &all, objective, &fitted, &pb);
     pb.finish_and_clear();
+    let mut active = names(&PHYSICS);
+    if args.gel_physics == GelPhysics::Sliding {
+        active.push_str(", friction μ");
+    }
+    let mut method = format!(
+        "per shape, compass search in log space with the tracker in the loop; loss: {}. \
+         Physics and geometry ({active}) on the train split without tactile factors, selected \
+         on the validation split",
+        objective.describe()
+    );
+    if args.model.is_some() {
+        method.push_str(
+            "; the tactile temperature by the same search on each half of the validation split, \
+             selected on the other half (learnt mode), their geometric mean",
+        );
+    }
+    method.push_str(&format!(
+        "; then every object factor's σ × s so that the smoothed poses' 1σ marginals cover \
+         68.3% of the validation split's errors (s: {})",
+        scales.join(", ")
+    ));
     let train_refs: Vec<_> = train.selection.recordings.iter().collect();
     let val_refs: Vec<_> = validation.selection.recordings.iter().collect();
     let mut fingerprints = recording_fingerprints(&train_refs);
@@ -286,7 +388,8 @@ fn fit_gel(args: &FitArgs, data: &Path, settings: &SearchSettings) -> Result<Tra
     Ok(TrackerParamsFile {
         format: TRACKER_PARAMS_FORMAT.into(),
         version: TRACKER_PARAMS_VERSION,
-        params: theta,
+        params,
+        by_shape,
         method,
         data: FitData {
             kind: "gel".into(),
@@ -304,9 +407,20 @@ fn fit_gel(args: &FitArgs, data: &Path, settings: &SearchSettings) -> Result<Tra
 
 /// The σ multiplier that makes 68.3% of the validation runs' standardised smoothed errors
 /// fall within 1σ (geometric mean over the components x, y, θ).
-fn posterior_scale(prepared: &Prepared, mode: Mode, theta: &TrackerParams) -> Option<f64> {
+fn posterior_scale(
+    prepared: &Prepared,
+    subset: &[usize],
+    mode: Mode,
+    theta: &TrackerParams,
+) -> Option<f64> {
+    let t = theta.clone();
     let runs: Vec<_> = prepared
-        .track(&[mode], theta, &indicatif::ProgressBar::hidden())
+        .track(
+            &[mode],
+            &move |_| t.clone(),
+            Some(subset),
+            &indicatif::ProgressBar::hidden(),
+        )
         .into_iter()
         .filter_map(|(_, r)| r.ok())
         .collect();
@@ -427,6 +541,7 @@ fn fit_logs(args: &FitArgs, settings: &SearchSettings) -> Result<TrackerParamsFi
         format: TRACKER_PARAMS_FORMAT.into(),
         version: TRACKER_PARAMS_VERSION,
         params: out.best,
+        by_shape: BTreeMap::new(),
         method: format!(
             "compass search in log space, the tracker in the loop; loss: {} ({}), on the fit \
              logs, selected on the validation logs",
@@ -455,18 +570,32 @@ fn names(active: &[Param]) -> String {
         .join(", ")
 }
 
-/// Prints θ beside the defaults and the validation losses.
+/// Prints θ beside the defaults (per shape where fitted per shape) and the validation losses.
 pub fn print_table(file: &TrackerParamsFile, out: &Path) {
     println!(
-        "θ fitted on {} ({} recordings, {} validating) in {:.0} s:",
+        "θ fitted on {} ({} recordings, {} validating) in {:.0} s (multipliers of the defaults):",
         file.data.kind,
         file.data.fitted_on.len(),
         file.data.validated_on.len(),
         file.seconds
     );
-    println!("{:<22} {:>8} {:>10}", "parameter", "default", "fitted ×");
+    let columns: Vec<(&str, &TrackerParams)> = file
+        .by_shape
+        .iter()
+        .map(|(k, v)| (k.as_str(), v))
+        .chain([("other", &file.params)])
+        .collect();
+    let mut head = format!("{:<22} {:>8}", "parameter", "default");
+    for (name, _) in &columns {
+        head.push_str(&format!(" {name:>8}"));
+    }
+    println!("{head}");
     for p in Param::ALL {
-        println!("{:<22} {:>8} {:>10.3}", p.name(), "1", file.params.get(p));
+        let mut row = format!("{:<22} {:>8}", p.name(), "1");
+        for (_, t) in &columns {
+            row.push_str(&format!(" {:>8.3}", t.get(p)));
+        }
+        println!("{row}");
     }
     println!(
         "validation loss: default {:.4}, fitted {:.4} ({} rounds moved θ)",
