@@ -90,5 +90,5 @@ pub use probe::{
 pub use tracker::{
     trajectory_error, ClassSigma, ConstTactile, MeasurementGate, NoTactile, OracleTactile,
     RobustLoss, RoundProbe, StepResult, TactileConsistency, TactileSource, Tracker, TrackerConfig,
-    TrackerFrame, TrajectoryError, DEFAULT_TACTILE_WINDOW,
+    TrackerFrame, TrajectoryError, DEFAULT_FIXED_LAG, DEFAULT_TACTILE_WINDOW,
 };

@@ -18,6 +18,11 @@ use touchtrack_graph::{
 /// The paper's tactile window: factors from step t back to t − k for k in `[10, 40)`.
 pub const DEFAULT_TACTILE_WINDOW: (usize, usize) = (10, 40);
 
+/// The default fixed lag (steps): a stream of any length keeps a flat per-step cost and
+/// memory. At 30 Hz it smooths over 17–33 s; a sequence shorter than twice it (the paper's
+/// 450 steps) is smoothed whole, exactly as without a lag.
+pub const DEFAULT_FIXED_LAG: usize = 500;
+
 /// Settings of a [`Tracker`]; defaults are the paper's sigmas and windows.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct TrackerConfig {
@@ -41,7 +46,7 @@ pub struct TrackerConfig {
     /// Fixed-lag smoothing: keep at least this many recent steps, dropping older ones in
     /// blocks of this size (by conditioning on their estimates), so per-step cost and memory
     /// stay flat on endless streams (`None`: smooth everything). Must exceed the tactile
-    /// window's `k_max`.
+    /// window's `k_max`. [`DEFAULT_FIXED_LAG`] by default.
     #[serde(default)]
     pub fixed_lag_steps: Option<usize>,
     /// The pusher is a round probe centred at the sensor pose (`None`: the tactile sensor,
@@ -289,7 +294,7 @@ impl TrackerConfig {
             relinearize_threshold: 0.1,
             relinearize_skip: 1,
             gate: default_gate(),
-            fixed_lag_steps: None,
+            fixed_lag_steps: Some(DEFAULT_FIXED_LAG),
             probe: None,
             gel_friction: None,
             robust: RobustLoss::None,
@@ -537,6 +542,16 @@ impl Tracker {
         };
         let rel = |k: usize| Some(theta(sensor_key(k))? - theta(object_key(k))?);
         Some(rel(t)? - rel(i)?)
+    }
+
+    /// Whether the recent tactile factors can be removed and re-added: under a fixed lag only
+    /// when no dropped step can be among their variables (the check's window of steps, each
+    /// reaching `k_max` back, stays inside the lag).
+    fn reweighting_is_safe(&self) -> bool {
+        let window = self.config.consistency.map_or(0, |c| c.window);
+        self.config
+            .fixed_lag_steps
+            .is_none_or(|lag| lag > self.config.tactile_k.1 + window)
     }
 
     /// σ multiplier of the tactile factors for this flag.
@@ -995,7 +1010,7 @@ impl Tracker {
         // (or stay out, at an infinite inflation).
         let mut remove = Vec::new();
         let mut readded = Vec::new();
-        if tactile_flagged != self.flagged && self.config.fixed_lag_steps.is_none() {
+        if tactile_flagged != self.flagged && self.reweighting_is_safe() {
             let inflation = self.tactile_inflation(tactile_flagged);
             for (_, factors) in self.recent_tactile.iter_mut() {
                 for (id, f) in factors.iter_mut() {

@@ -129,6 +129,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
     let params = models.join("tracker.json");
     let theta = fit::fit(&FitArgs {
         json: true,
+        final_data: Some(args.out.join("data")),
         ..args_with([
             OsStr::new("--data"),
             data.as_os_str(),
@@ -142,6 +143,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
     say("[5/5] tracking the test sequences (used neither for training nor for calibration) in every mode, with the default and the fitted θ".into());
     let report = out.path().join("report");
     let run = |params: Option<PathBuf>| -> Result<RunOptions> {
+        let fitted = params.is_some();
         Ok(RunOptions {
             seed: args.seed,
             model: Some(tf_dir.clone()),
@@ -150,6 +152,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
             final_paths: Some(eval::FinalPaths {
                 data: args.out.join("data"),
                 model: Some(args.out.join("models").join("learnt")),
+                params: fitted.then(|| args.out.join("models").join("tracker.json")),
             }),
             ..args_with([OsStr::new("--data"), data.as_os_str()])?
         })

@@ -155,10 +155,14 @@ pub struct RunOptions {
     /// Replace an existing output folder.
     #[arg(long)]
     pub force: bool,
-    /// Fixed-lag smoothing over this many steps (more than 40, the tactile window) for
-    /// endless streams; default: smooth the whole sequence.
+    /// Fixed-lag smoothing over this many steps (more than 40, the tactile window), so cost
+    /// and memory stay flat on endless streams; default 500 (a sequence shorter than 1000
+    /// steps is smoothed whole).
     #[arg(long, value_parser = clap::value_parser!(u64).range(41..=1_000_000_000).map(|v| v as usize))]
     pub fixed_lag: Option<usize>,
+    /// Smooth the whole stream, however long (the cost per step then grows with it).
+    #[arg(long, conflicts_with = "fixed_lag")]
+    pub full_smoothing: bool,
     /// The gel pusher's contact physics.
     #[arg(long, value_enum, default_value = "sticking")]
     pub physics: GelPhysics,
@@ -190,6 +194,8 @@ pub struct FinalPaths {
     pub data: PathBuf,
     /// The model.
     pub model: Option<PathBuf>,
+    /// θ (`--params`).
+    pub params: Option<PathBuf>,
 }
 
 impl RunOptions {
@@ -229,6 +235,15 @@ impl RunOptions {
             self.sigma_scale
         );
         Ok(())
+    }
+
+    /// The tracker's fixed lag: `--fixed-lag`, none with `--full-smoothing`, the default
+    /// otherwise.
+    pub fn effective_fixed_lag(&self) -> Option<usize> {
+        (!self.full_smoothing).then(|| {
+            self.fixed_lag
+                .unwrap_or(touchtrack_track::DEFAULT_FIXED_LAG)
+        })
     }
 
     /// Checks `out` against the inputs and `--force`, before any work.
@@ -703,7 +718,7 @@ pub fn prepare(opts: &RunOptions, modes: &[Mode]) -> Result<Prepared> {
         full_tactile: opts.tactile == TactileFactor::Full,
         relin_threshold: opts.relin_threshold,
         relin_skip: opts.relin_skip,
-        fixed_lag: opts.fixed_lag,
+        fixed_lag: opts.effective_fixed_lag(),
         friction,
         robust: opts.robust.loss(),
         consistency: (opts.tactile_check_deg > 0.0).then(|| touchtrack_track::TactileConsistency {
@@ -1039,7 +1054,12 @@ pub fn metrics_json(runs: &[SequenceRun], selection: &Selection, opts: &RunOptio
         friction: selection.friction.clone(),
         robust: opts.robust.loss().name().to_string(),
         failed: selection.failed.clone(),
-        params_file: opts.params.as_ref().map(|p| p.display().to_string()),
+        params_file: opts
+            .final_paths
+            .as_ref()
+            .and_then(|f| f.params.as_ref())
+            .or(opts.params.as_ref())
+            .map(|p| p.display().to_string()),
         params: selection.params.clone(),
         split: opts.split.name(),
         split_rule: opts.dataset.split_rule.clone(),
@@ -1050,7 +1070,7 @@ pub fn metrics_json(runs: &[SequenceRun], selection: &Selection, opts: &RunOptio
         tactile_factor: format!("{:?}", opts.tactile).to_lowercase(),
         tactile_sigma: format!("{:?}", opts.tactile_sigma).to_lowercase(),
         sigma_scale: opts.sigma_scale,
-        fixed_lag_steps: opts.fixed_lag,
+        fixed_lag_steps: opts.effective_fixed_lag(),
         sequences: selection.recordings.len(),
         metrics: METRICS_DOC,
         summary: summarize(runs),

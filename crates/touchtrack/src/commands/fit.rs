@@ -66,6 +66,10 @@ pub struct FitArgs {
     /// Print the file as JSON instead of the table.
     #[arg(long)]
     pub json: bool,
+    /// Where the dataset will be once the caller's output is in place (`demo` fits in a
+    /// staging folder): the path the file names.
+    #[arg(skip)]
+    pub final_data: Option<PathBuf>,
 }
 
 /// `--objective`.
@@ -393,7 +397,7 @@ fn fit_gel(args: &FitArgs, data: &Path, settings: &SearchSettings) -> Result<Tra
         method,
         data: FitData {
             kind: "gel".into(),
-            source: vec![data.display().to_string()],
+            source: vec![args.final_data.as_deref().unwrap_or(data).display().to_string()],
             fitted_on: train_refs.iter().map(|r| r.id.clone()).collect(),
             validated_on: val_refs.iter().map(|r| r.id.clone()).collect(),
             fingerprints,
