@@ -37,6 +37,14 @@ pub struct TrackerParams {
     pub limit_surface: f64,
     /// Pusher–object friction μ of the sliding contact.
     pub friction: f64,
+    /// σ of the reported marginals per component `[x, y, θ]` (a recalibration: the
+    /// estimate does not depend on it).
+    #[serde(default = "unit3")]
+    pub covariance: [f64; 3],
+}
+
+fn unit3() -> [f64; 3] {
+    [1.0; 3]
 }
 
 impl Default for TrackerParams {
@@ -48,6 +56,7 @@ impl Default for TrackerParams {
             tactile: 1.0,
             limit_surface: 1.0,
             friction: 1.0,
+            covariance: [1.0; 3],
         }
     }
 }
@@ -133,6 +142,13 @@ impl TrackerParams {
 
     /// The first parameter that is not a positive multiplier within `1/MAX..MAX`.
     pub fn check(&self) -> Result<(), String> {
+        for (k, v) in self.covariance.iter().enumerate() {
+            if !(v.is_finite() && (1.0 / MAX_MULTIPLIER..=MAX_MULTIPLIER).contains(v)) {
+                return Err(format!(
+                    "covariance[{k}] multiplier is {v}: expected a number in [1e-4, 1e4]"
+                ));
+            }
+        }
         for p in Param::ALL {
             let v = self.get(p);
             if !(v.is_finite() && (1.0 / MAX_MULTIPLIER..=MAX_MULTIPLIER).contains(&v)) {

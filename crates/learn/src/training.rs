@@ -191,10 +191,13 @@ pub struct ClassPairs {
 pub struct FittedTransform {
     /// The network, calibrated on the validation pairs.
     pub net: TransformNet,
-    /// Validation MSE over `[tx, ty, cos θ, sin θ]`.
+    /// Validation MSE over `[tx, ty, cos θ, sin θ]`, on the pairs of the classes it trained
+    /// on (a class with no training pair would make the headline its untrained outputs).
     pub val_mse: f64,
-    /// The const baseline's validation MSE.
+    /// The const baseline's validation MSE on the same pairs.
     pub const_mse: f64,
+    /// Validation MSE over every validation pair, untrained classes included.
+    pub val_mse_all_classes: f64,
     /// The paper's validation metric.
     pub paper_metric: f64,
     /// The const baseline's.
@@ -248,7 +251,14 @@ pub fn fit_transform(
     cfg.uncertainty = job.uncertainty.then(Uncertainty::new);
     let mut net = TransformNet::new(cfg)?;
     net.train(&train, progress)?;
-    let val_mse = net.validation_mse(&val)?;
+    let trained: Vec<PairExample> = val
+        .iter()
+        .filter(|v| train.iter().any(|t| t.class == v.class))
+        .cloned()
+        .collect();
+    let headline = if trained.is_empty() { &val } else { &trained };
+    let val_mse = net.validation_mse(headline)?;
+    let val_mse_all_classes = net.validation_mse(&val)?;
     let paper_metric = net.validation_paper_metric(&val)?;
     // The validation errors become the tactile factor's noise when tracking.
     net.calibrate(&val)?;
@@ -257,7 +267,8 @@ pub fn fit_transform(
         calibration,
         net,
         val_mse,
-        const_mse: const_baseline_mse(&train, &val),
+        const_mse: const_baseline_mse(&train, headline),
+        val_mse_all_classes,
         paper_metric,
         const_paper_metric: const_baseline_paper_metric(&train, &val),
         pairs_by_class: pairs_by_class(&train, &val),

@@ -25,6 +25,9 @@ pub fn apply(params: &TrackerParams, config: &mut TrackerConfig) {
     s.sdf *= params.sdf;
     s.tactile_scale *= params.tactile;
     config.c_squared *= params.limit_surface;
+    for (d, m) in config.covariance_scale.iter_mut().zip(params.covariance) {
+        *d *= m;
+    }
     if let Some(mu) = &mut config.gel_friction {
         *mu *= params.friction;
     }
@@ -43,8 +46,11 @@ pub enum FitObjective {
     /// Mean over recordings of the smoothed trajectory's negative log-likelihood of the truth
     /// under its own marginals (per pose, per component): accuracy and calibration at once.
     Nll,
-    /// Mean over recordings of ln(translation RMSE) + ln(rotation RMSE), smoothed: accuracy
-    /// alone, every recording weighing the same whatever its scale.
+    /// Mean over recordings of ln(translation RMSE in mm + rotation RMSE in degrees),
+    /// smoothed: accuracy alone, every recording weighing the same whatever its scale. One
+    /// log of the sum, not a sum of logs: a sum of logs trades any loss in translation for a
+    /// larger relative gain in a rotation that is already small (a rectangle's 1.5° → 0.2°
+    /// paid for 8 → 28 mm).
     #[default]
     LogRmse,
 }
@@ -57,13 +63,13 @@ impl FitObjective {
                 "mean negative log-likelihood of the true poses under the smoothed marginals"
             }
             FitObjective::LogRmse => {
-                "mean of ln(translation RMSE, mm) + ln(rotation RMSE, deg) of the smoothed trajectories"
+                "mean of ln(translation RMSE in mm + rotation RMSE in degrees) of the smoothed trajectories"
             }
         }
     }
 }
 
-/// Smallest RMSE the log loss sees (mm, deg): below it a recording is as good as perfect,
+/// Smallest error the log loss sees (mm + deg): below it a recording is as good as perfect,
 /// and ln must not reward polishing it further over fixing another.
 const RMSE_FLOOR: f64 = 0.05;
 
@@ -75,8 +81,9 @@ pub fn sequence_loss(runs: &[SequenceRun], objective: FitObjective) -> f64 {
             FitObjective::Nll => r.smoothed_nll.unwrap_or(f64::INFINITY),
             FitObjective::LogRmse => {
                 let e = r.final_smoothed();
-                (e.trans_euclidean * 1e3).max(RMSE_FLOOR).ln()
-                    + e.rot.to_degrees().max(RMSE_FLOOR).ln()
+                (e.trans_euclidean * 1e3 + e.rot.to_degrees())
+                    .max(RMSE_FLOOR)
+                    .ln()
             }
         })
         .collect();
@@ -93,7 +100,7 @@ pub fn log_loss(runs: &[LogRun]) -> f64 {
         .iter()
         .map(|r| {
             let m = &r.metrics[k];
-            m.trans_rmse_mm.max(RMSE_FLOOR).ln() + m.rot_rmse_deg.max(RMSE_FLOOR).ln()
+            (m.trans_rmse_mm + m.rot_rmse_deg).max(RMSE_FLOOR).ln()
         })
         .collect();
     mean_or_infinite(&per)

@@ -66,6 +66,14 @@ pub struct TrackerConfig {
     /// persistently disagree (`None`: trust it as its σ says).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub consistency: Option<TactileConsistency>,
+    /// Per-component multipliers `[x, y, θ]` of the σ the reported marginals carry (a
+    /// recalibration fitted on validation data; the estimate does not depend on it).
+    #[serde(default = "unit_scale")]
+    pub covariance_scale: [f64; 3],
+}
+
+fn unit_scale() -> [f64; 3] {
+    [1.0; 3]
 }
 
 /// The check that a tactile stream agrees with the physics. A physics-only tracker runs
@@ -299,6 +307,7 @@ impl TrackerConfig {
             gel_friction: None,
             robust: RobustLoss::None,
             consistency: None,
+            covariance_scale: [1.0; 3],
         }
     }
 
@@ -799,9 +808,15 @@ impl Tracker {
             .map(|k| {
                 all.get(&object_key(k))
                     .filter(|m| m.nrows() == 3 && m.ncols() == 3)
-                    .map(|m| std::array::from_fn(|r| std::array::from_fn(|c| m[(r, c)])))
+                    .map(|m| self.calibrated(m))
             })
             .collect()
+    }
+
+    /// A solver marginal `D Σ D` with `D = diag(covariance_scale)`.
+    fn calibrated(&self, m: &touchtrack_graph::Matrix) -> [[f64; 3]; 3] {
+        let d = self.config.covariance_scale;
+        std::array::from_fn(|r| std::array::from_fn(|c| m[(r, c)] * d[r] * d[c]))
     }
 
     /// Convergence at the end of a run: full back-substitution and relinearisation of whatever
@@ -1067,7 +1082,7 @@ impl Tracker {
             .isam
             .root_marginal_covariance(object_key(t))
             .filter(|m| m.nrows() == 3 && m.ncols() == 3)
-            .map(|m| std::array::from_fn(|r| std::array::from_fn(|c| m[(r, c)])));
+            .map(|m| self.calibrated(&m));
         Ok(StepResult {
             covariance,
             object,
@@ -1220,5 +1235,40 @@ mod tests {
             variances[5] < 1e-9 && variances[79] > variances[15],
             "{variances:?}"
         );
+    }
+
+    #[test]
+    fn the_covariance_recalibration_scales_the_reported_marginals_only() {
+        let square = Shape::Rect {
+            width: 0.1,
+            height: 0.1,
+        };
+        let run = |scale: [f64; 3]| {
+            let mut config = TrackerConfig::new(square.limit_surface_ratio());
+            config.covariance_scale = scale;
+            let mut tracker = Tracker::new(config, Arc::new(square), Pose2::identity()).unwrap();
+            let mut last = None;
+            for t in 0..60 {
+                last = Some(tracker.step(&square_push_frame(t), &mut NoTactile).unwrap());
+            }
+            let step = last.unwrap();
+            (
+                step.object,
+                step.covariance.unwrap(),
+                tracker.smoothed_covariances(),
+            )
+        };
+        let (a, ca, sa) = run([1.0; 3]);
+        let (b, cb, sb) = run([2.0, 1.0, 0.5]);
+        assert_eq!(a, b, "the estimate does not depend on it");
+        let d = [2.0, 1.0, 0.5];
+        for r in 0..3 {
+            for c in 0..3 {
+                let want = ca[r][c] * d[r] * d[c];
+                assert!((cb[r][c] - want).abs() <= 1e-12 * want.abs().max(1e-30));
+            }
+        }
+        let (ea, eb) = (sa[59].unwrap(), sb[59].unwrap());
+        assert!((eb[0][0] / ea[0][0] - 4.0).abs() < 1e-9);
     }
 }

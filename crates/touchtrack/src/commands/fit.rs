@@ -75,7 +75,7 @@ pub struct FitArgs {
 /// `--objective`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum ObjectiveChoice {
-    /// Mean ln(translation RMSE) + ln(rotation RMSE) of the smoothed trajectories.
+    /// Mean ln(translation RMSE in mm + rotation RMSE in degrees) of the smoothed trajectories.
     LogRmse,
     /// Mean negative log-likelihood of the truth under the smoothed marginals (gel only).
     Nll,
@@ -129,7 +129,7 @@ pub fn fit(args: &FitArgs) -> Result<TrackerParamsFile> {
 }
 
 /// Options of `eval` on `split` of the gel dataset, every other flag at its default.
-fn gel_options(args: &FitArgs, data: &Path, split: &str) -> Result<RunOptions> {
+fn gel_options(args: &FitArgs, data: &Path, split: &str, with_model: bool) -> Result<RunOptions> {
     let mut argv: Vec<String> = vec![
         "--data".into(),
         data.display().to_string(),
@@ -145,7 +145,7 @@ fn gel_options(args: &FitArgs, data: &Path, split: &str) -> Result<RunOptions> {
     if args.gel_physics == GelPhysics::Sliding {
         argv.extend(["--physics".into(), "sliding".into()]);
     }
-    if let Some(m) = &args.model {
+    if let Some(m) = args.model.as_ref().filter(|_| with_model) {
         argv.extend(["--model".into(), m.display().to_string()]);
     }
     args_with::<RunOptions>(argv)
@@ -271,7 +271,8 @@ fn fit_gel_shape(
     //    factors' σ's — the kinematic prior pins the sensor poses — so scaling all of them by
     //    one s leaves the estimate and scales every marginal σ by s. s is chosen on the
     //    validation split so that 68.3% of the standardised errors fall within 1σ.
-    let scale = posterior_scale(validation, val_idx, mode, &theta);
+    let scale = coverage_quantiles(validation, val_idx, mode, &theta)
+        .map(|q| (q.iter().map(|v| v.ln()).sum::<f64>() / 3.0).exp());
     if let Some(s) = scale {
         for v in theta.quasi_static.iter_mut() {
             *v *= s;
@@ -279,6 +280,11 @@ fn fit_gel_shape(
         theta.sdf *= s;
         theta.tactile *= s;
         theta.force_direction *= s;
+        // 4. What one s cannot do per component, a recalibration of the reported marginals
+        //    does (the estimate does not depend on it).
+        if let Some(q) = coverage_quantiles(validation, val_idx, mode, &theta) {
+            theta.covariance = q;
+        }
     }
     Ok(ShapeFit {
         theta,
@@ -302,8 +308,11 @@ fn fit_gel(args: &FitArgs, data: &Path, settings: &SearchSettings) -> Result<Tra
     if args.model.is_some() {
         modes.push(Mode::Learnt);
     }
-    let train = prepare(&gel_options(args, data, "train")?, &[Mode::NoTactile])?;
-    let validation = prepare(&gel_options(args, data, "validation")?, &modes)?;
+    let train = prepare(
+        &gel_options(args, data, "train", false)?,
+        &[Mode::NoTactile],
+    )?;
+    let validation = prepare(&gel_options(args, data, "validation", true)?, &modes)?;
     let shapes: BTreeSet<&str> = train
         .selection
         .recordings
@@ -315,6 +324,7 @@ fn fit_gel(args: &FitArgs, data: &Path, settings: &SearchSettings) -> Result<Tra
     let mut by_shape = BTreeMap::new();
     let mut rounds = Vec::new();
     let mut scales = Vec::new();
+    let mut kept = Vec::new();
     for shape in &shapes {
         pb.set_message(shape.to_string());
         let (ti, vi) = (of_shape(&train, shape), of_shape(&validation, shape));
@@ -325,12 +335,28 @@ fn fit_gel(args: &FitArgs, data: &Path, settings: &SearchSettings) -> Result<Tra
             continue;
         }
         let f = fit_gel_shape(args, settings, (&train, &ti), (&validation, &vi), &pb)?;
-        scales.push(format!("{shape} {:.3}", f.posterior_scale.unwrap_or(1.0)));
         rounds.extend(f.rounds.into_iter().map(|mut r| {
             r.shape = Some(shape.to_string());
             r
         }));
-        by_shape.insert(shape.to_string(), f.theta);
+        // The stages select on different losses (no-tactile, halves, coverage): θ must beat
+        // the defaults on the shape's whole validation split in the mode it serves, or the
+        // shape keeps the defaults.
+        let mode = *modes.last().unwrap_or(&Mode::NoTactile);
+        let score = |t: &TrackerParams| {
+            let t = t.clone();
+            gel_loss(&validation, mode, &vi, objective, &move |_| t.clone(), &pb)
+        };
+        let (default, fitted) = (score(&TrackerParams::default()), score(&f.theta));
+        if fitted < default {
+            scales.push(format!("{shape} {:.3}", f.posterior_scale.unwrap_or(1.0)));
+            by_shape.insert(shape.to_string(), f.theta);
+        } else {
+            kept.push(format!(
+                "{shape} ({fitted:.3} against the defaults' {default:.3})"
+            ));
+            by_shape.insert(shape.to_string(), TrackerParams::default());
+        }
     }
     // Any other shape: the geometric mean of the shapes'.
     let mut params = TrackerParams::default();
@@ -383,6 +409,12 @@ fn fit_gel(args: &FitArgs, data: &Path, settings: &SearchSettings) -> Result<Tra
          68.3% of the validation split's errors (s: {})",
         scales.join(", ")
     ));
+    if !kept.is_empty() {
+        method.push_str(&format!(
+            "; θ did not beat the defaults on the validation split of {}, which keep them",
+            kept.join(", ")
+        ));
+    }
     let train_refs: Vec<_> = train.selection.recordings.iter().collect();
     let val_refs: Vec<_> = validation.selection.recordings.iter().collect();
     let mut fingerprints = recording_fingerprints(&train_refs);
@@ -397,7 +429,12 @@ fn fit_gel(args: &FitArgs, data: &Path, settings: &SearchSettings) -> Result<Tra
         method,
         data: FitData {
             kind: "gel".into(),
-            source: vec![args.final_data.as_deref().unwrap_or(data).display().to_string()],
+            source: vec![args
+                .final_data
+                .as_deref()
+                .unwrap_or(data)
+                .display()
+                .to_string()],
             fitted_on: train_refs.iter().map(|r| r.id.clone()).collect(),
             validated_on: val_refs.iter().map(|r| r.id.clone()).collect(),
             fingerprints,
@@ -409,14 +446,14 @@ fn fit_gel(args: &FitArgs, data: &Path, settings: &SearchSettings) -> Result<Tra
     })
 }
 
-/// The σ multiplier that makes 68.3% of the validation runs' standardised smoothed errors
-/// fall within 1σ (geometric mean over the components x, y, θ).
-fn posterior_scale(
+/// Per component `[x, y, θ]`, the multiplier of the marginal σ that puts 68.3% of the
+/// validation runs' standardised smoothed errors within 1σ.
+fn coverage_quantiles(
     prepared: &Prepared,
     subset: &[usize],
     mode: Mode,
     theta: &TrackerParams,
-) -> Option<f64> {
+) -> Option<[f64; 3]> {
     let t = theta.clone();
     let runs: Vec<_> = prepared
         .track(
@@ -428,20 +465,19 @@ fn posterior_scale(
         .into_iter()
         .filter_map(|(_, r)| r.ok())
         .collect();
-    let mut ln = 0.0;
-    for c in 0..3 {
+    let mut q = [1.0; 3];
+    for (c, q) in q.iter_mut().enumerate() {
         let z: Vec<f64> = runs
             .iter()
             .flat_map(|r| r.smoothed_z.iter().flatten().map(move |z| z[c].abs()))
             .filter(|z| z.is_finite())
             .collect();
-        let q = touchtrack_track::eval::quantile(&z, 0.683);
-        if !(q.is_finite() && q > 0.0) {
+        *q = touchtrack_track::eval::quantile(&z, 0.683);
+        if !(q.is_finite() && *q > 0.0) {
             return None;
         }
-        ln += q.ln() / 3.0;
     }
-    Some(ln.exp().clamp(1e-2, 1e2))
+    Some(q.map(|v| v.clamp(1e-2, 1e2)))
 }
 
 /// One log ready to track.
@@ -598,6 +634,13 @@ pub fn print_table(file: &TrackerParamsFile, out: &Path) {
         let mut row = format!("{:<22} {:>8}", p.name(), "1");
         for (_, t) in &columns {
             row.push_str(&format!(" {:>8.3}", t.get(p)));
+        }
+        println!("{row}");
+    }
+    for (k, axis) in ["x", "y", "θ"].iter().enumerate() {
+        let mut row = format!("{:<22} {:>8}", format!("reported σ {axis}"), "1");
+        for (_, t) in &columns {
+            row.push_str(&format!(" {:>8.3}", t.covariance[k]));
         }
         println!("{row}");
     }

@@ -583,6 +583,8 @@ pub fn transform_model(a: &TransformArgs, quiet: bool) -> Result<serde_json::Val
     let c = &fit.net.config;
     Ok(json!({
         "model": a.out.display().to_string(), "val_mse": fit.val_mse, "const_val_mse": fit.const_mse,
+        "val_mse_all_classes": fit.val_mse_all_classes,
+        "val_mse_covers": "the validation pairs of the classes with training pairs (val_mse_all_classes: every pair)",
         "paper_metric": fit.paper_metric, "const_paper_metric": fit.const_paper_metric,
         "pairs": pairs.label(), "layout": ds.layout,
         "pairs_by_class": fit.pairs_by_class.iter().map(|c| (c.class.to_string(), json!(c))).collect::<serde_json::Map<_, _>>(),
@@ -626,8 +628,9 @@ pub fn print_untrained(doc: &serde_json::Value) {
     for c in doc["untrained_classes"].as_array().into_iter().flatten() {
         let c = c.as_str().unwrap_or("");
         println!(
-            "note: {c} has no training pairs but {} validation pairs: its outputs are untrained and dominate the validation MSE ({})",
+            "note: {c} has no training pairs but {} validation pairs: its outputs are untrained, left out of the validation MSE (all classes: {:.3e}; {})",
             doc["pairs_by_class"][c]["validation"],
+            doc["val_mse_all_classes"].as_f64().unwrap_or(f64::NAN),
             if learnt_sigma {
                 "its σ is scaled on validation, so its tactile factors weigh little"
             } else {
