@@ -23,7 +23,7 @@ for n in "${steps[@]}"; do
   for label in "${kinds[@]}"; do
     extra=(); [ "$label" = default ] || extra=(--full-smoothing)
     "$tt" track --data "$data" --split all --mode oracle --force --out "$out/track_$n" "${extra[@]}" > /dev/null
-    python3 - "$out/track_$n/disc/seq_0000.json" "$n" "$label" <<'PYEOF'
+    python3 - "$out/track_$n/disc/seq/seq_0000.json" "$n" "$label" <<'PYEOF'
 import json, sys
 d = json.load(open(sys.argv[1]))
 steps = d["steps"]

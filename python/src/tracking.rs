@@ -339,7 +339,8 @@ fn trajectory_array<'py>(py: Python<'py>, poses: &[Pose2]) -> Bound<'py, PyArray
 /// (`frictionless`, `sticking`, `measured`, `sliding`), `force_direction_sigma`, `friction`
 /// (μ of a sliding probe), `gel_friction` (μ of the gel's sliding contact; absent: sticking),
 /// `robust` (`none`, `huber`, `cauchy`), `tactile_check_deg` (the tactile consistency check's
-/// threshold; 0 or absent: off), `c`.
+/// threshold; 0 or absent: off), `c`, `params` (a `tracker.json` from `touchtrack fit`: its θ
+/// multiplies the rest; `fixed_lag_steps` is 500 unless given, `None` smooths everything).
 #[pyclass(module = "touchtrack")]
 pub struct Tracker {
     inner: RustTracker,

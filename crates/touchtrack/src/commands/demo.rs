@@ -140,7 +140,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         ])?
     })?;
     let t_fit = start.elapsed().as_secs_f64();
-    say("[5/5] tracking the test sequences (used neither for training nor for calibration) in every mode, with the default and the fitted θ".into());
+    say("[5/5] tracking the test sequences (used neither for training nor for calibration) in every mode, with the default θ (the report) and the fitted θ".into());
     let report = out.path().join("report");
     let run = |params: Option<PathBuf>| -> Result<RunOptions> {
         let fitted = params.is_some();
@@ -157,17 +157,20 @@ pub fn run(args: &DemoArgs) -> Result<()> {
             ..args_with([OsStr::new("--data"), data.as_os_str()])?
         })
     };
+    // The report is the defaults': with 2 validation sequences per shape a fitted θ can
+    // still be worse on the test split (it was on the rectangle at seed 1), so it is shown
+    // beside them, not instead.
     let metrics = eval::evaluate(
         &EvalArgs {
-            run: run(Some(params.clone()))?,
+            run: run(None)?,
             modes: Vec::new(),
             out: report.clone(),
         },
         args.json,
     )?;
     let modes = touchtrack_track::eval::Mode::ALL;
-    let (default_runs, _) = eval::run_modes(&run(None)?, &modes)?;
-    let default_summary = touchtrack_track::eval::summarize(&default_runs);
+    let (fitted_runs, _) = eval::run_modes(&run(Some(params.clone()))?, &modes)?;
+    let fitted_summary = touchtrack_track::eval::summarize(&fitted_runs);
     out.commit()?;
     let report = args.out.join("report");
     let total = start.elapsed().as_secs_f64();
@@ -177,7 +180,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
             "report": report.join("report.html").display().to_string(),
             "seconds": {"simulate": t_sim, "autoencoder": t_ae - t_sim, "transform": t_tf - t_ae, "fit": t_fit - t_tf, "eval": total - t_fit, "total": total},
             "autoencoder": ae, "transform": tf, "fit": theta, "eval": metrics.to_json(),
-            "eval_default_params": default_summary,
+            "eval_fitted_params": fitted_summary,
         });
         println!("{}", serde_json::to_string_pretty(&doc)?);
     } else {
@@ -190,7 +193,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         train::print_untrained(&tf);
         eval::print_table(&metrics);
         fit::print_table(&theta, &args.out.join("models").join("tracker.json"));
-        print_default_vs_fitted(&default_summary, &metrics.summary);
+        print_default_vs_fitted(&metrics.summary, &fitted_summary);
         println!(
             "done in {total:.0} s (simulate {t_sim:.0} s, auto-encoder {:.0} s, transform {:.0} s, fit {:.0} s, eval {:.0} s); report → {}",
             t_ae - t_sim,

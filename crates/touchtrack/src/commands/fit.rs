@@ -54,6 +54,11 @@ pub struct FitArgs {
     /// What the search minimises.
     #[arg(long, value_enum, default_value = "log-rmse")]
     pub objective: ObjectiveChoice,
+    /// Also rescale the reported marginals per component x, y, θ so that 68.3% of the
+    /// validation errors fall within 1σ in each (off by default: with 8 validation
+    /// sequences per shape it moved the test coverage further from 68.3%, not closer).
+    #[arg(long)]
+    pub recalibrate_marginals: bool,
     /// Most search rounds.
     #[arg(long, default_value_t = SearchSettings::default().max_rounds)]
     pub max_rounds: usize,
@@ -177,6 +182,31 @@ fn gel_loss(
     }
 }
 
+/// The loss of each of `prepared`'s recordings in `subset` (infinite where one failed).
+fn per_recording_loss(
+    prepared: &Prepared,
+    mode: Mode,
+    subset: &[usize],
+    objective: FitObjective,
+    theta: &TrackerParams,
+) -> Vec<f64> {
+    let t = theta.clone();
+    prepared
+        .track(
+            &[mode],
+            &move |_| t.clone(),
+            Some(subset),
+            &indicatif::ProgressBar::hidden(),
+        )
+        .into_iter()
+        .map(|(_, r)| r.map_or(f64::INFINITY, |r| sequence_loss(&[r], objective)))
+        .collect()
+}
+
+fn mean(v: &[f64]) -> f64 {
+    v.iter().sum::<f64>() / v.len().max(1) as f64
+}
+
 /// The indices of `prepared`'s recordings of the shape named `shape`.
 fn of_shape(prepared: &Prepared, shape: &str) -> Vec<usize> {
     (0..prepared.selection.recordings.len())
@@ -280,10 +310,12 @@ fn fit_gel_shape(
         theta.sdf *= s;
         theta.tactile *= s;
         theta.force_direction *= s;
-        // 4. What one s cannot do per component, a recalibration of the reported marginals
-        //    does (the estimate does not depend on it).
-        if let Some(q) = coverage_quantiles(validation, val_idx, mode, &theta) {
-            theta.covariance = q;
+        // 4. Optionally, what one s cannot do per component, a recalibration of the reported
+        //    marginals (the estimate does not depend on it).
+        if args.recalibrate_marginals {
+            if let Some(q) = coverage_quantiles(validation, val_idx, mode, &theta) {
+                theta.covariance = q;
+            }
         }
     }
     Ok(ShapeFit {
@@ -340,20 +372,23 @@ fn fit_gel(args: &FitArgs, data: &Path, settings: &SearchSettings) -> Result<Tra
             r
         }));
         // The stages select on different losses (no-tactile, halves, coverage): θ must beat
-        // the defaults on the shape's whole validation split in the mode it serves, or the
-        // shape keeps the defaults.
+        // the defaults on the shape's validation split in the mode it serves — on average and
+        // on most of its recordings, so one lucky recording of a small split does not decide —
+        // or the shape keeps the defaults.
         let mode = *modes.last().unwrap_or(&Mode::NoTactile);
-        let score = |t: &TrackerParams| {
-            let t = t.clone();
-            gel_loss(&validation, mode, &vi, objective, &move |_| t.clone(), &pb)
-        };
-        let (default, fitted) = (score(&TrackerParams::default()), score(&f.theta));
-        if fitted < default {
+        let default =
+            per_recording_loss(&validation, mode, &vi, objective, &TrackerParams::default());
+        let fitted = per_recording_loss(&validation, mode, &vi, objective, &f.theta);
+        pb.inc(2);
+        let (d, t) = (mean(&default), mean(&fitted));
+        let wins = default.iter().zip(&fitted).filter(|(d, f)| f < d).count();
+        if t < d && 2 * wins > default.len() {
             scales.push(format!("{shape} {:.3}", f.posterior_scale.unwrap_or(1.0)));
             by_shape.insert(shape.to_string(), f.theta);
         } else {
             kept.push(format!(
-                "{shape} ({fitted:.3} against the defaults' {default:.3})"
+                "{shape} ({t:.3} against the defaults' {d:.3}, better on {wins} of {})",
+                default.len()
             ));
             by_shape.insert(shape.to_string(), TrackerParams::default());
         }
@@ -409,6 +444,12 @@ fn fit_gel(args: &FitArgs, data: &Path, settings: &SearchSettings) -> Result<Tra
          68.3% of the validation split's errors (s: {})",
         scales.join(", ")
     ));
+    if args.recalibrate_marginals {
+        method.push_str(
+            "; then the reported marginals' σ rescaled per component so that 68.3% of the \
+             validation errors fall within 1σ in each",
+        );
+    }
     if !kept.is_empty() {
         method.push_str(&format!(
             "; θ did not beat the defaults on the validation split of {}, which keep them",
