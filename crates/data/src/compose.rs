@@ -1,5 +1,5 @@
 //! Test sequences built from recorded episodes, as the paper builds its real-data test set
-//! (SPEC §8): permutations of a few episodes of one object, re-anchored so the object pose is
+//! (docs/design.md §8): permutations of a few episodes of one object, re-anchored so the object pose is
 //! continuous (each episode's poses moved rigidly so that it starts where the previous one
 //! ended, the sensor pose re-expressed with it), cut to a fixed length; shorter ones skipped.
 

@@ -49,7 +49,7 @@ pub struct SdfSample {
     pub inside_grid: bool,
 }
 
-/// The paper's SDF JSON file layout (SPEC §4).
+/// The paper's SDF JSON file layout (docs/design.md §4).
 #[derive(Serialize, Deserialize)]
 struct SdfJson {
     grid_res: f64,

@@ -135,7 +135,7 @@ impl Shape {
     }
 
     /// Limit-surface ratio `c = τ_max / f_max` for a uniform pressure distribution: the mean
-    /// distance of the area from the centroid (SPEC §2).
+    /// distance of the area from the centroid (docs/design.md §2).
     pub fn limit_surface_ratio(&self) -> f64 {
         match *self {
             Shape::Disc { radius } => 2.0 * radius / 3.0,

@@ -1,4 +1,4 @@
-//! The keypoint auto-encoder (SPEC §5): a ResNet-style encoder, K keypoints by spatial
+//! The keypoint auto-encoder (docs/design.md §5): a ResNet-style encoder, K keypoints by spatial
 //! soft-argmax, a Gaussian-blob bottleneck and a convolutional decoder, trained with an L2
 //! reconstruction loss plus a keypoint-separation loss, with Adam.
 

@@ -1,4 +1,4 @@
-//! Contact detection from background statistics (SPEC §5).
+//! Contact detection from background statistics (docs/design.md §5).
 
 use image::RgbImage;
 use serde::{Deserialize, Serialize};

@@ -13,7 +13,7 @@ use touchtrack_geometry::{Pose2, ShapeKind};
 
 pub use touchtrack_data::compose::BACKGROUND_FRAMES;
 
-/// Contact threshold on the outlier fraction, per class (SPEC §5: 1% disc, 10% rect/ellip in
+/// Contact threshold on the outlier fraction, per class (docs/design.md §5: 1% disc, 10% rect/ellip in
 /// the paper's data; ours are calibrated on the simulator's images).
 pub fn default_contact_threshold(shape: ShapeKind) -> f64 {
     match shape {

@@ -1,4 +1,4 @@
-//! Engineered features (SPEC §5): background subtraction, Otsu threshold, largest connected
+//! Engineered features (docs/design.md §5): background subtraction, Otsu threshold, largest connected
 //! region, its contour, and a direct least-squares ellipse fit (Halir & Flusser's numerically
 //! stable form of Fitzgibbon's method) → `[cx/W, cy/H, sx/W, sy/H, cos α, sin α]` with `sx ≥ sy`
 //! the full axis lengths and `α ∈ [0, π)` the major axis' angle from the image x axis.

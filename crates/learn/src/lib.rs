@@ -1,4 +1,4 @@
-//! Tactile learning: from pairs of tactile images to the sensor's relative pose (SPEC §5).
+//! Tactile learning: from pairs of tactile images to the sensor's relative pose (docs/design.md §5).
 //!
 //! This crate owns the first stage of the paper: [`contact`] detection from per-sensor
 //! background statistics; [`ellipse`] engineered features (background subtraction, Otsu

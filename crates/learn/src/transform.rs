@@ -1,4 +1,4 @@
-//! Transform prediction networks (SPEC §5): normalised features of images i and j, outer product
+//! Transform prediction networks (docs/design.md §5): normalised features of images i and j, outer product
 //! with the one-hot class (or not: class-free), → `[tx, ty, cos θ, sin θ]` of `T_ij`, trained
 //! with a symmetric loss over (i, j) and (j, i). With an [`Uncertainty`] head the network also
 //! predicts a per-pair log-variance of `[tx, ty, θ]` and trains on a β-NLL (Seitzer et al.,

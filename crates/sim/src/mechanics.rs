@@ -1,4 +1,4 @@
-//! Quasi-static planar pushing (SPEC §3): ellipsoidal limit surface, point contact with
+//! Quasi-static planar pushing (docs/design.md §3): ellipsoidal limit surface, point contact with
 //! friction μ and the motion cone, or support friction from a pressure distribution, with a
 //! curved gel or a round probe as the pusher.
 
@@ -124,7 +124,7 @@ pub fn query_contact(
 }
 
 /// Object twist (body frame: `v_x, v_y, ω`) for a pusher velocity `vp` at contact point `p`
-/// with inward normal `n`, all in the object frame (SPEC §3).
+/// with inward normal `n`, all in the object frame (docs/design.md §3).
 pub fn motion_cone_twist(
     p: &Vector2,
     n: &Vector2,

@@ -1,4 +1,4 @@
-//! The DIGIT-like tactile sensor: gel geometry and image rendering (SPEC §3).
+//! The DIGIT-like tactile sensor: gel geometry and image rendering (docs/design.md §3).
 //!
 //! Image axes: columns run along the gel's width (the sensor's y axis, `u`), rows along its
 //! vertical extent (`v`, out of the pushing plane). The object is a prism, so the surface seen

@@ -1,4 +1,4 @@
-//! The world the simulator pushes in, which the estimator does not share (SPEC §9).
+//! The world the simulator pushes in, which the estimator does not share (docs/design.md §9).
 //!
 //! The estimator assumes an ellipsoidal limit surface with the nominal c, a rigid gel, the
 //! nominal shape and white kinematic noise of a stated size. A world departs from each:

@@ -1,4 +1,4 @@
-//! Evaluation on simulated sequences (SPEC §8): every tracking mode on the same sequences, the
+//! Evaluation on simulated sequences (docs/design.md §8): every tracking mode on the same sequences, the
 //! paper's smoothed error and the causal error at every step, per-update runtimes, and the
 //! per-shape, per-mode summary.
 

@@ -1,4 +1,4 @@
-//! The factors of tracking by touch (SPEC §6).
+//! The factors of tracking by touch (docs/design.md §6).
 
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
@@ -231,7 +231,7 @@ impl Factor for TactileRelativeFactor {
     }
 }
 
-/// Quasi-static pushing factor on `(o_{t−1}, o_t, e_{t−1}, e_t)`: `D·V − V_p` (SPEC §6) with
+/// Quasi-static pushing factor on `(o_{t−1}, o_t, e_{t−1}, e_t)`: `D·V − V_p` (docs/design.md §6) with
 /// the contact point at the sensor reference point `xy(e_t)`.
 #[derive(Clone, Debug)]
 pub struct QuasiStaticFactor {

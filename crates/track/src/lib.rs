@@ -1,6 +1,6 @@
 //! Tracking a pushed object by touch, on top of the generic solver.
 //!
-//! This crate owns what is specific to tactile pushing (SPEC §6): the factors that tie object
+//! This crate owns what is specific to tactile pushing (docs/design.md §6): the factors that tie object
 //! poses `o_t` and sensor poses `e_t` together — [`TactileRelativeFactor`] (the learned relative
 //! sensor motion in the object frame), [`QuasiStaticFactor`] (quasi-static pushing physics),
 //! [`SdfFactor`] (the contact lies on the object surface) — plus the paper's noise settings
@@ -14,7 +14,7 @@
 //! streaming API from raw frames (image, sensor pose, time): contact detection calibrated on the
 //! first frames, features and the trained network ([`LearntTactile`], with the network's own σ
 //! per pair inflated by its validated design effect, or the per-class rule: [`TactileSigma`]).
-//! [`eval`] runs every mode on simulated sequences and summarises them as SPEC §8 asks;
+//! [`eval`] runs every mode on simulated sequences and summarises them as docs/design.md §8 asks;
 //! [`tactile_calibration`] scores a model's σ on the pairs of the scored recordings. A round probe
 //! pushes through [`ProbePushFactor`] (the contact at the surface point nearest the probe
 //! centre, sticking, frictionless, along a measured force, or sticking-or-sliding on the

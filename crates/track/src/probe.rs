@@ -1,4 +1,4 @@
-//! Pushing with a round probe (SPEC §6 generalised): the contact point is the object surface
+//! Pushing with a round probe (docs/design.md §6 generalised): the contact point is the object surface
 //! point nearest the probe centre, not the pusher's reference point, and the contact may be
 //! sticking (the paper's model), frictionless, along a measured force, or sticking-or-sliding
 //! with a friction coefficient μ (the motion cone of Mason and Lynch: a pusher motion outside

@@ -1,5 +1,5 @@
 //! The online tracker: per step, add the new poses and factors and update the incremental
-//! solver (SPEC §6). A streaming API a robot program can call.
+//! solver (docs/design.md §6). A streaming API a robot program can call.
 
 use crate::factors::{
     object_key, sensor_key, FactorSigmas, QuasiStaticFactor, SdfFactor, SignedDistance,

@@ -11,7 +11,7 @@ use touchtrack_track::{QuasiStaticFactor, SdfFactor, TactileMeasurement, Tactile
 
 #[test]
 fn quasi_static_golden_value() {
-    // SPEC §6: c² = 1, contact point = sensor origin.
+    // docs/design.md §6: c² = 1, contact point = sensor origin.
     let f = QuasiStaticFactor::new(1, 1.0, NoiseModel::isotropic(3, 1.0).unwrap()).unwrap();
     let (r, _) = f.error(
         &Pose2::new(1.0, 1.0, PI / 2.0),

@@ -188,7 +188,7 @@ impl Isam2 {
         self.update_inner(new_factors.factors(), new_values, remove, &[])
     }
 
-    /// One update, as ISAM2.md lists its steps; `forget` are variable slots to drop once their
+    /// One update, as docs/solver.md lists its steps; `forget` are variable slots to drop once their
     /// factors are gone (marginalisation, conditioning). An error leaves the solver as it was.
     fn update_inner(
         &mut self,
