@@ -52,7 +52,11 @@ fn every_design_citation_in_the_code_resolves() {
     let root = repo();
     let mut sources = Vec::new();
     for d in ["crates", "python/src", "python/touchtrack", "bench", ".ci"] {
-        files(&root.join(d), &[".rs", ".py", ".pyi", ".sh", ".md"], &mut sources);
+        files(
+            &root.join(d),
+            &[".rs", ".py", ".pyi", ".sh", ".md"],
+            &mut sources,
+        );
     }
     files(&root, &["README.md"], &mut sources);
     let mut checked = 0;
@@ -71,7 +75,8 @@ fn every_design_citation_in_the_code_resolves() {
                 .unwrap_or_else(|_| panic!("{} cites docs/{name}, which is missing", f.display()));
             if !section.is_empty() {
                 assert!(
-                    body.lines().any(|l| l.starts_with(&format!("## {section}. "))),
+                    body.lines()
+                        .any(|l| l.starts_with(&format!("## {section}. "))),
                     "{} cites docs/{name} §{section}, which has no such section",
                     f.display()
                 );
@@ -79,7 +84,10 @@ fn every_design_citation_in_the_code_resolves() {
             checked += 1;
         }
     }
-    assert!(checked > 20, "only {checked} citations found: is the scan broken?");
+    assert!(
+        checked > 20,
+        "only {checked} citations found: is the scan broken?"
+    );
 }
 
 #[test]
