@@ -109,6 +109,24 @@ fn fit_on_a_gel_dataset_writes_theta_that_eval_takes_and_refuses_on_its_own_data
     );
     let allowed = eval("train", &["--allow-overlap"]);
     ok(&allowed.iter().map(String::as_str).collect::<Vec<_>>());
+    // With the sliding contact μ joins the search.
+    let sliding = ok(&[
+        "fit",
+        "--data",
+        &data,
+        "--gel-physics",
+        "sliding",
+        "--max-rounds",
+        "1",
+        "--json",
+        "--out",
+        &s(&dir.join("sliding.json")),
+    ]);
+    assert!(
+        sliding["method"].as_str().unwrap().contains("friction μ"),
+        "{}",
+        sliding["method"]
+    );
     // A file that is not θ is refused by name.
     let bad = dir.join("bad.json");
     std::fs::write(&bad, r#"{"format": "something-else"}"#).unwrap();
