@@ -156,51 +156,57 @@ fn gel_options(args: &FitArgs, data: &Path, split: &str, with_model: bool) -> Re
     args_with::<RunOptions>(argv)
 }
 
-/// The loss of `prepared`'s recordings in `subset` in `mode`, each shape with its θ.
-fn gel_loss(
+/// θ per recording.
+type ParamsOf<'a> = &'a (dyn Fn(&touchtrack_data::Recording) -> TrackerParams + Sync);
+
+/// Tracks `prepared`'s recordings in `subset` in `mode`, each with the θ `params` gives it.
+fn track_subset(
     prepared: &Prepared,
     mode: Mode,
     subset: &[usize],
-    objective: FitObjective,
-    theta: &(dyn Fn(&touchtrack_data::Recording) -> TrackerParams + Sync),
-    pb: &indicatif::ProgressBar,
-) -> f64 {
-    let runs: Option<Vec<_>> = prepared
+    params: ParamsOf,
+) -> Vec<std::result::Result<touchtrack_track::eval::SequenceRun, String>> {
+    prepared
         .track(
             &[mode],
-            theta,
+            params,
             Some(subset),
             &indicatif::ProgressBar::hidden(),
         )
         .into_iter()
-        .map(|(_, r)| r.ok())
-        .collect();
-    pb.inc(1);
-    match runs {
-        Some(runs) if !runs.is_empty() => sequence_loss(&runs, objective),
-        _ => f64::INFINITY,
-    }
+        .map(|(_, r)| r)
+        .collect()
 }
 
-/// The loss of each of `prepared`'s recordings in `subset` (infinite where one failed).
+/// The loss of each recording in `subset` (infinite where one failed).
 fn per_recording_loss(
     prepared: &Prepared,
     mode: Mode,
     subset: &[usize],
     objective: FitObjective,
-    theta: &TrackerParams,
+    params: ParamsOf,
 ) -> Vec<f64> {
-    let t = theta.clone();
-    prepared
-        .track(
-            &[mode],
-            &move |_| t.clone(),
-            Some(subset),
-            &indicatif::ProgressBar::hidden(),
-        )
+    track_subset(prepared, mode, subset, params)
         .into_iter()
-        .map(|(_, r)| r.map_or(f64::INFINITY, |r| sequence_loss(&[r], objective)))
+        .map(|r| r.map_or(f64::INFINITY, |r| sequence_loss(&[r], objective)))
         .collect()
+}
+
+/// The mean loss of the recordings in `subset` (infinite when one failed or none ran).
+fn gel_loss(
+    prepared: &Prepared,
+    mode: Mode,
+    subset: &[usize],
+    objective: FitObjective,
+    params: ParamsOf,
+    pb: &indicatif::ProgressBar,
+) -> f64 {
+    let losses = per_recording_loss(prepared, mode, subset, objective, params);
+    pb.inc(1);
+    if losses.is_empty() || losses.iter().any(|l| !l.is_finite()) {
+        return f64::INFINITY;
+    }
+    mean(&losses)
 }
 
 fn mean(v: &[f64]) -> f64 {
@@ -236,13 +242,12 @@ fn fit_gel_shape(
         active.push(Param::Friction);
     }
     let no_tactile = |p: &Prepared, idx: &[usize], t: &TrackerParams| {
-        let t = t.clone();
         Ok::<f64, anyhow::Error>(gel_loss(
             p,
             Mode::NoTactile,
             idx,
             objective,
-            &move |_| t.clone(),
+            &|_| t.clone(),
             pb,
         ))
     };
@@ -273,13 +278,12 @@ fn fit_gel_shape(
                 continue;
             }
             let learnt = |subset: &[usize], t: &TrackerParams| {
-                let t = t.clone();
                 Ok::<f64, anyhow::Error>(gel_loss(
                     validation,
                     Mode::Learnt,
                     subset,
                     objective,
-                    &move |_| t.clone(),
+                    &|_| t.clone(),
                     pb,
                 ))
             };
@@ -376,9 +380,10 @@ fn fit_gel(args: &FitArgs, data: &Path, settings: &SearchSettings) -> Result<Tra
         // on most of its recordings, so one lucky recording of a small split does not decide —
         // or the shape keeps the defaults.
         let mode = *modes.last().unwrap_or(&Mode::NoTactile);
-        let default =
-            per_recording_loss(&validation, mode, &vi, objective, &TrackerParams::default());
-        let fitted = per_recording_loss(&validation, mode, &vi, objective, &f.theta);
+        let default = per_recording_loss(&validation, mode, &vi, objective, &|_| {
+            TrackerParams::default()
+        });
+        let fitted = per_recording_loss(&validation, mode, &vi, objective, &|_| f.theta.clone());
         pb.inc(2);
         let (d, t) = (mean(&default), mean(&fitted));
         let wins = default.iter().zip(&fitted).filter(|(d, f)| f < d).count();
@@ -495,16 +500,9 @@ fn coverage_quantiles(
     mode: Mode,
     theta: &TrackerParams,
 ) -> Option<[f64; 3]> {
-    let t = theta.clone();
-    let runs: Vec<_> = prepared
-        .track(
-            &[mode],
-            &move |_| t.clone(),
-            Some(subset),
-            &indicatif::ProgressBar::hidden(),
-        )
+    let runs: Vec<_> = track_subset(prepared, mode, subset, &|_| theta.clone())
         .into_iter()
-        .filter_map(|(_, r)| r.ok())
+        .filter_map(Result::ok)
         .collect();
     let mut q = [1.0; 3];
     for (c, q) in q.iter_mut().enumerate() {
