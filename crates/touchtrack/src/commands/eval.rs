@@ -795,6 +795,14 @@ fn load_params(opts: &RunOptions, recordings: &[Recording]) -> Result<Option<Tra
         return Ok(None);
     };
     let file = TrackerParamsFile::read(path)?;
+    if file.data.kind != "gel" {
+        eprintln!(
+            "warning: {}: θ was fitted on {}, not gel recordings; its multipliers are applied \
+             to every shape",
+            path.display(),
+            file.data.kind
+        );
+    }
     let refs: Vec<&Recording> = recordings.iter().collect();
     let seen = file.overlap(&refs);
     if !seen.is_empty() && !opts.allow_overlap {

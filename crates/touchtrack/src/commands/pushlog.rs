@@ -367,7 +367,16 @@ impl LogEstimatorFlags {
         o.force_direction_sigma =
             (self.force_direction_sigma > 0.0).then_some(self.force_direction_sigma);
         if let Some(p) = &self.params {
-            o.params = touchtrack_data::TrackerParamsFile::read(p)?.params;
+            let file = touchtrack_data::TrackerParamsFile::read(p)?;
+            if file.data.kind != "push-logs" {
+                eprintln!(
+                    "warning: {}: θ was fitted on {} recordings, not push logs; its multipliers \
+                     for other shapes are used",
+                    p.display(),
+                    file.data.kind
+                );
+            }
+            o.params = file.params;
         }
         Ok(o)
     }
