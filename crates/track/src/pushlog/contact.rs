@@ -123,12 +123,77 @@ pub struct ForceContactResult {
     pub raw_bias: [f64; 2],
     /// See [`ForceContactResult::raw_bias`] (N).
     pub raw_on_n: f64,
+    /// The bias drift taken out before smoothing (the filtered detector, when the tip rests
+    /// before and after the push).
+    pub drift: Option<BiasDrift>,
     /// Force bias removed `[fx, fy]` (N).
     pub bias: [f64; 2],
     /// On-threshold (N).
     pub on_n: f64,
     /// Largest bias-free force seen (N).
     pub peak_n: f64,
+}
+
+/// A force sensor's bias drift over a log, taken from the two rests: the tip still before
+/// the push and still after it (the force is the bias alone there). A real F/T sensor drifts
+/// by tenths of a newton over a push (warming up), as much as a light push's force divided by
+/// ten: held at its first value, the bias tilts every later force and holds a contact on
+/// after the probe has left.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BiasDrift {
+    /// Time (s) at which the line below is the start rest's bias.
+    pub origin_s: f64,
+    /// Drift rate `[fx, fy]` (N/s).
+    pub rate: [f64; 2],
+}
+
+impl BiasDrift {
+    /// The drift of `wrench` at `times` between the rest before the tip moves and the rest
+    /// after it stops, each at least `min_samples` long; `None` when either is shorter or
+    /// they are less than a second apart (a slope over less would be mostly noise).
+    pub fn between_rests(
+        times: &[f64],
+        tip: &[Pose2],
+        wrench: &[[f64; 3]],
+        min_samples: usize,
+    ) -> Option<BiasDrift> {
+        let rest = |order: &mut dyn Iterator<Item = &Pose2>| {
+            let mut order = order.peekable();
+            let first = order.peek()?.translation();
+            Some(
+                order
+                    .take_while(|p| (p.translation() - first).norm() <= 1e-3)
+                    .count(),
+            )
+        };
+        let (before, after) = (rest(&mut tip.iter())?, rest(&mut tip.iter().rev())?);
+        let n = times.len().min(wrench.len());
+        if before < min_samples || after < min_samples || before + after >= n {
+            return None;
+        }
+        let median = |range: std::ops::Range<usize>, c: usize| {
+            let v: Vec<f64> = wrench[range].iter().map(|w| w[c]).collect();
+            crate::eval::quantile(&v, 0.5)
+        };
+        let (t0, t1) = (times[before / 2], times[n - 1 - after / 2]);
+        if t1 - t0 < 1.0 {
+            return None;
+        }
+        let rate = [0, 1].map(|c| (median(n - after..n, c) - median(0..before, c)) / (t1 - t0));
+        Some(BiasDrift { origin_s: t0, rate })
+    }
+
+    /// `wrench` with the drift since `origin_s` taken out (torque untouched).
+    pub fn remove(&self, times: &[f64], wrench: &[[f64; 3]]) -> Vec<[f64; 3]> {
+        times
+            .iter()
+            .zip(wrench)
+            .map(|(t, w)| {
+                let dt = t - self.origin_s;
+                [w[0] - self.rate[0] * dt, w[1] - self.rate[1] * dt, w[2]]
+            })
+            .collect()
+    }
 }
 
 impl ForceContact {
@@ -153,7 +218,13 @@ impl ForceContact {
         }
         let raw: Vec<[f64; 2]> = wrench[..moves].iter().map(|w| [w[0], w[1]]).collect();
         let (raw_bias, raw_sigma) = rest_statistics(&raw);
-        let smoothed = moving_average(times, wrench, self.smooth_s);
+        // The filtered detector takes the drift out first, where the two rests tell it.
+        let drift = self
+            .trim_tail
+            .then(|| BiasDrift::between_rests(times, tip, wrench, self.min_bias_samples))
+            .flatten();
+        let detrended = drift.map(|d| d.remove(times, wrench));
+        let smoothed = moving_average(times, detrended.as_deref().unwrap_or(wrench), self.smooth_s);
         // The noise of the smoothed signal, which is what is thresholded.
         let (bias, sigma) = rest_statistics(&smoothed[..moves]);
         let on_n = self.min_on_n.max(self.on_sigmas * sigma);
@@ -190,6 +261,7 @@ impl ForceContact {
             sigma_n: sigma,
             raw_bias,
             raw_on_n: self.min_on_n.max(RAW_ON_SIGMAS * raw_sigma),
+            drift,
             flags,
             near_flags,
             near_on_n,
@@ -472,5 +544,76 @@ mod tests {
             .detect(&times, &tip, &[[0.0; 3]; 3])
             .unwrap_err();
         assert!(err.contains("before the tip moves"), "{err}");
+    }
+
+    /// A push at 250 Hz: the tip rests 0.3 s, moves 2 s (in contact 0.2–0.9 s of that, a
+    /// light 1 N push; then the probe has slid off the object and moves on), rests 0.2 s; the
+    /// bias drifts by `drift` N/s, the noise is ±0.25 N.
+    fn drifting_push(drift: [f64; 2]) -> (Vec<f64>, Vec<Pose2>, Vec<[f64; 3]>, Vec<bool>) {
+        let n = 625;
+        let times: Vec<f64> = (0..n).map(|k| k as f64 * 0.004).collect();
+        let tip = times
+            .iter()
+            .map(|t| Pose2::new(0.1 * (t - 0.3).clamp(0.0, 2.0), 0.0, 0.0))
+            .collect();
+        let contact: Vec<bool> = times.iter().map(|t| (0.5..1.2).contains(t)).collect();
+        let wrench = times
+            .iter()
+            .zip(&contact)
+            .enumerate()
+            .map(|(k, (t, c))| {
+                // Deterministic noise, uniform in ±0.25 N per axis.
+                let u = |m: usize| ((k * m) % 101) as f64 / 50.0 - 1.0;
+                let push = if *c { 1.0 } else { 0.0 };
+                [
+                    0.3 + drift[0] * t + push + 0.25 * u(7919),
+                    -0.2 + drift[1] * t + 0.25 * u(104_729),
+                    0.0,
+                ]
+            })
+            .collect();
+        (times, tip, wrench, contact)
+    }
+
+    #[test]
+    fn the_drift_between_the_rests_is_recovered() {
+        let (times, tip, wrench, _) = drifting_push([0.15, -0.1]);
+        let d = BiasDrift::between_rests(&times, &tip, &wrench, 5).unwrap();
+        assert!(
+            (d.rate[0] - 0.15).abs() < 0.03 && (d.rate[1] + 0.1).abs() < 0.03,
+            "{d:?}"
+        );
+        let flat = d.remove(&times, &wrench);
+        // Out of contact, the drift taken out leaves the first rest's bias.
+        assert!((flat[620][0] - 0.3).abs() < 0.3 && (flat[620][1] + 0.2).abs() < 0.3);
+        // No rest after the push (the log ends moving): nothing to fit a line to.
+        let cut = 560;
+        assert!(BiasDrift::between_rests(&times[..cut], &tip[..cut], &wrench[..cut], 5).is_none());
+    }
+
+    #[test]
+    fn a_drifting_bias_does_not_hold_the_contact_on_after_the_push() {
+        let (times, tip, wrench, truth) = drifting_push([0.15, 0.15]);
+        let r = ForceContact::filtered()
+            .detect(&times, &tip, &wrench)
+            .unwrap();
+        assert!(r.drift.is_some());
+        let (p, rec) = precision_recall(&times, &r.near_flags, &truth, 0.025);
+        assert!(p >= 0.97 && rec >= 0.95, "precision {p} recall {rec}");
+        // The contact ends within 50 ms of the truth (1.2 s).
+        let last = r.near_flags.iter().rposition(|f| *f).unwrap();
+        assert!(
+            (times[last] - 1.2).abs() < 0.05,
+            "ends at {} s",
+            times[last]
+        );
+        // After it, the force reads as noise: the weak-force hold of a contact the estimate
+        // says goes on (2σ, `HOLD_SIGMAS`) is not fed by the drift.
+        let after: Vec<f64> = (0..times.len())
+            .filter(|&k| times[k] > 1.25 && times[k] < 2.3)
+            .map(|k| r.sigmas[k])
+            .collect();
+        let held = after.iter().filter(|s| **s >= 2.0).count() as f64 / after.len() as f64;
+        assert!(held < 0.2, "{held} of the samples after the push read ≥ 2σ");
     }
 }

@@ -18,7 +18,9 @@ use std::sync::Arc;
 use touchtrack_data::PushLog;
 use touchtrack_geometry::{Matrix3, ObjectOutline, Pose2, Vector2};
 
-pub use contact::{contact_counts, precision_recall, ContactCounts, ContactSignal, ForceContact};
+pub use contact::{
+    contact_counts, precision_recall, BiasDrift, ContactCounts, ContactSignal, ForceContact,
+};
 pub use timeline::{resample, Timeline};
 
 /// How to track a log.
@@ -206,7 +208,7 @@ pub fn track_log(log: &PushLog, opts: &LogTrackOptions) -> Result<LogRun, TrackE
     let c2 = outline.limit_surface_ratio().powi(2);
     // 3. Contact, and the force on the object where it is measured.
     let (flags, contact_source) = decide_contact(log, &timeline, opts)?;
-    let forces = forces_on_object(&timeline, &opts.force);
+    let forces = forces_on_object(&timeline, &opts.force, true);
     let model = match (opts.contact_model, &forces) {
         (ContactModel::Measured, None) => ContactModel::Frictionless,
         (m, _) => m,
@@ -297,7 +299,10 @@ pub fn track_log(log: &PushLog, opts: &LogTrackOptions) -> Result<LogRun, TrackE
         })
         .collect();
     let centred_initial = initial.compose(&to_centroid);
-    // The strongest rollout there is: the measured force's direction where there is one.
+    // The strongest rollout there is: the measured force's direction where there is one,
+    // its bias as first defined (held at the first rest's), whatever the estimator does.
+    let baseline_forces = forces_on_object(&timeline, &opts.force, false)
+        .unwrap_or_else(|| vec![None; timeline.times.len()]);
     let open = baselines::open_loop(
         &outline,
         c2,
@@ -305,7 +310,7 @@ pub fn track_log(log: &PushLog, opts: &LogTrackOptions) -> Result<LogRun, TrackE
         centred_initial,
         &timeline.tip,
         &contact,
-        &forces,
+        &baseline_forces,
     );
     let glued = baselines::glued(centred_initial, &timeline.tip, &contact);
     let trajectories: Vec<Vec<Pose2>> = [causal, smoothed, open, glued]
@@ -476,9 +481,25 @@ fn decide_contact(
 /// threshold; `None` without a usable force stream. The sign is the data's: the force on the
 /// object does positive work along the probe's motion, so a sensor reporting the reaction is
 /// flipped.
-fn forces_on_object(timeline: &Timeline, force: &ForceContact) -> Option<Vec<Option<Vector2>>> {
+fn forces_on_object(
+    timeline: &Timeline,
+    force: &ForceContact,
+    remove_drift: bool,
+) -> Option<Vec<Option<Vector2>>> {
     let wrench = timeline.wrench.as_ref()?;
     let r = force.detect(&timeline.times, &timeline.tip, wrench).ok()?;
+    let drift = remove_drift
+        .then(|| {
+            BiasDrift::between_rests(
+                &timeline.times,
+                &timeline.tip,
+                wrench,
+                force.min_bias_samples,
+            )
+        })
+        .flatten();
+    let detrended = drift.map(|d| d.remove(&timeline.times, wrench));
+    let wrench = detrended.as_ref().unwrap_or(wrench);
     // The raw samples against the raw threshold: the force factors and the open-loop baseline
     // stay as they were, whatever the contact detector does.
     let f: Vec<Vector2> = wrench
