@@ -16,7 +16,7 @@ use crate::TrackError;
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 use touchtrack_data::PushLog;
-use touchtrack_geometry::{Matrix3, ObjectOutline, Pose2, Vector2};
+use touchtrack_geometry::{wrap_angle, Matrix3, ObjectOutline, Pose2, Vector2};
 
 pub use contact::{
     contact_counts, precision_recall, BiasDrift, ContactCounts, ContactSignal, ForceContact,
@@ -194,7 +194,7 @@ pub fn track_log(log: &PushLog, opts: &LogTrackOptions) -> Result<LogRun, TrackE
     let timeline = resample(log, from);
     let initial = match (opts.initial_pose, timeline.truth.first()) {
         (Some(p), _) => p,
-        (None, Some(Some(p))) => *p,
+        (None, Some(Some(p))) => resting_start_pose(log, &timeline).unwrap_or(*p),
         _ => {
             return Err(invalid(
                 log,
@@ -516,6 +516,33 @@ fn forces_on_object(
             .map(|f| (f.norm() > r.raw_on_n).then_some(f * sign))
             .collect(),
     )
+}
+
+/// The object's pose before the push, from every motion-capture row until the tip first
+/// moves (the object rests there): the per-component median (the heading about the first
+/// row's), so a glitching frame does not count. One row carries the motion capture's whole
+/// noise (about 0.5 mm and 0.5° on a real rig) into every estimate; 30 rows at rest carry a
+/// fifth of it. `None` without a row before the tip moves.
+fn resting_start_pose(log: &PushLog, timeline: &Timeline) -> Option<Pose2> {
+    let start = timeline.tip.first()?.translation();
+    let moves = timeline
+        .tip
+        .iter()
+        .position(|p| (p.translation() - start).norm() > 1e-3)
+        .map_or(f64::INFINITY, |k| timeline.times[k]);
+    let from = *timeline.times.first()?;
+    let rows: Vec<Pose2> = log
+        .object_pose
+        .iter()
+        .filter(|(t, _)| *t >= from && *t <= moves)
+        .map(|(_, p)| *p)
+        .collect();
+    let first = *rows.first()?;
+    let median = |f: &dyn Fn(&Pose2) -> f64| {
+        crate::eval::quantile(&rows.iter().map(f).collect::<Vec<_>>(), 0.5)
+    };
+    let heading = median(&|p| wrap_angle(p.theta - first.theta));
+    Some(Pose2::new(median(&|p| p.x), median(&|p| p.y), first.theta + heading))
 }
 
 /// The motion capture must cover the push: it has to start before the first contact and go on
