@@ -542,7 +542,11 @@ fn resting_start_pose(log: &PushLog, timeline: &Timeline) -> Option<Pose2> {
         crate::eval::quantile(&rows.iter().map(f).collect::<Vec<_>>(), 0.5)
     };
     let heading = median(&|p| wrap_angle(p.theta - first.theta));
-    Some(Pose2::new(median(&|p| p.x), median(&|p| p.y), first.theta + heading))
+    Some(Pose2::new(
+        median(&|p| p.x),
+        median(&|p| p.y),
+        first.theta + heading,
+    ))
 }
 
 /// The motion capture must cover the push: it has to start before the first contact and go on
