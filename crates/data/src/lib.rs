@@ -69,7 +69,7 @@ pub use paper::{
 pub use pushlog::{check_setup, read_push_log, write_push_log, ObjectSpec, PushLog, PushLogFormat};
 pub use recording::{open, ContactSource, Dataset, Layout, OpenOptions, Recording};
 pub use seq::{find_seq_files, read_seq, write_seq, SeqOnDisk, SeqRecord, SEQ_FORMAT};
-pub use splits::{fingerprint, Provenance, Split, SplitRule};
+pub use splits::{classes_shown, fingerprint, Provenance, Split, SplitRule};
 pub use tracker_params::{Param, TrackerParams, TrackerParamsFile};
 
 /// A dataset file is missing, unreadable or inconsistent.

@@ -312,13 +312,28 @@ fn relative_id(dir: &Path, file: &Path) -> String {
 
 fn open_seq(dir: &Path, opts: &OpenOptions) -> Result<Dataset, DatasetError> {
     let (seqs, checksums) = read_seq_dataset_checked(dir)?;
-    let mut position: BTreeMap<touchtrack_geometry::ShapeKind, usize> = BTreeMap::new();
+    // Per shape, in file order: the rule's cycle, stratified by the classes each shows.
+    let mut by_shape: BTreeMap<touchtrack_geometry::ShapeKind, Vec<usize>> = BTreeMap::new();
+    for (i, s) in seqs.iter().enumerate() {
+        by_shape.entry(s.record.shape.kind()).or_default().push(i);
+    }
+    let mut splits = vec![Split::Train; seqs.len()];
+    for members in by_shape.values() {
+        let classes: Vec<_> = members
+            .iter()
+            .map(|&i| crate::splits::classes_shown(&seqs[i].record.class_label))
+            .collect();
+        for (&i, split) in members
+            .iter()
+            .zip(opts.split_rule.assign_stratified(&classes))
+        {
+            splits[i] = split;
+        }
+    }
     let recordings = seqs
         .iter()
-        .map(|s| {
-            let p = position.entry(s.record.shape.kind()).or_default();
-            let split = opts.split_rule.assign(*p);
-            *p += 1;
+        .zip(splits)
+        .map(|(s, split)| {
             let sdf = s
                 .json
                 .parent()
@@ -333,7 +348,8 @@ fn open_seq(dir: &Path, opts: &OpenOptions) -> Result<Dataset, DatasetError> {
         split_rule: opts.split_rule,
         recordings,
         notes: vec![format!(
-            "seq layout: splits by the rule {} (train:validation:test, per shape in file order)",
+            "seq layout: splits by the rule {} (train:validation:test, per shape in file order, \
+             stratified so every contact class two sequences show trains and validates)",
             opts.split_rule.label()
         )],
     })

@@ -2,7 +2,9 @@
 //! calibration, every choice made from data) and test (reported figures only) — and the
 //! provenance a model records so that no report scores data the model has seen.
 
+use crate::ContactClass;
 use serde::{Deserialize, Serialize};
+use std::collections::BTreeSet;
 
 /// Which part of a dataset a recording belongs to.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
@@ -85,10 +87,105 @@ impl SplitRule {
         }
     }
 
+    /// The splits of one shape's sequences (file order) that show the contact classes
+    /// `classes[i]`: the rule's cycle, then swaps so that every class that two or more
+    /// sequences show is in train and in validation — at 16 sequences a rectangle's corner
+    /// contacts can otherwise all land in validation and test, and the network never trains
+    /// on them. A class one sequence alone shows goes to train. Each swap exchanges a
+    /// sequence that has the class with one of the needed split that lacks it, so the split
+    /// sizes stay the rule's, and only where no class loses a place it had; where no such
+    /// pair exists the class stays uncovered. Deterministic.
+    pub fn assign_stratified(&self, classes: &[BTreeSet<ContactClass>]) -> Vec<Split> {
+        let mut splits: Vec<Split> = (0..classes.len()).map(|i| self.assign(i)).collect();
+        let all: BTreeSet<ContactClass> = classes.iter().flatten().copied().collect();
+        for c in all {
+            let holders = classes.iter().filter(|s| s.contains(&c)).count();
+            let needed: &[Split] = if holders >= 2 {
+                &[Split::Train, Split::Validation]
+            } else {
+                &[Split::Train]
+            };
+            for &target in needed {
+                if (0..classes.len()).any(|i| splits[i] == target && classes[i].contains(&c)) {
+                    continue;
+                }
+                if let Some((d, j)) = stratifying_swap(classes, &splits, c, target) {
+                    splits.swap(d, j);
+                }
+            }
+        }
+        splits
+    }
+
     /// `TRAIN:VALIDATION:TEST`.
     pub fn label(&self) -> String {
         format!("{}:{}:{}", self.train, self.validation, self.test)
     }
+}
+
+/// The contact classes a sequence shows, from its per-frame labels: those with at least
+/// [`MIN_CLASS_FRAMES`] contact frames (a corner touched for three frames in passing trains
+/// nothing).
+pub fn classes_shown(labels: &[Option<ContactClass>]) -> BTreeSet<ContactClass> {
+    let mut count: std::collections::BTreeMap<ContactClass, usize> = Default::default();
+    for c in labels.iter().flatten() {
+        *count.entry(*c).or_default() += 1;
+    }
+    count
+        .into_iter()
+        .filter(|(_, n)| *n >= MIN_CLASS_FRAMES)
+        .map(|(c, _)| c)
+        .collect()
+}
+
+/// Contact frames a sequence needs of a class to show it (a third of a second at 30 Hz).
+pub const MIN_CLASS_FRAMES: usize = 10;
+
+/// A swap `(donor, partner)` that brings class `c` into split `target`: the donor shows `c`
+/// from another split, the partner is in `target` without it, and after the exchange every
+/// class is still in each split it must be in (train, and validation where two sequences show
+/// it) that it was in before. The last such pair in file order.
+fn stratifying_swap(
+    classes: &[BTreeSet<ContactClass>],
+    splits: &[Split],
+    c: ContactClass,
+    target: Split,
+) -> Option<(usize, usize)> {
+    let n = classes.len();
+    let count = |k: &ContactClass, split: Split| {
+        (0..n)
+            .filter(|&i| splits[i] == split && classes[i].contains(k))
+            .count()
+    };
+    let guarded = |k: &ContactClass, split: Split| {
+        let holders = classes.iter().filter(|s| s.contains(k)).count();
+        split == Split::Train || (split == Split::Validation && holders >= 2)
+    };
+    let keeps_coverage = |d: usize, j: usize| {
+        let (from, to) = (splits[d], splits[j]);
+        classes[d].union(&classes[j]).all(|k| {
+            let (dk, jk) = (
+                classes[d].contains(k) as usize,
+                classes[j].contains(k) as usize,
+            );
+            let (before_from, before_to) = (count(k, from), count(k, to));
+            let after_from = before_from - dk + jk;
+            let after_to = before_to - jk + dk;
+            let loses = |split: Split, before: usize, after: usize| {
+                guarded(k, split) && before > 0 && after == 0
+            };
+            !loses(from, before_from, after_from) && !loses(to, before_to, after_to)
+        })
+    };
+    (0..n)
+        .rev()
+        .filter(|&d| splits[d] != target && classes[d].contains(&c))
+        .find_map(|d| {
+            (0..n)
+                .rev()
+                .find(|&j| splits[j] == target && !classes[j].contains(&c) && keeps_coverage(d, j))
+                .map(|j| (d, j))
+        })
 }
 
 /// A paper dataset without a validation folder gives every this-many-th training episode
@@ -189,5 +286,99 @@ impl Provenance {
             })
             .copied()
             .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ContactClass::{RectCorners as Corners, RectEdges as Edges};
+
+    fn sets(v: &[&[ContactClass]]) -> Vec<BTreeSet<ContactClass>> {
+        v.iter().map(|s| s.iter().copied().collect()).collect()
+    }
+
+    #[test]
+    fn the_cycle_is_kept_when_every_class_is_covered() {
+        let c = sets(&[
+            &[Edges, Corners],
+            &[Edges, Corners],
+            &[Edges, Corners],
+            &[Edges],
+        ]);
+        let s = SplitRule::default().assign_stratified(&c);
+        assert_eq!(
+            s,
+            (0..4)
+                .map(|i| SplitRule::default().assign(i))
+                .collect::<Vec<_>>()
+        );
+    }
+
+    #[test]
+    fn a_class_only_validation_and_test_show_is_brought_into_train() {
+        // Corners at positions 2 (validation) and 3 (test) only.
+        let c = sets(&[
+            &[Edges],
+            &[Edges],
+            &[Edges, Corners],
+            &[Edges, Corners],
+            &[Edges],
+        ]);
+        let s = SplitRule::default().assign_stratified(&c);
+        let has = |split: Split| (0..c.len()).any(|i| s[i] == split && c[i].contains(&Corners));
+        assert!(has(Split::Train) && has(Split::Validation), "{s:?}");
+        // Sizes are the rule's: 3 train, 1 validation, 1 test.
+        let count = |split: Split| s.iter().filter(|x| **x == split).count();
+        assert_eq!(
+            (
+                count(Split::Train),
+                count(Split::Validation),
+                count(Split::Test)
+            ),
+            (3, 1, 1)
+        );
+    }
+
+    #[test]
+    fn a_class_one_sequence_shows_goes_to_train() {
+        let c = sets(&[&[Edges], &[Edges], &[Edges], &[Edges, Corners]]);
+        let s = SplitRule::default().assign_stratified(&c);
+        assert_eq!(s[3], Split::Train, "{s:?}");
+        assert!(s.contains(&Split::Validation) && s.contains(&Split::Test));
+    }
+
+    #[test]
+    fn a_swap_never_takes_a_class_out_of_a_split_it_needs() {
+        // One validation slot, and no sequence shows both classes: validation can hold only
+        // one of them, and the edges it holds stay (no swap is made for the corners).
+        let c = sets(&[&[Corners], &[Edges], &[Edges], &[Corners]]);
+        let s = SplitRule::default().assign_stratified(&c);
+        assert_eq!(
+            s,
+            vec![Split::Train, Split::Train, Split::Validation, Split::Test]
+        );
+        // With a second validation slot the corners come in too.
+        let rule = SplitRule::parse("2:2:1").unwrap();
+        let c = sets(&[&[Corners], &[Edges], &[Edges], &[Edges], &[Corners]]);
+        let s = rule.assign_stratified(&c);
+        for class in [Edges, Corners] {
+            for split in [Split::Train, Split::Validation] {
+                assert!(
+                    (0..c.len()).any(|i| s[i] == split && c[i].contains(&class)),
+                    "{class:?} not in {split:?}: {s:?}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn a_lone_class_in_validation_trades_places_with_a_training_sequence() {
+        let c = sets(&[&[Edges], &[Edges], &[Edges, Corners], &[Edges]]);
+        let s = SplitRule::default().assign_stratified(&c);
+        assert_eq!(
+            s,
+            vec![Split::Train, Split::Validation, Split::Train, Split::Test]
+        );
     }
 }

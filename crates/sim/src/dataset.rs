@@ -1,5 +1,6 @@
 //! A whole simulated dataset on disk: per shape, every sequence in the `seq` layout, its
-//! contact episodes in the paper's layout (the folder of its split), the object's SDF and
+//! contact episodes in the paper's layout (the folder of its split: the rule's cycle,
+//! stratified so every contact class trains and validates), the object's SDF and
 //! `object.json`, and the manifest last — written into a folder the caller then swaps in whole
 //! (`touchtrack_io::OutputDir`), so no reader ever sees half a dataset.
 
@@ -74,9 +75,17 @@ pub fn sequence_seed(seed: u64, shape: ShapeKind, index: usize) -> u64 {
 
 /// What one simulated sequence left on disk, for the manifest.
 struct Written {
+    kind: ShapeKind,
     sequence: (PathBuf, usize),
+    /// Its paper-layout episodes, in [`UNSPLIT`] until the split is known.
     episodes: Vec<(PathBuf, usize)>,
+    /// The contact classes it shows (what the split is stratified by).
+    classes: std::collections::BTreeSet<touchtrack_data::ContactClass>,
 }
+
+/// Where a sequence's paper episodes wait (inside the staging folder) until every sequence
+/// of the shape is simulated: the split, stratified by contact class, needs them all.
+const UNSPLIT: &str = "unsplit";
 
 /// The paper-layout folder of a split.
 fn split_folder(split: Split) -> &'static str {
@@ -103,16 +112,55 @@ fn simulate_one(
     config.world_level = spec.world_level;
     let seq = simulate_sequence(&config);
     let json = write_sequence(root, index, &seq)?;
-    let episodes = write_paper_episodes(
-        root,
-        split_folder(spec.split_rule.assign(index)),
-        index,
-        &seq,
-    )?;
+    let episodes = write_paper_episodes(root, UNSPLIT, index, &seq)?;
+    let labels: Vec<_> = seq.frames.iter().map(|f| f.class).collect();
     Ok(Written {
+        kind,
         sequence: (json, seq.frames.len()),
         episodes,
+        classes: touchtrack_data::classes_shown(&labels),
     })
+}
+
+/// Moves each shape's paper episodes from [`UNSPLIT`] into the folder of its split (the rule's
+/// cycle stratified by contact class, as the seq layout's reader assigns them) and updates
+/// their paths.
+fn place_episodes(dir: &Path, spec: &DatasetSpec, written: &mut [Written]) -> Result<(), SimError> {
+    let io = |path: &Path| {
+        let path = path.to_path_buf();
+        move |source| SimError::Io { path, source }
+    };
+    for &k in &spec.kinds {
+        let members: Vec<usize> = (0..written.len())
+            .filter(|&i| written[i].kind == k)
+            .collect();
+        let classes: Vec<_> = members
+            .iter()
+            .map(|&i| written[i].classes.clone())
+            .collect();
+        let splits = spec.split_rule.assign_stratified(&classes);
+        let root = dir.join(shape_name(k));
+        for (&i, split) in members.iter().zip(splits) {
+            let folder = root.join(split_folder(split));
+            std::fs::create_dir_all(&folder).map_err(io(&folder))?;
+            for (json, _) in written[i].episodes.iter_mut() {
+                let (Some(episode), Some(name)) = (json.parent(), json.file_name()) else {
+                    continue;
+                };
+                let Some(episode_name) = episode.file_name() else {
+                    continue;
+                };
+                let to = folder.join(episode_name);
+                std::fs::rename(episode, &to).map_err(io(episode))?;
+                *json = to.join(name);
+            }
+        }
+        let unsplit = root.join(UNSPLIT);
+        if unsplit.is_dir() {
+            std::fs::remove_dir(&unsplit).map_err(io(&unsplit))?;
+        }
+    }
+    Ok(())
 }
 
 /// Writes the dataset of `spec` into `dir` (a staging folder), in parallel, calling
@@ -138,7 +186,7 @@ pub fn write_dataset(
         .iter()
         .flat_map(|&k| (0..spec.sequences).map(move |i| (k, i)))
         .collect();
-    let written: Vec<Written> = jobs
+    let mut written: Vec<Written> = jobs
         .par_iter()
         .map(|&(k, i)| {
             let r = simulate_one(&dir.join(shape_name(k)), k, i, spec);
@@ -146,6 +194,7 @@ pub fn write_dataset(
             r
         })
         .collect::<Result<_, _>>()?;
+    place_episodes(dir, spec, &mut written)?;
     let info = serde_json::json!({
         "generator": format!("touchtrack {}", env!("CARGO_PKG_VERSION")),
         "shapes": spec.kinds.iter().map(|k| shape_name(*k)).collect::<Vec<_>>(),
@@ -155,6 +204,7 @@ pub fn write_dataset(
                     "paper": "<shape>/{train,val,test}/episode_%04d/%04d.png + poses2d_episode_%04d.json + mean_std_img.json inside (episode = 4*sequence + k)",
                     "object": "<shape>/object.json", "sdf": "<shape>/sdf.json"},
         "split_rule": spec.split_rule.label(),
+        "split_stratified_by_class": true,
         "world_level": spec.world_level,
     });
     let info = info.as_object().cloned().unwrap_or_default();
