@@ -184,6 +184,38 @@ fn demo_runs_the_whole_pipeline_and_is_deterministic() {
             assert!((0.0..=1.0).contains(&f.as_f64().unwrap()));
         }
     }
+    // One per-frame figure, image to pose, at the top level and per shape, with its stages.
+    for k in [
+        "frame_ms_median",
+        "frame_ms_p99",
+        "frame_ms_max",
+        "frame_ms_contact_median",
+        "frame_ms_contact_p99",
+        "update_ms_contact_median",
+        "update_ms_contact_p99",
+    ] {
+        let top = v[k].as_f64().unwrap_or(f64::NAN);
+        assert!(
+            top > 0.0 && top == v["eval"][k].as_f64().unwrap(),
+            "{k}: {}",
+            v[k]
+        );
+        for shape in ["disc", "rect", "ellip"] {
+            let f = v["frame_timing_by_shape"][shape][k]
+                .as_f64()
+                .unwrap_or(f64::NAN);
+            assert!(f > 0.0, "{shape} {k}");
+        }
+    }
+    let stages = v["stages_ms_contact"].as_object().unwrap();
+    let median_sum: f64 = stages.values().map(|s| s[0].as_f64().unwrap()).sum();
+    // The stages' medians add up to about the whole frame's (medians do not add exactly).
+    let whole = v["frame_ms_contact_median"].as_f64().unwrap();
+    assert!(
+        median_sum > 0.5 * whole && median_sum < 2.0 * whole,
+        "{stages:?} vs {whole}"
+    );
+    assert!(html.contains("Per frame, image to pose"));
     let b = run(&d.join("b"));
     assert!(b.status.success(), "{}", String::from_utf8_lossy(&b.stderr));
     // Same seed, same results (timings and paths aside).

@@ -2,7 +2,9 @@
 //! paper's smoothed error and the causal error at every step, per-update runtimes, and the
 //! per-shape, per-mode summary.
 
-use crate::perception::{scale_sigma, ContactPerception, LearntTactile};
+use crate::perception::{
+    scale_sigma, ContactPerception, FrameTiming, LearntTactile, TouchFrame, TouchTracker,
+};
 use crate::tracker::{
     trajectory_error, ClassSigma, ConstTactile, NoTactile, OracleTactile, TactileSource, Tracker,
     TrackerConfig, TrackerFrame, TrajectoryError,
@@ -305,11 +307,7 @@ pub fn run_sequence(
             Box::new(l)
         }
     };
-    let mut config = TrackerConfig::new(r.shape.limit_surface_ratio());
-    // The kinematic prior is as tight as the data says its poses are, never tighter.
-    if let Some(noise) = r.sensor_noise {
-        config = config.with_sensor_noise(noise);
-    }
+    let mut config = tracker_config(r);
     // The const baseline gets the same σ policy as the network (its own validation errors).
     let const_scale = match tactile_sigma {
         TactileSigma::Model(scale) => Some(scale),
@@ -410,6 +408,140 @@ pub fn run_sequence(
     out.smoothed_nll = mean_nll(&out.smoothed_z, &covariances);
     out.smoothed_covariance = covariances;
     Ok(out)
+}
+
+/// The tracker's settings for `rec` before any mode's: c from its shape, the kinematic
+/// prior as tight as the data says its poses are, never tighter.
+pub fn tracker_config(rec: &Recording) -> TrackerConfig {
+    let config = TrackerConfig::new(rec.shape.limit_surface_ratio());
+    match rec.sensor_noise {
+        Some(noise) => config.with_sensor_noise(noise),
+        None => config,
+    }
+}
+
+/// One recording tracked online, frame by frame, as a robot's loop runs it: each image, its
+/// sensor pose and time handed to [`TouchTracker::step_timed`] (contact detection, features,
+/// the transform network, factors, gating, update, estimate), every stage timed.
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+pub struct FrameTimes {
+    /// Per frame: whether the detector said contact.
+    pub contact: Vec<bool>,
+    /// Per frame: where the time went (s).
+    pub timing: Vec<FrameTiming>,
+}
+
+/// Times every frame of `rec` through a [`TouchTracker`] with `model` and `config`, images
+/// decoded beforehand (a robot receives them in memory). The class is not given: the tracker
+/// uses the shape's, as it would online. Needs a recording whose images decide contact (the
+/// `seq` layout: the detector calibrates on its first frames).
+pub fn time_frames(
+    rec: &Recording,
+    model: &Arc<TactileModel>,
+    sigma: TactileSigma,
+    config: TrackerConfig,
+) -> Result<FrameTimes, TrackError> {
+    if rec.background.is_some() || rec.is_empty() {
+        return Err(TrackError::Invalid(format!(
+            "{}: per-frame timing needs a whole recording whose images decide contact",
+            rec.source.display()
+        )));
+    }
+    let images = (0..rec.len())
+        .map(|i| rec.image(i))
+        .collect::<Result<Vec<_>, _>>()?;
+    let mut tracker = TouchTracker::new(config, rec.shape, Arc::clone(model), rec.object[0])?
+        .with_tactile_sigma(sigma);
+    let mut out = FrameTimes::default();
+    for (t, image) in images.iter().enumerate() {
+        let frame = TouchFrame {
+            image,
+            sensor: rec.sensor_measured[t],
+            time: t as f64 / rec.rate_hz,
+            class: None,
+        };
+        let (step, timing) = tracker
+            .step_timed(&frame)
+            .map_err(|e| TrackError::Invalid(format!("{}: step {t}: {e}", rec.source.display())))?;
+        out.contact.push(step.contact);
+        out.timing.push(timing);
+    }
+    Ok(out)
+}
+
+/// Per-frame wall time (ms) over frames, all and in contact, and by stage.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct FrameFigures {
+    /// Frames timed.
+    pub timed_frames: usize,
+    /// Of them in (detected) contact.
+    pub timed_contact_frames: usize,
+    /// Image to pose, median over every frame (ms).
+    pub frame_ms_median: f64,
+    /// Its 99th percentile.
+    pub frame_ms_p99: f64,
+    /// Its maximum.
+    pub frame_ms_max: f64,
+    /// Image to pose over contact frames, median (ms).
+    pub frame_ms_contact_median: f64,
+    /// Its 99th percentile.
+    pub frame_ms_contact_p99: f64,
+    /// Its maximum.
+    pub frame_ms_contact_max: f64,
+    /// The solver update alone over contact frames, median (ms).
+    pub update_ms_contact_median: f64,
+    /// Its 99th percentile.
+    pub update_ms_contact_p99: f64,
+    /// Per stage (`contact`, `features`, `factors`, `shadow`, `update`, `finish`): median and
+    /// p99 over contact frames (ms).
+    pub stages_ms_contact: BTreeMap<String, [f64; 2]>,
+}
+
+impl FrameFigures {
+    /// The figures of `runs`.
+    pub fn of(runs: &[&FrameTimes]) -> FrameFigures {
+        let all: Vec<&FrameTiming> = runs.iter().flat_map(|r| &r.timing).collect();
+        let contact: Vec<&FrameTiming> = runs
+            .iter()
+            .flat_map(|r| r.timing.iter().zip(&r.contact))
+            .filter(|(_, c)| **c)
+            .map(|(t, _)| t)
+            .collect();
+        let ms = |v: &[&FrameTiming], f: &dyn Fn(&FrameTiming) -> f64| -> Vec<f64> {
+            v.iter().map(|t| f(t) * 1e3).collect()
+        };
+        let max = |v: &[f64]| v.iter().copied().fold(f64::NAN, f64::max);
+        let total = ms(&all, &|t| t.total);
+        let total_contact = ms(&contact, &|t| t.total);
+        let update_contact = ms(&contact, &|t| t.tracker.update);
+        let stages: [(&str, &dyn Fn(&FrameTiming) -> f64); 6] = [
+            ("contact", &|t| t.contact),
+            ("features", &|t| t.features),
+            ("factors", &|t| t.tracker.factors),
+            ("shadow", &|t| t.tracker.shadow),
+            ("update", &|t| t.tracker.update),
+            ("finish", &|t| t.tracker.finish),
+        ];
+        FrameFigures {
+            timed_frames: all.len(),
+            timed_contact_frames: contact.len(),
+            frame_ms_median: quantile(&total, 0.5),
+            frame_ms_p99: quantile(&total, 0.99),
+            frame_ms_max: max(&total),
+            frame_ms_contact_median: quantile(&total_contact, 0.5),
+            frame_ms_contact_p99: quantile(&total_contact, 0.99),
+            frame_ms_contact_max: max(&total_contact),
+            update_ms_contact_median: quantile(&update_contact, 0.5),
+            update_ms_contact_p99: quantile(&update_contact, 0.99),
+            stages_ms_contact: stages
+                .iter()
+                .map(|(name, f)| {
+                    let v = ms(&contact, *f);
+                    (name.to_string(), [quantile(&v, 0.5), quantile(&v, 0.99)])
+                })
+                .collect(),
+        }
+    }
 }
 
 /// The object's signed distance: the dataset's `sdf.json` when there is one, as the paper's

@@ -59,8 +59,8 @@ pub mod tactile_calibration;
 mod tracker;
 
 pub use perception::{
-    default_class, ContactPerception, LearntTactile, TactileSigma, TouchFrame, TouchTracker,
-    DEFAULT_SIGMA_SCALE,
+    default_class, ContactPerception, FrameTiming, LearntTactile, TactileSigma, TouchFrame,
+    TouchTracker, DEFAULT_SIGMA_SCALE,
 };
 
 /// Errors of tracking.
@@ -89,6 +89,6 @@ pub use probe::{
 };
 pub use tracker::{
     trajectory_error, ClassSigma, ConstTactile, MeasurementGate, NoTactile, OracleTactile,
-    RobustLoss, RoundProbe, StepResult, TactileConsistency, TactileSource, Tracker, TrackerConfig,
-    TrackerFrame, TrajectoryError, DEFAULT_FIXED_LAG, DEFAULT_TACTILE_WINDOW,
+    RobustLoss, RoundProbe, StepResult, StepStages, TactileConsistency, TactileSource, Tracker,
+    TrackerConfig, TrackerFrame, TrajectoryError, DEFAULT_FIXED_LAG, DEFAULT_TACTILE_WINDOW,
 };

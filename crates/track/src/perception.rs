@@ -6,6 +6,7 @@ use crate::tracker::{StepResult, TactileSource, Tracker, TrackerConfig, TrackerF
 use crate::TrackError;
 use image::RgbImage;
 use std::sync::Arc;
+use std::time::Instant;
 use touchtrack_data::ContactClass;
 use touchtrack_geometry::{Pose2, Shape};
 use touchtrack_learn::calibration::correlation_inflation;
@@ -307,6 +308,20 @@ pub struct TouchFrame<'a> {
     pub class: Option<ContactClass>,
 }
 
+/// Wall time of one [`TouchTracker::step`] (s), from the call with the image to the pose.
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct FrameTiming {
+    /// The contact detector on the image.
+    pub contact: f64,
+    /// The feature encoder on the image (contact frames).
+    pub features: f64,
+    /// The tracker's step by stage: the transform network on the step's pairs and the factors
+    /// (`factors`), the consistency check, the solver update, the estimate.
+    pub tracker: crate::tracker::StepStages,
+    /// The whole call.
+    pub total: f64,
+}
+
 /// Tracking from raw frames with a learnt tactile model: contact detection on the image,
 /// features, tactile factors, and the incremental update — what a robot program calls.
 pub struct TouchTracker {
@@ -344,6 +359,22 @@ impl TouchTracker {
 
     /// Adds one frame; returns the estimate of the current object pose.
     pub fn step(&mut self, frame: &TouchFrame) -> Result<StepResult, TrackError> {
+        Ok(self.step_timed(frame)?.0)
+    }
+
+    /// The tactile σ policy of the learnt factors (the default: [`TactileSigma::default_for`]).
+    pub fn with_tactile_sigma(mut self, sigma: TactileSigma) -> Self {
+        self.tactile = LearntTactile::with_sigma(Arc::clone(&self.tactile.model), sigma);
+        self
+    }
+
+    /// [`TouchTracker::step`], with where its wall time went: the image to the pose, every
+    /// stage a robot's loop runs.
+    pub fn step_timed(
+        &mut self,
+        frame: &TouchFrame,
+    ) -> Result<(StepResult, FrameTiming), TrackError> {
+        let entered = Instant::now();
         let tracker_frame = TrackerFrame {
             sensor: frame.sensor,
             contact: false,
@@ -353,6 +384,7 @@ impl TouchTracker {
         // Reject a bad frame before the detector or the feature history change.
         self.tracker.check_frame(&tracker_frame)?;
         let contact = self.contact.observe(frame.image)?;
+        let detected = Instant::now();
         let class = frame.class.unwrap_or(self.class);
         let features = match (contact, self.contact.detector()) {
             (true, Some(d)) => Some(
@@ -365,12 +397,20 @@ impl TouchTracker {
             _ => None,
         };
         self.tactile.push(features, class);
-        Ok(self.tracker.step(
+        let featured = Instant::now();
+        let step = self.tracker.step(
             &TrackerFrame {
                 contact,
                 ..tracker_frame
             },
             &mut self.tactile,
-        )?)
+        )?;
+        let timing = FrameTiming {
+            contact: (detected - entered).as_secs_f64(),
+            features: (featured - detected).as_secs_f64(),
+            tracker: step.stages,
+            total: entered.elapsed().as_secs_f64(),
+        };
+        Ok((step, timing))
     }
 }

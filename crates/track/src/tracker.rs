@@ -444,6 +444,29 @@ pub struct StepResult {
     pub covariance: Option<[[f64; 3]; 3]>,
     /// Whether the step was in contact.
     pub contact: bool,
+    /// Where this step's wall time went.
+    pub stages: StepStages,
+}
+
+/// Wall time of one [`Tracker::step`] by stage (s); together they are the whole call.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct StepStages {
+    /// Checks, gating, the tactile source's measurements (a learnt source runs its network
+    /// here) and the factors built from them.
+    pub factors: f64,
+    /// The consistency check's physics-only tracker (its whole step).
+    pub shadow: f64,
+    /// The iSAM2 update.
+    pub update: f64,
+    /// The estimate read back, the fixed lag's window slid and the current marginal.
+    pub finish: f64,
+}
+
+impl StepStages {
+    /// The whole step (s).
+    pub fn total(&self) -> f64 {
+        self.factors + self.shadow + self.update + self.finish
+    }
 }
 
 /// The online estimator of the object pose.
@@ -916,6 +939,7 @@ impl Tracker {
         tactile: &mut dyn TactileSource,
         force: Option<Vector2>,
     ) -> Result<StepResult, GraphError> {
+        let entered = Instant::now();
         self.check_frame(frame)?;
         if frame.new_episode {
             self.gate.accepted.clear();
@@ -1055,7 +1079,9 @@ impl Tracker {
             g.add(f.clone());
         }
         let start = Instant::now();
+        let factors_seconds = (start - entered).as_secs_f64() - shadow_seconds;
         let report = self.isam.update(&g, &v, &remove)?;
+        let update_seconds = start.elapsed().as_secs_f64();
         self.remember_tactile(
             t,
             &report.factor_ids,
@@ -1095,6 +1121,16 @@ impl Tracker {
             tactile_factors,
             tactile_flagged,
             contact: frame.contact,
+            stages: StepStages {
+                factors: factors_seconds.max(0.0),
+                shadow: shadow_seconds,
+                update: update_seconds,
+                finish: (entered.elapsed().as_secs_f64()
+                    - factors_seconds.max(0.0)
+                    - shadow_seconds
+                    - update_seconds)
+                    .max(0.0),
+            },
         })
     }
 }

@@ -169,19 +169,33 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         args.json,
     )?;
     let modes = touchtrack_track::eval::Mode::ALL;
-    let (fitted_runs, _) = eval::run_modes(&run(Some(params.clone()))?, &modes)?;
+    let fitted_opts = RunOptions {
+        skip_frame_timing: true,
+        ..run(Some(params.clone()))?
+    };
+    let (fitted_runs, _) = eval::run_modes(&fitted_opts, &modes)?;
     let fitted_summary = touchtrack_track::eval::summarize(&fitted_runs);
     out.commit()?;
     let report = args.out.join("report");
     let total = start.elapsed().as_secs_f64();
     if args.json {
-        let doc = json!({
+        let mut doc = json!({
             "out": args.out.display().to_string(),
             "report": report.join("report.html").display().to_string(),
             "seconds": {"simulate": t_sim, "autoencoder": t_ae - t_sim, "transform": t_tf - t_ae, "fit": t_fit - t_tf, "eval": total - t_fit, "total": total},
             "autoencoder": ae, "transform": tf, "fit": theta, "eval": metrics.to_json(),
             "eval_fitted_params": fitted_summary,
         });
+        // The per-frame figures at the top level too, as `eval --json` has them.
+        if let (Some(f), Some(obj)) = (&metrics.frame_timing, doc.as_object_mut()) {
+            if let Ok(serde_json::Value::Object(m)) = serde_json::to_value(f) {
+                obj.extend(m);
+            }
+            obj.insert(
+                "frame_timing_by_shape".into(),
+                serde_json::to_value(&metrics.frame_timing_by_shape)?,
+            );
+        }
         println!("{}", serde_json::to_string_pretty(&doc)?);
     } else {
         println!(

@@ -19,6 +19,7 @@ use touchtrack_learn::model::TactileModel;
 use touchtrack_track::eval::{
     perceive, run_sequence, shape_name, summarize, Mode, SequenceRun, TactileSigma,
 };
+use touchtrack_track::eval::{FrameFigures, FrameTimes};
 use touchtrack_track::tactile_calibration::calibration_by_shape;
 use touchtrack_track::TrackerConfig;
 
@@ -184,6 +185,9 @@ pub struct RunOptions {
     /// them in a staging folder): the paths the report names.
     #[arg(skip)]
     pub final_paths: Option<FinalPaths>,
+    /// Leave out the per-frame timing pass (a caller that has it from another run).
+    #[arg(skip)]
+    pub skip_frame_timing: bool,
 }
 
 /// The paths a report names for its data and model, when they differ from where they are
@@ -318,6 +322,9 @@ pub struct Selection {
     pub friction: BTreeMap<String, f64>,
     /// θ from `--params`, per shape name (`"*"`: any other shape; `None`: the defaults).
     pub params: Option<BTreeMap<String, TrackerParams>>,
+    /// The learnt mode's per-frame wall time, all recordings timed and per shape (filled by
+    /// [`run_modes`] when the learnt mode ran on recordings whose images decide contact).
+    pub frame_timing: Option<(FrameFigures, BTreeMap<String, FrameFigures>)>,
 }
 
 /// The recordings of `opts.split` under `opts.protocol`, at most `opts.max_sequences` per
@@ -398,6 +405,7 @@ pub fn select_recordings(opts: &RunOptions) -> Result<Selection> {
         failed: Vec::new(),
         friction: BTreeMap::new(),
         params: None,
+        frame_timing: None,
     })
 }
 
@@ -782,6 +790,53 @@ impl Prepared {
             .collect()
     }
 
+    /// The learnt mode's per-frame wall time on the recordings `indices` whose images decide
+    /// contact: each tracked once more, online through `TouchTracker`, one at a time on one
+    /// thread (rayon and the network's kernels confined to it), so nothing else runs while a
+    /// frame is timed. `None` without a model or such recordings.
+    pub fn time_frames(
+        &self,
+        params: &(dyn Fn(&Recording) -> TrackerParams + Sync),
+        indices: &[usize],
+        quiet: bool,
+    ) -> Result<Option<(FrameFigures, BTreeMap<String, FrameFigures>)>> {
+        let Some(model) = &self.model else {
+            return Ok(None);
+        };
+        let seqs = &self.selection.recordings;
+        let timed: Vec<usize> = indices
+            .iter()
+            .copied()
+            .filter(|&i| seqs[i].background.is_none())
+            .collect();
+        if timed.is_empty() {
+            return Ok(None);
+        }
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build()?;
+        let pb = progress_bar(timed.len() as u64, "time frames", quiet)?;
+        let mut by_shape: BTreeMap<String, Vec<FrameTimes>> = BTreeMap::new();
+        for &i in &timed {
+            let r = &seqs[i];
+            let mut config = touchtrack_track::eval::tracker_config(r);
+            self.settings.configure(&mut config, r, &params(r));
+            let times = pool
+                .install(|| touchtrack_track::eval::time_frames(r, model, self.sigma, config))
+                .with_context(|| format!("timing the frames of {}", r.id))?;
+            by_shape
+                .entry(shape_name(r.shape.kind()).to_string())
+                .or_default()
+                .push(times);
+            pb.inc(1);
+        }
+        pb.finish_and_clear();
+        let all: Vec<&FrameTimes> = by_shape.values().flatten().collect();
+        let figures = by_shape
+            .iter()
+            .map(|(k, v)| (k.clone(), FrameFigures::of(&v.iter().collect::<Vec<_>>())))
+            .collect();
+        Ok(Some((FrameFigures::of(&all), figures)))
+    }
+
     /// Jobs one [`Prepared::track`] runs.
     pub fn jobs(&self, modes: &[Mode]) -> usize {
         self.perceived.iter().filter(|p| p.is_ok()).count() * modes.len()
@@ -830,8 +885,17 @@ pub fn run_modes(opts: &RunOptions, modes: &[Mode]) -> Result<(Vec<SequenceRun>,
     };
     let pb = progress_bar(prepared.jobs(modes) as u64, "track", opts.json)?;
     let results = prepared.track(modes, &params, None, &pb);
-    let fitted = file.map(|f| f.params_by_shape());
+    let fitted = file.as_ref().map(|f| f.params_by_shape());
     pb.finish_and_clear();
+    let tracked: Vec<usize> = results
+        .iter()
+        .filter(|(_, r)| r.is_ok())
+        .map(|(i, _)| *i)
+        .collect();
+    let timing = match modes.contains(&Mode::Learnt) && !opts.skip_frame_timing {
+        true => prepared.time_frames(&params, &tracked, opts.json)?,
+        false => None,
+    };
     let Prepared {
         model,
         mut selection,
@@ -839,6 +903,7 @@ pub fn run_modes(opts: &RunOptions, modes: &[Mode]) -> Result<(Vec<SequenceRun>,
         ..
     } = prepared;
     let (runs, perceived) = keep_scored(&mut selection, perceived, results)?;
+    selection.frame_timing = timing;
     selection.params = fitted;
     if let (Some(m), true) = (model.as_deref(), modes.contains(&Mode::Learnt)) {
         selection.calibration = calibration_by_shape(&selection.recordings, &perceived, m)?;
@@ -949,7 +1014,7 @@ pub fn modes_of(names: &[ModeName]) -> Vec<Mode> {
 }
 
 /// What the metrics mean, for the JSON and the report.
-pub const METRICS_DOC: &str = "Final-step values over sequences (median, IQR). rmse_trans_mm: smoothed Euclidean translation RMSE over the whole trajectory as held after the last step (mm); rmse_trans_axis_mm: the paper's per-axis figure sqrt(mean of dx² and dy² pooled) (mm, √2 smaller for isotropic errors); rmse_rot_deg: smoothed wrapped rotation RMSE (deg); causal_*: RMSE over the sequence of the pose of step t as estimated at step t; runtime_ms: wall time of each incremental update (add factors + iSAM2 update + current estimate, + marginalisation with --fixed-lag). The error-over-time curve of a sequence longer than 2000 steps is scored about 2000 times, held in between; final values are exact.";
+pub const METRICS_DOC: &str = "Final-step values over sequences (median, IQR). rmse_trans_mm: smoothed Euclidean translation RMSE over the whole trajectory as held after the last step (mm); rmse_trans_axis_mm: the paper's per-axis figure sqrt(mean of dx² and dy² pooled) (mm, √2 smaller for isotropic errors); rmse_rot_deg: smoothed wrapped rotation RMSE (deg); causal_*: RMSE over the sequence of the pose of step t as estimated at step t; runtime_ms: wall time of the solver's part of each step only — the iSAM2 update, reading the current estimate, the fixed lag's window slid, and the tactile consistency check's physics-only step — measured while the modes run in parallel; not perception, the network or factor construction: frame_ms_* is the whole frame (frame_timing_doc). The error-over-time curve of a sequence longer than 2000 steps is scored about 2000 times, held in between; final values are exact.";
 
 /// One scored recording: its id, and the episodes it was composed of.
 #[derive(Clone, Debug, serde::Serialize)]
@@ -1022,7 +1087,19 @@ pub struct EvalMetrics {
     pub params_file: Option<String>,
     /// θ per shape (`"*"`: any other shape).
     pub params: Option<BTreeMap<String, TrackerParams>>,
+    /// The learnt mode's per-frame wall time over every recording timed (`frame_ms_*`,
+    /// `update_ms_contact_*`, `stages_ms_contact`: see [`FRAME_TIMING_DOC`]).
+    #[serde(flatten)]
+    pub frame_timing: Option<FrameFigures>,
+    /// The same per shape.
+    pub frame_timing_by_shape: BTreeMap<String, FrameFigures>,
+    /// What the per-frame figures cover (absent without them).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub frame_timing_doc: Option<&'static str>,
 }
+
+/// What the per-frame figures measure.
+pub const FRAME_TIMING_DOC: &str = "Per-frame wall time of the learnt mode, from TouchTracker::step being called with a decoded image to the pose returned: contact detection, features, the transform network on the step's pairs and the factors (stage 'factors', with gating), the tactile consistency check ('shadow'), the iSAM2 update, the estimate and marginal ('finish'). Each timed recording is tracked once more after the modes, alone, on one thread (rayon and the network confined to it); the class is not given (the shape's is used, as online). ms; stages_ms_contact holds [median, p99] over contact frames.";
 
 impl EvalMetrics {
     /// As JSON, keys sorted (the files' and `--json`'s form).
@@ -1083,6 +1160,13 @@ pub fn metrics_json(runs: &[SequenceRun], selection: &Selection, opts: &RunOptio
         metrics: METRICS_DOC,
         summary: summarize(runs),
         tactile_calibration: selection.calibration.clone(),
+        frame_timing: selection.frame_timing.as_ref().map(|(all, _)| all.clone()),
+        frame_timing_by_shape: selection
+            .frame_timing
+            .as_ref()
+            .map(|(_, s)| s.clone())
+            .unwrap_or_default(),
+        frame_timing_doc: selection.frame_timing.as_ref().map(|_| FRAME_TIMING_DOC),
     }
 }
 
@@ -1169,6 +1253,22 @@ pub fn print_table(metrics: &EvalMetrics) {
         summary.runtime_ms_contact_median,
         summary.runtime_ms_contact_p99,
     );
+    if let Some(f) = &metrics.frame_timing {
+        println!(
+            "per frame, image to pose (learnt, one thread): median {:.2} ms, p99 {:.2} ms, max {:.2} ms over {} frames; in contact median {:.2} ms, p99 {:.2} ms, max {:.2} ms ({} frames)",
+            f.frame_ms_median, f.frame_ms_p99, f.frame_ms_max, f.timed_frames,
+            f.frame_ms_contact_median, f.frame_ms_contact_p99, f.frame_ms_contact_max, f.timed_contact_frames,
+        );
+        let stages: Vec<String> = f
+            .stages_ms_contact
+            .iter()
+            .map(|(k, [m, p])| format!("{k} {m:.3}/{p:.3}"))
+            .collect();
+        println!(
+            "  in contact by stage, median/p99 ms: {}",
+            stages.join(", ")
+        );
+    }
     let flagged = flagged_streams(metrics);
     if !flagged.is_empty() {
         println!(

@@ -66,6 +66,7 @@ small {{ color: #666; }}
 <tr><th>shape</th><th>mode</th><th>sequences</th><th>smoothed trans (mm)</th><th>per-axis (mm)</th><th>smoothed rot (deg)</th><th>causal trans (mm)</th><th>causal rot (deg)</th></tr>
 {rows}</table>
 {flagged}<p>Update time: median {med:.3} ms, p99 {p99:.3} ms, max {max:.3} ms over {updates} updates.</p>
+{frames}
 <p><small>{doc}</small></p>
 <h2>Plots</h2>
 {figs}
@@ -108,12 +109,39 @@ window.addEventListener('load', function () {{
         seqs = metrics.sequences,
         rows = rows,
         flagged = flagged_html(metrics),
+        frames = frame_timing_html(metrics),
         med = metrics.summary.runtime_ms_median,
         p99 = metrics.summary.runtime_ms_p99,
         max = metrics.summary.runtime_ms_max,
         updates = metrics.summary.updates,
         doc = esc(METRICS_DOC),
         figs = figs,
+    )
+}
+
+/// The per-frame wall time, image to pose, all frames and contact frames, and by stage.
+fn frame_timing_html(metrics: &EvalMetrics) -> String {
+    let Some(all) = &metrics.frame_timing else {
+        return String::new();
+    };
+    let row = |name: &str, f: &touchtrack_track::eval::FrameFigures| {
+        let stage = |k: &str| f.stages_ms_contact.get(k).map_or(f64::NAN, |s| s[0]);
+        format!(
+            "<tr><td>{}</td><td>{}</td><td>{:.2} / {:.2} / {:.2}</td><td>{}</td><td>{:.2} / {:.2} / {:.2}</td><td>{:.3}</td><td>{:.3}</td><td>{:.3}</td><td>{:.3}</td><td>{:.3}</td><td>{:.3}</td></tr>\n",
+            esc(name), f.timed_frames,
+            f.frame_ms_median, f.frame_ms_p99, f.frame_ms_max,
+            f.timed_contact_frames,
+            f.frame_ms_contact_median, f.frame_ms_contact_p99, f.frame_ms_contact_max,
+            stage("contact"), stage("features"), stage("factors"), stage("shadow"), stage("update"), stage("finish"),
+        )
+    };
+    let mut rows = row("all", all);
+    for (shape, f) in &metrics.frame_timing_by_shape {
+        rows.push_str(&row(shape, f));
+    }
+    format!(
+        "<h2>Per frame, image to pose (learnt mode, one thread)</h2>\n<table>\n<tr><th>shape</th><th>frames</th><th>all: median / p99 / max (ms)</th><th>contact frames</th><th>contact: median / p99 / max (ms)</th><th>contact detection</th><th>features</th><th>network + factors</th><th>consistency check</th><th>update</th><th>estimate</th></tr>\n{rows}</table>\n<p><small>Stage columns: median over contact frames (ms). {}</small></p>\n",
+        esc(crate::commands::eval::FRAME_TIMING_DOC)
     )
 }
 
