@@ -469,6 +469,9 @@ pub fn time_frames(
     Ok(out)
 }
 
+/// One stage's seconds of a frame.
+type Stage = dyn Fn(&FrameTiming) -> f64;
+
 /// Per-frame wall time (ms) over frames, all and in contact, and by stage.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct FrameFigures {
@@ -514,7 +517,7 @@ impl FrameFigures {
         let total = ms(&all, &|t| t.total);
         let total_contact = ms(&contact, &|t| t.total);
         let update_contact = ms(&contact, &|t| t.tracker.update);
-        let stages: [(&str, &dyn Fn(&FrameTiming) -> f64); 6] = [
+        let stages: [(&str, &Stage); 6] = [
             ("contact", &|t| t.contact),
             ("features", &|t| t.features),
             ("factors", &|t| t.tracker.factors),
