@@ -66,7 +66,10 @@ pub use paper::{
     parse_shape, read_paper_split, write_paper_episode, MeanStdImage, ObjectFile, PaperEpisode,
     PaperPoses, PaperSplit, MEAN_STD_IMG, OBJECT_FILE,
 };
-pub use pushlog::{check_setup, read_push_log, write_push_log, ObjectSpec, PushLog, PushLogFormat};
+pub use pushlog::{
+    check_push_log_streams, check_setup, read_push_log, write_push_log, ObjectSpec, PushLog,
+    PushLogFormat,
+};
 pub use recording::{open, ContactSource, Dataset, Layout, OpenOptions, Recording};
 pub use seq::{find_seq_files, read_seq, write_seq, SeqOnDisk, SeqRecord, SEQ_FORMAT};
 pub use splits::{classes_shown, fingerprint, Provenance, Split, SplitRule};

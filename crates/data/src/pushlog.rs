@@ -33,6 +33,9 @@ pub enum PushLogFormat {
     MitPush,
     /// touchtrack's own pushing-log JSON.
     PushLog,
+    /// An MCAP recording's topics (read by `touchtrack-ros`; the object and probe come from
+    /// the caller, as for MIT Push).
+    Mcap,
 }
 
 impl PushLogFormat {
@@ -41,6 +44,7 @@ impl PushLogFormat {
         match self {
             PushLogFormat::MitPush => "mit-push",
             PushLogFormat::PushLog => "push-log",
+            PushLogFormat::Mcap => "mcap",
         }
     }
 }
@@ -168,7 +172,7 @@ pub fn read_push_log(path: &Path) -> Result<PushLog, DatasetError> {
         PushLogFormat::MitPush
     };
     let (object, probe_radius) = match format {
-        PushLogFormat::MitPush => (None, None),
+        PushLogFormat::MitPush | PushLogFormat::Mcap => (None, None),
         PushLogFormat::PushLog => {
             let object: ObjectSpec = serde_json::from_value(map["object"].clone())
                 .map_err(|e| invalid(path, format!("\"object\": {e}")))?;
@@ -241,6 +245,21 @@ pub fn read_push_log(path: &Path) -> Result<PushLog, DatasetError> {
         wrench,
         contact,
     })
+}
+
+/// The checks [`read_push_log`] makes on a log's streams, for logs read from other
+/// containers: both pose streams non-empty, and magnitudes, rates and jumps a tabletop push
+/// can have (the problem names the stream and row).
+pub fn check_push_log_streams(log: &PushLog) -> Result<(), String> {
+    for (name, len) in [
+        (TIP_POSE, log.tip.len()),
+        (OBJECT_POSE, log.object_pose.len()),
+    ] {
+        if len == 0 {
+            return Err(format!("stream \"{name}\" is empty"));
+        }
+    }
+    check_streams(&log.tip, &log.object_pose, &log.wrench)
 }
 
 /// The rows of one stream: arrays of `width` finite numbers, times strictly increasing.
@@ -522,6 +541,12 @@ pub fn write_push_log(
     log: &PushLog,
     format: PushLogFormat,
 ) -> Result<(), DatasetError> {
+    if format == PushLogFormat::Mcap {
+        return Err(invalid(
+            path,
+            "MCAP recordings are written by touchtrack-ros, not as JSON",
+        ));
+    }
     let mut map = serde_json::Map::new();
     if format == PushLogFormat::PushLog {
         let object = log

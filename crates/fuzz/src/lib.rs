@@ -45,11 +45,13 @@ pub enum Reader {
     GraphJson,
     /// `read_push_log` and `track_log` (MIT Push JSON and push logs).
     PushLog,
+    /// `touchtrack_ros::pushlog::read_push_log` (an MCAP recording: container, schemas, CDR).
+    Mcap,
 }
 
 impl Reader {
     /// Every reader.
-    pub const ALL: [Reader; 13] = [
+    pub const ALL: [Reader; 14] = [
         Reader::G2o,
         Reader::SeqJson,
         Reader::PaperJson,
@@ -63,6 +65,7 @@ impl Reader {
         Reader::MeanStdJson,
         Reader::GraphJson,
         Reader::PushLog,
+        Reader::Mcap,
     ];
 
     /// Its name on the command line and in the corpus.
@@ -81,6 +84,7 @@ impl Reader {
             Reader::MeanStdJson => "mean-std-json",
             Reader::GraphJson => "graph-json",
             Reader::PushLog => "push-log",
+            Reader::Mcap => "mcap",
         }
     }
 
@@ -192,6 +196,10 @@ impl Scratch {
             }
             Reader::GraphJson => {
                 let _ = touchtrack_data::GraphDataset::read(&write("graph.json")?);
+            }
+            Reader::Mcap => {
+                let topics = touchtrack_ros::pushlog::Topics::written();
+                let _ = touchtrack_ros::pushlog::read_push_log(&write("push.mcap")?, &topics);
             }
             Reader::PushLog => {
                 // Read, then track: the tracker must refuse what the reader lets through.
@@ -392,6 +400,9 @@ EDGE_SE2 2 3 1 0 1.5707963267948966 100 0 0 100 0 1000\nEDGE_SE2 3 0 1 0 1.57079
         touchtrack_data::write_push_log(&f, &log, format)?;
         put("push-log", name, &std::fs::read(&f)?)?;
     }
+    let f = tmp.path().join("push.mcap");
+    touchtrack_ros::pushlog::write_push_log(&f, &log)?;
+    put("mcap", "push.mcap", &std::fs::read(&f)?)?;
     let sdf = tmp.path().join("sdf.json");
     touchtrack_geometry::SdfGrid::from_shape(&Shape::PAPER_DISC, 0.02, 0.02)?
         .write_json(&sdf, touchtrack_io::Overwrite::Refuse)?;

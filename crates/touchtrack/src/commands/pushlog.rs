@@ -178,12 +178,22 @@ pub enum PhysicsChoice {
 /// `touchtrack track-log`.
 #[derive(Args, Debug)]
 pub struct TrackLogArgs {
-    /// Log files (MIT Push JSON or push-log JSON), or folders of them.
+    /// Log files (MIT Push JSON, push-log JSON or MCAP recordings), or folders of them.
     #[arg(required = true)]
     pub logs: Vec<PathBuf>,
-    /// Output folder: per log trajectory.csv, metrics.json, overlay.png; summary.json.
+    /// Output folder: per log trajectory.csv, metrics.json, overlay.png (and estimate.mcap
+    /// with --mcap); summary.json.
     #[arg(long)]
     pub out: PathBuf,
+    /// Which MCAP topics are which stream: `object=/topic,tip=/topic[,wrench=/topic][,contact=/topic]`
+    /// (PoseStamped, TransformStamped or PoseWithCovarianceStamped poses, WrenchStamped,
+    /// std_msgs/Bool). Default: the topics `simulate-push --format mcap` writes.
+    #[arg(long)]
+    pub topics: Option<String>,
+    /// Also write each log's estimate as `<name>/estimate.mcap` (ROS 2 messages for Foxglove
+    /// or Rerun: smoothed pose with covariance, causal pose, motion capture, probe, contact).
+    #[arg(long)]
+    pub mcap: bool,
     /// Print the summary as JSON on stdout.
     #[arg(long)]
     pub json: bool,
@@ -278,7 +288,9 @@ pub fn log_files(inputs: &[PathBuf]) -> Result<Vec<PathBuf>> {
             let mut found: Vec<PathBuf> = std::fs::read_dir(p)
                 .with_context(|| format!("{}", p.display()))?
                 .filter_map(|e| e.ok().map(|e| e.path()))
-                .filter(|f| f.extension().is_some_and(|x| x == "json") && f.is_file())
+                .filter(|f| {
+                    f.extension().is_some_and(|x| x == "json" || x == "mcap") && f.is_file()
+                })
                 .collect();
             if found.is_empty() {
                 bail!("{}: no .json logs in this folder", p.display());
@@ -396,7 +408,17 @@ fn track_one(
     file: &Path,
     warnings: &mut Vec<String>,
 ) -> Result<(PushLog, LogTrackOptions, LogRun)> {
-    let log = read_push_log(file)?;
+    let log = if file.extension().is_some_and(|x| x == "mcap") {
+        let topics = match args.topics.as_deref() {
+            Some(t) => touchtrack_ros::pushlog::Topics::parse(t).map_err(anyhow::Error::msg)?,
+            None => touchtrack_ros::pushlog::Topics::written(),
+        };
+        let read = touchtrack_ros::pushlog::read_push_log(file, &topics)?;
+        warnings.extend(read.notes);
+        read.log
+    } else {
+        read_push_log(file)?
+    };
     if let Some(p) = &args.estimator.params {
         if !args.estimator.allow_overlap
             && touchtrack_data::TrackerParamsFile::read(p)?.saw_log(&log)
@@ -476,7 +498,7 @@ pub fn run_track_log(args: &TrackLogArgs) -> Result<i32> {
     let n_failed = outcomes.len() - runs.len();
     let summary = summarise(&runs);
     write_dir(&args.out, overwrite, |dir| {
-        write_outcomes(dir, &outcomes, &summary)
+        write_outcomes(dir, &outcomes, &summary, args.mcap)
     })?;
     let table = summary_text(&outcomes, &summary);
     // With --json, stdout is the JSON alone and the table goes to stderr.
@@ -491,11 +513,38 @@ pub fn run_track_log(args: &TrackLogArgs) -> Result<i32> {
     Ok(if n_failed > 0 { SOME_FAILED } else { 0 })
 }
 
+/// A tracked log's estimate for viewers (`touchtrack_ros::viewer`).
+fn write_estimate_mcap(path: &Path, run: &LogRun) -> Result<()> {
+    let pick = |m: LogMethod| {
+        let k = LogMethod::ALL.iter().position(|x| *x == m).unwrap_or(0);
+        &run.trajectories[k]
+    };
+    let covariance: Vec<Option<[[f64; 3]; 3]>> = run
+        .smoothed_covariance
+        .iter()
+        .map(|c| c.map(|m| std::array::from_fn(|r| std::array::from_fn(|k| m[(r, k)]))))
+        .collect();
+    touchtrack_ros::viewer::write_tracked(
+        path,
+        &touchtrack_ros::viewer::TrackedLog {
+            times: &run.timeline.times,
+            smoothed: pick(LogMethod::Smoothed),
+            smoothed_covariance: &covariance,
+            causal: pick(LogMethod::Causal),
+            truth: &run.timeline.truth,
+            probe: &run.timeline.tip,
+            contact: &run.contact,
+        },
+    )?;
+    Ok(())
+}
+
 /// Per tracked log `<name>/{trajectory.csv,metrics.json,overlay.png}`, and `summary.json`.
 fn write_outcomes(
     dir: &Path,
     outcomes: &[LogOutcome],
     summary: &[touchtrack_track::pushlog::MethodSummary],
+    mcap: bool,
 ) -> Result<()> {
     for o in outcomes {
         let Ok((log, opts, run)) = &o.result else {
@@ -510,6 +559,9 @@ fn write_outcomes(
         )?;
         let png = crate::commands::plots::push_overlay_plot(&opts.outline, run, &o.name)?;
         touchtrack_data::write_atomic(&sub.join("overlay.png"), &png)?;
+        if mcap {
+            write_estimate_mcap(&sub.join("estimate.mcap"), run)?;
+        }
     }
     touchtrack_data::write_atomic(
         &dir.join("summary.json"),
@@ -694,6 +746,12 @@ pub enum LogFormatChoice {
     PushLog,
     /// Both.
     Both,
+    /// MCAP recordings with ROS 2 messages (`mcap/push_%04d.mcap`: PoseStamped on
+    /// `/object/pose` and `/tip/pose`, WrenchStamped on `/ft/wrench`); the object and probe
+    /// are not in the file.
+    Mcap,
+    /// All three.
+    All,
 }
 
 /// `touchtrack simulate-push`.
@@ -772,10 +830,13 @@ pub fn run_simulate_push(args: &SimulatePushArgs) -> Result<()> {
     };
     let mit = (PushLogFormat::MitPush, "mit-push");
     let ours = (PushLogFormat::PushLog, "push-log");
+    let mcap = (PushLogFormat::Mcap, "mcap");
     let formats: &[(PushLogFormat, &str)] = match args.format {
         LogFormatChoice::MitPush => &[mit],
         LogFormatChoice::PushLog => &[ours],
         LogFormatChoice::Both => &[mit, ours],
+        LogFormatChoice::Mcap => &[mcap],
+        LogFormatChoice::All => &[mit, ours, mcap],
     };
     write_dir(&args.out, overwrite, |dir| {
         let mut worlds = Vec::new();
@@ -784,7 +845,13 @@ pub fn run_simulate_push(args: &SimulatePushArgs) -> Result<()> {
             for (format, sub) in formats {
                 let d = dir.join(sub);
                 std::fs::create_dir_all(&d)?;
-                write_push_log(&d.join(format!("push_{k:04}.json")), &sim.log, *format)?;
+                match format {
+                    PushLogFormat::Mcap => touchtrack_ros::pushlog::write_push_log(
+                        &d.join(format!("push_{k:04}.mcap")),
+                        &sim.log,
+                    )?,
+                    _ => write_push_log(&d.join(format!("push_{k:04}.json")), &sim.log, *format)?,
+                }
             }
             worlds.push(serde_json::json!({
                 "push": k,

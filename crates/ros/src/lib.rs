@@ -1,0 +1,56 @@
+//! Robot recordings in and out, in pure Rust (no C build): the MCAP container
+//! ([`mcap`]: records read one at a time, so memory stays bounded by the largest message, not
+//! the file), ROS 2 message definitions as MCAP schemas carry them ([`msg`]: the `ros2msg`
+//! text with its dependencies), the CDR encoding of their messages ([`cdr`]: any message
+//! decoded from its definition into a [`msg::Value`] tree, none hard-coded), push logs read
+//! from the standard messages of named topics ([`pushlog`]) and estimates written back as
+//! standard messages for Foxglove and Rerun ([`viewer`]).
+//!
+//! Written by hand: the crates that read MCAP pull in a derive framework and C compression
+//! libraries by default, and none decodes ROS messages from their definitions. Compressed
+//! chunks (zstd, lz4) are refused with a clear error naming the file and the offset; ROS 1
+//! bags are not read yet.
+
+#![warn(missing_docs)]
+
+pub mod cdr;
+pub mod mcap;
+pub mod msg;
+pub mod pushlog;
+pub mod viewer;
+
+use std::path::PathBuf;
+
+/// Errors reading or writing robot recordings.
+#[derive(Debug, thiserror::Error)]
+pub enum RosError {
+    /// The file could not be read or written.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// The file is not what it should be, at a byte offset.
+    #[error("{path}: at byte {offset}: {problem}")]
+    Malformed {
+        /// The file.
+        path: PathBuf,
+        /// Where.
+        offset: u64,
+        /// What is wrong.
+        problem: String,
+    },
+    /// A message definition or a message that cannot be decoded.
+    #[error("{0}")]
+    Message(String),
+    /// What the recording holds does not make a push log.
+    #[error("{path}: {problem}")]
+    Content {
+        /// The file.
+        path: PathBuf,
+        /// What is missing or wrong.
+        problem: String,
+    },
+}

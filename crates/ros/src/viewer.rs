@@ -1,0 +1,170 @@
+//! Estimates written for viewers: one MCAP per tracked log with standard ROS 2 messages that
+//! Foxglove and Rerun read — the smoothed estimate with its covariance
+//! (`geometry_msgs/msg/PoseWithCovarianceStamped`), the causal estimate, the motion capture and
+//! the probe (`geometry_msgs/msg/PoseStamped`), the contact flag (`std_msgs/msg/Bool`) — and
+//! the definitions (`ros2msg`) those messages are written with.
+
+use crate::cdr::Encoder;
+use crate::mcap::McapWriter;
+use crate::RosError;
+use std::path::Path;
+use touchtrack_geometry::Pose2;
+
+const SEPARATOR: &str =
+    "================================================================================\n";
+
+const HEADER: &str = "MSG: std_msgs/Header\nbuiltin_interfaces/Time stamp\nstring frame_id\n";
+const TIME: &str = "MSG: builtin_interfaces/Time\nint32 sec\nuint32 nanosec\n";
+const POSE: &str = "MSG: geometry_msgs/Pose\nPoint position\nQuaternion orientation\n";
+const POINT: &str = "MSG: geometry_msgs/Point\nfloat64 x\nfloat64 y\nfloat64 z\n";
+const QUATERNION: &str =
+    "MSG: geometry_msgs/Quaternion\nfloat64 x 0\nfloat64 y 0\nfloat64 z 0\nfloat64 w 1\n";
+const VECTOR3: &str = "MSG: geometry_msgs/Vector3\nfloat64 x\nfloat64 y\nfloat64 z\n";
+
+fn definition(own: &str, deps: &[&str]) -> String {
+    let mut s = own.to_string();
+    for d in deps {
+        s.push_str(SEPARATOR);
+        s.push_str(d);
+    }
+    s
+}
+
+/// `geometry_msgs/msg/PoseStamped`, as `ros2 bag` stores it.
+pub const POSE_STAMPED: &str = "std_msgs/Header header\nPose pose\n\
+================================================================================\n\
+MSG: std_msgs/Header\nbuiltin_interfaces/Time stamp\nstring frame_id\n\
+================================================================================\n\
+MSG: builtin_interfaces/Time\nint32 sec\nuint32 nanosec\n\
+================================================================================\n\
+MSG: geometry_msgs/Pose\nPoint position\nQuaternion orientation\n\
+================================================================================\n\
+MSG: geometry_msgs/Point\nfloat64 x\nfloat64 y\nfloat64 z\n\
+================================================================================\n\
+MSG: geometry_msgs/Quaternion\nfloat64 x 0\nfloat64 y 0\nfloat64 z 0\nfloat64 w 1\n";
+
+/// `geometry_msgs/msg/PoseWithCovarianceStamped`.
+pub fn pose_with_covariance_stamped() -> String {
+    definition(
+        "std_msgs/Header header\nPoseWithCovariance pose\n",
+        &[
+            HEADER,
+            TIME,
+            "MSG: geometry_msgs/PoseWithCovariance\nPose pose\nfloat64[36] covariance\n",
+            POSE,
+            POINT,
+            QUATERNION,
+        ],
+    )
+}
+
+/// `geometry_msgs/msg/WrenchStamped`.
+pub fn wrench_stamped() -> String {
+    definition(
+        "std_msgs/Header header\nWrench wrench\n",
+        &[
+            HEADER,
+            TIME,
+            "MSG: geometry_msgs/Wrench\nVector3 force\nVector3 torque\n",
+            VECTOR3,
+        ],
+    )
+}
+
+/// `std_msgs/msg/Bool`.
+pub const BOOL: &str = "bool data\n";
+
+/// What one tracked log holds, per step, for the viewer file.
+pub struct TrackedLog<'a> {
+    /// Step times (s, the log's clock).
+    pub times: &'a [f64],
+    /// The smoothed estimate.
+    pub smoothed: &'a [Pose2],
+    /// Its covariance `[x, y, θ]` (tangent space), where known.
+    pub smoothed_covariance: &'a [Option<[[f64; 3]; 3]>],
+    /// The causal estimate.
+    pub causal: &'a [Pose2],
+    /// The motion capture, where there is a row.
+    pub truth: &'a [Option<Pose2>],
+    /// The probe.
+    pub probe: &'a [Pose2],
+    /// The contact decision.
+    pub contact: &'a [bool],
+}
+
+/// Seconds → nanoseconds for MCAP log times (clamped at 0).
+fn nanos(t: f64) -> u64 {
+    (t.max(0.0) * 1e9).round() as u64
+}
+
+fn pose_stamped(time: f64, p: &Pose2) -> Vec<u8> {
+    let mut e = Encoder::new();
+    e.header(time, "world").planar_pose(p.x, p.y, p.theta);
+    e.finish()
+}
+
+/// Writes `log` as an MCAP at `path` (atomically: a temporary file renamed).
+pub fn write_tracked(path: &Path, log: &TrackedLog) -> Result<(), RosError> {
+    let mut w = McapWriter::create(path, "ros2")?;
+    let pwc = pose_with_covariance_stamped();
+    let smoothed = w.add_channel(
+        "/touchtrack/smoothed",
+        "geometry_msgs/msg/PoseWithCovarianceStamped",
+        &pwc,
+    )?;
+    let causal = w.add_channel(
+        "/touchtrack/causal",
+        "geometry_msgs/msg/PoseStamped",
+        POSE_STAMPED,
+    )?;
+    let truth = w.add_channel(
+        "/touchtrack/mocap",
+        "geometry_msgs/msg/PoseStamped",
+        POSE_STAMPED,
+    )?;
+    let probe = w.add_channel(
+        "/touchtrack/probe",
+        "geometry_msgs/msg/PoseStamped",
+        POSE_STAMPED,
+    )?;
+    let contact = w.add_channel("/touchtrack/contact", "std_msgs/msg/Bool", BOOL)?;
+    for (k, &t) in log.times.iter().enumerate() {
+        let ns = nanos(t);
+        if let Some(p) = log.smoothed.get(k) {
+            let mut e = Encoder::new();
+            e.header(t, "world").planar_pose(p.x, p.y, p.theta);
+            // 6×6 row-major over (x, y, z, roll, pitch, yaw): the planar block where known.
+            let c = log.smoothed_covariance.get(k).copied().flatten();
+            let idx = [0usize, 1, 5];
+            for r in 0..6 {
+                for col in 0..6 {
+                    let v = match (
+                        c,
+                        idx.iter().position(|&i| i == r),
+                        idx.iter().position(|&i| i == col),
+                    ) {
+                        (Some(c), Some(a), Some(b)) => c[a][b],
+                        _ => 0.0,
+                    };
+                    e.f64(v);
+                }
+            }
+            w.write(smoothed, ns, &e.finish())?;
+        }
+        if let Some(p) = log.causal.get(k) {
+            w.write(causal, ns, &pose_stamped(t, p))?;
+        }
+        if let Some(Some(p)) = log.truth.get(k) {
+            w.write(truth, ns, &pose_stamped(t, p))?;
+        }
+        if let Some(p) = log.probe.get(k) {
+            w.write(probe, ns, &pose_stamped(t, p))?;
+        }
+        if let Some(&c) = log.contact.get(k) {
+            let mut e = Encoder::new();
+            e.bool(c);
+            w.write(contact, ns, &e.finish())?;
+        }
+    }
+    w.finish()
+}

@@ -1,0 +1,226 @@
+//! Robot recordings in MCAP: a simulated push written as MCAP tracks as its push-log JSON
+//! does; the estimate goes back out as MCAP; a truncated recording is refused with its file
+//! and offset while the rest of the batch is tracked; a stream without headers takes the
+//! receive time.
+
+mod common;
+
+use common::{bin, temp_dir};
+use touchtrack_geometry::{ObjectOutline, OutlineBase, Polygon, Pose2, Vector2};
+use touchtrack_ros::mcap::{Item, McapReader};
+use touchtrack_ros::pushlog::{read_push_log, write_push_log, Topics};
+use touchtrack_sim::{simulate_push, PushSpec};
+
+const SQUARE: &str = "--vertices=-0.0495,-0.0495,0.0495,-0.0495,0.0495,0.0495,-0.0495,0.0495";
+
+fn square() -> ObjectOutline {
+    let h = 0.0495;
+    let v = [(-h, -h), (h, -h), (h, h), (-h, h)].map(|(x, y)| Vector2::new(x, y));
+    ObjectOutline::sharp(OutlineBase::Polygon(Polygon::new(&v).unwrap()))
+}
+
+fn json(path: &std::path::Path) -> serde_json::Value {
+    serde_json::from_slice(&std::fs::read(path).unwrap()).unwrap()
+}
+
+#[test]
+fn an_mcap_push_tracks_as_its_json_and_the_estimate_goes_out_as_mcap() {
+    let d = temp_dir("mcap", "round-trip");
+    let pushes = d.join("pushes");
+    let o = bin()
+        .args([
+            "simulate-push",
+            "--pushes",
+            "2",
+            "--seed",
+            "77",
+            "--format",
+            "all",
+            "--out",
+        ])
+        .arg(&pushes)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let track = |input: &str, out: &str, extra: &[&str]| {
+        let o = bin()
+            .arg("track-log")
+            .arg(pushes.join(input))
+            .args(extra)
+            .arg("--out")
+            .arg(d.join(out))
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        json(&d.join(out).join("summary.json"))
+    };
+    let from_json = track("push-log", "json", &[]);
+    let shape = [
+        "--shape",
+        "polygon",
+        SQUARE,
+        "--probe-radius",
+        "0.00475",
+        "--mcap",
+    ];
+    let from_mcap = track("mcap", "mcap", &shape);
+    for k in 0..2 {
+        let (a, b) = (
+            &from_json["logs"][k]["metrics"],
+            &from_mcap["logs"][k]["metrics"],
+        );
+        for m in ["smoothed", "causal", "open-loop"] {
+            for f in ["trans_rmse_mm", "rot_rmse_deg"] {
+                let (x, y) = (
+                    a["methods"][m][f].as_f64().unwrap(),
+                    b["methods"][m][f].as_f64().unwrap(),
+                );
+                assert!(
+                    (x - y).abs() <= 1e-6 * x.abs().max(1e-3),
+                    "{k} {m} {f}: {x} vs {y}"
+                );
+            }
+        }
+        // Every estimate agrees to a nanometre (the library, not the CSV's six decimals).
+        let json_log =
+            touchtrack_data::read_push_log(&pushes.join(format!("push-log/push_{k:04}.json")))
+                .unwrap();
+        let mcap_log = read_push_log(
+            &pushes.join(format!("mcap/push_{k:04}.mcap")),
+            &Topics::written(),
+        )
+        .unwrap()
+        .log;
+        let opts = touchtrack_track::pushlog::LogTrackOptions::new(square(), 0.00475);
+        let (ra, rb) = (
+            touchtrack_track::pushlog::track_log(&json_log, &opts).unwrap(),
+            touchtrack_track::pushlog::track_log(&mcap_log, &opts).unwrap(),
+        );
+        for (ta, tb) in ra.trajectories.iter().zip(&rb.trajectories) {
+            assert_eq!(ta.len(), tb.len());
+            for (pa, pb) in ta.iter().zip(tb) {
+                assert!(
+                    (pa.x - pb.x).abs() < 1e-9 && (pa.y - pb.y).abs() < 1e-9,
+                    "{pa:?} vs {pb:?}"
+                );
+                assert!((pa.theta - pb.theta).abs() < 1e-9);
+            }
+        }
+        // The estimate for viewers: five channels, one smoothed pose per step.
+        let mut r =
+            McapReader::open(&d.join("mcap").join(format!("push_{k:04}/estimate.mcap"))).unwrap();
+        let (mut channels, mut messages) = (Vec::new(), 0);
+        while let Some(item) = r.next_item().unwrap() {
+            match item {
+                Item::Channel(c) => channels.push(c.topic),
+                Item::Message(_) => messages += 1,
+                Item::Schema(_) => {}
+            }
+        }
+        assert_eq!(channels.len(), 5, "{channels:?}");
+        assert!(messages > 1000);
+    }
+    std::fs::remove_dir_all(&d).ok();
+}
+
+#[test]
+fn a_truncated_recording_is_named_and_the_batch_goes_on() {
+    let d = temp_dir("mcap", "truncated");
+    let pushes = d.join("pushes");
+    let o = bin()
+        .args([
+            "simulate-push",
+            "--pushes",
+            "2",
+            "--seed",
+            "3",
+            "--format",
+            "mcap",
+            "--out",
+        ])
+        .arg(&pushes)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let cut = pushes.join("mcap").join("push_0001.mcap");
+    let bytes = std::fs::read(&cut).unwrap();
+    std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
+    let o = bin()
+        .arg("track-log")
+        .arg(pushes.join("mcap"))
+        .args([
+            "--shape",
+            "polygon",
+            SQUARE,
+            "--probe-radius",
+            "0.00475",
+            "--json",
+            "--out",
+        ])
+        .arg(d.join("out"))
+        .output()
+        .unwrap();
+    assert_eq!(
+        o.status.code(),
+        Some(2),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(
+        (v["n_scored"].as_u64(), v["n_failed"].as_u64()),
+        (Some(1), Some(1))
+    );
+    let err = v["logs"][1]["error"].as_str().unwrap();
+    assert!(
+        err.contains("push_0001.mcap") && err.contains("at byte") && err.contains("truncated"),
+        "{err}"
+    );
+    std::fs::remove_dir_all(&d).ok();
+}
+
+#[test]
+fn topics_are_checked_and_a_headerless_stream_takes_the_receive_time() {
+    let d = temp_dir("mcap", "topics");
+    let mut sim = simulate_push(&PushSpec::mit_push_like(square(), 0.00475), 5);
+    sim.log.contact = Some(
+        sim.log
+            .tip
+            .iter()
+            .zip(&sim.touching)
+            .map(|((t, _), c)| (*t, *c))
+            .collect(),
+    );
+    let path = d.join("push.mcap");
+    write_push_log(&path, &sim.log).unwrap();
+    let read = read_push_log(&path, &Topics::written()).unwrap();
+    assert_eq!(read.log.tip.len(), sim.log.tip.len());
+    let (t0, p0): (f64, Pose2) = read.log.tip[0];
+    assert!((t0 - sim.log.tip[0].0).abs() < 1e-6 && (p0.x - sim.log.tip[0].1.x).abs() < 1e-15);
+    assert_eq!(
+        read.log.contact.as_ref().map(Vec::len),
+        Some(sim.touching.len())
+    );
+    assert!(
+        read.notes
+            .iter()
+            .any(|n| n.contains("/contact") && n.contains("receive time")),
+        "{:?}",
+        read.notes
+    );
+    // A topic the file does not have, named with the ones it has.
+    let topics = Topics::parse("object=/mocap,tip=/tip/pose").unwrap();
+    let err = read_push_log(&path, &topics).unwrap_err().to_string();
+    assert!(err.contains("/mocap") && err.contains("/tip/pose"), "{err}");
+    // A stream of the wrong type for its role.
+    let topics = Topics::parse("object=/object/pose,tip=/tip/pose,wrench=/contact").unwrap();
+    let err = read_push_log(&path, &topics).unwrap_err().to_string();
+    assert!(
+        err.contains("WrenchStamped") && err.contains("std_msgs/Bool"),
+        "{err}"
+    );
+    assert!(
+        Topics::parse("tip=/a").is_err() && Topics::parse("object=/a,tip=/b,speed=/c").is_err()
+    );
+    std::fs::remove_dir_all(&d).ok();
+}

@@ -1,0 +1,43 @@
+"""MCAP written by touchtrack opens in the mcap package's reader, and its ROS 2 messages
+decode with mcap-ros2-support's CDR decoder: readers that are not ours."""
+
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+
+SQUARE = ["--shape", "polygon", "--vertices=-0.0495,-0.0495,0.0495,-0.0495,0.0495,0.0495,-0.0495,0.0495",
+          "--probe-radius", "0.00475"]
+
+
+def test_recordings_and_estimates_open_in_another_reader(cli, tmp_path):
+    cli("simulate-push", "--pushes", "1", "--format", "mcap", "--out", tmp_path / "pushes")
+    recording = tmp_path / "pushes" / "mcap" / "push_0000.mcap"
+    with open(recording, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        summary = reader.get_summary()
+        topics = {c.topic: summary.schemas[c.schema_id].name for c in summary.channels.values()}
+        assert topics == {
+            "/object/pose": "geometry_msgs/msg/PoseStamped",
+            "/tip/pose": "geometry_msgs/msg/PoseStamped",
+            "/ft/wrench": "geometry_msgs/msg/WrenchStamped",
+        }
+        wrench = next(m for _, _, _, m in reader.iter_decoded_messages(topics=["/ft/wrench"]))
+        assert wrench.header.stamp.sec > 0 and wrench.wrench.force.z == 0.0
+
+    cli("track-log", recording, *SQUARE, "--mcap", "--out", tmp_path / "tracked")
+    estimate = tmp_path / "tracked" / "push_0000" / "estimate.mcap"
+    with open(estimate, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        summary = reader.get_summary()
+        topics = {c.topic: summary.schemas[c.schema_id].name for c in summary.channels.values()}
+        assert topics["/touchtrack/smoothed"] == "geometry_msgs/msg/PoseWithCovarianceStamped"
+        assert topics["/touchtrack/contact"] == "std_msgs/msg/Bool"
+        assert set(topics) >= {"/touchtrack/causal", "/touchtrack/mocap", "/touchtrack/probe"}
+        counts = summary.statistics.channel_message_counts
+        smoothed = next(c.id for c in summary.channels.values() if c.topic == "/touchtrack/smoothed")
+        assert counts[smoothed] > 100
+        last = None
+        for _, channel, _, msg in reader.iter_decoded_messages(topics=["/touchtrack/smoothed"]):
+            last = msg
+        # The planar covariance sits in the x, y, yaw rows of the 6×6.
+        assert len(last.pose.covariance) == 36 and last.pose.covariance[0] > 0
+        assert last.pose.covariance[35] > 0 and last.pose.covariance[14] == 0
