@@ -37,6 +37,9 @@ enum Command {
     TrackLog(commands::pushlog::TrackLogArgs),
     /// Simulate pushes by a round probe, written as MIT Push JSON and as push logs.
     SimulatePush(commands::pushlog::SimulatePushArgs),
+    /// Calibrate a pushing rig from its logs' contacts: the motion capture's frame in the
+    /// robot's, the clock offset between them and each object's marker offset.
+    Calibrate(commands::calibrate::CalibrateArgs),
     /// Fit the tracker's weights θ (σ's, c², μ, tactile temperature) on recordings with ground
     /// truth: a gel dataset's train/validation splits or push logs; writes `tracker.json`.
     Fit(commands::fit::FitArgs),
@@ -52,6 +55,7 @@ fn main() {
     let result = match cli.command {
         Command::Solve(args) => ok(commands::solve::run(&args)),
         Command::Fit(args) => ok(commands::fit::run(&args)),
+        Command::Calibrate(args) => ok(commands::calibrate::run(&args)),
         Command::Demo(args) => ok(commands::demo::run(&args)),
         Command::Simulate(args) => ok(commands::simulate::run(&args)),
         Command::Train(args) => ok(commands::train::run(&args)),

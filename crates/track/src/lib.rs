@@ -55,6 +55,7 @@ pub mod params;
 mod perception;
 mod probe;
 pub mod pushlog;
+pub mod rig;
 pub mod tactile_calibration;
 mod tracker;
 

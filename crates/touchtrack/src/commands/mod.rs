@@ -1,6 +1,7 @@
 //! One module per subcommand.
 
 pub mod bench;
+pub mod calibrate;
 pub mod contact_bench;
 pub mod dataset;
 pub mod demo;

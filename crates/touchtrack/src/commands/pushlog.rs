@@ -50,7 +50,7 @@ pub struct ObjectFlags {
 
 impl ObjectFlags {
     /// The object spec the flags give, if any.
-    fn spec(&self) -> Result<Option<ObjectSpec>> {
+    pub fn spec(&self) -> Result<Option<ObjectSpec>> {
         let Some(shape) = self.shape else {
             if self.size.is_some() || self.vertices.is_some() {
                 bail!("--size and --vertices need --shape");
@@ -194,6 +194,10 @@ pub struct TrackLogArgs {
     /// or Rerun: smoothed pose with covariance, causal pose, motion capture, probe, contact).
     #[arg(long)]
     pub mcap: bool,
+    /// A rig calibration (`touchtrack calibrate`): the motion capture brought into the robot's
+    /// frame and the robot's streams onto the motion capture's clock before tracking.
+    #[arg(long)]
+    pub calib: Option<PathBuf>,
     /// Print the summary as JSON on stdout.
     #[arg(long)]
     pub json: bool,
@@ -402,23 +406,39 @@ struct LogOutcome {
     result: std::result::Result<(PushLog, LogTrackOptions, LogRun), String>,
 }
 
+/// Reads one log: JSON (MIT Push or push log) or an MCAP recording by `topics` (default:
+/// the topics `simulate-push --format mcap` writes); what the MCAP reader assumed goes to
+/// `warnings`.
+pub fn read_log(file: &Path, topics: Option<&str>, warnings: &mut Vec<String>) -> Result<PushLog> {
+    if file.extension().is_none_or(|x| x != "mcap") {
+        return Ok(read_push_log(file)?);
+    }
+    let topics = match topics {
+        Some(t) => touchtrack_ros::pushlog::Topics::parse(t).map_err(anyhow::Error::msg)?,
+        None => touchtrack_ros::pushlog::Topics::written(),
+    };
+    let read = touchtrack_ros::pushlog::read_push_log(file, &topics)?;
+    warnings.extend(read.notes);
+    Ok(read.log)
+}
+
+/// The key of an object in a rig calibration's markers: its description as JSON.
+pub fn object_key(log: &PushLog, flags: &ObjectFlags) -> Result<String> {
+    let spec = match (flags.spec()?, &log.object) {
+        (Some(s), _) => s,
+        (None, Some(s)) => s.clone(),
+        (None, None) => bail!("{}: no object given", log.path.display()),
+    };
+    Ok(serde_json::to_string(&spec)?)
+}
+
 /// Reads, checks and tracks one log; its setup warnings are collected in `warnings`.
 fn track_one(
     args: &TrackLogArgs,
     file: &Path,
     warnings: &mut Vec<String>,
 ) -> Result<(PushLog, LogTrackOptions, LogRun)> {
-    let log = if file.extension().is_some_and(|x| x == "mcap") {
-        let topics = match args.topics.as_deref() {
-            Some(t) => touchtrack_ros::pushlog::Topics::parse(t).map_err(anyhow::Error::msg)?,
-            None => touchtrack_ros::pushlog::Topics::written(),
-        };
-        let read = touchtrack_ros::pushlog::read_push_log(file, &topics)?;
-        warnings.extend(read.notes);
-        read.log
-    } else {
-        read_push_log(file)?
-    };
+    let log = read_log(file, args.topics.as_deref(), warnings)?;
     if let Some(p) = &args.estimator.params {
         if !args.estimator.allow_overlap
             && touchtrack_data::TrackerParamsFile::read(p)?.saw_log(&log)
@@ -431,6 +451,29 @@ fn track_one(
         }
     }
     let (outline, radius) = args.object.resolve(&log)?;
+    let log = match &args.calib {
+        Some(path) => {
+            let calib: touchtrack_track::rig::RigCalibration = serde_json::from_slice(
+                &std::fs::read(path).with_context(|| format!("reading {}", path.display()))?,
+            )
+            .with_context(|| {
+                format!(
+                    "{}: not a rig calibration (from `touchtrack calibrate`)",
+                    path.display()
+                )
+            })?;
+            let key = object_key(&log, &args.object)?;
+            if !calib.markers.contains_key(&key) {
+                warnings.push(format!(
+                    "{}: {} has no marker offset for this object: the frame and clock are applied, the marker taken as the object's origin",
+                    log.path.display(),
+                    path.display()
+                ));
+            }
+            calib.apply(&log, &key)
+        }
+        None => log,
+    };
     let found = touchtrack_data::check_setup(&log, &outline, radius)
         .map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
     warnings.extend(found);
@@ -787,6 +830,32 @@ pub struct SimulatePushArgs {
     /// N/s) in the realistic and hard worlds, none in the ideal one.
     #[arg(long)]
     pub ft_drift: Option<f64>,
+    /// Record as a miscalibrated rig would: `X,Y,THETA,TAU,MX,MY` — the motion capture's frame
+    /// off the robot's by (X, Y) m and THETA degrees, the robot's clock late by TAU s, the
+    /// marker off the object's origin by (MX, MY) m (what `calibrate` should find).
+    #[arg(long, allow_hyphen_values = true)]
+    pub rig_error: Option<String>,
+}
+
+/// The `--rig-error` of `simulate-push`.
+fn parse_rig_error(s: &str, object: &str) -> Result<touchtrack_track::rig::RigCalibration> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|x| x.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .with_context(|| format!("--rig-error {s:?}: expected X,Y,THETA,TAU,MX,MY"))?;
+    match v.as_slice() {
+        [x, y, th, tau, mx, my] if v.iter().all(|x| x.is_finite()) && tau.abs() < 1.0 => {
+            Ok(touchtrack_track::rig::RigCalibration {
+                frame: [*x, *y, th.to_radians()],
+                time_offset_s: *tau,
+                markers: [(object.to_string(), [*mx, *my])].into(),
+            })
+        }
+        _ => bail!(
+            "--rig-error {s:?}: expected six finite numbers X,Y,THETA(°),TAU(s, |τ| < 1),MX,MY"
+        ),
+    }
 }
 
 /// Runs `simulate-push`.
@@ -838,10 +907,18 @@ pub fn run_simulate_push(args: &SimulatePushArgs) -> Result<()> {
         LogFormatChoice::Mcap => &[mcap],
         LogFormatChoice::All => &[mit, ours, mcap],
     };
+    let rig_error = args
+        .rig_error
+        .as_deref()
+        .map(|s| parse_rig_error(s, "object"))
+        .transpose()?;
     write_dir(&args.out, overwrite, |dir| {
         let mut worlds = Vec::new();
         for k in 0..args.pushes {
-            let sim = touchtrack_sim::simulate_push(&spec, args.seed + k as u64);
+            let mut sim = touchtrack_sim::simulate_push(&spec, args.seed + k as u64);
+            if let Some(e) = &rig_error {
+                sim.log = e.unapply(&sim.log, "object");
+            }
             for (format, sub) in formats {
                 let d = dir.join(sub);
                 std::fs::create_dir_all(&d)?;
@@ -862,6 +939,7 @@ pub fn run_simulate_push(args: &SimulatePushArgs) -> Result<()> {
             }));
         }
         let meta = serde_json::json!({
+            "rig_error": rig_error,
             "object": ObjectSpec::of_outline(&spec.outline),
             "probe_radius_m": radius,
             "pushes": worlds,
