@@ -6,7 +6,7 @@ here="$(cd "$(dirname "$0")" && pwd)"
 repo="$(dirname "$here")"
 venv="${TOUCHTRACK_VENV:-$repo/target/python-venv}"
 python3 -m venv "$venv"
-"$venv/bin/pip" install --quiet --disable-pip-version-check "maturin>=1.8,<2" "numpy>=1.21" "pytest>=7" "mcap>=1.1" "mcap-ros2-support>=0.5"
+"$venv/bin/pip" install --quiet --disable-pip-version-check "maturin>=1.8,<2" "numpy>=1.21" "pytest>=7" "mcap>=1.1" "mcap-ros2-support>=0.5" "rosbags>=0.9"
 # The workspace's target folder: the crates the bindings share are built once.
 export CARGO_TARGET_DIR="$repo/target"
 wheels="$(mktemp -d)"

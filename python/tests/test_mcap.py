@@ -1,8 +1,12 @@
 """MCAP written by touchtrack opens in the mcap package's reader, and its ROS 2 messages
 decode with mcap-ros2-support's CDR decoder: readers that are not ours."""
 
+from pathlib import Path
+
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
+from rosbags.rosbag1 import Reader as Bag1Reader
+from rosbags.typesys import Stores, get_typestore
 
 SQUARE = ["--shape", "polygon", "--vertices=-0.0495,-0.0495,0.0495,-0.0495,0.0495,0.0495,-0.0495,0.0495",
           "--probe-radius", "0.00475"]
@@ -41,3 +45,22 @@ def test_recordings_and_estimates_open_in_another_reader(cli, tmp_path):
         # The planar covariance sits in the x, y, yaw rows of the 6×6.
         assert len(last.pose.covariance) == 36 and last.pose.covariance[0] > 0
         assert last.pose.covariance[35] > 0 and last.pose.covariance[14] == 0
+
+
+def test_ros1_bags_open_in_rosbags(cli, tmp_path):
+    cli("simulate-push", "--pushes", "1", "--format", "bag", "--out", tmp_path / "pushes")
+    store = get_typestore(Stores.ROS1_NOETIC)
+    with Bag1Reader(Path(tmp_path / "pushes" / "bag" / "push_0000.bag")) as bag:
+        topics = {c.topic: c.msgtype for c in bag.connections}
+        assert topics == {
+            "/object/pose": "geometry_msgs/msg/PoseStamped",
+            "/tip/pose": "geometry_msgs/msg/PoseStamped",
+            "/ft/wrench": "geometry_msgs/msg/WrenchStamped",
+        }
+        n = 0
+        for conn, _, raw in bag.messages():
+            msg = store.deserialize_ros1(raw, conn.msgtype)
+            assert msg.header.stamp.sec > 0
+            n += 1
+        assert n > 1000
+    cli("track-log", tmp_path / "pushes" / "bag", *SQUARE, "--out", tmp_path / "tracked")

@@ -36,6 +36,8 @@ pub enum PushLogFormat {
     /// An MCAP recording's topics (read by `touchtrack-ros`; the object and probe come from
     /// the caller, as for MIT Push).
     Mcap,
+    /// A ROS 1 bag's topics (read by `touchtrack-ros`, as MCAP).
+    RosBag,
 }
 
 impl PushLogFormat {
@@ -45,6 +47,7 @@ impl PushLogFormat {
             PushLogFormat::MitPush => "mit-push",
             PushLogFormat::PushLog => "push-log",
             PushLogFormat::Mcap => "mcap",
+            PushLogFormat::RosBag => "ros1-bag",
         }
     }
 }
@@ -172,7 +175,7 @@ pub fn read_push_log(path: &Path) -> Result<PushLog, DatasetError> {
         PushLogFormat::MitPush
     };
     let (object, probe_radius) = match format {
-        PushLogFormat::MitPush | PushLogFormat::Mcap => (None, None),
+        PushLogFormat::MitPush | PushLogFormat::Mcap | PushLogFormat::RosBag => (None, None),
         PushLogFormat::PushLog => {
             let object: ObjectSpec = serde_json::from_value(map["object"].clone())
                 .map_err(|e| invalid(path, format!("\"object\": {e}")))?;
@@ -541,10 +544,10 @@ pub fn write_push_log(
     log: &PushLog,
     format: PushLogFormat,
 ) -> Result<(), DatasetError> {
-    if format == PushLogFormat::Mcap {
+    if matches!(format, PushLogFormat::Mcap | PushLogFormat::RosBag) {
         return Err(invalid(
             path,
-            "MCAP recordings are written by touchtrack-ros, not as JSON",
+            "MCAP recordings and ROS bags are written by touchtrack-ros, not as JSON",
         ));
     }
     let mut map = serde_json::Map::new();

@@ -47,11 +47,13 @@ pub enum Reader {
     PushLog,
     /// `touchtrack_ros::pushlog::read_push_log` (an MCAP recording: container, schemas, CDR).
     Mcap,
+    /// The same on a ROS 1 bag (records, connection headers, ROS 1 serialization).
+    RosBag,
 }
 
 impl Reader {
     /// Every reader.
-    pub const ALL: [Reader; 14] = [
+    pub const ALL: [Reader; 15] = [
         Reader::G2o,
         Reader::SeqJson,
         Reader::PaperJson,
@@ -66,6 +68,7 @@ impl Reader {
         Reader::GraphJson,
         Reader::PushLog,
         Reader::Mcap,
+        Reader::RosBag,
     ];
 
     /// Its name on the command line and in the corpus.
@@ -85,6 +88,7 @@ impl Reader {
             Reader::GraphJson => "graph-json",
             Reader::PushLog => "push-log",
             Reader::Mcap => "mcap",
+            Reader::RosBag => "ros-bag",
         }
     }
 
@@ -200,6 +204,10 @@ impl Scratch {
             Reader::Mcap => {
                 let topics = touchtrack_ros::pushlog::Topics::written();
                 let _ = touchtrack_ros::pushlog::read_push_log(&write("push.mcap")?, &topics);
+            }
+            Reader::RosBag => {
+                let topics = touchtrack_ros::pushlog::Topics::written();
+                let _ = touchtrack_ros::pushlog::read_push_log(&write("push.bag")?, &topics);
             }
             Reader::PushLog => {
                 // Read, then track: the tracker must refuse what the reader lets through.
@@ -403,6 +411,9 @@ EDGE_SE2 2 3 1 0 1.5707963267948966 100 0 0 100 0 1000\nEDGE_SE2 3 0 1 0 1.57079
     let f = tmp.path().join("push.mcap");
     touchtrack_ros::pushlog::write_push_log(&f, &log)?;
     put("mcap", "push.mcap", &std::fs::read(&f)?)?;
+    let f = tmp.path().join("push.bag");
+    touchtrack_ros::pushlog::write_push_log_bag(&f, &log)?;
+    put("ros-bag", "push.bag", &std::fs::read(&f)?)?;
     let sdf = tmp.path().join("sdf.json");
     touchtrack_geometry::SdfGrid::from_shape(&Shape::PAPER_DISC, 0.02, 0.02)?
         .write_json(&sdf, touchtrack_io::Overwrite::Refuse)?;

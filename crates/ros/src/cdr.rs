@@ -15,6 +15,10 @@ struct Decoder<'a> {
     data: &'a [u8],
     at: usize,
     little: bool,
+    /// CDR aligns each primitive from the end of its 4-byte header; ROS 1 packs them.
+    aligned: bool,
+    /// Where the aligned data starts.
+    origin: usize,
 }
 
 fn short(what: &str) -> RosError {
@@ -23,8 +27,10 @@ fn short(what: &str) -> RosError {
 
 impl Decoder<'_> {
     fn align(&mut self, n: usize) {
-        let rel = self.at - 4;
-        self.at += (n - rel % n) % n;
+        if self.aligned {
+            let rel = self.at - self.origin;
+            self.at += (n - rel % n) % n;
+        }
     }
 
     fn bytes(&mut self, n: usize, what: &str) -> Result<&[u8], RosError> {
@@ -127,6 +133,24 @@ pub fn decode(defs: &Definitions, data: &[u8]) -> Result<Value, RosError> {
         data,
         at: 4,
         little,
+        aligned: true,
+        origin: 4,
+    }
+    .message(defs, &fields)
+}
+
+/// Decodes one ROS 1 message (packed little-endian, strings as length and bytes) of the root
+/// type of `defs`.
+pub fn decode_ros1(defs: &Definitions, data: &[u8]) -> Result<Value, RosError> {
+    let fields = defs
+        .fields(&defs.root)
+        .ok_or_else(|| RosError::Message(format!("ROS 1: {} is not defined", defs.root)))?;
+    Decoder {
+        data,
+        at: 0,
+        little: true,
+        aligned: false,
+        origin: 0,
     }
     .message(defs, &fields)
 }

@@ -1,18 +1,19 @@
 //! Robot recordings in and out, in pure Rust (no C build): the MCAP container
-//! ([`mcap`]: records read one at a time, so memory stays bounded by the largest message, not
-//! the file), ROS 2 message definitions as MCAP schemas carry them ([`msg`]: the `ros2msg`
-//! text with its dependencies), the CDR encoding of their messages ([`cdr`]: any message
-//! decoded from its definition into a [`msg::Value`] tree, none hard-coded), push logs read
-//! from the standard messages of named topics ([`pushlog`]) and estimates written back as
-//! standard messages for Foxglove and Rerun ([`viewer`]).
+//! ([`mcap`]: records read one at a time, so memory stays bounded by the largest record, not
+//! the file) and ROS 1 bags ([`bag`], the same way), ROS message definitions as MCAP schemas
+//! and bag connections carry them ([`msg`]: the definition text with its dependencies), the
+//! CDR and ROS 1 encodings of their messages ([`cdr`]: any message decoded from its
+//! definition into a [`msg::Value`] tree, none hard-coded), push logs read from the standard
+//! messages of named topics ([`pushlog`]) and estimates written back as standard messages
+//! for Foxglove and Rerun ([`viewer`]).
 //!
 //! Written by hand: the crates that read MCAP pull in a derive framework and C compression
 //! libraries by default, and none decodes ROS messages from their definitions. Compressed
-//! chunks (zstd, lz4) are refused with a clear error naming the file and the offset; ROS 1
-//! bags are not read yet.
+//! chunks (zstd, lz4, bz2) are refused with a clear error naming the file and the offset.
 
 #![warn(missing_docs)]
 
+pub mod bag;
 pub mod cdr;
 pub mod mcap;
 pub mod msg;

@@ -1,5 +1,7 @@
-//! ROS 2 message definitions as an MCAP `ros2msg` schema carries them: the message's own
-//! fields, then each type it uses after a line of `=` and `MSG: pkg/Type`. Constants and
+//! ROS message definitions as an MCAP `ros2msg` schema or a ROS 1 bag's connection header
+//! carries them: the message's own fields, then each type it uses after a line of `=` and
+//! `MSG: pkg/Type` (ROS 1's `time` and `duration` read as `builtin_interfaces`' `Time` and
+//! `Duration`, fields `sec` and `nanosec`). Constants and
 //! default values are read past; bounded strings and arrays (`string<=N`, `T[<=N]`) decode as
 //! unbounded ones. [`Value`] is a decoded message.
 
@@ -108,6 +110,9 @@ fn field(line: &str, pkg: &str) -> Result<Option<Field>, RosError> {
     };
     let ty = match primitive(base) {
         Some(p) => p,
+        // ROS 1's built-in time types, read as ROS 2's (same layout: 4 + 4 bytes).
+        None if base == "time" => FieldType::Message("builtin_interfaces/Time".into()),
+        None if base == "duration" => FieldType::Message("builtin_interfaces/Duration".into()),
         None if base == "Header" => FieldType::Message("std_msgs/Header".into()),
         None if base.contains('/') => FieldType::Message(normalise(base)),
         None => FieldType::Message(format!("{pkg}/{base}")),

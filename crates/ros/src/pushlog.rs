@@ -6,7 +6,8 @@
 //! `std_msgs/msg/Bool`. Times are the header's stamp; a message without a header (a `Bool`)
 //! or with a zero stamp takes the receive time, and the log's notes say so.
 
-use crate::cdr::{decode, split_time, Encoder};
+use crate::bag::{BagItem, BagReader, BagWriter};
+use crate::cdr::{decode, decode_ros1, split_time, Encoder};
 use crate::mcap::{Item, McapReader, McapWriter};
 use crate::msg::{normalise, Definitions, Value};
 use crate::viewer::{wrench_stamped, BOOL, POSE_STAMPED};
@@ -111,8 +112,22 @@ struct Decoding {
     defs: Definitions,
 }
 
-/// Reads the push log of `path` from the streams `topics` names.
-pub fn read_push_log(path: &Path, topics: &Topics) -> Result<McapPushLog, RosError> {
+/// One decoded message of a wanted topic.
+struct Decoded {
+    topic: String,
+    ty: String,
+    value: Value,
+    /// Receive time (s).
+    receive: f64,
+}
+
+/// Calls `each` with every message of the `wanted` topics of an MCAP file, decoded from its
+/// schema; returns every topic the file has.
+fn mcap_messages(
+    path: &Path,
+    wanted: &[&str],
+    each: &mut dyn FnMut(Decoded) -> Result<(), RosError>,
+) -> Result<Vec<String>, RosError> {
     let content = |problem: String| RosError::Content {
         path: path.to_path_buf(),
         problem,
@@ -120,31 +135,14 @@ pub fn read_push_log(path: &Path, topics: &Topics) -> Result<McapPushLog, RosErr
     let mut reader = McapReader::open(path)?;
     let mut schemas: BTreeMap<u16, (String, String, Vec<u8>)> = BTreeMap::new();
     let mut channels: BTreeMap<u16, (String, Decoding)> = BTreeMap::new();
-    let wanted: Vec<&str> = [Some(&topics.object), Some(&topics.tip)]
-        .into_iter()
-        .chain([topics.wrench.as_ref(), topics.contact.as_ref()])
-        .flatten()
-        .map(String::as_str)
-        .collect();
-    let mut log = PushLog {
-        path: path.to_path_buf(),
-        format: PushLogFormat::Mcap,
-        object: None,
-        probe_radius: None,
-        tip: Vec::new(),
-        object_pose: Vec::new(),
-        wrench: Vec::new(),
-        contact: None,
-    };
-    let mut receive_time_used: BTreeMap<String, usize> = BTreeMap::new();
-    let mut seen_topics: Vec<String> = Vec::new();
+    let mut seen = Vec::new();
     while let Some(item) = reader.next_item()? {
         match item {
             Item::Schema(s) => {
                 schemas.insert(s.id, (s.name, s.encoding, s.data));
             }
             Item::Channel(c) => {
-                seen_topics.push(c.topic.clone());
+                seen.push(c.topic.clone());
                 if !wanted.contains(&c.topic.as_str()) {
                     continue;
                 }
@@ -168,69 +166,155 @@ pub fn read_push_log(path: &Path, topics: &Topics) -> Result<McapPushLog, RosErr
                 }
                 let defs = Definitions::parse(name, &String::from_utf8_lossy(data))
                     .map_err(|e| content(format!("topic {}: {e}", c.topic)))?;
-                channels.insert(
-                    c.id,
-                    (
-                        c.topic,
-                        Decoding {
-                            ty: normalise(name),
-                            defs,
-                        },
-                    ),
-                );
+                let ty = normalise(name);
+                channels.insert(c.id, (c.topic, Decoding { ty, defs }));
             }
             Item::Message(m) => {
                 let Some((topic, d)) = channels.get(&m.channel_id) else {
                     continue;
                 };
-                let v =
+                let value =
                     decode(&d.defs, &m.data).map_err(|e| content(format!("topic {topic}: {e}")))?;
-                let receive = m.log_time as f64 * 1e-9;
-                let t = match stamp(&v) {
-                    Some(t) if t != 0.0 => t,
-                    _ => {
-                        *receive_time_used.entry(topic.clone()).or_default() += 1;
-                        receive
-                    }
-                };
-                let unsupported = || {
-                    content(format!(
-                        "topic {topic} has type {}: the {} stream needs {}",
-                        d.ty,
-                        role_of(topics, topic),
-                        expected_types(topics, topic)
-                    ))
-                };
-                if *topic == topics.object || *topic == topics.tip {
-                    let p = planar(&d.ty, &v).ok_or_else(unsupported)?;
-                    if *topic == topics.object {
-                        log.object_pose.push((t, p));
-                    }
-                    if *topic == topics.tip {
-                        log.tip.push((t, p));
-                    }
-                } else if topics.wrench.as_deref() == Some(topic) {
-                    if d.ty != "geometry_msgs/WrenchStamped" {
-                        return Err(unsupported());
-                    }
-                    let f = |k: &str| v.f64_at(k).ok_or_else(unsupported);
-                    log.wrench.push((
-                        t,
-                        [
-                            f("wrench.force.x")?,
-                            f("wrench.force.y")?,
-                            f("wrench.torque.z")?,
-                        ],
-                    ));
-                } else if topics.contact.as_deref() == Some(topic) {
-                    let Some(Value::Bool(b)) = v.get("data") else {
-                        return Err(unsupported());
-                    };
-                    log.contact.get_or_insert_with(Vec::new).push((t, *b));
-                }
+                each(Decoded {
+                    topic: topic.clone(),
+                    ty: d.ty.clone(),
+                    value,
+                    receive: m.log_time as f64 * 1e-9,
+                })?;
             }
         }
     }
+    Ok(seen)
+}
+
+/// The same for a ROS 1 bag, decoded from its connections' definitions.
+fn bag_messages(
+    path: &Path,
+    wanted: &[&str],
+    each: &mut dyn FnMut(Decoded) -> Result<(), RosError>,
+) -> Result<Vec<String>, RosError> {
+    let content = |problem: String| RosError::Content {
+        path: path.to_path_buf(),
+        problem,
+    };
+    let mut reader = BagReader::open(path)?;
+    let mut connections: BTreeMap<u32, (String, Decoding)> = BTreeMap::new();
+    let mut seen: Vec<String> = Vec::new();
+    while let Some(item) = reader.next_item()? {
+        match item {
+            BagItem::Connection(c) => {
+                if !seen.contains(&c.topic) {
+                    seen.push(c.topic.clone());
+                }
+                if !wanted.contains(&c.topic.as_str()) || connections.contains_key(&c.id) {
+                    continue;
+                }
+                let defs = Definitions::parse(&c.ty, &c.definition)
+                    .map_err(|e| content(format!("topic {}: {e}", c.topic)))?;
+                let ty = normalise(&c.ty);
+                connections.insert(c.id, (c.topic, Decoding { ty, defs }));
+            }
+            BagItem::Message {
+                connection,
+                time,
+                data,
+            } => {
+                let Some((topic, d)) = connections.get(&connection) else {
+                    continue;
+                };
+                let value = decode_ros1(&d.defs, &data)
+                    .map_err(|e| content(format!("topic {topic}: {e}")))?;
+                each(Decoded {
+                    topic: topic.clone(),
+                    ty: d.ty.clone(),
+                    value,
+                    receive: time,
+                })?;
+            }
+        }
+    }
+    Ok(seen)
+}
+
+/// Reads the push log of `path` (MCAP, or a ROS 1 bag by its `.bag` extension) from the
+/// streams `topics` names.
+pub fn read_push_log(path: &Path, topics: &Topics) -> Result<McapPushLog, RosError> {
+    let content = |problem: String| RosError::Content {
+        path: path.to_path_buf(),
+        problem,
+    };
+    let wanted: Vec<&str> = [Some(&topics.object), Some(&topics.tip)]
+        .into_iter()
+        .chain([topics.wrench.as_ref(), topics.contact.as_ref()])
+        .flatten()
+        .map(String::as_str)
+        .collect();
+    let is_bag = path.extension().is_some_and(|x| x == "bag");
+    let mut log = PushLog {
+        path: path.to_path_buf(),
+        format: if is_bag {
+            PushLogFormat::RosBag
+        } else {
+            PushLogFormat::Mcap
+        },
+        object: None,
+        probe_radius: None,
+        tip: Vec::new(),
+        object_pose: Vec::new(),
+        wrench: Vec::new(),
+        contact: None,
+    };
+    let mut receive_time_used: BTreeMap<String, usize> = BTreeMap::new();
+    let mut each = |m: Decoded| -> Result<(), RosError> {
+        let (topic, v) = (&m.topic, &m.value);
+        let t = match stamp(v) {
+            Some(t) if t != 0.0 => t,
+            _ => {
+                *receive_time_used.entry(topic.clone()).or_default() += 1;
+                m.receive
+            }
+        };
+        let unsupported = || {
+            content(format!(
+                "topic {topic} has type {}: the {} stream needs {}",
+                m.ty,
+                role_of(topics, topic),
+                expected_types(topics, topic)
+            ))
+        };
+        if *topic == topics.object || *topic == topics.tip {
+            let p = planar(&m.ty, v).ok_or_else(unsupported)?;
+            if *topic == topics.object {
+                log.object_pose.push((t, p));
+            }
+            if *topic == topics.tip {
+                log.tip.push((t, p));
+            }
+        } else if topics.wrench.as_deref() == Some(topic.as_str()) {
+            if m.ty != "geometry_msgs/WrenchStamped" {
+                return Err(unsupported());
+            }
+            let f = |k: &str| v.f64_at(k).ok_or_else(unsupported);
+            log.wrench.push((
+                t,
+                [
+                    f("wrench.force.x")?,
+                    f("wrench.force.y")?,
+                    f("wrench.torque.z")?,
+                ],
+            ));
+        } else if topics.contact.as_deref() == Some(topic.as_str()) {
+            let Some(Value::Bool(b)) = v.get("data") else {
+                return Err(unsupported());
+            };
+            log.contact.get_or_insert_with(Vec::new).push((t, *b));
+        }
+        Ok(())
+    };
+    let seen_topics = match is_bag {
+        true => bag_messages(path, &wanted, &mut each)?,
+        false => mcap_messages(path, &wanted, &mut each)?,
+    };
     let needed = if topics.required { wanted.len() } else { 2 };
     for topic in &wanted[..needed] {
         if !seen_topics.iter().any(|t| t == topic) {
@@ -343,6 +427,86 @@ pub fn write_push_log(path: &Path, log: &PushLog) -> Result<(), RosError> {
             let mut e = Encoder::new();
             e.bool(*flag);
             w.write(ch, ns(*t), &e.finish())?;
+        }
+    }
+    w.finish()
+}
+
+/// ROS 1 `geometry_msgs/PoseStamped`, as a bag's connection header holds it.
+const ROS1_POSE_STAMPED: &str = "Header header\ngeometry_msgs/Pose pose\n\
+================================================================================\n\
+MSG: std_msgs/Header\nuint32 seq\ntime stamp\nstring frame_id\n\
+================================================================================\n\
+MSG: geometry_msgs/Pose\nPoint position\nQuaternion orientation\n\
+================================================================================\n\
+MSG: geometry_msgs/Point\nfloat64 x\nfloat64 y\nfloat64 z\n\
+================================================================================\n\
+MSG: geometry_msgs/Quaternion\nfloat64 x\nfloat64 y\nfloat64 z\nfloat64 w\n";
+
+/// ROS 1 `geometry_msgs/WrenchStamped`.
+const ROS1_WRENCH_STAMPED: &str = "Header header\ngeometry_msgs/Wrench wrench\n\
+================================================================================\n\
+MSG: std_msgs/Header\nuint32 seq\ntime stamp\nstring frame_id\n\
+================================================================================\n\
+MSG: geometry_msgs/Wrench\nVector3 force\nVector3 torque\n\
+================================================================================\n\
+MSG: geometry_msgs/Vector3\nfloat64 x\nfloat64 y\nfloat64 z\n";
+
+/// A ROS 1 `std_msgs/Header` (packed: seq, stamp, frame id without a NUL).
+fn ros1_header(buf: &mut Vec<u8>, seq: u32, t: f64, frame: &str) {
+    let (sec, nsec) = split_time(t);
+    buf.extend(seq.to_le_bytes());
+    buf.extend((sec.max(0) as u32).to_le_bytes());
+    buf.extend(nsec.to_le_bytes());
+    buf.extend((frame.len() as u32).to_le_bytes());
+    buf.extend(frame.as_bytes());
+}
+
+fn ros1_f64s(buf: &mut Vec<u8>, v: &[f64]) {
+    for x in v {
+        buf.extend(x.to_le_bytes());
+    }
+}
+
+/// Writes `log` as a ROS 1 bag (uncompressed) with the topics of [`Topics::written`].
+pub fn write_push_log_bag(path: &Path, log: &PushLog) -> Result<(), RosError> {
+    let mut w = BagWriter::new(path);
+    let object = w.add_connection(
+        "/object/pose",
+        "geometry_msgs/PoseStamped",
+        ROS1_POSE_STAMPED,
+    );
+    let tip = w.add_connection("/tip/pose", "geometry_msgs/PoseStamped", ROS1_POSE_STAMPED);
+    let pose = |seq: usize, t: f64, p: &Pose2| {
+        let mut b = Vec::new();
+        ros1_header(&mut b, seq as u32, t, "world");
+        let (s, c) = (0.5 * p.theta).sin_cos();
+        ros1_f64s(&mut b, &[p.x, p.y, 0.0, 0.0, 0.0, s, c]);
+        b
+    };
+    for (k, (t, p)) in log.object_pose.iter().enumerate() {
+        w.write(object, *t, &pose(k, *t, p));
+    }
+    for (k, (t, p)) in log.tip.iter().enumerate() {
+        w.write(tip, *t, &pose(k, *t, p));
+    }
+    if !log.wrench.is_empty() {
+        let ft = w.add_connection(
+            "/ft/wrench",
+            "geometry_msgs/WrenchStamped",
+            ROS1_WRENCH_STAMPED,
+        );
+        for (k, (t, f)) in log.wrench.iter().enumerate() {
+            let mut b = Vec::new();
+            ros1_header(&mut b, k as u32, *t, "probe");
+            ros1_f64s(&mut b, &[f[0], f[1], 0.0, 0.0, 0.0, f[2]]);
+            w.write(ft, *t, &b);
+        }
+    }
+    if let Some(c) = &log.contact {
+        let ch = w.add_connection("/contact", "std_msgs/Bool", "bool data\n");
+        for (t, flag) in c {
+            w.write(ch, *t, &[*flag as u8]);
         }
     }
     w.finish()

@@ -1,5 +1,5 @@
-//! Robot recordings in MCAP: a simulated push written as MCAP tracks as its push-log JSON
-//! does; the estimate goes back out as MCAP; a truncated recording is refused with its file
+//! Robot recordings in MCAP and ROS 1 bags: a simulated push written as MCAP and as a bag
+//! tracks as its push-log JSON does; the estimate goes back out as MCAP; a truncated recording is refused with its file
 //! and offset while the rest of the batch is tracked; a stream without headers takes the
 //! receive time.
 
@@ -64,46 +64,46 @@ fn an_mcap_push_tracks_as_its_json_and_the_estimate_goes_out_as_mcap() {
         "--mcap",
     ];
     let from_mcap = track("mcap", "mcap", &shape);
+    let from_bag = track("bag", "bag", &shape[..5]);
+    let opts = touchtrack_track::pushlog::LogTrackOptions::new(square(), 0.00475);
     for k in 0..2 {
-        let (a, b) = (
-            &from_json["logs"][k]["metrics"],
-            &from_mcap["logs"][k]["metrics"],
-        );
-        for m in ["smoothed", "causal", "open-loop"] {
-            for f in ["trans_rmse_mm", "rot_rmse_deg"] {
-                let (x, y) = (
-                    a["methods"][m][f].as_f64().unwrap(),
-                    b["methods"][m][f].as_f64().unwrap(),
-                );
-                assert!(
-                    (x - y).abs() <= 1e-6 * x.abs().max(1e-3),
-                    "{k} {m} {f}: {x} vs {y}"
-                );
+        for other in [&from_mcap, &from_bag] {
+            let (a, b) = (
+                &from_json["logs"][k]["metrics"],
+                &other["logs"][k]["metrics"],
+            );
+            for m in ["smoothed", "causal", "open-loop"] {
+                for f in ["trans_rmse_mm", "rot_rmse_deg"] {
+                    let x = a["methods"][m][f].as_f64().unwrap();
+                    let y = b["methods"][m][f].as_f64().unwrap();
+                    assert!(
+                        (x - y).abs() <= 1e-6 * x.abs().max(1e-3),
+                        "{k} {m} {f}: {x} vs {y}"
+                    );
+                }
             }
         }
         // Every estimate agrees to a nanometre (the library, not the CSV's six decimals).
-        let json_log =
-            touchtrack_data::read_push_log(&pushes.join(format!("push-log/push_{k:04}.json")))
-                .unwrap();
-        let mcap_log = read_push_log(
-            &pushes.join(format!("mcap/push_{k:04}.mcap")),
-            &Topics::written(),
-        )
-        .unwrap()
-        .log;
-        let opts = touchtrack_track::pushlog::LogTrackOptions::new(square(), 0.00475);
-        let (ra, rb) = (
-            touchtrack_track::pushlog::track_log(&json_log, &opts).unwrap(),
-            touchtrack_track::pushlog::track_log(&mcap_log, &opts).unwrap(),
-        );
-        for (ta, tb) in ra.trajectories.iter().zip(&rb.trajectories) {
-            assert_eq!(ta.len(), tb.len());
-            for (pa, pb) in ta.iter().zip(tb) {
-                assert!(
-                    (pa.x - pb.x).abs() < 1e-9 && (pa.y - pb.y).abs() < 1e-9,
-                    "{pa:?} vs {pb:?}"
-                );
-                assert!((pa.theta - pb.theta).abs() < 1e-9);
+        let file = |sub: &str, ext: &str| pushes.join(format!("{sub}/push_{k:04}.{ext}"));
+        let json_log = touchtrack_data::read_push_log(&file("push-log", "json")).unwrap();
+        let mcap_log = read_push_log(&file("mcap", "mcap"), &Topics::written())
+            .unwrap()
+            .log;
+        let bag_log = read_push_log(&file("bag", "bag"), &Topics::written())
+            .unwrap()
+            .log;
+        assert_eq!(bag_log.format, touchtrack_data::PushLogFormat::RosBag);
+        let ra = touchtrack_track::pushlog::track_log(&json_log, &opts).unwrap();
+        for other in [&mcap_log, &bag_log] {
+            let rb = touchtrack_track::pushlog::track_log(other, &opts).unwrap();
+            for (ta, tb) in ra.trajectories.iter().zip(&rb.trajectories) {
+                assert_eq!(ta.len(), tb.len());
+                for (pa, pb) in ta.iter().zip(tb) {
+                    let close = (pa.x - pb.x).abs() < 1e-9
+                        && (pa.y - pb.y).abs() < 1e-9
+                        && (pa.theta - pb.theta).abs() < 1e-9;
+                    assert!(close, "{pa:?} vs {pb:?}");
+                }
             }
         }
         // The estimate for viewers: five channels, one smoothed pose per step.

@@ -178,7 +178,7 @@ pub enum PhysicsChoice {
 /// `touchtrack track-log`.
 #[derive(Args, Debug)]
 pub struct TrackLogArgs {
-    /// Log files (MIT Push JSON, push-log JSON or MCAP recordings), or folders of them.
+    /// Log files (MIT Push JSON, push-log JSON, MCAP recordings or ROS 1 bags), or folders of them.
     #[arg(required = true)]
     pub logs: Vec<PathBuf>,
     /// Output folder: per log trajectory.csv, metrics.json, overlay.png (and estimate.mcap
@@ -284,7 +284,8 @@ impl RobustChoice {
 /// Most logs one `track-log` run takes.
 const MAX_LOGS: usize = 100_000;
 
-/// The logs named by `inputs` (files, and the `.json` files of folders, sorted).
+/// The logs named by `inputs` (files, and the `.json`, `.mcap` and `.bag` files of folders,
+/// sorted).
 pub fn log_files(inputs: &[PathBuf]) -> Result<Vec<PathBuf>> {
     let mut out = Vec::new();
     for p in inputs {
@@ -293,11 +294,16 @@ pub fn log_files(inputs: &[PathBuf]) -> Result<Vec<PathBuf>> {
                 .with_context(|| format!("{}", p.display()))?
                 .filter_map(|e| e.ok().map(|e| e.path()))
                 .filter(|f| {
-                    f.extension().is_some_and(|x| x == "json" || x == "mcap") && f.is_file()
+                    f.extension()
+                        .is_some_and(|x| x == "json" || x == "mcap" || x == "bag")
+                        && f.is_file()
                 })
                 .collect();
             if found.is_empty() {
-                bail!("{}: no .json logs in this folder", p.display());
+                bail!(
+                    "{}: no .json, .mcap or .bag logs in this folder",
+                    p.display()
+                );
             }
             found.sort();
             out.extend(found);
@@ -410,7 +416,7 @@ struct LogOutcome {
 /// the topics `simulate-push --format mcap` writes); what the MCAP reader assumed goes to
 /// `warnings`.
 pub fn read_log(file: &Path, topics: Option<&str>, warnings: &mut Vec<String>) -> Result<PushLog> {
-    if file.extension().is_none_or(|x| x != "mcap") {
+    if file.extension().is_none_or(|x| x != "mcap" && x != "bag") {
         return Ok(read_push_log(file)?);
     }
     let topics = match topics {
@@ -793,7 +799,9 @@ pub enum LogFormatChoice {
     /// `/object/pose` and `/tip/pose`, WrenchStamped on `/ft/wrench`); the object and probe
     /// are not in the file.
     Mcap,
-    /// All three.
+    /// ROS 1 bags (`bag/push_%04d.bag`, uncompressed: the same topics and messages as MCAP).
+    Bag,
+    /// All four.
     All,
 }
 
@@ -900,12 +908,14 @@ pub fn run_simulate_push(args: &SimulatePushArgs) -> Result<()> {
     let mit = (PushLogFormat::MitPush, "mit-push");
     let ours = (PushLogFormat::PushLog, "push-log");
     let mcap = (PushLogFormat::Mcap, "mcap");
+    let bag = (PushLogFormat::RosBag, "bag");
     let formats: &[(PushLogFormat, &str)] = match args.format {
         LogFormatChoice::MitPush => &[mit],
         LogFormatChoice::PushLog => &[ours],
         LogFormatChoice::Both => &[mit, ours],
         LogFormatChoice::Mcap => &[mcap],
-        LogFormatChoice::All => &[mit, ours, mcap],
+        LogFormatChoice::Bag => &[bag],
+        LogFormatChoice::All => &[mit, ours, mcap, bag],
     };
     let rig_error = args
         .rig_error
@@ -925,6 +935,10 @@ pub fn run_simulate_push(args: &SimulatePushArgs) -> Result<()> {
                 match format {
                     PushLogFormat::Mcap => touchtrack_ros::pushlog::write_push_log(
                         &d.join(format!("push_{k:04}.mcap")),
+                        &sim.log,
+                    )?,
+                    PushLogFormat::RosBag => touchtrack_ros::pushlog::write_push_log_bag(
+                        &d.join(format!("push_{k:04}.bag")),
                         &sim.log,
                     )?,
                     _ => write_push_log(&d.join(format!("push_{k:04}.json")), &sim.log, *format)?,
