@@ -2,13 +2,12 @@
 //! data_len u32, data`, the header a list of `len u32, name=value` fields with the record's
 //! `op`. [`BagReader`] walks them in file order, one at a time, opening uncompressed chunks
 //! in place; connections carry the topic, the type and the full message definition, which
-//! [`crate::msg::Definitions`] parses. [`BagWriter`] writes one uncompressed chunk, its index
-//! data, and the connection and chunk-info records of the index (readers such as `rosbags`
-//! open it).
+//! [`crate::msg::Definitions`] parses. [`BagWriter`] writes bags as `rosbag record` lays them
+//! out, uncompressed (readers such as `rosbags` open them).
 
 use crate::RosError;
 use std::collections::BTreeMap;
-use std::io::{BufReader, BufWriter, Read, Write};
+use std::io::{BufReader, BufWriter, Read, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
 
 /// The line a ROS 1 bag starts with.
@@ -260,19 +259,32 @@ fn record(header: &[(&str, Vec<u8>)], data: &[u8]) -> Vec<u8> {
     out
 }
 
-/// Writes a ROS 1 bag: connections and messages into one uncompressed chunk, then the
-/// connection and chunk-info records of the index.
+/// Uncompressed chunk size the writer aims at (bytes; `rosbag record`'s default is 768 KiB):
+/// a reader holds one chunk at a time.
+pub const CHUNK_BYTES: usize = 768 * 1024;
+
+/// Writes a ROS 1 bag as `rosbag record` lays it out, streamed: uncompressed chunks of about
+/// [`CHUNK_BYTES`] (a connection's record in the chunk where it is first used), each followed
+/// by its index data; then the index (every connection, one chunk-info record per chunk),
+/// and the bag header rewritten to point at it. Written to a temporary file renamed into place.
 pub struct BagWriter {
     path: PathBuf,
+    tmp: PathBuf,
+    out: BufWriter<std::fs::File>,
+    written: u64,
     connections: Vec<Connection>,
     chunk: Vec<u8>,
-    counts: BTreeMap<u32, u32>,
-    times: Option<(f64, f64)>,
-    /// Per connection: each message's time and offset in the chunk (the index data).
+    /// Per connection of the open chunk: each message's time and offset in it.
     index: BTreeMap<u32, Vec<(f64, u32)>>,
+    times: Option<(f64, f64)>,
+    /// Per chunk written: its position, time range and per-connection counts.
+    chunks: Vec<(u64, (f64, f64), BTreeMap<u32, u32>)>,
+    pending: Vec<u32>,
 }
 
 const OP_INDEX_DATA: u8 = 0x04;
+/// The bag header record's size, padded (as `rosbag` writes it).
+const BAG_HEADER_BYTES: usize = 4096;
 
 fn time_bytes(t: f64) -> Vec<u8> {
     let (sec, nsec) = crate::cdr::split_time(t);
@@ -281,17 +293,59 @@ fn time_bytes(t: f64) -> Vec<u8> {
     v
 }
 
+fn bag_header(index_pos: u64, connections: usize, chunks: usize) -> Vec<u8> {
+    let mut h = record(
+        &[
+            ("op", vec![OP_BAG_HEADER]),
+            ("index_pos", index_pos.to_le_bytes().to_vec()),
+            ("conn_count", (connections as u32).to_le_bytes().to_vec()),
+            ("chunk_count", (chunks as u32).to_le_bytes().to_vec()),
+        ],
+        &[],
+    );
+    let pad = BAG_HEADER_BYTES - h.len();
+    h.truncate(h.len() - 4);
+    h.extend((pad as u32).to_le_bytes());
+    h.extend(std::iter::repeat_n(b' ', pad));
+    h
+}
+
 impl BagWriter {
     /// A writer for `path`.
-    pub fn new(path: &Path) -> BagWriter {
-        BagWriter {
+    pub fn new(path: &Path) -> Result<BagWriter, RosError> {
+        let name = path
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        let tmp = path.with_file_name(format!(".{name}.tmp"));
+        let file = std::fs::File::create(&tmp).map_err(|source| RosError::Io {
+            path: tmp.clone(),
+            source,
+        })?;
+        let mut w = BagWriter {
             path: path.to_path_buf(),
+            tmp,
+            out: BufWriter::new(file),
+            written: 0,
             connections: Vec::new(),
             chunk: Vec::new(),
-            counts: BTreeMap::new(),
-            times: None,
             index: BTreeMap::new(),
-        }
+            times: None,
+            chunks: Vec::new(),
+            pending: Vec::new(),
+        };
+        w.raw(VERSION)?;
+        w.raw(&bag_header(0, 0, 0))?;
+        Ok(w)
+    }
+
+    fn raw(&mut self, bytes: &[u8]) -> Result<(), RosError> {
+        self.out.write_all(bytes).map_err(|source| RosError::Io {
+            path: self.tmp.clone(),
+            source,
+        })?;
+        self.written += bytes.len() as u64;
+        Ok(())
     }
 
     fn connection_record(c: &Connection) -> Vec<u8> {
@@ -316,20 +370,25 @@ impl BagWriter {
 
     /// Adds a connection on `topic` of type `ty` (`pkg/Type`) defined by `definition`.
     pub fn add_connection(&mut self, topic: &str, ty: &str, definition: &str) -> u32 {
-        let c = Connection {
-            id: self.connections.len() as u32,
+        let id = self.connections.len() as u32;
+        self.connections.push(Connection {
+            id,
             topic: topic.into(),
             ty: ty.into(),
             definition: definition.into(),
-        };
-        self.chunk.extend(Self::connection_record(&c));
-        let id = c.id;
-        self.connections.push(c);
+        });
+        self.pending.push(id);
         id
     }
 
     /// Adds a message received at `time` (s).
-    pub fn write(&mut self, connection: u32, time: f64, data: &[u8]) {
+    pub fn write(&mut self, connection: u32, time: f64, data: &[u8]) -> Result<(), RosError> {
+        if let Some(k) = self.pending.iter().position(|c| *c == connection) {
+            self.pending.remove(k);
+            if let Some(c) = self.connections.get(connection as usize) {
+                self.chunk.extend(Self::connection_record(c));
+            }
+        }
         let offset = self.chunk.len() as u32;
         self.index
             .entry(connection)
@@ -343,17 +402,21 @@ impl BagWriter {
             ],
             data,
         ));
-        *self.counts.entry(connection).or_default() += 1;
         self.times = Some(match self.times {
             Some((a, b)) => (a.min(time), b.max(time)),
             None => (time, time),
         });
+        if self.chunk.len() >= CHUNK_BYTES {
+            self.flush_chunk()?;
+        }
+        Ok(())
     }
 
-    /// Writes the file (atomically: a temporary file renamed).
-    pub fn finish(self) -> Result<(), RosError> {
-        let header_len = 4096usize;
-        let chunk_pos = (VERSION.len() + header_len) as u64;
+    fn flush_chunk(&mut self) -> Result<(), RosError> {
+        if self.chunk.is_empty() {
+            return Ok(());
+        }
+        let pos = self.written;
         let chunk = record(
             &[
                 ("op", vec![OP_CHUNK]),
@@ -362,86 +425,75 @@ impl BagWriter {
             ],
             &self.chunk,
         );
-        let index_data: Vec<u8> = self
-            .index
-            .iter()
-            .flat_map(|(c, entries)| {
-                let data: Vec<u8> = entries
-                    .iter()
-                    .flat_map(|(t, off)| {
-                        let mut v = time_bytes(*t);
-                        v.extend(off.to_le_bytes());
-                        v
-                    })
-                    .collect();
-                record(
-                    &[
-                        ("op", vec![OP_INDEX_DATA]),
-                        ("ver", 1u32.to_le_bytes().to_vec()),
-                        ("conn", c.to_le_bytes().to_vec()),
-                        ("count", (entries.len() as u32).to_le_bytes().to_vec()),
-                    ],
-                    &data,
-                )
-            })
-            .collect();
-        let index_pos = chunk_pos + (chunk.len() + index_data.len()) as u64;
-        let mut bag_header = record(
-            &[
-                ("op", vec![OP_BAG_HEADER]),
-                ("index_pos", index_pos.to_le_bytes().to_vec()),
-                (
-                    "conn_count",
-                    (self.connections.len() as u32).to_le_bytes().to_vec(),
-                ),
-                ("chunk_count", 1u32.to_le_bytes().to_vec()),
-            ],
-            &[],
-        );
-        // The bag header record is padded to 4096 bytes with spaces in its data.
-        let pad = header_len - bag_header.len();
-        bag_header.truncate(bag_header.len() - 4);
-        bag_header.extend((pad as u32).to_le_bytes());
-        bag_header.extend(std::iter::repeat_n(b' ', pad));
-        let (start, end) = self.times.unwrap_or((0.0, 0.0));
-        let mut info = Vec::new();
-        for (c, n) in &self.counts {
-            info.extend(c.to_le_bytes());
-            info.extend(n.to_le_bytes());
+        self.raw(&chunk)?;
+        let index = std::mem::take(&mut self.index);
+        for (c, entries) in &index {
+            let data: Vec<u8> = entries
+                .iter()
+                .flat_map(|(t, off)| {
+                    let mut v = time_bytes(*t);
+                    v.extend(off.to_le_bytes());
+                    v
+                })
+                .collect();
+            let r = record(
+                &[
+                    ("op", vec![OP_INDEX_DATA]),
+                    ("ver", 1u32.to_le_bytes().to_vec()),
+                    ("conn", c.to_le_bytes().to_vec()),
+                    ("count", (entries.len() as u32).to_le_bytes().to_vec()),
+                ],
+                &data,
+            );
+            self.raw(&r)?;
         }
-        let chunk_info = record(
-            &[
-                ("op", vec![OP_CHUNK_INFO]),
-                ("ver", 1u32.to_le_bytes().to_vec()),
-                ("chunk_pos", chunk_pos.to_le_bytes().to_vec()),
-                ("start_time", time_bytes(start)),
-                ("end_time", time_bytes(end)),
-                ("count", (self.counts.len() as u32).to_le_bytes().to_vec()),
-            ],
-            &info,
-        );
-        let name = self
-            .path
-            .file_name()
-            .map(|n| n.to_string_lossy().into_owned())
-            .unwrap_or_default();
-        let tmp = self.path.with_file_name(format!(".{name}.tmp"));
+        let counts = index.iter().map(|(c, e)| (*c, e.len() as u32)).collect();
+        self.chunks
+            .push((pos, self.times.take().unwrap_or((0.0, 0.0)), counts));
+        self.chunk.clear();
+        Ok(())
+    }
+
+    /// Writes the last chunk and the index, and renames the file into place.
+    pub fn finish(mut self) -> Result<(), RosError> {
+        self.flush_chunk()?;
+        let index_pos = self.written;
+        for c in self.connections.clone() {
+            self.raw(&Self::connection_record(&c))?;
+        }
+        for (pos, (start, end), counts) in self.chunks.clone() {
+            let mut info = Vec::new();
+            for (c, n) in &counts {
+                info.extend(c.to_le_bytes());
+                info.extend(n.to_le_bytes());
+            }
+            let r = record(
+                &[
+                    ("op", vec![OP_CHUNK_INFO]),
+                    ("ver", 1u32.to_le_bytes().to_vec()),
+                    ("chunk_pos", pos.to_le_bytes().to_vec()),
+                    ("start_time", time_bytes(start)),
+                    ("end_time", time_bytes(end)),
+                    ("count", (counts.len() as u32).to_le_bytes().to_vec()),
+                ],
+                &info,
+            );
+            self.raw(&r)?;
+        }
         let io = |path: &Path| {
             let path = path.to_path_buf();
             move |source| RosError::Io { path, source }
         };
-        let mut out = BufWriter::new(std::fs::File::create(&tmp).map_err(io(&tmp))?);
-        out.write_all(VERSION).map_err(io(&tmp))?;
-        out.write_all(&bag_header).map_err(io(&tmp))?;
-        out.write_all(&chunk).map_err(io(&tmp))?;
-        out.write_all(&index_data).map_err(io(&tmp))?;
-        for c in &self.connections {
-            out.write_all(&Self::connection_record(c))
-                .map_err(io(&tmp))?;
-        }
-        out.write_all(&chunk_info).map_err(io(&tmp))?;
-        out.flush().map_err(io(&tmp))?;
-        drop(out);
-        std::fs::rename(&tmp, &self.path).map_err(io(&self.path))
+        let header = bag_header(index_pos, self.connections.len(), self.chunks.len());
+        let mut file = self.out.into_inner().map_err(|e| RosError::Io {
+            path: self.tmp.clone(),
+            source: e.into_error(),
+        })?;
+        file.seek(SeekFrom::Start(VERSION.len() as u64))
+            .map_err(io(&self.tmp))?;
+        file.write_all(&header).map_err(io(&self.tmp))?;
+        file.sync_all().map_err(io(&self.tmp))?;
+        drop(file);
+        std::fs::rename(&self.tmp, &self.path).map_err(io(&self.path))
     }
 }

@@ -470,7 +470,7 @@ fn ros1_f64s(buf: &mut Vec<u8>, v: &[f64]) {
 
 /// Writes `log` as a ROS 1 bag (uncompressed) with the topics of [`Topics::written`].
 pub fn write_push_log_bag(path: &Path, log: &PushLog) -> Result<(), RosError> {
-    let mut w = BagWriter::new(path);
+    let mut w = BagWriter::new(path)?;
     let object = w.add_connection(
         "/object/pose",
         "geometry_msgs/PoseStamped",
@@ -485,10 +485,10 @@ pub fn write_push_log_bag(path: &Path, log: &PushLog) -> Result<(), RosError> {
         b
     };
     for (k, (t, p)) in log.object_pose.iter().enumerate() {
-        w.write(object, *t, &pose(k, *t, p));
+        w.write(object, *t, &pose(k, *t, p))?;
     }
     for (k, (t, p)) in log.tip.iter().enumerate() {
-        w.write(tip, *t, &pose(k, *t, p));
+        w.write(tip, *t, &pose(k, *t, p))?;
     }
     if !log.wrench.is_empty() {
         let ft = w.add_connection(
@@ -500,13 +500,13 @@ pub fn write_push_log_bag(path: &Path, log: &PushLog) -> Result<(), RosError> {
             let mut b = Vec::new();
             ros1_header(&mut b, k as u32, *t, "probe");
             ros1_f64s(&mut b, &[f[0], f[1], 0.0, 0.0, 0.0, f[2]]);
-            w.write(ft, *t, &b);
+            w.write(ft, *t, &b)?;
         }
     }
     if let Some(c) = &log.contact {
         let ch = w.add_connection("/contact", "std_msgs/Bool", "bool data\n");
         for (t, flag) in c {
-            w.write(ch, *t, &[*flag as u8]);
+            w.write(ch, *t, &[*flag as u8])?;
         }
     }
     w.finish()
