@@ -259,6 +259,9 @@ fn record(header: &[(&str, Vec<u8>)], data: &[u8]) -> Vec<u8> {
     out
 }
 
+/// A written chunk's position, time range and per-connection message counts.
+type ChunkInfo = (u64, (f64, f64), BTreeMap<u32, u32>);
+
 /// Uncompressed chunk size the writer aims at (bytes; `rosbag record`'s default is 768 KiB):
 /// a reader holds one chunk at a time.
 pub const CHUNK_BYTES: usize = 768 * 1024;
@@ -278,7 +281,7 @@ pub struct BagWriter {
     index: BTreeMap<u32, Vec<(f64, u32)>>,
     times: Option<(f64, f64)>,
     /// Per chunk written: its position, time range and per-connection counts.
-    chunks: Vec<(u64, (f64, f64), BTreeMap<u32, u32>)>,
+    chunks: Vec<ChunkInfo>,
     pending: Vec<u32>,
 }
 
