@@ -221,10 +221,12 @@ pub enum Value {
 }
 
 impl Value {
-    /// The field at a dotted path, e.g. `pose.position.x`.
+    /// The field at a dotted path, e.g. `pose.position.x`; an array's element by its index
+    /// (`q.3`).
     pub fn get(&self, path: &str) -> Option<&Value> {
         path.split('.').try_fold(self, |v, name| match v {
             Value::Message(fields) => fields.iter().find(|(n, _)| n == name).map(|(_, v)| v),
+            Value::Array(items) => name.parse::<usize>().ok().and_then(|i| items.get(i)),
             _ => None,
         })
     }

@@ -17,8 +17,98 @@ use std::path::Path;
 use touchtrack_data::{PushLog, PushLogFormat};
 use touchtrack_geometry::Pose2;
 
+/// Where one stream's values sit in messages of a type the reader does not know (a mapping
+/// file's entry): dotted field paths (an array element by index, `q.3`), a unit scale for
+/// positions or forces, and the time field (a `Time` message or seconds; absent: the
+/// header's stamp, else the receive time).
+#[derive(Clone, Debug, Default, PartialEq, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FieldMap {
+    /// The topic.
+    pub topic: String,
+    /// Position x (poses).
+    pub x: Option<String>,
+    /// Position y (poses).
+    pub y: Option<String>,
+    /// Heading in radians (poses), or …
+    pub yaw: Option<String>,
+    /// … a quaternion's `[x, y, z, w]` fields.
+    pub quaternion: Option<[String; 4]>,
+    /// Force x (wrench).
+    pub fx: Option<String>,
+    /// Force y (wrench).
+    pub fy: Option<String>,
+    /// Torque z (wrench).
+    pub tz: Option<String>,
+    /// The contact flag (bool or number; contact).
+    pub flag: Option<String>,
+    /// The time field.
+    pub time: Option<String>,
+    /// Multiplies positions (poses) or forces (wrench): 0.001 for millimetres.
+    pub scale: Option<f64>,
+}
+
+impl FieldMap {
+    fn has_fields(&self) -> bool {
+        self.x.is_some() || self.fx.is_some() || self.flag.is_some() || self.time.is_some()
+    }
+}
+
+/// A mapping file: which topic is which stream, and for each non-standard type where its
+/// values are (`--mapping FILE`, JSON).
+#[derive(Clone, Debug, PartialEq, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Mapping {
+    /// The object's motion capture.
+    pub object: FieldMap,
+    /// The pusher tip.
+    pub tip: FieldMap,
+    /// The force/torque sensor.
+    pub wrench: Option<FieldMap>,
+    /// A contact flag.
+    pub contact: Option<FieldMap>,
+}
+
+impl Mapping {
+    /// Reads a mapping file.
+    pub fn read(path: &Path) -> Result<Mapping, RosError> {
+        let text = std::fs::read_to_string(path).map_err(|source| RosError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        serde_json::from_str(&text).map_err(|e| RosError::Content {
+            path: path.to_path_buf(),
+            problem: format!("not a mapping file: {e}"),
+        })
+    }
+
+    /// The topics it names, with its field maps.
+    pub fn topics(&self) -> Topics {
+        let mut fields = BTreeMap::new();
+        for (role, f) in [("object", Some(&self.object)), ("tip", Some(&self.tip))]
+            .into_iter()
+            .chain([
+                ("wrench", self.wrench.as_ref()),
+                ("contact", self.contact.as_ref()),
+            ])
+        {
+            if let Some(f) = f.filter(|f| f.has_fields()) {
+                fields.insert(role.to_string(), f.clone());
+            }
+        }
+        Topics {
+            object: self.object.topic.clone(),
+            tip: self.tip.topic.clone(),
+            wrench: self.wrench.as_ref().map(|f| f.topic.clone()),
+            contact: self.contact.as_ref().map(|f| f.topic.clone()),
+            required: true,
+            fields,
+        }
+    }
+}
+
 /// Which topic is which stream.
-#[derive(Clone, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Debug, Default, PartialEq)]
 pub struct Topics {
     /// The object's pose (motion capture).
     pub object: String,
@@ -31,6 +121,9 @@ pub struct Topics {
     /// Whether the wrench and contact topics must be there (named by the user), or are read
     /// only where the file has them (the defaults).
     pub required: bool,
+    /// Per role (`object`, `tip`, `wrench`, `contact`): where a non-standard message's values
+    /// are (a [`Mapping`]'s entries with fields).
+    pub fields: BTreeMap<String, FieldMap>,
 }
 
 impl Topics {
@@ -267,6 +360,10 @@ pub fn read_push_log(path: &Path, topics: &Topics) -> Result<McapPushLog, RosErr
     let mut receive_time_used: BTreeMap<String, usize> = BTreeMap::new();
     let mut each = |m: Decoded| -> Result<(), RosError> {
         let (topic, v) = (&m.topic, &m.value);
+        if let Some(fm) = topics.fields.get(role_of(topics, topic)) {
+            return mapped(&mut log, topics, fm, &m)
+                .map_err(|p| content(format!("topic {topic}: {p}")));
+        }
         let t = match stamp(v) {
             Some(t) if t != 0.0 => t,
             _ => {
@@ -342,6 +439,77 @@ pub fn read_push_log(path: &Path, topics: &Topics) -> Result<McapPushLog, RosErr
     Ok(McapPushLog { log, notes })
 }
 
+/// One message of a mapped role into `log`.
+fn mapped(log: &mut PushLog, topics: &Topics, fm: &FieldMap, m: &Decoded) -> Result<(), String> {
+    let v = &m.value;
+    let num = |path: &Option<String>, what: &str| -> Result<f64, String> {
+        let p = path
+            .as_deref()
+            .ok_or_else(|| format!("the mapping gives no {what} field"))?;
+        v.f64_at(p)
+            .ok_or_else(|| format!("field {p:?} ({what}) is not a number in a {} message", m.ty))
+    };
+    let t = match fm.time.as_deref() {
+        Some(p) => match v.get(p) {
+            Some(Value::Message(_)) => {
+                let tv = v.get(p).ok_or("no time")?;
+                let (s, n) = (tv.f64_at("sec"), tv.f64_at("nanosec"));
+                s.zip(n)
+                    .map(|(s, n)| s + n * 1e-9)
+                    .ok_or_else(|| format!("time field {p:?} has no sec and nanosec"))?
+            }
+            Some(x) => x
+                .as_f64()
+                .ok_or_else(|| format!("time field {p:?} is not a number"))?,
+            None => return Err(format!("no field {p:?} (time) in a {} message", m.ty)),
+        },
+        None => stamp(v).filter(|t| *t != 0.0).unwrap_or(m.receive),
+    };
+    let scale = fm.scale.unwrap_or(1.0);
+    match role_of(topics, &m.topic) {
+        role @ ("object" | "tip") => {
+            let yaw = match (&fm.yaw, &fm.quaternion) {
+                (Some(_), _) => num(&fm.yaw, "yaw")?,
+                (None, Some(q)) => {
+                    let c: Vec<f64> = q
+                        .iter()
+                        .map(|p| num(&Some(p.clone()), "quaternion"))
+                        .collect::<Result<_, _>>()?;
+                    (2.0 * (c[3] * c[2] + c[0] * c[1]))
+                        .atan2(1.0 - 2.0 * (c[1] * c[1] + c[2] * c[2]))
+                }
+                (None, None) => return Err("the mapping gives neither yaw nor quaternion".into()),
+            };
+            let p = Pose2::new(num(&fm.x, "x")? * scale, num(&fm.y, "y")? * scale, yaw);
+            match role {
+                "object" => log.object_pose.push((t, p)),
+                _ => log.tip.push((t, p)),
+            }
+        }
+        "wrench" => log.wrench.push((
+            t,
+            [
+                num(&fm.fx, "fx")? * scale,
+                num(&fm.fy, "fy")? * scale,
+                num(&fm.tz, "tz")? * scale,
+            ],
+        )),
+        _ => {
+            let p = fm
+                .flag
+                .as_deref()
+                .ok_or("the mapping gives no flag field")?;
+            let flag = match v.get(p) {
+                Some(Value::Bool(b)) => *b,
+                Some(x) => x.as_f64().is_some_and(|x| x != 0.0),
+                None => return Err(format!("no field {p:?} (flag) in a {} message", m.ty)),
+            };
+            log.contact.get_or_insert_with(Vec::new).push((t, flag));
+        }
+    }
+    Ok(())
+}
+
 fn role_of(topics: &Topics, topic: &str) -> &'static str {
     if topic == topics.object {
         "object"
@@ -373,6 +541,7 @@ impl Topics {
             wrench: Some("/ft/wrench".into()),
             contact: Some("/contact".into()),
             required: false,
+            fields: BTreeMap::new(),
         }
     }
 }

@@ -224,3 +224,108 @@ fn topics_are_checked_and_a_headerless_stream_takes_the_receive_time() {
     );
     std::fs::remove_dir_all(&d).ok();
 }
+
+#[test]
+fn a_vendor_message_reads_through_a_mapping_file() {
+    let d = temp_dir("mcap", "mapping");
+    let mut sim = simulate_push(&PushSpec::mit_push_like(square(), 0.00475), 8);
+    sim.log.wrench.clear();
+    // The robot's own Cartesian log for the tip: millimetres and a quaternion, no header.
+    let mut bag = touchtrack_ros::bag::BagWriter::new(&d.join("rig.bag")).unwrap();
+    let cart = bag.add_connection(
+        "/robot/cartesian_log",
+        "abb_driver/CartesianLog",
+        "# Tool pose as the controller logs it\nfloat64 x_mm\nfloat64 y_mm\nfloat64 z_mm\nfloat64[4] q\nuint8 MODE_AUTO=1\nuint8 mode\n",
+    );
+    let pose_def = "Header header\ngeometry_msgs/Pose pose\n\
+================================================================================\n\
+MSG: std_msgs/Header\nuint32 seq\ntime stamp\nstring frame_id\n\
+================================================================================\n\
+MSG: geometry_msgs/Pose\nPoint position\nQuaternion orientation\n\
+================================================================================\n\
+MSG: geometry_msgs/Point\nfloat64 x\nfloat64 y\nfloat64 z\n\
+================================================================================\n\
+MSG: geometry_msgs/Quaternion\nfloat64 x\nfloat64 y\nfloat64 z\nfloat64 w\n";
+    let mocap = bag.add_connection("/vicon/block", "geometry_msgs/PoseStamped", pose_def);
+    for (t, p) in &sim.log.tip {
+        let mut b = Vec::new();
+        let (s, c) = (0.5 * p.theta).sin_cos();
+        for x in [p.x * 1e3, p.y * 1e3, 50.0, 0.0, 0.0, s, c] {
+            b.extend(x.to_le_bytes());
+        }
+        b.push(1);
+        bag.write(cart, *t, &b).unwrap();
+    }
+    for (k, (t, p)) in sim.log.object_pose.iter().enumerate() {
+        let (sec, nsec) = touchtrack_ros::cdr::split_time(*t);
+        let mut b = (k as u32).to_le_bytes().to_vec();
+        b.extend((sec as u32).to_le_bytes());
+        b.extend(nsec.to_le_bytes());
+        b.extend(5u32.to_le_bytes());
+        b.extend(b"vicon");
+        let (s, c) = (0.5 * p.theta).sin_cos();
+        for x in [p.x, p.y, 0.0, 0.0, 0.0, s, c] {
+            b.extend(x.to_le_bytes());
+        }
+        bag.write(mocap, *t, &b).unwrap();
+    }
+    bag.finish().unwrap();
+    let mapping = d.join("mapping.json");
+    std::fs::write(
+        &mapping,
+        r#"{"object": {"topic": "/vicon/block"},
+            "tip": {"topic": "/robot/cartesian_log", "x": "x_mm", "y": "y_mm", "scale": 0.001,
+                    "quaternion": ["q.0", "q.1", "q.2", "q.3"]}}"#,
+    )
+    .unwrap();
+    let topics = touchtrack_ros::pushlog::Mapping::read(&mapping)
+        .unwrap()
+        .topics();
+    let read = read_push_log(&d.join("rig.bag"), &topics).unwrap();
+    assert_eq!(read.log.tip.len(), sim.log.tip.len());
+    for ((ta, pa), (tb, pb)) in read.log.tip.iter().zip(&sim.log.tip) {
+        assert!((ta - tb).abs() < 1e-6, "receive time {ta} vs {tb}");
+        assert!((pa.x - pb.x).abs() < 1e-12 && (pa.theta - pb.theta).abs() < 1e-12);
+    }
+    // Through the CLI, with the object and probe given.
+    let o = bin()
+        .arg("track-log")
+        .arg(d.join("rig.bag"))
+        .args([
+            "--shape",
+            "polygon",
+            SQUARE,
+            "--probe-radius",
+            "0.00475",
+            "--contact",
+            "geometry",
+            "--json",
+            "--mapping",
+        ])
+        .arg(&mapping)
+        .arg("--out")
+        .arg(d.join("out"))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    // A mapping that points at a field the message does not have names it.
+    std::fs::write(
+        &mapping,
+        r#"{"object": {"topic": "/vicon/block"},
+            "tip": {"topic": "/robot/cartesian_log", "x": "x_m", "y": "y_mm", "yaw": "q.2"}}"#,
+    )
+    .unwrap();
+    let topics = touchtrack_ros::pushlog::Mapping::read(&mapping)
+        .unwrap()
+        .topics();
+    let err = read_push_log(&d.join("rig.bag"), &topics)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("x_m") && err.contains("abb_driver/CartesianLog"),
+        "{err}"
+    );
+    std::fs::write(&mapping, r#"{"tip": {"topic": "/a"}}"#).unwrap();
+    assert!(touchtrack_ros::pushlog::Mapping::read(&mapping).is_err());
+    std::fs::remove_dir_all(&d).ok();
+}

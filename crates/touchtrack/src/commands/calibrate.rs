@@ -26,6 +26,9 @@ pub struct CalibrateArgs {
     /// MCAP topics (as for `track-log`).
     #[arg(long)]
     pub topics: Option<String>,
+    /// A mapping file for non-standard messages (as for `track-log`).
+    #[arg(long)]
+    pub mapping: Option<PathBuf>,
     /// Print the result as JSON.
     #[arg(long)]
     pub json: bool,
@@ -43,7 +46,12 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
     let mut warnings = Vec::new();
     let mut logs = Vec::new();
     for f in &files {
-        let log = read_log(f, args.topics.as_deref(), &mut warnings)?;
+        let log = read_log(
+            f,
+            args.topics.as_deref(),
+            args.mapping.as_deref(),
+            &mut warnings,
+        )?;
         let (outline, radius) = args.object.resolve(&log)?;
         let key = object_key(&log, &args.object)?;
         logs.push((log, outline, radius, key));

@@ -190,6 +190,10 @@ pub struct TrackLogArgs {
     /// std_msgs/Bool). Default: the topics `simulate-push --format mcap` writes.
     #[arg(long)]
     pub topics: Option<String>,
+    /// A mapping file (JSON) for recordings whose messages are not standard: per stream the
+    /// topic and where its values are (README: *Robot recordings*).
+    #[arg(long)]
+    pub mapping: Option<PathBuf>,
     /// Also write each log's estimate as `<name>/estimate.mcap` (ROS 2 messages for Foxglove
     /// or Rerun: smoothed pose with covariance, causal pose, motion capture, probe, contact).
     #[arg(long)]
@@ -415,13 +419,20 @@ struct LogOutcome {
 /// Reads one log: JSON (MIT Push or push log) or an MCAP recording by `topics` (default:
 /// the topics `simulate-push --format mcap` writes); what the MCAP reader assumed goes to
 /// `warnings`.
-pub fn read_log(file: &Path, topics: Option<&str>, warnings: &mut Vec<String>) -> Result<PushLog> {
+pub fn read_log(
+    file: &Path,
+    topics: Option<&str>,
+    mapping: Option<&Path>,
+    warnings: &mut Vec<String>,
+) -> Result<PushLog> {
     if file.extension().is_none_or(|x| x != "mcap" && x != "bag") {
         return Ok(read_push_log(file)?);
     }
-    let topics = match topics {
-        Some(t) => touchtrack_ros::pushlog::Topics::parse(t).map_err(anyhow::Error::msg)?,
-        None => touchtrack_ros::pushlog::Topics::written(),
+    let topics = match (topics, mapping) {
+        (Some(_), Some(_)) => bail!("give --topics or --mapping, not both"),
+        (Some(t), None) => touchtrack_ros::pushlog::Topics::parse(t).map_err(anyhow::Error::msg)?,
+        (None, Some(m)) => touchtrack_ros::pushlog::Mapping::read(m)?.topics(),
+        (None, None) => touchtrack_ros::pushlog::Topics::written(),
     };
     let read = touchtrack_ros::pushlog::read_push_log(file, &topics)?;
     warnings.extend(read.notes);
@@ -444,7 +455,12 @@ fn track_one(
     file: &Path,
     warnings: &mut Vec<String>,
 ) -> Result<(PushLog, LogTrackOptions, LogRun)> {
-    let log = read_log(file, args.topics.as_deref(), warnings)?;
+    let log = read_log(
+        file,
+        args.topics.as_deref(),
+        args.mapping.as_deref(),
+        warnings,
+    )?;
     if let Some(p) = &args.estimator.params {
         if !args.estimator.allow_overlap
             && touchtrack_data::TrackerParamsFile::read(p)?.saw_log(&log)
