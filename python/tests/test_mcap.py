@@ -64,3 +64,17 @@ def test_ros1_bags_open_in_rosbags(cli, tmp_path):
             n += 1
         assert n > 1000
     cli("track-log", tmp_path / "pushes" / "bag", *SQUARE, "--out", tmp_path / "tracked")
+
+
+def test_a_tracked_gel_sequence_goes_out_with_its_tactile_images(cli, small_dataset, tmp_path):
+    cli("track", "--data", small_dataset, "--mode", "oracle", "--split", "all", "--mcap",
+        "--out", tmp_path / "tracked")
+    files = sorted((tmp_path / "tracked").rglob("*.mcap"))
+    assert files
+    with open(files[0], "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        summary = reader.get_summary()
+        topics = {c.topic: summary.schemas[c.schema_id].name for c in summary.channels.values()}
+        assert topics["/touchtrack/tactile"] == "sensor_msgs/msg/CompressedImage"
+        image = next(m for _, _, _, m in reader.iter_decoded_messages(topics=["/touchtrack/tactile"]))
+        assert image.format == "png" and bytes(image.data[:4]) == b"\x89PNG"

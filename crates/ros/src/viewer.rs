@@ -1,7 +1,8 @@
 //! Estimates written for viewers: one MCAP per tracked log with standard ROS 2 messages that
 //! Foxglove and Rerun read — the smoothed estimate with its covariance
 //! (`geometry_msgs/msg/PoseWithCovarianceStamped`), the causal estimate, the motion capture and
-//! the probe (`geometry_msgs/msg/PoseStamped`), the contact flag (`std_msgs/msg/Bool`) — and
+//! the probe (`geometry_msgs/msg/PoseStamped`), the contact flag (`std_msgs/msg/Bool`), the
+//! tactile images of a gel recording (`sensor_msgs/msg/CompressedImage`) — and
 //! the definitions (`ros2msg`) those messages are written with.
 
 use crate::cdr::Encoder;
@@ -74,6 +75,14 @@ pub fn wrench_stamped() -> String {
 /// `std_msgs/msg/Bool`.
 pub const BOOL: &str = "bool data\n";
 
+/// `sensor_msgs/msg/CompressedImage`.
+pub fn compressed_image() -> String {
+    definition(
+        "std_msgs/Header header\nstring format\nuint8[] data\n",
+        &[HEADER, TIME],
+    )
+}
+
 /// What one tracked log holds, per step, for the viewer file.
 pub struct TrackedLog<'a> {
     /// Step times (s, the log's clock).
@@ -90,6 +99,9 @@ pub struct TrackedLog<'a> {
     pub probe: &'a [Pose2],
     /// The contact decision.
     pub contact: &'a [bool],
+    /// Per step, the tactile image's PNG file (gel recordings), written as
+    /// `sensor_msgs/msg/CompressedImage` on `/touchtrack/tactile`.
+    pub images: &'a [std::path::PathBuf],
 }
 
 /// Seconds → nanoseconds for MCAP log times (clamped at 0).
@@ -128,6 +140,14 @@ pub fn write_tracked(path: &Path, log: &TrackedLog) -> Result<(), RosError> {
         POSE_STAMPED,
     )?;
     let contact = w.add_channel("/touchtrack/contact", "std_msgs/msg/Bool", BOOL)?;
+    let image = match log.images.is_empty() {
+        true => None,
+        false => Some(w.add_channel(
+            "/touchtrack/tactile",
+            "sensor_msgs/msg/CompressedImage",
+            &compressed_image(),
+        )?),
+    };
     for (k, &t) in log.times.iter().enumerate() {
         let ns = nanos(t);
         if let Some(p) = log.smoothed.get(k) {
@@ -164,6 +184,15 @@ pub fn write_tracked(path: &Path, log: &TrackedLog) -> Result<(), RosError> {
             let mut e = Encoder::new();
             e.bool(c);
             w.write(contact, ns, &e.finish())?;
+        }
+        if let (Some(ch), Some(file)) = (image, log.images.get(k)) {
+            let png = std::fs::read(file).map_err(|source| RosError::Io {
+                path: file.clone(),
+                source,
+            })?;
+            let mut e = Encoder::new();
+            e.header(t, "sensor").string("png").bytes(&png);
+            w.write(ch, ns, &e.finish())?;
         }
     }
     w.finish()

@@ -288,6 +288,11 @@ pub struct TrackArgs {
     /// Output folder: one estimate JSON per sequence and `summary.json`.
     #[arg(long)]
     pub out: PathBuf,
+    /// Also write each sequence as `<name>.mcap` beside its JSON (ROS 2 messages for Foxglove
+    /// or Rerun: smoothed pose with covariance, causal pose, truth, sensor, contact, tactile
+    /// images).
+    #[arg(long)]
+    pub mcap: bool,
 }
 
 /// Arguments of `touchtrack eval`.
@@ -1339,6 +1344,9 @@ pub fn run_track(args: &TrackArgs) -> Result<i32> {
                 std::fs::create_dir_all(parent)?;
             }
             std::fs::write(&path, serde_json::to_string_pretty(&doc)?)?;
+            if args.mcap {
+                write_sequence_mcap(&path.with_extension("mcap"), r, &selection.recordings)?;
+            }
         }
         let mut summary = metrics.to_json();
         summary["estimates"] = runs
@@ -1359,6 +1367,29 @@ pub fn run_track(args: &TrackArgs) -> Result<i32> {
         println!("estimates → {}", args.out.display());
     }
     Ok(exit_status(&metrics))
+}
+
+/// One tracked sequence for viewers (`touchtrack_ros::viewer`): its images from its recording.
+fn write_sequence_mcap(path: &Path, r: &SequenceRun, recordings: &[Recording]) -> Result<()> {
+    let rec = recordings.iter().find(|x| x.id == r.id);
+    let rate = rec.map_or(30.0, |x| x.rate_hz);
+    let times: Vec<f64> = (0..r.truth.len()).map(|t| t as f64 / rate).collect();
+    let truth: Vec<Option<touchtrack_geometry::Pose2>> =
+        r.truth.iter().copied().map(Some).collect();
+    touchtrack_ros::viewer::write_tracked(
+        path,
+        &touchtrack_ros::viewer::TrackedLog {
+            times: &times,
+            smoothed: &r.estimate,
+            smoothed_covariance: &r.smoothed_covariance,
+            causal: &r.causal,
+            truth: &truth,
+            probe: &r.sensor,
+            contact: &r.contact,
+            images: rec.map_or(&[][..], |x| &x.images[..]),
+        },
+    )?;
+    Ok(())
 }
 
 /// 0 when every recording was scored, 2 when some could not be tracked (they are listed in

@@ -599,6 +599,7 @@ fn write_estimate_mcap(path: &Path, run: &LogRun) -> Result<()> {
             truth: &run.timeline.truth,
             probe: &run.timeline.tip,
             contact: &run.contact,
+            images: &[],
         },
     )?;
     Ok(())
