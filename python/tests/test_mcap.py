@@ -78,3 +78,11 @@ def test_a_tracked_gel_sequence_goes_out_with_its_tactile_images(cli, small_data
         assert topics["/touchtrack/tactile"] == "sensor_msgs/msg/CompressedImage"
         image = next(m for _, _, _, m in reader.iter_decoded_messages(topics=["/touchtrack/tactile"]))
         assert image.format == "png" and bytes(image.data[:4]) == b"\x89PNG"
+    cli("eval", "--data", small_dataset, "--modes", "no-tactile,oracle", "--split", "all", "--mcap",
+        "--out", tmp_path / "report")
+    files = sorted((tmp_path / "report" / "mcap").glob("*.mcap"))
+    assert len(files) == 3
+    with open(files[0], "rb") as f:
+        summary = make_reader(f).get_summary()
+        topics = {c.topic for c in summary.channels.values()}
+        assert {"/touchtrack/oracle/smoothed", "/touchtrack/no-tactile/causal", "/touchtrack/tactile"} <= topics

@@ -83,19 +83,27 @@ pub fn compressed_image() -> String {
     )
 }
 
-/// What one tracked log holds, per step, for the viewer file.
-pub struct TrackedLog<'a> {
-    /// Step times (s, the log's clock).
-    pub times: &'a [f64],
+/// One estimator's trajectories (`name`: its channels' prefix, empty for the only one).
+pub struct Estimate<'a> {
+    /// The mode's name (`""`: channels `/touchtrack/smoothed`, else `/touchtrack/NAME/smoothed`).
+    pub name: &'a str,
     /// The smoothed estimate.
     pub smoothed: &'a [Pose2],
     /// Its covariance `[x, y, θ]` (tangent space), where known.
     pub smoothed_covariance: &'a [Option<[[f64; 3]; 3]>],
     /// The causal estimate.
     pub causal: &'a [Pose2],
-    /// The motion capture, where there is a row.
+}
+
+/// What one tracked log holds, per step, for the viewer file.
+pub struct TrackedLog<'a> {
+    /// Step times (s, the log's clock).
+    pub times: &'a [f64],
+    /// The estimates (one per mode).
+    pub estimates: Vec<Estimate<'a>>,
+    /// The motion capture (or the simulator's truth), where there is a row.
     pub truth: &'a [Option<Pose2>],
-    /// The probe.
+    /// The probe (or the tactile sensor).
     pub probe: &'a [Pose2],
     /// The contact decision.
     pub contact: &'a [bool],
@@ -115,30 +123,52 @@ fn pose_stamped(time: f64, p: &Pose2) -> Vec<u8> {
     e.finish()
 }
 
+/// A `PoseWithCovarianceStamped`: the planar covariance in the x, y and yaw rows and columns
+/// of the 6×6 (row-major over x, y, z, roll, pitch, yaw), zero elsewhere.
+fn pose_with_covariance(time: f64, p: &Pose2, c: Option<[[f64; 3]; 3]>) -> Vec<u8> {
+    let mut e = Encoder::new();
+    e.header(time, "world").planar_pose(p.x, p.y, p.theta);
+    let slot = |i: usize| [0usize, 1, 5].iter().position(|&k| k == i);
+    for r in 0..6 {
+        for col in 0..6 {
+            let v = match (c, slot(r), slot(col)) {
+                (Some(c), Some(a), Some(b)) => c[a][b],
+                _ => 0.0,
+            };
+            e.f64(v);
+        }
+    }
+    e.finish()
+}
+
+fn topic(name: &str, stream: &str) -> String {
+    match name {
+        "" => format!("/touchtrack/{stream}"),
+        n => format!("/touchtrack/{n}/{stream}"),
+    }
+}
+
 /// Writes `log` as an MCAP at `path` (atomically: a temporary file renamed).
 pub fn write_tracked(path: &Path, log: &TrackedLog) -> Result<(), RosError> {
     let mut w = McapWriter::create(path, "ros2")?;
     let pwc = pose_with_covariance_stamped();
-    let smoothed = w.add_channel(
-        "/touchtrack/smoothed",
-        "geometry_msgs/msg/PoseWithCovarianceStamped",
-        &pwc,
-    )?;
-    let causal = w.add_channel(
-        "/touchtrack/causal",
-        "geometry_msgs/msg/PoseStamped",
-        POSE_STAMPED,
-    )?;
-    let truth = w.add_channel(
-        "/touchtrack/mocap",
-        "geometry_msgs/msg/PoseStamped",
-        POSE_STAMPED,
-    )?;
-    let probe = w.add_channel(
-        "/touchtrack/probe",
-        "geometry_msgs/msg/PoseStamped",
-        POSE_STAMPED,
-    )?;
+    let mut channels = Vec::new();
+    for est in &log.estimates {
+        let smoothed = w.add_channel(
+            &topic(est.name, "smoothed"),
+            "geometry_msgs/msg/PoseWithCovarianceStamped",
+            &pwc,
+        )?;
+        let causal = w.add_channel(
+            &topic(est.name, "causal"),
+            "geometry_msgs/msg/PoseStamped",
+            POSE_STAMPED,
+        )?;
+        channels.push((smoothed, causal));
+    }
+    let pose = "geometry_msgs/msg/PoseStamped";
+    let truth = w.add_channel("/touchtrack/mocap", pose, POSE_STAMPED)?;
+    let probe = w.add_channel("/touchtrack/probe", pose, POSE_STAMPED)?;
     let contact = w.add_channel("/touchtrack/contact", "std_msgs/msg/Bool", BOOL)?;
     let image = match log.images.is_empty() {
         true => None,
@@ -150,29 +180,14 @@ pub fn write_tracked(path: &Path, log: &TrackedLog) -> Result<(), RosError> {
     };
     for (k, &t) in log.times.iter().enumerate() {
         let ns = nanos(t);
-        if let Some(p) = log.smoothed.get(k) {
-            let mut e = Encoder::new();
-            e.header(t, "world").planar_pose(p.x, p.y, p.theta);
-            // 6×6 row-major over (x, y, z, roll, pitch, yaw): the planar block where known.
-            let c = log.smoothed_covariance.get(k).copied().flatten();
-            let idx = [0usize, 1, 5];
-            for r in 0..6 {
-                for col in 0..6 {
-                    let v = match (
-                        c,
-                        idx.iter().position(|&i| i == r),
-                        idx.iter().position(|&i| i == col),
-                    ) {
-                        (Some(c), Some(a), Some(b)) => c[a][b],
-                        _ => 0.0,
-                    };
-                    e.f64(v);
-                }
+        for (est, &(smoothed, causal)) in log.estimates.iter().zip(&channels) {
+            if let Some(p) = est.smoothed.get(k) {
+                let c = est.smoothed_covariance.get(k).copied().flatten();
+                w.write(smoothed, ns, &pose_with_covariance(t, p, c))?;
             }
-            w.write(smoothed, ns, &e.finish())?;
-        }
-        if let Some(p) = log.causal.get(k) {
-            w.write(causal, ns, &pose_stamped(t, p))?;
+            if let Some(p) = est.causal.get(k) {
+                w.write(causal, ns, &pose_stamped(t, p))?;
+            }
         }
         if let Some(Some(p)) = log.truth.get(k) {
             w.write(truth, ns, &pose_stamped(t, p))?;

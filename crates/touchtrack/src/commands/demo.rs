@@ -165,6 +165,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
             run: run(None)?,
             modes: Vec::new(),
             out: report.clone(),
+            mcap: false,
         },
         args.json,
     )?;

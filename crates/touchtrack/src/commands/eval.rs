@@ -306,6 +306,10 @@ pub struct EvalArgs {
     /// Report folder: `report.html` (self-contained), plots, `metrics.json`.
     #[arg(long)]
     pub out: PathBuf,
+    /// Also write `mcap/<name>.mcap` per recording: every mode's smoothed (with covariance) and
+    /// causal estimate (`/touchtrack/MODE/…`), truth, sensor, contact, tactile images.
+    #[arg(long)]
+    pub mcap: bool,
 }
 
 /// The recordings a run tracks and what they are.
@@ -1345,7 +1349,7 @@ pub fn run_track(args: &TrackArgs) -> Result<i32> {
             }
             std::fs::write(&path, serde_json::to_string_pretty(&doc)?)?;
             if args.mcap {
-                write_sequence_mcap(&path.with_extension("mcap"), r, &selection.recordings)?;
+                write_sequence_mcap(&path.with_extension("mcap"), &[r], &selection.recordings)?;
             }
         }
         let mut summary = metrics.to_json();
@@ -1369,23 +1373,34 @@ pub fn run_track(args: &TrackArgs) -> Result<i32> {
     Ok(exit_status(&metrics))
 }
 
-/// One tracked sequence for viewers (`touchtrack_ros::viewer`): its images from its recording.
-fn write_sequence_mcap(path: &Path, r: &SequenceRun, recordings: &[Recording]) -> Result<()> {
-    let rec = recordings.iter().find(|x| x.id == r.id);
+/// One recording's runs (one per mode; a single run's channels unprefixed) for viewers
+/// (`touchtrack_ros::viewer`), its tactile images from its recording.
+fn write_sequence_mcap(path: &Path, runs: &[&SequenceRun], recordings: &[Recording]) -> Result<()> {
+    let Some(first) = runs.first() else {
+        return Ok(());
+    };
+    let rec = recordings.iter().find(|x| x.id == first.id);
     let rate = rec.map_or(30.0, |x| x.rate_hz);
-    let times: Vec<f64> = (0..r.truth.len()).map(|t| t as f64 / rate).collect();
+    let times: Vec<f64> = (0..first.truth.len()).map(|t| t as f64 / rate).collect();
     let truth: Vec<Option<touchtrack_geometry::Pose2>> =
-        r.truth.iter().copied().map(Some).collect();
+        first.truth.iter().copied().map(Some).collect();
+    let single = runs.len() == 1;
     touchtrack_ros::viewer::write_tracked(
         path,
         &touchtrack_ros::viewer::TrackedLog {
             times: &times,
-            smoothed: &r.estimate,
-            smoothed_covariance: &r.smoothed_covariance,
-            causal: &r.causal,
+            estimates: runs
+                .iter()
+                .map(|r| touchtrack_ros::viewer::Estimate {
+                    name: if single { "" } else { r.mode.name() },
+                    smoothed: &r.estimate,
+                    smoothed_covariance: &r.smoothed_covariance,
+                    causal: &r.causal,
+                })
+                .collect(),
             truth: &truth,
-            probe: &r.sensor,
-            contact: &r.contact,
+            probe: &first.sensor,
+            contact: &first.contact,
             images: rec.map_or(&[][..], |x| &x.images[..]),
         },
     )?;
@@ -1424,7 +1439,23 @@ pub fn evaluate(args: &EvalArgs, quiet: bool) -> Result<EvalMetrics> {
     };
     let (runs, selection) = run_modes(&opts, &modes)?;
     let metrics = metrics_json(&runs, &selection, &args.run);
-    report::write_report(&args.out, overwrite, &runs, &metrics)?;
+    let mcaps = |dir: &Path| -> Result<()> {
+        if !args.mcap {
+            return Ok(());
+        }
+        let ids: Vec<String> = selection.recordings.iter().map(|r| r.id.clone()).collect();
+        let names = touchtrack_io::unique_names(&ids, true);
+        std::fs::create_dir_all(dir.join("mcap"))?;
+        for (id, name) in ids.iter().zip(&names) {
+            let of_it: Vec<&SequenceRun> = runs.iter().filter(|r| &r.id == id).collect();
+            let file = dir
+                .join("mcap")
+                .join(format!("{}.mcap", name.replace('/', "_")));
+            write_sequence_mcap(&file, &of_it, &selection.recordings)?;
+        }
+        Ok(())
+    };
+    report::write_report(&args.out, overwrite, &runs, &metrics, &mcaps)?;
     Ok(metrics)
 }
 

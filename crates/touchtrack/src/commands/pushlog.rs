@@ -593,9 +593,12 @@ fn write_estimate_mcap(path: &Path, run: &LogRun) -> Result<()> {
         path,
         &touchtrack_ros::viewer::TrackedLog {
             times: &run.timeline.times,
-            smoothed: pick(LogMethod::Smoothed),
-            smoothed_covariance: &covariance,
-            causal: pick(LogMethod::Causal),
+            estimates: vec![touchtrack_ros::viewer::Estimate {
+                name: "",
+                smoothed: pick(LogMethod::Smoothed),
+                smoothed_covariance: &covariance,
+                causal: pick(LogMethod::Causal),
+            }],
             truth: &run.timeline.truth,
             probe: &run.timeline.tip,
             contact: &run.contact,

@@ -164,6 +164,7 @@ pub fn write_report(
     overwrite: touchtrack_io::Overwrite,
     runs: &[SequenceRun],
     metrics: &EvalMetrics,
+    extra: &dyn Fn(&Path) -> Result<()>,
 ) -> Result<()> {
     anyhow::ensure!(!runs.is_empty(), "nothing to report: no runs");
     let mut plots = vec![
@@ -189,7 +190,7 @@ pub fn write_report(
             serde_json::to_string_pretty(&metrics.to_json())?,
         )?;
         std::fs::write(tmp.join("report.html"), page)?;
-        Ok(())
+        extra(tmp)
     })
 }
 
