@@ -341,6 +341,7 @@ pub fn read_push_log(path: &Path, topics: &Topics) -> Result<McapPushLog, RosErr
         .chain([topics.wrench.as_ref(), topics.contact.as_ref()])
         .flatten()
         .map(String::as_str)
+        .chain([TF_STATIC])
         .collect();
     let is_bag = path.extension().is_some_and(|x| x == "bag");
     let mut log = PushLog {
@@ -358,8 +359,20 @@ pub fn read_push_log(path: &Path, topics: &Topics) -> Result<McapPushLog, RosErr
         contact: None,
     };
     let mut receive_time_used: BTreeMap<String, usize> = BTreeMap::new();
+    let mut tf = StaticTf::default();
+    let mut frames: [Option<String>; 2] = [None, None];
     let mut each = |m: Decoded| -> Result<(), RosError> {
         let (topic, v) = (&m.topic, &m.value);
+        if topic == TF_STATIC {
+            tf.add(v);
+            return Ok(());
+        }
+        if let Some(Value::String(f)) = v.get("header.frame_id") {
+            let k = if *topic == topics.object { 0 } else { 1 };
+            if (*topic == topics.object || *topic == topics.tip) && frames[k].is_none() {
+                frames[k] = Some(f.clone());
+            }
+        }
         if let Some(fm) = topics.fields.get(role_of(topics, topic)) {
             return mapped(&mut log, topics, fm, &m)
                 .map_err(|p| content(format!("topic {topic}: {p}")));
@@ -412,7 +425,7 @@ pub fn read_push_log(path: &Path, topics: &Topics) -> Result<McapPushLog, RosErr
         true => bag_messages(path, &wanted, &mut each)?,
         false => mcap_messages(path, &wanted, &mut each)?,
     };
-    let needed = if topics.required { wanted.len() } else { 2 };
+    let needed = if topics.required { wanted.len() - 1 } else { 2 };
     for topic in &wanted[..needed] {
         if !seen_topics.iter().any(|t| t == topic) {
             return Err(content(format!(
@@ -429,14 +442,88 @@ pub fn read_push_log(path: &Path, topics: &Topics) -> Result<McapPushLog, RosErr
     if let Some(c) = log.contact.as_mut() {
         c.sort_by(|a, b| a.0.total_cmp(&b.0));
     }
-    touchtrack_data::check_push_log_streams(&log).map_err(content)?;
-    let notes = receive_time_used
+    let mut notes: Vec<String> = receive_time_used
         .into_iter()
         .map(|(topic, n)| {
             format!("{topic}: {n} messages without a header stamp: their receive time is used")
         })
         .collect();
+    // The object into the tip's frame through the static transforms, where they differ.
+    if let [Some(object_frame), Some(tip_frame)] = &frames {
+        if object_frame != tip_frame {
+            match tf.between(tip_frame, object_frame) {
+                Some(t) => {
+                    for (_, p) in log.object_pose.iter_mut() {
+                        *p = t.compose(p);
+                    }
+                    notes.push(format!(
+                        "{}: poses in frame {object_frame:?} brought into the tip's {tip_frame:?} by {TF_STATIC}",
+                        topics.object
+                    ));
+                }
+                None => notes.push(format!(
+                    "{} is in frame {object_frame:?} and {} in {tip_frame:?}, and {TF_STATIC} does \
+                     not connect them: taken as the same frame",
+                    topics.object, topics.tip
+                )),
+            }
+        }
+    }
+    touchtrack_data::check_push_log_streams(&log).map_err(content)?;
     Ok(McapPushLog { log, notes })
+}
+
+/// The topic of static transforms (`tf2_msgs/TFMessage`).
+pub const TF_STATIC: &str = "/tf_static";
+
+/// The static transform tree of a recording, planar: `parent → child` edges.
+#[derive(Clone, Debug, Default)]
+struct StaticTf {
+    edges: Vec<(String, String, Pose2)>,
+}
+
+impl StaticTf {
+    /// The transforms of one `TFMessage`.
+    fn add(&mut self, v: &Value) {
+        let Some(Value::Array(ts)) = v.get("transforms") else {
+            return;
+        };
+        for t in ts {
+            let (Some(Value::String(parent)), Some(Value::String(child))) =
+                (t.get("header.frame_id"), t.get("child_frame_id"))
+            else {
+                continue;
+            };
+            if let Some(p) = planar("geometry_msgs/TransformStamped", t) {
+                self.edges.push((parent.clone(), child.clone(), p));
+            }
+        }
+    }
+
+    /// The pose of frame `to` in frame `from`, along the tree's edges either way.
+    fn between(&self, from: &str, to: &str) -> Option<Pose2> {
+        let mut reached: BTreeMap<String, Pose2> = [(from.to_string(), Pose2::identity())].into();
+        let mut frontier = vec![from.to_string()];
+        while let Some(f) = frontier.pop() {
+            let here = reached[&f];
+            for (parent, child, t) in &self.edges {
+                let next = if *parent == f {
+                    Some((child, here.compose(t)))
+                } else if *child == f {
+                    Some((parent, here.compose(&t.inverse())))
+                } else {
+                    None
+                };
+                if let Some((n, p)) = next {
+                    if !reached.contains_key(n) {
+                        reached.insert(n.clone(), p);
+                        frontier.push(n.clone());
+                    }
+                }
+            }
+        }
+        reached.get(to).copied()
+    }
 }
 
 /// One message of a mapped role into `log`.

@@ -329,3 +329,79 @@ MSG: geometry_msgs/Quaternion\nfloat64 x\nfloat64 y\nfloat64 z\nfloat64 w\n";
     assert!(touchtrack_ros::pushlog::Mapping::read(&mapping).is_err());
     std::fs::remove_dir_all(&d).ok();
 }
+
+#[test]
+fn a_static_transform_brings_the_motion_capture_into_the_robot_frame() {
+    let d = temp_dir("mcap", "tf");
+    let sim = simulate_push(&PushSpec::mit_push_like(square(), 0.00475), 9);
+    let world_to_vicon = Pose2::new(0.005, -0.002, 1f64.to_radians());
+    let header = |b: &mut Vec<u8>, seq: u32, t: f64, frame: &str| {
+        let (sec, nsec) = touchtrack_ros::cdr::split_time(t);
+        b.extend(seq.to_le_bytes());
+        b.extend((sec as u32).to_le_bytes());
+        b.extend(nsec.to_le_bytes());
+        b.extend((frame.len() as u32).to_le_bytes());
+        b.extend(frame.as_bytes());
+    };
+    let pose7 = |b: &mut Vec<u8>, p: &Pose2| {
+        let (s, c) = (0.5 * p.theta).sin_cos();
+        for x in [p.x, p.y, 0.0, 0.0, 0.0, s, c] {
+            b.extend(x.to_le_bytes());
+        }
+    };
+    let defs = "================================================================================\n\
+MSG: std_msgs/Header\nuint32 seq\ntime stamp\nstring frame_id\n\
+================================================================================\n\
+MSG: geometry_msgs/Pose\nPoint position\nQuaternion orientation\n\
+================================================================================\n\
+MSG: geometry_msgs/Transform\nVector3 translation\nQuaternion rotation\n\
+================================================================================\n\
+MSG: geometry_msgs/Point\nfloat64 x\nfloat64 y\nfloat64 z\n\
+================================================================================\n\
+MSG: geometry_msgs/Vector3\nfloat64 x\nfloat64 y\nfloat64 z\n\
+================================================================================\n\
+MSG: geometry_msgs/Quaternion\nfloat64 x\nfloat64 y\nfloat64 z\nfloat64 w\n";
+    let mut bag = touchtrack_ros::bag::BagWriter::new(&d.join("rig.bag")).unwrap();
+    let tf = bag.add_connection(
+        "/tf_static",
+        "tf2_msgs/TFMessage",
+        &format!("geometry_msgs/TransformStamped[] transforms\n================================================================================\nMSG: geometry_msgs/TransformStamped\nHeader header\nstring child_frame_id\nTransform transform\n{defs}"),
+    );
+    let pose_def = format!("Header header\ngeometry_msgs/Pose pose\n{defs}");
+    let object = bag.add_connection("/vicon/block", "geometry_msgs/PoseStamped", &pose_def);
+    let tip = bag.add_connection("/tip", "geometry_msgs/PoseStamped", &pose_def);
+    let mut b = 1u32.to_le_bytes().to_vec();
+    header(&mut b, 0, sim.log.tip[0].0, "world");
+    b.extend(5u32.to_le_bytes());
+    b.extend(b"vicon");
+    pose7(&mut b, &world_to_vicon);
+    bag.write(tf, sim.log.tip[0].0, &b).unwrap();
+    for (k, (t, p)) in sim.log.object_pose.iter().enumerate() {
+        let mut b = Vec::new();
+        header(&mut b, k as u32, *t, "vicon");
+        pose7(&mut b, &world_to_vicon.inverse().compose(p));
+        bag.write(object, *t, &b).unwrap();
+    }
+    for (k, (t, p)) in sim.log.tip.iter().enumerate() {
+        let mut b = Vec::new();
+        header(&mut b, k as u32, *t, "world");
+        pose7(&mut b, p);
+        bag.write(tip, *t, &b).unwrap();
+    }
+    bag.finish().unwrap();
+    let topics = Topics::parse("object=/vicon/block,tip=/tip").unwrap();
+    let read = read_push_log(&d.join("rig.bag"), &topics).unwrap();
+    for ((_, a), (_, b)) in read.log.object_pose.iter().zip(&sim.log.object_pose) {
+        assert!(
+            (a.x - b.x).abs() < 1e-9 && (a.y - b.y).abs() < 1e-9,
+            "{a:?} vs {b:?}"
+        );
+        assert!((a.theta - b.theta).abs() < 1e-9);
+    }
+    assert!(
+        read.notes.iter().any(|n| n.contains("/tf_static")),
+        "{:?}",
+        read.notes
+    );
+    std::fs::remove_dir_all(&d).ok();
+}
