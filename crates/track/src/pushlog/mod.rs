@@ -655,3 +655,54 @@ pub fn summarise(runs: &[LogRun]) -> Vec<MethodSummary> {
         })
         .collect()
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use touchtrack_data::PushLogFormat;
+    type StampedPose = (f64, Pose2);
+
+    #[test]
+    fn the_initial_pose_is_the_median_of_the_motion_capture_at_rest() {
+        // The tip rests 0.3 s, then moves; the object's motion capture is noisy and glitches
+        // once at rest; after the tip moves its rows do not count.
+        let tip: Vec<StampedPose> = (0..200)
+            .map(|k| {
+                let t = k as f64 * 0.004;
+                (t, Pose2::new(-0.1 + 0.1 * (t - 0.3).max(0.0), 0.0, 0.0))
+            })
+            .collect();
+        let object_pose: Vec<StampedPose> = (0..80)
+            .map(|k| {
+                let t = k as f64 * 0.01;
+                let noise = 1e-3 * (((k * 7919) % 11) as f64 / 5.0 - 1.0);
+                let glitch = if k == 3 { 0.05 } else { 0.0 };
+                let after = if t > 0.3 { 0.02 } else { 0.0 };
+                (
+                    t,
+                    Pose2::new(0.01 + noise + glitch + after, 0.02 - noise, 0.5 + noise),
+                )
+            })
+            .collect();
+        let log = PushLog {
+            path: "x.json".into(),
+            format: PushLogFormat::MitPush,
+            object: None,
+            probe_radius: None,
+            tip,
+            object_pose,
+            wrench: Vec::new(),
+            contact: None,
+        };
+        let timeline = resample(&log, log.object_pose[0].0);
+        let p = resting_start_pose(&log, &timeline).unwrap();
+        assert!(
+            (p.x - 0.01).abs() < 3e-4 && (p.y - 0.02).abs() < 3e-4,
+            "{p:?}"
+        );
+        assert!((p.theta - 0.5).abs() < 3e-4, "{p:?}");
+        // The first row alone would carry its noise and the glitch's neighbourhood.
+        let first = log.object_pose[0].1;
+        assert!((first.x - 0.01).abs() > (p.x - 0.01).abs());
+    }
+}
