@@ -350,6 +350,17 @@ pub fn write_file_with(
     write_without_recovery(path, overwrite, fill)
 }
 
+/// [`write_file_with`] for formats that go back to patch what they wrote first (a header
+/// that points at an index written last): `fill` gets the temporary file itself, seekable.
+pub fn write_file_seekable(
+    path: &Path,
+    overwrite: Overwrite,
+    fill: impl FnOnce(&mut std::fs::File) -> std::io::Result<()>,
+) -> Result<(), OutputError> {
+    recover_interrupted_swap(path)?;
+    write_temp_then_rename(path, overwrite, fill)
+}
+
 /// Writes `bytes` to `path` inside a folder being built ([`OutputDir::path`]), replacing
 /// what is there: no interrupted swap can lie in a fresh staging folder, so its listing is
 /// not scanned for one (a dataset writes thousands of files there).
@@ -362,6 +373,20 @@ fn write_without_recovery(
     overwrite: Overwrite,
     fill: impl FnOnce(&mut dyn Write) -> std::io::Result<()>,
 ) -> Result<(), OutputError> {
+    write_temp_then_rename(path, overwrite, |file| {
+        let mut w = std::io::BufWriter::new(file);
+        fill(&mut w)?;
+        w.flush()
+    })
+}
+
+/// `fill` writes a temporary sibling of `path`, renamed over it only when `fill` succeeded
+/// and `overwrite` still allows it; the temporary file is deleted otherwise.
+fn write_temp_then_rename(
+    path: &Path,
+    overwrite: Overwrite,
+    fill: impl FnOnce(&mut std::fs::File) -> std::io::Result<()>,
+) -> Result<(), OutputError> {
     if check_target(path, overwrite)? == Some(ExistingKind::Dir) {
         return Err(OutputError::NotRegular {
             path: path.to_path_buf(),
@@ -373,11 +398,7 @@ fn write_without_recovery(
     let mut tmp = builder(&prefix, 0o644)
         .tempfile_in(&parent)
         .map_err(io_error(&parent))?;
-    {
-        let mut w = std::io::BufWriter::new(tmp.as_file_mut());
-        fill(&mut w).map_err(io_error(path))?;
-        w.flush().map_err(io_error(path))?;
-    }
+    fill(tmp.as_file_mut()).map_err(io_error(path))?;
     // Re-check just before the rename: something may have appeared at `path` meanwhile.
     check_target(path, overwrite)?;
     tmp.persist(path).map_err(|e| io_error(path)(e.error))?;

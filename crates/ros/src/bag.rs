@@ -269,11 +269,9 @@ pub const CHUNK_BYTES: usize = 768 * 1024;
 /// Writes a ROS 1 bag as `rosbag record` lays it out, streamed: uncompressed chunks of about
 /// [`CHUNK_BYTES`] (a connection's record in the chunk where it is first used), each followed
 /// by its index data; then the index (every connection, one chunk-info record per chunk),
-/// and the bag header rewritten to point at it. Written to a temporary file renamed into place.
-pub struct BagWriter {
-    path: PathBuf,
-    tmp: PathBuf,
-    out: BufWriter<std::fs::File>,
+/// and the bag header rewritten to point at it. [`write_bag`] puts one at a path atomically.
+pub struct BagWriter<W: Write + Seek> {
+    out: W,
     written: u64,
     connections: Vec<Connection>,
     chunk: Vec<u8>,
@@ -313,22 +311,11 @@ fn bag_header(index_pos: u64, connections: usize, chunks: usize) -> Vec<u8> {
     h
 }
 
-impl BagWriter {
-    /// A writer for `path`.
-    pub fn new(path: &Path) -> Result<BagWriter, RosError> {
-        let name = path
-            .file_name()
-            .map(|n| n.to_string_lossy().into_owned())
-            .unwrap_or_default();
-        let tmp = path.with_file_name(format!(".{name}.tmp"));
-        let file = std::fs::File::create(&tmp).map_err(|source| RosError::Io {
-            path: tmp.clone(),
-            source,
-        })?;
+impl<W: Write + Seek> BagWriter<W> {
+    /// A writer into `out` (the version line and a placeholder bag header written).
+    pub fn new(out: W) -> std::io::Result<BagWriter<W>> {
         let mut w = BagWriter {
-            path: path.to_path_buf(),
-            tmp,
-            out: BufWriter::new(file),
+            out,
             written: 0,
             connections: Vec::new(),
             chunk: Vec::new(),
@@ -342,11 +329,8 @@ impl BagWriter {
         Ok(w)
     }
 
-    fn raw(&mut self, bytes: &[u8]) -> Result<(), RosError> {
-        self.out.write_all(bytes).map_err(|source| RosError::Io {
-            path: self.tmp.clone(),
-            source,
-        })?;
+    fn raw(&mut self, bytes: &[u8]) -> std::io::Result<()> {
+        self.out.write_all(bytes)?;
         self.written += bytes.len() as u64;
         Ok(())
     }
@@ -385,7 +369,7 @@ impl BagWriter {
     }
 
     /// Adds a message received at `time` (s).
-    pub fn write(&mut self, connection: u32, time: f64, data: &[u8]) -> Result<(), RosError> {
+    pub fn write(&mut self, connection: u32, time: f64, data: &[u8]) -> std::io::Result<()> {
         if let Some(k) = self.pending.iter().position(|c| *c == connection) {
             self.pending.remove(k);
             if let Some(c) = self.connections.get(connection as usize) {
@@ -415,7 +399,7 @@ impl BagWriter {
         Ok(())
     }
 
-    fn flush_chunk(&mut self) -> Result<(), RosError> {
+    fn flush_chunk(&mut self) -> std::io::Result<()> {
         if self.chunk.is_empty() {
             return Ok(());
         }
@@ -457,8 +441,9 @@ impl BagWriter {
         Ok(())
     }
 
-    /// Writes the last chunk and the index, and renames the file into place.
-    pub fn finish(mut self) -> Result<(), RosError> {
+    /// Writes the last chunk and the index, and points the bag header at it; returns the
+    /// writer.
+    pub fn finish(mut self) -> std::io::Result<W> {
         self.flush_chunk()?;
         let index_pos = self.written;
         for c in self.connections.clone() {
@@ -483,20 +468,25 @@ impl BagWriter {
             );
             self.raw(&r)?;
         }
-        let io = |path: &Path| {
-            let path = path.to_path_buf();
-            move |source| RosError::Io { path, source }
-        };
         let header = bag_header(index_pos, self.connections.len(), self.chunks.len());
-        let mut file = self.out.into_inner().map_err(|e| RosError::Io {
-            path: self.tmp.clone(),
-            source: e.into_error(),
-        })?;
-        file.seek(SeekFrom::Start(VERSION.len() as u64))
-            .map_err(io(&self.tmp))?;
-        file.write_all(&header).map_err(io(&self.tmp))?;
-        file.sync_all().map_err(io(&self.tmp))?;
-        drop(file);
-        std::fs::rename(&self.tmp, &self.path).map_err(io(&self.path))
+        self.out.seek(SeekFrom::Start(VERSION.len() as u64))?;
+        self.out.write_all(&header)?;
+        self.out.flush()?;
+        Ok(self.out)
     }
+}
+
+/// Writes a bag at `path` with `fill` adding its connections and messages: atomically (a
+/// temporary sibling renamed into place only when all of it is written), refusing an existing
+/// file.
+pub fn write_bag(
+    path: &Path,
+    fill: impl FnOnce(&mut BagWriter<BufWriter<&mut std::fs::File>>) -> std::io::Result<()>,
+) -> Result<(), RosError> {
+    touchtrack_io::write_file_seekable(path, touchtrack_io::Overwrite::Refuse, |file| {
+        let mut w = BagWriter::new(BufWriter::new(file))?;
+        fill(&mut w)?;
+        w.finish()?.flush()
+    })?;
+    Ok(())
 }

@@ -241,6 +241,13 @@ impl Encoder {
     }
 }
 
+/// Seconds → nanoseconds since the epoch (an MCAP log time), through [`split_time`] so the
+/// nanoseconds are exact where `t · 1e9` in f64 would round them; negative times clamp to 0.
+pub fn nanos(t: f64) -> u64 {
+    let (sec, nanosec) = split_time(t);
+    (sec.max(0) as u64) * 1_000_000_000 + nanosec as u64
+}
+
 /// Seconds → `(sec, nanosec)` of a `builtin_interfaces/Time`, rounded to the nanosecond.
 pub fn split_time(time: f64) -> (i32, u32) {
     let sec = time.floor();

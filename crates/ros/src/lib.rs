@@ -43,6 +43,9 @@ pub enum RosError {
         /// What is wrong.
         problem: String,
     },
+    /// An output could not be written (or would replace a file).
+    #[error(transparent)]
+    Output(#[from] touchtrack_io::OutputError),
     /// A message definition or a message that cannot be decoded.
     #[error("{0}")]
     Message(String),

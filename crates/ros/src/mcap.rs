@@ -6,7 +6,7 @@
 
 use crate::RosError;
 use std::collections::BTreeMap;
-use std::io::{BufReader, BufWriter, Read, Write};
+use std::io::{BufReader, Read, Write};
 use std::path::{Path, PathBuf};
 
 /// The 8 bytes an MCAP file starts and ends with.
@@ -294,14 +294,11 @@ impl McapReader {
     }
 }
 
-/// Writes an MCAP file: schemas and channels as they are added, messages in order, then the
-/// summary (schemas, channels, statistics) and the footer. Unchunked and uncompressed, so
-/// any reader opens it; written to a temporary file that [`McapWriter::finish`] renames
-/// into place.
-pub struct McapWriter {
-    path: PathBuf,
-    tmp: PathBuf,
-    out: BufWriter<std::fs::File>,
+/// Writes an MCAP file into `W`: schemas and channels as they are added, messages in order,
+/// then the summary (schemas, channels, statistics) and the footer. Unchunked and
+/// uncompressed, so any reader opens it. [`write_mcap`] puts one at a path atomically.
+pub struct McapWriter<W: Write> {
+    out: W,
     written: u64,
     schemas: Vec<Schema>,
     channels: Vec<Channel>,
@@ -315,22 +312,11 @@ fn put_string(buf: &mut Vec<u8>, s: &str) {
     buf.extend(s.as_bytes());
 }
 
-impl McapWriter {
-    /// A writer for `path` (written beside it as `.NAME.tmp` until [`McapWriter::finish`]).
-    pub fn create(path: &Path, profile: &str) -> Result<McapWriter, RosError> {
-        let name = path
-            .file_name()
-            .map(|n| n.to_string_lossy().into_owned())
-            .unwrap_or_default();
-        let tmp = path.with_file_name(format!(".{name}.tmp"));
-        let file = std::fs::File::create(&tmp).map_err(|source| RosError::Io {
-            path: tmp.clone(),
-            source,
-        })?;
+impl<W: Write> McapWriter<W> {
+    /// A writer into `out` (the magic and the header written) for the `profile` (`ros2`).
+    pub fn new(out: W, profile: &str) -> std::io::Result<McapWriter<W>> {
         let mut w = McapWriter {
-            path: path.to_path_buf(),
-            tmp,
-            out: BufWriter::new(file),
+            out,
             written: 0,
             schemas: Vec::new(),
             channels: Vec::new(),
@@ -346,16 +332,13 @@ impl McapWriter {
         Ok(w)
     }
 
-    fn raw(&mut self, bytes: &[u8]) -> Result<(), RosError> {
-        self.out.write_all(bytes).map_err(|source| RosError::Io {
-            path: self.tmp.clone(),
-            source,
-        })?;
+    fn raw(&mut self, bytes: &[u8]) -> std::io::Result<()> {
+        self.out.write_all(bytes)?;
         self.written += bytes.len() as u64;
         Ok(())
     }
 
-    fn record(&mut self, op: u8, content: &[u8]) -> Result<(), RosError> {
+    fn record(&mut self, op: u8, content: &[u8]) -> std::io::Result<()> {
         let mut head = [0u8; 9];
         head[0] = op;
         head[1..].copy_from_slice(&(content.len() as u64).to_le_bytes());
@@ -390,7 +373,7 @@ impl McapWriter {
         topic: &str,
         schema_name: &str,
         definition: &str,
-    ) -> Result<u16, RosError> {
+    ) -> std::io::Result<u16> {
         let schema_id = match self.schemas.iter().find(|s| s.name == schema_name) {
             Some(s) => s.id,
             None => {
@@ -419,7 +402,7 @@ impl McapWriter {
     }
 
     /// Writes one message on `channel` at `time_ns` (log and publish time).
-    pub fn write(&mut self, channel: u16, time_ns: u64, data: &[u8]) -> Result<(), RosError> {
+    pub fn write(&mut self, channel: u16, time_ns: u64, data: &[u8]) -> std::io::Result<()> {
         let mut c = Vec::with_capacity(22 + data.len());
         c.extend(channel.to_le_bytes());
         c.extend(self.sequence.to_le_bytes());
@@ -435,15 +418,17 @@ impl McapWriter {
         self.record(OP_MESSAGE, &c)
     }
 
-    /// Writes the summary and the footer and renames the file into place.
-    pub fn finish(mut self) -> Result<(), RosError> {
+    /// Writes the summary, the footer and the closing magic; returns the writer.
+    pub fn finish(mut self) -> std::io::Result<W> {
         self.record(OP_DATA_END, &0u32.to_le_bytes())?;
         let summary_start = self.written;
-        for s in self.schemas.clone() {
+        for s in std::mem::take(&mut self.schemas) {
             self.record(OP_SCHEMA, &Self::schema_record(&s))?;
+            self.schemas.push(s);
         }
-        for ch in self.channels.clone() {
+        for ch in std::mem::take(&mut self.channels) {
             self.record(OP_CHANNEL, &Self::channel_record(&ch))?;
+            self.channels.push(ch);
         }
         let mut st = Vec::new();
         st.extend(self.counts.values().sum::<u64>().to_le_bytes());
@@ -465,18 +450,24 @@ impl McapWriter {
         footer.extend(0u32.to_le_bytes()); // no CRC
         self.record(OP_FOOTER, &footer)?;
         self.raw(&MAGIC)?;
-        let io = |path: &Path| {
-            let path = path.to_path_buf();
-            move |source| RosError::Io { path, source }
-        };
-        let file = self.out.into_inner().map_err(|e| RosError::Io {
-            path: self.tmp.clone(),
-            source: e.into_error(),
-        })?;
-        file.sync_all().map_err(io(&self.tmp))?;
-        drop(file);
-        std::fs::rename(&self.tmp, &self.path).map_err(io(&self.path))
+        self.out.flush()?;
+        Ok(self.out)
     }
+}
+
+/// Writes an MCAP at `path` with `fill` adding its channels and messages: atomically (a
+/// temporary sibling renamed into place only when all of it is written), refusing an existing
+/// file.
+pub fn write_mcap(
+    path: &Path,
+    fill: impl FnOnce(&mut McapWriter<&mut dyn Write>) -> std::io::Result<()>,
+) -> Result<(), RosError> {
+    touchtrack_io::write_file_with(path, touchtrack_io::Overwrite::Refuse, |out| {
+        let mut w = McapWriter::new(out, "ros2")?;
+        fill(&mut w)?;
+        w.finish().map(|_| ())
+    })?;
+    Ok(())
 }
 
 #[cfg(test)]
@@ -484,22 +475,24 @@ mod tests {
     use super::*;
 
     fn temp(name: &str) -> PathBuf {
-        std::env::temp_dir().join(format!("tt-mcap-{name}-{}.mcap", std::process::id()))
+        let p = std::env::temp_dir().join(format!("tt-mcap-{name}-{}.mcap", std::process::id()));
+        std::fs::remove_file(&p).ok();
+        p
     }
 
     #[test]
     fn a_written_file_reads_back_in_order() {
         let p = temp("roundtrip");
-        let mut w = McapWriter::create(&p, "ros2").unwrap();
-        let a = w
-            .add_channel("/a", "std_msgs/msg/Bool", "bool data\n")
-            .unwrap();
-        let b = w
-            .add_channel("/b", "std_msgs/msg/Bool", "bool data\n")
-            .unwrap();
-        w.write(a, 5, &[0, 1, 0, 0, 1]).unwrap();
-        w.write(b, 7, &[0, 1, 0, 0, 0]).unwrap();
-        w.finish().unwrap();
+        let mut b = 0;
+        write_mcap(&p, |w| {
+            let a = w.add_channel("/a", "std_msgs/msg/Bool", "bool data\n")?;
+            b = w.add_channel("/b", "std_msgs/msg/Bool", "bool data\n")?;
+            w.write(a, 5, &[0, 1, 0, 0, 1])?;
+            w.write(b, 7, &[0, 1, 0, 0, 0])
+        })
+        .unwrap();
+        // An existing file is refused, not replaced.
+        assert!(write_mcap(&p, |_| Ok(())).is_err());
         let mut r = McapReader::open(&p).unwrap();
         let mut items = Vec::new();
         while let Some(i) = r.next_item().unwrap() {
@@ -518,12 +511,11 @@ mod tests {
     #[test]
     fn a_truncated_or_foreign_file_is_refused_with_its_offset() {
         let p = temp("cut");
-        let mut w = McapWriter::create(&p, "ros2").unwrap();
-        let a = w
-            .add_channel("/a", "std_msgs/msg/Bool", "bool data\n")
-            .unwrap();
-        w.write(a, 5, &[0, 1, 0, 0, 1]).unwrap();
-        w.finish().unwrap();
+        write_mcap(&p, |w| {
+            let a = w.add_channel("/a", "std_msgs/msg/Bool", "bool data\n")?;
+            w.write(a, 5, &[0, 1, 0, 0, 1])
+        })
+        .unwrap();
         let bytes = std::fs::read(&p).unwrap();
         std::fs::write(&p, &bytes[..40]).unwrap();
         let mut r = McapReader::open(&p).unwrap();

@@ -6,9 +6,9 @@
 //! `std_msgs/msg/Bool`. Times are the header's stamp; a message without a header (a `Bool`)
 //! or with a zero stamp takes the receive time, and the log's notes say so.
 
-use crate::bag::{BagItem, BagReader, BagWriter};
+use crate::bag::{BagItem, BagReader};
 use crate::cdr::{decode, decode_ros1, split_time, Encoder};
-use crate::mcap::{Item, McapReader, McapWriter};
+use crate::mcap::{Item, McapReader};
 use crate::msg::{normalise, Definitions, Value};
 use crate::viewer::{wrench_stamped, BOOL, POSE_STAMPED};
 use crate::RosError;
@@ -636,56 +636,54 @@ impl Topics {
 /// Writes `log` as an MCAP with the topics of [`Topics::written`] (`PoseStamped`, `WrenchStamped`
 /// and, receive time only, `std_msgs/Bool`), atomically.
 pub fn write_push_log(path: &Path, log: &PushLog) -> Result<(), RosError> {
-    let mut w = McapWriter::create(path, "ros2")?;
-    let object = w.add_channel(
-        "/object/pose",
-        "geometry_msgs/msg/PoseStamped",
-        POSE_STAMPED,
-    )?;
-    let tip = w.add_channel("/tip/pose", "geometry_msgs/msg/PoseStamped", POSE_STAMPED)?;
-    let ns = |t: f64| {
-        let (s, n) = split_time(t);
-        (s.max(0) as u64) * 1_000_000_000 + n as u64
-    };
-    let pose = |t: f64, p: &Pose2| {
-        let mut e = Encoder::new();
-        e.header(t, "world").planar_pose(p.x, p.y, p.theta);
-        e.finish()
-    };
-    // One stream after another: readers sort by stamp.
-    for (t, p) in &log.object_pose {
-        w.write(object, ns(*t), &pose(*t, p))?;
-    }
-    for (t, p) in &log.tip {
-        w.write(tip, ns(*t), &pose(*t, p))?;
-    }
-    if !log.wrench.is_empty() {
-        let ft = w.add_channel(
-            "/ft/wrench",
-            "geometry_msgs/msg/WrenchStamped",
-            &wrench_stamped(),
+    crate::mcap::write_mcap(path, |w| {
+        let object = w.add_channel(
+            "/object/pose",
+            "geometry_msgs/msg/PoseStamped",
+            POSE_STAMPED,
         )?;
-        for (t, f) in &log.wrench {
+        let tip = w.add_channel("/tip/pose", "geometry_msgs/msg/PoseStamped", POSE_STAMPED)?;
+        let ns = crate::cdr::nanos;
+        let pose = |t: f64, p: &Pose2| {
             let mut e = Encoder::new();
-            e.header(*t, "probe")
-                .f64(f[0])
-                .f64(f[1])
-                .f64(0.0)
-                .f64(0.0)
-                .f64(0.0)
-                .f64(f[2]);
-            w.write(ft, ns(*t), &e.finish())?;
+            e.header(t, "world").planar_pose(p.x, p.y, p.theta);
+            e.finish()
+        };
+        // One stream after another: readers sort by stamp.
+        for (t, p) in &log.object_pose {
+            w.write(object, ns(*t), &pose(*t, p))?;
         }
-    }
-    if let Some(c) = &log.contact {
-        let ch = w.add_channel("/contact", "std_msgs/msg/Bool", BOOL)?;
-        for (t, flag) in c {
-            let mut e = Encoder::new();
-            e.bool(*flag);
-            w.write(ch, ns(*t), &e.finish())?;
+        for (t, p) in &log.tip {
+            w.write(tip, ns(*t), &pose(*t, p))?;
         }
-    }
-    w.finish()
+        if !log.wrench.is_empty() {
+            let ft = w.add_channel(
+                "/ft/wrench",
+                "geometry_msgs/msg/WrenchStamped",
+                &wrench_stamped(),
+            )?;
+            for (t, f) in &log.wrench {
+                let mut e = Encoder::new();
+                e.header(*t, "probe")
+                    .f64(f[0])
+                    .f64(f[1])
+                    .f64(0.0)
+                    .f64(0.0)
+                    .f64(0.0)
+                    .f64(f[2]);
+                w.write(ft, ns(*t), &e.finish())?;
+            }
+        }
+        if let Some(c) = &log.contact {
+            let ch = w.add_channel("/contact", "std_msgs/msg/Bool", BOOL)?;
+            for (t, flag) in c {
+                let mut e = Encoder::new();
+                e.bool(*flag);
+                w.write(ch, ns(*t), &e.finish())?;
+            }
+        }
+        Ok(())
+    })
 }
 
 /// ROS 1 `geometry_msgs/PoseStamped`, as a bag's connection header holds it.
@@ -726,44 +724,45 @@ fn ros1_f64s(buf: &mut Vec<u8>, v: &[f64]) {
 
 /// Writes `log` as a ROS 1 bag (uncompressed) with the topics of [`Topics::written`].
 pub fn write_push_log_bag(path: &Path, log: &PushLog) -> Result<(), RosError> {
-    let mut w = BagWriter::new(path)?;
-    let object = w.add_connection(
-        "/object/pose",
-        "geometry_msgs/PoseStamped",
-        ROS1_POSE_STAMPED,
-    );
-    let tip = w.add_connection("/tip/pose", "geometry_msgs/PoseStamped", ROS1_POSE_STAMPED);
-    let pose = |seq: usize, t: f64, p: &Pose2| {
-        let mut b = Vec::new();
-        ros1_header(&mut b, seq as u32, t, "world");
-        let (s, c) = (0.5 * p.theta).sin_cos();
-        ros1_f64s(&mut b, &[p.x, p.y, 0.0, 0.0, 0.0, s, c]);
-        b
-    };
-    for (k, (t, p)) in log.object_pose.iter().enumerate() {
-        w.write(object, *t, &pose(k, *t, p))?;
-    }
-    for (k, (t, p)) in log.tip.iter().enumerate() {
-        w.write(tip, *t, &pose(k, *t, p))?;
-    }
-    if !log.wrench.is_empty() {
-        let ft = w.add_connection(
-            "/ft/wrench",
-            "geometry_msgs/WrenchStamped",
-            ROS1_WRENCH_STAMPED,
+    crate::bag::write_bag(path, |w| {
+        let object = w.add_connection(
+            "/object/pose",
+            "geometry_msgs/PoseStamped",
+            ROS1_POSE_STAMPED,
         );
-        for (k, (t, f)) in log.wrench.iter().enumerate() {
+        let tip = w.add_connection("/tip/pose", "geometry_msgs/PoseStamped", ROS1_POSE_STAMPED);
+        let pose = |seq: usize, t: f64, p: &Pose2| {
             let mut b = Vec::new();
-            ros1_header(&mut b, k as u32, *t, "probe");
-            ros1_f64s(&mut b, &[f[0], f[1], 0.0, 0.0, 0.0, f[2]]);
-            w.write(ft, *t, &b)?;
+            ros1_header(&mut b, seq as u32, t, "world");
+            let (s, c) = (0.5 * p.theta).sin_cos();
+            ros1_f64s(&mut b, &[p.x, p.y, 0.0, 0.0, 0.0, s, c]);
+            b
+        };
+        for (k, (t, p)) in log.object_pose.iter().enumerate() {
+            w.write(object, *t, &pose(k, *t, p))?;
         }
-    }
-    if let Some(c) = &log.contact {
-        let ch = w.add_connection("/contact", "std_msgs/Bool", "bool data\n");
-        for (t, flag) in c {
-            w.write(ch, *t, &[*flag as u8])?;
+        for (k, (t, p)) in log.tip.iter().enumerate() {
+            w.write(tip, *t, &pose(k, *t, p))?;
         }
-    }
-    w.finish()
+        if !log.wrench.is_empty() {
+            let ft = w.add_connection(
+                "/ft/wrench",
+                "geometry_msgs/WrenchStamped",
+                ROS1_WRENCH_STAMPED,
+            );
+            for (k, (t, f)) in log.wrench.iter().enumerate() {
+                let mut b = Vec::new();
+                ros1_header(&mut b, k as u32, *t, "probe");
+                ros1_f64s(&mut b, &[f[0], f[1], 0.0, 0.0, 0.0, f[2]]);
+                w.write(ft, *t, &b)?;
+            }
+        }
+        if let Some(c) = &log.contact {
+            let ch = w.add_connection("/contact", "std_msgs/Bool", "bool data\n");
+            for (t, flag) in c {
+                w.write(ch, *t, &[*flag as u8])?;
+            }
+        }
+        Ok(())
+    })
 }

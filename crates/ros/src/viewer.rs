@@ -8,6 +8,7 @@
 use crate::cdr::Encoder;
 use crate::mcap::McapWriter;
 use crate::RosError;
+use std::io::Write;
 use std::path::Path;
 use touchtrack_geometry::Pose2;
 
@@ -112,11 +113,6 @@ pub struct TrackedLog<'a> {
     pub images: &'a [std::path::PathBuf],
 }
 
-/// Seconds → nanoseconds for MCAP log times (clamped at 0).
-fn nanos(t: f64) -> u64 {
-    (t.max(0.0) * 1e9).round() as u64
-}
-
 fn pose_stamped(time: f64, p: &Pose2) -> Vec<u8> {
     let mut e = Encoder::new();
     e.header(time, "world").planar_pose(p.x, p.y, p.theta);
@@ -148,9 +144,12 @@ fn topic(name: &str, stream: &str) -> String {
     }
 }
 
-/// Writes `log` as an MCAP at `path` (atomically: a temporary file renamed).
+/// Writes `log` as an MCAP at `path` (atomically; an existing file is refused).
 pub fn write_tracked(path: &Path, log: &TrackedLog) -> Result<(), RosError> {
-    let mut w = McapWriter::create(path, "ros2")?;
+    crate::mcap::write_mcap(path, |w| write_tracked_into(w, log))
+}
+
+fn write_tracked_into(w: &mut McapWriter<&mut dyn Write>, log: &TrackedLog) -> std::io::Result<()> {
     let pwc = pose_with_covariance_stamped();
     let mut channels = Vec::new();
     for est in &log.estimates {
@@ -179,7 +178,7 @@ pub fn write_tracked(path: &Path, log: &TrackedLog) -> Result<(), RosError> {
         )?),
     };
     for (k, &t) in log.times.iter().enumerate() {
-        let ns = nanos(t);
+        let ns = crate::cdr::nanos(t);
         for (est, &(smoothed, causal)) in log.estimates.iter().zip(&channels) {
             if let Some(p) = est.smoothed.get(k) {
                 let c = est.smoothed_covariance.get(k).copied().flatten();
@@ -201,14 +200,12 @@ pub fn write_tracked(path: &Path, log: &TrackedLog) -> Result<(), RosError> {
             w.write(contact, ns, &e.finish())?;
         }
         if let (Some(ch), Some(file)) = (image, log.images.get(k)) {
-            let png = std::fs::read(file).map_err(|source| RosError::Io {
-                path: file.clone(),
-                source,
-            })?;
+            let png = std::fs::read(file)
+                .map_err(|e| std::io::Error::new(e.kind(), format!("{}: {e}", file.display())))?;
             let mut e = Encoder::new();
             e.header(t, "sensor").string("png").bytes(&png);
             w.write(ch, ns, &e.finish())?;
         }
     }
-    w.finish()
+    Ok(())
 }

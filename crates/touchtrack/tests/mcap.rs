@@ -231,7 +231,7 @@ fn a_vendor_message_reads_through_a_mapping_file() {
     let mut sim = simulate_push(&PushSpec::mit_push_like(square(), 0.00475), 8);
     sim.log.wrench.clear();
     // The robot's own Cartesian log for the tip: millimetres and a quaternion, no header.
-    let mut bag = touchtrack_ros::bag::BagWriter::new(&d.join("rig.bag")).unwrap();
+    touchtrack_ros::bag::write_bag(&d.join("rig.bag"), |bag| {
     let cart = bag.add_connection(
         "/robot/cartesian_log",
         "abb_driver/CartesianLog",
@@ -254,7 +254,7 @@ MSG: geometry_msgs/Quaternion\nfloat64 x\nfloat64 y\nfloat64 z\nfloat64 w\n";
             b.extend(x.to_le_bytes());
         }
         b.push(1);
-        bag.write(cart, *t, &b).unwrap();
+        bag.write(cart, *t, &b)?;
     }
     for (k, (t, p)) in sim.log.object_pose.iter().enumerate() {
         let (sec, nsec) = touchtrack_ros::cdr::split_time(*t);
@@ -267,9 +267,11 @@ MSG: geometry_msgs/Quaternion\nfloat64 x\nfloat64 y\nfloat64 z\nfloat64 w\n";
         for x in [p.x, p.y, 0.0, 0.0, 0.0, s, c] {
             b.extend(x.to_le_bytes());
         }
-        bag.write(mocap, *t, &b).unwrap();
+        bag.write(mocap, *t, &b)?;
     }
-    bag.finish().unwrap();
+        Ok(())
+    })
+    .unwrap();
     let mapping = d.join("mapping.json");
     std::fs::write(
         &mapping,
@@ -361,7 +363,7 @@ MSG: geometry_msgs/Point\nfloat64 x\nfloat64 y\nfloat64 z\n\
 MSG: geometry_msgs/Vector3\nfloat64 x\nfloat64 y\nfloat64 z\n\
 ================================================================================\n\
 MSG: geometry_msgs/Quaternion\nfloat64 x\nfloat64 y\nfloat64 z\nfloat64 w\n";
-    let mut bag = touchtrack_ros::bag::BagWriter::new(&d.join("rig.bag")).unwrap();
+    touchtrack_ros::bag::write_bag(&d.join("rig.bag"), |bag| {
     let tf = bag.add_connection(
         "/tf_static",
         "tf2_msgs/TFMessage",
@@ -375,20 +377,22 @@ MSG: geometry_msgs/Quaternion\nfloat64 x\nfloat64 y\nfloat64 z\nfloat64 w\n";
     b.extend(5u32.to_le_bytes());
     b.extend(b"vicon");
     pose7(&mut b, &world_to_vicon);
-    bag.write(tf, sim.log.tip[0].0, &b).unwrap();
+    bag.write(tf, sim.log.tip[0].0, &b)?;
     for (k, (t, p)) in sim.log.object_pose.iter().enumerate() {
         let mut b = Vec::new();
         header(&mut b, k as u32, *t, "vicon");
         pose7(&mut b, &world_to_vicon.inverse().compose(p));
-        bag.write(object, *t, &b).unwrap();
+        bag.write(object, *t, &b)?;
     }
     for (k, (t, p)) in sim.log.tip.iter().enumerate() {
         let mut b = Vec::new();
         header(&mut b, k as u32, *t, "world");
         pose7(&mut b, p);
-        bag.write(tip, *t, &b).unwrap();
+        bag.write(tip, *t, &b)?;
     }
-    bag.finish().unwrap();
+        Ok(())
+    })
+    .unwrap();
     let topics = Topics::parse("object=/vicon/block,tip=/tip").unwrap();
     let read = read_push_log(&d.join("rig.bag"), &topics).unwrap();
     for ((_, a), (_, b)) in read.log.object_pose.iter().zip(&sim.log.object_pose) {

@@ -87,65 +87,52 @@ pub enum CalibrationError {
 }
 
 impl RigCalibration {
-    /// The robot-frame object pose of marker pose `m` of `object`.
-    pub fn object_pose(&self, m: &Pose2, object: &str) -> Pose2 {
+    /// The motion capture's frame in the robot's, and `object`'s frame in its marker's.
+    fn frame_and_marker(&self, object: &str) -> (Pose2, Pose2) {
         let [x, y, th] = self.frame;
         let mk = self.markers.get(object).copied().unwrap_or([0.0; 2]);
-        Pose2::new(x, y, th)
-            .compose(m)
-            .compose(&Pose2::new(mk[0], mk[1], 0.0))
+        (Pose2::new(x, y, th), Pose2::new(mk[0], mk[1], 0.0))
+    }
+
+    /// The robot-frame object pose of marker pose `m` of `object`.
+    pub fn object_pose(&self, m: &Pose2, object: &str) -> Pose2 {
+        let (frame, marker) = self.frame_and_marker(object);
+        frame.compose(m).compose(&marker)
     }
 
     /// `log` with the calibration applied: object poses in the robot frame, the robot's
     /// streams on the motion capture's clock.
     pub fn apply(&self, log: &PushLog, object: &str) -> PushLog {
-        let tau = self.time_offset_s;
-        let mut out = log.clone();
-        for (_, p) in out.object_pose.iter_mut() {
-            *p = self.object_pose(p, object);
-        }
-        for (t, _) in out.tip.iter_mut() {
-            *t -= tau;
-        }
-        for (t, _) in out.wrench.iter_mut() {
-            *t -= tau;
-        }
-        if let Some(c) = out.contact.as_mut() {
-            for (t, _) in c.iter_mut() {
-                *t -= tau;
-            }
-        }
-        out
+        let (frame, marker) = self.frame_and_marker(object);
+        rig_transformed(log, &frame, &marker, -self.time_offset_s)
     }
-}
 
-impl RigCalibration {
     /// `log` as a rig miscalibrated by `self` would record it (the inverse of
     /// [`RigCalibration::apply`]): marker poses in the motion capture's frame, the robot's
     /// streams stamped late by the time offset. For simulated sessions with a known error.
     pub fn unapply(&self, log: &PushLog, object: &str) -> PushLog {
-        let [x, y, th] = self.frame;
-        let frame_inv = Pose2::new(x, y, th).inverse();
-        let mk = self.markers.get(object).copied().unwrap_or([0.0; 2]);
-        let marker_inv = Pose2::new(mk[0], mk[1], 0.0).inverse();
-        let tau = self.time_offset_s;
-        let mut out = log.clone();
-        for (_, p) in out.object_pose.iter_mut() {
-            *p = frame_inv.compose(p).compose(&marker_inv);
-        }
-        for (t, _) in out.tip.iter_mut() {
-            *t += tau;
-        }
-        for (t, _) in out.wrench.iter_mut() {
-            *t += tau;
-        }
-        if let Some(c) = out.contact.as_mut() {
-            for (t, _) in c.iter_mut() {
-                *t += tau;
-            }
-        }
-        out
+        let (frame, marker) = self.frame_and_marker(object);
+        rig_transformed(log, &frame.inverse(), &marker.inverse(), self.time_offset_s)
     }
+}
+
+/// `log` with its motion-capture poses `p` as `left ∘ p ∘ right` and the robot's streams
+/// (tip, force, contact) shifted by `shift` seconds.
+fn rig_transformed(log: &PushLog, left: &Pose2, right: &Pose2, shift: f64) -> PushLog {
+    let mut out = log.clone();
+    for (_, p) in out.object_pose.iter_mut() {
+        *p = left.compose(p).compose(right);
+    }
+    let robot_times = out
+        .tip
+        .iter_mut()
+        .map(|(t, _)| t)
+        .chain(out.wrench.iter_mut().map(|(t, _)| t))
+        .chain(out.contact.iter_mut().flatten().map(|(t, _)| t));
+    for t in robot_times {
+        *t += shift;
+    }
+    out
 }
 
 /// One contact sample: a motion-capture row in a contact.

@@ -1,7 +1,7 @@
 //! `touchtrack calibrate`: the rig's motion-capture frame, clock offset and marker offsets
 //! from the contacts of a session's push logs (`touchtrack_track::rig`).
 
-use crate::commands::pushlog::{log_files, object_key, read_log, ObjectFlags};
+use crate::commands::pushlog::{log_files, object_key, read_log, ObjectFlags, RecordingFlags};
 use anyhow::{Context, Result};
 use clap::Args;
 use std::path::PathBuf;
@@ -23,12 +23,9 @@ pub struct CalibrateArgs {
     /// The object and probe (for logs that do not say).
     #[command(flatten)]
     pub object: ObjectFlags,
-    /// MCAP topics (as for `track-log`).
-    #[arg(long)]
-    pub topics: Option<String>,
-    /// A mapping file for non-standard messages (as for `track-log`).
-    #[arg(long)]
-    pub mapping: Option<PathBuf>,
+    /// Which streams of MCAP recordings and bags to read (as for `track-log`).
+    #[command(flatten)]
+    pub recording: RecordingFlags,
     /// Print the result as JSON.
     #[arg(long)]
     pub json: bool,
@@ -43,15 +40,11 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
     touchtrack_io::check_outside_inputs(&args.out, &inputs)?;
     let overwrite = touchtrack_io::Overwrite::from_force(args.force);
     touchtrack_io::check_target(&args.out, overwrite)?;
+    let topics = args.recording.resolve()?;
     let mut warnings = Vec::new();
     let mut logs = Vec::new();
     for f in &files {
-        let log = read_log(
-            f,
-            args.topics.as_deref(),
-            args.mapping.as_deref(),
-            &mut warnings,
-        )?;
+        let log = read_log(f, &topics, &mut warnings)?;
         let (outline, radius) = args.object.resolve(&log)?;
         let key = object_key(&log, &args.object)?;
         logs.push((log, outline, radius, key));

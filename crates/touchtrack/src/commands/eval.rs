@@ -1444,13 +1444,14 @@ pub fn evaluate(args: &EvalArgs, quiet: bool) -> Result<EvalMetrics> {
             return Ok(());
         }
         let ids: Vec<String> = selection.recordings.iter().map(|r| r.id.clone()).collect();
-        let names = touchtrack_io::unique_names(&ids, true);
+        // Flat names, safe and distinct (ids are paths in the dataset).
+        let names = touchtrack_io::unique_names(&ids, false);
         std::fs::create_dir_all(dir.join("mcap"))?;
         for (id, name) in ids.iter().zip(&names) {
             let of_it: Vec<&SequenceRun> = runs.iter().filter(|r| &r.id == id).collect();
             let file = dir
                 .join("mcap")
-                .join(format!("{}.mcap", name.replace('/', "_")));
+                .join(format!("{name}.mcap"));
             write_sequence_mcap(&file, &of_it, &selection.recordings)?;
         }
         Ok(())

@@ -185,15 +185,9 @@ pub struct TrackLogArgs {
     /// with --mcap); summary.json.
     #[arg(long)]
     pub out: PathBuf,
-    /// Which MCAP topics are which stream: `object=/topic,tip=/topic[,wrench=/topic][,contact=/topic]`
-    /// (PoseStamped, TransformStamped or PoseWithCovarianceStamped poses, WrenchStamped,
-    /// std_msgs/Bool). Default: the topics `simulate-push --format mcap` writes.
-    #[arg(long)]
-    pub topics: Option<String>,
-    /// A mapping file (JSON) for recordings whose messages are not standard: per stream the
-    /// topic and where its values are (README: *Robot recordings*).
-    #[arg(long)]
-    pub mapping: Option<PathBuf>,
+    /// Which streams of MCAP recordings and bags to read.
+    #[command(flatten)]
+    pub recording: RecordingFlags,
     /// Also write each log's estimate as `<name>/estimate.mcap` (ROS 2 messages for Foxglove
     /// or Rerun: smoothed pose with covariance, causal pose, motion capture, probe, contact).
     #[arg(long)]
@@ -221,6 +215,34 @@ pub struct TrackLogArgs {
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
+}
+
+/// Which streams of an MCAP recording or a ROS bag are which (shared by `track-log` and
+/// `calibrate`).
+#[derive(Args, Debug, Clone)]
+pub struct RecordingFlags {
+    /// Which topics are which stream: `object=/topic,tip=/topic[,wrench=/topic][,contact=/topic]`
+    /// (PoseStamped, TransformStamped or PoseWithCovarianceStamped poses, WrenchStamped,
+    /// std_msgs/Bool). Default: the topics `simulate-push --format mcap` writes.
+    #[arg(long)]
+    pub topics: Option<String>,
+    /// A mapping file (JSON) for recordings whose messages are not standard: per stream the
+    /// topic and where its values are (README: *Robot recordings*).
+    #[arg(long)]
+    pub mapping: Option<PathBuf>,
+}
+
+impl RecordingFlags {
+    /// The topics to read (the mapping file read once for every log).
+    pub fn resolve(&self) -> Result<touchtrack_ros::pushlog::Topics> {
+        use touchtrack_ros::pushlog::{Mapping, Topics};
+        Ok(match (&self.topics, &self.mapping) {
+            (Some(_), Some(_)) => bail!("give --topics or --mapping, not both"),
+            (Some(t), None) => Topics::parse(t).map_err(anyhow::Error::msg)?,
+            (None, Some(m)) => Mapping::read(m)?.topics(),
+            (None, None) => Topics::written(),
+        })
+    }
 }
 
 /// The estimator's settings on a log (shared by `track-log` and `bench pushing`).
@@ -416,25 +438,17 @@ struct LogOutcome {
     result: std::result::Result<(PushLog, LogTrackOptions, LogRun), String>,
 }
 
-/// Reads one log: JSON (MIT Push or push log) or an MCAP recording by `topics` (default:
-/// the topics `simulate-push --format mcap` writes); what the MCAP reader assumed goes to
-/// `warnings`.
+/// Reads one log: JSON (MIT Push or push log), or an MCAP recording or ROS bag by `topics`;
+/// what the recording reader assumed goes to `warnings`.
 pub fn read_log(
     file: &Path,
-    topics: Option<&str>,
-    mapping: Option<&Path>,
+    topics: &touchtrack_ros::pushlog::Topics,
     warnings: &mut Vec<String>,
 ) -> Result<PushLog> {
     if file.extension().is_none_or(|x| x != "mcap" && x != "bag") {
         return Ok(read_push_log(file)?);
     }
-    let topics = match (topics, mapping) {
-        (Some(_), Some(_)) => bail!("give --topics or --mapping, not both"),
-        (Some(t), None) => touchtrack_ros::pushlog::Topics::parse(t).map_err(anyhow::Error::msg)?,
-        (None, Some(m)) => touchtrack_ros::pushlog::Mapping::read(m)?.topics(),
-        (None, None) => touchtrack_ros::pushlog::Topics::written(),
-    };
-    let read = touchtrack_ros::pushlog::read_push_log(file, &topics)?;
+    let read = touchtrack_ros::pushlog::read_push_log(file, topics)?;
     warnings.extend(read.notes);
     Ok(read.log)
 }
@@ -452,15 +466,11 @@ pub fn object_key(log: &PushLog, flags: &ObjectFlags) -> Result<String> {
 /// Reads, checks and tracks one log; its setup warnings are collected in `warnings`.
 fn track_one(
     args: &TrackLogArgs,
+    topics: &touchtrack_ros::pushlog::Topics,
     file: &Path,
     warnings: &mut Vec<String>,
 ) -> Result<(PushLog, LogTrackOptions, LogRun)> {
-    let log = read_log(
-        file,
-        args.topics.as_deref(),
-        args.mapping.as_deref(),
-        warnings,
-    )?;
+    let log = read_log(file, topics, warnings)?;
     if let Some(p) = &args.estimator.params {
         if !args.estimator.allow_overlap
             && touchtrack_data::TrackerParamsFile::read(p)?.saw_log(&log)
@@ -526,12 +536,14 @@ pub fn run_track_log(args: &TrackLogArgs) -> Result<i32> {
         })
         .collect();
     let names = touchtrack_io::unique_names(&stems, false);
+    let topics = args.recording.resolve()?;
     let bar = progress_bar(files.len() as u64, "track-log", args.quiet)?;
     let mut outcomes = Vec::with_capacity(files.len());
     for (file, name) in files.iter().zip(names) {
         bar.set_message(file.display().to_string());
         let mut warnings = Vec::new();
-        let result = track_one(args, file, &mut warnings).map_err(|e| crate::error_message(&e));
+        let result =
+            track_one(args, &topics, file, &mut warnings).map_err(|e| crate::error_message(&e));
         bar.suspend(|| {
             for w in &warnings {
                 eprintln!("warning: {}: {w}", file.display());
