@@ -1449,9 +1449,7 @@ pub fn evaluate(args: &EvalArgs, quiet: bool) -> Result<EvalMetrics> {
         std::fs::create_dir_all(dir.join("mcap"))?;
         for (id, name) in ids.iter().zip(&names) {
             let of_it: Vec<&SequenceRun> = runs.iter().filter(|r| &r.id == id).collect();
-            let file = dir
-                .join("mcap")
-                .join(format!("{name}.mcap"));
+            let file = dir.join("mcap").join(format!("{name}.mcap"));
             write_sequence_mcap(&file, &of_it, &selection.recordings)?;
         }
         Ok(())
