@@ -498,52 +498,107 @@ pub fn safe_relative_path(raw: &str) -> PathBuf {
 /// never write the same output, whatever they are called. Compared case-insensitively, as
 /// on macOS and Windows file systems.
 pub fn unique_names(raw: &[String], as_paths: bool) -> Vec<String> {
-    let base: Vec<String> = raw
-        .iter()
-        .map(|r| {
-            if as_paths {
-                let p = safe_relative_path(r);
-                let parts: Vec<String> = p
-                    .components()
-                    .map(|c| c.as_os_str().to_string_lossy().into_owned())
-                    .collect();
-                if parts.is_empty() {
-                    "_".into()
-                } else {
-                    parts.join("/")
-                }
-            } else {
-                safe_name(r)
-            }
-        })
-        .collect();
+    unique_output_names(raw, as_paths, &[""], &[])
+}
+
+/// [`unique_names`] for outputs written as `NAME + suffix` for every one of `suffixes`
+/// beside files of the caller's own (`reserved`, e.g. `summary.json`): no output path
+/// equals another, a reserved one, or a folder another output needs (`a.json` beside
+/// `a.json/b.json`), so no output can replace another.
+pub fn unique_output_names(
+    raw: &[String],
+    as_paths: bool,
+    suffixes: &[&str],
+    reserved: &[&str],
+) -> Vec<String> {
+    let base: Vec<String> = raw.iter().map(|r| safe_base(r, as_paths)).collect();
     let key = |s: &str| s.to_lowercase();
     let mut count: std::collections::HashMap<String, usize> = std::collections::HashMap::new();
     for b in &base {
         *count.entry(key(b)).or_default() += 1;
     }
-    let mut taken: std::collections::HashSet<String> = base
-        .iter()
-        .filter(|b| count[&key(b)] == 1)
-        .map(|b| key(b))
-        .collect();
-    let mut out = Vec::with_capacity(base.len());
-    for b in &base {
-        if count[&key(b)] == 1 {
-            out.push(b.clone());
+    let mut taken = TakenPaths::default();
+    for r in reserved {
+        taken.files.insert(key(r));
+    }
+    let mut out: Vec<Option<String>> = vec![None; base.len()];
+    // Names only one entry has keep themselves where they fit.
+    for (slot, b) in out.iter_mut().zip(&base) {
+        if count[&key(b)] == 1 && taken.try_take(b, suffixes) {
+            *slot = Some(b.clone());
+        }
+    }
+    for (slot, b) in out.iter_mut().zip(&base) {
+        if slot.is_some() {
             continue;
         }
         let mut k = 1usize;
         loop {
-            let candidate = format!("{b}-{k}");
-            if taken.insert(key(&candidate)) {
-                out.push(candidate);
+            // A folder above the name may be another output's file: then flatten the path.
+            let candidate = if k <= 8 {
+                format!("{b}-{k}")
+            } else {
+                format!("{}-{k}", b.replace('/', "_"))
+            };
+            if taken.try_take(&candidate, suffixes) {
+                *slot = Some(candidate);
                 break;
             }
             k += 1;
         }
     }
-    out
+    out.into_iter().flatten().collect()
+}
+
+fn safe_base(raw: &str, as_paths: bool) -> String {
+    if !as_paths {
+        return safe_name(raw);
+    }
+    let parts: Vec<String> = safe_relative_path(raw)
+        .components()
+        .map(|c| c.as_os_str().to_string_lossy().into_owned())
+        .collect();
+    if parts.is_empty() {
+        "_".into()
+    } else {
+        parts.join("/")
+    }
+}
+
+/// Output paths handed out so far (lower case): the files and the folders above them.
+#[derive(Default)]
+struct TakenPaths {
+    files: std::collections::HashSet<String>,
+    folders: std::collections::HashSet<String>,
+}
+
+impl TakenPaths {
+    /// Takes `name + suffix` for every suffix if none clashes with what is taken.
+    fn try_take(&mut self, name: &str, suffixes: &[&str]) -> bool {
+        let paths: Vec<String> = suffixes
+            .iter()
+            .map(|s| format!("{name}{s}").to_lowercase())
+            .collect();
+        let folders_of = |p: &str| -> Vec<String> {
+            p.match_indices('/')
+                .map(|(i, _)| p[..i].to_string())
+                .collect()
+        };
+        let clash = paths.iter().any(|p| {
+            self.files.contains(p)
+                || self.folders.contains(p)
+                || folders_of(p).iter().any(|f| self.files.contains(f))
+        });
+        let distinct: std::collections::HashSet<&String> = paths.iter().collect();
+        if clash || distinct.len() < paths.len() {
+            return false;
+        }
+        for p in paths {
+            self.folders.extend(folders_of(&p));
+            self.files.insert(p);
+        }
+        true
+    }
 }
 
 /// An input file cannot be read safely.
@@ -803,6 +858,37 @@ mod tests {
         .map(|s| s.to_string())
         .collect();
         assert_eq!(unique_names(&paths, true), paths);
+    }
+
+    #[test]
+    fn output_names_never_replace_reserved_files_or_needed_folders() {
+        let raw: Vec<String> = ["summary", "a", "a.json/b", "A", "c/d", "c"]
+            .iter()
+            .map(|s| s.to_string())
+            .collect();
+        let names = unique_output_names(&raw, true, &[".json", ".mcap"], &["summary.json"]);
+        assert_eq!(names.len(), raw.len());
+        let mut files = std::collections::HashSet::new();
+        for n in &names {
+            for s in [".json", ".mcap"] {
+                assert!(files.insert(format!("{n}{s}").to_lowercase()), "{names:?}");
+            }
+        }
+        assert!(!files.contains("summary.json"), "{names:?}");
+        for f in &files {
+            for d in std::path::Path::new(f.as_str()).ancestors().skip(1) {
+                let d = d.to_string_lossy().into_owned();
+                assert!(!files.contains(&d), "{d} is a file and a folder: {names:?}");
+            }
+        }
+        assert_eq!(names[5], "c", "a unique name keeps itself: {names:?}");
+        let dirs = unique_output_names(
+            &["summary.json".to_string()],
+            false,
+            &[""],
+            &["summary.json"],
+        );
+        assert_ne!(dirs[0], "summary.json");
     }
 
     #[cfg(target_os = "linux")]

@@ -86,10 +86,17 @@ fn track_log_output_names_never_escape_out_and_never_collide() {
     let dir = temp_dir(GROUP, "names");
     let logs = dir.join("logs");
     let v = log_json(&good_log(11));
-    let inputs: Vec<PathBuf> = ["...json", "..json", "a/x.json", "b/x.json", "c/x_0.json"]
-        .iter()
-        .map(|n| logs.join(n))
-        .collect();
+    let inputs: Vec<PathBuf> = [
+        "...json",
+        "..json",
+        "a/x.json",
+        "b/x.json",
+        "c/x_0.json",
+        "d/summary.json.json",
+    ]
+    .iter()
+    .map(|n| logs.join(n))
+    .collect();
     for p in &inputs {
         write_json(p, &v);
     }
@@ -117,7 +124,7 @@ fn track_log_output_names_never_escape_out_and_never_collide() {
     }
     let summary: serde_json::Value =
         serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap()).unwrap();
-    assert_eq!(summary["n_scored"], 5);
+    assert_eq!(summary["n_scored"], 6);
     assert_eq!(summary["n_failed"], 0);
     let names: Vec<String> = summary["logs"]
         .as_array()
@@ -133,7 +140,8 @@ fn track_log_output_names_never_escape_out_and_never_collide() {
         .collect();
     assert_eq!(files, inputs.iter().map(|p| s(p)).collect::<Vec<_>>());
     let distinct: std::collections::HashSet<&String> = names.iter().collect();
-    assert_eq!(distinct.len(), 5, "{names:?}");
+    assert_eq!(distinct.len(), 6, "{names:?}");
+    assert!(!names.contains(&"summary.json".to_string()), "{names:?}");
     for n in &names {
         assert!(!n.starts_with('.') && !n.contains('/'), "{n}");
         assert!(out.join(n).join("metrics.json").is_file(), "{n}");

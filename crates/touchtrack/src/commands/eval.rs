@@ -1316,10 +1316,11 @@ pub fn run_track(args: &TrackArgs) -> Result<i32> {
     // One file per recording, named by its path in the dataset (ids are unique there; the
     // names are made safe and distinct again, so no two estimates can share a file).
     let ids: Vec<String> = runs.iter().map(|r| r.id.clone()).collect();
-    let files: Vec<String> = touchtrack_io::unique_names(&ids, true)
-        .into_iter()
-        .map(|n| format!("{n}.json"))
-        .collect();
+    let files: Vec<String> =
+        touchtrack_io::unique_output_names(&ids, true, &[".json", ".mcap"], &["summary.json"])
+            .into_iter()
+            .map(|n| format!("{n}.json"))
+            .collect();
     crate::commands::write_dir(&args.out, overwrite, |dir| {
         for (r, file) in runs.iter().zip(&files) {
             let rows: Vec<serde_json::Value> = (0..r.truth.len())

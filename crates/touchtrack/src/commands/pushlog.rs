@@ -535,7 +535,8 @@ pub fn run_track_log(args: &TrackLogArgs) -> Result<i32> {
                 .unwrap_or_default()
         })
         .collect();
-    let names = touchtrack_io::unique_names(&stems, false);
+    // A log called `summary.json.json` must not take the summary's name.
+    let names = touchtrack_io::unique_output_names(&stems, false, &[""], &["summary.json"]);
     let topics = args.recording.resolve()?;
     let bar = progress_bar(files.len() as u64, "track-log", args.quiet)?;
     let mut outcomes = Vec::with_capacity(files.len());
