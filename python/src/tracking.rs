@@ -192,6 +192,7 @@ fn config_of(c: f64, config: Option<&Bound<'_, PyDict>>) -> PyResult<TrackerConf
                 .map(|v| v.extract())
                 .transpose()?
                 .unwrap_or(0.2),
+            centre: [0.0; 2],
         };
         let c = cfg.c_squared.sqrt();
         cfg = TrackerConfig {

@@ -142,3 +142,116 @@ impl Factor for BetweenFactor {
         Ok(())
     }
 }
+
+/// A random walk between two vectors of one length: residual `x₂ − x₁ − measured`
+/// (a slowly varying parameter, or a constant one with a small σ).
+#[derive(Clone, Debug)]
+pub struct VectorBetweenFactor {
+    keys: [Key; 2],
+    measured: Vec<f64>,
+    noise: NoiseModel,
+}
+
+impl VectorBetweenFactor {
+    /// A measurement of `x₂ − x₁`. Errors if the noise's dimension is not the vector's.
+    pub fn new(
+        key1: Key,
+        key2: Key,
+        measured: Vec<f64>,
+        noise: NoiseModel,
+    ) -> Result<Self, GraphError> {
+        if noise.dim() != measured.len() {
+            return Err(GraphError::InvalidNoise(format!(
+                "vector between {key1}–{key2}: noise dimension {} but vector length {}",
+                noise.dim(),
+                measured.len()
+            )));
+        }
+        if !measured.iter().all(|x| x.is_finite()) {
+            return Err(GraphError::NonFinite {
+                what: format!("measurement between {key1} and {key2}"),
+            });
+        }
+        Ok(Self {
+            keys: [key1, key2],
+            measured,
+            noise,
+        })
+    }
+}
+
+impl Factor for VectorBetweenFactor {
+    fn keys(&self) -> &[Key] {
+        &self.keys
+    }
+    fn noise(&self) -> &NoiseModel {
+        &self.noise
+    }
+    fn evaluate(
+        &self,
+        vars: &[&Variable],
+        residual: &mut [f64],
+        jacobians: Option<&mut [Matrix]>,
+    ) -> Result<(), GraphError> {
+        let vector = |k: usize| {
+            vars[k]
+                .as_vector()
+                .filter(|v| v.len() == self.measured.len())
+                .ok_or_else(|| GraphError::WrongVariable {
+                    key: self.keys[k],
+                    expected: format!("a vector of length {}", self.measured.len()),
+                })
+        };
+        let (a, b) = (vector(0)?, vector(1)?);
+        for (r, ((x, y), m)) in residual
+            .iter_mut()
+            .zip(a.iter().zip(b.iter()).zip(&self.measured))
+        {
+            *r = y - x - m;
+        }
+        if let Some(j) = jacobians {
+            let n = self.measured.len();
+            j[0].fill(0.0);
+            j[1].fill(0.0);
+            for i in 0..n {
+                j[0][(i, i)] = -1.0;
+                j[1][(i, i)] = 1.0;
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod vector_tests {
+    use super::*;
+
+    #[test]
+    fn a_vector_random_walk_is_the_difference_with_unit_jacobians() {
+        let f = VectorBetweenFactor::new(
+            Key::symbol('p', 0),
+            Key::symbol('p', 1),
+            vec![0.5, 0.0],
+            NoiseModel::isotropic(2, 0.1).unwrap(),
+        )
+        .unwrap();
+        let a = Variable::Vector(crate::Vector::from_vec(vec![1.0, 2.0]));
+        let b = Variable::Vector(crate::Vector::from_vec(vec![2.0, 1.0]));
+        let mut r = [0.0; 2];
+        let mut j = vec![Matrix::zeros(2, 2), Matrix::zeros(2, 2)];
+        f.evaluate(&[&a, &b], &mut r, Some(&mut j)).unwrap();
+        assert_eq!(r, [0.5, -1.0]);
+        assert_eq!(j[0][(0, 0)], -1.0);
+        assert_eq!(j[1][(1, 1)], 1.0);
+        assert_eq!(j[1][(0, 1)], 0.0);
+        let wrong = Variable::Vector(crate::Vector::from_vec(vec![1.0]));
+        assert!(f.evaluate(&[&a, &wrong], &mut r, None).is_err());
+        assert!(VectorBetweenFactor::new(
+            Key::symbol('p', 0),
+            Key::symbol('p', 1),
+            vec![0.0; 3],
+            NoiseModel::isotropic(2, 0.1).unwrap()
+        )
+        .is_err());
+    }
+}

@@ -57,7 +57,7 @@ mod values;
 pub use conditioned::ConditionedFactor;
 pub use error::GraphError;
 pub use factor::Factor;
-pub use factors::{BetweenFactor, PriorFactor};
+pub use factors::{BetweenFactor, PriorFactor, VectorBetweenFactor};
 pub use fixed_lag::{FixedLagReport, FixedLagSmoother};
 pub use graph::FactorGraph;
 pub use isam2::{FactorId, Isam2, Isam2Params, TopOrdering, UpdateReport};

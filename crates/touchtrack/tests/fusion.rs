@@ -52,6 +52,32 @@ fn track_log_takes_the_sliding_contact_and_robust_losses() {
         );
         let smoothed = m["methods"]["smoothed"]["trans_rmse_mm"].as_f64().unwrap();
         assert!(smoothed.is_finite() && smoothed < 100.0, "{m}");
+        assert!(m["limit_surface"].is_null(), "fixed by default: {m}");
+    }
+    // The limit surface estimated with the poses: near the uniform one it starts from (the
+    // square block's centroid and c = 37.9 mm), within a few prior σ.
+    let estimated = ok(&[
+        "track-log",
+        "--json",
+        "--quiet",
+        "--limit-surface",
+        "estimated",
+        "--out",
+        &s(&dir.join("estimated")),
+        &logs,
+    ]);
+    assert_eq!(estimated["n_scored"].as_u64(), Some(2), "{estimated}");
+    for log in estimated["logs"].as_array().unwrap() {
+        let m = &log["metrics"];
+        assert!(m["physics"].as_str().unwrap().contains("estimated"), "{m}");
+        let ls = &m["limit_surface"];
+        let c = ls["c_m"].as_f64().unwrap();
+        assert!((0.030..0.046).contains(&c), "{ls}");
+        for x in ls["centre_of_friction_m"].as_array().unwrap() {
+            assert!(x.as_f64().unwrap().abs() < 0.01, "{ls}");
+        }
+        let smoothed = m["methods"]["smoothed"]["trans_rmse_mm"].as_f64().unwrap();
+        assert!(smoothed.is_finite() && smoothed < 100.0, "{m}");
     }
     for bad in [
         ["--friction", "-1"],

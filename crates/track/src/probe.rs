@@ -64,7 +64,8 @@ impl ContactModel {
 /// (12 evaluations of a few SDF queries), checked against the analytic sticking factor.
 #[derive(Clone, Debug)]
 pub struct ProbePushFactor {
-    keys: [Key; 4],
+    /// `(o_{t−1}, o_t, e_{t−1}, e_t)`, then the physics variable's key if estimated.
+    keys: Vec<Key>,
     c_squared: f64,
     model: ContactModel,
     sdf: Arc<dyn SignedDistance>,
@@ -73,6 +74,8 @@ pub struct ProbePushFactor {
     force: Option<Vector2>,
     /// Pusher–object friction μ, for [`ContactModel::Sliding`].
     friction: f64,
+    /// The centre of friction in the object frame (the frame's origin unless told).
+    centre: Vector2,
 }
 
 /// The object's displacement `(v, ω)` (frame of the object) that a pusher displacement `vp`
@@ -163,19 +166,37 @@ impl ProbePushFactor {
             ));
         }
         Ok(Self {
-            keys,
+            keys: keys.to_vec(),
             c_squared,
             model,
             sdf,
             noise,
             force: None,
             friction: 0.0,
+            centre: Vector2::zeros(),
         })
     }
 
     /// With pusher–object friction `mu` (≥ 0; used by [`ContactModel::Sliding`]).
     pub fn with_friction(mut self, mu: f64) -> Self {
         self.friction = if mu.is_finite() { mu.max(0.0) } else { 0.0 };
+        self
+    }
+
+    /// With the physics estimated in the graph: the vector variable `key` holds
+    /// `[δx, δy, s]`, the centre of friction's offset from the given one (object frame, m)
+    /// and the log of c's ratio to the given c.
+    pub fn with_physics(mut self, key: Key) -> Self {
+        self.keys.truncate(4);
+        self.keys.push(key);
+        self
+    }
+
+    /// With the centre of friction at `centre` (object frame): the limit surface is about it.
+    pub fn with_centre(mut self, centre: Vector2) -> Self {
+        if centre.iter().all(|x| x.is_finite()) {
+            self.centre = centre;
+        }
         self
     }
 
@@ -188,29 +209,38 @@ impl ProbePushFactor {
 
     /// The residual at explicit poses `(o_{t−1}, o_t, e_{t−1}, e_t)`.
     pub fn residual(&self, poses: &[Pose2; 4]) -> [f64; 3] {
+        self.residual_with(poses, [0.0; 3])
+    }
+
+    /// The residual with the physics variable at `[δx, δy, s]` ([`Self::with_physics`]).
+    pub fn residual_with(&self, poses: &[Pose2; 4], physics: [f64; 3]) -> [f64; 3] {
         let [a, b, e0, e1] = poses;
+        let centre = self.centre + Vector2::new(physics[0], physics[1]);
+        let c_squared = self.c_squared * (2.0 * physics[2]).exp();
         let rbt = b.rotation().transpose();
         let v = rbt * (b.translation() - a.translation());
         let w = wrap_angle(b.theta - a.theta);
         let vp = rbt * (e1.translation() - e0.translation());
         let q = rbt * (e1.translation() - b.translation());
         let (d, g) = self.sdf.distance(&q);
-        let p = q - g * d;
+        // About the centre of friction: the contact point from it, the velocity of it.
+        let p = q - g * d - centre;
+        let v = v + Vector2::new(-w * centre[1], w * centre[0]);
         let cross = |x: &Vector2, y: &Vector2| x[0] * y[1] - x[1] * y[0];
         let contact_velocity = Vector2::new(v[0] - w * p[1], v[1] + w * p[0]);
         match self.model {
             ContactModel::Sticking => {
                 let r = contact_velocity - vp;
-                [r[0], r[1], cross(&p, &v) - self.c_squared * w]
+                [r[0], r[1], cross(&p, &v) - c_squared * w]
             }
             ContactModel::Sliding => {
                 // The paper's rows with the contact's predicted velocity in place of the
                 // pusher's: equal to it while sticking, lagging it along the surface when
                 // sliding. μ → ∞ is the sticking factor.
-                let m = motion_cone_in_contact(&p, &(-g), &vp, self.c_squared, self.friction);
+                let m = motion_cone_in_contact(&p, &(-g), &vp, c_squared, self.friction);
                 let predicted = Vector2::new(m[0] - m[2] * p[1], m[1] + m[2] * p[0]);
                 let r = contact_velocity - predicted;
-                [r[0], r[1], cross(&p, &v) - self.c_squared * w]
+                [r[0], r[1], cross(&p, &v) - c_squared * w]
             }
             ContactModel::Frictionless | ContactModel::Measured => {
                 let n = -g;
@@ -218,7 +248,7 @@ impl ProbePushFactor {
                     (ContactModel::Measured, Some(fw)) => (rbt * fw).normalize(),
                     _ => n,
                 };
-                let c = self.c_squared.sqrt();
+                let c = c_squared.sqrt();
                 [
                     cross(&f, &v),
                     c * w - cross(&p, &f) * f.dot(&v) / c,
@@ -246,13 +276,46 @@ impl Factor for ProbePushFactor {
         for (k, (p, key)) in poses.iter_mut().zip(&self.keys).enumerate() {
             *p = vars[k].pose2_for(*key)?;
         }
-        residual.copy_from_slice(&self.residual(&poses));
+        let physics = match self.keys.get(4) {
+            Some(&key) => physics_of(vars[4], key)?,
+            None => [0.0; 3],
+        };
+        residual.copy_from_slice(&self.residual_with(&poses, physics));
         if let Some(js) = jacobians {
-            let r = |p: &[Pose2]| self.residual(&[p[0], p[1], p[2], p[3]]).to_vec();
-            central_differences(&poses, js, r, |d| d);
+            let (pose_js, physics_j) = js.split_at_mut(4);
+            let r = |p: &[Pose2]| {
+                self.residual_with(&[p[0], p[1], p[2], p[3]], physics)
+                    .to_vec()
+            };
+            central_differences(&poses, pose_js, r, |d| d);
+            if let Some(j) = physics_j.first_mut() {
+                for c in 0..3 {
+                    let (mut plus, mut minus) = (physics, physics);
+                    plus[c] += STEP;
+                    minus[c] -= STEP;
+                    let (rp, rm) = (
+                        self.residual_with(&poses, plus),
+                        self.residual_with(&poses, minus),
+                    );
+                    for r in 0..3 {
+                        j[(r, c)] = (rp[r] - rm[r]) / (2.0 * STEP);
+                    }
+                }
+            }
         }
         Ok(())
     }
+}
+
+/// The physics variable `[δx, δy, s]` of a pushing factor.
+fn physics_of(var: &Variable, key: Key) -> Result<[f64; 3], GraphError> {
+    var.as_vector()
+        .filter(|v| v.len() == 3 && v.iter().all(|x| x.is_finite()))
+        .map(|v| [v[0], v[1], v[2]])
+        .ok_or_else(|| GraphError::WrongVariable {
+            key,
+            expected: "the physics vector [δx, δy, s]".into(),
+        })
 }
 
 /// Contact-force direction factor on `(o_t, e_t)`: the force measured on the object lies
@@ -547,6 +610,66 @@ mod tests {
             let refs: Vec<&Variable> = vars.iter().collect();
             let err = touchtrack_graph::numerical::max_jacobian_error(&f, &refs, 1e-5).unwrap();
             assert!(err < 1e-4, "Jacobian error {err}");
+        }
+    }
+
+    #[test]
+    fn the_physics_variable_moves_the_centre_and_scales_c_with_derivative_jacobians() {
+        let square = Arc::new(Shape::Rect {
+            width: 0.1,
+            height: 0.1,
+        });
+        let c2 = 0.03f64.powi(2);
+        let noise = NoiseModel::isotropic(3, 1e-3).unwrap();
+        let ps = poses();
+        for model in [
+            ContactModel::Frictionless,
+            ContactModel::Sticking,
+            ContactModel::Sliding,
+        ] {
+            let f = ProbePushFactor::new(keys(), c2, model, square.clone(), noise.clone())
+                .unwrap()
+                .with_friction(0.2);
+            let phys = [0.004, -0.003, 0.2];
+            let moved = f.clone().with_centre(Vector2::new(phys[0], phys[1]));
+            let scaled = ProbePushFactor::new(
+                keys(),
+                c2 * (2.0 * phys[2]).exp(),
+                model,
+                square.clone(),
+                noise.clone(),
+            )
+            .unwrap()
+            .with_friction(0.2)
+            .with_centre(Vector2::new(phys[0], phys[1]));
+            let r = f.residual_with(&ps, phys);
+            let expected = scaled.residual(&ps);
+            for (a, b) in r.iter().zip(&expected) {
+                assert!((a - b).abs() < 1e-15, "{model:?}: {r:?} vs {expected:?}");
+            }
+            // The centre matters: a moved centre changes the residual.
+            assert!(moved
+                .residual(&ps)
+                .iter()
+                .zip(f.residual(&ps))
+                .any(|(a, b)| (a - b).abs() > 1e-6));
+            let with = f.clone().with_physics(Key::symbol('p', 1));
+            assert_eq!(with.keys().len(), 5);
+            let mut vars: Vec<Variable> = ps.iter().map(|p| Variable::Pose2(*p)).collect();
+            vars.push(Variable::Vector(touchtrack_graph::Vector::from_vec(
+                phys.to_vec(),
+            )));
+            let refs: Vec<&Variable> = vars.iter().collect();
+            let err = touchtrack_graph::numerical::max_jacobian_error(&with, &refs, 1e-5).unwrap();
+            assert!(err < 1e-4, "{model:?}: Jacobian error {err}");
+            let mut out = [0.0; 3];
+            with.evaluate(&refs, &mut out, None).unwrap();
+            assert_eq!(out, r);
+            // A physics variable of the wrong size is an error, not garbage.
+            let short = Variable::Vector(touchtrack_graph::Vector::from_vec(vec![0.0; 2]));
+            let mut bad = refs.clone();
+            bad[4] = &short;
+            assert!(with.evaluate(&bad, &mut out, None).is_err());
         }
     }
 }

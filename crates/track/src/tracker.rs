@@ -12,7 +12,8 @@ use std::time::Instant;
 use touchtrack_geometry::{Pose2, Vector2};
 use touchtrack_graph::{
     BetweenFactor, FactorGraph, FactorId, GraphError, Isam2, Isam2Params, Key, LevenbergMarquardt,
-    NoiseModel, Optimizer, PriorFactor, RobustKernel, TopOrdering, Values,
+    NoiseModel, Optimizer, PriorFactor, RobustKernel, TopOrdering, Values, Variable,
+    VectorBetweenFactor,
 };
 
 /// The paper's tactile window: factors from step t back to t − k for k in `[10, 40)`.
@@ -70,10 +71,51 @@ pub struct TrackerConfig {
     /// recalibration fitted on validation data; the estimate does not depend on it).
     #[serde(default = "unit_scale")]
     pub covariance_scale: [f64; 3],
+    /// Estimate the limit surface with the poses (a probe's pushing factors only; `None`:
+    /// the centre of friction and c as configured).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub physics: Option<PhysicsEstimate>,
 }
 
 fn unit_scale() -> [f64; 3] {
     [1.0; 3]
+}
+
+/// The limit surface as a slowly varying variable of the graph: per step a vector
+/// `φ_t = [δx, δy, s]`, the centre of friction's offset from the configured one (object
+/// frame, m) and `ln(c / c_configured)`, with a prior at the first step and a random walk
+/// between steps. A real object's pressure is not uniform: its centre of friction is off the
+/// centroid and its c off the shape's, and a pushing factor with the wrong ones turns every
+/// observed rotation into a wrong contact point, which smoothing then spreads back along
+/// the push.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PhysicsEstimate {
+    /// Prior σ of the centre of friction's offset (m, per axis).
+    pub centre_sigma: f64,
+    /// Prior σ of `ln(c / c_configured)`.
+    pub log_c_sigma: f64,
+    /// Random-walk σ per √second `[δx (m), δy (m), s]`.
+    pub walk_per_sqrt_second: [f64; 3],
+}
+
+impl PhysicsEstimate {
+    /// For an object whose outline reaches `half_extent` (m) from its centroid: the centre
+    /// within 5% of it and c within 5%, all but constant over a push. Chosen on validation
+    /// pushes (seeds 100–107): a looser prior (20%, 25%) or a faster walk let the centre
+    /// absorb what the contact point should explain, and translation doubled.
+    pub fn for_extent(half_extent: f64) -> Self {
+        let centre = 0.05 * half_extent;
+        Self {
+            centre_sigma: centre,
+            log_c_sigma: 0.05,
+            walk_per_sqrt_second: [1e-4 * half_extent, 1e-4 * half_extent, 1e-4],
+        }
+    }
+}
+
+/// Key of the physics variable at step `t` ([`PhysicsEstimate`]).
+pub fn physics_key(t: usize) -> Key {
+    Key::symbol('p', t as u64)
 }
 
 /// The check that a tactile stream agrees with the physics. A physics-only tracker runs
@@ -164,6 +206,9 @@ pub struct RoundProbe {
     /// Pusher–object friction μ of [`ContactModel::Sliding`].
     #[serde(default)]
     pub friction: f64,
+    /// The centre of friction in the object frame (m; the frame's origin by default).
+    #[serde(default)]
+    pub centre: [f64; 2],
 }
 
 fn default_gate() -> Option<MeasurementGate> {
@@ -308,6 +353,7 @@ impl TrackerConfig {
             robust: RobustLoss::None,
             consistency: None,
             covariance_scale: [1.0; 3],
+            physics: None,
         }
     }
 
@@ -494,6 +540,8 @@ pub struct Tracker {
     recent_tactile: std::collections::VecDeque<RecentTactile>,
     /// Whether the stream is flagged now.
     flagged: bool,
+    /// The last step's physics estimate `[δx, δy, s]` ([`PhysicsEstimate`]).
+    last_physics: [f64; 3],
 }
 
 impl std::fmt::Debug for Tracker {
@@ -550,6 +598,7 @@ impl Tracker {
             disagreement: std::collections::VecDeque::new(),
             recent_tactile: std::collections::VecDeque::new(),
             flagged: false,
+            last_physics: [0.0; 3],
         })
         .and_then(|mut tracker: Tracker| {
             if tracker.config.consistency.is_some() {
@@ -703,6 +752,9 @@ impl Tracker {
                 .unwrap_or(Pose2::identity());
             self.frozen.push(pose);
             keys.extend([object_key(k), sensor_key(k)]);
+            if self.config.physics.is_some() && self.config.probe.is_some() {
+                keys.push(physics_key(k));
+            }
         }
         // Conditioning, not marginalisation: a marginal would be dense over the tactile window.
         self.isam.condition(&keys)?;
@@ -842,6 +894,11 @@ impl Tracker {
         std::array::from_fn(|r| std::array::from_fn(|c| m[(r, c)] * d[r] * d[c]))
     }
 
+    /// The physics estimate `[δx, δy, s]` after the last step ([`PhysicsEstimate`]).
+    pub fn physics_estimate(&self) -> [f64; 3] {
+        self.last_physics
+    }
+
     /// Convergence at the end of a run: full back-substitution and relinearisation of whatever
     /// moved, up to `iterations` times (robust weights are re-evaluated with it). Returns the
     /// iterations done.
@@ -863,6 +920,43 @@ impl Tracker {
                     .unwrap_or(Pose2::identity())
             })
             .collect())
+    }
+
+    /// The physics variable of step `t` (at `time`), tied to the last one by the random walk
+    /// (or, at the first step, to the configured physics by the prior).
+    fn add_physics_variable(
+        &mut self,
+        g: &mut FactorGraph,
+        v: &mut Values,
+        t: usize,
+        time: f64,
+    ) -> Result<(), GraphError> {
+        let Some(physics) = self.config.physics.filter(|_| self.config.probe.is_some()) else {
+            return Ok(());
+        };
+        let vector = |x: [f64; 3]| Variable::Vector(touchtrack_graph::Vector::from_vec(x.to_vec()));
+        v.insert(physics_key(t), vector(self.last_physics));
+        if t == 0 {
+            let [c, s] = [physics.centre_sigma, physics.log_c_sigma];
+            g.add(PriorFactor::new(
+                physics_key(0),
+                vector([0.0; 3]),
+                NoiseModel::diagonal(&[c, c, s])?,
+            )?);
+            return Ok(());
+        }
+        let dt = self.last_time.map_or(0.0, |last| (time - last).max(0.0));
+        // A floor keeps two samples at one time from pinning the walk.
+        let sigma = physics
+            .walk_per_sqrt_second
+            .map(|w| (w * dt.sqrt()).max(w * 1e-3));
+        g.add(VectorBetweenFactor::new(
+            physics_key(t - 1),
+            physics_key(t),
+            vec![0.0; 3],
+            NoiseModel::diagonal(&sigma)?,
+        )?);
+        Ok(())
     }
 
     /// The quasi-static factor between steps `t − 1` and `t` (at `time`), for the pusher the
@@ -899,11 +993,16 @@ impl Tracker {
                 ProbePushFactor::new(keys, c2, ContactModel::Sliding, sdf, noise)?
                     .with_friction(mu),
             ),
-            (Some(probe), _) => g.add(
-                ProbePushFactor::new(keys, c2, probe.contact, sdf, noise)?
+            (Some(probe), _) => {
+                let f = ProbePushFactor::new(keys, c2, probe.contact, sdf, noise)?
                     .with_force(force)
-                    .with_friction(probe.friction),
-            ),
+                    .with_friction(probe.friction)
+                    .with_centre(Vector2::from(probe.centre));
+                g.add(match self.config.physics {
+                    Some(_) => f.with_physics(physics_key(t)),
+                    None => f,
+                })
+            }
         };
         if let (Some(probe), Some(f)) = (self.config.probe, force) {
             if let Some(sigma) = probe.force_direction_sigma {
@@ -977,6 +1076,7 @@ impl Tracker {
                 NoiseModel::isotropic(3, s.first_pose)?,
             )?);
         }
+        self.add_physics_variable(&mut g, &mut v, t, frame.time)?;
         let in_episode =
             frame.contact && t > 0 && self.episode_start.is_some() && !frame.new_episode;
         if frame.contact && (self.episode_start.is_none() || frame.new_episode) {
@@ -1095,6 +1195,14 @@ impl Tracker {
             .and_then(|x| x.as_pose2().copied())
             .unwrap_or(self.last_object);
         self.last_object = object;
+        if let Some(p) = self
+            .isam
+            .estimate(physics_key(t))
+            .and_then(|x| x.as_vector().cloned())
+            .filter(|p| p.len() == 3)
+        {
+            self.last_physics = [p[0], p[1], p[2]];
+        }
         self.last_time = Some(frame.time);
         self.rejected_run = if rejected_sensor {
             self.rejected_run + 1

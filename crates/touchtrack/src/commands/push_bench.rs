@@ -8,7 +8,7 @@ use crate::commands::pushlog::LogEstimatorFlags;
 use anyhow::Result;
 use clap::Args;
 use serde_json::json;
-use touchtrack_geometry::Pose2;
+use touchtrack_geometry::{Pose2, Vector2};
 use touchtrack_sim::{simulate_push, PushSpec};
 use touchtrack_track::eval::quantile;
 use touchtrack_track::pushlog::{track_log, LogMethod};
@@ -25,6 +25,10 @@ pub struct PushingBenchArgs {
     /// The estimator's settings.
     #[command(flatten)]
     pub estimator: LogEstimatorFlags,
+    /// Give the estimator the simulated world's true centre of friction and c (the ceiling
+    /// of estimating them; never available on a real rig).
+    #[arg(long)]
+    pub true_limit_surface: bool,
     /// Print JSON.
     #[arg(long)]
     pub json: bool,
@@ -45,9 +49,34 @@ fn rmse(est: &[Pose2], truth: &[Pose2]) -> (f64, f64) {
     (e.trans_euclidean * 1e3, e.rot.to_degrees())
 }
 
-fn score_push(spec: &PushSpec, seed: u64, flags: &LogEstimatorFlags) -> Result<PushScore> {
+/// The centre of friction and c of a world's support points `[x, y, weight, μ]`: the
+/// friction-weighted mean, and the mean distance from it (c = m_max / f_max).
+fn true_limit_surface(support: &[[f64; 4]]) -> (Vector2, f64) {
+    let total: f64 = support.iter().map(|s| s[2] * s[3]).sum::<f64>().max(1e-300);
+    let centre = support.iter().fold(Vector2::zeros(), |a, s| {
+        a + Vector2::new(s[0], s[1]) * (s[2] * s[3])
+    }) / total;
+    let c = support
+        .iter()
+        .map(|s| s[2] * s[3] * (Vector2::new(s[0], s[1]) - centre).norm())
+        .sum::<f64>()
+        / total;
+    (centre, c)
+}
+
+fn score_push(
+    spec: &PushSpec,
+    seed: u64,
+    flags: &LogEstimatorFlags,
+    oracle: bool,
+) -> Result<PushScore> {
     let sim = simulate_push(spec, seed);
-    let opts = flags.options(spec.outline.clone(), spec.probe_radius)?;
+    let mut opts = flags.options(spec.outline.clone(), spec.probe_radius)?;
+    if oracle {
+        let (centre, c) = true_limit_surface(&sim.world.support);
+        opts.centre_of_friction = Some(centre);
+        opts.limit_surface_c = Some(c);
+    }
     let run = track_log(&sim.log, &opts)?;
     let truth = &sim.truth[first_tip_row(&sim, &run)..];
     let (mut trans, mut rot) = ([0.0; 3], [0.0; 3]);
@@ -85,7 +114,7 @@ pub fn run(a: &PushingBenchArgs) -> Result<()> {
             ]);
             let mut scores = Vec::new();
             for k in 0..a.pushes {
-                match score_push(&spec, a.seed + k, &a.estimator) {
+                match score_push(&spec, a.seed + k, &a.estimator, a.true_limit_surface) {
                     Ok(s) => {
                         if s.trans[0] > 1.1 * s.trans[1] || s.trans[0] >= s.trans[2] {
                             eprintln!(

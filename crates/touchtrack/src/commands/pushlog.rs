@@ -276,6 +276,10 @@ pub struct LogEstimatorFlags {
     /// σ of the quasi-static residual per second (m/s).
     #[arg(long, default_value_t = touchtrack_track::pushlog::DEFAULT_QS_PER_SECOND)]
     pub quasi_static_sigma: f64,
+    /// The limit surface: fixed at the centroid and the shape's c (uniform pressure), or
+    /// its centre of friction and c estimated with the poses (README: *Pushing physics*).
+    #[arg(long, value_enum, default_value = "uniform")]
+    pub limit_surface: LimitSurfaceChoice,
     /// Fitted weights θ (`tracker.json` from `touchtrack fit --logs`), multiplying the σ's,
     /// c² and μ above. Refused on a log θ was fitted on, unless --allow-overlap.
     #[arg(long)]
@@ -283,6 +287,15 @@ pub struct LogEstimatorFlags {
     /// Track logs θ was fitted or validated on.
     #[arg(long)]
     pub allow_overlap: bool,
+}
+
+/// Limit-surface names.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum LimitSurfaceChoice {
+    /// A slowly varying variable of the graph, from the shape's under uniform pressure.
+    Estimated,
+    /// The shape's under uniform pressure, fixed.
+    Uniform,
 }
 
 /// Robust loss names.
@@ -392,6 +405,7 @@ impl LogEstimatorFlags {
             );
         }
         o.quasi_static_per_second = self.quasi_static_sigma;
+        o.estimate_limit_surface = self.limit_surface == LimitSurfaceChoice::Estimated;
         if let Some(t) = self.relin_threshold {
             if !(t.is_finite() && t >= 0.0) {
                 bail!("--relin-threshold {t}: expected a finite number ≥ 0");
@@ -697,6 +711,9 @@ fn run_json(log: &PushLog, run: &LogRun) -> serde_json::Value {
         "contact_source": run.contact_source,
         "physics": run.physics,
         "initial_pose": [run.initial.x, run.initial.y, run.initial.theta],
+        "limit_surface": run.limit_surface.map(|(centre, c)| {
+            serde_json::json!({"centre_of_friction_m": centre, "c_m": c})
+        }),
         "methods": methods,
     })
 }

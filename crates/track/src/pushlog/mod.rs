@@ -59,6 +59,14 @@ pub struct LogTrackOptions {
     pub robust: RobustLoss,
     /// Incremental solver: relinearise a variable whose update exceeds this.
     pub relinearize_threshold: f64,
+    /// The centre of friction in the log's object frame (m; `None`: the centroid, where a
+    /// uniform pressure puts it).
+    pub centre_of_friction: Option<Vector2>,
+    /// The limit surface's c (m; `None`: from the shape under uniform pressure).
+    pub limit_surface_c: Option<f64>,
+    /// Estimate the centre of friction and c with the poses, from the ones above
+    /// ([`crate::tracker::PhysicsEstimate`]).
+    pub estimate_limit_surface: bool,
     /// Fitted multipliers of the estimator's weights and physics (`touchtrack fit`); the
     /// open-loop baseline keeps the defaults, so it does not move with the estimator.
     pub params: touchtrack_data::TrackerParams,
@@ -87,6 +95,9 @@ impl LogTrackOptions {
             robust: RobustLoss::None,
             relinearize_threshold: TrackerConfig::new(1.0).relinearize_threshold,
             params: touchtrack_data::TrackerParams::default(),
+            centre_of_friction: None,
+            limit_surface_c: None,
+            estimate_limit_surface: false,
         }
     }
 }
@@ -178,6 +189,9 @@ pub struct LogRun {
     /// Each smoothed pose's marginal covariance in its tangent space `[x, y, θ]` (the log's
     /// object frame), from the Bayes tree after the last step.
     pub smoothed_covariance: Vec<Option<Matrix3>>,
+    /// The estimated limit surface at the end (`--limit-surface estimated`): the centre of
+    /// friction in the log's object frame (m) and c (m).
+    pub limit_surface: Option<([f64; 2], f64)>,
 }
 
 fn invalid(log: &PushLog, problem: String) -> TrackError {
@@ -216,12 +230,17 @@ pub fn track_log(log: &PushLog, opts: &LogTrackOptions) -> Result<LogRun, TrackE
     let with_force = forces.is_some() && opts.force_direction_sigma.is_some();
     let forces = forces.unwrap_or_else(|| vec![None; timeline.times.len()]);
     let physics = format!(
-        "quasi-static pushing, {} contact, c = {:.2} mm from the shape; {}",
+        "quasi-static pushing, {} contact, c = {:.2} mm from the shape{}; {}",
         match model {
             ContactModel::Sliding => format!("sliding (μ {:.2})", opts.friction),
             m => m.name().to_string(),
         },
         outline.limit_surface_ratio() * 1e3,
+        if opts.estimate_limit_surface {
+            " (centre of friction and c estimated from there)"
+        } else {
+            ""
+        },
         match (with_force, opts.force_direction_sigma) {
             (true, Some(s)) => format!("force direction along the normal, σ {s:.2} rad"),
             _ => "no force direction (no usable force stream)".into(),
@@ -234,11 +253,22 @@ pub fn track_log(log: &PushLog, opts: &LogTrackOptions) -> Result<LogRun, TrackE
         force_direction_sigma: opts.force_direction_sigma,
         friction_cone: opts.friction_cone,
         friction: opts.friction,
+        centre: opts
+            .centre_of_friction
+            .map_or([0.0; 2], |c| [c[0] - centroid[0], c[1] - centroid[1]]),
     };
-    let mut config = TrackerConfig::for_probe(outline.limit_surface_ratio(), probe);
+    let c = opts
+        .limit_surface_c
+        .unwrap_or_else(|| outline.limit_surface_ratio());
+    let mut config = TrackerConfig::for_probe(c, probe);
     config.sigmas.sdf = opts.sdf_sigma;
     config.sigmas.quasi_static_per_second = Some(opts.quasi_static_per_second);
     config.robust = opts.robust;
+    if opts.estimate_limit_surface {
+        let h = outline.half_extents();
+        let extent = h[0].max(h[1]);
+        config.physics = Some(crate::tracker::PhysicsEstimate::for_extent(extent));
+    }
     config.relinearize_threshold = opts.relinearize_threshold;
     crate::params::apply(&opts.params, &mut config);
     let sdf = Arc::new(outline.clone());
@@ -284,6 +314,8 @@ pub fn track_log(log: &PushLog, opts: &LogTrackOptions) -> Result<LogRun, TrackE
     }
     check_mocap_covers_push(log, &timeline, &contact)?;
     // 5. Baselines, and everything back in the log's object frame.
+    // Not refined further: converging harder (iSAM2 refinement, or batch Levenberg–Marquardt)
+    // made smoothed-over-causal worse on validation pushes, the gap is the model's.
     let smoothed = tracker.trajectory();
     let from_centroid = to_centroid.inverse();
     // o ∘ T perturbed in o's tangent is (o ∘ T) ∘ exp(Ad(T⁻¹) δ).
@@ -322,6 +354,11 @@ pub fn track_log(log: &PushLog, opts: &LogTrackOptions) -> Result<LogRun, TrackE
         .map(|t| score(t, &timeline.truth))
         .collect();
     let period = timeline::median_period(&timeline.times);
+    let limit_surface = opts.estimate_limit_surface.then(|| {
+        let [dx, dy, s] = tracker.physics_estimate();
+        let centre = centroid + Vector2::from(probe.centre) + Vector2::new(dx, dy);
+        ([centre[0], centre[1]], c * s.exp())
+    });
     Ok(LogRun {
         scored_steps: timeline.truth.iter().flatten().count(),
         median_update_ms: crate::eval::quantile(&update_ms, 0.5),
@@ -335,6 +372,7 @@ pub fn track_log(log: &PushLog, opts: &LogTrackOptions) -> Result<LogRun, TrackE
         timeline,
         initial,
         smoothed_covariance,
+        limit_surface,
     })
 }
 
