@@ -41,8 +41,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     }
     println!(
         "median {:.3} ms, max {:.3} ms",
-        touchtrack_track::eval::quantile(&times, 0.5),
-        touchtrack_track::eval::quantile(&times, 1.0)
+        touchtrack_track::stats::quantile(&times, 0.5),
+        touchtrack_track::stats::quantile(&times, 1.0)
     );
     Ok(())
 }

@@ -24,6 +24,10 @@
 //! except the probe factor's, which are central differences (its residual goes through the
 //! SDF's gradient).
 //!
+//! The perception layer — [`TouchTracker`], [`LearntTactile`], [`tactile_calibration`] and
+//! [`eval`], everything that runs a network — is the default feature `learnt`; without it the
+//! crate is the tracking core alone and its dependency tree holds no network framework.
+//!
 //! ```
 //! use std::sync::Arc;
 //! use touchtrack_geometry::{Pose2, Shape};
@@ -48,17 +52,22 @@
 
 #![warn(missing_docs)]
 
+#[cfg(feature = "learnt")]
 pub mod eval;
 mod factors;
 pub mod friction;
 pub mod params;
+#[cfg(feature = "learnt")]
 mod perception;
 mod probe;
 pub mod pushlog;
 pub mod rig;
+pub mod stats;
+#[cfg(feature = "learnt")]
 pub mod tactile_calibration;
 mod tracker;
 
+#[cfg(feature = "learnt")]
 pub use perception::{
     default_class, ContactPerception, FrameTiming, LearntTactile, TactileSigma, TouchFrame,
     TouchTracker, DEFAULT_SIGMA_SCALE,
@@ -71,6 +80,7 @@ pub enum TrackError {
     #[error(transparent)]
     Graph(#[from] touchtrack_graph::GraphError),
     /// A model failed or is unusable.
+    #[cfg(feature = "learnt")]
     #[error(transparent)]
     Learn(#[from] touchtrack_learn::LearnError),
     /// A dataset problem.

@@ -9,6 +9,7 @@
 //! decisions), which is why the search uses no gradient: with 5–8 parameters it costs a few
 //! dozen tracking passes.
 
+#[cfg(feature = "learnt")]
 use crate::eval::SequenceRun;
 use crate::pushlog::{LogMethod, LogRun};
 use crate::TrackerConfig;
@@ -74,6 +75,7 @@ impl FitObjective {
 const RMSE_FLOOR: f64 = 0.05;
 
 /// The loss of gel runs.
+#[cfg(feature = "learnt")]
 pub fn sequence_loss(runs: &[SequenceRun], objective: FitObjective) -> f64 {
     let per: Vec<f64> = runs
         .iter()

@@ -238,7 +238,7 @@ fn rms(r: &[f64]) -> f64 {
 }
 
 fn median_abs(r: &[f64]) -> f64 {
-    crate::eval::quantile(&r.iter().map(|x| x.abs()).collect::<Vec<_>>(), 0.5)
+    crate::stats::quantile(&r.iter().map(|x| x.abs()).collect::<Vec<_>>(), 0.5)
 }
 
 /// Fits the calibration of a session's `logs`.

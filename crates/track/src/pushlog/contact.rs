@@ -173,7 +173,7 @@ impl BiasDrift {
         }
         let median = |range: std::ops::Range<usize>, c: usize| {
             let v: Vec<f64> = wrench[range].iter().map(|w| w[c]).collect();
-            crate::eval::quantile(&v, 0.5)
+            crate::stats::quantile(&v, 0.5)
         };
         let (t0, t1) = (times[before / 2], times[n - 1 - after / 2]);
         if t1 - t0 < 1.0 {
@@ -339,7 +339,7 @@ impl ForceContact {
 fn rest_statistics(samples: &[[f64; 2]]) -> ([f64; 2], f64) {
     let median = |c: usize| {
         let v: Vec<f64> = samples.iter().map(|w| w[c]).collect();
-        crate::eval::quantile(&v, 0.5)
+        crate::stats::quantile(&v, 0.5)
     };
     let bias = [median(0), median(1)];
     let spread = samples

@@ -270,6 +270,9 @@ pub fn track_log(log: &PushLog, opts: &LogTrackOptions) -> Result<LogRun, TrackE
         config.physics = Some(crate::tracker::PhysicsEstimate::for_extent(extent));
     }
     config.relinearize_threshold = opts.relinearize_threshold;
+    if let Some(l) = std::env::var("TT_LAG").ok().and_then(|v| v.parse::<usize>().ok()) {
+        config.fixed_lag_steps = Some(l);
+    }
     crate::params::apply(&opts.params, &mut config);
     let sdf = Arc::new(outline.clone());
     let mut tracker = Tracker::new(config, sdf, initial.compose(&to_centroid))?;
@@ -361,8 +364,8 @@ pub fn track_log(log: &PushLog, opts: &LogTrackOptions) -> Result<LogRun, TrackE
     });
     Ok(LogRun {
         scored_steps: timeline.truth.iter().flatten().count(),
-        median_update_ms: crate::eval::quantile(&update_ms, 0.5),
-        p99_update_ms: crate::eval::quantile(&update_ms, 0.99),
+        median_update_ms: crate::stats::quantile(&update_ms, 0.5),
+        p99_update_ms: crate::stats::quantile(&update_ms, 0.99),
         rate_hz: if period > 0.0 { 1.0 / period } else { 0.0 },
         contact,
         contact_source,
@@ -577,7 +580,7 @@ fn resting_start_pose(log: &PushLog, timeline: &Timeline) -> Option<Pose2> {
         .collect();
     let first = *rows.first()?;
     let median = |f: &dyn Fn(&Pose2) -> f64| {
-        crate::eval::quantile(&rows.iter().map(f).collect::<Vec<_>>(), 0.5)
+        crate::stats::quantile(&rows.iter().map(f).collect::<Vec<_>>(), 0.5)
     };
     let heading = median(&|p| wrap_angle(p.theta - first.theta));
     Some(Pose2::new(
@@ -673,7 +676,7 @@ pub struct MethodSummary {
 
 /// Per-method medians and means over `runs`.
 pub fn summarise(runs: &[LogRun]) -> Vec<MethodSummary> {
-    let median = |v: Vec<f64>| crate::eval::quantile(&v, 0.5);
+    let median = |v: Vec<f64>| crate::stats::quantile(&v, 0.5);
     LogMethod::ALL
         .iter()
         .enumerate()

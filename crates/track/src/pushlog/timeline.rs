@@ -39,7 +39,7 @@ pub fn median_period(times: &[f64]) -> f64 {
     if d.is_empty() {
         return 0.0;
     }
-    crate::eval::quantile(&d, 0.5)
+    crate::stats::quantile(&d, 0.5)
 }
 
 /// Index `i` with `times[i] ≤ t < times[i + 1]` (or the last index at or before `t`).
