@@ -114,10 +114,15 @@ fn streaming_tracker_matches_the_evaluation_path() {
         .final_smoothed()
     };
     let (oracle, none) = (run(Mode::Oracle), run(Mode::NoTactile));
-    let _ = run(Mode::Const);
+    let constant = run(Mode::Const);
     assert!(
         oracle.rot <= none.rot + 1e-4,
         "oracle {oracle:?} none {none:?}"
+    );
+    // The constant model runs to the end and gives a finite track.
+    assert!(
+        constant.trans_euclidean.is_finite() && constant.rot.is_finite(),
+        "const {constant:?}"
     );
     std::fs::remove_dir_all(&dir).ok();
 }

@@ -13,7 +13,7 @@ use crate::{SignedDistance, TactileMeasurement, TrackError};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::sync::Arc;
-use touchtrack_data::{ContactClass, MeanStdImage, Recording};
+use touchtrack_data::{ContactClass, ContactSource, MeanStdImage, Recording};
 use touchtrack_geometry::{wrap_angle, Pose2, SdfGrid, Shape, ShapeKind, Vector2};
 use touchtrack_learn::model::TactileModel;
 
@@ -365,7 +365,7 @@ pub fn run_sequence(
             sensor: sensor[t],
             contact: perceived.contact[t],
             time: t as f64 / r.rate_hz,
-            new_episode: t > 0 && r.episode[t].is_some() && r.episode[t] != r.episode[t - 1],
+            new_episode: new_episode(r, t),
         };
         let step = tracker
             .step(&frame, &mut counting)
@@ -408,6 +408,18 @@ pub fn run_sequence(
     out.smoothed_nll = mean_nll(&out.smoothed_z, &covariances);
     out.smoothed_covariance = covariances;
     Ok(out)
+}
+
+/// Whether step `t` starts a new contact episode, from what a robot has: on a recording of
+/// contact frames only (the paper's layout) its own episode boundaries; otherwise never
+/// given — the tracker starts an episode where the detected contact resumes after a break.
+fn new_episode(r: &Recording, t: usize) -> bool {
+    match r.contact_source {
+        ContactSource::Recorded => {
+            t > 0 && r.episode[t].is_some() && r.episode[t] != r.episode[t - 1]
+        }
+        ContactSource::Detect => false,
+    }
 }
 
 /// The tracker's settings for `rec` before any mode's: c from its shape, the kinematic

@@ -270,7 +270,10 @@ pub fn track_log(log: &PushLog, opts: &LogTrackOptions) -> Result<LogRun, TrackE
         config.physics = Some(crate::tracker::PhysicsEstimate::for_extent(extent));
     }
     config.relinearize_threshold = opts.relinearize_threshold;
-    if let Some(l) = std::env::var("TT_LAG").ok().and_then(|v| v.parse::<usize>().ok()) {
+    if let Some(l) = std::env::var("TT_LAG")
+        .ok()
+        .and_then(|v| v.parse::<usize>().ok())
+    {
         config.fixed_lag_steps = Some(l);
     }
     crate::params::apply(&opts.params, &mut config);
