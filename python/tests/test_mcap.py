@@ -86,3 +86,54 @@ def test_a_tracked_gel_sequence_goes_out_with_its_tactile_images(cli, small_data
         summary = make_reader(f).get_summary()
         topics = {c.topic for c in summary.channels.values()}
         assert {"/touchtrack/oracle/smoothed", "/touchtrack/no-tactile/causal", "/touchtrack/tactile"} <= topics
+
+
+def _metrics(out, name):
+    import json
+    with open(out / name / "metrics.json") as f:
+        return json.load(f)["methods"]["smoothed"]
+
+
+def test_recordings_compressed_by_other_writers_track_as_the_uncompressed(cli, tmp_path):
+    """The mcap package's writer chunks with zstd by default; `rosbag record --lz4 / --bz2`
+    compresses bags: such files track exactly as the uncompressed recording does."""
+    from mcap.writer import CompressionType, Writer
+    from rosbags.rosbag1 import Writer as Bag1Writer
+
+    cli("simulate-push", "--pushes", "1", "--format", "all", "--out", tmp_path / "pushes")
+    plain = tmp_path / "pushes" / "mcap" / "push_0000.mcap"
+    cli("track-log", plain, *SQUARE, "--out", tmp_path / "plain")
+    expected = _metrics(tmp_path / "plain", "push_0000")
+
+    for name, compression in [("zstd", CompressionType.ZSTD), ("lz4", CompressionType.LZ4)]:
+        rewritten = tmp_path / f"push_{name}.mcap"
+        with open(plain, "rb") as src, open(rewritten, "wb") as dst:
+            writer = Writer(dst, compression=compression, chunk_size=64 * 1024)
+            writer.start(profile="ros2", library="test")
+            schemas, channels = {}, {}
+            for schema, channel, message in make_reader(src).iter_messages():
+                if schema.id not in schemas:
+                    schemas[schema.id] = writer.register_schema(schema.name, schema.encoding, schema.data)
+                if channel.id not in channels:
+                    channels[channel.id] = writer.register_channel(
+                        channel.topic, channel.message_encoding, schemas[schema.id])
+                writer.add_message(channels[channel.id], message.log_time, message.data,
+                                   message.publish_time, message.sequence)
+            writer.finish()
+        cli("track-log", rewritten, *SQUARE, "--out", tmp_path / f"out_{name}")
+        assert _metrics(tmp_path / f"out_{name}", f"push_{name}") == expected, name
+
+    bag = tmp_path / "pushes" / "bag" / "push_0000.bag"
+    cli("track-log", bag, *SQUARE, "--out", tmp_path / "plain_bag")
+    expected_bag = _metrics(tmp_path / "plain_bag", "push_0000")
+    for name, fmt in [("lz4", Bag1Writer.CompressionFormat.LZ4), ("bz2", Bag1Writer.CompressionFormat.BZ2)]:
+        rewritten = tmp_path / f"bag_{name}.bag"
+        writer = Bag1Writer(rewritten)
+        writer.set_compression(fmt)
+        with Bag1Reader(bag) as reader, writer:
+            conns = {c.id: writer.add_connection(c.topic, c.msgtype, msgdef=c.msgdef.data, md5sum=c.digest)
+                     for c in reader.connections}
+            for conn, stamp, raw in reader.messages():
+                writer.write(conns[conn.id], stamp, raw)
+        cli("track-log", rewritten, *SQUARE, "--out", tmp_path / f"out_bag_{name}")
+        assert _metrics(tmp_path / f"out_bag_{name}", f"bag_{name}") == expected_bag, name

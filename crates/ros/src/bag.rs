@@ -189,15 +189,18 @@ impl BagReader {
             match op {
                 Some(OP_CHUNK) => {
                     let compression = text(&f, "compression").unwrap_or_default();
-                    if compression != "none" {
-                        return Err(self.malformed(
-                            at,
-                            format!(
-                                "a chunk compressed with {compression:?}: only uncompressed bags are \
-                                 read (`rosbag decompress` writes one)"
-                            ),
-                        ));
-                    }
+                    let data = match crate::compression::Codec::of_bag(&compression)
+                        .map_err(|e| self.malformed(at, e))?
+                    {
+                        None => data,
+                        Some(codec) => {
+                            let size = u32_field(&f, "size").ok_or_else(|| {
+                                self.malformed(at, "a compressed chunk without its size")
+                            })?;
+                            crate::compression::decompress(codec, &data, size.into())
+                                .map_err(|e| self.malformed(at, e))?
+                        }
+                    };
                     self.chunk = Some((data, 0, at));
                 }
                 Some(OP_CONNECTION) => {
@@ -281,6 +284,8 @@ pub struct BagWriter<W: Write + Seek> {
     /// Per chunk written: its position, time range and per-connection counts.
     chunks: Vec<ChunkInfo>,
     pending: Vec<u32>,
+    /// How chunks are compressed (`None`: not).
+    compression: Option<crate::compression::Codec>,
 }
 
 const OP_INDEX_DATA: u8 = 0x04;
@@ -323,6 +328,7 @@ impl<W: Write + Seek> BagWriter<W> {
             times: None,
             chunks: Vec::new(),
             pending: Vec::new(),
+            compression: None,
         };
         w.raw(VERSION)?;
         w.raw(&bag_header(0, 0, 0))?;
@@ -353,6 +359,13 @@ impl<W: Write + Seek> BagWriter<W> {
             ],
             &data,
         )
+    }
+
+    /// Compresses the chunks from here on with `codec` (bz2 or lz4, as `rosbag record --bz2`
+    /// and `--lz4` do; zstd is not a bag compression).
+    pub fn with_compression(mut self, codec: crate::compression::Codec) -> Self {
+        self.compression = (codec != crate::compression::Codec::Zstd).then_some(codec);
+        self
     }
 
     /// Adds a connection on `topic` of type `ty` (`pkg/Type`) defined by `definition`.
@@ -404,13 +417,18 @@ impl<W: Write + Seek> BagWriter<W> {
             return Ok(());
         }
         let pos = self.written;
+        let body = match self.compression {
+            Some(codec) => crate::compression::compress(codec, &self.chunk)?,
+            None => self.chunk.clone(),
+        };
+        let name = self.compression.map_or("none", |c| c.bag_name());
         let chunk = record(
             &[
                 ("op", vec![OP_CHUNK]),
-                ("compression", b"none".to_vec()),
+                ("compression", name.as_bytes().to_vec()),
                 ("size", (self.chunk.len() as u32).to_le_bytes().to_vec()),
             ],
-            &self.chunk,
+            &body,
         );
         self.raw(&chunk)?;
         let index = std::mem::take(&mut self.index);
@@ -489,4 +507,60 @@ pub fn write_bag(
         w.finish()?.flush()
     })?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::compression::Codec;
+
+    fn bag(codec: Option<Codec>) -> Vec<u8> {
+        let mut w = BagWriter::new(std::io::Cursor::new(Vec::new())).unwrap();
+        if let Some(c) = codec {
+            w = w.with_compression(c);
+        }
+        let a = w.add_connection("/a", "std_msgs/Bool", "bool data\n");
+        for k in 0..2000 {
+            w.write(a, 1.0 + k as f64 * 0.01, &[(k % 2) as u8]).unwrap();
+        }
+        w.finish().unwrap().into_inner()
+    }
+
+    fn items(bytes: &[u8], name: &str) -> Result<Vec<BagItem>, RosError> {
+        let p = std::env::temp_dir().join(format!("tt-bag-{name}-{}.bag", std::process::id()));
+        std::fs::write(&p, bytes).unwrap();
+        let mut r = BagReader::open(&p)?;
+        let mut out = Vec::new();
+        let result = loop {
+            match r.next_item() {
+                Ok(Some(i)) => out.push(i),
+                Ok(None) => break Ok(out),
+                Err(e) => break Err(e),
+            }
+        };
+        std::fs::remove_file(&p).ok();
+        result
+    }
+
+    #[test]
+    fn bz2_and_lz4_bags_read_as_the_uncompressed_bag_and_corruption_is_named() {
+        let plain = bag(None);
+        let expected = items(&plain, "none").unwrap();
+        // The connection twice: in the chunk, and in the index section after it.
+        assert_eq!(expected.len(), 2002);
+        for codec in [Codec::Bz2, Codec::Lz4] {
+            let packed = bag(Some(codec));
+            assert!(packed.len() < plain.len(), "{codec:?}");
+            assert_eq!(items(&packed, codec.bag_name()).unwrap(), expected);
+            // The chunk's payload starts after its header; break the middle of the file.
+            let mut bad = packed.clone();
+            let at = BAG_HEADER_BYTES + 200;
+            bad[at..at + 32].fill(0x5A);
+            let err = items(&bad, "bad").unwrap_err().to_string();
+            assert!(
+                err.contains("at byte") && err.contains(codec.bag_name()),
+                "{err}"
+            );
+        }
+    }
 }

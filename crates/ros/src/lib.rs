@@ -9,12 +9,14 @@
 //!
 //! Written by hand: the crates that read MCAP pull in a derive framework and C compression
 //! libraries by default, and none decodes ROS messages from their definitions. Compressed
-//! chunks (zstd, lz4, bz2) are refused with a clear error naming the file and the offset.
+//! chunks (MCAP's zstd and lz4, a bag's bz2 and lz4) are inflated by pure-Rust crates
+//! ([`compression`]); a corrupt one is refused naming the file and the offset.
 
 #![warn(missing_docs)]
 
 pub mod bag;
 pub mod cdr;
+pub mod compression;
 pub mod mcap;
 pub mod msg;
 pub mod pushlog;

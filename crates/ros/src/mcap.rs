@@ -265,22 +265,19 @@ impl McapReader {
             OP_CHUNK => {
                 let _start = u64_at(c, &mut p).ok_or_else(|| bad("chunk"))?;
                 let _end = u64_at(c, &mut p).ok_or_else(|| bad("chunk"))?;
-                let _size = u64_at(c, &mut p).ok_or_else(|| bad("chunk"))?;
+                let size = u64_at(c, &mut p).ok_or_else(|| bad("chunk"))?;
                 let _crc = u32_at(c, &mut p).ok_or_else(|| bad("chunk"))?;
                 let compression = string_at(c, &mut p).ok_or_else(|| bad("chunk"))?;
                 let n = u64_at(c, &mut p).ok_or_else(|| bad("chunk"))? as usize;
                 let records = take(c, &mut p, n).ok_or_else(|| bad("chunk"))?;
-                if !compression.is_empty() {
-                    return Err(self.malformed(
-                        at,
-                        format!(
-                            "a chunk compressed with {compression:?}: only uncompressed chunks are \
-                             read (re-save it with `mcap convert --compression none`, or \
-                             `mcap compress --compression none`)"
-                        ),
-                    ));
-                }
-                self.chunk = Some((records.to_vec(), 0, at));
+                let records = match crate::compression::Codec::of_mcap(&compression)
+                    .map_err(|e| self.malformed(at, e))?
+                {
+                    None => records.to_vec(),
+                    Some(codec) => crate::compression::decompress(codec, records, size)
+                        .map_err(|e| self.malformed(at, e))?,
+                };
+                self.chunk = Some((records, 0, at));
                 Ok(None)
             }
             OP_DATA_END => {
@@ -533,6 +530,88 @@ mod tests {
         std::fs::write(&p, b"{\"tip_pose\": []}").unwrap();
         let err = McapReader::open(&p).err().unwrap().to_string();
         assert!(err.contains("not an MCAP file"), "{err}");
+        std::fs::remove_file(&p).ok();
+    }
+
+    /// `bytes` (an unchunked file) with its data records moved into one chunk compressed by
+    /// `codec`: magic, header, the chunk, then the rest from the data end on.
+    fn chunked(bytes: &[u8], codec: crate::compression::Codec, name: &str) -> Vec<u8> {
+        let record_end = |at: usize| {
+            let n = u64::from_le_bytes(bytes[at + 1..at + 9].try_into().unwrap()) as usize;
+            at + 9 + n
+        };
+        let header_end = record_end(MAGIC.len());
+        let mut end = header_end;
+        while bytes[end] != OP_DATA_END {
+            end = record_end(end);
+        }
+        let records = &bytes[header_end..end];
+        let packed = crate::compression::compress(codec, records).unwrap();
+        let mut content = Vec::new();
+        content.extend(0u64.to_le_bytes());
+        content.extend(u64::MAX.to_le_bytes());
+        content.extend((records.len() as u64).to_le_bytes());
+        content.extend(0u32.to_le_bytes());
+        put_string(&mut content, name);
+        content.extend((packed.len() as u64).to_le_bytes());
+        content.extend(&packed);
+        let mut out = bytes[..header_end].to_vec();
+        out.push(OP_CHUNK);
+        out.extend((content.len() as u64).to_le_bytes());
+        out.extend(content);
+        out.extend(&bytes[end..]);
+        out
+    }
+
+    fn items(p: &Path) -> Result<Vec<Item>, RosError> {
+        let mut r = McapReader::open(p)?;
+        let mut items = Vec::new();
+        while let Some(i) = r.next_item()? {
+            items.push(i);
+        }
+        Ok(items)
+    }
+
+    #[test]
+    fn zstd_and_lz4_chunks_read_as_the_uncompressed_file_and_corruption_is_named() {
+        let p = temp("plain");
+        write_mcap(&p, |w| {
+            let a = w.add_channel("/a", "std_msgs/msg/Bool", "bool data\n")?;
+            for t in 0..500 {
+                w.write(a, t, &[0, 1, 0, 0, (t % 2) as u8])?;
+            }
+            Ok(())
+        })
+        .unwrap();
+        let plain = std::fs::read(&p).unwrap();
+        let expected = items(&p).unwrap();
+        assert_eq!(expected.len(), 502);
+        for (codec, name) in [
+            (crate::compression::Codec::Zstd, "zstd"),
+            (crate::compression::Codec::Lz4, "lz4"),
+        ] {
+            let q = temp(name);
+            let packed = chunked(&plain, codec, name);
+            std::fs::write(&q, &packed).unwrap();
+            assert_eq!(items(&q).unwrap(), expected, "{name}");
+            // Corrupt the compressed payload: a clear error at the chunk's offset.
+            let mut bad = packed.clone();
+            let at = bad.len() - 200;
+            bad[at..at + 16].fill(0xAB);
+            std::fs::write(&q, &bad).unwrap();
+            let err = items(&q).unwrap_err().to_string();
+            assert!(err.contains("at byte") && err.contains(name), "{err}");
+            std::fs::remove_file(&q).ok();
+        }
+        let q = temp("brotli");
+        std::fs::write(
+            &q,
+            chunked(&plain, crate::compression::Codec::Lz4, "brotli"),
+        )
+        .unwrap();
+        let err = items(&q).unwrap_err().to_string();
+        assert!(err.contains("\"brotli\""), "{err}");
+        std::fs::remove_file(&q).ok();
         std::fs::remove_file(&p).ok();
     }
 }
