@@ -201,25 +201,11 @@ fn invalid(log: &PushLog, problem: String) -> TrackError {
 /// Tracks `log` with `opts`.
 pub fn track_log(log: &PushLog, opts: &LogTrackOptions) -> Result<LogRun, TrackError> {
     // 1. One timeline, from the first motion-capture pose (or the whole log with a given pose).
-    let from = match opts.initial_pose {
-        Some(_) => f64::NEG_INFINITY,
-        None => log.object_pose[0].0,
-    };
-    let timeline = resample(log, from);
-    let initial = match (opts.initial_pose, timeline.truth.first()) {
-        (Some(p), _) => p,
-        (None, Some(Some(p))) => resting_start_pose(log, &timeline).unwrap_or(*p),
-        _ => {
-            return Err(invalid(
-                log,
-                "stream \"tip_pose\" has no row after the first \"object_pose\" row".into(),
-            ))
-        }
-    };
+    let (timeline, initial) = timeline_and_start(log, opts)?;
     // 2. Work about the centroid (the centre of friction of a uniform pressure).
     let (outline, centroid) = opts.outline.centred();
     let to_centroid = Pose2::new(centroid[0], centroid[1], 0.0);
-    let c2 = outline.limit_surface_ratio().powi(2);
+    let start = initial.compose(&to_centroid);
     // 3. Contact, and the force on the object where it is measured.
     let (flags, contact_source) = decide_contact(log, &timeline, opts)?;
     let forces = forces_on_object(&timeline, &opts.force, true);
@@ -227,25 +213,8 @@ pub fn track_log(log: &PushLog, opts: &LogTrackOptions) -> Result<LogRun, TrackE
         (ContactModel::Measured, None) => ContactModel::Frictionless,
         (m, _) => m,
     };
-    let with_force = forces.is_some() && opts.force_direction_sigma.is_some();
+    let physics = describe_physics(model, &outline, forces.is_some(), opts);
     let forces = forces.unwrap_or_else(|| vec![None; timeline.times.len()]);
-    let physics = format!(
-        "quasi-static pushing, {} contact, c = {:.2} mm from the shape{}; {}",
-        match model {
-            ContactModel::Sliding => format!("sliding (μ {:.2})", opts.friction),
-            m => m.name().to_string(),
-        },
-        outline.limit_surface_ratio() * 1e3,
-        if opts.estimate_limit_surface {
-            " (centre of friction and c estimated from there)"
-        } else {
-            ""
-        },
-        match (with_force, opts.force_direction_sigma) {
-            (true, Some(s)) => format!("force direction along the normal, σ {s:.2} rad"),
-            _ => "no force direction (no usable force stream)".into(),
-        }
-    );
     // 4. The estimator, online.
     let probe = RoundProbe {
         radius: opts.probe_radius,
@@ -260,98 +229,45 @@ pub fn track_log(log: &PushLog, opts: &LogTrackOptions) -> Result<LogRun, TrackE
     let c = opts
         .limit_surface_c
         .unwrap_or_else(|| outline.limit_surface_ratio());
-    let mut config = TrackerConfig::for_probe(c, probe);
-    config.sigmas.sdf = opts.sdf_sigma;
-    config.sigmas.quasi_static_per_second = Some(opts.quasi_static_per_second);
-    config.robust = opts.robust;
-    if opts.estimate_limit_surface {
-        let h = outline.half_extents();
-        let extent = h[0].max(h[1]);
-        config.physics = Some(crate::tracker::PhysicsEstimate::for_extent(extent));
-    }
-    config.relinearize_threshold = opts.relinearize_threshold;
-    if let Some(l) = std::env::var("TT_LAG")
-        .ok()
-        .and_then(|v| v.parse::<usize>().ok())
-    {
-        config.fixed_lag_steps = Some(l);
-    }
-    crate::params::apply(&opts.params, &mut config);
-    let sdf = Arc::new(outline.clone());
-    let mut tracker = Tracker::new(config, sdf, initial.compose(&to_centroid))?;
-    let mut causal = Vec::with_capacity(timeline.times.len());
-    let mut contact = Vec::with_capacity(timeline.times.len());
-    let mut update_ms = Vec::with_capacity(timeline.times.len());
-    for (k, (&time, tip)) in timeline.times.iter().zip(&timeline.tip).enumerate() {
-        let last = causal
-            .last()
-            .copied()
-            .unwrap_or(initial.compose(&to_centroid));
-        // How far the probe is from the object held at its previous estimate, and how fast
-        // it moves into it.
-        let local = last.transform_to(&tip.translation());
-        let (distance, outward) = outline.sdf_with_gradient(&local);
-        let gap = distance - opts.probe_radius;
-        let inward = match (k, timeline.tip.get(k.wrapping_sub(1))) {
-            (1.., Some(prev)) if time > timeline.times[k - 1] => {
-                let v = (tip.translation() - prev.translation()) / (time - timeline.times[k - 1]);
-                -(last.rotation() * outward).dot(&v)
-            }
-            _ => 0.0,
-        };
-        let was = contact.last().copied().unwrap_or(false);
-        let touching = flags.at(k, gap, inward, was, opts);
-        let frame = TrackerFrame {
-            sensor: *tip,
-            contact: touching,
-            time,
-            new_episode: false,
-        };
-        let step = tracker.step_with_force(&frame, &mut NoTactile, forces[k])?;
-        causal.push(step.object);
-        contact.push(touching);
-        update_ms.push(step.seconds * 1e3);
-    }
-    if !contact.iter().any(|c| *c) {
+    let mut tracker = log_tracker(opts, &outline, probe, c, start)?;
+    let online = run_online(
+        &mut tracker,
+        &timeline,
+        &flags,
+        &forces,
+        &outline,
+        opts,
+        start,
+    )?;
+    // 5. A log the probe never touches, or whose motion capture misses the push, is refused.
+    if !online.contact.iter().any(|c| *c) {
         return Err(invalid(
             log,
             format!("the probe never touches the object ({contact_source})"),
         ));
     }
-    check_mocap_covers_push(log, &timeline, &contact)?;
-    // 5. Baselines, and everything back in the log's object frame.
-    // Not refined further: converging harder (iSAM2 refinement, or batch Levenberg–Marquardt)
-    // made smoothed-over-causal worse on validation pushes, the gap is the model's.
+    check_mocap_covers_push(log, &timeline, &online.contact)?;
+    // 6. Baselines, and everything back in the log's object frame. Not refined further:
+    //    converging harder (iSAM2 refinement, or batch Levenberg–Marquardt) made
+    //    smoothed-over-causal worse on validation pushes, the gap is the model's.
     let smoothed = tracker.trajectory();
     let from_centroid = to_centroid.inverse();
-    // o ∘ T perturbed in o's tangent is (o ∘ T) ∘ exp(Ad(T⁻¹) δ).
-    let ad = from_centroid.adjoint();
-    let smoothed_covariance = tracker
-        .smoothed_covariances()
-        .into_iter()
-        .map(|c| {
-            c.map(|c| {
-                let m = Matrix3::from_fn(|r, k| c[r][k]);
-                ad * m * ad.transpose()
-            })
-        })
-        .collect();
-    let centred_initial = initial.compose(&to_centroid);
+    let smoothed_covariance = covariances_in_frame(&tracker, &from_centroid);
     // The strongest rollout there is: the measured force's direction where there is one,
     // its bias as first defined (held at the first rest's), whatever the estimator does.
     let baseline_forces = forces_on_object(&timeline, &opts.force, false)
         .unwrap_or_else(|| vec![None; timeline.times.len()]);
     let open = baselines::open_loop(
         &outline,
-        c2,
+        outline.limit_surface_ratio().powi(2),
         ContactModel::Measured,
-        centred_initial,
+        start,
         &timeline.tip,
-        &contact,
+        &online.contact,
         &baseline_forces,
     );
-    let glued = baselines::glued(centred_initial, &timeline.tip, &contact);
-    let trajectories: Vec<Vec<Pose2>> = [causal, smoothed, open, glued]
+    let glued = baselines::glued(start, &timeline.tip, &online.contact);
+    let trajectories: Vec<Vec<Pose2>> = [online.causal, smoothed, open, glued]
         .into_iter()
         .map(|t| t.iter().map(|p| p.compose(&from_centroid)).collect())
         .collect();
@@ -367,10 +283,10 @@ pub fn track_log(log: &PushLog, opts: &LogTrackOptions) -> Result<LogRun, TrackE
     });
     Ok(LogRun {
         scored_steps: timeline.truth.iter().flatten().count(),
-        median_update_ms: crate::stats::quantile(&update_ms, 0.5),
-        p99_update_ms: crate::stats::quantile(&update_ms, 0.99),
+        median_update_ms: crate::stats::quantile(&online.update_ms, 0.5),
+        p99_update_ms: crate::stats::quantile(&online.update_ms, 0.99),
         rate_hz: if period > 0.0 { 1.0 / period } else { 0.0 },
-        contact,
+        contact: online.contact,
         contact_source,
         physics,
         trajectories,
@@ -380,6 +296,146 @@ pub fn track_log(log: &PushLog, opts: &LogTrackOptions) -> Result<LogRun, TrackE
         smoothed_covariance,
         limit_surface,
     })
+}
+
+/// The log's streams on one timeline from the first motion-capture pose (the whole log with
+/// a given initial pose), and the initial pose: given, else the motion capture at rest.
+fn timeline_and_start(
+    log: &PushLog,
+    opts: &LogTrackOptions,
+) -> Result<(Timeline, Pose2), TrackError> {
+    let from = match opts.initial_pose {
+        Some(_) => f64::NEG_INFINITY,
+        None => log.object_pose[0].0,
+    };
+    let timeline = resample(log, from);
+    let initial = match (opts.initial_pose, timeline.truth.first()) {
+        (Some(p), _) => p,
+        (None, Some(Some(p))) => resting_start_pose(log, &timeline).unwrap_or(*p),
+        _ => {
+            return Err(invalid(
+                log,
+                "stream \"tip_pose\" has no row after the first \"object_pose\" row".into(),
+            ))
+        }
+    };
+    Ok((timeline, initial))
+}
+
+/// The physics the estimator assumes, in words (for the report).
+fn describe_physics(
+    model: ContactModel,
+    outline: &ObjectOutline,
+    measured_force: bool,
+    opts: &LogTrackOptions,
+) -> String {
+    format!(
+        "quasi-static pushing, {} contact, c = {:.2} mm from the shape{}; {}",
+        match model {
+            ContactModel::Sliding => format!("sliding (μ {:.2})", opts.friction),
+            m => m.name().to_string(),
+        },
+        outline.limit_surface_ratio() * 1e3,
+        if opts.estimate_limit_surface {
+            " (centre of friction and c estimated from there)"
+        } else {
+            ""
+        },
+        match (measured_force, opts.force_direction_sigma) {
+            (true, Some(s)) => format!("force direction along the normal, σ {s:.2} rad"),
+            _ => "no force direction (no usable force stream)".into(),
+        }
+    )
+}
+
+/// The online tracker of a log: a round probe on `outline` (centred) with the options' σ's,
+/// physics and fitted θ, starting at `start`.
+fn log_tracker(
+    opts: &LogTrackOptions,
+    outline: &ObjectOutline,
+    probe: RoundProbe,
+    c: f64,
+    start: Pose2,
+) -> Result<Tracker, TrackError> {
+    let mut config = TrackerConfig::for_probe(c, probe);
+    config.sigmas.sdf = opts.sdf_sigma;
+    config.sigmas.quasi_static_per_second = Some(opts.quasi_static_per_second);
+    config.robust = opts.robust;
+    if opts.estimate_limit_surface {
+        let h = outline.half_extents();
+        config.physics = Some(crate::tracker::PhysicsEstimate::for_extent(h[0].max(h[1])));
+    }
+    config.relinearize_threshold = opts.relinearize_threshold;
+    crate::params::apply(&opts.params, &mut config);
+    Ok(Tracker::new(config, Arc::new(outline.clone()), start)?)
+}
+
+/// What the online pass over a log gives, per step.
+struct Online {
+    causal: Vec<Pose2>,
+    contact: Vec<bool>,
+    update_ms: Vec<f64>,
+}
+
+/// Steps `tracker` through the timeline: contact decided per step from `flags` and the
+/// probe's distance to (and speed into) the object held at its previous estimate.
+fn run_online(
+    tracker: &mut Tracker,
+    timeline: &Timeline,
+    flags: &ContactFlags,
+    forces: &[Option<Vector2>],
+    outline: &ObjectOutline,
+    opts: &LogTrackOptions,
+    start: Pose2,
+) -> Result<Online, TrackError> {
+    let n = timeline.times.len();
+    let mut out = Online {
+        causal: Vec::with_capacity(n),
+        contact: Vec::with_capacity(n),
+        update_ms: Vec::with_capacity(n),
+    };
+    for (k, (&time, tip)) in timeline.times.iter().zip(&timeline.tip).enumerate() {
+        let last = out.causal.last().copied().unwrap_or(start);
+        let local = last.transform_to(&tip.translation());
+        let (distance, outward) = outline.sdf_with_gradient(&local);
+        let gap = distance - opts.probe_radius;
+        let inward = match (k, timeline.tip.get(k.wrapping_sub(1))) {
+            (1.., Some(prev)) if time > timeline.times[k - 1] => {
+                let v = (tip.translation() - prev.translation()) / (time - timeline.times[k - 1]);
+                -(last.rotation() * outward).dot(&v)
+            }
+            _ => 0.0,
+        };
+        let was = out.contact.last().copied().unwrap_or(false);
+        let touching = flags.at(k, gap, inward, was, opts);
+        let frame = TrackerFrame {
+            sensor: *tip,
+            contact: touching,
+            time,
+            new_episode: false,
+        };
+        let step = tracker.step_with_force(&frame, &mut NoTactile, forces[k])?;
+        out.causal.push(step.object);
+        out.contact.push(touching);
+        out.update_ms.push(step.seconds * 1e3);
+    }
+    Ok(out)
+}
+
+/// Each smoothed pose's marginal covariance moved into the frame `to` (the log's object
+/// frame): `o ∘ T` perturbed in `o`'s tangent is `(o ∘ T) ∘ exp(Ad(T⁻¹) δ)`.
+fn covariances_in_frame(tracker: &Tracker, to: &Pose2) -> Vec<Option<Matrix3>> {
+    let ad = to.adjoint();
+    tracker
+        .smoothed_covariances()
+        .into_iter()
+        .map(|c| {
+            c.map(|c| {
+                let m = Matrix3::from_fn(|r, k| c[r][k]);
+                ad * m * ad.transpose()
+            })
+        })
+        .collect()
 }
 
 /// A force above the on-threshold is a contact only where the probe is within this of the
