@@ -60,7 +60,7 @@ pub use factor::Factor;
 pub use factors::{BetweenFactor, PriorFactor, VectorBetweenFactor};
 pub use fixed_lag::{FixedLagReport, FixedLagSmoother};
 pub use graph::FactorGraph;
-pub use isam2::{FactorId, Isam2, Isam2Params, TopOrdering, UpdateReport};
+pub use isam2::{FactorId, Isam2, Isam2Params, TopOrdering, UpdateProfile, UpdateReport};
 pub use key::Key;
 pub use linear_container::LinearContainerFactor;
 pub use noise::{NoiseModel, RobustKernel};

@@ -172,3 +172,96 @@ pub fn pose_graph(spec: &PoseGraphSpec) -> Result<SyntheticPoseGraph, GraphError
         ],
     })
 }
+
+/// Step `t` of the pushing-graph proxy that `bench/gtsam_push_proxy.py` builds in GTSAM, so both
+/// solvers time the same graph: per step an object pose `o_t` and a sensor pose `e_t`; a prior
+/// on `e_t` (kinematics); `o_{t-1} → o_t` (standing for the quasi-static factor); in contact
+/// `e_t → o_t` (the SDF factor) and 30 tactile-like betweens `(e_i, e_t)`, `(o_i, o_t)` for
+/// `i ∈ [t−40, t−10)`. Contact: steps 21–149 of every 150, two windows of three. Returns the
+/// step's factors, its new values and whether it is a contact step.
+pub fn push_proxy_step(t: usize) -> Result<(FactorGraph, Values, bool), GraphError> {
+    let (o_key, e_key) = (
+        |i: usize| Key::symbol('o', i as u64),
+        |i: usize| Key::symbol('e', i as u64),
+    );
+    let (o, e) = (
+        Pose2::new(0.001 * t as f64, 0.0, 0.0),
+        Pose2::new(0.001 * t as f64 - 0.1, 0.0, 0.0),
+    );
+    let mut values = Values::new();
+    values.insert(o_key(t), o);
+    values.insert(e_key(t), e);
+    let mut g = FactorGraph::new();
+    g.add(PriorFactor::new(
+        e_key(t),
+        e,
+        NoiseModel::isotropic(3, 1e-3)?,
+    )?);
+    if t == 0 {
+        g.add(PriorFactor::new(
+            o_key(0),
+            o,
+            NoiseModel::isotropic(3, 1e-3)?,
+        )?);
+    } else {
+        let step = Pose2::new(0.001, 0.0, 0.0);
+        g.add(BetweenFactor::new(
+            o_key(t - 1),
+            o_key(t),
+            step,
+            NoiseModel::isotropic(3, 1e-2)?,
+        )?);
+    }
+    let contact = (t / 150) % 3 != 2 && t % 150 > 20;
+    if contact {
+        let sdf = Pose2::new(0.1, 0.0, 0.0);
+        g.add(BetweenFactor::new(
+            e_key(t),
+            o_key(t),
+            sdf,
+            NoiseModel::isotropic(3, 1e-2)?,
+        )?);
+        for i in t.saturating_sub(40)..t.saturating_sub(10) {
+            let d = Pose2::new(0.001 * (t - i) as f64, 0.0, 0.0);
+            let noise = NoiseModel::isotropic(3, 1e-1)?;
+            g.add(BetweenFactor::new(e_key(i), e_key(t), d, noise.clone())?);
+            g.add(BetweenFactor::new(o_key(i), o_key(t), d, noise)?);
+        }
+    }
+    Ok((g, values, contact))
+}
+
+#[cfg(test)]
+mod push_proxy_tests {
+    use super::*;
+
+    #[test]
+    fn the_push_proxy_has_the_gtsam_scripts_factor_counts() {
+        let (g0, v0, c0) = push_proxy_step(0).unwrap();
+        assert_eq!((g0.len(), v0.len(), c0), (2, 2, false));
+        let (g, _, c) = push_proxy_step(21).unwrap();
+        assert!(c);
+        // prior + motion + sdf + 2 × (21 − 10 − 0) tactile-like betweens.
+        assert_eq!(g.len(), 3 + 2 * 11);
+        let (g, _, c) = push_proxy_step(100).unwrap();
+        assert_eq!((g.len(), c), (3 + 60, true));
+        assert!(!push_proxy_step(300).unwrap().2);
+    }
+
+    #[test]
+    fn our_isam2_solves_the_push_proxy_to_its_consistent_solution() {
+        let mut isam = crate::Isam2::new(crate::Isam2Params {
+            relinearize_skip: 1,
+            ..Default::default()
+        });
+        for t in 0..200 {
+            let (g, v, _) = push_proxy_step(t).unwrap();
+            isam.update(&g, &v, &[]).unwrap();
+        }
+        // Every measurement agrees with the initial values: the solution is them.
+        let o = isam.estimate(Key::symbol('o', 199)).unwrap();
+        let o = o.as_pose2().unwrap();
+        let p = o.translation();
+        assert!((p.x - 0.199).abs() < 1e-9 && p.y.abs() < 1e-9, "{o:?}");
+    }
+}

@@ -198,6 +198,9 @@ pub struct SequenceRun {
     pub update_ms: Vec<f64>,
     /// Variables relinearised / re-eliminated by each update.
     pub solver_work: Vec<[usize; 2]>,
+    /// Each update's phases and dense work (the contact-step profile; not serialised).
+    #[serde(skip)]
+    pub update_profile: Vec<touchtrack_graph::UpdateProfile>,
     /// Detected contact per step.
     pub contact: Vec<bool>,
     /// Tactile factors added.
@@ -351,6 +354,7 @@ pub fn run_sequence(
         causal_error: Vec::with_capacity(n),
         update_ms: Vec::with_capacity(n),
         solver_work: Vec::with_capacity(n),
+        update_profile: Vec::with_capacity(n),
         contact: perceived.contact.clone(),
         tactile_factors: 0,
         tactile_flagged_steps: 0,
@@ -377,6 +381,7 @@ pub fn run_sequence(
                 .map(|c| standardised(&step.object, &truth[t], &c)),
         );
         out.solver_work.push([step.relinearized, step.reeliminated]);
+        out.update_profile.push(step.update_profile);
         out.causal.push(step.object);
         out.causal_error.push([
             ((step.object.x - truth[t].x).powi(2) + (step.object.y - truth[t].y).powi(2)).sqrt(),

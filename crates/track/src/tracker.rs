@@ -12,7 +12,7 @@ use std::time::Instant;
 use touchtrack_geometry::{Pose2, Vector2};
 use touchtrack_graph::{
     BetweenFactor, FactorGraph, FactorId, GraphError, Isam2, Isam2Params, Key, LevenbergMarquardt,
-    NoiseModel, Optimizer, PriorFactor, RobustKernel, TopOrdering, Values, Variable,
+    NoiseModel, Optimizer, PriorFactor, RobustKernel, TopOrdering, UpdateProfile, Values, Variable,
     VectorBetweenFactor,
 };
 
@@ -492,6 +492,8 @@ pub struct StepResult {
     pub contact: bool,
     /// Where this step's wall time went.
     pub stages: StepStages,
+    /// Inside the iSAM2 update: its phases and the dense work of its fronts.
+    pub update_profile: UpdateProfile,
 }
 
 /// Wall time of one [`Tracker::step`] by stage (s); together they are the whole call.
@@ -1229,6 +1231,7 @@ impl Tracker {
             tactile_factors,
             tactile_flagged,
             contact: frame.contact,
+            update_profile: report.profile,
             stages: StepStages {
                 factors: factors_seconds.max(0.0),
                 shadow: shadow_seconds,

@@ -6,6 +6,7 @@ use super::front::{add_boundary, add_symmetric_lower, EliminatedFront};
 use super::{Clique, Isam2, Item, NewClique, NONE};
 use crate::{GraphError, UpdateReport};
 use faer::Mat;
+use std::time::Instant;
 
 /// Relaxed supernodes: most variables a merge may add to a front's separator …
 const RELAX_EXTRA: usize = 2;
@@ -36,6 +37,7 @@ impl Isam2 {
         if affected.is_empty() {
             return Ok(());
         }
+        let started = Instant::now();
         self.ensure_scratch();
         // 5. The top, and 6. the solved factors wholly inside it.
         let top = self.find_top(affected);
@@ -53,10 +55,15 @@ impl Isam2 {
         let mut new_cliques = result?;
         report.reeliminated_variables = order.len();
         report.reeliminated_cliques = new_cliques.len();
+        let solving = Instant::now();
+        // The symbolic part is what elimination's numeric fronts did not take.
+        self.profile.symbolic =
+            (solving - started).as_secs_f64() - self.profile.assemble - self.profile.factor;
         // 8. The new cliques replace the top; the orphans hang below them again.
         let ids = self.install_cliques(&top, &mut new_cliques);
         // 9. Back-substitution.
         report.solved_cliques = self.backsubstitute_top(&ids, &new_cliques);
+        self.profile.solve = solving.elapsed().as_secs_f64();
         Ok(())
     }
 
@@ -334,6 +341,7 @@ impl Isam2 {
         cliques: &[NewClique],
         c: usize,
     ) -> Result<EliminatedFront, GraphError> {
+        let assembling = Instant::now();
         let k = &cliques[c];
         // Offsets within a front go in the second scratch map.
         let mut dim = 0;
@@ -350,9 +358,9 @@ impl Isam2 {
             match *it {
                 Item::Factor(f) => {
                     let fs = self.fac(f);
-                    let m = fs.b.len();
-                    let h = |r: usize, c: usize| fs.hess[c * m + r];
-                    add_symmetric_lower(&mut front, &mut b, &fs.vars, h, &fs.b, offset, var_dim);
+                    add_symmetric_lower(
+                        &mut front, &mut b, &fs.vars, &fs.hess, &fs.b, offset, var_dim,
+                    );
                 }
                 Item::Orphan(o) => {
                     let cl = self.clique(o);
@@ -377,7 +385,15 @@ impl Isam2 {
                 var_dim,
             );
         }
-        self.partial_cholesky(front, b, nf, &k.frontals)
+        let factoring = Instant::now();
+        self.profile.assemble += (factoring - assembling).as_secs_f64();
+        let e = self.partial_cholesky(front, b, nf, &k.frontals);
+        self.profile.factor += factoring.elapsed().as_secs_f64();
+        let p = &mut self.profile;
+        p.fronts += 1;
+        p.largest_front = p.largest_front.max(dim);
+        p.front_flops += super::UpdateProfile::flops_of_front(nf, dim - nf);
+        e
     }
 }
 

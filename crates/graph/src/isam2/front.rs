@@ -139,52 +139,91 @@ pub(super) fn add_boundary(
     offset: &[usize],
     dim: impl Fn(usize) -> usize,
 ) {
-    // Boundaries keep only their lower triangle.
-    add_symmetric_lower(
-        front,
-        b,
-        vars,
-        |r, c| h[(r.max(c), r.min(c))],
-        hb,
-        offset,
-        dim,
-    );
+    let map = rows_in_front(vars, offset, dim);
+    // A boundary is a front's bottom-right block: its columns are contiguous.
+    let h = h
+        .try_as_col_major()
+        .expect("a front's columns are contiguous");
+    // New cliques' separators are sorted by position, as their parent's front is: then the
+    // lower triangle lands in the lower triangle, column by column.
+    let monotonic = map.windows(2).all(|w| w[0] < w[1]);
+    for (c, &fc) in map.iter().enumerate() {
+        // Boundaries keep only their lower triangle: rows c.. of column c.
+        let column = &h.col(c).as_slice()[c..];
+        add_column(front, fc, &map[c..], column, monotonic);
+        b[fc] += hb[c];
+    }
 }
 
-/// Adds a symmetric matrix over `vars` (entries from `h(row, col)`, row ≥ col read) and its
-/// vector into the lower triangle of `front` at the variables' offsets. Fronts are used through
-/// their lower triangle only, so half the entries are never written.
+/// Adds a factor's information `(H, b)` over `vars` (`H` column-major and symmetric, its lower
+/// triangle read) into the lower triangle of `front` at the variables' offsets. Fronts are used
+/// through their lower triangle only, so half the entries are never written.
 pub(super) fn add_symmetric_lower(
     front: &mut Mat<f64>,
     b: &mut [f64],
     vars: &[usize],
-    h: impl Fn(usize, usize) -> f64,
+    hess: &[f64],
     hb: &[f64],
     offset: &[usize],
     dim: impl Fn(usize) -> usize,
 ) {
-    let mut lj = 0;
-    for &vj in vars {
-        let (oj, dj) = (offset[vj], dim(vj));
-        for c in 0..dj {
-            let col = front.col_as_slice_mut(oj + c);
-            let mut li = 0;
-            for &vi in vars {
-                let (oi, di) = (offset[vi], dim(vi));
-                if oi + di > oj + c {
-                    // Rows at or below the diagonal of this column.
-                    let r0 = (oj + c).saturating_sub(oi);
-                    for r in r0..di {
-                        col[oi + r] += h(li + r, lj + c);
-                    }
-                }
-                li += di;
+    // Factors touch a few variables: their row map lives on the stack.
+    let mut rows = [0usize; 24];
+    let heap;
+    let map: &[usize] = if hb.len() <= rows.len() {
+        let mut n = 0;
+        for &v in vars {
+            for r in 0..dim(v) {
+                rows[n] = offset[v] + r;
+                n += 1;
             }
         }
-        for r in 0..dj {
-            b[oj + r] += hb[lj + r];
+        &rows[..n]
+    } else {
+        heap = rows_in_front(vars, offset, dim);
+        &heap
+    };
+    let m = map.len();
+    let monotonic = map.windows(2).all(|w| w[0] < w[1]);
+    for (c, &fc) in map.iter().enumerate() {
+        add_column(
+            front,
+            fc,
+            &map[c..],
+            &hess[c * m + c..(c + 1) * m],
+            monotonic,
+        );
+        b[fc] += hb[c];
+    }
+}
+
+/// The front's row of each local row of a block over `vars`.
+fn rows_in_front(vars: &[usize], offset: &[usize], dim: impl Fn(usize) -> usize) -> Vec<usize> {
+    let mut map = Vec::with_capacity(vars.len() * 3);
+    for &v in vars {
+        let o = offset[v];
+        map.extend(o..o + dim(v));
+    }
+    map
+}
+
+/// Adds `values` (a local column's entries from its diagonal down) at the front's rows `rows`
+/// of column `fc`, mirrored into the lower triangle where a row lies above the diagonal
+/// (only when the local order is not the front's: `monotonic` says it is).
+fn add_column(front: &mut Mat<f64>, fc: usize, rows: &[usize], values: &[f64], monotonic: bool) {
+    if monotonic {
+        let col = front.col_as_slice_mut(fc);
+        for (&r, &v) in rows.iter().zip(values) {
+            col[r] += v;
         }
-        lj += dj;
+        return;
+    }
+    for (&r, &v) in rows.iter().zip(values) {
+        if r >= fc {
+            front[(r, fc)] += v;
+        } else {
+            front[(fc, r)] += v;
+        }
     }
 }
 
@@ -199,21 +238,41 @@ mod tests {
         let mut front = Mat::<f64>::zeros(2, 2);
         let mut b = vec![0.0; 2];
         let h = [4.0, 1.0, 1.0, 3.0]; // column-major over (v0, v1)
-        add_symmetric_lower(
-            &mut front,
-            &mut b,
-            &[0, 1],
-            |r, c| h[c * 2 + r],
-            &[1.0, 2.0],
-            &[1, 0],
-            |_| 1,
-        );
+        add_symmetric_lower(&mut front, &mut b, &[0, 1], &h, &[1.0, 2.0], &[1, 0], |_| 1);
         assert_eq!(
             (front[(1, 1)], front[(0, 0)], front[(1, 0)]),
             (4.0, 3.0, 1.0)
         );
         assert_eq!(front[(0, 1)], 0.0, "the upper triangle is never written");
         assert_eq!(b, vec![2.0, 1.0]);
+    }
+
+    #[test]
+    fn a_boundary_in_another_order_than_its_front_lands_mirrored_in_the_lower_triangle() {
+        // A 2-variable boundary (1-d each) whose first variable sits at the front's row 2 and
+        // second at row 0: its (1, 0) entry belongs at (2, 0) of the front.
+        let h = Mat::from_fn(2, 2, |r, c| [[5.0, 0.0], [7.0, 6.0]][r][c]);
+        for (offsets, expect) in [
+            ([2, 0], [(2, 2, 5.0), (0, 0, 6.0), (2, 0, 7.0)]),
+            ([0, 2], [(0, 0, 5.0), (2, 2, 6.0), (2, 0, 7.0)]),
+        ] {
+            let mut front = Mat::<f64>::zeros(3, 3);
+            let mut b = vec![0.0; 3];
+            add_boundary(
+                &mut front,
+                &mut b,
+                &[0, 1],
+                h.as_ref(),
+                &[1.0, 2.0],
+                &offsets,
+                |_| 1,
+            );
+            for (r, c, v) in expect {
+                assert_eq!(front[(r, c)], v, "({r}, {c}) with offsets {offsets:?}");
+            }
+            assert_eq!((front[(0, 2)], front[(1, 1)]), (0.0, 0.0));
+            assert_eq!((b[offsets[0]], b[offsets[1]]), (1.0, 2.0));
+        }
     }
 
     #[test]
@@ -228,5 +287,47 @@ mod tests {
         assert!((e.l11()[(0, 0)] - 2.0).abs() < 1e-15 && (e.l21()[(0, 0)] - 1.0).abs() < 1e-15);
         assert!((e.boundary_h()[(0, 0)] - 2.0).abs() < 1e-15);
         assert!((e.d()[0] - 1.0).abs() < 1e-15 && e.boundary_b()[0].abs() < 1e-15);
+    }
+}
+
+impl Isam2 {
+    /// Median wall time (s) of partially eliminating one dense front of `nf` frontal and `ns`
+    /// separator dimensions with the update's own kernel, warm, over `repeats` runs: the dense
+    /// throughput at that size, for the contact step's floor.
+    pub fn dense_front_seconds(nf: usize, ns: usize, repeats: usize) -> f64 {
+        let n = nf + ns;
+        if nf == 0 {
+            return 0.0;
+        }
+        // A well-conditioned symmetric positive definite front (diagonally dominant).
+        let mut state = 0x9e37_79b9_7f4a_7c15_u64;
+        let mut next = || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (state >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        let mut a = Mat::<f64>::zeros(n, n);
+        for j in 0..n {
+            for i in j..n {
+                let v = if i == j { n as f64 } else { next() };
+                a[(i, j)] = v;
+                a[(j, i)] = v;
+            }
+        }
+        let b: Vec<f64> = (0..n).map(|_| next()).collect();
+        let mut isam = Isam2::default();
+        let mut times: Vec<f64> = (0..repeats.max(1))
+            .map(|_| {
+                let (front, rhs) = (a.clone(), b.clone());
+                let start = std::time::Instant::now();
+                let e = isam.partial_cholesky(front, rhs, nf, &[]);
+                let s = start.elapsed().as_secs_f64();
+                std::hint::black_box(e.is_ok());
+                s
+            })
+            .collect();
+        times.sort_by(f64::total_cmp);
+        times[times.len() / 2]
     }
 }

@@ -40,13 +40,14 @@ pub mod params;
 mod solve;
 mod undo;
 
-pub use params::{FactorId, Isam2Params, TopOrdering, UpdateReport};
+pub use params::{FactorId, Isam2Params, TopOrdering, UpdateProfile, UpdateReport};
 
 use crate::{Factor, FactorGraph, GraphError, Key, Values, Variable};
 use faer::dyn_stack::MemBuffer;
 use front::EliminatedFront;
 use std::collections::HashMap;
 use std::sync::Arc;
+use std::time::Instant;
 use undo::Undo;
 
 /// Marks an unused slot or scratch entry.
@@ -130,6 +131,16 @@ pub struct Isam2 {
     relin_candidates: std::collections::BTreeSet<usize>,
     /// Variables in the system (the rest are held back).
     in_system_vars: usize,
+    /// The current update's profile (moved into its report).
+    profile: UpdateProfile,
+}
+
+/// Seconds since `clock`, which moves to now.
+fn lap(clock: &mut Instant) -> f64 {
+    let now = Instant::now();
+    let s = (now - *clock).as_secs_f64();
+    *clock = now;
+    s
 }
 
 impl std::fmt::Debug for Isam2 {
@@ -175,6 +186,7 @@ impl Isam2 {
             touched: Vec::new(),
             relin_candidates: std::collections::BTreeSet::new(),
             in_system_vars: 0,
+            profile: UpdateProfile::default(),
         }
     }
 
@@ -197,6 +209,8 @@ impl Isam2 {
         remove: &[FactorId],
         forget: &[usize],
     ) -> Result<UpdateReport, GraphError> {
+        let mut clock = Instant::now();
+        self.profile = UpdateProfile::default();
         // 0. Validate before anything changes.
         let removed = self.validate_update(new_factors, new_values, remove)?;
         let mut undo = Undo::default();
@@ -204,16 +218,20 @@ impl Isam2 {
         // 1. Gather the new variables and factors (held back until admitted).
         self.insert_variables(new_values, &mut undo);
         report.factor_ids = self.insert_factors(new_factors, &mut undo);
+        self.profile.gather = lap(&mut clock);
         // 2–5. Removals, relinearisation, admission, re-elimination and back-substitution.
         if let Err(e) = self.update_steps(&removed, &mut undo, &mut report) {
             self.rollback(undo);
             return Err(e);
         }
         // 6. Commit the removals and the forgotten variables.
+        lap(&mut clock);
         self.commit_removals(&removed, forget);
         self.flush_touched();
         report.held_back_variables = self.key_slot.len() - self.in_system_vars;
         report.cliques = self.num_cliques();
+        self.profile.estimate = lap(&mut clock);
+        report.profile = self.profile;
         Ok(report)
     }
 
@@ -224,6 +242,7 @@ impl Isam2 {
         undo: &mut Undo,
         report: &mut UpdateReport,
     ) -> Result<(), GraphError> {
+        let started = Instant::now();
         // 2. The removed factors leave the system; their variables are affected.
         let mut affected = self.mark_removed(removed, undo);
         // 3. Fluid relinearisation: variables whose Δ exceeds β move Θ, their factors follow.
@@ -235,6 +254,7 @@ impl Isam2 {
             .iter()
             .flat_map(|&f| self.fac(f).vars.clone())
             .collect();
+        self.profile.relinearize = started.elapsed().as_secs_f64();
         // 5. Re-eliminate the affected top, re-attach the orphans, back-substitute.
         self.reeliminate(&affected, &observed, report)
     }

@@ -58,4 +58,53 @@ pub struct UpdateReport {
     pub held_back_variables: usize,
     /// Cliques in the tree after the update.
     pub cliques: usize,
+    /// Where the update's time went.
+    pub profile: UpdateProfile,
+}
+
+/// Where one update's wall time went (s), and the dense work of its re-eliminated fronts: the
+/// contact-step profile. Timers are a few `Instant::now()` per update and two per front.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct UpdateProfile {
+    /// Steps 0–1: validation, new variables and factors (their linearisation).
+    pub gather: f64,
+    /// Steps 2–4: removals, fluid relinearisation, admission of held-back variables.
+    pub relinearize: f64,
+    /// Steps 5–7, symbolic part: the top, the factors inside it, its ordering, the supernodes.
+    pub symbolic: f64,
+    /// Step 7, assembly: scattering factors and children's boundaries into the dense fronts.
+    pub assemble: f64,
+    /// Step 7, the dense kernels: partial Cholesky of every front (the floor's part).
+    pub factor: f64,
+    /// Steps 8–9: the new cliques installed, back-substitution and the wildfire.
+    pub solve: f64,
+    /// Step 6 of the update: removals committed and the estimate refreshed.
+    pub estimate: f64,
+    /// Fronts re-eliminated.
+    pub fronts: usize,
+    /// Largest front (frontal + separator dimension).
+    pub largest_front: usize,
+    /// Floating-point operations of the fronts' partial Cholesky (Cholesky of the frontal
+    /// block, the triangular solve for the separator rows, the Schur complement's lower
+    /// triangle): `nf³/3 + nf²·ns + nf·ns²`.
+    pub front_flops: f64,
+}
+
+impl UpdateProfile {
+    /// The whole update as the profile saw it (s).
+    pub fn total(&self) -> f64 {
+        self.gather
+            + self.relinearize
+            + self.symbolic
+            + self.assemble
+            + self.factor
+            + self.solve
+            + self.estimate
+    }
+
+    /// Flops of partially eliminating a front of `nf` frontal and `ns` separator dimensions.
+    pub fn flops_of_front(nf: usize, ns: usize) -> f64 {
+        let (f, s) = (nf as f64, ns as f64);
+        f * f * f / 3.0 + f * f * s + f * s * s
+    }
 }

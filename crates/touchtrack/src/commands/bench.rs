@@ -42,6 +42,10 @@ pub enum Which {
     /// Does fusion beat its own physics: simulated pushes of six objects (realistic and hard
     /// worlds, F/T at real noise), smoothed, causal and open loop against the true pose.
     Pushing(crate::commands::push_bench::PushingBenchArgs),
+    /// Where a contact step's update goes, phase by phase, and its floor (the dense kernels'
+    /// flops at their measured throughput): the tracker and the pushing-graph proxy that
+    /// `bench/contact_step_vs_gtsam.sh` also times in GTSAM.
+    ContactStep(crate::commands::step_bench::ContactStepArgs),
 }
 
 /// Arguments of `touchtrack bench chain`.
@@ -241,6 +245,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         Which::Robustness(a) => crate::commands::robustness::run(a),
         Which::Pushing(a) => crate::commands::push_bench::run(a),
         Which::ForceContact(a) => crate::commands::contact_bench::run(a),
+        Which::ContactStep(a) => crate::commands::step_bench::run(a),
     }
 }
 

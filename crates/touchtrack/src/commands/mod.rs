@@ -16,6 +16,7 @@ pub mod report;
 pub mod robustness;
 pub mod simulate;
 pub mod solve;
+pub mod step_bench;
 pub mod train;
 
 /// Checks an output path before any work is done: it must not be, contain or lie inside an

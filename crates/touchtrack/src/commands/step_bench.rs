@@ -1,0 +1,243 @@
+//! `touchtrack bench contact-step`: where a contact step's update goes and how close it is to
+//! the floor of its dense kernels, on the tracker itself (a simulated disc push, oracle mode:
+//! the learnt mode's ~30 tactile factors per contact step, no network needed) and on the
+//! pushing-graph proxy that `bench/gtsam_push_proxy.py` times in GTSAM (`bench/contact_step_vs_gtsam.sh`
+//! runs both in one go). One thread.
+
+use super::args_with;
+use super::eval::{self, Protocol, RunOptions, Split};
+use super::simulate::{self, SimulateArgs};
+use anyhow::{Context, Result};
+use clap::builder::TypedValueParser as _;
+use clap::Args;
+use serde::Serialize;
+use std::ffi::OsStr;
+use std::path::PathBuf;
+use std::time::Instant;
+use touchtrack_graph::synthetic::push_proxy_step;
+use touchtrack_graph::{Isam2, Isam2Params, Key, UpdateProfile};
+use touchtrack_track::eval::Mode;
+use touchtrack_track::stats::quantile;
+
+/// Arguments of `touchtrack bench contact-step`.
+#[derive(Args, Debug)]
+pub struct ContactStepArgs {
+    /// Steps of the proxy graph and of the simulated push (the paper's 450 = 15 s at 30 Hz).
+    #[arg(long, default_value_t = 450, value_parser = clap::value_parser!(u64).range(50..=200_000).map(|v| v as usize))]
+    pub steps: usize,
+    /// A dataset to track instead of the simulated disc push (`touchtrack simulate` layout).
+    #[arg(long)]
+    pub data: Option<PathBuf>,
+    /// Seed of the simulated push.
+    #[arg(long, default_value_t = 8)]
+    pub seed: u64,
+    /// Print one JSON object.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// The profile of one graph's contact steps: medians over them (ms) and the floor.
+#[derive(Clone, Debug, Serialize)]
+pub struct ContactStepProfile {
+    /// What was timed.
+    pub graph: String,
+    /// Steps, and of them contact steps.
+    pub steps: usize,
+    /// Contact steps.
+    pub contact_steps: usize,
+    /// Whole step (update + the estimate read back), median / p99 / max over all steps (ms).
+    pub step_ms: [f64; 3],
+    /// The update of contact steps: median and p99 (ms).
+    pub contact_update_ms: [f64; 2],
+    /// Medians over contact steps by phase (ms): gather, relinearize, symbolic, assemble,
+    /// factor, solve, estimate.
+    pub phases_ms: [f64; 7],
+    /// Fronts re-eliminated per contact step (median), the largest front (median of each
+    /// step's largest), MFlop per contact step (median).
+    pub fronts: f64,
+    /// See `fronts`.
+    pub largest_front: f64,
+    /// See `fronts`.
+    pub mflop: f64,
+    /// The floor (ms): the contact step's median flops over the dense throughput measured,
+    /// warm and alone, at its median largest front (smaller fronts run slower, so this is
+    /// below what the fronts could cost).
+    pub floor_ms: f64,
+    /// Throughput of the dense kernel at that front (GFlop/s).
+    pub kernel_gflops: f64,
+    /// The contact update's median over the floor.
+    pub over_floor: f64,
+}
+
+const PHASES: [&str; 7] = [
+    "gather",
+    "relinearize",
+    "symbolic",
+    "assemble",
+    "factor",
+    "solve",
+    "estimate",
+];
+
+fn phases(p: &UpdateProfile) -> [f64; 7] {
+    [
+        p.gather,
+        p.relinearize,
+        p.symbolic,
+        p.assemble,
+        p.factor,
+        p.solve,
+        p.estimate,
+    ]
+}
+
+/// Medians and the floor over the contact steps' profiles.
+fn profile_of(
+    graph: &str,
+    step_s: &[f64],
+    contact: &[bool],
+    profiles: &[UpdateProfile],
+) -> ContactStepProfile {
+    let ms: Vec<f64> = step_s.iter().map(|s| s * 1e3).collect();
+    let touching: Vec<&UpdateProfile> = profiles
+        .iter()
+        .zip(contact)
+        .filter(|(_, c)| **c)
+        .map(|(p, _)| p)
+        .collect();
+    let median = |f: &dyn Fn(&UpdateProfile) -> f64| {
+        quantile(&touching.iter().map(|p| f(p)).collect::<Vec<_>>(), 0.5)
+    };
+    let update: Vec<f64> = touching.iter().map(|p| p.total() * 1e3).collect();
+    let mut phases_ms = [0.0; 7];
+    for (i, v) in phases_ms.iter_mut().enumerate() {
+        *v = median(&|p| phases(p)[i] * 1e3);
+    }
+    let flops = median(&|p| p.front_flops);
+    let largest = median(&|p| p.largest_front as f64);
+    // Throughput at the largest front, split as the tracker's fronts are (a third frontal).
+    let n = largest.round().max(1.0) as usize;
+    let nf = (n / 3).max(1);
+    let kernel_s = Isam2::dense_front_seconds(nf, n - nf, 200);
+    let gflops = UpdateProfile::flops_of_front(nf, n - nf) / kernel_s.max(1e-12) / 1e9;
+    let floor_ms = flops / (gflops * 1e9) * 1e3;
+    let contact_median = quantile(&update, 0.5);
+    ContactStepProfile {
+        graph: graph.to_string(),
+        steps: step_s.len(),
+        contact_steps: touching.len(),
+        step_ms: [
+            quantile(&ms, 0.5),
+            quantile(&ms, 0.99),
+            ms.iter().copied().fold(0.0, f64::max),
+        ],
+        contact_update_ms: [contact_median, quantile(&update, 0.99)],
+        phases_ms,
+        fronts: median(&|p| p.fronts as f64),
+        largest_front: largest,
+        mflop: flops / 1e6,
+        floor_ms,
+        kernel_gflops: gflops,
+        over_floor: contact_median / floor_ms.max(1e-12),
+    }
+}
+
+/// The proxy graph in our iSAM2 with the GTSAM script's parameters (β 0.1, every step).
+fn proxy(steps: usize) -> Result<ContactStepProfile> {
+    let mut isam = Isam2::new(Isam2Params {
+        relinearize_threshold: 0.1,
+        relinearize_skip: 1,
+        ..Default::default()
+    });
+    let (mut step_s, mut contact, mut profiles) = (Vec::new(), Vec::new(), Vec::new());
+    for t in 0..steps {
+        let (g, v, c) = push_proxy_step(t)?;
+        let start = Instant::now();
+        let report = isam.update(&g, &v, &[])?;
+        let pose = isam.estimate(Key::symbol('o', t as u64));
+        step_s.push(start.elapsed().as_secs_f64());
+        std::hint::black_box(pose);
+        contact.push(c);
+        profiles.push(report.profile);
+    }
+    Ok(profile_of("proxy (ours)", &step_s, &contact, &profiles))
+}
+
+/// The tracker on a dataset (default: one simulated disc push), oracle mode, default settings.
+fn tracker(a: &ContactStepArgs) -> Result<ContactStepProfile> {
+    let scratch =
+        std::env::temp_dir().join(format!("touchtrack-contact-step-{}", std::process::id()));
+    let data = match &a.data {
+        Some(d) => d.clone(),
+        None => {
+            let steps = a.steps.to_string();
+            let seed = a.seed.to_string();
+            let sim: SimulateArgs = args_with([
+                OsStr::new("--shape"),
+                OsStr::new("disc"),
+                OsStr::new("--sequences"),
+                OsStr::new("1"),
+                OsStr::new("--steps"),
+                OsStr::new(&steps),
+                OsStr::new("--image-size"),
+                OsStr::new("32x32"),
+                OsStr::new("--seed"),
+                OsStr::new(&seed),
+                OsStr::new("--quiet"),
+                OsStr::new("--out"),
+                scratch.as_os_str(),
+            ])?;
+            simulate::run(&sim).context("simulating the disc push")?;
+            scratch.clone()
+        }
+    };
+    let opts = RunOptions {
+        protocol: Some(Protocol::Recorded),
+        split: Split::All,
+        json: true,
+        ..args_with([OsStr::new("--data"), data.as_os_str()])?
+    };
+    let runs = eval::run_modes(&opts, &[Mode::Oracle]);
+    if a.data.is_none() {
+        std::fs::remove_dir_all(&scratch).ok();
+    }
+    let (runs, _) = runs?;
+    let (mut step_s, mut contact, mut profiles) = (Vec::new(), Vec::new(), Vec::new());
+    for r in &runs {
+        step_s.extend(r.update_ms.iter().map(|ms| ms / 1e3));
+        contact.extend(r.contact.iter().copied());
+        profiles.extend(r.update_profile.iter().copied());
+    }
+    Ok(profile_of("tracker (oracle)", &step_s, &contact, &profiles))
+}
+
+fn print(p: &ContactStepProfile) {
+    println!(
+        "{}: {} steps ({} in contact); step median {:.3} ms, p99 {:.3} ms, max {:.2} ms; contact update median {:.3} ms, p99 {:.3} ms",
+        p.graph, p.steps, p.contact_steps, p.step_ms[0], p.step_ms[1], p.step_ms[2],
+        p.contact_update_ms[0], p.contact_update_ms[1]
+    );
+    let phases: Vec<String> = PHASES
+        .iter()
+        .zip(p.phases_ms)
+        .map(|(n, v)| format!("{n} {v:.3}"))
+        .collect();
+    println!("  phases, median ms: {}", phases.join(", "));
+    println!(
+        "  {:.0} fronts, largest {:.0}, {:.2} MFlop per contact step; kernel {:.2} GFlop/s at that front → floor {:.3} ms; update / floor {:.1}×",
+        p.fronts, p.largest_front, p.mflop, p.kernel_gflops, p.floor_ms, p.over_floor
+    );
+}
+
+/// Runs the benchmark on one thread.
+pub fn run(a: &ContactStepArgs) -> Result<()> {
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build()?;
+    let (proxy, tracker) = pool.install(|| -> Result<_> { Ok((proxy(a.steps)?, tracker(a)?)) })?;
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&[proxy, tracker])?);
+    } else {
+        print(&proxy);
+        print(&tracker);
+    }
+    Ok(())
+}
