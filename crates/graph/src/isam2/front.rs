@@ -227,6 +227,48 @@ fn add_column(front: &mut Mat<f64>, fc: usize, rows: &[usize], values: &[f64], m
     }
 }
 
+impl Isam2 {
+    /// Median wall time (s) of partially eliminating one dense front of `nf` frontal and `ns`
+    /// separator dimensions with the update's own kernel, warm, over `repeats` runs: the dense
+    /// throughput at that size, for the contact step's floor.
+    pub fn dense_front_seconds(nf: usize, ns: usize, repeats: usize) -> f64 {
+        let n = nf + ns;
+        if nf == 0 {
+            return 0.0;
+        }
+        // A well-conditioned symmetric positive definite front (diagonally dominant).
+        let mut state = 0x9e37_79b9_7f4a_7c15_u64;
+        let mut next = || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (state >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        let mut a = Mat::<f64>::zeros(n, n);
+        for j in 0..n {
+            for i in j..n {
+                let v = if i == j { n as f64 } else { next() };
+                a[(i, j)] = v;
+                a[(j, i)] = v;
+            }
+        }
+        let b: Vec<f64> = (0..n).map(|_| next()).collect();
+        let mut isam = Isam2::default();
+        let mut times: Vec<f64> = (0..repeats.max(1))
+            .map(|_| {
+                let (front, rhs) = (a.clone(), b.clone());
+                let start = std::time::Instant::now();
+                let e = isam.partial_cholesky(front, rhs, nf, &[]);
+                let s = start.elapsed().as_secs_f64();
+                std::hint::black_box(e.is_ok());
+                s
+            })
+            .collect();
+        times.sort_by(f64::total_cmp);
+        times[times.len() / 2]
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -287,47 +329,5 @@ mod tests {
         assert!((e.l11()[(0, 0)] - 2.0).abs() < 1e-15 && (e.l21()[(0, 0)] - 1.0).abs() < 1e-15);
         assert!((e.boundary_h()[(0, 0)] - 2.0).abs() < 1e-15);
         assert!((e.d()[0] - 1.0).abs() < 1e-15 && e.boundary_b()[0].abs() < 1e-15);
-    }
-}
-
-impl Isam2 {
-    /// Median wall time (s) of partially eliminating one dense front of `nf` frontal and `ns`
-    /// separator dimensions with the update's own kernel, warm, over `repeats` runs: the dense
-    /// throughput at that size, for the contact step's floor.
-    pub fn dense_front_seconds(nf: usize, ns: usize, repeats: usize) -> f64 {
-        let n = nf + ns;
-        if nf == 0 {
-            return 0.0;
-        }
-        // A well-conditioned symmetric positive definite front (diagonally dominant).
-        let mut state = 0x9e37_79b9_7f4a_7c15_u64;
-        let mut next = || {
-            state = state
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (state >> 11) as f64 / (1u64 << 53) as f64 - 0.5
-        };
-        let mut a = Mat::<f64>::zeros(n, n);
-        for j in 0..n {
-            for i in j..n {
-                let v = if i == j { n as f64 } else { next() };
-                a[(i, j)] = v;
-                a[(j, i)] = v;
-            }
-        }
-        let b: Vec<f64> = (0..n).map(|_| next()).collect();
-        let mut isam = Isam2::default();
-        let mut times: Vec<f64> = (0..repeats.max(1))
-            .map(|_| {
-                let (front, rhs) = (a.clone(), b.clone());
-                let start = std::time::Instant::now();
-                let e = isam.partial_cholesky(front, rhs, nf, &[]);
-                let s = start.elapsed().as_secs_f64();
-                std::hint::black_box(e.is_ok());
-                s
-            })
-            .collect();
-        times.sort_by(f64::total_cmp);
-        times[times.len() / 2]
     }
 }
