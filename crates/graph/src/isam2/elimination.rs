@@ -264,10 +264,11 @@ impl Isam2 {
         let n = order.len();
         let mut cliques: Vec<NewClique> = Vec::new();
         let mut waiting: Vec<Vec<usize>> = vec![Vec::new(); n]; // new cliques whose separator starts at p
+        let mut seen = vec![NONE; n];
         for p in 0..n {
             let children = std::mem::take(&mut waiting[p]);
             let items = std::mem::take(&mut assigned[p]);
-            let pat = self.pattern(p, &items, &children, &cliques);
+            let pat = self.pattern(p, &items, &children, &cliques, &mut seen);
             let sep: Vec<usize> = pat[1..].iter().map(|&q| order[q]).collect();
             let idx = match merge_target(&cliques, &children, pat.len()) {
                 Some(c) => {
@@ -309,27 +310,39 @@ impl Isam2 {
     }
 
     /// The positions position `p` is eliminated with: itself, its items' variables and its
-    /// children's separators (sorted, `p` first).
+    /// children's separators (sorted, `p` first). `seen[q] == p` marks a position already in
+    /// (so only distinct positions are sorted: children's separators overlap heavily).
     fn pattern(
         &self,
         p: usize,
         items: &[Item],
         children: &[usize],
         cliques: &[NewClique],
+        seen: &mut [usize],
     ) -> Vec<usize> {
         let mut pat: Vec<usize> = vec![p];
+        seen[p] = p;
+        let mut add = |q: usize, pat: &mut Vec<usize>| {
+            if seen[q] != p {
+                seen[q] = p;
+                pat.push(q);
+            }
+        };
         for it in items {
             let vars = match *it {
                 Item::Factor(f) => &self.fac(f).vars,
                 Item::Orphan(o) => &self.clique(o).separator,
             };
-            pat.extend(vars.iter().map(|&u| self.scratch[u]));
+            for &u in vars {
+                add(self.scratch[u], &mut pat);
+            }
         }
         for &c in children {
-            pat.extend(cliques[c].separator.iter().map(|&u| self.scratch[u]));
+            for &u in &cliques[c].separator {
+                add(self.scratch[u], &mut pat);
+            }
         }
         pat.sort_unstable();
-        pat.dedup();
         debug_assert!(pat[0] == p);
         pat
     }
@@ -349,11 +362,12 @@ impl Isam2 {
             self.scratch2[v] = dim;
             dim += self.var(v).dim;
         }
-        let offset = &self.scratch2;
         let nf: usize = k.frontals.iter().map(|&v| self.var(v).dim).sum();
         let mut front = Mat::<f64>::zeros(dim, dim);
+        let offset = &self.scratch2;
         let mut b = vec![0.0; dim];
         let var_dim = |v: usize| self.var(v).dim;
+        let mut factors = 0;
         for it in &k.items {
             match *it {
                 Item::Factor(f) => {
@@ -361,6 +375,7 @@ impl Isam2 {
                     add_symmetric_lower(
                         &mut front, &mut b, &fs.vars, &fs.hess, &fs.b, offset, var_dim,
                     );
+                    factors += 1;
                 }
                 Item::Orphan(o) => {
                     let cl = self.clique(o);
@@ -369,6 +384,7 @@ impl Isam2 {
                 }
             }
         }
+        let extending = Instant::now();
         for &ch in &k.children {
             let e = cliques[ch]
                 .numeric
@@ -386,7 +402,9 @@ impl Isam2 {
             );
         }
         let factoring = Instant::now();
-        self.profile.assemble += (factoring - assembling).as_secs_f64();
+        self.profile.assemble += (extending - assembling).as_secs_f64();
+        self.profile.extend_add += (factoring - extending).as_secs_f64();
+        self.profile.factors_assembled += factors;
         let e = self.partial_cholesky(front, b, nf, &k.frontals);
         self.profile.factor += factoring.elapsed().as_secs_f64();
         let p = &mut self.profile;

@@ -72,8 +72,11 @@ pub struct UpdateProfile {
     pub relinearize: f64,
     /// Steps 5–7, symbolic part: the top, the factors inside it, its ordering, the supernodes.
     pub symbolic: f64,
-    /// Step 7, assembly: scattering factors and children's boundaries into the dense fronts.
+    /// Step 7, assembly: the dense fronts allocated, the cached factors and the orphaned
+    /// subtrees' boundaries scattered in.
     pub assemble: f64,
+    /// Step 7, extend-add: the new children's boundaries (Schur complements) added in.
+    pub extend_add: f64,
     /// Step 7, the dense kernels: partial Cholesky of every front (the floor's part).
     pub factor: f64,
     /// Steps 8–9: the new cliques installed, back-substitution and the wildfire.
@@ -82,6 +85,8 @@ pub struct UpdateProfile {
     pub estimate: f64,
     /// Fronts re-eliminated.
     pub fronts: usize,
+    /// Cached linear factors scattered into them.
+    pub factors_assembled: usize,
     /// Largest front (frontal + separator dimension).
     pub largest_front: usize,
     /// Floating-point operations of the fronts' partial Cholesky (Cholesky of the frontal
@@ -97,6 +102,7 @@ impl UpdateProfile {
             + self.relinearize
             + self.symbolic
             + self.assemble
+            + self.extend_add
             + self.factor
             + self.solve
             + self.estimate

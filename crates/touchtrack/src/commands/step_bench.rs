@@ -50,13 +50,15 @@ pub struct ContactStepProfile {
     /// The update of contact steps: median and p99 (ms).
     pub contact_update_ms: [f64; 2],
     /// Medians over contact steps by phase (ms): gather, relinearize, symbolic, assemble,
-    /// factor, solve, estimate.
-    pub phases_ms: [f64; 7],
+    /// extend-add, factor, solve, estimate.
+    pub phases_ms: [f64; 8],
     /// Fronts re-eliminated per contact step (median), the largest front (median of each
     /// step's largest), MFlop per contact step (median).
     pub fronts: f64,
     /// See `fronts`.
     pub largest_front: f64,
+    /// Cached factors assembled per contact step (median).
+    pub factors_assembled: f64,
     /// See `fronts`.
     pub mflop: f64,
     /// The floor (ms): the contact step's median flops over the dense throughput measured,
@@ -69,22 +71,24 @@ pub struct ContactStepProfile {
     pub over_floor: f64,
 }
 
-const PHASES: [&str; 7] = [
+const PHASES: [&str; 8] = [
     "gather",
     "relinearize",
     "symbolic",
     "assemble",
+    "extend-add",
     "factor",
     "solve",
     "estimate",
 ];
 
-fn phases(p: &UpdateProfile) -> [f64; 7] {
+fn phases(p: &UpdateProfile) -> [f64; 8] {
     [
         p.gather,
         p.relinearize,
         p.symbolic,
         p.assemble,
+        p.extend_add,
         p.factor,
         p.solve,
         p.estimate,
@@ -109,7 +113,7 @@ fn profile_of(
         quantile(&touching.iter().map(|p| f(p)).collect::<Vec<_>>(), 0.5)
     };
     let update: Vec<f64> = touching.iter().map(|p| p.total() * 1e3).collect();
-    let mut phases_ms = [0.0; 7];
+    let mut phases_ms = [0.0; 8];
     for (i, v) in phases_ms.iter_mut().enumerate() {
         *v = median(&|p| phases(p)[i] * 1e3);
     }
@@ -134,6 +138,7 @@ fn profile_of(
         contact_update_ms: [contact_median, quantile(&update, 0.99)],
         phases_ms,
         fronts: median(&|p| p.fronts as f64),
+        factors_assembled: median(&|p| p.factors_assembled as f64),
         largest_front: largest,
         mflop: flops / 1e6,
         floor_ms,
@@ -224,8 +229,8 @@ fn print(p: &ContactStepProfile) {
         .collect();
     println!("  phases, median ms: {}", phases.join(", "));
     println!(
-        "  {:.0} fronts, largest {:.0}, {:.2} MFlop per contact step; kernel {:.2} GFlop/s at that front → floor {:.3} ms; update / floor {:.1}×",
-        p.fronts, p.largest_front, p.mflop, p.kernel_gflops, p.floor_ms, p.over_floor
+        "  {:.0} fronts ({:.0} factors assembled), largest {:.0}, {:.2} MFlop per contact step; kernel {:.2} GFlop/s at that front → floor {:.3} ms; update / floor {:.1}×",
+        p.fronts, p.factors_assembled, p.largest_front, p.mflop, p.kernel_gflops, p.floor_ms, p.over_floor
     );
 }
 
