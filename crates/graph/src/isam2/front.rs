@@ -155,8 +155,8 @@ pub(super) fn add_boundary(
     }
 }
 
-/// Adds a factor's information `(H, b)` over `vars` (`H` column-major and symmetric, its lower
-/// triangle read) into the lower triangle of `front` at the variables' offsets. Fronts are used
+/// Adds a factor's information `(H, b)` over `vars` (`H` symmetric, its lower triangle packed
+/// column by column) into the lower triangle of `front` at the variables' offsets. Fronts are used
 /// through their lower triangle only, so half the entries are never written.
 pub(super) fn add_symmetric_lower(
     front: &mut Mat<f64>,
@@ -185,15 +185,12 @@ pub(super) fn add_symmetric_lower(
     };
     let m = map.len();
     let monotonic = map.windows(2).all(|w| w[0] < w[1]);
+    let mut start = 0;
     for (c, &fc) in map.iter().enumerate() {
-        add_column(
-            front,
-            fc,
-            &map[c..],
-            &hess[c * m + c..(c + 1) * m],
-            monotonic,
-        );
+        let column = &hess[start..start + m - c];
+        add_column(front, fc, &map[c..], column, monotonic);
         b[fc] += hb[c];
+        start += m - c;
     }
 }
 
@@ -279,7 +276,7 @@ mod tests {
         // Two 1-d variables at offsets 1 and 0 of a 2 × 2 front.
         let mut front = Mat::<f64>::zeros(2, 2);
         let mut b = vec![0.0; 2];
-        let h = [4.0, 1.0, 1.0, 3.0]; // column-major over (v0, v1)
+        let h = [4.0, 1.0, 3.0]; // packed lower triangle over (v0, v1)
         add_symmetric_lower(&mut front, &mut b, &[0, 1], &h, &[1.0, 2.0], &[1, 0], |_| 1);
         assert_eq!(
             (front[(1, 1)], front[(0, 0)], front[(1, 0)]),

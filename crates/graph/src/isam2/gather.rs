@@ -236,7 +236,12 @@ impl Isam2 {
         }
         let h = j.transpose() * &j;
         let b = -(j.transpose() * crate::Vector::from_vec(r));
-        Ok((h.as_slice().to_vec(), b.as_slice().to_vec()))
+        // Packed lower triangle, column by column: half the bytes every re-elimination reads.
+        let mut packed = Vec::with_capacity(n * (n + 1) / 2);
+        for c in 0..n {
+            packed.extend_from_slice(&h.as_slice()[c * n + c..(c + 1) * n]);
+        }
+        Ok((packed, b.as_slice().to_vec()))
     }
 
     /// Adds factor `f`'s cached information into `h`, `b` at the offsets in `scratch`.
@@ -253,7 +258,8 @@ impl Isam2 {
                 let oj = self.scratch[vj];
                 for c in 0..dj {
                     for r in 0..di {
-                        h[(oi + r, oj + c)] += fs.hess[(localj + c) * m + local + r];
+                        let v = packed_lower(&fs.hess, m, local + r, localj + c);
+                        h[(oi + r, oj + c)] += v;
                     }
                 }
                 localj += dj;
@@ -262,6 +268,38 @@ impl Isam2 {
                 b[oi + r] += fs.b[local + r];
             }
             local += di;
+        }
+    }
+}
+
+/// Entry `(r, c)` of a symmetric `m × m` matrix stored as its packed lower triangle, column by
+/// column.
+pub(super) fn packed_lower(packed: &[f64], m: usize, r: usize, c: usize) -> f64 {
+    let (r, c) = (r.max(c), r.min(c));
+    packed[packed_column_start(m, c) + r - c]
+}
+
+/// Where column `c` (its rows `c..m`) starts in a packed lower triangle of order `m`.
+pub(super) fn packed_column_start(m: usize, c: usize) -> usize {
+    c * m - c * c.saturating_sub(1) / 2
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_packed_lower_triangle_gives_back_every_entry_of_the_symmetric_matrix() {
+        let m = 4;
+        let full = |r: usize, c: usize| (10 * r.max(c) + r.min(c)) as f64;
+        let packed: Vec<f64> = (0..m)
+            .flat_map(|c| (c..m).map(move |r| full(r, c)))
+            .collect();
+        assert_eq!(packed.len(), m * (m + 1) / 2);
+        for r in 0..m {
+            for c in 0..m {
+                assert_eq!(packed_lower(&packed, m, r, c), full(r, c), "({r}, {c})");
+            }
         }
     }
 }
