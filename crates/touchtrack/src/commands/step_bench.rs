@@ -15,7 +15,7 @@ use std::ffi::OsStr;
 use std::path::PathBuf;
 use std::time::Instant;
 use touchtrack_graph::synthetic::push_proxy_step;
-use touchtrack_graph::{Isam2, Isam2Params, Key, UpdateProfile};
+use touchtrack_graph::{Isam2, Isam2Params, Key, TopOrdering, UpdateProfile};
 use touchtrack_track::eval::Mode;
 use touchtrack_track::stats::quantile;
 
@@ -147,11 +147,13 @@ fn profile_of(
     }
 }
 
-/// The proxy graph in our iSAM2 with the GTSAM script's parameters (β 0.1, every step).
-fn proxy(steps: usize) -> Result<ContactStepProfile> {
+/// The proxy graph in our iSAM2 with the GTSAM script's parameters (β 0.1, every step) and
+/// the top ordered by `ordering` (AMD as GTSAM's COLAMD; insertion as the tracker).
+fn proxy(steps: usize, ordering: TopOrdering) -> Result<ContactStepProfile> {
     let mut isam = Isam2::new(Isam2Params {
         relinearize_threshold: 0.1,
         relinearize_skip: 1,
+        ordering,
         ..Default::default()
     });
     let (mut step_s, mut contact, mut profiles) = (Vec::new(), Vec::new(), Vec::new());
@@ -165,7 +167,11 @@ fn proxy(steps: usize) -> Result<ContactStepProfile> {
         contact.push(c);
         profiles.push(report.profile);
     }
-    Ok(profile_of("proxy (ours)", &step_s, &contact, &profiles))
+    let name = match ordering {
+        TopOrdering::Amd => "proxy (ours, AMD)",
+        TopOrdering::Insertion => "proxy (ours, insertion order)",
+    };
+    Ok(profile_of(name, &step_s, &contact, &profiles))
 }
 
 /// The tracker on a dataset (default: one simulated disc push), oracle mode, default settings.
@@ -237,12 +243,17 @@ fn print(p: &ContactStepProfile) {
 /// Runs the benchmark on one thread.
 pub fn run(a: &ContactStepArgs) -> Result<()> {
     let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build()?;
-    let (proxy, tracker) = pool.install(|| -> Result<_> { Ok((proxy(a.steps)?, tracker(a)?)) })?;
+    let profiles = pool.install(|| -> Result<_> {
+        Ok([
+            proxy(a.steps, TopOrdering::Amd)?,
+            proxy(a.steps, TopOrdering::Insertion)?,
+            tracker(a)?,
+        ])
+    })?;
     if a.json {
-        println!("{}", serde_json::to_string_pretty(&[proxy, tracker])?);
+        println!("{}", serde_json::to_string_pretty(&profiles)?);
     } else {
-        print(&proxy);
-        print(&tracker);
+        profiles.iter().for_each(print);
     }
     Ok(())
 }
