@@ -278,6 +278,42 @@ fn fixed_lag_bench_prints_checkpoints() {
     assert!(c[1]["variables"].as_u64().unwrap() <= 31);
 }
 
+#[test]
+fn contact_step_bench_profiles_every_graph_and_leaves_nothing_behind() {
+    let o = bin()
+        .args(["bench", "contact-step", "--steps", "200", "--json"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let graphs = v.as_array().unwrap();
+    assert_eq!(graphs.len(), 3);
+    for g in graphs {
+        let name = g["graph"].as_str().unwrap();
+        assert_eq!(g["steps"], 200, "{name}");
+        assert!(g["contact_steps"].as_u64().unwrap() > 0, "{name}");
+        assert!(g["fronts"].as_f64().unwrap() >= 1.0, "{name}");
+        assert!(g["factors_assembled"].as_f64().unwrap() > 0.0, "{name}");
+        // The floor is the dense kernels' share: positive, and below the whole update.
+        let floor = g["floor_ms"].as_f64().unwrap();
+        assert!(
+            floor > 0.0 && floor < g["contact_update_ms"][0].as_f64().unwrap(),
+            "{name}"
+        );
+        assert_eq!(g["phases_ms"].as_array().unwrap().len(), 8, "{name}");
+    }
+    let pid_dirs = std::fs::read_dir(std::env::temp_dir())
+        .unwrap()
+        .flatten()
+        .filter(|e| {
+            e.file_name()
+                .to_string_lossy()
+                .starts_with("touchtrack-contact-step-")
+        })
+        .count();
+    assert_eq!(pid_dirs, 0, "the simulated push is removed");
+}
+
 /// Incremental replays of public graphs end within 0.1% of batch LM (graphs shipped in crates/graph/tests/data).
 #[test]
 fn public_graph_isam2_replays_match_batch() {
