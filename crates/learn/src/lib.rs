@@ -37,6 +37,7 @@ pub mod allocator;
 pub mod autoencoder;
 pub mod calibration;
 pub mod checkpoint;
+pub mod class_from_image;
 pub mod contact;
 pub mod conv;
 pub mod data;

@@ -262,6 +262,7 @@ pub fn fit_transform(
     let paper_metric = net.validation_paper_metric(&val)?;
     // The validation errors become the tactile factor's noise when tracking.
     net.calibrate(&val)?;
+    net.config.class_from_image = fit_class_from_image(data, job.feats, &train_idx, &val_idx);
     let calibration = net.calibration(&val)?;
     Ok(FittedTransform {
         calibration,
@@ -273,6 +274,26 @@ pub fn fit_transform(
         const_paper_metric: const_baseline_paper_metric(&train, &val),
         pairs_by_class: pairs_by_class(&train, &val),
     })
+}
+
+/// The contact class from the image, fitted on the training split's contact frames and chosen
+/// on the validation split's (see [`crate::class_from_image`]).
+fn fit_class_from_image(
+    data: &TactileDataset,
+    feats: &[Vec<f64>],
+    train_idx: &[usize],
+    val_idx: &[usize],
+) -> Option<crate::class_from_image::ImageClassifier> {
+    let frames = |idx: &[usize]| -> Vec<crate::class_from_image::LabelledFrame> {
+        idx.iter()
+            .map(|&i| crate::class_from_image::LabelledFrame {
+                features: &feats[i],
+                shape: data.sequences[data.samples[i].seq].shape,
+                class: data.samples[i].class,
+            })
+            .collect()
+    };
+    crate::class_from_image::ImageClassifier::fit(&frames(train_idx), &frames(val_idx))
 }
 
 /// Pairs per contact class of `train` and `val`.

@@ -115,6 +115,10 @@ pub struct TransformConfig {
     /// `features/model.safetensors`), so a swapped auto-encoder is refused.
     #[serde(default)]
     pub features_fnv1a64: Option<String>,
+    /// The contact class from a frame's features, where validation chose one (tracking then
+    /// needs no class label).
+    #[serde(default)]
+    pub class_from_image: Option<crate::class_from_image::ImageClassifier>,
 }
 
 /// The data a tactile model was trained on, to check later inputs against.
@@ -288,6 +292,7 @@ impl TransformConfig {
             class_conditioned: true,
             domain: None,
             features_fnv1a64: None,
+            class_from_image: None,
         }
     }
 

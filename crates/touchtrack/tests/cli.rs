@@ -216,6 +216,18 @@ fn demo_runs_the_whole_pipeline_and_is_deterministic() {
         "{stages:?} vs {whole}"
     );
     assert!(html.contains("Per frame, image to pose"));
+    // The class comes from the image; the labels only score it (and the detected contact).
+    assert_eq!(v["eval"]["class_source"], "image");
+    for shape in ["disc", "rect", "ellip"] {
+        let c = &v["eval"]["perception_check"][shape];
+        assert!(c["frames"].as_u64().unwrap() > 0, "{shape}: {c}");
+        let share = c["contact_disagreement"].as_f64().unwrap();
+        assert!((0.0..=1.0).contains(&share), "{shape}: {c}");
+        if c["class_frames"].as_u64().unwrap() > 0 {
+            let right = c["class_agreement"].as_f64().unwrap();
+            assert!((0.0..=1.0).contains(&right), "{shape}: {c}");
+        }
+    }
     let b = run(&d.join("b"));
     assert!(b.status.success(), "{}", String::from_utf8_lossy(&b.stderr));
     // Same seed, same results (timings and paths aside).

@@ -14,7 +14,7 @@ use touchtrack_learn::transform::{
 };
 use touchtrack_sim::record::write_sequence;
 use touchtrack_sim::{simulate_sequence, SequenceConfig};
-use touchtrack_track::eval::{perceive, run_sequence, Mode, TactileSigma};
+use touchtrack_track::eval::{perceive, run_sequence, ClassSource, Mode, TactileSigma};
 use touchtrack_track::{TouchFrame, TouchTracker, TrackerConfig};
 
 #[test]
@@ -58,7 +58,7 @@ fn streaming_tracker_matches_the_evaluation_path() {
 
     let on_disk = read_seq(&root.join("seq/seq_0001.json")).unwrap();
     let seq = Recording::from_seq(&on_disk, "rect/seq/seq_0001".into(), Split::Test, None);
-    let perceived = perceive(&seq, Some(&model)).unwrap();
+    let perceived = perceive(&seq, Some(&model), ClassSource::Image).unwrap();
     assert!(perceived.contact.iter().any(|c| *c), "no contact detected");
     let batch = run_sequence(
         &seq,
@@ -87,7 +87,7 @@ fn streaming_tracker_matches_the_evaluation_path() {
                 image: &img,
                 sensor: pose(&r.ee_poses2d__world_measured[t]),
                 time: t as f64 / r.rate_hz,
-                class: r.class_label[t],
+                class: None,
             })
             .unwrap();
         let b = batch.causal[t];

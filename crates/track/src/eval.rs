@@ -66,31 +66,77 @@ pub struct Perceived {
     pub contact: Vec<bool>,
     /// Features of frames with detected contact (`None` elsewhere, or without a model).
     pub features: Vec<Option<Vec<f64>>>,
-    /// Contact class per frame (the recorded label, or the shape's default).
+    /// Contact class per frame: from the image (see [`ClassSource`]), else the shape's
+    /// default; the recorded label only with [`ClassSource::Labels`].
     pub classes: Vec<ContactClass>,
+    /// Frames whose class was inferred where the recording has a label: how many, and how many
+    /// of them agree with it (the labels score, they do not decide).
+    pub class_checked: [usize; 2],
+    /// Frames whose detected contact differs from the recording's (its truth where simulated).
+    pub contact_disagreements: usize,
+}
+
+/// Where a frame's contact class comes from.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ClassSource {
+    /// The image: the model's classifier where validation chose one (the shape's default
+    /// class otherwise) — what a robot has.
+    #[default]
+    Image,
+    /// The recording's labels (ground truth): the comparison.
+    Labels,
 }
 
 /// What the sensor images of a recording say. Where the images decide contact, the contact
 /// detector runs, calibrated on the first frames as [`ContactPerception`] does online; a
 /// recording of contact episodes (the paper's layout) is in contact at every frame and its
 /// features use its stored background. With a model, the features of every contact frame.
-pub fn perceive(rec: &Recording, model: Option<&TactileModel>) -> Result<Perceived, TrackError> {
+pub fn perceive(
+    rec: &Recording,
+    model: Option<&TactileModel>,
+    class_source: ClassSource,
+) -> Result<Perceived, TrackError> {
     if rec.is_empty() {
         return Err(TrackError::Invalid(format!(
             "{}: the recording has no frames",
             rec.source.display()
         )));
     }
-    let fallback = ContactClass::default_for(&rec.shape);
-    let classes = rec.class.iter().map(|c| c.unwrap_or(fallback)).collect();
     let (contact, features) = match &rec.background {
         Some(bg) => (vec![true; rec.len()], recorded_features(rec, bg, model)?),
         None => detected_features(rec, model)?,
     };
+    let fallback = ContactClass::default_for(&rec.shape);
+    let classifier = model.and_then(|m| m.transform.config.class_from_image.as_ref());
+    let classes: Vec<ContactClass> = match class_source {
+        ClassSource::Labels => rec.class.iter().map(|c| c.unwrap_or(fallback)).collect(),
+        ClassSource::Image => features
+            .iter()
+            .map(|f| match (classifier, f) {
+                (Some(c), Some(f)) => c.predict(f, rec.shape.kind()),
+                _ => fallback,
+            })
+            .collect(),
+    };
+    let mut class_checked = [0, 0];
+    for ((c, label), f) in classes.iter().zip(&rec.class).zip(&features) {
+        if let (Some(label), Some(_), ClassSource::Image) = (label, f, class_source) {
+            class_checked[0] += 1;
+            class_checked[1] += (c == label) as usize;
+        }
+    }
+    let contact_disagreements = contact
+        .iter()
+        .zip(&rec.contact)
+        .filter(|(a, b)| a != b)
+        .count();
     Ok(Perceived {
         contact,
         features,
         classes,
+        class_checked,
+        contact_disagreements,
     })
 }
 

@@ -295,7 +295,8 @@ impl TactileSource for LearntTactile {
 }
 
 /// One frame of the streaming API: the tactile image, the measured sensor pose, a timestamp,
-/// and optionally the contact class (the shape's default class otherwise).
+/// and optionally the contact class (else the model's class from the image, else the shape's
+/// default class).
 #[derive(Clone, Copy, Debug)]
 pub struct TouchFrame<'a> {
     /// Tactile image.
@@ -329,6 +330,7 @@ pub struct TouchTracker {
     contact: ContactPerception,
     tactile: LearntTactile,
     class: ContactClass,
+    shape: touchtrack_geometry::ShapeKind,
 }
 
 impl TouchTracker {
@@ -349,6 +351,7 @@ impl TouchTracker {
             contact: ContactPerception::for_shape(&shape),
             tactile: LearntTactile::new(model),
             class: default_class(&shape),
+            shape: shape.kind(),
         })
     }
 
@@ -385,7 +388,6 @@ impl TouchTracker {
         self.tracker.check_frame(&tracker_frame)?;
         let contact = self.contact.observe(frame.image)?;
         let detected = Instant::now();
-        let class = frame.class.unwrap_or(self.class);
         let features = match (contact, self.contact.detector()) {
             (true, Some(d)) => Some(
                 self.tactile
@@ -395,6 +397,19 @@ impl TouchTracker {
                     .remove(0),
             ),
             _ => None,
+        };
+        // The class given, else the image's (the model's classifier), else the shape's.
+        let classifier = self
+            .tactile
+            .model
+            .transform
+            .config
+            .class_from_image
+            .as_ref();
+        let class = match (frame.class, classifier, &features) {
+            (Some(c), _, _) => c,
+            (None, Some(c), Some(f)) => c.predict(f, self.shape),
+            _ => self.class,
         };
         self.tactile.push(features, class);
         let featured = Instant::now();

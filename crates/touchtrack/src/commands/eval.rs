@@ -17,7 +17,7 @@ use touchtrack_geometry::ShapeKind;
 use touchtrack_learn::calibration::Calibration;
 use touchtrack_learn::model::TactileModel;
 use touchtrack_track::eval::{
-    perceive, run_sequence, shape_name, summarize, Mode, SequenceRun, TactileSigma,
+    perceive, run_sequence, shape_name, summarize, ClassSource, Mode, SequenceRun, TactileSigma,
 };
 use touchtrack_track::eval::{FrameFigures, FrameTimes};
 use touchtrack_track::tactile_calibration::calibration_by_shape;
@@ -167,6 +167,11 @@ pub struct RunOptions {
     /// The gel pusher's contact physics.
     #[arg(long, value_enum, default_value = "sticking")]
     pub physics: GelPhysics,
+    /// Where each frame's contact class comes from: the image (the model's classifier, where
+    /// validation chose one; the shape's default class otherwise) or the recording's labels
+    /// (ground truth, for comparison).
+    #[arg(long = "class", value_enum, default_value = "image")]
+    pub class_source: ClassSourceName,
     /// Pusher–object friction μ of `--physics sliding` (default: fitted per shape on the
     /// dataset's train split, from its poses).
     #[arg(long, allow_negative_numbers = true)]
@@ -334,6 +339,9 @@ pub struct Selection {
     /// The learnt mode's per-frame wall time, all recordings timed and per shape (filled by
     /// [`run_modes`] when the learnt mode ran on recordings whose images decide contact).
     pub frame_timing: Option<(FrameFigures, BTreeMap<String, FrameFigures>)>,
+    /// Inferred class and contact against the recordings', per shape (filled by
+    /// [`run_modes`]).
+    pub perception: BTreeMap<String, PerceptionCheck>,
 }
 
 /// The recordings of `opts.split` under `opts.protocol`, at most `opts.max_sequences` per
@@ -413,6 +421,7 @@ pub fn select_recordings(opts: &RunOptions) -> Result<Selection> {
         warnings: Vec::new(),
         failed: Vec::new(),
         friction: BTreeMap::new(),
+        perception: BTreeMap::new(),
         params: None,
         frame_timing: None,
     })
@@ -712,11 +721,14 @@ pub fn prepare(opts: &RunOptions, modes: &[Mode]) -> Result<Prepared> {
     }
     let seqs = &selection.recordings;
     let pb = progress_bar(seqs.len() as u64, "perceive", opts.json)?;
-    let use_model = modes.contains(&Mode::Learnt);
+    // The const mode needs the class per frame too, and the class comes from the image.
+    let use_model = modes.iter().any(|m| m.needs_model());
+    let class_source = ClassSource::from(opts.class_source);
     let perceived: Vec<std::result::Result<_, String>> = seqs
         .par_iter()
         .map(|s| {
-            let p = perceive(s, if use_model { model.as_deref() } else { None });
+            let model = if use_model { model.as_deref() } else { None };
+            let p = perceive(s, model, class_source);
             pb.inc(1);
             p.map_err(|e| e.to_string())
         })
@@ -912,6 +924,7 @@ pub fn run_modes(opts: &RunOptions, modes: &[Mode]) -> Result<(Vec<SequenceRun>,
         ..
     } = prepared;
     let (runs, perceived) = keep_scored(&mut selection, perceived, results)?;
+    selection.perception = perception_checks(&selection.recordings, &perceived);
     selection.frame_timing = timing;
     selection.params = fitted;
     if let (Some(m), true) = (model.as_deref(), modes.contains(&Mode::Learnt)) {
@@ -985,6 +998,66 @@ fn keep_scored(
         .filter_map(|(_, r)| r.ok())
         .collect();
     Ok((runs, kept_perceived))
+}
+
+/// `--class` on the command line.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum ClassSourceName {
+    /// From the image.
+    Image,
+    /// The recording's labels.
+    Labels,
+}
+
+impl From<ClassSourceName> for ClassSource {
+    fn from(c: ClassSourceName) -> ClassSource {
+        match c {
+            ClassSourceName::Image => ClassSource::Image,
+            ClassSourceName::Labels => ClassSource::Labels,
+        }
+    }
+}
+
+/// What perception inferred against what the recordings say, per shape: scores only.
+#[derive(Clone, Debug, Default, serde::Serialize)]
+pub struct PerceptionCheck {
+    /// Contact frames whose class was inferred where a label exists.
+    pub class_frames: usize,
+    /// The share of them whose inferred class is the label.
+    pub class_agreement: f64,
+    /// Frames.
+    pub frames: usize,
+    /// The share whose detected contact differs from the recording's contact flag.
+    pub contact_disagreement: f64,
+}
+
+/// [`PerceptionCheck`] per shape of the kept recordings.
+fn perception_checks(
+    recordings: &[Recording],
+    perceived: &[touchtrack_track::eval::Perceived],
+) -> BTreeMap<String, PerceptionCheck> {
+    let mut sums: BTreeMap<String, [usize; 4]> = BTreeMap::new();
+    for (r, p) in recordings.iter().zip(perceived) {
+        let e = sums
+            .entry(shape_name(r.shape.kind()).to_string())
+            .or_default();
+        e[0] += p.class_checked[0];
+        e[1] += p.class_checked[1];
+        e[2] += r.len();
+        e[3] += p.contact_disagreements;
+    }
+    let share = |a: usize, b: usize| if b == 0 { 0.0 } else { a as f64 / b as f64 };
+    sums.into_iter()
+        .map(|(k, [n, agree, frames, differ])| {
+            let check = PerceptionCheck {
+                class_frames: n,
+                class_agreement: share(agree, n),
+                frames,
+                contact_disagreement: share(differ, frames),
+            };
+            (k, check)
+        })
+        .collect()
 }
 
 /// Tracking modes on the command line.
@@ -1088,6 +1161,13 @@ pub struct EvalMetrics {
     pub physics: GelPhysics,
     /// The sliding contact's μ per shape (empty with sticking physics).
     pub friction: BTreeMap<String, f64>,
+    /// Where each frame's contact class came from (`image`: what a robot has; `labels`: the
+    /// recordings' ground truth).
+    pub class_source: ClassSource,
+    /// Inferred class and detected contact against the recordings' labels and contact, per
+    /// shape: the labels score perception here, they decide nothing with `class_source`
+    /// `image`.
+    pub perception_check: BTreeMap<String, PerceptionCheck>,
     /// The robust loss on the pushing, SDF and tactile factors.
     pub robust: String,
     /// Those recordings, with their error.
@@ -1146,6 +1226,8 @@ pub fn metrics_json(runs: &[SequenceRun], selection: &Selection, opts: &RunOptio
         n_failed: selection.failed.len(),
         physics: opts.physics,
         friction: selection.friction.clone(),
+        class_source: opts.class_source.into(),
+        perception_check: selection.perception.clone(),
         robust: opts.robust.loss().name().to_string(),
         failed: selection.failed.clone(),
         params_file: opts
@@ -1276,6 +1358,31 @@ pub fn print_table(metrics: &EvalMetrics) {
         println!(
             "  in contact by stage, median/p99 ms: {}",
             stages.join(", ")
+        );
+    }
+    let checks: Vec<String> = metrics
+        .perception_check
+        .iter()
+        .map(|(k, c)| {
+            let class = match c.class_frames {
+                0 => String::new(),
+                n => format!(
+                    "class right on {:.1}% of {n} frames, ",
+                    100.0 * c.class_agreement
+                ),
+            };
+            let contact = 100.0 * c.contact_disagreement;
+            format!("{k}: {class}contact differs on {contact:.1}%")
+        })
+        .collect();
+    if !checks.is_empty() {
+        let source = match metrics.class_source {
+            ClassSource::Image => "class from the image",
+            ClassSource::Labels => "class from the labels",
+        };
+        println!(
+            "perception against the labels ({source}; labels only score): {}",
+            checks.join("; ")
         );
     }
     let flagged = flagged_streams(metrics);

@@ -108,7 +108,7 @@ window.addEventListener('load', function () {{
         physics = esc(&physics_text(metrics)),
         seqs = metrics.sequences,
         rows = rows,
-        flagged = flagged_html(metrics),
+        flagged = flagged_html(metrics) + &perception_html(metrics),
         frames = frame_timing_html(metrics),
         med = metrics.summary.runtime_ms_median,
         p99 = metrics.summary.runtime_ms_p99,
@@ -225,6 +225,39 @@ fn physics_text(metrics: &EvalMetrics) -> String {
         false => format!("sliding (μ {})", mu.join(", ")),
     };
     format!("{model}, robust loss {}", metrics.robust)
+}
+
+/// Where the contact class came from, and how perception compares with the labels.
+fn perception_html(metrics: &EvalMetrics) -> String {
+    let per_shape: Vec<String> = metrics
+        .perception_check
+        .iter()
+        .map(|(k, c)| {
+            let class = match c.class_frames {
+                0 => String::new(),
+                n => format!(
+                    "class right on {:.1}% of {n} frames, ",
+                    100.0 * c.class_agreement
+                ),
+            };
+            format!(
+                "{k}: {class}detected contact differs on {:.1}%",
+                100.0 * c.contact_disagreement
+            )
+        })
+        .collect();
+    let source = match metrics.class_source {
+        touchtrack_track::eval::ClassSource::Image => {
+            "The contact class comes from the image (the model's classifier where validation chose one, else the shape's default class) and contact from the detector: ground-truth labels are used for scoring only"
+        }
+        touchtrack_track::eval::ClassSource::Labels => {
+            "The contact class comes from the recordings' labels (ground truth, <code>--class labels</code>): a comparison, not what a robot has"
+        }
+    };
+    format!(
+        "<p>{source}. Against the labels: {}.</p>\n",
+        esc(&per_shape.join("; "))
+    )
 }
 
 /// Where the tactile check flagged the stream, as a paragraph (empty when nowhere).
