@@ -173,8 +173,8 @@ fn demo_runs_the_whole_pipeline_and_is_deterministic() {
     assert!(!v.to_string().contains(".tmp-"), "a staging path leaked");
     let html = std::fs::read_to_string(d.join("a/report/report.html")).unwrap();
     assert!(html.contains("realistic world"));
-    // Four tracking plots and the tactile σ's reliability diagram.
-    assert_eq!(html.matches("src=\"data:image/png;base64,").count(), 5);
+    // Four tracking plots, the tactile σ's reliability diagram and the per-frame stages.
+    assert_eq!(html.matches("src=\"data:image/png;base64,").count(), 6);
     // The default transform network reports its own σ, calibrated per shape on the test pairs.
     assert!(v["transform"]["uncertainty"]["temperature"].is_array());
     for shape in ["disc", "rect", "ellip"] {

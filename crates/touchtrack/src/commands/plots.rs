@@ -730,3 +730,89 @@ pub(crate) fn reliability_plot(
         Ok(())
     })
 }
+
+/// The per-frame wall time of a contact frame, image to pose, stacked by stage (medians over
+/// contact frames), one bar per shape and one for all.
+pub(crate) fn frame_stages_plot(
+    all: &touchtrack_track::eval::FrameFigures,
+    by_shape: &std::collections::BTreeMap<String, touchtrack_track::eval::FrameFigures>,
+) -> Result<Vec<u8>> {
+    const STAGES: [(&str, &str, RGBColor); 6] = [
+        ("contact", "contact detection", RGBColor(148, 103, 189)),
+        ("features", "features", RGBColor(255, 127, 14)),
+        ("factors", "network + factors", RGBColor(44, 160, 44)),
+        ("shadow", "consistency check", RGBColor(140, 86, 75)),
+        ("update", "iSAM2 update", RGBColor(31, 119, 180)),
+        ("finish", "estimate", RGBColor(127, 127, 127)),
+    ];
+    let bars: Vec<(&str, &touchtrack_track::eval::FrameFigures)> = by_shape
+        .iter()
+        .map(|(k, f)| (k.as_str(), f))
+        .chain([("all", all)])
+        .collect();
+    let stage = |f: &touchtrack_track::eval::FrameFigures, k: &str| {
+        f.stages_ms_contact.get(k).map_or(0.0, |v| v[0])
+    };
+    let top = bars
+        .iter()
+        .map(|(_, f)| STAGES.iter().map(|(k, _, _)| stage(f, k)).sum::<f64>())
+        .fold(1e-3, f64::max)
+        * 2.0;
+    render((720, 340), |root| {
+        let mut chart = ChartBuilder::on(&root)
+            .caption(
+                "contact frame, image to pose: median ms by stage",
+                ("sans-serif", 15),
+            )
+            .margin(10)
+            .x_label_area_size(28)
+            .y_label_area_size(52)
+            .build_cartesian_2d(0f64..bars.len() as f64, 0f64..top)
+            .map_err(pe)?;
+        let names: Vec<String> = bars.iter().map(|(k, _)| k.to_string()).collect();
+        chart
+            .configure_mesh()
+            .disable_x_mesh()
+            .x_labels(bars.len() * 2 + 1)
+            .x_label_formatter(&|x| {
+                let i = x.floor() as usize;
+                match (x - x.floor() - 0.5).abs() < 0.01 && i < names.len() {
+                    true => names[i].clone(),
+                    false => String::new(),
+                }
+            })
+            .y_desc("ms")
+            .draw()
+            .map_err(pe)?;
+        for (k, label, colour) in STAGES {
+            let rects = bars.iter().enumerate().map(|(i, (_, f))| {
+                let below: f64 = STAGES
+                    .iter()
+                    .take_while(|(s, _, _)| *s != k)
+                    .map(|(s, _, _)| stage(f, s))
+                    .sum();
+                let x = i as f64;
+                Rectangle::new(
+                    [(x + 0.2, below), (x + 0.8, below + stage(f, k))],
+                    colour.filled(),
+                )
+            });
+            chart
+                .draw_series(rects)
+                .map_err(pe)?
+                .label(label)
+                .legend(move |(x, y)| {
+                    Rectangle::new([(x, y - 5), (x + 12, y + 5)], colour.filled())
+                });
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperRight)
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 12))
+            .draw()
+            .map_err(pe)?;
+        Ok(())
+    })
+}

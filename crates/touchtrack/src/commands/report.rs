@@ -4,7 +4,8 @@
 
 use crate::commands::eval::{EvalMetrics, ScoredRecording, METRICS_DOC};
 use crate::commands::plots::{
-    error_over_time_plot, final_error_plot, reliability_plot, runtime_plot, trajectory_plot,
+    error_over_time_plot, final_error_plot, frame_stages_plot, reliability_plot, runtime_plot,
+    trajectory_plot,
 };
 use anyhow::{Context, Result};
 use base64::Engine;
@@ -178,6 +179,13 @@ pub fn write_report(
             "reliability.png",
             "Reliability of the tactile model's σ on the scored pairs: observed fraction of errors inside each central Gaussian interval vs the expected fraction, per shape (diagonal: perfect calibration)",
             reliability_plot(&metrics.tactile_calibration)?,
+        ));
+    }
+    if let Some(all) = &metrics.frame_timing {
+        plots.push((
+            "frame_stages.png",
+            "Per contact frame, image to pose (learnt mode, one thread): median ms of each stage, stacked, per shape",
+            frame_stages_plot(all, &metrics.frame_timing_by_shape)?,
         ));
     }
     let page = html(metrics, &plots);
