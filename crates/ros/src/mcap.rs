@@ -25,6 +25,15 @@ const OP_DATA_END: u8 = 0x0F;
 /// few MB; a length beyond this is a corrupt file, not a record.
 pub const MAX_RECORD_BYTES: u64 = 1 << 30;
 
+/// How a channel's messages are serialised.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum MessageEncoding {
+    /// ROS 2 CDR, schemas in `ros2msg`.
+    Cdr,
+    /// ROS 1 serialisation, schemas in `ros1msg`.
+    Ros1,
+}
+
 /// A schema: how a channel's messages are defined.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct Schema {
@@ -371,13 +380,34 @@ impl<W: Write> McapWriter<W> {
         schema_name: &str,
         definition: &str,
     ) -> std::io::Result<u16> {
-        let schema_id = match self.schemas.iter().find(|s| s.name == schema_name) {
+        self.add_channel_encoded(topic, schema_name, definition, MessageEncoding::Cdr)
+    }
+
+    /// [`McapWriter::add_channel`] with the messages in `encoding`: `ros1` channels carry a
+    /// `ros1msg` schema (the definition as a ROS 1 bag's connection header holds it) and
+    /// ROS 1-serialised messages, as `mcap convert` writes a ROS 1 bag.
+    pub fn add_channel_encoded(
+        &mut self,
+        topic: &str,
+        schema_name: &str,
+        definition: &str,
+        encoding: MessageEncoding,
+    ) -> std::io::Result<u16> {
+        let (schema_encoding, message_encoding) = match encoding {
+            MessageEncoding::Cdr => ("ros2msg", "cdr"),
+            MessageEncoding::Ros1 => ("ros1msg", "ros1"),
+        };
+        let found = self
+            .schemas
+            .iter()
+            .find(|s| s.name == schema_name && s.encoding == schema_encoding);
+        let schema_id = match found {
             Some(s) => s.id,
             None => {
                 let s = Schema {
                     id: self.schemas.len() as u16 + 1,
                     name: schema_name.into(),
-                    encoding: "ros2msg".into(),
+                    encoding: schema_encoding.into(),
                     data: definition.as_bytes().to_vec(),
                 };
                 self.record(OP_SCHEMA, &Self::schema_record(&s))?;
@@ -390,7 +420,7 @@ impl<W: Write> McapWriter<W> {
             id: self.channels.len() as u16 + 1,
             schema_id,
             topic: topic.into(),
-            message_encoding: "cdr".into(),
+            message_encoding: message_encoding.into(),
         };
         self.record(OP_CHANNEL, &Self::channel_record(&ch))?;
         let id = ch.id;

@@ -110,9 +110,10 @@ impl Mapping {
 /// Which topic is which stream.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Topics {
-    /// The object's pose (motion capture).
+    /// The object's pose (motion capture): a pose topic, or `tf:FRAME` — that frame's
+    /// transforms on `/tf` (motion capture that publishes its bodies as transforms).
     pub object: String,
-    /// The pusher tip's pose (robot kinematics).
+    /// The pusher tip's pose (robot kinematics), as `object`.
     pub tip: String,
     /// The force/torque at the probe.
     pub wrench: Option<String>,
@@ -199,10 +200,11 @@ fn planar(ty: &str, v: &Value) -> Option<Pose2> {
     ))
 }
 
-/// One topic's channel: its message type and definitions.
+/// One topic's channel: its message type, definitions and serialisation.
 struct Decoding {
     ty: String,
     defs: Definitions,
+    ros1: bool,
 }
 
 /// One decoded message of a wanted topic.
@@ -239,35 +241,37 @@ fn mcap_messages(
                 if !wanted.contains(&c.topic.as_str()) {
                     continue;
                 }
-                if c.message_encoding != "cdr" {
-                    return Err(content(format!(
-                        "topic {} is {:?}-encoded: only ROS 2 CDR messages are read",
-                        c.topic, c.message_encoding
-                    )));
-                }
                 let (name, encoding, data) = schemas.get(&c.schema_id).ok_or_else(|| {
                     content(format!(
                         "topic {} names schema {}, which the file does not have",
                         c.topic, c.schema_id
                     ))
                 })?;
-                if encoding != "ros2msg" {
-                    return Err(content(format!(
-                        "topic {}: schema encoding {encoding:?} (only ros2msg is read)",
-                        c.topic
-                    )));
-                }
+                // ROS 2 (CDR, ros2msg) and ROS 1 (ros1, ros1msg: a converted bag).
+                let ros1 = match (c.message_encoding.as_str(), encoding.as_str()) {
+                    ("cdr", "ros2msg") => false,
+                    ("ros1", "ros1msg") => true,
+                    (m, e) => {
+                        return Err(content(format!(
+                            "topic {}: {m:?} messages with a {e:?} schema (read: cdr with ros2msg, ros1 with ros1msg)",
+                            c.topic
+                        )))
+                    }
+                };
                 let defs = Definitions::parse(name, &String::from_utf8_lossy(data))
                     .map_err(|e| content(format!("topic {}: {e}", c.topic)))?;
                 let ty = normalise(name);
-                channels.insert(c.id, (c.topic, Decoding { ty, defs }));
+                channels.insert(c.id, (c.topic, Decoding { ty, defs, ros1 }));
             }
             Item::Message(m) => {
                 let Some((topic, d)) = channels.get(&m.channel_id) else {
                     continue;
                 };
-                let value =
-                    decode(&d.defs, &m.data).map_err(|e| content(format!("topic {topic}: {e}")))?;
+                let value = match d.ros1 {
+                    true => decode_ros1(&d.defs, &m.data),
+                    false => decode(&d.defs, &m.data),
+                }
+                .map_err(|e| content(format!("topic {topic}: {e}")))?;
                 each(Decoded {
                     topic: topic.clone(),
                     ty: d.ty.clone(),
@@ -305,7 +309,8 @@ fn bag_messages(
                 let defs = Definitions::parse(&c.ty, &c.definition)
                     .map_err(|e| content(format!("topic {}: {e}", c.topic)))?;
                 let ty = normalise(&c.ty);
-                connections.insert(c.id, (c.topic, Decoding { ty, defs }));
+                let ros1 = true;
+                connections.insert(c.id, (c.topic, Decoding { ty, defs, ros1 }));
             }
             BagItem::Message {
                 connection,
@@ -331,18 +336,24 @@ fn bag_messages(
 
 /// Reads the push log of `path` (MCAP, or a ROS 1 bag by its `.bag` extension) from the
 /// streams `topics` names.
-pub fn read_push_log(path: &Path, topics: &Topics) -> Result<McapPushLog, RosError> {
+pub fn read_push_log<'a>(path: &Path, topics: &'a Topics) -> Result<McapPushLog, RosError> {
     let content = |problem: String| RosError::Content {
         path: path.to_path_buf(),
         problem,
     };
-    let wanted: Vec<&str> = [Some(&topics.object), Some(&topics.tip)]
+    // A pose stream named `tf:FRAME` is read from /tf.
+    let source = |t: &'a str| if tf_child(t).is_some() { TF } else { t };
+    let mut wanted: Vec<&str> = [Some(&topics.object), Some(&topics.tip)]
         .into_iter()
         .chain([topics.wrench.as_ref(), topics.contact.as_ref()])
         .flatten()
-        .map(String::as_str)
+        .map(|t| source(t.as_str()))
         .chain([TF_STATIC])
         .collect();
+    let both_on_tf = wanted[0] == TF && wanted[1] == TF;
+    if both_on_tf {
+        wanted.remove(1);
+    }
     let is_bag = path.extension().is_some_and(|x| x == "bag");
     let mut log = PushLog {
         path: path.to_path_buf(),
@@ -361,11 +372,16 @@ pub fn read_push_log(path: &Path, topics: &Topics) -> Result<McapPushLog, RosErr
     let mut receive_time_used: BTreeMap<String, usize> = BTreeMap::new();
     let mut tf = StaticTf::default();
     let mut frames: [Option<String>; 2] = [None, None];
+    let mut tf_children: std::collections::BTreeSet<String> = Default::default();
     let mut each = |m: Decoded| -> Result<(), RosError> {
         let (topic, v) = (&m.topic, &m.value);
         if topic == TF_STATIC {
             tf.add(v);
             return Ok(());
+        }
+        if topic == TF {
+            return poses_from_tf(v, topics, &mut log, &mut frames, &mut tf_children)
+                .map_err(content);
         }
         if let Some(Value::String(f)) = v.get("header.frame_id") {
             let k = if *topic == topics.object { 0 } else { 1 };
@@ -425,12 +441,28 @@ pub fn read_push_log(path: &Path, topics: &Topics) -> Result<McapPushLog, RosErr
         true => bag_messages(path, &wanted, &mut each)?,
         false => mcap_messages(path, &wanted, &mut each)?,
     };
-    let needed = if topics.required { wanted.len() - 1 } else { 2 };
+    let needed = match topics.required {
+        true => wanted.len() - 1,
+        false => 2 - both_on_tf as usize,
+    };
     for topic in &wanted[..needed] {
         if !seen_topics.iter().any(|t| t == topic) {
             return Err(content(format!(
                 "has no topic {topic} (topics: {})",
                 seen_topics.join(", ")
+            )));
+        }
+    }
+    for (stream, poses) in [(&topics.object, &log.object_pose), (&topics.tip, &log.tip)] {
+        if let (Some(frame), true) = (tf_child(stream), poses.is_empty()) {
+            let seen: Vec<&str> = tf_children.iter().map(String::as_str).collect();
+            return Err(content(format!(
+                "{TF} has no transform to frame {frame:?} (its child frames: {})",
+                if seen.is_empty() {
+                    "none".to_string()
+                } else {
+                    seen.join(", ")
+                }
             )));
         }
     }
@@ -475,6 +507,53 @@ pub fn read_push_log(path: &Path, topics: &Topics) -> Result<McapPushLog, RosErr
 
 /// The topic of static transforms (`tf2_msgs/TFMessage`).
 pub const TF_STATIC: &str = "/tf_static";
+/// The topic of time-varying transforms (`tf2_msgs/TFMessage`).
+pub const TF: &str = "/tf";
+
+/// The frame a pose stream named `tf:FRAME` follows.
+fn tf_child(topic: &str) -> Option<&str> {
+    topic.strip_prefix("tf:").filter(|f| !f.is_empty())
+}
+
+/// The object's and the tip's poses in one `/tf` message: the transforms whose child frame a
+/// `tf:FRAME` stream names, stamped by their own headers; their parent frame is the stream's.
+fn poses_from_tf(
+    v: &Value,
+    topics: &Topics,
+    log: &mut PushLog,
+    frames: &mut [Option<String>; 2],
+    children: &mut std::collections::BTreeSet<String>,
+) -> Result<(), String> {
+    let Some(Value::Array(ts)) = v.get("transforms") else {
+        return Err("a /tf message without transforms (expected tf2_msgs/TFMessage)".into());
+    };
+    for t in ts {
+        let Some(Value::String(child)) = t.get("child_frame_id") else {
+            continue;
+        };
+        let child = child.trim_start_matches('/');
+        if !children.contains(child) {
+            children.insert(child.to_string());
+        }
+        for (k, stream) in [&topics.object, &topics.tip].into_iter().enumerate() {
+            if tf_child(stream).map(|f| f.trim_start_matches('/')) != Some(child) {
+                continue;
+            }
+            let p = planar("geometry_msgs/TransformStamped", t)
+                .ok_or_else(|| format!("/tf: the transform to {child:?} has no planar pose"))?;
+            let time =
+                stamp(t).ok_or_else(|| format!("/tf: the transform to {child:?} has no stamp"))?;
+            match k {
+                0 => log.object_pose.push((time, p)),
+                _ => log.tip.push((time, p)),
+            }
+            if let (None, Some(Value::String(parent))) = (&frames[k], t.get("header.frame_id")) {
+                frames[k] = Some(parent.clone());
+            }
+        }
+    }
+    Ok(())
+}
 
 /// The static transform tree of a recording, planar: `parent → child` edges.
 #[derive(Clone, Debug, Default)]
@@ -722,47 +801,81 @@ fn ros1_f64s(buf: &mut Vec<u8>, v: &[f64]) {
     }
 }
 
+/// Where ROS 1-serialised messages go: a bag's connections or an MCAP's `ros1` channels.
+trait Ros1Sink {
+    fn connection(&mut self, topic: &str, ty: &str, definition: &str) -> std::io::Result<u32>;
+    fn message(&mut self, connection: u32, time: f64, data: &[u8]) -> std::io::Result<()>;
+}
+
+impl<W: std::io::Write + std::io::Seek> Ros1Sink for crate::bag::BagWriter<W> {
+    fn connection(&mut self, topic: &str, ty: &str, definition: &str) -> std::io::Result<u32> {
+        Ok(self.add_connection(topic, ty, definition))
+    }
+    fn message(&mut self, connection: u32, time: f64, data: &[u8]) -> std::io::Result<()> {
+        self.write(connection, time, data)
+    }
+}
+
+impl<W: std::io::Write> Ros1Sink for crate::mcap::McapWriter<W> {
+    fn connection(&mut self, topic: &str, ty: &str, definition: &str) -> std::io::Result<u32> {
+        let encoding = crate::mcap::MessageEncoding::Ros1;
+        Ok(self.add_channel_encoded(topic, ty, definition, encoding)? as u32)
+    }
+    fn message(&mut self, connection: u32, time: f64, data: &[u8]) -> std::io::Result<()> {
+        self.write(connection as u16, crate::cdr::nanos(time), data)
+    }
+}
+
 /// Writes `log` as a ROS 1 bag (uncompressed) with the topics of [`Topics::written`].
 pub fn write_push_log_bag(path: &Path, log: &PushLog) -> Result<(), RosError> {
-    crate::bag::write_bag(path, |w| {
-        let object = w.add_connection(
-            "/object/pose",
-            "geometry_msgs/PoseStamped",
-            ROS1_POSE_STAMPED,
-        );
-        let tip = w.add_connection("/tip/pose", "geometry_msgs/PoseStamped", ROS1_POSE_STAMPED);
-        let pose = |seq: usize, t: f64, p: &Pose2| {
+    crate::bag::write_bag(path, |w| write_ros1_messages(w, log))
+}
+
+/// Writes `log` as an MCAP of ROS 1 messages (`ros1` channels, `ros1msg` schemas: what
+/// `mcap convert` makes of a ROS 1 bag), topics as [`Topics::written`], atomically.
+pub fn write_push_log_mcap_ros1(path: &Path, log: &PushLog) -> Result<(), RosError> {
+    crate::mcap::write_mcap(path, |w| write_ros1_messages(w, log))
+}
+
+/// The push log's streams as ROS 1 messages on the topics of [`Topics::written`].
+fn write_ros1_messages(w: &mut dyn Ros1Sink, log: &PushLog) -> std::io::Result<()> {
+    let object = w.connection(
+        "/object/pose",
+        "geometry_msgs/PoseStamped",
+        ROS1_POSE_STAMPED,
+    )?;
+    let tip = w.connection("/tip/pose", "geometry_msgs/PoseStamped", ROS1_POSE_STAMPED)?;
+    let pose = |seq: usize, t: f64, p: &Pose2| {
+        let mut b = Vec::new();
+        ros1_header(&mut b, seq as u32, t, "world");
+        let (s, c) = (0.5 * p.theta).sin_cos();
+        ros1_f64s(&mut b, &[p.x, p.y, 0.0, 0.0, 0.0, s, c]);
+        b
+    };
+    for (k, (t, p)) in log.object_pose.iter().enumerate() {
+        w.message(object, *t, &pose(k, *t, p))?;
+    }
+    for (k, (t, p)) in log.tip.iter().enumerate() {
+        w.message(tip, *t, &pose(k, *t, p))?;
+    }
+    if !log.wrench.is_empty() {
+        let ft = w.connection(
+            "/ft/wrench",
+            "geometry_msgs/WrenchStamped",
+            ROS1_WRENCH_STAMPED,
+        )?;
+        for (k, (t, f)) in log.wrench.iter().enumerate() {
             let mut b = Vec::new();
-            ros1_header(&mut b, seq as u32, t, "world");
-            let (s, c) = (0.5 * p.theta).sin_cos();
-            ros1_f64s(&mut b, &[p.x, p.y, 0.0, 0.0, 0.0, s, c]);
-            b
-        };
-        for (k, (t, p)) in log.object_pose.iter().enumerate() {
-            w.write(object, *t, &pose(k, *t, p))?;
+            ros1_header(&mut b, k as u32, *t, "probe");
+            ros1_f64s(&mut b, &[f[0], f[1], 0.0, 0.0, 0.0, f[2]]);
+            w.message(ft, *t, &b)?;
         }
-        for (k, (t, p)) in log.tip.iter().enumerate() {
-            w.write(tip, *t, &pose(k, *t, p))?;
+    }
+    if let Some(c) = &log.contact {
+        let ch = w.connection("/contact", "std_msgs/Bool", "bool data\n")?;
+        for (t, flag) in c {
+            w.message(ch, *t, &[*flag as u8])?;
         }
-        if !log.wrench.is_empty() {
-            let ft = w.add_connection(
-                "/ft/wrench",
-                "geometry_msgs/WrenchStamped",
-                ROS1_WRENCH_STAMPED,
-            );
-            for (k, (t, f)) in log.wrench.iter().enumerate() {
-                let mut b = Vec::new();
-                ros1_header(&mut b, k as u32, *t, "probe");
-                ros1_f64s(&mut b, &[f[0], f[1], 0.0, 0.0, 0.0, f[2]]);
-                w.write(ft, *t, &b)?;
-            }
-        }
-        if let Some(c) = &log.contact {
-            let ch = w.add_connection("/contact", "std_msgs/Bool", "bool data\n");
-            for (t, flag) in c {
-                w.write(ch, *t, &[*flag as u8])?;
-            }
-        }
-        Ok(())
-    })
+    }
+    Ok(())
 }

@@ -93,8 +93,20 @@ fn an_mcap_push_tracks_as_its_json_and_the_estimate_goes_out_as_mcap() {
             .unwrap()
             .log;
         assert_eq!(bag_log.format, touchtrack_data::PushLogFormat::RosBag);
+        // The same push as an MCAP of ROS 1 messages (what `mcap convert` makes of a bag).
+        let ros1 = d.join(format!("ros1_{k}.mcap"));
+        touchtrack_ros::pushlog::write_push_log_mcap_ros1(&ros1, &json_log).unwrap();
+        let mut r = McapReader::open(&ros1).unwrap();
+        while let Some(item) = r.next_item().unwrap() {
+            match item {
+                Item::Channel(c) => assert_eq!(c.message_encoding, "ros1"),
+                Item::Schema(s) => assert_eq!(s.encoding, "ros1msg"),
+                Item::Message(_) => {}
+            }
+        }
+        let ros1_log = read_push_log(&ros1, &Topics::written()).unwrap().log;
         let ra = touchtrack_track::pushlog::track_log(&json_log, &opts).unwrap();
-        for other in [&mcap_log, &bag_log] {
+        for other in [&mcap_log, &bag_log, &ros1_log] {
             let rb = touchtrack_track::pushlog::track_log(other, &opts).unwrap();
             for (ta, tb) in ra.trajectories.iter().zip(&rb.trajectories) {
                 assert_eq!(ta.len(), tb.len());
@@ -372,12 +384,25 @@ MSG: geometry_msgs/Quaternion\nfloat64 x\nfloat64 y\nfloat64 z\nfloat64 w\n";
     let pose_def = format!("Header header\ngeometry_msgs/Pose pose\n{defs}");
     let object = bag.add_connection("/vicon/block", "geometry_msgs/PoseStamped", &pose_def);
     let tip = bag.add_connection("/tip", "geometry_msgs/PoseStamped", &pose_def);
-    let mut b = 1u32.to_le_bytes().to_vec();
-    header(&mut b, 0, sim.log.tip[0].0, "world");
-    b.extend(5u32.to_le_bytes());
-    b.extend(b"vicon");
-    pose7(&mut b, &world_to_vicon);
+    let tf_def = format!("geometry_msgs/TransformStamped[] transforms\n================================================================================\nMSG: geometry_msgs/TransformStamped\nHeader header\nstring child_frame_id\nTransform transform\n{defs}");
+    let moving = bag.add_connection("/tf", "tf2_msgs/TFMessage", &tf_def);
+    // One transform in a TFMessage: `parent → child` at `t`.
+    let transform = |seq: u32, t: f64, parent: &str, child: &str, p: &Pose2| {
+        let mut b = 1u32.to_le_bytes().to_vec();
+        header(&mut b, seq, t, parent);
+        b.extend((child.len() as u32).to_le_bytes());
+        b.extend(child.as_bytes());
+        pose7(&mut b, p);
+        b
+    };
+    let b = transform(0, sim.log.tip[0].0, "world", "vicon", &world_to_vicon);
     bag.write(tf, sim.log.tip[0].0, &b)?;
+    // The block also as motion capture publishes bodies: on /tf, beside another body.
+    for (k, (t, p)) in sim.log.object_pose.iter().enumerate() {
+        let in_vicon = world_to_vicon.inverse().compose(p);
+        bag.write(moving, *t, &transform(k as u32, *t, "vicon", "wand", &Pose2::identity()))?;
+        bag.write(moving, *t, &transform(k as u32, *t, "vicon", "block", &in_vicon))?;
+    }
     for (k, (t, p)) in sim.log.object_pose.iter().enumerate() {
         let mut b = Vec::new();
         header(&mut b, k as u32, *t, "vicon");
@@ -406,6 +431,25 @@ MSG: geometry_msgs/Quaternion\nfloat64 x\nfloat64 y\nfloat64 z\nfloat64 w\n";
         read.notes.iter().any(|n| n.contains("/tf_static")),
         "{:?}",
         read.notes
+    );
+    // The same poses from /tf, brought into the robot frame by the same static chain.
+    let topics = Topics::parse("object=tf:block,tip=/tip").unwrap();
+    let from_tf = read_push_log(&d.join("rig.bag"), &topics).unwrap();
+    assert_eq!(from_tf.log.object_pose.len(), read.log.object_pose.len());
+    for ((ta, a), (tb, b)) in from_tf.log.object_pose.iter().zip(&read.log.object_pose) {
+        assert!((ta - tb).abs() < 1e-9, "stamps {ta} vs {tb}");
+        let close = (a.x - b.x).abs() < 1e-12 && (a.y - b.y).abs() < 1e-12;
+        assert!(close && (a.theta - b.theta).abs() < 1e-12, "{a:?} vs {b:?}");
+    }
+    let err = read_push_log(
+        &d.join("rig.bag"),
+        &Topics::parse("object=tf:nobody,tip=/tip").unwrap(),
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        err.contains("rig.bag") && err.contains("\"nobody\"") && err.contains("block, wand"),
+        "{err}"
     );
     std::fs::remove_dir_all(&d).ok();
 }
