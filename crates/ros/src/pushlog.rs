@@ -336,78 +336,150 @@ fn bag_messages(
 
 /// Reads the push log of `path` (MCAP, or a ROS 1 bag by its `.bag` extension) from the
 /// streams `topics` names.
-pub fn read_push_log<'a>(path: &Path, topics: &'a Topics) -> Result<McapPushLog, RosError> {
+pub fn read_push_log(path: &Path, topics: &Topics) -> Result<McapPushLog, RosError> {
     let content = |problem: String| RosError::Content {
         path: path.to_path_buf(),
         problem,
     };
-    // A pose stream named `tf:FRAME` is read from /tf.
-    let source = |t: &'a str| if tf_child(t).is_some() { TF } else { t };
-    let mut wanted: Vec<&str> = [Some(&topics.object), Some(&topics.tip)]
+    // 1. The topics to read (a `tf:FRAME` stream is read from /tf).
+    let (wanted, needed) = wanted_topics(topics);
+    // 2. Every message of them, decoded from the file's definitions, into the streams.
+    let is_bag = path.extension().is_some_and(|x| x == "bag");
+    let mut gathered = Gathered::new(path, topics, is_bag);
+    let mut each = |m: Decoded| gathered.take(m).map_err(content);
+    let seen_topics = match is_bag {
+        true => bag_messages(path, &wanted, &mut each)?,
+        false => mcap_messages(path, &wanted, &mut each)?,
+    };
+    // 3. Every stream it needs is there.
+    for topic in &wanted[..needed] {
+        if !seen_topics.iter().any(|t| t == topic) {
+            return Err(content(format!(
+                "has no topic {topic} (topics: {})",
+                seen_topics.join(", ")
+            )));
+        }
+    }
+    gathered.check_tf_streams().map_err(content)?;
+    // 4. Stamp order, the object in the tip's frame, and what was assumed.
+    let (log, notes) = gathered.finish();
+    touchtrack_data::check_push_log_streams(&log).map_err(content)?;
+    Ok(McapPushLog { log, notes })
+}
+
+/// The topics a log reads (`/tf_static` last) and how many of the first must be in the file.
+fn wanted_topics(topics: &Topics) -> (Vec<&str>, usize) {
+    fn source(t: &str) -> &str {
+        if tf_child(t).is_some() {
+            TF
+        } else {
+            t
+        }
+    }
+    let mut wanted: Vec<&str> = [&topics.object, &topics.tip]
         .into_iter()
-        .chain([topics.wrench.as_ref(), topics.contact.as_ref()])
-        .flatten()
-        .map(|t| source(t.as_str()))
+        .map(|t| source(t))
+        .chain(
+            [topics.wrench.as_ref(), topics.contact.as_ref()]
+                .into_iter()
+                .flatten()
+                .map(String::as_str),
+        )
         .chain([TF_STATIC])
         .collect();
     let both_on_tf = wanted[0] == TF && wanted[1] == TF;
     if both_on_tf {
         wanted.remove(1);
     }
-    let is_bag = path.extension().is_some_and(|x| x == "bag");
-    let mut log = PushLog {
-        path: path.to_path_buf(),
-        format: if is_bag {
-            PushLogFormat::RosBag
-        } else {
-            PushLogFormat::Mcap
-        },
-        object: None,
-        probe_radius: None,
-        tip: Vec::new(),
-        object_pose: Vec::new(),
-        wrench: Vec::new(),
-        contact: None,
+    let needed = match topics.required {
+        true => wanted.len() - 1,
+        false => 2 - both_on_tf as usize,
     };
-    let mut receive_time_used: BTreeMap<String, usize> = BTreeMap::new();
-    let mut tf = StaticTf::default();
-    let mut frames: [Option<String>; 2] = [None, None];
-    let mut tf_children: std::collections::BTreeSet<String> = Default::default();
-    let mut each = |m: Decoded| -> Result<(), RosError> {
+    (wanted, needed)
+}
+
+/// The streams of a recording as its messages arrive.
+struct Gathered<'a> {
+    topics: &'a Topics,
+    log: PushLog,
+    /// Messages per topic whose receive time stood in for a stamp.
+    receive_time_used: BTreeMap<String, usize>,
+    tf: StaticTf,
+    /// The object's and the tip's frames, from their first headers.
+    frames: [Option<String>; 2],
+    /// Child frames seen on /tf.
+    tf_children: std::collections::BTreeSet<String>,
+}
+
+impl<'a> Gathered<'a> {
+    fn new(path: &Path, topics: &'a Topics, is_bag: bool) -> Self {
+        let format = match is_bag {
+            true => PushLogFormat::RosBag,
+            false => PushLogFormat::Mcap,
+        };
+        Gathered {
+            topics,
+            log: PushLog {
+                path: path.to_path_buf(),
+                format,
+                object: None,
+                probe_radius: None,
+                tip: Vec::new(),
+                object_pose: Vec::new(),
+                wrench: Vec::new(),
+                contact: None,
+            },
+            receive_time_used: BTreeMap::new(),
+            tf: StaticTf::default(),
+            frames: [None, None],
+            tf_children: Default::default(),
+        }
+    }
+
+    /// One decoded message into its stream.
+    fn take(&mut self, m: Decoded) -> Result<(), String> {
+        let topics = self.topics;
         let (topic, v) = (&m.topic, &m.value);
         if topic == TF_STATIC {
-            tf.add(v);
+            self.tf.add(v);
             return Ok(());
         }
         if topic == TF {
-            return poses_from_tf(v, topics, &mut log, &mut frames, &mut tf_children)
-                .map_err(content);
+            let frames = &mut self.frames;
+            return poses_from_tf(v, topics, &mut self.log, frames, &mut self.tf_children);
         }
         if let Some(Value::String(f)) = v.get("header.frame_id") {
             let k = if *topic == topics.object { 0 } else { 1 };
-            if (*topic == topics.object || *topic == topics.tip) && frames[k].is_none() {
-                frames[k] = Some(f.clone());
+            if (*topic == topics.object || *topic == topics.tip) && self.frames[k].is_none() {
+                self.frames[k] = Some(f.clone());
             }
         }
         if let Some(fm) = topics.fields.get(role_of(topics, topic)) {
-            return mapped(&mut log, topics, fm, &m)
-                .map_err(|p| content(format!("topic {topic}: {p}")));
+            return mapped(&mut self.log, topics, fm, &m)
+                .map_err(|p| format!("topic {topic}: {p}"));
         }
         let t = match stamp(v) {
             Some(t) if t != 0.0 => t,
             _ => {
-                *receive_time_used.entry(topic.clone()).or_default() += 1;
+                *self.receive_time_used.entry(topic.clone()).or_default() += 1;
                 m.receive
             }
         };
+        self.standard(&m, t)
+    }
+
+    /// A message of a standard type at time `t`.
+    fn standard(&mut self, m: &Decoded, t: f64) -> Result<(), String> {
+        let (topics, topic, v) = (self.topics, &m.topic, &m.value);
         let unsupported = || {
-            content(format!(
+            format!(
                 "topic {topic} has type {}: the {} stream needs {}",
                 m.ty,
                 role_of(topics, topic),
                 expected_types(topics, topic)
-            ))
+            )
         };
+        let log = &mut self.log;
         if *topic == topics.object || *topic == topics.tip {
             let p = planar(&m.ty, v).ok_or_else(unsupported)?;
             if *topic == topics.object {
@@ -421,14 +493,12 @@ pub fn read_push_log<'a>(path: &Path, topics: &'a Topics) -> Result<McapPushLog,
                 return Err(unsupported());
             }
             let f = |k: &str| v.f64_at(k).ok_or_else(unsupported);
-            log.wrench.push((
-                t,
-                [
-                    f("wrench.force.x")?,
-                    f("wrench.force.y")?,
-                    f("wrench.torque.z")?,
-                ],
-            ));
+            let wrench = [
+                f("wrench.force.x")?,
+                f("wrench.force.y")?,
+                f("wrench.torque.z")?,
+            ];
+            log.wrench.push((t, wrench));
         } else if topics.contact.as_deref() == Some(topic.as_str()) {
             let Some(Value::Bool(b)) = v.get("data") else {
                 return Err(unsupported());
@@ -436,73 +506,91 @@ pub fn read_push_log<'a>(path: &Path, topics: &'a Topics) -> Result<McapPushLog,
             log.contact.get_or_insert_with(Vec::new).push((t, *b));
         }
         Ok(())
-    };
-    let seen_topics = match is_bag {
-        true => bag_messages(path, &wanted, &mut each)?,
-        false => mcap_messages(path, &wanted, &mut each)?,
-    };
-    let needed = match topics.required {
-        true => wanted.len() - 1,
-        false => 2 - both_on_tf as usize,
-    };
-    for topic in &wanted[..needed] {
-        if !seen_topics.iter().any(|t| t == topic) {
-            return Err(content(format!(
-                "has no topic {topic} (topics: {})",
-                seen_topics.join(", ")
-            )));
-        }
     }
-    for (stream, poses) in [(&topics.object, &log.object_pose), (&topics.tip, &log.tip)] {
-        if let (Some(frame), true) = (tf_child(stream), poses.is_empty()) {
-            let seen: Vec<&str> = tf_children.iter().map(String::as_str).collect();
-            return Err(content(format!(
-                "{TF} has no transform to frame {frame:?} (its child frames: {})",
-                if seen.is_empty() {
-                    "none".to_string()
-                } else {
-                    seen.join(", ")
-                }
-            )));
-        }
-    }
-    // Messages of one topic in stamp order (a recorder writes them as they arrive).
-    for s in [&mut log.tip, &mut log.object_pose] {
-        s.sort_by(|a, b| a.0.total_cmp(&b.0));
-    }
-    log.wrench.sort_by(|a, b| a.0.total_cmp(&b.0));
-    if let Some(c) = log.contact.as_mut() {
-        c.sort_by(|a, b| a.0.total_cmp(&b.0));
-    }
-    let mut notes: Vec<String> = receive_time_used
-        .into_iter()
-        .map(|(topic, n)| {
-            format!("{topic}: {n} messages without a header stamp: their receive time is used")
-        })
-        .collect();
-    // The object into the tip's frame through the static transforms, where they differ.
-    if let [Some(object_frame), Some(tip_frame)] = &frames {
-        if object_frame != tip_frame {
-            match tf.between(tip_frame, object_frame) {
-                Some(t) => {
-                    for (_, p) in log.object_pose.iter_mut() {
-                        *p = t.compose(p);
-                    }
-                    notes.push(format!(
-                        "{}: poses in frame {object_frame:?} brought into the tip's {tip_frame:?} by {TF_STATIC}",
-                        topics.object
-                    ));
-                }
-                None => notes.push(format!(
-                    "{} is in frame {object_frame:?} and {} in {tip_frame:?}, and {TF_STATIC} does \
-                     not connect them: taken as the same frame",
-                    topics.object, topics.tip
-                )),
+
+    /// A `tf:FRAME` stream that got no pose is refused, naming the frames /tf has.
+    fn check_tf_streams(&self) -> Result<(), String> {
+        let (topics, log) = (self.topics, &self.log);
+        for (stream, poses) in [(&topics.object, &log.object_pose), (&topics.tip, &log.tip)] {
+            if let (Some(frame), true) = (tf_child(stream), poses.is_empty()) {
+                let seen: Vec<&str> = self.tf_children.iter().map(String::as_str).collect();
+                let seen = match seen.is_empty() {
+                    true => "none".to_string(),
+                    false => seen.join(", "),
+                };
+                return Err(format!(
+                    "{TF} has no transform to frame {frame:?} (its child frames: {seen})"
+                ));
             }
         }
+        Ok(())
     }
-    touchtrack_data::check_push_log_streams(&log).map_err(content)?;
-    Ok(McapPushLog { log, notes })
+
+    /// The streams in stamp order, the object in the tip's frame where `/tf_static` connects
+    /// them, and the notes on what was assumed.
+    fn finish(self) -> (PushLog, Vec<String>) {
+        let Gathered {
+            topics,
+            mut log,
+            receive_time_used,
+            tf,
+            frames,
+            ..
+        } = self;
+        // Messages of one topic in stamp order (a recorder writes them as they arrive).
+        for s in [&mut log.tip, &mut log.object_pose] {
+            s.sort_by(|a, b| a.0.total_cmp(&b.0));
+        }
+        log.wrench.sort_by(|a, b| a.0.total_cmp(&b.0));
+        if let Some(c) = log.contact.as_mut() {
+            c.sort_by(|a, b| a.0.total_cmp(&b.0));
+        }
+        let mut notes: Vec<String> = receive_time_used
+            .into_iter()
+            .map(|(topic, n)| {
+                format!("{topic}: {n} messages without a header stamp: their receive time is used")
+            })
+            .collect();
+        if let [Some(object_frame), Some(tip_frame)] = &frames {
+            if object_frame != tip_frame {
+                notes.push(into_tip_frame(
+                    &mut log,
+                    topics,
+                    &tf,
+                    object_frame,
+                    tip_frame,
+                ));
+            }
+        }
+        (log, notes)
+    }
+}
+
+/// Brings the object's poses from `object_frame` into the tip's through the static
+/// transforms; says what it did (or that it could not, and took the frames as one).
+fn into_tip_frame(
+    log: &mut PushLog,
+    topics: &Topics,
+    tf: &StaticTf,
+    object_frame: &str,
+    tip_frame: &str,
+) -> String {
+    match tf.between(tip_frame, object_frame) {
+        Some(t) => {
+            for (_, p) in log.object_pose.iter_mut() {
+                *p = t.compose(p);
+            }
+            format!(
+                "{}: poses in frame {object_frame:?} brought into the tip's {tip_frame:?} by {TF_STATIC}",
+                topics.object
+            )
+        }
+        None => format!(
+            "{} is in frame {object_frame:?} and {} in {tip_frame:?}, and {TF_STATIC} does \
+             not connect them: taken as the same frame",
+            topics.object, topics.tip
+        ),
+    }
 }
 
 /// The topic of static transforms (`tf2_msgs/TFMessage`).

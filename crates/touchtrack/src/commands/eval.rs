@@ -1360,6 +1360,19 @@ pub fn print_table(metrics: &EvalMetrics) {
             stages.join(", ")
         );
     }
+    print_perception(metrics);
+    let flagged = flagged_streams(metrics);
+    if !flagged.is_empty() {
+        println!(
+            "tactile stream flagged as disagreeing with the physics (down-weighted) in: {}",
+            flagged.join(", ")
+        );
+    }
+    print_calibration(metrics);
+}
+
+/// Prints how perception compares with the labels, per shape.
+fn print_perception(metrics: &EvalMetrics) {
     let checks: Vec<String> = metrics
         .perception_check
         .iter()
@@ -1385,14 +1398,6 @@ pub fn print_table(metrics: &EvalMetrics) {
             checks.join("; ")
         );
     }
-    let flagged = flagged_streams(metrics);
-    if !flagged.is_empty() {
-        println!(
-            "tactile stream flagged as disagreeing with the physics (down-weighted) in: {}",
-            flagged.join(", ")
-        );
-    }
-    print_calibration(metrics);
 }
 
 /// Where the tactile check flagged the stream: `shape mode n/m (k steps each)` per shape and
