@@ -1,6 +1,7 @@
-//! The `touchtrack` command line: a thin layer over the workspace's library crates.
+//! The `touchtrack` command line: parses the flags and dispatches to the application layer
+//! (`touchtrack-app`), which does the work.
 
-mod commands;
+use touchtrack_app::commands;
 
 use clap::{Parser, Subcommand};
 
@@ -70,25 +71,8 @@ fn main() {
         Ok(0) => {}
         Ok(status) => std::process::exit(status),
         Err(e) => {
-            eprintln!("error: {}", error_message(&e));
+            eprintln!("error: {}", touchtrack_app::error_message(&e));
             std::process::exit(1);
         }
     }
-}
-
-/// The error and its causes on one line, each cause once: library errors often show their
-/// source in their own message already, and `{:#}` would print it again.
-fn error_message(e: &anyhow::Error) -> String {
-    let mut message = String::new();
-    for cause in e.chain() {
-        let text = cause.to_string();
-        if message.contains(&text) {
-            continue;
-        }
-        if !message.is_empty() {
-            message.push_str(": ");
-        }
-        message.push_str(&text);
-    }
-    message
 }
