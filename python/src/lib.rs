@@ -1,11 +1,13 @@
 //! Python bindings of touchtrack (module `touchtrack._touchtrack`, re-exported by the
-//! `touchtrack` package): the trackers, the solvers and the datasets, numpy in and out.
+//! `touchtrack` package): the trackers, the solvers and the datasets, numpy in and out, and the
+//! application layer's pipelines (train, evaluate and report) as the command line runs them.
 //!
 //! Every error of the libraries becomes a `touchtrack.TouchtrackError` with the same message;
 //! nothing here unwraps what a caller passes. Solves, tracking steps and simulation run with the
 //! GIL released.
 
 mod datasets;
+mod pipelines;
 mod solvers;
 mod tracking;
 
@@ -46,5 +48,6 @@ fn _touchtrack(m: &Bound<'_, PyModule>) -> PyResult<()> {
     tracking::register(m)?;
     solvers::register(m)?;
     datasets::register(m)?;
+    pipelines::register(m)?;
     Ok(())
 }

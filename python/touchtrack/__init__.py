@@ -1,4 +1,5 @@
-"""touchtrack from Python: the tracker, the solvers and the datasets, numpy in and out.
+"""touchtrack from Python: the tracker, the solvers and the datasets, numpy in and out, and the
+pipelines the command line runs (train, evaluate, report).
 
 >>> import touchtrack as tt
 >>> tr = tt.Tracker("disc", initial_pose=(0.0, 0.0, 0.0))
@@ -18,12 +19,15 @@ from ._touchtrack import (
     Tracker,
     Values,
     __version__,
+    evaluate,
     read_dataset,
     read_image,
     read_push_log,
     simulate,
     solve_g2o,
     symbol,
+    train_features,
+    train_transform,
 )
 
 __all__ = [
@@ -35,10 +39,13 @@ __all__ = [
     "Tracker",
     "Values",
     "__version__",
+    "evaluate",
     "read_dataset",
     "read_image",
     "read_push_log",
     "simulate",
     "solve_g2o",
     "symbol",
+    "train_features",
+    "train_transform",
 ]

@@ -127,3 +127,43 @@ def read_push_log(path: Path) -> dict:
 
 def read_image(path: Path) -> npt.NDArray[np.uint8]:
     """A PNG as an (H, W, 3) uint8 array."""
+
+def train_features(
+    data: Path,
+    out: Path,
+    *,
+    epochs: Optional[int] = None,
+    preset: Optional[str] = None,
+    keypoints: Optional[int] = None,
+    seed: int = 1,
+    force: bool = False,
+) -> dict:
+    """The keypoint auto-encoder on ``data`` into ``out`` (``touchtrack train features``); its report."""
+
+def train_transform(
+    data: Path,
+    out: Path,
+    *,
+    features: str = "keypoint",
+    feature_model: Optional[Path] = None,
+    model: Optional[str] = None,
+    epochs: Optional[int] = None,
+    seed: int = 1,
+    class_free: bool = False,
+    force: bool = False,
+) -> dict:
+    """A transform network on ``data`` into ``out`` (``touchtrack train transform``); its report."""
+
+def evaluate(
+    data: Path,
+    out: Path,
+    *,
+    model: Optional[Path] = None,
+    modes: Optional[Sequence[str]] = None,
+    split: str = "test",
+    params: Optional[Path] = None,
+    max_sequences: int = 0,
+    seed: int = 0,
+    force: bool = False,
+) -> dict:
+    """Tracking modes on ``data``'s ``split``; writes the HTML report, plots and metrics.json into ``out`` (``touchtrack eval``); the metrics."""

@@ -1,0 +1,51 @@
+"""The README's pipeline block — train, evaluate, write the report from Python — runs as it
+stands, and gives what the command line gives."""
+
+import json
+import os
+import pathlib
+import re
+
+REPO = pathlib.Path(__file__).resolve().parents[2]
+
+
+def readme_pipeline_block():
+    text = (REPO / "README.md").read_text()
+    m = re.search(r"<!-- python-pipeline -->\s*```python\n(.*?)```", text, re.S)
+    assert m, "README.md has no <!-- python-pipeline --> block"
+    return m.group(1)
+
+
+def test_the_readme_pipeline_trains_evaluates_and_writes_a_report(tmp_path, cli):
+    code = readme_pipeline_block()
+    cwd = os.getcwd()
+    os.chdir(tmp_path)
+    try:
+        scope = {}
+        exec(compile(code, "README.md", "exec"), scope)
+    finally:
+        os.chdir(cwd)
+    report = tmp_path / "report"
+    assert (report / "report.html").is_file() and (report / "metrics.json").is_file()
+    metrics = scope["metrics"]
+    assert metrics == json.loads((report / "metrics.json").read_text())
+    for shape in ("disc", "rect", "ellip"):
+        for mode in ("no-tactile", "const", "learnt", "oracle"):
+            assert metrics["shapes"][shape][mode]["rmse_trans_mm_median"] >= 0.0
+    assert scope["net"]["val_mse"] > 0.0
+    # The command line, on the same data and model, scores the same.
+    out = cli("eval", "--data", tmp_path / "data", "--model", tmp_path / "models" / "learnt",
+              "--out", tmp_path / "report_cli", "--json", json_out=True)
+    assert out["shapes"] == metrics["shapes"] or _close(out["shapes"], metrics["shapes"])
+
+
+def _close(a, b):
+    """Timings aside, the figures agree."""
+    for shape, modes in a.items():
+        for mode, m in modes.items():
+            for k, v in m.items():
+                if "ms" in k or "runtime" in k:
+                    continue
+                if isinstance(v, float) and abs(v - b[shape][mode][k]) > 1e-9 * max(1.0, abs(v)):
+                    return False
+    return True
