@@ -1041,12 +1041,13 @@ impl Tracker {
         force: Option<Vector2>,
     ) -> Result<StepResult, GraphError> {
         let entered = Instant::now();
+        // 1. The frame is checked; a new episode starts the gate afresh.
         self.check_frame(frame)?;
         if frame.new_episode {
             self.gate.accepted.clear();
             self.gate.rejected.clear();
         }
-        // The consistency check's physics-only step is part of this step's cost.
+        // 2. The consistency check's physics-only step (part of this step's cost).
         let shadow_seconds = match self.shadow.as_deref_mut() {
             Some(shadow) => {
                 shadow
@@ -1055,30 +1056,103 @@ impl Tracker {
             }
             None => 0.0,
         };
-        let (sensor, sensor_sigma, rejected_sensor) = self.gated_sensor(frame);
-        let s = self.config.sigmas.clone();
+        // 3. This step's variables and priors, and the motion since the last step.
         let t = self.t;
-        let mut g = FactorGraph::new();
-        let mut v = Values::new();
+        let (sensor, sensor_sigma, rejected_sensor) = self.gated_sensor(frame);
+        let (mut g, mut v) = (FactorGraph::new(), Values::new());
+        self.add_step_variables(&mut g, &mut v, sensor, &sensor_sigma, frame.time)?;
+        self.add_motion_factor(&mut g, frame, force)?;
+        // 4. In contact: the SDF factor and the tactile factors, gated and checked.
+        let mut touch = TouchFactors {
+            flagged: self.flagged,
+            ..Default::default()
+        };
+        if frame.contact {
+            touch = self.add_contact_factors(&mut g, &sensor, tactile)?;
+        }
+        // 5. A changed flag puts the recent tactile factors back at the new weight.
+        let (remove, readded) = self.reweight_tactile(touch.flagged)?;
+        self.flagged = touch.flagged;
+        let tactile_factors = touch.new.iter().filter(|(_, f)| f.is_some()).count();
+        let first_tactile = g.len();
+        for f in touch
+            .new
+            .iter()
+            .filter_map(|(_, f)| f.as_ref())
+            .chain(&readded)
+        {
+            g.add(f.clone());
+        }
+        // 6. The update.
+        let start = Instant::now();
+        let factors_seconds = ((start - entered).as_secs_f64() - shadow_seconds).max(0.0);
+        let report = self.isam.update(&g, &v, &remove)?;
+        let update_seconds = start.elapsed().as_secs_f64();
+        self.remember_tactile(
+            t,
+            &report.factor_ids,
+            first_tactile,
+            touch.new,
+            readded.len(),
+        );
+        // 7. The estimate read back, the window slid, the current marginal.
+        let object = self.finish_step(frame, rejected_sensor)?;
+        let seconds = start.elapsed().as_secs_f64() + shadow_seconds;
+        let covariance = self.current_marginal(t);
+        let finish = entered.elapsed().as_secs_f64() - factors_seconds - shadow_seconds;
+        Ok(StepResult {
+            covariance,
+            object,
+            seconds,
+            factors: g.len(),
+            relinearized: report.relinearized_variables,
+            reeliminated: report.reeliminated_variables,
+            rejected_sensor,
+            rejected_tactile: touch.rejected,
+            tactile_factors,
+            tactile_flagged: touch.flagged,
+            contact: frame.contact,
+            update_profile: report.profile,
+            stages: StepStages {
+                factors: factors_seconds,
+                shadow: shadow_seconds,
+                update: update_seconds,
+                finish: (finish - update_seconds).max(0.0),
+            },
+        })
+    }
+
+    /// Step 3: the step's object (at the last estimate) and sensor (at its gated measurement)
+    /// variables, the sensor's prior, the first pose's prior and the physics variable.
+    fn add_step_variables(
+        &mut self,
+        g: &mut FactorGraph,
+        v: &mut Values,
+        sensor: Pose2,
+        sensor_sigma: &[f64; 3],
+        time: f64,
+    ) -> Result<(), GraphError> {
+        let t = self.t;
         v.insert(object_key(t), self.last_object);
         v.insert(sensor_key(t), sensor);
-        g.add(PriorFactor::new(
-            sensor_key(t),
-            sensor,
-            NoiseModel::diagonal(&sensor_sigma)?,
-        )?);
-        let mut rejected_tactile = 0;
-        let mut tactile_flagged = self.flagged;
-        let mut new_tactile: Vec<(TactileRelativeFactor, Option<TactileRelativeFactor>)> =
-            Vec::new();
+        let noise = NoiseModel::diagonal(sensor_sigma)?;
+        g.add(PriorFactor::new(sensor_key(t), sensor, noise)?);
         if t == 0 {
-            g.add(PriorFactor::new(
-                object_key(0),
-                self.last_object,
-                NoiseModel::isotropic(3, s.first_pose)?,
-            )?);
+            let noise = NoiseModel::isotropic(3, self.config.sigmas.first_pose)?;
+            g.add(PriorFactor::new(object_key(0), self.last_object, noise)?);
         }
-        self.add_physics_variable(&mut g, &mut v, t, frame.time)?;
+        self.add_physics_variable(g, v, t, time)
+    }
+
+    /// Step 3: the motion since the last step — the pushing factor inside a contact episode,
+    /// at rest out of contact and at an episode's first step — and the episode bookkeeping.
+    fn add_motion_factor(
+        &mut self,
+        g: &mut FactorGraph,
+        frame: &TrackerFrame,
+        force: Option<Vector2>,
+    ) -> Result<(), GraphError> {
+        let t = self.t;
         let in_episode =
             frame.contact && t > 0 && self.episode_start.is_some() && !frame.new_episode;
         if frame.contact && (self.episode_start.is_none() || frame.new_episode) {
@@ -1087,110 +1161,149 @@ impl Tracker {
         if !frame.contact {
             self.episode_start = None;
         }
-        if t > 0 {
-            if in_episode {
-                self.add_pushing_factor(&mut g, t, frame.time, force)?;
-            } else {
-                // The object rests while out of contact (and at the first contact step).
-                g.add(BetweenFactor::new(
-                    object_key(t - 1),
-                    object_key(t),
-                    Pose2::identity(),
-                    NoiseModel::isotropic(3, s.at_rest)?,
-                )?);
-            }
+        if t == 0 {
+            return Ok(());
         }
-        if frame.contact {
-            g.add(SdfFactor::new(
-                t,
-                Arc::clone(&self.sdf),
-                self.config.sdf_offset,
-                self.config.robust.apply(NoiseModel::isotropic(1, s.sdf)?),
-            )?);
-            if let Some(start) = self.episode_start {
-                let (kmin, kmax) = self.config.tactile_k;
-                let mut measured = Vec::with_capacity(kmax - kmin);
-                let mut disagreements = Vec::with_capacity(kmax - kmin);
-                for k in kmin..kmax {
-                    if t < k || t - k < start {
-                        break;
-                    }
-                    if let Some(m) = tactile.measure(t - k, t) {
-                        let sigma = tactile
-                            .sigma(t - k, t)
-                            .unwrap_or(s.tactile)
-                            .map(|x| x * s.tactile_scale);
-                        let m = match m {
-                            TactileMeasurement::Full(p) if !self.config.full_tactile => {
-                                TactileMeasurement::Rotation(p.theta)
-                            }
-                            m => m,
-                        };
-                        if self.tactile_outlier(t - k, &sensor, &m, &sigma) {
-                            rejected_tactile += 1;
-                            continue;
-                        }
-                        if let Some(phys) = self.physics_relative_rotation(t - k, t) {
-                            let theta = match m {
-                                TactileMeasurement::Rotation(th) => th,
-                                TactileMeasurement::Full(p) => p.theta,
-                            };
-                            disagreements.push(touchtrack_geometry::wrap_angle(theta - phys).abs());
-                        }
-                        measured.push((t - k, m, sigma));
-                    }
-                }
-                tactile_flagged = self.flag_tactile(&mut disagreements);
-                let inflation = self.tactile_inflation(tactile_flagged);
-                for (i, m, sigma) in measured {
-                    new_tactile.push(self.tactile_factor(i, t, m, sigma, inflation)?);
-                }
-            }
+        if in_episode {
+            return self.add_pushing_factor(g, t, frame.time, force);
         }
-        // The stream's flag changed: the recent tactile factors go back in at the new weight
-        // (or stay out, at an infinite inflation).
-        let mut remove = Vec::new();
-        let mut readded = Vec::new();
-        if tactile_flagged != self.flagged && self.reweighting_is_safe() {
-            let inflation = self.tactile_inflation(tactile_flagged);
-            for (_, factors) in self.recent_tactile.iter_mut() {
-                for (id, f) in factors.iter_mut() {
-                    remove.extend(id.take());
-                    let noise = tactile_noise(&f.measured(), f.sigma(), inflation)?;
-                    if let Some(noise) = noise {
-                        let (i, j) = f.steps();
-                        *f = TactileRelativeFactor::new(
-                            i,
-                            j,
-                            f.measured(),
-                            self.config.robust.apply(noise),
-                        )?
-                        .with_sigma(f.sigma());
-                        readded.push(f.clone());
-                    }
-                }
-            }
-        }
-        self.flagged = tactile_flagged;
-        let tactile_factors = new_tactile.iter().filter(|(_, f)| f.is_some()).count();
-        let first_tactile = g.len();
-        for f in new_tactile.iter().filter_map(|(_, f)| f.as_ref()) {
-            g.add(f.clone());
-        }
-        for f in &readded {
-            g.add(f.clone());
-        }
-        let start = Instant::now();
-        let factors_seconds = (start - entered).as_secs_f64() - shadow_seconds;
-        let report = self.isam.update(&g, &v, &remove)?;
-        let update_seconds = start.elapsed().as_secs_f64();
-        self.remember_tactile(
+        let noise = NoiseModel::isotropic(3, self.config.sigmas.at_rest)?;
+        g.add(BetweenFactor::new(
+            object_key(t - 1),
+            object_key(t),
+            Pose2::identity(),
+            noise,
+        )?);
+        Ok(())
+    }
+
+    /// Step 4: the SDF factor, and the tactile measurements of this step's pairs within the
+    /// episode — each against the gate, its rotation compared with the physics' — as factors
+    /// at the weight the stream's flag gives.
+    fn add_contact_factors(
+        &mut self,
+        g: &mut FactorGraph,
+        sensor: &Pose2,
+        tactile: &mut dyn TactileSource,
+    ) -> Result<TouchFactors, GraphError> {
+        let t = self.t;
+        let sdf_noise = NoiseModel::isotropic(1, self.config.sigmas.sdf)?;
+        g.add(SdfFactor::new(
             t,
-            &report.factor_ids,
-            first_tactile,
-            new_tactile,
-            readded.len(),
-        );
+            Arc::clone(&self.sdf),
+            self.config.sdf_offset,
+            self.config.robust.apply(sdf_noise),
+        )?);
+        let mut touch = TouchFactors {
+            flagged: self.flagged,
+            ..Default::default()
+        };
+        let Some(start) = self.episode_start else {
+            return Ok(touch);
+        };
+        let (measured, mut disagreements) =
+            self.tactile_measurements(start, sensor, tactile, &mut touch.rejected);
+        touch.flagged = self.flag_tactile(&mut disagreements);
+        let inflation = self.tactile_inflation(touch.flagged);
+        for (i, m, sigma) in measured {
+            touch
+                .new
+                .push(self.tactile_factor(i, t, m, sigma, inflation)?);
+        }
+        Ok(touch)
+    }
+
+    /// Step 4: this step's tactile measurements `(i, measurement, σ)` for `i` in the tactile
+    /// window since `start`, the gate's outliers counted in `rejected` and left out, and
+    /// each one's rotation disagreement with the physics.
+    fn tactile_measurements(
+        &mut self,
+        start: usize,
+        sensor: &Pose2,
+        tactile: &mut dyn TactileSource,
+        rejected: &mut usize,
+    ) -> (Vec<PairMeasurement>, Vec<f64>) {
+        let (t, s) = (self.t, &self.config.sigmas);
+        let (kmin, kmax) = self.config.tactile_k;
+        let mut measured = Vec::with_capacity(kmax - kmin);
+        let mut disagreements = Vec::with_capacity(kmax - kmin);
+        for k in kmin..kmax {
+            if t < k || t - k < start {
+                break;
+            }
+            let Some(m) = tactile.measure(t - k, t) else {
+                continue;
+            };
+            let sigma = tactile
+                .sigma(t - k, t)
+                .unwrap_or(s.tactile)
+                .map(|x| x * s.tactile_scale);
+            let m = match m {
+                TactileMeasurement::Full(p) if !self.config.full_tactile => {
+                    TactileMeasurement::Rotation(p.theta)
+                }
+                m => m,
+            };
+            if self.tactile_outlier(t - k, sensor, &m, &sigma) {
+                *rejected += 1;
+                continue;
+            }
+            if let Some(phys) = self.physics_relative_rotation(t - k, t) {
+                let theta = match m {
+                    TactileMeasurement::Rotation(th) => th,
+                    TactileMeasurement::Full(p) => p.theta,
+                };
+                disagreements.push(touchtrack_geometry::wrap_angle(theta - phys).abs());
+            }
+            measured.push((t - k, m, sigma));
+        }
+        (measured, disagreements)
+    }
+
+    /// Step 5: when the stream's flag changed (and re-weighting is safe), the recent tactile
+    /// factors to remove and to add back at the new weight (none at an infinite inflation).
+    fn reweight_tactile(
+        &mut self,
+        flagged: bool,
+    ) -> Result<(Vec<FactorId>, Vec<TactileRelativeFactor>), GraphError> {
+        let (mut remove, mut readded) = (Vec::new(), Vec::new());
+        if flagged == self.flagged || !self.reweighting_is_safe() {
+            return Ok((remove, readded));
+        }
+        let inflation = self.tactile_inflation(flagged);
+        let robust = self.config.robust;
+        for (_, factors) in self.recent_tactile.iter_mut() {
+            for (id, f) in factors.iter_mut() {
+                remove.extend(id.take());
+                let Some(noise) = tactile_noise(&f.measured(), f.sigma(), inflation)? else {
+                    continue;
+                };
+                let (i, j) = f.steps();
+                *f = TactileRelativeFactor::new(i, j, f.measured(), robust.apply(noise))?
+                    .with_sigma(f.sigma());
+                readded.push(f.clone());
+            }
+        }
+        Ok((remove, readded))
+    }
+
+    /// Step 7: the marginal covariance of step `t`'s object pose, calibrated (from the Bayes
+    /// tree's root; `None` when the pose is not in it).
+    fn current_marginal(&self, t: usize) -> Option<[[f64; 3]; 3]> {
+        self.isam
+            .root_marginal_covariance(object_key(t))
+            .filter(|m| m.nrows() == 3 && m.ncols() == 3)
+            .map(|m| self.calibrated(&m))
+    }
+
+    /// Step 7: the object's (and physics') estimate read back, the step counted, the fixed
+    /// lag's window slid. Returns the object's pose.
+    fn finish_step(
+        &mut self,
+        frame: &TrackerFrame,
+        rejected_sensor: bool,
+    ) -> Result<Pose2, GraphError> {
+        let t = self.t;
         let object = self
             .isam
             .estimate(object_key(t))
@@ -1206,44 +1319,26 @@ impl Tracker {
             self.last_physics = [p[0], p[1], p[2]];
         }
         self.last_time = Some(frame.time);
-        self.rejected_run = if rejected_sensor {
-            self.rejected_run + 1
-        } else {
-            0
+        self.rejected_run = match rejected_sensor {
+            true => self.rejected_run + 1,
+            false => 0,
         };
         self.t += 1;
         self.slide_window()?;
-        let seconds = start.elapsed().as_secs_f64() + shadow_seconds;
-        let covariance = self
-            .isam
-            .root_marginal_covariance(object_key(t))
-            .filter(|m| m.nrows() == 3 && m.ncols() == 3)
-            .map(|m| self.calibrated(&m));
-        Ok(StepResult {
-            covariance,
-            object,
-            seconds,
-            factors: g.len(),
-            relinearized: report.relinearized_variables,
-            reeliminated: report.reeliminated_variables,
-            rejected_sensor,
-            rejected_tactile,
-            tactile_factors,
-            tactile_flagged,
-            contact: frame.contact,
-            update_profile: report.profile,
-            stages: StepStages {
-                factors: factors_seconds.max(0.0),
-                shadow: shadow_seconds,
-                update: update_seconds,
-                finish: (entered.elapsed().as_secs_f64()
-                    - factors_seconds.max(0.0)
-                    - shadow_seconds
-                    - update_seconds)
-                    .max(0.0),
-            },
-        })
+        Ok(object)
     }
+}
+
+/// A tactile measurement of the pair `(i, this step)` and its σ.
+type PairMeasurement = (usize, TactileMeasurement, [f64; 3]);
+
+/// The contact factors of one step: the new tactile factors (each at its own σ and as added
+/// now), how many measurements the gate rejected, and the stream's flag.
+#[derive(Default)]
+struct TouchFactors {
+    new: Vec<(TactileRelativeFactor, Option<TactileRelativeFactor>)>,
+    rejected: usize,
+    flagged: bool,
 }
 
 /// Per-step errors of an estimate against the truth.
