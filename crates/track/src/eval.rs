@@ -307,8 +307,8 @@ pub fn run_sequence(
     tactile_sigma: TactileSigma,
     configure: &dyn Fn(&mut TrackerConfig, &Recording),
 ) -> Result<SequenceRun, TrackError> {
-    let r = seq;
-    let n = r.len();
+    // 1. Perception must cover the recording.
+    let n = seq.len();
     if n == 0 || perceived.contact.len() != n || perceived.classes.len() != n {
         return Err(TrackError::Invalid(format!(
             "{}: {} frames, but perception covers {}",
@@ -317,18 +317,72 @@ pub fn run_sequence(
             perceived.contact.len()
         )));
     }
-    let truth: Vec<Pose2> = r.object.clone();
-    let sensor: Vec<Pose2> = r.sensor_measured.clone();
+    // 2. The mode's tactile source and the tracker's settings.
+    let mut config = tracker_config(seq);
+    let mut source = tactile_source(seq, perceived, mode, model, tactile_sigma)?;
+    if mode == Mode::Const {
+        source = const_sigma_policy(source, &mut config, perceived, model, tactile_sigma);
+    }
+    configure(&mut config, seq);
+    // 3. Online, step by step, scored as it goes.
+    let mut tracker = Tracker::new(config, object_sdf(seq)?, seq.object[0])?;
+    let mut counting = Counting {
+        inner: source.as_mut(),
+        count: 0,
+    };
+    let mut out = SequenceRun::empty(seq, perceived, mode);
+    let smoothed_every = n.div_ceil(SMOOTHED_ERROR_SAMPLES).max(1);
+    for t in 0..n {
+        let frame = TrackerFrame {
+            sensor: seq.sensor_measured[t],
+            contact: perceived.contact[t],
+            time: t as f64 / seq.rate_hz,
+            new_episode: new_episode(seq, t),
+        };
+        let step = tracker
+            .step(&frame, &mut counting)
+            .map_err(|e| TrackError::Invalid(format!("{}: step {t}: {e}", seq.source.display())))?;
+        out.record_step(&step, t);
+        // The whole smoothed trajectory is O(t) to read: on long streams it is scored every
+        // `smoothed_every` steps (and at the last), the value held in between.
+        if t % smoothed_every == 0 || t + 1 == n {
+            let est = tracker.trajectory();
+            out.smoothed_error
+                .push(trajectory_error(&est, &out.truth[..=t]));
+            if t + 1 == n {
+                out.estimate = est;
+            }
+        } else {
+            let last = out.smoothed_error.last().copied().unwrap_or_default();
+            out.smoothed_error.push(last);
+        }
+    }
+    // 4. The smoothed trajectory's marginals, standardised against the truth.
+    out.tactile_factors = counting.count;
+    out.score_smoothed(tracker.smoothed_covariances());
+    Ok(out)
+}
+
+/// The tactile measurements of `mode`: none, the truth's, the mean training target's, or the
+/// network's on the perceived features.
+fn tactile_source(
+    r: &Recording,
+    perceived: &Perceived,
+    mode: Mode,
+    model: Option<&Arc<TactileModel>>,
+    tactile_sigma: TactileSigma,
+) -> Result<Box<dyn TactileSource>, TrackError> {
     let need = |what: &str| {
         TrackError::Invalid(format!(
             "mode {} needs a trained model ({what})",
             mode.name()
         ))
     };
-    let mut source: Box<dyn TactileSource> = match mode {
+    Ok(match mode {
         Mode::NoTactile => Box::new(NoTactile),
         Mode::Oracle => Box::new(OracleTactile {
-            sensor_in_object: truth
+            sensor_in_object: r
+                .object
                 .iter()
                 .zip(&r.sensor)
                 .map(|(o, e)| o.between(e))
@@ -355,110 +409,103 @@ pub fn run_sequence(
             }
             Box::new(l)
         }
-    };
-    let mut config = tracker_config(r);
-    // The const baseline gets the same σ policy as the network (its own validation errors).
+    })
+}
+
+/// The const baseline gets the same σ policy as the network: its own validation errors, per
+/// class, at the policy's scale (none under the paper's σ).
+fn const_sigma_policy(
+    source: Box<dyn TactileSource>,
+    config: &mut TrackerConfig,
+    perceived: &Perceived,
+    model: Option<&Arc<TactileModel>>,
+    tactile_sigma: TactileSigma,
+) -> Box<dyn TactileSource> {
     let const_scale = match tactile_sigma {
         TactileSigma::Model(scale) => Some(scale),
         // The const baseline has no per-pair σ: it gets the default per-class policy.
         TactileSigma::Learned { .. } => Some(crate::perception::DEFAULT_SIGMA_SCALE),
         TactileSigma::Paper => None,
     };
-    if let (Some(scale), Some(m), Mode::Const) = (const_scale, model, mode) {
-        let c = &m.transform.config;
-        let scaled = |s| scale_sigma(s, scale);
-        if let Some(s) = c.const_residual_sigma {
-            config.sigmas.tactile = scaled(s);
-        }
-        source = Box::new(ClassSigma {
-            inner: source,
-            class_of_step: perceived.classes.iter().map(|c| c.index()).collect(),
-            sigma_by_class: c
-                .const_residual_sigma_by_class
-                .iter()
-                .map(|s| s.map(scaled))
-                .collect(),
-        });
+    let (Some(scale), Some(m)) = (const_scale, model) else {
+        return source;
+    };
+    let c = &m.transform.config;
+    let scaled = |s| scale_sigma(s, scale);
+    if let Some(s) = c.const_residual_sigma {
+        config.sigmas.tactile = scaled(s);
     }
-    configure(&mut config, seq);
-    let mut tracker = Tracker::new(config, object_sdf(seq)?, truth[0])?;
-    let mut counting = Counting {
-        inner: source.as_mut(),
-        count: 0,
-    };
-    let mut out = SequenceRun {
-        name: seq.name(),
-        id: seq.id.clone(),
-        shape: r.shape.kind(),
-        geometry: r.shape,
-        mode,
-        truth: truth.clone(),
-        sensor: sensor.clone(),
-        estimate: Vec::new(),
-        causal: Vec::with_capacity(n),
-        smoothed_error: Vec::with_capacity(n),
-        causal_error: Vec::with_capacity(n),
-        update_ms: Vec::with_capacity(n),
-        solver_work: Vec::with_capacity(n),
-        update_profile: Vec::with_capacity(n),
-        contact: perceived.contact.clone(),
-        tactile_factors: 0,
-        tactile_flagged_steps: 0,
-        causal_z: Vec::with_capacity(n),
-        smoothed_z: Vec::new(),
-        smoothed_nll: None,
-        smoothed_covariance: Vec::new(),
-    };
-    let smoothed_every = n.div_ceil(SMOOTHED_ERROR_SAMPLES).max(1);
-    for t in 0..n {
-        let frame = TrackerFrame {
-            sensor: sensor[t],
-            contact: perceived.contact[t],
-            time: t as f64 / r.rate_hz,
-            new_episode: new_episode(r, t),
-        };
-        let step = tracker
-            .step(&frame, &mut counting)
-            .map_err(|e| TrackError::Invalid(format!("{}: step {t}: {e}", seq.source.display())))?;
-        out.update_ms.push(step.seconds * 1e3);
-        out.tactile_flagged_steps += step.tactile_flagged as usize;
-        out.causal_z.push(
+    Box::new(ClassSigma {
+        inner: source,
+        class_of_step: perceived.classes.iter().map(|c| c.index()).collect(),
+        sigma_by_class: c
+            .const_residual_sigma_by_class
+            .iter()
+            .map(|s| s.map(scaled))
+            .collect(),
+    })
+}
+
+impl SequenceRun {
+    /// A run of `mode` on `seq` before its first step.
+    fn empty(seq: &Recording, perceived: &Perceived, mode: Mode) -> Self {
+        let n = seq.len();
+        SequenceRun {
+            name: seq.name(),
+            id: seq.id.clone(),
+            shape: seq.shape.kind(),
+            geometry: seq.shape,
+            mode,
+            truth: seq.object.clone(),
+            sensor: seq.sensor_measured.clone(),
+            estimate: Vec::new(),
+            causal: Vec::with_capacity(n),
+            smoothed_error: Vec::with_capacity(n),
+            causal_error: Vec::with_capacity(n),
+            update_ms: Vec::with_capacity(n),
+            solver_work: Vec::with_capacity(n),
+            update_profile: Vec::with_capacity(n),
+            contact: perceived.contact.clone(),
+            tactile_factors: 0,
+            tactile_flagged_steps: 0,
+            causal_z: Vec::with_capacity(n),
+            smoothed_z: Vec::new(),
+            smoothed_nll: None,
+            smoothed_covariance: Vec::new(),
+        }
+    }
+
+    /// Step `t`'s online estimate, its error against the truth, and the solver's figures.
+    fn record_step(&mut self, step: &crate::tracker::StepResult, t: usize) {
+        let truth = self.truth[t];
+        self.update_ms.push(step.seconds * 1e3);
+        self.tactile_flagged_steps += step.tactile_flagged as usize;
+        self.causal_z.push(
             step.covariance
-                .map(|c| standardised(&step.object, &truth[t], &c)),
+                .map(|c| standardised(&step.object, &truth, &c)),
         );
-        out.solver_work.push([step.relinearized, step.reeliminated]);
-        out.update_profile.push(step.update_profile);
-        out.causal.push(step.object);
-        out.causal_error.push([
-            ((step.object.x - truth[t].x).powi(2) + (step.object.y - truth[t].y).powi(2)).sqrt(),
-            wrap_angle(step.object.theta - truth[t].theta).abs(),
+        self.solver_work
+            .push([step.relinearized, step.reeliminated]);
+        self.update_profile.push(step.update_profile);
+        self.causal.push(step.object);
+        self.causal_error.push([
+            ((step.object.x - truth.x).powi(2) + (step.object.y - truth.y).powi(2)).sqrt(),
+            wrap_angle(step.object.theta - truth.theta).abs(),
         ]);
-        // The whole smoothed trajectory is O(t) to read: on long streams it is scored every
-        // `smoothed_every` steps (and at the last), the value held in between.
-        if t % smoothed_every == 0 || t + 1 == n {
-            let est = tracker.trajectory();
-            out.smoothed_error
-                .push(trajectory_error(&est, &truth[..=t]));
-            if t + 1 == n {
-                out.estimate = est;
-            }
-        } else {
-            let last = out.smoothed_error.last().copied().unwrap_or_default();
-            out.smoothed_error.push(last);
-        }
     }
-    out.tactile_factors = counting.count;
-    let covariances = tracker.smoothed_covariances();
-    out.smoothed_z = out
-        .estimate
-        .iter()
-        .zip(&truth)
-        .zip(&covariances)
-        .map(|((e, t), c)| c.map(|c| standardised(e, t, &c)))
-        .collect();
-    out.smoothed_nll = mean_nll(&out.smoothed_z, &covariances);
-    out.smoothed_covariance = covariances;
-    Ok(out)
+
+    /// The smoothed trajectory's marginals, standardised against the truth, and their NLL.
+    fn score_smoothed(&mut self, covariances: Vec<Option<[[f64; 3]; 3]>>) {
+        self.smoothed_z = self
+            .estimate
+            .iter()
+            .zip(&self.truth)
+            .zip(&covariances)
+            .map(|((e, t), c)| c.map(|c| standardised(e, t, &c)))
+            .collect();
+        self.smoothed_nll = mean_nll(&self.smoothed_z, &covariances);
+        self.smoothed_covariance = covariances;
+    }
 }
 
 /// Whether step `t` starts a new contact episode, from what a robot has: on a recording of
