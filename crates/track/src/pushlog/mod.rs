@@ -216,16 +216,7 @@ pub fn track_log(log: &PushLog, opts: &LogTrackOptions) -> Result<LogRun, TrackE
     let physics = describe_physics(model, &outline, forces.is_some(), opts);
     let forces = forces.unwrap_or_else(|| vec![None; timeline.times.len()]);
     // 4. The estimator, online.
-    let probe = RoundProbe {
-        radius: opts.probe_radius,
-        contact: model,
-        force_direction_sigma: opts.force_direction_sigma,
-        friction_cone: opts.friction_cone,
-        friction: opts.friction,
-        centre: opts
-            .centre_of_friction
-            .map_or([0.0; 2], |c| [c[0] - centroid[0], c[1] - centroid[1]]),
-    };
+    let probe = round_probe(opts, model, &centroid);
     let c = opts
         .limit_surface_c
         .unwrap_or_else(|| outline.limit_surface_ratio());
@@ -253,20 +244,7 @@ pub fn track_log(log: &PushLog, opts: &LogTrackOptions) -> Result<LogRun, TrackE
     let smoothed = tracker.trajectory();
     let from_centroid = to_centroid.inverse();
     let smoothed_covariance = covariances_in_frame(&tracker, &from_centroid);
-    // The strongest rollout there is: the measured force's direction where there is one,
-    // its bias as first defined (held at the first rest's), whatever the estimator does.
-    let baseline_forces = forces_on_object(&timeline, &opts.force, false)
-        .unwrap_or_else(|| vec![None; timeline.times.len()]);
-    let open = baselines::open_loop(
-        &outline,
-        outline.limit_surface_ratio().powi(2),
-        ContactModel::Measured,
-        start,
-        &timeline.tip,
-        &online.contact,
-        &baseline_forces,
-    );
-    let glued = baselines::glued(start, &timeline.tip, &online.contact);
+    let (open, glued) = baseline_rollouts(&outline, start, &timeline, opts, &online.contact);
     let trajectories: Vec<Vec<Pose2>> = [online.causal, smoothed, open, glued]
         .into_iter()
         .map(|t| t.iter().map(|p| p.compose(&from_centroid)).collect())
@@ -296,6 +274,45 @@ pub fn track_log(log: &PushLog, opts: &LogTrackOptions) -> Result<LogRun, TrackE
         smoothed_covariance,
         limit_surface,
     })
+}
+
+/// The probe as the options describe it, its centre of friction (if given) about the
+/// outline's centroid.
+fn round_probe(opts: &LogTrackOptions, contact: ContactModel, centroid: &Vector2) -> RoundProbe {
+    RoundProbe {
+        radius: opts.probe_radius,
+        contact,
+        force_direction_sigma: opts.force_direction_sigma,
+        friction_cone: opts.friction_cone,
+        friction: opts.friction,
+        centre: opts
+            .centre_of_friction
+            .map_or([0.0; 2], |c| [c[0] - centroid[0], c[1] - centroid[1]]),
+    }
+}
+
+/// The baselines from `start`: the open-loop rollout — the strongest there is: the measured
+/// force's direction where there is one, its bias as first defined (held at the first
+/// rest's), whatever the estimator does — and the object glued to the probe.
+fn baseline_rollouts(
+    outline: &ObjectOutline,
+    start: Pose2,
+    timeline: &Timeline,
+    opts: &LogTrackOptions,
+    contact: &[bool],
+) -> (Vec<Pose2>, Vec<Pose2>) {
+    let forces = forces_on_object(timeline, &opts.force, false)
+        .unwrap_or_else(|| vec![None; timeline.times.len()]);
+    let open = baselines::open_loop(
+        outline,
+        outline.limit_surface_ratio().powi(2),
+        ContactModel::Measured,
+        start,
+        &timeline.tip,
+        contact,
+        &forces,
+    );
+    (open, baselines::glued(start, &timeline.tip, contact))
 }
 
 /// The log's streams on one timeline from the first motion-capture pose (the whole log with
