@@ -175,21 +175,11 @@ pub fn read_push_log(path: &Path) -> Result<PushLog, DatasetError> {
         PushLogFormat::MitPush
     };
     let (object, probe_radius) = match format {
-        PushLogFormat::MitPush | PushLogFormat::Mcap | PushLogFormat::RosBag => (None, None),
         PushLogFormat::PushLog => {
-            let object: ObjectSpec = serde_json::from_value(map["object"].clone())
-                .map_err(|e| invalid(path, format!("\"object\": {e}")))?;
-            object
-                .outline()
-                .map_err(|e| invalid(path, format!("\"object\": {e}")))?;
-            let r = map
-                .get("probe_radius_m")
-                .ok_or_else(|| invalid(path, "a push log needs \"probe_radius_m\""))?
-                .as_f64()
-                .filter(|r| r.is_finite() && *r >= 0.0)
-                .ok_or_else(|| invalid(path, "\"probe_radius_m\" must be a number ≥ 0"))?;
+            let (object, r) = object_and_probe(path, map)?;
             (Some(object), Some(r))
         }
+        _ => (None, None),
     };
     let rows =
         |name: &str, width: usize, required: bool| -> Result<Vec<(f64, Vec<f64>)>, DatasetError> {
@@ -211,20 +201,9 @@ pub fn read_push_log(path: &Path) -> Result<PushLog, DatasetError> {
         .into_iter()
         .map(|(t, v)| (t, [v[0], v[1], v[2]]))
         .collect();
-    let contact = if map.contains_key(CONTACT) {
-        let r = rows(CONTACT, 2, true)?;
-        if let Some(k) = r.iter().position(|(_, v)| v[0] != 0.0 && v[0] != 1.0) {
-            return Err(invalid(
-                path,
-                format!(
-                    "stream \"contact\": row {k}: the flag must be 0 or 1, got {}",
-                    r[k].1[0]
-                ),
-            ));
-        }
-        Some(r.into_iter().map(|(t, v)| (t, v[0] == 1.0)).collect())
-    } else {
-        None
+    let contact = match map.contains_key(CONTACT) {
+        true => Some(contact_flags(path, rows(CONTACT, 2, true)?)?),
+        false => None,
     };
     for (name, len) in [(TIP_POSE, tip.len()), (OBJECT_POSE, object_pose.len())] {
         if len == 0 {
@@ -248,6 +227,42 @@ pub fn read_push_log(path: &Path) -> Result<PushLog, DatasetError> {
         wrench,
         contact,
     })
+}
+
+/// A push log's object and probe radius.
+fn object_and_probe(
+    path: &Path,
+    map: &serde_json::Map<String, Value>,
+) -> Result<(ObjectSpec, f64), DatasetError> {
+    let object: ObjectSpec = serde_json::from_value(map["object"].clone())
+        .map_err(|e| invalid(path, format!("\"object\": {e}")))?;
+    object
+        .outline()
+        .map_err(|e| invalid(path, format!("\"object\": {e}")))?;
+    let r = map
+        .get("probe_radius_m")
+        .ok_or_else(|| invalid(path, "a push log needs \"probe_radius_m\""))?
+        .as_f64()
+        .filter(|r| r.is_finite() && *r >= 0.0)
+        .ok_or_else(|| invalid(path, "\"probe_radius_m\" must be a number ≥ 0"))?;
+    Ok((object, r))
+}
+
+/// The contact stream's rows as flags (each 0 or 1).
+fn contact_flags(
+    path: &Path,
+    rows: Vec<(f64, Vec<f64>)>,
+) -> Result<Vec<(f64, bool)>, DatasetError> {
+    if let Some(k) = rows.iter().position(|(_, v)| v[0] != 0.0 && v[0] != 1.0) {
+        return Err(invalid(
+            path,
+            format!(
+                "stream \"contact\": row {k}: the flag must be 0 or 1, got {}",
+                rows[k].1[0]
+            ),
+        ));
+    }
+    Ok(rows.into_iter().map(|(t, v)| (t, v[0] == 1.0)).collect())
 }
 
 /// The checks [`read_push_log`] makes on a log's streams, for logs read from other

@@ -392,6 +392,21 @@ EDGE_SE2 2 3 1 0 1.5707963267948966 100 0 0 100 0 1000\nEDGE_SE2 3 0 1 0 1.57079
         "flat.json",
         br#"{"params": {"obj_radius": 0.088}, "obj_poses_2d": [[0, 0, 0], [0.01, 0, 0.1]], "ee_poses_2d": [[-0.1, 0, 0], [-0.09, 0, 0.1]], "img_feats": [[0.5, 0.5], [0.52, 0.49]], "contact_flag": [1, [1]], "contact_episode": [0, 0]}"#,
     )?;
+    write_push_log_seeds(&put, tmp.path())?;
+    let sdf = tmp.path().join("sdf.json");
+    touchtrack_geometry::SdfGrid::from_shape(&Shape::PAPER_DISC, 0.02, 0.02)?
+        .write_json(&sdf, touchtrack_io::Overwrite::Refuse)?;
+    put("sdf-json", "disc.json", &std::fs::read(&sdf)?)?;
+    write_model_seeds(corpus, tmp.path())?;
+    Ok(())
+}
+
+/// Push-log seeds: one simulated push as push-log JSON, MIT Push JSON, MCAP (CDR and ROS 1
+/// messages) and a ROS 1 bag.
+fn write_push_log_seeds(
+    put: &dyn Fn(&str, &str, &[u8]) -> anyhow::Result<()>,
+    tmp: &Path,
+) -> anyhow::Result<()> {
     let mut spec =
         touchtrack_sim::PushSpec::mit_push_like(touchtrack_sim::push::mit_push_block(), 0.00475);
     spec.distance = (0.01, 0.02);
@@ -404,21 +419,19 @@ EDGE_SE2 2 3 1 0 1.5707963267948966 100 0 0 100 0 1000\nEDGE_SE2 3 0 1 0 1.57079
         (touchtrack_data::PushLogFormat::PushLog, "push-log.json"),
         (touchtrack_data::PushLogFormat::MitPush, "mit-push.json"),
     ] {
-        let f = tmp.path().join(name);
+        let f = tmp.join(name);
         touchtrack_data::write_push_log(&f, &log, format)?;
         put("push-log", name, &std::fs::read(&f)?)?;
     }
-    let f = tmp.path().join("push.mcap");
+    let f = tmp.join("push.mcap");
     touchtrack_ros::pushlog::write_push_log(&f, &log)?;
     put("mcap", "push.mcap", &std::fs::read(&f)?)?;
-    let f = tmp.path().join("push.bag");
+    let f = tmp.join("push.bag");
     touchtrack_ros::pushlog::write_push_log_bag(&f, &log)?;
     put("ros-bag", "push.bag", &std::fs::read(&f)?)?;
-    let sdf = tmp.path().join("sdf.json");
-    touchtrack_geometry::SdfGrid::from_shape(&Shape::PAPER_DISC, 0.02, 0.02)?
-        .write_json(&sdf, touchtrack_io::Overwrite::Refuse)?;
-    put("sdf-json", "disc.json", &std::fs::read(&sdf)?)?;
-    write_model_seeds(corpus, tmp.path())?;
+    let f = tmp.join("push-ros1.mcap");
+    touchtrack_ros::pushlog::write_push_log_mcap_ros1(&f, &log)?;
+    put("mcap", "push-ros1.mcap", &std::fs::read(&f)?)?;
     Ok(())
 }
 

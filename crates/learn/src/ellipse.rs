@@ -129,6 +129,13 @@ pub fn fit_ellipse(points: &[(f64, f64)]) -> Option<Ellipse> {
     let m = s1 + s2 * t;
     // C₁⁻¹·M with C₁ = [[0,0,2],[0,−1,0],[2,0,0]].
     let m = Matrix3::from_rows(&[m.row(2) / 2.0, -m.row(1), m.row(0) / 2.0]);
+    let a1 = constrained_eigenvector(&m)?;
+    let a2 = t * a1;
+    conic_to_ellipse([a1[0], a1[1], a1[2], a2[0], a2[1], a2[2]], s, (mx, my))
+}
+
+/// The eigenvector of `m` (C₁⁻¹·M) that satisfies the ellipse constraint 4ac − b² > 0.
+fn constrained_eigenvector(m: &Matrix3<f64>) -> Option<Vector3<f64>> {
     let eig = m.complex_eigenvalues();
     let mut best: Option<Vector3<f64>> = None;
     for l in eig.iter() {
@@ -151,9 +158,12 @@ pub fn fit_ellipse(points: &[(f64, f64)]) -> Option<Ellipse> {
             best = Some(v);
         }
     }
-    let a1 = best?;
-    let a2 = t * a1;
-    let (a, b, c, d, e, f) = (a1[0], a1[1], a1[2], a2[0], a2[1], a2[2]);
+    best
+}
+
+/// The ellipse of the conic `a x² + b xy + c y² + d x + e y + f = 0` in coordinates scaled by
+/// `s` about `(mx, my)`: centre, axes, angle; `None` when it is no real ellipse.
+fn conic_to_ellipse([a, b, c, d, e, f]: [f64; 6], s: f64, (mx, my): (f64, f64)) -> Option<Ellipse> {
     // Centre, then axes from the quadratic form.
     let det = 4.0 * a * c - b * b;
     if det.abs() < 1e-15 {

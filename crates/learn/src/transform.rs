@@ -820,49 +820,56 @@ impl TransformNet {
         self.config.residual_sigma_by_class = by_class(&net);
         self.config.const_residual_sigma_by_class = by_class(&cst);
         if self.config.uncertainty.is_some() {
-            let temperature = fit_temperature(&errors);
-            let rho = shared_image_correlation(&errors);
-            let of_class = |c: ContactClass| -> Vec<PairError> {
-                errors
-                    .iter()
-                    .zip(&all)
-                    .filter(|(_, e)| e.class == c)
-                    .map(|(err, _)| *err)
-                    .collect()
-            };
-            // Fewer pairs than this say little about a class's tails.
-            let enough = |e: &[PairError]| self.config.class_conditioned && e.len() >= 100;
-            let mut by_class: Vec<Option<[f64; 3]>> = Vec::new();
-            let mut design_by_class: Vec<Option<[f64; 3]>> = Vec::new();
-            for c in ContactClass::ALL {
-                let mut e = of_class(c);
-                let t = enough(&e).then(|| fit_temperature(&e));
-                if let Some(t) = t {
-                    // The design effect of the σ the tracker will use.
-                    for p in &mut e {
-                        p.sigma = std::array::from_fn(|k| p.sigma[k] * t[k]);
-                    }
-                }
-                by_class.push(t);
-                design_by_class.push(t.map(|_| episode_design_effect(&e)));
-            }
-            let scaled: Vec<PairError> = errors
-                .iter()
-                .map(|p| PairError {
-                    sigma: std::array::from_fn(|k| p.sigma[k] * temperature[k]),
-                    ..*p
-                })
-                .collect();
-            let design = episode_design_effect(&scaled);
-            if let Some(u) = &mut self.config.uncertainty {
-                u.temperature = Some(temperature);
-                u.temperature_by_class = by_class;
-                u.design_effect_by_class = design_by_class;
-                u.design_effect = Some(design);
-                u.shared_image_correlation = Some(rho);
-            }
+            self.calibrate_uncertainty(&errors, &all);
         }
         Ok((net_all, cst_all))
+    }
+
+    /// The uncertainty head's calibration on the validation pairs' errors: the temperature
+    /// overall and per class (where a class has enough pairs), the design effect of the
+    /// episodes' shared errors and the correlation of pairs sharing an image.
+    fn calibrate_uncertainty(&mut self, errors: &[PairError], all: &[PairExample]) {
+        let temperature = fit_temperature(errors);
+        let rho = shared_image_correlation(errors);
+        let of_class = |c: ContactClass| -> Vec<PairError> {
+            errors
+                .iter()
+                .zip(all)
+                .filter(|(_, e)| e.class == c)
+                .map(|(err, _)| *err)
+                .collect()
+        };
+        // Fewer pairs than this say little about a class's tails.
+        let enough = |e: &[PairError]| self.config.class_conditioned && e.len() >= 100;
+        let mut by_class: Vec<Option<[f64; 3]>> = Vec::new();
+        let mut design_by_class: Vec<Option<[f64; 3]>> = Vec::new();
+        for c in ContactClass::ALL {
+            let mut e = of_class(c);
+            let t = enough(&e).then(|| fit_temperature(&e));
+            if let Some(t) = t {
+                // The design effect of the σ the tracker will use.
+                for p in &mut e {
+                    p.sigma = std::array::from_fn(|k| p.sigma[k] * t[k]);
+                }
+            }
+            by_class.push(t);
+            design_by_class.push(t.map(|_| episode_design_effect(&e)));
+        }
+        let scaled: Vec<PairError> = errors
+            .iter()
+            .map(|p| PairError {
+                sigma: std::array::from_fn(|k| p.sigma[k] * temperature[k]),
+                ..*p
+            })
+            .collect();
+        let design = episode_design_effect(&scaled);
+        if let Some(u) = &mut self.config.uncertainty {
+            u.temperature = Some(temperature);
+            u.temperature_by_class = by_class;
+            u.design_effect_by_class = design_by_class;
+            u.design_effect = Some(design);
+            u.shared_image_correlation = Some(rho);
+        }
     }
 
     /// The calibration of the σ this network reports on `pairs` (both orders).
