@@ -64,6 +64,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
             eprintln!("{s}");
         }
     };
+    // 1. The dataset.
     say(format!(
         "[1/5] simulating {} sequences per shape ({} px) → {}",
         args.sequences,
@@ -78,10 +79,74 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         quiet: true,
         ..args_with([OsStr::new("--out"), data.as_os_str()])?
     })?;
-    let t_sim = start.elapsed().as_secs_f64();
+    let mut seconds = [start.elapsed().as_secs_f64(); 5];
+    // 2–3. The tactile models.
+    let (ae, tf) = train_models(args, &data, &models, &say, &start, &mut seconds)?;
+    let tf_dir = models.join("learnt");
+    // 4. The tracker's weights.
+    say("[4/5] fitting the tracker's weights θ on the train and validation splits".into());
+    let params = models.join("tracker.json");
+    let theta = fit::fit(&FitArgs {
+        json: true,
+        final_data: Some(args.out.join("data")),
+        ..args_with([
+            OsStr::new("--data"),
+            data.as_os_str(),
+            OsStr::new("--model"),
+            tf_dir.as_os_str(),
+            OsStr::new("--out"),
+            params.as_os_str(),
+        ])?
+    })?;
+    seconds[3] = start.elapsed().as_secs_f64();
+    // 5. Every mode on the test split, default θ (the report) and fitted θ.
+    say("[5/5] tracking the test sequences (used neither for training nor for calibration) in every mode, with the default θ (the report) and the fitted θ".into());
+    let (metrics, fitted) =
+        evaluate_both(args, &data, &tf_dir, &params, &out.path().join("report"))?;
+    out.commit()?;
+    seconds[4] = start.elapsed().as_secs_f64();
+    let report = args.out.join("report").join("report.html");
+    let done = Done {
+        seconds,
+        ae,
+        tf,
+        theta,
+        metrics,
+        fitted,
+    };
+    match args.json {
+        true => print_json(args, &report, &done),
+        false => {
+            print_text(args, &report, &done);
+            Ok(())
+        }
+    }
+}
+
+/// What the demo made, for its printout; `seconds` are the elapsed times at the end of each
+/// stage (simulate, auto-encoder, transform, fit, eval).
+struct Done {
+    seconds: [f64; 5],
+    ae: serde_json::Value,
+    tf: serde_json::Value,
+    theta: touchtrack_data::TrackerParamsFile,
+    metrics: eval::EvalMetrics,
+    fitted: EvalSummary,
+}
+
+/// Steps 2–3: the keypoint auto-encoder and the transform network on its features; their
+/// reports name where the models will be, not the staging folder they are built in.
+fn train_models(
+    args: &DemoArgs,
+    data: &std::path::Path,
+    models: &std::path::Path,
+    say: &dyn Fn(String),
+    start: &Instant,
+    seconds: &mut [f64; 5],
+) -> Result<(serde_json::Value, serde_json::Value)> {
     say("[2/5] training the keypoint auto-encoder (fast preset)".into());
     let ae_dir = models.join("autoencoder");
-    let ae = train::features_model(
+    let mut ae = train::features_model(
         &FeaturesArgs {
             epochs: Some(args.epochs),
             seed: args.seed,
@@ -95,10 +160,10 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         },
         args.json,
     )?;
-    let t_ae = start.elapsed().as_secs_f64();
+    seconds[1] = start.elapsed().as_secs_f64();
     say("[3/5] training the transform network (linear, learnt features)".into());
     let tf_dir = models.join("learnt");
-    let tf = train::transform_model(
+    let mut tf = train::transform_model(
         &TransformArgs {
             seed: args.seed,
             json: args.json,
@@ -115,38 +180,29 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         },
         args.json,
     )?;
-    let t_tf = start.elapsed().as_secs_f64();
-    // The reports name where the model will be, not the staging folder it is built in.
-    let (mut ae, mut tf) = (ae, tf);
-    ae["model"] = json!(args
-        .out
-        .join("models")
-        .join("autoencoder")
-        .display()
-        .to_string());
-    tf["model"] = json!(args.out.join("models").join("learnt").display().to_string());
-    say("[4/5] fitting the tracker's weights θ on the train and validation splits".into());
-    let params = models.join("tracker.json");
-    let theta = fit::fit(&FitArgs {
-        json: true,
-        final_data: Some(args.out.join("data")),
-        ..args_with([
-            OsStr::new("--data"),
-            data.as_os_str(),
-            OsStr::new("--model"),
-            tf_dir.as_os_str(),
-            OsStr::new("--out"),
-            params.as_os_str(),
-        ])?
-    })?;
-    let t_fit = start.elapsed().as_secs_f64();
-    say("[5/5] tracking the test sequences (used neither for training nor for calibration) in every mode, with the default θ (the report) and the fitted θ".into());
-    let report = out.path().join("report");
+    seconds[2] = start.elapsed().as_secs_f64();
+    let final_models = args.out.join("models");
+    ae["model"] = json!(final_models.join("autoencoder").display().to_string());
+    tf["model"] = json!(final_models.join("learnt").display().to_string());
+    Ok((ae, tf))
+}
+
+/// Step 5: every mode on the test split with the default θ (written as the report) and with
+/// the fitted θ. The report is the defaults': with 2 validation sequences per shape a fitted θ
+/// can still be worse on the test split (it was on the rectangle at seed 1), so it is shown
+/// beside them, not instead.
+fn evaluate_both(
+    args: &DemoArgs,
+    data: &std::path::Path,
+    tf_dir: &std::path::Path,
+    params: &std::path::Path,
+    report: &std::path::Path,
+) -> Result<(eval::EvalMetrics, EvalSummary)> {
     let run = |params: Option<PathBuf>| -> Result<RunOptions> {
         let fitted = params.is_some();
         Ok(RunOptions {
             seed: args.seed,
-            model: Some(tf_dir.clone()),
+            model: Some(tf_dir.to_path_buf()),
             params,
             json: args.json,
             final_paths: Some(eval::FinalPaths {
@@ -157,68 +213,70 @@ pub fn run(args: &DemoArgs) -> Result<()> {
             ..args_with([OsStr::new("--data"), data.as_os_str()])?
         })
     };
-    // The report is the defaults': with 2 validation sequences per shape a fitted θ can
-    // still be worse on the test split (it was on the rectangle at seed 1), so it is shown
-    // beside them, not instead.
     let metrics = eval::evaluate(
         &EvalArgs {
             run: run(None)?,
             modes: Vec::new(),
-            out: report.clone(),
+            out: report.to_path_buf(),
             mcap: false,
         },
         args.json,
     )?;
-    let modes = touchtrack_track::eval::Mode::ALL;
     let fitted_opts = RunOptions {
         skip_frame_timing: true,
-        ..run(Some(params.clone()))?
+        ..run(Some(params.to_path_buf()))?
     };
-    let (fitted_runs, _) = eval::run_modes(&fitted_opts, &modes)?;
-    let fitted_summary = touchtrack_track::eval::summarize(&fitted_runs);
-    out.commit()?;
-    let report = args.out.join("report");
-    let total = start.elapsed().as_secs_f64();
-    if args.json {
-        let mut doc = json!({
-            "out": args.out.display().to_string(),
-            "report": report.join("report.html").display().to_string(),
-            "seconds": {"simulate": t_sim, "autoencoder": t_ae - t_sim, "transform": t_tf - t_ae, "fit": t_fit - t_tf, "eval": total - t_fit, "total": total},
-            "autoencoder": ae, "transform": tf, "fit": theta, "eval": metrics.to_json(),
-            "eval_fitted_params": fitted_summary,
-        });
-        // The per-frame figures at the top level too, as `eval --json` has them.
-        if let (Some(f), Some(obj)) = (&metrics.frame_timing, doc.as_object_mut()) {
-            if let Ok(serde_json::Value::Object(m)) = serde_json::to_value(f) {
-                obj.extend(m);
-            }
-            obj.insert(
-                "frame_timing_by_shape".into(),
-                serde_json::to_value(&metrics.frame_timing_by_shape)?,
-            );
+    let (fitted_runs, _) = eval::run_modes(&fitted_opts, &touchtrack_track::eval::Mode::ALL)?;
+    Ok((metrics, touchtrack_track::eval::summarize(&fitted_runs)))
+}
+
+/// `--json`: one document with every stage's report, the per-frame figures at its top level
+/// too (as `eval --json` has them).
+fn print_json(args: &DemoArgs, report: &std::path::Path, d: &Done) -> Result<()> {
+    let s = d.seconds;
+    let mut doc = json!({
+        "out": args.out.display().to_string(),
+        "report": report.display().to_string(),
+        "seconds": {"simulate": s[0], "autoencoder": s[1] - s[0], "transform": s[2] - s[1], "fit": s[3] - s[2], "eval": s[4] - s[3], "total": s[4]},
+        "autoencoder": d.ae, "transform": d.tf, "fit": d.theta, "eval": d.metrics.to_json(),
+        "eval_fitted_params": d.fitted,
+    });
+    if let (Some(f), Some(obj)) = (&d.metrics.frame_timing, doc.as_object_mut()) {
+        if let Ok(serde_json::Value::Object(m)) = serde_json::to_value(f) {
+            obj.extend(m);
         }
-        println!("{}", serde_json::to_string_pretty(&doc)?);
-    } else {
-        println!(
-            "keypoint vs true gel contact |correlation| {:.3}; transform validation MSE {:.3e} (const {:.3e})",
-            ae["training"]["keypoint_gel_correlation"].as_f64().unwrap_or(f64::NAN),
-            tf["val_mse"].as_f64().unwrap_or(f64::NAN),
-            tf["const_val_mse"].as_f64().unwrap_or(f64::NAN)
-        );
-        train::print_untrained(&tf);
-        eval::print_table(&metrics);
-        fit::print_table(&theta, &args.out.join("models").join("tracker.json"));
-        print_default_vs_fitted(&metrics.summary, &fitted_summary);
-        println!(
-            "done in {total:.0} s (simulate {t_sim:.0} s, auto-encoder {:.0} s, transform {:.0} s, fit {:.0} s, eval {:.0} s); report → {}",
-            t_ae - t_sim,
-            t_tf - t_ae,
-            t_fit - t_tf,
-            total - t_fit,
-            report.join("report.html").display()
+        obj.insert(
+            "frame_timing_by_shape".into(),
+            serde_json::to_value(&d.metrics.frame_timing_by_shape)?,
         );
     }
+    println!("{}", serde_json::to_string_pretty(&doc)?);
     Ok(())
+}
+
+/// The text report: the models' figures, the evaluation table, θ, default against fitted.
+fn print_text(args: &DemoArgs, report: &std::path::Path, d: &Done) {
+    println!(
+        "keypoint vs true gel contact |correlation| {:.3}; transform validation MSE {:.3e} (const {:.3e})",
+        d.ae["training"]["keypoint_gel_correlation"].as_f64().unwrap_or(f64::NAN),
+        d.tf["val_mse"].as_f64().unwrap_or(f64::NAN),
+        d.tf["const_val_mse"].as_f64().unwrap_or(f64::NAN)
+    );
+    train::print_untrained(&d.tf);
+    eval::print_table(&d.metrics);
+    fit::print_table(&d.theta, &args.out.join("models").join("tracker.json"));
+    print_default_vs_fitted(&d.metrics.summary, &d.fitted);
+    let s = d.seconds;
+    println!(
+        "done in {:.0} s (simulate {:.0} s, auto-encoder {:.0} s, transform {:.0} s, fit {:.0} s, eval {:.0} s); report → {}",
+        s[4],
+        s[0],
+        s[1] - s[0],
+        s[2] - s[1],
+        s[3] - s[2],
+        s[4] - s[3],
+        report.display()
+    );
 }
 
 /// Smoothed translation / rotation RMSE medians per shape and mode, default θ against fitted.

@@ -122,78 +122,95 @@ pub fn run(args: &SolveArgs) -> Result<()> {
         Method::Lm => "lm",
         Method::Isam2 => "isam2",
     };
-    if args.json {
-        let doc = json!({
-            "file": args.file.display().to_string(),
-            "method": method,
-            "poses": g2o.vertices.len(),
-            "edges": g2o.edges.len(),
-            "factors": graph.len(),
-            "prior_sigma": PRIOR_SIGMA,
-            "chained_initialisation": g2o.chained,
-            "skipped_lines": g2o.skipped_lines(),
-            "initial_error": result.initial_error,
-            "final_error": result.final_error,
-            "iterations": result.iterations.len(),
-            "converged": result.converged,
-            "solve_seconds": result.solve_seconds,
-            "error_convention": "0.5 * sum ||r||^2_Sigma",
-            "iteration_log": result.iterations.iter().map(|i| json!({
-                "iteration": i.iteration, "error": i.error, "lambda": i.lambda,
-                "solves": i.solves, "seconds": i.seconds
-            })).collect::<Vec<_>>(),
-        });
-        println!("{}", serde_json::to_string_pretty(&doc)?);
-    } else {
-        println!("file          {}", args.file.display());
-        println!(
-            "graph         {} poses, {} edges{}, + prior on the first pose (σ {PRIOR_SIGMA:e})",
-            g2o.vertices.len(),
-            g2o.edges.len(),
-            if g2o.chained {
-                " (initialised by chaining odometry)"
-            } else {
-                ""
-            }
-        );
-        if g2o.skipped_lines() > 0 {
-            let tags: Vec<String> = g2o
-                .skipped
-                .iter()
-                .map(|(t, n)| format!("{t} ×{n}"))
-                .collect();
-            println!(
-                "skipped       {} lines with other tags: {}",
-                g2o.skipped_lines(),
-                tags.join(", ")
-            );
-        }
-        println!("method        {method}");
-        for i in &result.iterations {
-            println!(
-                "  iter {:>3}  error {:<14.6}  λ {:<8.1e}  solves {}  {:.1} ms",
-                i.iteration,
-                i.error,
-                i.lambda,
-                i.solves,
-                i.seconds * 1e3
-            );
-        }
-        println!("initial error {:.6}  (½ Σ ‖r‖²_Σ)", result.initial_error);
-        println!("final error   {:.6}", result.final_error);
-        println!(
-            "iterations    {} ({})",
-            result.iterations.len(),
-            if result.converged {
-                "converged"
-            } else {
-                "iteration limit"
-            }
-        );
-        println!("solve time    {:.4} s", result.solve_seconds);
-        if let Some(out) = &args.out {
-            println!("wrote         {}", out.display());
-        }
+    match args.json {
+        true => println!(
+            "{}",
+            serde_json::to_string_pretty(&solve_json(args, &g2o, graph.len(), &result, method))?
+        ),
+        false => print_solve(args, &g2o, &result, method),
     }
     Ok(())
+}
+
+/// The `--json` document of a batch solve.
+fn solve_json(
+    args: &SolveArgs,
+    g2o: &G2oGraph,
+    factors: usize,
+    result: &OptimizationResult,
+    method: &str,
+) -> serde_json::Value {
+    json!({
+        "file": args.file.display().to_string(),
+        "method": method,
+        "poses": g2o.vertices.len(),
+        "edges": g2o.edges.len(),
+        "factors": factors,
+        "prior_sigma": PRIOR_SIGMA,
+        "chained_initialisation": g2o.chained,
+        "skipped_lines": g2o.skipped_lines(),
+        "initial_error": result.initial_error,
+        "final_error": result.final_error,
+        "iterations": result.iterations.len(),
+        "converged": result.converged,
+        "solve_seconds": result.solve_seconds,
+        "error_convention": "0.5 * sum ||r||^2_Sigma",
+        "iteration_log": result.iterations.iter().map(|i| json!({
+            "iteration": i.iteration, "error": i.error, "lambda": i.lambda,
+            "solves": i.solves, "seconds": i.seconds
+        })).collect::<Vec<_>>(),
+    })
+}
+
+/// The text report of a batch solve.
+fn print_solve(args: &SolveArgs, g2o: &G2oGraph, result: &OptimizationResult, method: &str) {
+    println!("file          {}", args.file.display());
+    println!(
+        "graph         {} poses, {} edges{}, + prior on the first pose (σ {PRIOR_SIGMA:e})",
+        g2o.vertices.len(),
+        g2o.edges.len(),
+        if g2o.chained {
+            " (initialised by chaining odometry)"
+        } else {
+            ""
+        }
+    );
+    if g2o.skipped_lines() > 0 {
+        let tags: Vec<String> = g2o
+            .skipped
+            .iter()
+            .map(|(t, n)| format!("{t} ×{n}"))
+            .collect();
+        println!(
+            "skipped       {} lines with other tags: {}",
+            g2o.skipped_lines(),
+            tags.join(", ")
+        );
+    }
+    println!("method        {method}");
+    for i in &result.iterations {
+        println!(
+            "  iter {:>3}  error {:<14.6}  λ {:<8.1e}  solves {}  {:.1} ms",
+            i.iteration,
+            i.error,
+            i.lambda,
+            i.solves,
+            i.seconds * 1e3
+        );
+    }
+    println!("initial error {:.6}  (½ Σ ‖r‖²_Σ)", result.initial_error);
+    println!("final error   {:.6}", result.final_error);
+    println!(
+        "iterations    {} ({})",
+        result.iterations.len(),
+        if result.converged {
+            "converged"
+        } else {
+            "iteration limit"
+        }
+    );
+    println!("solve time    {:.4} s", result.solve_seconds);
+    if let Some(out) = &args.out {
+        println!("wrote         {}", out.display());
+    }
 }
