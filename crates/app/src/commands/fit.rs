@@ -267,39 +267,12 @@ fn fit_gel_shape(
         Mode::NoTactile
     };
     if args.model.is_some() {
-        let halves: [Vec<usize>; 2] = [
-            val_idx.iter().copied().step_by(2).collect(),
-            val_idx.iter().copied().skip(1).step_by(2).collect(),
-        ];
-        let mut ln = Vec::new();
-        for k in 0..2 {
-            let (fit, check) = (&halves[k], &halves[1 - k]);
-            if fit.is_empty() || check.is_empty() {
-                continue;
-            }
-            let learnt = |subset: &[usize], t: &TrackerParams| {
-                Ok::<f64, anyhow::Error>(gel_loss(
-                    validation,
-                    Mode::Learnt,
-                    subset,
-                    objective,
-                    &|_| t.clone(),
-                    pb,
-                ))
-            };
-            let out: SearchOutcome = pattern_search(
-                &theta,
-                &[Param::Tactile],
-                settings,
-                &mut |t| learnt(fit, t),
-                &mut |t| learnt(check, t),
-            )?;
-            ln.push(out.best.tactile.ln());
-            rounds.extend(out.rounds);
+        let (tactile, more) =
+            cross_fit_temperature(&theta, settings, validation, val_idx, objective, pb)?;
+        if let Some(t) = tactile {
+            theta.tactile = t;
         }
-        if !ln.is_empty() {
-            theta.tactile = (ln.iter().sum::<f64>() / ln.len() as f64).exp();
-        }
+        rounds.extend(more);
     }
     // 3. The posterior's scale: the MAP depends (almost) only on the ratios of the object
     //    factors' σ's — the kinematic prior pins the sensor poses — so scaling all of them by
@@ -327,6 +300,52 @@ fn fit_gel_shape(
         rounds,
         posterior_scale: scale,
     })
+}
+
+/// Step 2 of a shape's fit: the tactile temperature by the search on each half of the
+/// validation split, selected on the other half (learnt mode); their geometric mean (none
+/// when the split has no two halves), and the search's rounds.
+fn cross_fit_temperature(
+    theta: &TrackerParams,
+    settings: &SearchSettings,
+    validation: &Prepared,
+    val_idx: &[usize],
+    objective: FitObjective,
+    pb: &indicatif::ProgressBar,
+) -> Result<(Option<f64>, Vec<FitRound>)> {
+    let mut rounds = Vec::new();
+    let halves: [Vec<usize>; 2] = [
+        val_idx.iter().copied().step_by(2).collect(),
+        val_idx.iter().copied().skip(1).step_by(2).collect(),
+    ];
+    let mut ln = Vec::new();
+    for k in 0..2 {
+        let (fit, check) = (&halves[k], &halves[1 - k]);
+        if fit.is_empty() || check.is_empty() {
+            continue;
+        }
+        let learnt = |subset: &[usize], t: &TrackerParams| {
+            Ok::<f64, anyhow::Error>(gel_loss(
+                validation,
+                Mode::Learnt,
+                subset,
+                objective,
+                &|_| t.clone(),
+                pb,
+            ))
+        };
+        let out: SearchOutcome = pattern_search(
+            theta,
+            &[Param::Tactile],
+            settings,
+            &mut |t| learnt(fit, t),
+            &mut |t| learnt(check, t),
+        )?;
+        ln.push(out.best.tactile.ln());
+        rounds.extend(out.rounds);
+    }
+    let tactile = (!ln.is_empty()).then(|| (ln.iter().sum::<f64>() / ln.len() as f64).exp());
+    Ok((tactile, rounds))
 }
 
 /// The physics and geometry multipliers every fit searches.
@@ -375,40 +394,21 @@ fn fit_gel(args: &FitArgs, data: &Path, settings: &SearchSettings) -> Result<Tra
             r.shape = Some(shape.to_string());
             r
         }));
-        // The stages select on different losses (no-tactile, halves, coverage): θ must beat
-        // the defaults on the shape's validation split in the mode it serves — on average and
-        // on most of its recordings, so one lucky recording of a small split does not decide —
-        // or the shape keeps the defaults.
         let mode = *modes.last().unwrap_or(&Mode::NoTactile);
-        let default = per_recording_loss(&validation, mode, &vi, objective, &|_| {
-            TrackerParams::default()
-        });
-        let fitted = per_recording_loss(&validation, mode, &vi, objective, &|_| f.theta.clone());
-        pb.inc(2);
-        let (d, t) = (mean(&default), mean(&fitted));
-        let wins = default.iter().zip(&fitted).filter(|(d, f)| f < d).count();
-        if t < d && 2 * wins > default.len() {
-            scales.push(format!("{shape} {:.3}", f.posterior_scale.unwrap_or(1.0)));
-            by_shape.insert(shape.to_string(), f.theta);
-        } else {
-            kept.push(format!(
-                "{shape} ({t:.3} against the defaults' {d:.3}, better on {wins} of {})",
-                default.len()
-            ));
-            by_shape.insert(shape.to_string(), TrackerParams::default());
+        match beats_defaults(&validation, &vi, mode, objective, &f.theta) {
+            Ok(()) => {
+                scales.push(format!("{shape} {:.3}", f.posterior_scale.unwrap_or(1.0)));
+                by_shape.insert(shape.to_string(), f.theta);
+            }
+            Err(why) => {
+                kept.push(format!("{shape} ({why})"));
+                by_shape.insert(shape.to_string(), TrackerParams::default());
+            }
         }
+        pb.inc(2);
     }
     // Any other shape: the geometric mean of the shapes'.
-    let mut params = TrackerParams::default();
-    for p in Param::ALL {
-        let ln: Vec<f64> = by_shape
-            .values()
-            .map(|t: &TrackerParams| t.get(p).ln())
-            .collect();
-        if !ln.is_empty() {
-            *params.get_mut(p) = (ln.iter().sum::<f64>() / ln.len() as f64).exp();
-        }
-    }
+    let params = geometric_mean(&by_shape);
     // The validation score of the defaults and of θ, in the mode the model serves.
     let mode = *modes.last().unwrap_or(&Mode::NoTactile);
     let all: Vec<usize> = (0..validation.selection.recordings.len()).collect();
@@ -428,6 +428,29 @@ fn fit_gel(args: &FitArgs, data: &Path, settings: &SearchSettings) -> Result<Tra
     };
     let loss = gel_loss(&validation, mode, &all, objective, &fitted, &pb);
     pb.finish_and_clear();
+    let method = gel_method(args, objective, &scales, &kept);
+    Ok(TrackerParamsFile {
+        format: TRACKER_PARAMS_FORMAT.into(),
+        version: TRACKER_PARAMS_VERSION,
+        params,
+        by_shape,
+        method,
+        data: gel_fit_data(args, data, &train, &validation),
+        default_validation_loss: default_loss,
+        validation_loss: loss,
+        rounds,
+        seconds: 0.0,
+    })
+}
+
+/// What a gel fit did, in words: the search, the stages, the marginal scales `scales`, the
+/// shapes that `kept` the defaults.
+fn gel_method(
+    args: &FitArgs,
+    objective: FitObjective,
+    scales: &[String],
+    kept: &[String],
+) -> String {
     let mut active = names(&PHYSICS);
     if args.gel_physics == GelPhysics::Sliding {
         active.push_str(", friction μ");
@@ -461,35 +484,70 @@ fn fit_gel(args: &FitArgs, data: &Path, settings: &SearchSettings) -> Result<Tra
             kept.join(", ")
         ));
     }
+    method
+}
+
+/// Whether `theta` beats the defaults on a shape's validation recordings `vi` in the mode
+/// it serves — on average and on most of them, so one lucky recording of a small split does
+/// not decide (the fit's stages select on other losses: no-tactile, halves, coverage); else
+/// why not.
+fn beats_defaults(
+    validation: &Prepared,
+    vi: &[usize],
+    mode: Mode,
+    objective: FitObjective,
+    theta: &TrackerParams,
+) -> std::result::Result<(), String> {
+    let default = per_recording_loss(validation, mode, vi, objective, &|_| {
+        TrackerParams::default()
+    });
+    let fitted = per_recording_loss(validation, mode, vi, objective, &|_| theta.clone());
+    let (d, t) = (mean(&default), mean(&fitted));
+    let wins = default.iter().zip(&fitted).filter(|(d, f)| f < d).count();
+    match t < d && 2 * wins > default.len() {
+        true => Ok(()),
+        false => Err(format!(
+            "{t:.3} against the defaults' {d:.3}, better on {wins} of {}",
+            default.len()
+        )),
+    }
+}
+
+/// θ per parameter: the geometric mean of the shapes' (the defaults where there are none).
+fn geometric_mean(by_shape: &BTreeMap<String, TrackerParams>) -> TrackerParams {
+    let mut params = TrackerParams::default();
+    for p in Param::ALL {
+        let ln: Vec<f64> = by_shape
+            .values()
+            .map(|t: &TrackerParams| t.get(p).ln())
+            .collect();
+        if !ln.is_empty() {
+            *params.get_mut(p) = (ln.iter().sum::<f64>() / ln.len() as f64).exp();
+        }
+    }
+    params
+}
+
+/// The recordings a gel fit was fitted and validated on, and their fingerprints.
+fn gel_fit_data(args: &FitArgs, data: &Path, train: &Prepared, validation: &Prepared) -> FitData {
     let train_refs: Vec<_> = train.selection.recordings.iter().collect();
     let val_refs: Vec<_> = validation.selection.recordings.iter().collect();
     let mut fingerprints = recording_fingerprints(&train_refs);
     fingerprints.extend(recording_fingerprints(&val_refs));
     fingerprints.sort();
     fingerprints.dedup();
-    Ok(TrackerParamsFile {
-        format: TRACKER_PARAMS_FORMAT.into(),
-        version: TRACKER_PARAMS_VERSION,
-        params,
-        by_shape,
-        method,
-        data: FitData {
-            kind: "gel".into(),
-            source: vec![args
-                .final_data
-                .as_deref()
-                .unwrap_or(data)
-                .display()
-                .to_string()],
-            fitted_on: train_refs.iter().map(|r| r.id.clone()).collect(),
-            validated_on: val_refs.iter().map(|r| r.id.clone()).collect(),
-            fingerprints,
-        },
-        default_validation_loss: default_loss,
-        validation_loss: loss,
-        rounds,
-        seconds: 0.0,
-    })
+    FitData {
+        kind: "gel".into(),
+        source: vec![args
+            .final_data
+            .as_deref()
+            .unwrap_or(data)
+            .display()
+            .to_string()],
+        fitted_on: train_refs.iter().map(|r| r.id.clone()).collect(),
+        validated_on: val_refs.iter().map(|r| r.id.clone()).collect(),
+        fingerprints,
+    }
 }
 
 /// Per component `[x, y, θ]`, the multiplier of the marginal σ that puts 68.3% of the
