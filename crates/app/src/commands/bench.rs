@@ -249,6 +249,9 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     }
 }
 
+/// σ of the endless chain's measurements: translation (m) and rotation (rad).
+const CHAIN_SIGMA: (f64, f64) = (0.05, 0.01);
+
 fn fixed_lag(a: &FixedLagArgs) -> Result<()> {
     anyhow::ensure!(
         a.lag >= 3 && a.steps >= 2,
@@ -259,9 +262,7 @@ fn fixed_lag(a: &FixedLagArgs) -> Result<()> {
         "--loop-closure-probability must be in [0, 1]"
     );
     let mut rng = ChaCha8Rng::seed_from_u64(a.seed);
-    let (st, sr) = (0.05, 0.01);
-    let nt = Normal::new(0.0, st)?;
-    let nr = Normal::new(0.0, sr)?;
+    let (st, sr) = CHAIN_SIGMA;
     let noise = NoiseModel::diagonal(&[st, st, sr])?;
     let mut smoother = FixedLagSmoother::new(
         a.lag as f64,
@@ -279,49 +280,8 @@ fn fixed_lag(a: &FixedLagArgs) -> Result<()> {
     let mut last = Pose2::identity();
     let start = Instant::now();
     for k in 0..a.steps {
-        let mut g = FactorGraph::new();
-        let mut v = Values::new();
         let key = Key(k as u64);
-        let turn = if rng.random::<f64>() < 0.1 { 0.3 } else { 0.0 };
-        let p = if k == 0 {
-            Pose2::identity()
-        } else {
-            last.compose(&Pose2::new(1.0, 0.0, turn))
-        };
-        if k == 0 {
-            g.add(PriorFactor::new(key, p, NoiseModel::isotropic(3, 1e-3)?)?);
-            v.insert(key, p);
-        } else {
-            let m = last.between(&p).retract(&Vector3::new(
-                nt.sample(&mut rng),
-                nt.sample(&mut rng),
-                nr.sample(&mut rng),
-            ));
-            g.add(BetweenFactor::new(
-                Key(k as u64 - 1),
-                key,
-                m,
-                noise.clone(),
-            )?);
-            let prev = smoother
-                .estimate(Key(k as u64 - 1))
-                .and_then(|x| x.as_pose2().copied())
-                .unwrap_or(last);
-            v.insert(key, prev.compose(&m));
-            let window = truth.len();
-            if window >= 3 && rng.random::<f64>() < a.loop_closure_probability {
-                // A loop closure to a pose still inside the window.
-                let back = rng.random_range(2..window.min(a.lag - 1).max(3));
-                let j = k - back;
-                let pj = truth[window - back];
-                let m = pj.between(&p).retract(&Vector3::new(
-                    nt.sample(&mut rng),
-                    nt.sample(&mut rng),
-                    nr.sample(&mut rng),
-                ));
-                g.add(BetweenFactor::new(Key(j as u64), key, m, noise.clone())?);
-            }
-        }
+        let (g, v, p) = chain_step(k, &last, &smoother, &truth, a, &mut rng, &noise)?;
         let t = Instant::now();
         smoother.update(&g, &v, &[(key, k as f64)])?;
         let _estimate = smoother.calculate_estimate();
@@ -332,22 +292,99 @@ fn fixed_lag(a: &FixedLagArgs) -> Result<()> {
         }
         last = p;
         if k + 1 == next_checkpoint || k + 1 == a.steps {
-            let s = step_stats(&window_ms);
-            let mean = window_ms.iter().sum::<f64>() / window_ms.len() as f64;
-            let (vs, fs, cs) = smoother.isam().capacity();
-            checkpoints.push(json!({
-                "steps": k + 1,
-                "step_ms_mean": mean, "step_ms_median": s.median, "step_ms_p99": s.p99, "step_ms_max": s.max,
-                "rss_mib": rss_mib(),
-                "variables": smoother.isam().num_variables(), "factors": smoother.isam().num_factors(),
-                "cliques": smoother.isam().num_cliques(),
-                "slots_variables": vs, "slots_factors": fs, "slots_cliques": cs,
-                "elapsed_seconds": start.elapsed().as_secs_f64(),
-            }));
+            checkpoints.push(checkpoint(&smoother, k + 1, &window_ms, &start));
             window_ms.clear();
             next_checkpoint *= 10;
         }
     }
+    print_fixed_lag(a, &checkpoints)
+}
+
+/// Step `k` of the endless chain: odometry from the last pose (a 0.3 rad turn one step in
+/// ten), its initial value from the smoother's estimate, and with `a`'s probability a loop
+/// closure to a pose inside the window. Returns the factors, the value and the true pose.
+fn chain_step(
+    k: usize,
+    last: &Pose2,
+    smoother: &FixedLagSmoother,
+    truth: &std::collections::VecDeque<Pose2>,
+    a: &FixedLagArgs,
+    rng: &mut ChaCha8Rng,
+    noise: &NoiseModel,
+) -> Result<(FactorGraph, Values, Pose2)> {
+    let (nt, nr) = (
+        Normal::new(0.0, CHAIN_SIGMA.0)?,
+        Normal::new(0.0, CHAIN_SIGMA.1)?,
+    );
+    let mut g = FactorGraph::new();
+    let mut v = Values::new();
+    let key = Key(k as u64);
+    let turn = if rng.random::<f64>() < 0.1 { 0.3 } else { 0.0 };
+    let p = if k == 0 {
+        Pose2::identity()
+    } else {
+        last.compose(&Pose2::new(1.0, 0.0, turn))
+    };
+    if k == 0 {
+        g.add(PriorFactor::new(key, p, NoiseModel::isotropic(3, 1e-3)?)?);
+        v.insert(key, p);
+    } else {
+        let m = last.between(&p).retract(&Vector3::new(
+            nt.sample(rng),
+            nt.sample(rng),
+            nr.sample(rng),
+        ));
+        g.add(BetweenFactor::new(
+            Key(k as u64 - 1),
+            key,
+            m,
+            noise.clone(),
+        )?);
+        let prev = smoother
+            .estimate(Key(k as u64 - 1))
+            .and_then(|x| x.as_pose2().copied())
+            .unwrap_or(*last);
+        v.insert(key, prev.compose(&m));
+        let window = truth.len();
+        if window >= 3 && rng.random::<f64>() < a.loop_closure_probability {
+            // A loop closure to a pose still inside the window.
+            let back = rng.random_range(2..window.min(a.lag - 1).max(3));
+            let j = k - back;
+            let pj = truth[window - back];
+            let m = pj.between(&p).retract(&Vector3::new(
+                nt.sample(rng),
+                nt.sample(rng),
+                nr.sample(rng),
+            ));
+            g.add(BetweenFactor::new(Key(j as u64), key, m, noise.clone())?);
+        }
+    }
+    Ok((g, v, p))
+}
+
+/// The figures of a checkpoint after `steps` steps, over the steps since the last.
+fn checkpoint(
+    smoother: &FixedLagSmoother,
+    steps: usize,
+    window_ms: &[f64],
+    start: &Instant,
+) -> serde_json::Value {
+    let s = step_stats(window_ms);
+    let mean = window_ms.iter().sum::<f64>() / window_ms.len() as f64;
+    let (vs, fs, cs) = smoother.isam().capacity();
+    json!({
+        "steps": steps,
+        "step_ms_mean": mean, "step_ms_median": s.median, "step_ms_p99": s.p99, "step_ms_max": s.max,
+        "rss_mib": rss_mib(),
+        "variables": smoother.isam().num_variables(), "factors": smoother.isam().num_factors(),
+        "cliques": smoother.isam().num_cliques(),
+        "slots_variables": vs, "slots_factors": fs, "slots_cliques": cs,
+        "elapsed_seconds": start.elapsed().as_secs_f64(),
+    })
+}
+
+/// The checkpoints as JSON or as a table.
+fn print_fixed_lag(a: &FixedLagArgs, checkpoints: &[serde_json::Value]) -> Result<()> {
     if a.json {
         println!(
             "{}",
@@ -373,7 +410,7 @@ fn fixed_lag(a: &FixedLagArgs) -> Result<()> {
             "factors",
             "slots (var/fac/clq)"
         );
-        for c in &checkpoints {
+        for c in checkpoints {
             println!(
                 "{:>9} {:>10.4} {:>10.4} {:>10.4} {:>10.4} {:>9.1} {:>7} {:>8} {:>22}",
                 c["steps"].as_u64().unwrap_or(0),
