@@ -641,6 +641,7 @@ pub fn print_untrained(doc: &serde_json::Value) {
 }
 
 fn train_table(a: &TableArgs) -> Result<()> {
+    // 1. The data, its engineered features and the auto-encoder's.
     let (ds, data) = load_data(&a.data, &a.dataset, 0, a.json)?;
     let ae = match &a.feature_model {
         Some(dir) => KeypointAutoencoder::load(dir)?,
@@ -658,87 +659,166 @@ fn train_table(a: &TableArgs) -> Result<()> {
     let pairs = pair_options(a.pairs, &ds);
     let eng = features(&data, &FeatureSource::Ellipse)?;
     let learnt = features(&data, &FeatureSource::Keypoint(&ae))?;
-    let subsets: [(&str, Option<ShapeKind>); 4] = [
-        ("disc", Some(ShapeKind::Disc)),
-        ("rect", Some(ShapeKind::Rect)),
-        ("ellip", Some(ShapeKind::Ellip)),
-        ("combined", None),
-    ];
-    // (name, network, learnt features, β-NLL with an uncertainty head, class-free)
-    let row = |name, model, learnt, nll, class_free| (name, model, learnt, nll, class_free);
-    let (lin, nonlin) = (ModelChoice::Linear, ModelChoice::Nonlinear);
-    let methods = [
-        row("linear, eng-feat", lin, false, false, false),
-        row("linear, learnt-feat", lin, true, false, false),
-        row("nonlinear, eng-feat", nonlin, false, false, false),
-        row("nonlinear, learnt-feat", nonlin, true, false, false),
-        row("linear, eng-feat, β-NLL", lin, false, true, false),
-        row("linear, learnt, β-NLL", lin, true, true, false),
-        row("nonlinear, eng, β-NLL", nonlin, false, true, false),
-        row("nonlinear, learnt, β-NLL", nonlin, true, true, false),
-        row("nonlin, learnt, β-NLL, cf", nonlin, true, true, true),
-    ];
-    let pb = bar((subsets.len() * methods.len()) as u64, "table", a.json)?;
-    let names: Vec<String> = std::iter::once("const".to_string())
-        .chain(methods.iter().map(|m| m.0.to_string()))
-        .collect();
-    // [metric][row][subset]: our MSE, the paper's metric, NLL, % within 1σ, % within 2σ.
-    let mut tables = vec![vec![vec![f64::NAN; subsets.len()]; names.len()]; 5];
-    for (si, (_, shape)) in subsets.iter().enumerate() {
+    // 2. Every method on every subset: fitted on the train split, scored on validation.
+    let mut table = TableOne::new(pairs);
+    let pb = bar(
+        (TABLE_SUBSETS.len() * TABLE_METHODS.len()) as u64,
+        "table",
+        a.json,
+    )?;
+    for (si, (_, shape)) in TABLE_SUBSETS.iter().enumerate() {
         let present = [Split::Train, Split::Validation]
             .iter()
             .all(|sp| !data.split(*sp, *shape).is_empty());
-        for (mi, (_, model, learned, uncertainty, class_free)) in methods.iter().enumerate() {
+        for (mi, m) in TABLE_METHODS.iter().enumerate() {
             pb.inc(1);
             if !present {
                 continue;
             }
-            let (feats, ft) = if *learned {
-                (&learnt, FeatureType::Keypoint)
-            } else {
-                (&eng, FeatureType::Ellipse)
+            let (feats, ft) = match m.learnt {
+                true => (&learnt, FeatureType::Keypoint),
+                false => (&eng, FeatureType::Ellipse),
             };
             let job = TransformJob {
                 feats,
                 ft,
-                model: model_of(*model),
+                model: model_of(m.model),
                 shape: *shape,
                 epochs: a.epochs,
                 seed: a.seed,
                 weights: [1.0; 4],
                 pairs,
-                uncertainty: *uncertainty,
-                class_free: *class_free,
+                uncertainty: m.nll,
+                class_free: m.class_free,
             };
-            let fit = fit_transform(&data, &job, &pb)?;
-            tables[0][mi + 1][si] = fit.val_mse;
-            tables[1][mi + 1][si] = fit.paper_metric;
-            tables[0][0][si] = fit.const_mse;
-            tables[1][0][si] = fit.const_paper_metric;
-            if let Some(c) = &fit.calibration {
-                let mean = |v: &[f64; 3]| 100.0 * v.iter().sum::<f64>() / 3.0;
-                tables[2][mi + 1][si] = c.nll;
-                tables[3][mi + 1][si] = mean(&c.within_1sigma);
-                tables[4][mi + 1][si] = mean(&c.within_2sigma);
-            }
+            table.record(mi, si, &fit_transform(&data, &job, &pb)?);
         }
     }
     pb.finish_and_clear();
-    let titles = [
-        format!("validation MSE of [tx, ty, cos θ, sin θ] of T_ij (tx, ty in m), mean over components and both pair orders, pairs {}", pairs.label()),
-        "the paper's metric: 0.5 × mean (ŝ − sin θ)² over both pair orders (its Table I's loss)".to_string(),
-        "Gaussian NLL of [tx, ty, θ] per pair (nats, m and rad), with the σ the model reports: its own per pair (β-NLL rows, after the validation temperature) or its validation RMS (MSE rows); in-sample for both".to_string(),
-        "% of validation errors within 1σ, mean over tx, ty, θ (Gaussian 68.3)".to_string(),
-        "% within 2σ (Gaussian 95.4)".to_string(),
-    ];
-    if a.json {
-        let table_json = |t: &Vec<Vec<f64>>| -> serde_json::Value {
+    // 3. The tables.
+    match a.json {
+        true => println!("{}", serde_json::to_string_pretty(&table.to_json())?),
+        false => table.print(),
+    }
+    Ok(())
+}
+
+/// One row of the paper's Table I: the network, learnt (else engineered) features, β-NLL with
+/// an uncertainty head, class-free.
+struct TableMethod {
+    name: &'static str,
+    model: ModelChoice,
+    learnt: bool,
+    nll: bool,
+    class_free: bool,
+}
+
+const fn method(
+    name: &'static str,
+    model: ModelChoice,
+    learnt: bool,
+    nll: bool,
+    class_free: bool,
+) -> TableMethod {
+    TableMethod {
+        name,
+        model,
+        learnt,
+        nll,
+        class_free,
+    }
+}
+
+/// The rows after `const`.
+const TABLE_METHODS: [TableMethod; 9] = {
+    use ModelChoice::{Linear as Lin, Nonlinear as Non};
+    [
+        method("linear, eng-feat", Lin, false, false, false),
+        method("linear, learnt-feat", Lin, true, false, false),
+        method("nonlinear, eng-feat", Non, false, false, false),
+        method("nonlinear, learnt-feat", Non, true, false, false),
+        method("linear, eng-feat, β-NLL", Lin, false, true, false),
+        method("linear, learnt, β-NLL", Lin, true, true, false),
+        method("nonlinear, eng, β-NLL", Non, false, true, false),
+        method("nonlinear, learnt, β-NLL", Non, true, true, false),
+        method("nonlin, learnt, β-NLL, cf", Non, true, true, true),
+    ]
+};
+
+/// The columns: each shape's recordings, and all of them.
+const TABLE_SUBSETS: [(&str, Option<ShapeKind>); 4] = [
+    ("disc", Some(ShapeKind::Disc)),
+    ("rect", Some(ShapeKind::Rect)),
+    ("ellip", Some(ShapeKind::Ellip)),
+    ("combined", None),
+];
+
+/// Table I and its companions: per metric, a value per row (`const`, then
+/// [`TABLE_METHODS`]) and subset ([`TABLE_SUBSETS`]); NaN where a subset lacks a split or a
+/// row has no σ.
+struct TableOne {
+    /// Our MSE, the paper's metric, NLL, % within 1σ, % within 2σ.
+    metrics: [TableMetric; 5],
+}
+
+/// One metric's title and values `[row][subset]`.
+struct TableMetric {
+    title: String,
+    key: &'static str,
+    table_key: &'static str,
+    values: Vec<Vec<f64>>,
+}
+
+impl TableOne {
+    fn new(pairs: PairOptions) -> Self {
+        let rows = TABLE_METHODS.len() + 1;
+        let metric = |title: String, key, table_key| TableMetric {
+            title,
+            key,
+            table_key,
+            values: vec![vec![f64::NAN; TABLE_SUBSETS.len()]; rows],
+        };
+        TableOne {
+            metrics: [
+                metric(format!("validation MSE of [tx, ty, cos θ, sin θ] of T_ij (tx, ty in m), mean over components and both pair orders, pairs {}", pairs.label()), "metric", "table"),
+                metric("the paper's metric: 0.5 × mean (ŝ − sin θ)² over both pair orders (its Table I's loss)".to_string(), "paper_metric", "paper_table"),
+                metric("Gaussian NLL of [tx, ty, θ] per pair (nats, m and rad), with the σ the model reports: its own per pair (β-NLL rows, after the validation temperature) or its validation RMS (MSE rows); in-sample for both".to_string(), "nll", "nll_table"),
+                metric("% of validation errors within 1σ, mean over tx, ty, θ (Gaussian 68.3)".to_string(), "within_1sigma", "within_1sigma_table"),
+                metric("% within 2σ (Gaussian 95.4)".to_string(), "within_2sigma", "within_2sigma_table"),
+            ],
+        }
+    }
+
+    fn row_names() -> Vec<&'static str> {
+        std::iter::once("const")
+            .chain(TABLE_METHODS.iter().map(|m| m.name))
+            .collect()
+    }
+
+    /// Method `mi`'s fit on subset `si` (and the const baseline's, which every fit scores).
+    fn record(&mut self, mi: usize, si: usize, fit: &FittedTransform) {
+        let m = &mut self.metrics;
+        m[0].values[mi + 1][si] = fit.val_mse;
+        m[1].values[mi + 1][si] = fit.paper_metric;
+        m[0].values[0][si] = fit.const_mse;
+        m[1].values[0][si] = fit.const_paper_metric;
+        if let Some(c) = &fit.calibration {
+            let mean = |v: &[f64; 3]| 100.0 * v.iter().sum::<f64>() / 3.0;
+            m[2].values[mi + 1][si] = c.nll;
+            m[3].values[mi + 1][si] = mean(&c.within_1sigma);
+            m[4].values[mi + 1][si] = mean(&c.within_2sigma);
+        }
+    }
+
+    fn to_json(&self) -> serde_json::Value {
+        let names = Self::row_names();
+        let table_json = |t: &[Vec<f64>]| -> serde_json::Value {
             json!(names
                 .iter()
                 .zip(t)
                 .map(|(name, v)| (
-                    name.clone(),
-                    json!(subsets
+                    name.to_string(),
+                    json!(TABLE_SUBSETS
                         .iter()
                         .zip(v)
                         .map(|((s, _), m)| (s.to_string(), json!(m)))
@@ -746,25 +826,27 @@ fn train_table(a: &TableArgs) -> Result<()> {
                 ))
                 .collect::<serde_json::Map<_, _>>())
         };
-        println!(
-            "{}",
-            serde_json::to_string_pretty(&json!({
-                "metric": titles[0], "table": table_json(&tables[0]),
-                "paper_metric": titles[1], "paper_table": table_json(&tables[1]),
-                "nll": titles[2], "nll_table": table_json(&tables[2]),
-                "within_1sigma": titles[3], "within_1sigma_table": table_json(&tables[3]),
-                "within_2sigma": titles[4], "within_2sigma_table": table_json(&tables[4]),
-                "splits": "fitted on the train split, scored on the validation split",
-            }))?
+        let mut doc = serde_json::Map::new();
+        for m in &self.metrics {
+            doc.insert(m.key.into(), json!(m.title));
+            doc.insert(m.table_key.into(), table_json(&m.values));
+        }
+        doc.insert(
+            "splits".into(),
+            json!("fitted on the train split, scored on the validation split"),
         );
-    } else {
-        for (title, t) in titles.iter().zip(&tables) {
-            println!("{title}");
+        serde_json::Value::Object(doc)
+    }
+
+    fn print(&self) {
+        let names = Self::row_names();
+        for m in &self.metrics {
+            println!("{}", m.title);
             println!(
                 "{:<26} {:>10} {:>10} {:>10} {:>10}",
                 "method", "disc", "rect", "ellip", "combined"
             );
-            for (name, v) in names.iter().zip(t) {
+            for (name, v) in names.iter().zip(&m.values) {
                 println!(
                     "{:<26} {:>10.3e} {:>10.3e} {:>10.3e} {:>10.3e}",
                     name, v[0], v[1], v[2], v[3]
@@ -773,5 +855,4 @@ fn train_table(a: &TableArgs) -> Result<()> {
             println!();
         }
     }
-    Ok(())
 }
