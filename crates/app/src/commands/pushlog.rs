@@ -930,31 +930,7 @@ pub fn run_simulate_push(args: &SimulatePushArgs) -> Result<()> {
             touchtrack_data::short_number(radius)
         );
     }
-    let mut spec = touchtrack_sim::PushSpec::mit_push_like(outline, radius);
-    let real = args.world != PushWorldChoice::Ideal;
-    let (noise, drift) = match real {
-        true => (
-            touchtrack_sim::push::REAL_FT_NOISE_N,
-            touchtrack_sim::push::REAL_FT_DRIFT_N_PER_S,
-        ),
-        false => (0.05, 0.0),
-    };
-    if real || args.ft_noise.is_some() || args.ft_drift.is_some() {
-        let (noise, drift) = (
-            args.ft_noise.unwrap_or(noise),
-            args.ft_drift.unwrap_or(drift),
-        );
-        anyhow::ensure!(
-            (0.0..=100.0).contains(&noise) && (0.0..=100.0).contains(&drift),
-            "--ft-noise and --ft-drift must be between 0 and 100"
-        );
-        spec.ft_sensor = Some([noise, drift]);
-    }
-    spec.level = match args.world {
-        PushWorldChoice::Ideal => 0.0,
-        PushWorldChoice::Realistic => 0.5,
-        PushWorldChoice::Hard => 1.0,
-    };
+    let spec = push_spec(args, outline, radius)?;
     let mit = (PushLogFormat::MitPush, "mit-push");
     let ours = (PushLogFormat::PushLog, "push-log");
     let mcap = (PushLogFormat::Mcap, "mcap");
@@ -979,21 +955,7 @@ pub fn run_simulate_push(args: &SimulatePushArgs) -> Result<()> {
             if let Some(e) = &rig_error {
                 sim.log = e.unapply(&sim.log, "object");
             }
-            for (format, sub) in formats {
-                let d = dir.join(sub);
-                std::fs::create_dir_all(&d)?;
-                match format {
-                    PushLogFormat::Mcap => touchtrack_ros::pushlog::write_push_log(
-                        &d.join(format!("push_{k:04}.mcap")),
-                        &sim.log,
-                    )?,
-                    PushLogFormat::RosBag => touchtrack_ros::pushlog::write_push_log_bag(
-                        &d.join(format!("push_{k:04}.bag")),
-                        &sim.log,
-                    )?,
-                    _ => write_push_log(&d.join(format!("push_{k:04}.json")), &sim.log, *format)?,
-                }
-            }
+            write_push(dir, k, &sim.log, formats)?;
             worlds.push(serde_json::json!({
                 "push": k,
                 "seed": args.seed + k as u64,
@@ -1019,5 +981,64 @@ pub fn run_simulate_push(args: &SimulatePushArgs) -> Result<()> {
         args.pushes,
         args.out.display()
     );
+    Ok(())
+}
+
+/// The simulated pushes' world: the F/T sensor at a real rig's noise and drift unless ideal
+/// (or as the flags say), the world level.
+fn push_spec(
+    args: &SimulatePushArgs,
+    outline: ObjectOutline,
+    radius: f64,
+) -> Result<touchtrack_sim::PushSpec> {
+    let mut spec = touchtrack_sim::PushSpec::mit_push_like(outline, radius);
+    let real = args.world != PushWorldChoice::Ideal;
+    let (noise, drift) = match real {
+        true => (
+            touchtrack_sim::push::REAL_FT_NOISE_N,
+            touchtrack_sim::push::REAL_FT_DRIFT_N_PER_S,
+        ),
+        false => (0.05, 0.0),
+    };
+    if real || args.ft_noise.is_some() || args.ft_drift.is_some() {
+        let (noise, drift) = (
+            args.ft_noise.unwrap_or(noise),
+            args.ft_drift.unwrap_or(drift),
+        );
+        anyhow::ensure!(
+            (0.0..=100.0).contains(&noise) && (0.0..=100.0).contains(&drift),
+            "--ft-noise and --ft-drift must be between 0 and 100"
+        );
+        spec.ft_sensor = Some([noise, drift]);
+    }
+    spec.level = match args.world {
+        PushWorldChoice::Ideal => 0.0,
+        PushWorldChoice::Realistic => 0.5,
+        PushWorldChoice::Hard => 1.0,
+    };
+    Ok(spec)
+}
+
+/// Push `k`'s log in every format asked, `push_KKKK.*` under each format's folder.
+fn write_push(
+    dir: &Path,
+    k: usize,
+    log: &PushLog,
+    formats: &[(PushLogFormat, &str)],
+) -> Result<()> {
+    for (format, sub) in formats {
+        let d = dir.join(sub);
+        std::fs::create_dir_all(&d)?;
+        match format {
+            PushLogFormat::Mcap => {
+                touchtrack_ros::pushlog::write_push_log(&d.join(format!("push_{k:04}.mcap")), log)?
+            }
+            PushLogFormat::RosBag => touchtrack_ros::pushlog::write_push_log_bag(
+                &d.join(format!("push_{k:04}.bag")),
+                log,
+            )?,
+            _ => write_push_log(&d.join(format!("push_{k:04}.json")), log, *format)?,
+        }
+    }
     Ok(())
 }

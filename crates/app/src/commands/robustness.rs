@@ -201,18 +201,7 @@ const LONG_LAG: usize = 300;
 
 /// Runs the sweep.
 pub fn run(args: &RobustnessArgs) -> Result<()> {
-    anyhow::ensure!(!args.levels.is_empty(), "--levels is empty");
-    for l in &args.levels {
-        anyhow::ensure!(
-            (0.0..=1.0).contains(l),
-            "--levels: {l} is outside 0 (ideal) to 1 (hard)"
-        );
-    }
-    anyhow::ensure!(
-        args.train_sequences >= 4,
-        "--train-sequences must be at least 4 (train, validation)"
-    );
-    anyhow::ensure!(args.sequences >= 1, "--sequences must be at least 1");
+    check_args(args)?;
     let out = touchtrack_io::OutputDir::create(
         &args.out,
         touchtrack_io::Overwrite::from_force(args.force),
@@ -234,50 +223,8 @@ pub fn run(args: &RobustnessArgs) -> Result<()> {
     let mut table = Vec::new();
     for (i, &level) in args.levels.iter().enumerate() {
         let dir = root.join(format!("level-{level:.2}"));
-        say(format!(
-            "[level {level:.2}] short horizon: {} × {} steps per shape ({:.0} s so far)",
-            args.sequences,
-            args.steps,
-            start.elapsed().as_secs_f64()
-        ));
-        let short = dir.join("short");
-        simulate_into(
-            &short,
-            args,
-            level,
-            args.sequences,
-            args.steps,
-            args.seed + 1000 + i as u64,
-        )?;
-        table.extend(points(
-            &evaluate(&short, &model, None)?,
-            "short",
-            args.steps,
-            level,
-        ));
-        discard(&short, args)?;
-        if args.long_sequences > 0 {
-            say(format!(
-                "[level {level:.2}] long horizon: {} × {} steps per shape",
-                args.long_sequences, args.long_steps
-            ));
-            let long = dir.join("long");
-            simulate_into(
-                &long,
-                args,
-                level,
-                args.long_sequences,
-                args.long_steps,
-                args.seed + 2000 + i as u64,
-            )?;
-            table.extend(points(
-                &evaluate(&long, &model, Some(LONG_LAG))?,
-                "long",
-                args.long_steps,
-                level,
-            ));
-            discard(&long, args)?;
-        }
+        let elapsed = start.elapsed().as_secs_f64();
+        table.extend(level_points(&dir, args, &model, i, level, elapsed, &say)?);
     }
     let doc = serde_json::json!({
         "what": "final smoothed Euclidean translation RMSE (mm) and rotation RMSE (deg) per mode, shape, world level and horizon: median and IQR over the test sequences",
@@ -308,6 +255,80 @@ pub fn run(args: &RobustnessArgs) -> Result<()> {
         );
     }
     Ok(())
+}
+
+/// The flags' ranges.
+fn check_args(args: &RobustnessArgs) -> Result<()> {
+    anyhow::ensure!(!args.levels.is_empty(), "--levels is empty");
+    for l in &args.levels {
+        anyhow::ensure!(
+            (0.0..=1.0).contains(l),
+            "--levels: {l} is outside 0 (ideal) to 1 (hard)"
+        );
+    }
+    anyhow::ensure!(
+        args.train_sequences >= 4,
+        "--train-sequences must be at least 4 (train, validation)"
+    );
+    anyhow::ensure!(args.sequences >= 1, "--sequences must be at least 1");
+    Ok(())
+}
+
+/// Level `level` (the `i`-th): its short-horizon test sequences and, if asked, its long
+/// ones, simulated into `dir`, evaluated with `model` and discarded unless kept.
+fn level_points(
+    dir: &Path,
+    args: &RobustnessArgs,
+    model: &Path,
+    i: usize,
+    level: f64,
+    elapsed: f64,
+    say: &dyn Fn(String),
+) -> Result<Vec<RobustnessPoint>> {
+    let mut points = Vec::new();
+    say(format!(
+        "[level {level:.2}] short horizon: {} × {} steps per shape ({:.0} s so far)",
+        args.sequences, args.steps, elapsed
+    ));
+    let short = dir.join("short");
+    simulate_into(
+        &short,
+        args,
+        level,
+        args.sequences,
+        args.steps,
+        args.seed + 1000 + i as u64,
+    )?;
+    points.extend(self::points(
+        &evaluate(&short, model, None)?,
+        "short",
+        args.steps,
+        level,
+    ));
+    discard(&short, args)?;
+    if args.long_sequences > 0 {
+        say(format!(
+            "[level {level:.2}] long horizon: {} × {} steps per shape",
+            args.long_sequences, args.long_steps
+        ));
+        let long = dir.join("long");
+        simulate_into(
+            &long,
+            args,
+            level,
+            args.long_sequences,
+            args.long_steps,
+            args.seed + 2000 + i as u64,
+        )?;
+        points.extend(self::points(
+            &evaluate(&long, model, Some(LONG_LAG))?,
+            "long",
+            args.long_steps,
+            level,
+        ));
+        discard(&long, args)?;
+    }
+    Ok(points)
 }
 
 fn print_table(table: &[RobustnessPoint]) {
