@@ -102,8 +102,8 @@ pub fn first_tip_row(
         .unwrap_or(0)
 }
 
-/// Runs the benchmark.
-pub fn run(a: &ForceContactArgs) -> Result<()> {
+/// The flags' ranges.
+fn check_args(a: &ForceContactArgs) -> Result<()> {
     anyhow::ensure!(
         a.ft_rate_hz.is_finite() && (10.0..=10_000.0).contains(&a.ft_rate_hz),
         "--ft-rate-hz must be between 10 and 10000"
@@ -112,6 +112,12 @@ pub fn run(a: &ForceContactArgs) -> Result<()> {
         (0.0..=100.0).contains(&a.ft_noise) && (0.0..=100.0).contains(&a.ft_drift),
         "--ft-noise and --ft-drift must be between 0 and 100"
     );
+    Ok(())
+}
+
+/// Runs the benchmark.
+pub fn run(a: &ForceContactArgs) -> Result<()> {
+    check_args(a)?;
     let mut rows = Vec::new();
     if !a.json {
         println!(

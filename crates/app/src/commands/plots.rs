@@ -87,6 +87,20 @@ fn square_xy_chart<'a, 'b>(
     Ok(chart)
 }
 
+/// `[x min, x max, y min, y max]` of `poses`' positions grown by `reach`.
+fn extent<'a>(poses: impl Iterator<Item = &'a touchtrack_geometry::Pose2>, reach: f64) -> [f64; 4] {
+    let mut b = [f64::MAX, f64::MIN, f64::MAX, f64::MIN];
+    for p in poses {
+        b = [
+            b[0].min(p.x - reach),
+            b[1].max(p.x + reach),
+            b[2].min(p.y - reach),
+            b[3].max(p.y + reach),
+        ];
+    }
+    b
+}
+
 /// Renders with plotters into an RGB buffer and encodes it as PNG.
 fn render(
     (w, h): (u32, u32),
@@ -136,16 +150,8 @@ pub(crate) fn trajectory_plot(runs: &[SequenceRun]) -> Result<Vec<u8>> {
                 .filter(|r| r.shape == *k && Some(&r.name) == first.as_ref())
                 .collect();
             let Some(any) = seq.first() else { continue };
-            let pts = any.truth.iter().chain(&any.sensor);
-            let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
-            for p in pts {
-                x0 = x0.min(p.x);
-                x1 = x1.max(p.x);
-                y0 = y0.min(p.y);
-                y1 = y1.max(p.y);
-            }
-            let pad = 0.12;
-            let side = (x1 - x0).max(y1 - y0) + 2.0 * pad;
+            let [x0, x1, y0, y1] = extent(any.truth.iter().chain(&any.sensor), 0.0);
+            let side = (x1 - x0).max(y1 - y0) + 2.0 * 0.12;
             let (cx, cy) = (0.5 * (x0 + x1), 0.5 * (y0 + y1));
             let mut chart = square_xy_chart(
                 area,
@@ -582,18 +588,12 @@ pub fn push_overlay_plot(
     let smoothed = &run.trajectories[1];
     let open_loop = &run.trajectories[2];
     let reach = outline.half_extents().norm();
-    let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
-    for p in tl
+    let poses = tl
         .tip
         .iter()
         .chain(tl.truth.iter().flatten())
-        .chain(smoothed)
-    {
-        x0 = x0.min(p.x - reach);
-        x1 = x1.max(p.x + reach);
-        y0 = y0.min(p.y - reach);
-        y1 = y1.max(p.y + reach);
-    }
+        .chain(smoothed);
+    let [x0, x1, y0, y1] = extent(poses, reach);
     let side = (x1 - x0).max(y1 - y0) * 1.05;
     let (cx, cy) = (0.5 * (x0 + x1), 0.5 * (y0 + y1));
     let every = ((0.5 * run.rate_hz.max(1.0)) as usize).max(1);
