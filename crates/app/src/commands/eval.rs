@@ -1371,9 +1371,9 @@ pub fn print_table(metrics: &EvalMetrics) {
     print_calibration(metrics);
 }
 
-/// Prints how perception compares with the labels, per shape.
-fn print_perception(metrics: &EvalMetrics) {
-    let checks: Vec<String> = metrics
+/// How perception compares with the labels, a phrase per shape.
+pub fn perception_checks_text(metrics: &EvalMetrics) -> Vec<String> {
+    metrics
         .perception_check
         .iter()
         .map(|(k, c)| {
@@ -1385,9 +1385,14 @@ fn print_perception(metrics: &EvalMetrics) {
                 ),
             };
             let contact = 100.0 * c.contact_disagreement;
-            format!("{k}: {class}contact differs on {contact:.1}%")
+            format!("{k}: {class}detected contact differs on {contact:.1}%")
         })
-        .collect();
+        .collect()
+}
+
+/// Prints how perception compares with the labels, per shape.
+fn print_perception(metrics: &EvalMetrics) {
+    let checks = perception_checks_text(metrics);
     if !checks.is_empty() {
         let source = match metrics.class_source {
             ClassSource::Image => "class from the image",

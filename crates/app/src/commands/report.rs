@@ -237,23 +237,7 @@ fn physics_text(metrics: &EvalMetrics) -> String {
 
 /// Where the contact class came from, and how perception compares with the labels.
 fn perception_html(metrics: &EvalMetrics) -> String {
-    let per_shape: Vec<String> = metrics
-        .perception_check
-        .iter()
-        .map(|(k, c)| {
-            let class = match c.class_frames {
-                0 => String::new(),
-                n => format!(
-                    "class right on {:.1}% of {n} frames, ",
-                    100.0 * c.class_agreement
-                ),
-            };
-            format!(
-                "{k}: {class}detected contact differs on {:.1}%",
-                100.0 * c.contact_disagreement
-            )
-        })
-        .collect();
+    let per_shape = crate::commands::eval::perception_checks_text(metrics);
     let source = match metrics.class_source {
         touchtrack_track::eval::ClassSource::Image => {
             "The contact class comes from the image (the model's classifier where validation chose one, else the shape's default class) and contact from the detector: ground-truth labels are used for scoring only"
