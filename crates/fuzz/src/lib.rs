@@ -401,12 +401,12 @@ EDGE_SE2 2 3 1 0 1.5707963267948966 100 0 0 100 0 1000\nEDGE_SE2 3 0 1 0 1.57079
     Ok(())
 }
 
+/// Writes one seed: `(reader, file name, bytes)`.
+type Put<'a> = dyn Fn(&str, &str, &[u8]) -> anyhow::Result<()> + 'a;
+
 /// Push-log seeds: one simulated push as push-log JSON, MIT Push JSON, MCAP (CDR and ROS 1
 /// messages) and a ROS 1 bag.
-fn write_push_log_seeds(
-    put: &dyn Fn(&str, &str, &[u8]) -> anyhow::Result<()>,
-    tmp: &Path,
-) -> anyhow::Result<()> {
+fn write_push_log_seeds(put: &Put<'_>, tmp: &Path) -> anyhow::Result<()> {
     let mut spec =
         touchtrack_sim::PushSpec::mit_push_like(touchtrack_sim::push::mit_push_block(), 0.00475);
     spec.distance = (0.01, 0.02);
