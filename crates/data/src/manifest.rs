@@ -311,3 +311,85 @@ pub fn read_seq_dataset_checked(
     out.sort_by(|a, b| a.json.cmp(&b.json));
     Ok((out, checksums))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn seq_dataset(root: &Path) -> PathBuf {
+        let img = image::RgbImage::from_pixel(4, 3, image::Rgb([1, 2, 3]));
+        let r = crate::seq::tests::record();
+        let json = crate::seq::write_seq(&root.join("disc"), 0, &r, &[&img, &img, &img]).unwrap();
+        let info = serde_json::json!({"generator": "test"})
+            .as_object()
+            .cloned()
+            .unwrap();
+        Manifest::new(root, &[(json.clone(), 3)], info)
+            .write(root)
+            .unwrap();
+        json
+    }
+
+    #[test]
+    fn a_complete_dataset_reads_through_its_manifest_with_every_file_checksummed() {
+        let dir = tempfile::tempdir().unwrap();
+        let json = seq_dataset(dir.path());
+        let m = Manifest::read(&dir.path().join(MANIFEST)).unwrap();
+        assert_eq!(m.sequences[0].path, "disc/seq/seq_0000.json");
+        assert_eq!(m.info["generator"], "test");
+        // The JSON and the three frames, the manifest itself not.
+        assert_eq!(m.checksums.len(), 4, "{:?}", m.checksums.keys());
+        let (seqs, sums) = read_seq_dataset_checked(dir.path()).unwrap();
+        assert_eq!(seqs.len(), 1);
+        let sums = sums.expect("checksums");
+        let bytes = std::fs::read(&json).unwrap();
+        assert!(sums.verify(&json, &checksum(&bytes)).is_ok());
+        assert!(matches!(
+            sums.verify(&json, "0000000000000000"),
+            Err(DatasetError::Changed { .. })
+        ));
+        // A sub-folder reads through the manifest above it.
+        assert_eq!(read_seq_dataset(&dir.path().join("disc")).unwrap().len(), 1);
+    }
+
+    #[test]
+    fn a_sequence_the_manifest_does_not_list_or_no_manifest_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        seq_dataset(dir.path());
+        let img = image::RgbImage::from_pixel(4, 3, image::Rgb([1, 2, 3]));
+        let r = crate::seq::tests::record();
+        crate::seq::write_seq(&dir.path().join("disc"), 1, &r, &[&img, &img, &img]).unwrap();
+        let e = read_seq_dataset(dir.path()).unwrap_err().to_string();
+        assert!(
+            e.contains("seq_0001.json") && e.contains("not listed"),
+            "{e}"
+        );
+        std::fs::remove_file(dir.path().join(MANIFEST)).unwrap();
+        let e = read_seq_dataset(dir.path()).unwrap_err().to_string();
+        assert!(e.contains("no manifest.json"), "{e}");
+    }
+
+    #[test]
+    fn a_manifest_that_leaves_the_dataset_or_lists_twice_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join(MANIFEST);
+        let write = |sequences: serde_json::Value| {
+            let m = serde_json::json!({"format": MANIFEST_FORMAT, "sequences": sequences});
+            std::fs::write(&path, m.to_string()).unwrap();
+        };
+        write(serde_json::json!([{"path": "../elsewhere/seq_0000.json", "frames": 3}]));
+        let e = Manifest::read(&path).unwrap_err().to_string();
+        assert!(e.contains("leaves the dataset"), "{e}");
+        write(serde_json::json!([
+            {"path": "disc/seq/seq_0000.json", "frames": 3},
+            {"path": "./disc/seq/seq_0000.json", "frames": 3}
+        ]));
+        let e = Manifest::read(&path).unwrap_err().to_string();
+        assert!(e.contains("twice"), "{e}");
+        std::fs::write(&path, r#"{"format": "other", "sequences": []}"#).unwrap();
+        assert!(Manifest::read(&path)
+            .unwrap_err()
+            .to_string()
+            .contains("format"));
+    }
+}

@@ -259,3 +259,94 @@ pub fn find_seq_files(root: &Path) -> Result<Vec<PathBuf>, DatasetError> {
     out.sort();
     Ok(out)
 }
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+
+    /// A valid 3-frame record: contact at the last two frames, one episode.
+    pub(crate) fn record() -> SeqRecord {
+        let p = [0.0, 0.0, 0.0];
+        SeqRecord {
+            format: SEQ_FORMAT.into(),
+            shape: Shape::PAPER_DISC,
+            mu: 0.3,
+            limit_surface_c: 0.06,
+            speed: 0.02,
+            rate_hz: 30.0,
+            image_size: [4, 3],
+            ee_noise: [1e-4, 1e-3],
+            seed: 7,
+            obj_poses2d__world: vec![p; 3],
+            ee_poses2d__world: vec![[-0.1, 0.0, 0.0]; 3],
+            ee_poses2d__world_measured: vec![[-0.1, 0.0, 0.0]; 3],
+            contact_flag: vec![0, 1, 1],
+            contact_episode: vec![-1, 0, 0],
+            class_label: vec![None, Some(ContactClass::Disc), Some(ContactClass::Disc)],
+            contact_point__world: vec![None, Some([-0.088, 0.0]), Some([-0.088, 0.0])],
+            gel_u: vec![None, Some(0.0), Some(0.001)],
+            world: None,
+        }
+    }
+
+    fn image() -> RgbImage {
+        RgbImage::from_pixel(4, 3, image::Rgb([10, 20, 30]))
+    }
+
+    #[test]
+    fn a_sequence_round_trips_through_its_json_and_frame_folder() {
+        let dir = tempfile::tempdir().unwrap();
+        let r = record();
+        let img = image();
+        let json = write_seq(dir.path(), 2, &r, &[&img, &img, &img]).unwrap();
+        assert_eq!(json, dir.path().join("seq/seq_0002.json"));
+        let back = read_seq(&json).unwrap();
+        assert_eq!(back.record, r);
+        assert_eq!(back.image(1).unwrap(), img);
+        assert_eq!(back.checksum.len(), 16);
+        assert_eq!(find_seq_files(dir.path()).unwrap(), vec![json]);
+    }
+
+    #[test]
+    fn inconsistent_records_are_refused_naming_the_field() {
+        let path = Path::new("seq_0000.json");
+        let cases: [(&str, fn(&mut SeqRecord)); 7] = [
+            ("format", |r| r.format = "other".into()),
+            ("no frames", |r| {
+                r.obj_poses2d__world.clear();
+            }),
+            ("gel_u has 2 entries", |r| {
+                r.gel_u.pop();
+            }),
+            ("contact_flag[1] is 2", |r| r.contact_flag[1] = 2),
+            ("frame 0: contact_flag and contact_episode", |r| {
+                r.contact_episode[0] = 0
+            }),
+            ("rate_hz", |r| r.rate_hz = f64::NAN),
+            ("image_size", |r| r.image_size = [0, 3]),
+        ];
+        for (needle, spoil) in cases {
+            let mut r = record();
+            spoil(&mut r);
+            let e = r.validate(path).unwrap_err().to_string();
+            assert!(
+                e.contains(needle) && e.contains("seq_0000.json"),
+                "{needle}: {e}"
+            );
+        }
+        assert!(record().validate(path).is_ok());
+    }
+
+    #[test]
+    fn a_missing_frame_image_is_named() {
+        let dir = tempfile::tempdir().unwrap();
+        let img = image();
+        let json = write_seq(dir.path(), 0, &record(), &[&img, &img, &img]).unwrap();
+        std::fs::remove_file(dir.path().join("seq/seq_0000/0001.png")).unwrap();
+        let e = read_seq(&json).unwrap_err().to_string();
+        assert!(e.contains("0001.png") && e.contains("missing"), "{e}");
+        // And writing refuses images that do not match the frames.
+        let e = write_seq(dir.path(), 1, &record(), &[&img]).unwrap_err();
+        assert!(e.to_string().contains("1 images for 3 frames"), "{e}");
+    }
+}

@@ -292,6 +292,46 @@ impl Provenance {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A recording of the test record under `id`, its object shifted by `dx` (0: the same
+    /// episode, wherever the file lives).
+    fn recording(id: &str, dx: f64) -> crate::Recording {
+        let mut record = crate::seq::tests::record();
+        for p in record.obj_poses2d__world.iter_mut() {
+            p[0] += dx;
+        }
+        let s = crate::seq::SeqOnDisk {
+            json: std::path::PathBuf::from(format!("{id}.json")),
+            frames_dir: std::path::PathBuf::from(id),
+            record,
+            checksum: String::new(),
+        };
+        crate::Recording::from_seq(&s, id.into(), Split::Test, None)
+    }
+
+    #[test]
+    fn the_overlap_guard_finds_a_seen_episode_under_any_name_and_only_it() {
+        let trained = recording("train/seq_0000", 0.0);
+        let rule = SplitRule::default();
+        let p = Provenance::new(&rule, &[&trained], &[]);
+        assert_eq!(p.trained_on, vec!["train/seq_0000".to_string()]);
+        assert_eq!(p.episode_fingerprints.len(), 1);
+        let renamed = recording("elsewhere/copy", 0.0);
+        let other = recording("test/seq_0003", 0.01);
+        let found: Vec<&str> = p
+            .overlap(&[&renamed, &other])
+            .iter()
+            .map(|r| r.id.as_str())
+            .collect();
+        assert_eq!(found, vec!["elsewhere/copy"]);
+        // What another part of the model saw is guarded too.
+        let mut whole = Provenance::new(&rule, &[], &[]);
+        assert!(whole.overlap(&[&renamed]).is_empty());
+        whole.merge(&p);
+        assert_eq!(whole.overlap(&[&renamed, &other]).len(), 1);
+        // The hash changes with what was seen.
+        assert_ne!(p.hash, Provenance::new(&rule, &[&other], &[]).hash);
+    }
     use ContactClass::{RectCorners as Corners, RectEdges as Edges};
 
     fn sets(v: &[&[ContactClass]]) -> Vec<BTreeSet<ContactClass>> {
