@@ -310,7 +310,8 @@ pub(crate) mod tests {
     #[test]
     fn inconsistent_records_are_refused_naming_the_field() {
         let path = Path::new("seq_0000.json");
-        let cases: [(&str, fn(&mut SeqRecord)); 7] = [
+        type Spoil = fn(&mut SeqRecord);
+        let cases: [(&str, Spoil); 7] = [
             ("format", |r| r.format = "other".into()),
             ("no frames", |r| {
                 r.obj_poses2d__world.clear();
