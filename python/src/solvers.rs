@@ -8,8 +8,7 @@ use pyo3::types::PyDict;
 use std::path::PathBuf;
 use touchtrack_graph::g2o::G2oGraph;
 use touchtrack_graph::{
-    BetweenFactor, FactorGraph, GaussNewton, GaussNewtonParams, Isam2, Isam2Params, Key,
-    LevenbergMarquardt, LevenbergMarquardtParams, NoiseModel, Optimizer, PriorFactor,
+    BetweenFactor, FactorGraph, Isam2, Isam2Params, Key, NoiseModel, PriorFactor,
     Values as RustValues,
 };
 
@@ -69,24 +68,20 @@ fn solve_g2o<'py>(
     out.set_item("edges", g2o.edges.len())?;
     let values = match method {
         "lm" | "gn" => {
-            let (graph, values) = g2o.to_factor_graph_with_gauge_prior().map_err(err)?;
-            let result = py
-                .allow_threads(|| match method {
-                    "gn" => GaussNewton::new(GaussNewtonParams {
-                        max_iterations: max_iters,
-                        relative_tolerance: rel_tol,
-                        absolute_tolerance: abs_tol,
-                    })
-                    .optimize(&graph, &values),
-                    _ => LevenbergMarquardt::new(LevenbergMarquardtParams {
-                        max_iterations: max_iters,
-                        relative_tolerance: rel_tol,
-                        absolute_tolerance: abs_tol,
-                        ..Default::default()
-                    })
-                    .optimize(&graph, &values),
-                })
-                .map_err(|e| err(format!("solving {}: {e}", path.display())))?;
+            // The command line's batch solve, with its flags.
+            let argv: Vec<String> = vec![
+                path.display().to_string(),
+                format!("--method={method}"),
+                format!("--max-iters={max_iters}"),
+                format!("--rel-tol={rel_tol}"),
+                format!("--abs-tol={abs_tol}"),
+            ];
+            let args: touchtrack_app::commands::solve::SolveArgs =
+                touchtrack_app::commands::args_with(argv).map_err(|e| err(e.to_string()))?;
+            let solved = py
+                .allow_threads(|| touchtrack_app::commands::solve::batch_solve(&args))
+                .map_err(|e| err(touchtrack_app::error_message(&e)))?;
+            let result = solved.result;
             out.set_item("initial_error", result.initial_error)?;
             out.set_item("final_error", result.final_error)?;
             out.set_item("iterations", result.iterations.len())?;

@@ -88,14 +88,22 @@ pub fn output_policy(args: &SolveArgs) -> Result<touchtrack_io::Overwrite> {
     }
 }
 
-/// Runs `solve`.
-pub fn run(args: &SolveArgs) -> Result<()> {
+/// A batch solve of a g2o file: the graph read, its factor count (the gauge prior included)
+/// and the optimiser's result.
+pub struct BatchSolve {
+    /// The file's graph.
+    pub g2o: G2oGraph,
+    /// Factors solved (edges and the gauge prior).
+    pub factors: usize,
+    /// The optimiser's result.
+    pub result: OptimizationResult,
+}
+
+/// Gauss-Newton or Levenberg-Marquardt (`args.method`; `isam2` replays instead, see
+/// [`super::replay`]) on `args.file` with the gauge prior, at `args`' limits.
+pub fn batch_solve(args: &SolveArgs) -> Result<BatchSolve> {
     if !(args.rel_tol >= 0.0 && args.abs_tol >= 0.0) {
         anyhow::bail!("--rel-tol and --abs-tol must be non-negative");
-    }
-    let overwrite = output_policy(args)?;
-    if args.method == Method::Isam2 {
-        return super::replay::run(args);
     }
     let (g2o, graph, values) = load_with_prior(&args.file)?;
     let result: OptimizationResult = match args.method {
@@ -114,6 +122,27 @@ pub fn run(args: &SolveArgs) -> Result<()> {
         .optimize(&graph, &values),
     }
     .with_context(|| format!("solving {}", args.file.display()))?;
+    Ok(BatchSolve {
+        g2o,
+        factors: graph.len(),
+        result,
+    })
+}
+
+/// Runs `solve`.
+pub fn run(args: &SolveArgs) -> Result<()> {
+    if !(args.rel_tol >= 0.0 && args.abs_tol >= 0.0) {
+        anyhow::bail!("--rel-tol and --abs-tol must be non-negative");
+    }
+    let overwrite = output_policy(args)?;
+    if args.method == Method::Isam2 {
+        return super::replay::run(args);
+    }
+    let BatchSolve {
+        g2o,
+        factors,
+        result,
+    } = batch_solve(args)?;
     if let Some(out) = &args.out {
         g2o.write(out, Some(&result.values), overwrite)?;
     }
@@ -125,7 +154,7 @@ pub fn run(args: &SolveArgs) -> Result<()> {
     match args.json {
         true => println!(
             "{}",
-            serde_json::to_string_pretty(&solve_json(args, &g2o, graph.len(), &result, method))?
+            serde_json::to_string_pretty(&solve_json(args, &g2o, factors, &result, method))?
         ),
         false => print_solve(args, &g2o, &result, method),
     }
