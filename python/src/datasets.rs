@@ -170,13 +170,44 @@ fn simulate(
     .map_err(err)
 }
 
-/// Reads a pushing log (MIT Push JSON or our push log) into a dict of arrays: `format`,
-/// `object` (dict or None), `probe_radius_m`, `tip_pose` and `object_pose` `(N, 4)` of
-/// `t, x, y, theta`, `ft_wrench` `(N, 4)` of `t, fx, fy, tau`, `contact` `(N, 2)` or None.
+/// Reads a pushing log — MIT Push JSON, our push log, an MCAP recording or a ROS 1 bag — into
+/// a dict of arrays: `format`, `object` (dict or None), `probe_radius_m`, `tip_pose` and
+/// `object_pose` `(N, 4)` of `t, x, y, theta`, `ft_wrench` `(N, 4)` of `t, fx, fy, tau`,
+/// `contact` `(N, 2)` or None, and `notes` (what reading a recording assumed). A recording's
+/// streams are named by `topics` as `track-log --topics` takes them
+/// (`"object=/vicon/block,tip=/tip,wrench=/ft"`, `tf:FRAME` for a frame on `/tf`); without
+/// it, the topics `simulate-push --format mcap|bag` writes.
 #[pyfunction]
-fn read_push_log<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, PyDict>> {
-    let log = touchtrack_data::read_push_log(&path).map_err(err)?;
+#[pyo3(signature = (path, topics=None))]
+fn read_push_log<'py>(
+    py: Python<'py>,
+    path: PathBuf,
+    topics: Option<&str>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let recording = path.extension().is_some_and(|x| x == "mcap" || x == "bag");
+    let (log, notes) = if recording {
+        let topics = match topics {
+            Some(t) => touchtrack_ros::pushlog::Topics::parse(t).map_err(err)?,
+            None => touchtrack_ros::pushlog::Topics::written(),
+        };
+        let read = py
+            .allow_threads(|| touchtrack_ros::pushlog::read_push_log(&path, &topics))
+            .map_err(err)?;
+        (read.log, read.notes)
+    } else {
+        if topics.is_some() {
+            return Err(err(format!(
+                "{}: topics name the streams of an .mcap or .bag recording, not of a JSON log",
+                path.display()
+            )));
+        }
+        (
+            touchtrack_data::read_push_log(&path).map_err(err)?,
+            Vec::new(),
+        )
+    };
     let d = PyDict::new(py);
+    d.set_item("notes", notes)?;
     let rows = |p: &[(f64, Pose2)]| -> Vec<Vec<f64>> {
         p.iter().map(|(t, p)| vec![*t, p.x, p.y, p.theta]).collect()
     };

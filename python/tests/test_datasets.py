@@ -43,3 +43,20 @@ def test_read_push_log(cli, tmp_path):
     bad.write_text('{"tip_pose": [], "object_pose": [[0, 0, 0, 0]]}')
     with pytest.raises(tt.TouchtrackError, match="tip_pose"):
         tt.read_push_log(bad)
+
+
+def test_read_push_log_reads_mcap_and_bag_recordings_as_the_json(cli, tmp_path):
+    cli("simulate-push", "--pushes", "1", "--seed", "3", "--format", "all", "--out", tmp_path / "p")
+    json_log = tt.read_push_log(tmp_path / "p" / "push-log" / "push_0000.json")
+    for sub, ext, fmt in (("mcap", "mcap", "mcap"), ("bag", "bag", "ros1-bag")):
+        log = tt.read_push_log(tmp_path / "p" / sub / f"push_0000.{ext}")
+        for k in ("tip_pose", "object_pose", "ft_wrench"):
+            np.testing.assert_allclose(log[k], json_log[k], atol=1e-9, err_msg=f"{sub} {k}")
+        assert log["format"] == fmt and log["object"] is None
+    named = tt.read_push_log(tmp_path / "p" / "mcap" / "push_0000.mcap",
+                             topics="object=/object/pose,tip=/tip/pose")
+    assert named["ft_wrench"].shape[0] == 0
+    with pytest.raises(tt.TouchtrackError, match="/nowhere"):
+        tt.read_push_log(tmp_path / "p" / "bag" / "push_0000.bag", topics="object=/nowhere,tip=/tip/pose")
+    with pytest.raises(tt.TouchtrackError, match="not of a JSON log"):
+        tt.read_push_log(tmp_path / "p" / "push-log" / "push_0000.json", topics="object=/a,tip=/b")

@@ -122,8 +122,9 @@ def simulate(
     force: bool = False,
 ) -> None: ...
 
-def read_push_log(path: Path) -> dict:
-    """A pushing log's streams as arrays (MIT Push JSON or push log)."""
+def read_push_log(path: Path, topics: Optional[str] = None) -> dict:
+    """A pushing log's streams as arrays: MIT Push JSON, push log, MCAP or ROS 1 bag (``topics``
+    as ``track-log --topics`` takes them; default: the topics ``simulate-push`` writes)."""
 
 def read_image(path: Path) -> npt.NDArray[np.uint8]:
     """A PNG as an (H, W, 3) uint8 array."""
