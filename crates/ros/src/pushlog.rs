@@ -46,6 +46,9 @@ pub struct FieldMap {
     pub time: Option<String>,
     /// Multiplies positions (poses) or forces (wrench): 0.001 for millimetres.
     pub scale: Option<f64>,
+    /// The frame a pose stream's values are in, where its messages say none (no header):
+    /// `/tf_static` then brings the other pose stream into it, or it into the other's.
+    pub frame: Option<String>,
 }
 
 impl FieldMap {
@@ -448,13 +451,18 @@ impl<'a> Gathered<'a> {
             let frames = &mut self.frames;
             return poses_from_tf(v, topics, &mut self.log, frames, &mut self.tf_children);
         }
-        if let Some(Value::String(f)) = v.get("header.frame_id") {
+        let field_map = topics.fields.get(role_of(topics, topic));
+        let frame = match v.get("header.frame_id") {
+            Some(Value::String(f)) => Some(f.clone()),
+            _ => field_map.and_then(|fm| fm.frame.clone()),
+        };
+        if let Some(f) = frame {
             let k = if *topic == topics.object { 0 } else { 1 };
             if (*topic == topics.object || *topic == topics.tip) && self.frames[k].is_none() {
-                self.frames[k] = Some(f.clone());
+                self.frames[k] = Some(f);
             }
         }
-        if let Some(fm) = topics.fields.get(role_of(topics, topic)) {
+        if let Some(fm) = field_map {
             return mapped(&mut self.log, topics, fm, &m)
                 .map_err(|p| format!("topic {topic}: {p}"));
         }

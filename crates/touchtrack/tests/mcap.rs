@@ -1,7 +1,8 @@
 //! Robot recordings in MCAP and ROS 1 bags: a simulated push written as MCAP and as a bag
 //! tracks as its push-log JSON does; the estimate goes back out as MCAP; a truncated recording is refused with its file
 //! and offset while the rest of the batch is tracked; a stream without headers takes the
-//! receive time.
+//! receive time; a rig's bag (a vendor message for the tip, a static tf chain, F/T) tracks as
+//! its JSON.
 
 mod common;
 
@@ -451,5 +452,156 @@ MSG: geometry_msgs/Quaternion\nfloat64 x\nfloat64 y\nfloat64 z\nfloat64 w\n";
         err.contains("rig.bag") && err.contains("\"nobody\"") && err.contains("block, wand"),
         "{err}"
     );
+    std::fs::remove_dir_all(&d).ok();
+}
+
+/// ROS 1 definitions the rig bag below carries.
+const ROS1_HEADER_POSE: &str =
+    "================================================================================\n\
+MSG: std_msgs/Header\nuint32 seq\ntime stamp\nstring frame_id\n\
+================================================================================\n\
+MSG: geometry_msgs/Pose\nPoint position\nQuaternion orientation\n\
+================================================================================\n\
+MSG: geometry_msgs/Transform\nVector3 translation\nQuaternion rotation\n\
+================================================================================\n\
+MSG: geometry_msgs/Wrench\nVector3 force\nVector3 torque\n\
+================================================================================\n\
+MSG: geometry_msgs/Point\nfloat64 x\nfloat64 y\nfloat64 z\n\
+================================================================================\n\
+MSG: geometry_msgs/Vector3\nfloat64 x\nfloat64 y\nfloat64 z\n\
+================================================================================\n\
+MSG: geometry_msgs/Quaternion\nfloat64 x\nfloat64 y\nfloat64 z\nfloat64 w\n";
+
+/// A ROS 1 header: seq, stamp, frame.
+fn ros1_header(b: &mut Vec<u8>, seq: u32, t: f64, frame: &str) {
+    let (sec, nsec) = touchtrack_ros::cdr::split_time(t);
+    b.extend(seq.to_le_bytes());
+    b.extend((sec as u32).to_le_bytes());
+    b.extend(nsec.to_le_bytes());
+    b.extend((frame.len() as u32).to_le_bytes());
+    b.extend(frame.as_bytes());
+}
+
+fn f64s(b: &mut Vec<u8>, v: &[f64]) {
+    for x in v {
+        b.extend(x.to_le_bytes());
+    }
+}
+
+#[test]
+fn a_rig_bag_with_a_vendor_tip_a_tf_chain_and_a_wrench_tracks_as_its_json() {
+    let d = temp_dir("mcap", "rig");
+    let spec = PushSpec {
+        ft_sensor: Some([0.25, 0.1]),
+        ..PushSpec::mit_push_like(square(), 0.00475)
+    };
+    let sim = simulate_push(&spec, 12);
+    let json_path = d.join("push.json");
+    touchtrack_data::write_push_log(
+        &json_path,
+        &sim.log,
+        touchtrack_data::PushLogFormat::PushLog,
+    )
+    .unwrap();
+    let from_json = touchtrack_data::read_push_log(&json_path).unwrap();
+    // The rig: motion capture in a `vicon` frame that /tf_static places in `world`, the robot's
+    // own Cartesian log for the tip (mm, quaternion, no header), a WrenchStamped F/T.
+    let world_to_vicon = Pose2::new(-0.012, 0.004, 2f64.to_radians());
+    let quaternion = |theta: f64| {
+        let (s, c) = (0.5 * theta).sin_cos();
+        [0.0, 0.0, s, c]
+    };
+    touchtrack_ros::bag::write_bag(&d.join("rig.bag"), |bag| {
+        let tf = bag.add_connection(
+            "/tf_static",
+            "tf2_msgs/TFMessage",
+            &format!("geometry_msgs/TransformStamped[] transforms\n================================================================================\nMSG: geometry_msgs/TransformStamped\nHeader header\nstring child_frame_id\nTransform transform\n{ROS1_HEADER_POSE}"),
+        );
+        let mocap = bag.add_connection(
+            "/vicon/block",
+            "geometry_msgs/PoseStamped",
+            &format!("Header header\ngeometry_msgs/Pose pose\n{ROS1_HEADER_POSE}"),
+        );
+        let cart = bag.add_connection(
+            "/robot/cartesian_log",
+            "abb_driver/CartesianLog",
+            "float64 x_mm\nfloat64 y_mm\nfloat64 z_mm\nfloat64[4] q\n",
+        );
+        let ft = bag.add_connection(
+            "/netft/data",
+            "geometry_msgs/WrenchStamped",
+            &format!("Header header\ngeometry_msgs/Wrench wrench\n{ROS1_HEADER_POSE}"),
+        );
+        let t0 = sim.log.tip[0].0;
+        let mut b = 1u32.to_le_bytes().to_vec();
+        ros1_header(&mut b, 0, t0, "world");
+        b.extend(5u32.to_le_bytes());
+        b.extend(b"vicon");
+        let w = &world_to_vicon;
+        f64s(&mut b, &[w.x, w.y, 0.0]);
+        f64s(&mut b, &quaternion(w.theta));
+        bag.write(tf, t0, &b)?;
+        for (k, (t, p)) in sim.log.object_pose.iter().enumerate() {
+            let q = world_to_vicon.inverse().compose(p);
+            let mut b = Vec::new();
+            ros1_header(&mut b, k as u32, *t, "vicon");
+            f64s(&mut b, &[q.x, q.y, 0.0]);
+            f64s(&mut b, &quaternion(q.theta));
+            bag.write(mocap, *t, &b)?;
+        }
+        for (t, p) in &sim.log.tip {
+            let mut b = Vec::new();
+            f64s(&mut b, &[p.x * 1e3, p.y * 1e3, 40.0]);
+            f64s(&mut b, &quaternion(p.theta));
+            bag.write(cart, *t, &b)?;
+        }
+        for (k, (t, f)) in sim.log.wrench.iter().enumerate() {
+            let mut b = Vec::new();
+            ros1_header(&mut b, k as u32, *t, "probe");
+            f64s(&mut b, &[f[0], f[1], 0.0, 0.0, 0.0, f[2]]);
+            bag.write(ft, *t, &b)?;
+        }
+        Ok(())
+    })
+    .unwrap();
+    let mapping = d.join("mapping.json");
+    std::fs::write(
+        &mapping,
+        r#"{"object": {"topic": "/vicon/block"},
+            "tip": {"topic": "/robot/cartesian_log", "x": "x_mm", "y": "y_mm", "scale": 0.001,
+                    "quaternion": ["q.0", "q.1", "q.2", "q.3"], "frame": "world"},
+            "wrench": {"topic": "/netft/data"}}"#,
+    )
+    .unwrap();
+    let topics = touchtrack_ros::pushlog::Mapping::read(&mapping)
+        .unwrap()
+        .topics();
+    let from_bag = read_push_log(&d.join("rig.bag"), &topics).unwrap();
+    assert!(
+        from_bag.notes.iter().any(|n| n.contains("/tf_static")),
+        "{:?}",
+        from_bag.notes
+    );
+    // Tracked the same: every pose within 1e-9, every RMSE within 1e-6 relative.
+    let opts = touchtrack_track::pushlog::LogTrackOptions::new(square(), 0.00475);
+    let a = touchtrack_track::pushlog::track_log(&from_json, &opts).unwrap();
+    let b = touchtrack_track::pushlog::track_log(&from_bag.log, &opts).unwrap();
+    for (ta, tb) in a.trajectories.iter().zip(&b.trajectories) {
+        assert_eq!(ta.len(), tb.len());
+        for (pa, pb) in ta.iter().zip(tb) {
+            let close = (pa.x - pb.x).abs() < 1e-9
+                && (pa.y - pb.y).abs() < 1e-9
+                && (pa.theta - pb.theta).abs() < 1e-9;
+            assert!(close, "{pa:?} vs {pb:?}");
+        }
+    }
+    for (ma, mb) in a.metrics.iter().zip(&b.metrics) {
+        for (x, y) in [
+            (ma.trans_rmse_mm, mb.trans_rmse_mm),
+            (ma.rot_rmse_deg, mb.rot_rmse_deg),
+        ] {
+            assert!((x - y).abs() <= 1e-6 * x.abs().max(1e-3), "{x} vs {y}");
+        }
+    }
     std::fs::remove_dir_all(&d).ok();
 }
