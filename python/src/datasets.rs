@@ -6,7 +6,7 @@ use numpy::{PyArray1, PyArray2, PyArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use std::path::PathBuf;
-use touchtrack_data::{ObjectSpec, OpenOptions, Recording, SplitRule};
+use touchtrack_data::{ObjectDescription, OpenOptions, Recording, SplitRule};
 use touchtrack_geometry::{ObjectOutline, OutlineBase, Pose2, ShapeKind};
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -22,7 +22,7 @@ fn poses<'py>(py: Python<'py>, p: &[Pose2]) -> Bound<'py, PyArray2<f64>> {
     PyArray2::from_vec2(py, &rows).unwrap_or_else(|_| PyArray2::zeros(py, [0, 3], false))
 }
 
-fn shape_dict<'py>(py: Python<'py>, spec: &ObjectSpec) -> PyResult<Bound<'py, PyDict>> {
+fn shape_dict<'py>(py: Python<'py>, spec: &ObjectDescription) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
     d.set_item("shape", &spec.shape)?;
     d.set_item("size_m", spec.size_m)?;
@@ -53,7 +53,7 @@ fn recording<'py>(py: Python<'py>, r: &Recording) -> PyResult<Bound<'py, PyDict>
     d.set_item("layout", format!("{:?}", r.layout).to_lowercase())?;
     d.set_item("split", r.split.name())?;
     let outline = ObjectOutline::sharp(OutlineBase::Shape(r.shape));
-    d.set_item("shape", shape_dict(py, &ObjectSpec::of_outline(&outline))?)?;
+    d.set_item("shape", shape_dict(py, &ObjectDescription::of_outline(&outline))?)?;
     d.set_item("rate_hz", r.rate_hz)?;
     let times: Vec<f64> = (0..n).map(|t| t as f64 / r.rate_hz).collect();
     d.set_item("times", PyArray1::from_vec(py, times))?;

@@ -1,13 +1,13 @@
 //! The application layer's pipelines (`touchtrack-app`), as the command line runs them: train
 //! the tactile models, evaluate every mode under the protocol and write the report. Each call
-//! takes the same flags as its subcommand, by keyword, with the same defaults; results come
-//! back as the dictionaries `--json` prints.
+//! takes its subcommand's flags by keyword and builds the same configuration (the library's
+//! `new` constructors hold the defaults); results come back as the dictionaries `--json`
+//! prints.
 
 use crate::err;
 use pyo3::prelude::*;
-use std::ffi::OsString;
 use std::path::PathBuf;
-use touchtrack_app::commands::{args_with, eval, train};
+use touchtrack_app::commands::{eval, train};
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(train_features, m)?)?;
@@ -21,31 +21,21 @@ fn app_err(e: anyhow::Error) -> PyErr {
     err(touchtrack_app::error_message(&e))
 }
 
-/// `serde_json` value → the Python object `json.loads` makes of it.
-fn to_python(py: Python<'_>, v: &serde_json::Value) -> PyResult<PyObject> {
-    let text = serde_json::to_string(v).map_err(err)?;
+/// A report as JSON → the Python object `json.loads` makes of it.
+fn to_python(py: Python<'_>, text: serde_json::Result<String>) -> PyResult<PyObject> {
+    let text = text.map_err(err)?;
     Ok(py.import("json")?.call_method1("loads", (text,))?.unbind())
 }
 
-/// Flags: `--name value` for each given value, `--name` for each true switch.
-fn flags(values: &[(&str, Option<String>)], switches: &[(&str, bool)]) -> Vec<OsString> {
-    let mut argv = Vec::new();
-    for (name, v) in values {
-        if let Some(v) = v {
-            argv.push(OsString::from(format!("--{name}")));
-            argv.push(OsString::from(v));
-        }
-    }
-    for (name, on) in switches {
-        if *on {
-            argv.push(OsString::from(format!("--{name}")));
-        }
-    }
-    argv
-}
-
-fn path(p: &std::path::Path) -> Option<String> {
-    Some(p.display().to_string())
+/// A choice given by name, as the command line spells it (`"beta-nll"`, `"no-tactile"`).
+fn choice<T: clap::ValueEnum>(what: &str, name: &str) -> PyResult<T> {
+    T::from_str(name, true).map_err(|_| {
+        let names: Vec<String> = T::value_variants()
+            .iter()
+            .filter_map(|v| v.to_possible_value().map(|p| p.get_name().to_string()))
+            .collect();
+        err(format!("{what} {name:?}: expected one of {}", names.join(", ")))
+    })
 }
 
 /// Trains the keypoint auto-encoder on `data`'s train split (validated on its validation
@@ -63,22 +53,22 @@ fn train_features(
     seed: u64,
     force: bool,
 ) -> PyResult<PyObject> {
-    let argv = flags(
-        &[
-            ("data", path(&data)),
-            ("out", path(&out)),
-            ("epochs", epochs.map(|e| e.to_string())),
-            ("preset", preset),
-            ("keypoints", keypoints.map(|k| k.to_string())),
-            ("seed", Some(seed.to_string())),
-        ],
-        &[("force", force)],
-    );
-    let args: train::FeaturesArgs = args_with(argv).map_err(app_err)?;
+    let args = train::FeaturesArgs {
+        epochs,
+        preset: match preset {
+            Some(p) => choice("preset", &p)?,
+            None => train::Preset::Fast,
+        },
+        keypoints: keypoints.unwrap_or(1),
+        seed,
+        force,
+        json: true,
+        ..train::FeaturesArgs::new(data, out)
+    };
     let report = py
         .allow_threads(|| train::features_model(&args, true))
         .map_err(app_err)?;
-    to_python(py, &report)
+    to_python(py, serde_json::to_string(&report))
 }
 
 /// Trains a transform network on `data` into `out`, as `touchtrack train transform`:
@@ -99,23 +89,24 @@ fn train_transform(
     class_free: bool,
     force: bool,
 ) -> PyResult<PyObject> {
-    let argv = flags(
-        &[
-            ("data", path(&data)),
-            ("out", path(&out)),
-            ("features", Some(features.to_string())),
-            ("feature-model", feature_model.as_deref().and_then(path)),
-            ("model", model),
-            ("epochs", epochs.map(|e| e.to_string())),
-            ("seed", Some(seed.to_string())),
-        ],
-        &[("class-free", class_free), ("force", force)],
-    );
-    let args: train::TransformArgs = args_with(argv).map_err(app_err)?;
+    let defaults = train::TransformArgs::new(data, choice("features", features)?, out);
+    let args = train::TransformArgs {
+        feature_model,
+        model: match model {
+            Some(m) => choice("model", &m)?,
+            None => defaults.model,
+        },
+        epochs: epochs.unwrap_or(defaults.epochs),
+        seed,
+        class_free,
+        force,
+        json: true,
+        ..defaults
+    };
     let report = py
         .allow_threads(|| train::transform_model(&args, true))
         .map_err(app_err)?;
-    to_python(py, &report)
+    to_python(py, serde_json::to_string(&report))
 }
 
 /// Evaluates tracking modes on `data`'s `split` with `model` and writes the HTML report, the
@@ -137,22 +128,28 @@ fn evaluate(
     seed: u64,
     force: bool,
 ) -> PyResult<PyObject> {
-    let argv = flags(
-        &[
-            ("data", path(&data)),
-            ("out", path(&out)),
-            ("model", model.as_deref().and_then(path)),
-            ("modes", modes.map(|m| m.join(","))),
-            ("split", Some(split.to_string())),
-            ("params", params.as_deref().and_then(path)),
-            ("max-sequences", Some(max_sequences.to_string())),
-            ("seed", Some(seed.to_string())),
-        ],
-        &[("force", force), ("json", true)],
-    );
-    let args: eval::EvalArgs = args_with(argv).map_err(app_err)?;
+    let modes = modes
+        .unwrap_or_default()
+        .iter()
+        .map(|m| choice("mode", m))
+        .collect::<PyResult<Vec<eval::ModeName>>>()?;
+    let defaults = eval::EvalArgs::new(data, out);
+    let args = eval::EvalArgs {
+        modes,
+        run: eval::RunOptions {
+            model,
+            params,
+            split: choice("split", split)?,
+            max_sequences,
+            seed,
+            force,
+            json: true,
+            ..defaults.run
+        },
+        ..defaults
+    };
     let metrics = py
         .allow_threads(|| eval::evaluate(&args, true))
         .map_err(app_err)?;
-    to_python(py, &metrics.to_json())
+    to_python(py, serde_json::to_string(&metrics.to_json()))
 }

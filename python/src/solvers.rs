@@ -68,16 +68,15 @@ fn solve_g2o<'py>(
     out.set_item("edges", g2o.edges.len())?;
     let values = match method {
         "lm" | "gn" => {
-            // The command line's batch solve, with its flags.
-            let argv: Vec<String> = vec![
-                path.display().to_string(),
-                format!("--method={method}"),
-                format!("--max-iters={max_iters}"),
-                format!("--rel-tol={rel_tol}"),
-                format!("--abs-tol={abs_tol}"),
-            ];
-            let args: touchtrack_app::commands::solve::SolveArgs =
-                touchtrack_app::commands::args_with(argv).map_err(|e| err(e.to_string()))?;
+            // The command line's batch solve, with its options.
+            let args = touchtrack_app::commands::solve::SolveArgs {
+                method: clap::ValueEnum::from_str(method, true)
+                    .map_err(|_| err(format!("method {method:?}: lm, gn or isam2")))?,
+                max_iters,
+                rel_tol,
+                abs_tol,
+                ..touchtrack_app::commands::solve::SolveArgs::new(&path)
+            };
             let solved = py
                 .allow_threads(|| touchtrack_app::commands::solve::batch_solve(&args))
                 .map_err(|e| err(touchtrack_app::error_message(&e)))?;

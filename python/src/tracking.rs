@@ -7,7 +7,7 @@ use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
 use std::collections::HashMap;
 use std::sync::Arc;
-use touchtrack_data::ObjectSpec;
+use touchtrack_data::ObjectDescription;
 use touchtrack_geometry::{ObjectOutline, OutlineBase, Pose2, SdfGrid, Shape, ShapeKind};
 use touchtrack_track::{
     ContactModel, RobustLoss, RoundProbe, SignedDistance, StepResult as RustStep,
@@ -107,7 +107,7 @@ pub fn outline_of(shape: &Bound<'_, PyAny>) -> PyResult<ObjectOutline> {
         .downcast::<PyDict>()
         .map_err(|_| err("shape must be a name or a dict"))?;
     let get = |k: &str| dict.get_item(k).ok().flatten();
-    let spec = ObjectSpec {
+    let spec = ObjectDescription {
         shape: get("shape")
             .ok_or_else(|| err("the shape dict needs \"shape\""))?
             .extract()?,
@@ -116,6 +116,7 @@ pub fn outline_of(shape: &Bound<'_, PyAny>) -> PyResult<ObjectOutline> {
         axes_m: get("axes_m").map(|v| v.extract()).transpose()?,
         vertices_m: get("vertices_m").map(|v| v.extract()).transpose()?,
         corner_radius_m: get("corner_radius_m").map(|v| v.extract()).transpose()?,
+        ..ObjectDescription::default()
     };
     spec.outline().map_err(|e| err(format!("shape: {e}")))
 }

@@ -3,9 +3,10 @@
 //! models, fitting the tracker's weights, tracking and evaluating under the protocol
 //! (recording selection, the train/test overlap guard, the modes, the paper's Table I), the
 //! HTML report and its plots, calibration, and the benchmarks. One module per subcommand in
-//! [`commands`]; each takes its arguments as a typed struct (the CLI's flags, with their
-//! defaults, via [`commands::args_with`] from Rust or Python) and does the work, so the binary
-//! only parses and dispatches. Everything below it is in the library crates: geometry, graph,
+//! [`commands`]; each takes its arguments as a typed struct — the CLI's flags, built in code
+//! by the `new` constructors of [`commands::configs`] (every default in one place, checked
+//! against the flags') and struct update — and does the work, so the binary only parses and
+//! dispatches. Everything below it is in the library crates: geometry, graph,
 //! data, sim, learn, track, ros, io.
 
 pub mod commands;

@@ -42,6 +42,7 @@ pub mod compose;
 mod files;
 pub mod graph_dataset;
 pub mod manifest;
+pub mod object;
 pub mod paper;
 pub mod pushlog;
 pub mod recording;
@@ -62,13 +63,13 @@ pub use manifest::{
     read_seq_dataset, read_seq_dataset_checked, DatasetChecksums, Manifest, ManifestEntry,
     MANIFEST, MANIFEST_FORMAT,
 };
+pub use object::{parse_shape, ObjectDescription, OBJECT_FILE};
 pub use paper::{
-    parse_shape, read_paper_split, write_paper_episode, MeanStdImage, ObjectFile, PaperEpisode,
-    PaperPoses, PaperSplit, MEAN_STD_IMG, OBJECT_FILE,
+    read_paper_split, write_paper_episode, MeanStdImage, PaperEpisode, PaperPoses, PaperSplit,
+    MEAN_STD_IMG,
 };
 pub use pushlog::{
-    check_push_log_streams, check_setup, read_push_log, write_push_log, ObjectSpec, PushLog,
-    PushLogFormat,
+    check_push_log_streams, check_setup, read_push_log, write_push_log, PushLog, PushLogFormat,
 };
 pub use recording::{open, ContactSource, Dataset, Layout, OpenOptions, Recording};
 pub use seq::{find_seq_files, read_seq, write_seq, SeqOnDisk, SeqRecord, SEQ_FORMAT};

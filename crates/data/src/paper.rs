@@ -7,18 +7,18 @@
 //! paper's is written. Beside it, two small files of ours and the recording's own:
 //! - `mean_std_img.json` (`mean_img`, `std_img`: H×W×3, 0–255): the contact-free background of
 //!   the sensor, looked up in the episode folder, then the split folder, then the root;
-//! - `object.json` ([`ObjectFile`]) at the root: the object's shape and size and, where the
+//! - `object.json` ([`ObjectDescription`](crate::ObjectDescription)) at the root: the object's shape and size and, where the
 //!   recording says, the contact class (the paper records rect edges and rect corners as two
 //!   datasets).
 
 use crate::files::{
     check_poses, invalid, io_error, pose3, read_json_hashed, write_json, write_png,
 };
-use crate::{ContactClass, DatasetError};
+use crate::DatasetError;
 use image::RgbImage;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
-use touchtrack_geometry::{Pose2, Shape};
+use touchtrack_geometry::Pose2;
 
 /// The poses file of one episode in the paper's layout.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -364,161 +364,5 @@ impl MeanStdImage {
     }
 }
 
-/// File name of the per-dataset object description.
-pub const OBJECT_FILE: &str = "object.json";
-
-/// `object.json`: what a paper-layout dataset does not say in its poses — the object's shape
-/// and size and, where the recording says, its contact class. Shape names are ours or the
-/// paper's (`disc`, `rect` | `rectangle`, `ellip` | `ellipse`); sizes are full extents in
-/// metres: `{"shape": "rectangle", "size_m": [0.2363, 0.1579], "contact_class": "rect-edges"}`,
-/// `{"shape": "disc", "radius_m": 0.088}`, `{"shape": "ellipse", "axes_m": [0.1638, 0.2428]}`.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct ObjectFile {
-    /// Shape name.
-    pub shape: String,
-    /// Rectangle: full width and height (m).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub size_m: Option<[f64; 2]>,
-    /// Disc: radius (m).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub radius_m: Option<f64>,
-    /// Ellipse: full axes along x and y (m).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub axes_m: Option<[f64; 2]>,
-    /// The contact class of every image, when the recording is of one class.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub contact_class: Option<String>,
-    /// Image rate (Hz); the paper's 30 when absent.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub rate_hz: Option<f64>,
-    /// Stated noise (std) of the sensor poses `[xy (m), θ (rad)]`, when known.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub sensor_noise: Option<[f64; 2]>,
-}
-
 /// The image rate of the paper's recordings (Hz).
 pub const PAPER_RATE_HZ: f64 = 30.0;
-
-impl ObjectFile {
-    /// The description of `shape`.
-    pub fn of_shape(shape: &Shape, contact_class: Option<ContactClass>) -> ObjectFile {
-        let mut f = ObjectFile {
-            shape: String::new(),
-            size_m: None,
-            radius_m: None,
-            axes_m: None,
-            contact_class: contact_class.map(|c| c.name().to_string()),
-            rate_hz: None,
-            sensor_noise: None,
-        };
-        match *shape {
-            Shape::Disc { radius } => {
-                f.shape = "disc".into();
-                f.radius_m = Some(radius);
-            }
-            Shape::Rect { width, height } => {
-                f.shape = "rect".into();
-                f.size_m = Some([width, height]);
-            }
-            Shape::Ellip { width, height } => {
-                f.shape = "ellip".into();
-                f.axes_m = Some([width, height]);
-            }
-        }
-        f
-    }
-
-    /// Reads and checks `object.json`.
-    pub fn read(path: &Path) -> Result<ObjectFile, DatasetError> {
-        Ok(ObjectFile::read_hashed(path)?.0)
-    }
-
-    /// [`ObjectFile::read`] and the checksum of the bytes read.
-    pub fn read_hashed(path: &Path) -> Result<(ObjectFile, String), DatasetError> {
-        let (f, sum): (ObjectFile, String) = read_json_hashed(path)?;
-        let shape = f.shape().map_err(|p| invalid(path, p))?;
-        if let Some(c) = f.contact_class().map_err(|p| invalid(path, p))? {
-            if !c.fits(&shape) {
-                return Err(invalid(
-                    path,
-                    format!(
-                        "contact_class {:?} cannot occur on a {} (its classes: {})",
-                        c.name(),
-                        f.shape,
-                        ContactClass::ALL
-                            .iter()
-                            .filter(|k| k.fits(&shape))
-                            .map(|k| k.name())
-                            .collect::<Vec<_>>()
-                            .join(", ")
-                    ),
-                ));
-            }
-        }
-        if let Some(r) = f.rate_hz {
-            if !(r.is_finite() && r > 0.0) {
-                return Err(invalid(
-                    path,
-                    format!("rate_hz is {r}: expected a positive number"),
-                ));
-            }
-        }
-        Ok((f, sum))
-    }
-
-    /// Writes it (atomically).
-    pub fn write(&self, path: &Path) -> Result<(), DatasetError> {
-        write_json(path, self)
-    }
-
-    /// The shape it describes.
-    pub fn shape(&self) -> Result<Shape, String> {
-        let shape = parse_shape(&self.shape, self.size_m, self.radius_m, self.axes_m)?;
-        Ok(shape)
-    }
-
-    /// Its contact class, when given.
-    pub fn contact_class(&self) -> Result<Option<ContactClass>, String> {
-        self.contact_class
-            .as_deref()
-            .map(|c| {
-                ContactClass::parse(c).ok_or_else(|| {
-                    format!("unknown contact_class {c:?} (disc, rect-edges, rect-corners, ellip)")
-                })
-            })
-            .transpose()
-    }
-}
-
-/// A shape from its name and the size field that goes with it.
-pub fn parse_shape(
-    name: &str,
-    size_m: Option<[f64; 2]>,
-    radius_m: Option<f64>,
-    axes_m: Option<[f64; 2]>,
-) -> Result<Shape, String> {
-    let shape = match name {
-        "disc" => Shape::Disc {
-            radius: radius_m.ok_or("a disc needs radius_m")?,
-        },
-        "rect" | "rectangle" => {
-            let [width, height] = size_m.ok_or("a rectangle needs size_m [width, height]")?;
-            Shape::Rect { width, height }
-        }
-        "ellip" | "ellipse" => {
-            let [width, height] = axes_m.ok_or("an ellipse needs axes_m [x, y] (full axes)")?;
-            Shape::Ellip { width, height }
-        }
-        other => {
-            return Err(format!(
-                "unknown shape {other:?} (disc, rect or rectangle, ellip or ellipse)"
-            ))
-        }
-    };
-    if !shape.is_valid() {
-        return Err(format!(
-            "a {name}'s dimensions must be finite and > 0 (metres)"
-        ));
-    }
-    Ok(shape)
-}

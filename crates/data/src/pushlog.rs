@@ -19,11 +19,11 @@
 use crate::files::{
     input_error, invalid, non_finite_to_null, short_number, write_atomic, MAX_JSON_BYTES,
 };
-use crate::{parse_shape, DatasetError};
+use crate::{DatasetError, ObjectDescription};
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 use std::path::{Path, PathBuf};
-use touchtrack_geometry::{ObjectOutline, OutlineBase, Polygon, Pose2, Vector2};
+use touchtrack_geometry::{ObjectOutline, Pose2};
 
 /// Which format a log file is in.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -63,7 +63,7 @@ pub struct PushLog {
     /// Its format.
     pub format: PushLogFormat,
     /// The object, when the file names it.
-    pub object: Option<ObjectSpec>,
+    pub object: Option<ObjectDescription>,
     /// The probe radius (m), when the file gives it.
     pub probe_radius: Option<f64>,
     /// The pusher tip pose (world).
@@ -74,75 +74,6 @@ pub struct PushLog {
     pub wrench: Vec<(f64, [f64; 3])>,
     /// Recorded contact flags, when given.
     pub contact: Option<Vec<(f64, bool)>>,
-}
-
-/// An object description as a log stores it (our `object.json`'s fields plus polygons).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct ObjectSpec {
-    /// `disc`, `rect`, `ellip` or `polygon`.
-    pub shape: String,
-    /// Rectangle `[width, height]` (m).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub size_m: Option<[f64; 2]>,
-    /// Disc radius (m).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub radius_m: Option<f64>,
-    /// Ellipse full axes `[x, y]` (m).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub axes_m: Option<[f64; 2]>,
-    /// Polygon vertices `[[x, y], …]` (m, object frame).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub vertices_m: Option<Vec<[f64; 2]>>,
-    /// Corner rounding radius (m).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub corner_radius_m: Option<f64>,
-}
-
-impl ObjectSpec {
-    /// The outline it describes, or what is wrong with it.
-    pub fn outline(&self) -> Result<ObjectOutline, String> {
-        let base = if matches!(self.shape.as_str(), "polygon" | "poly") {
-            let v = self
-                .vertices_m
-                .as_ref()
-                .ok_or("a polygon needs vertices_m [[x, y], …]")?;
-            let pts: Vec<Vector2> = v.iter().map(|p| Vector2::new(p[0], p[1])).collect();
-            OutlineBase::Polygon(Polygon::new(&pts)?)
-        } else {
-            OutlineBase::Shape(
-                parse_shape(&self.shape, self.size_m, self.radius_m, self.axes_m)
-                    .map_err(|e| e.replace("ellip or ellipse)", "ellip or ellipse, polygon)"))?,
-            )
-        };
-        ObjectOutline::rounded(base, self.corner_radius_m.unwrap_or(0.0))
-    }
-
-    /// The description of `outline`.
-    pub fn of_outline(outline: &ObjectOutline) -> ObjectSpec {
-        let mut spec = ObjectSpec {
-            shape: String::new(),
-            size_m: None,
-            radius_m: None,
-            axes_m: None,
-            vertices_m: None,
-            corner_radius_m: (outline.corner_radius() > 0.0).then_some(outline.corner_radius()),
-        };
-        match outline.base() {
-            OutlineBase::Polygon(p) => {
-                spec.shape = "polygon".into();
-                spec.vertices_m = Some(p.vertices().iter().map(|v| [v[0], v[1]]).collect());
-            }
-            OutlineBase::Shape(s) => {
-                let f = crate::ObjectFile::of_shape(s, None);
-                spec.shape = f.shape;
-                spec.size_m = f.size_m;
-                spec.radius_m = f.radius_m;
-                spec.axes_m = f.axes_m;
-            }
-        }
-        spec
-    }
 }
 
 /// The stream names, as the files spell them.
@@ -233,12 +164,18 @@ pub fn read_push_log(path: &Path) -> Result<PushLog, DatasetError> {
 fn object_and_probe(
     path: &Path,
     map: &serde_json::Map<String, Value>,
-) -> Result<(ObjectSpec, f64), DatasetError> {
-    let object: ObjectSpec = serde_json::from_value(map["object"].clone())
+) -> Result<(ObjectDescription, f64), DatasetError> {
+    let object: ObjectDescription = serde_json::from_value(map["object"].clone())
         .map_err(|e| invalid(path, format!("\"object\": {e}")))?;
     object
         .outline()
         .map_err(|e| invalid(path, format!("\"object\": {e}")))?;
+    if let Some(field) = object.gel_only_field() {
+        return Err(invalid(
+            path,
+            format!("\"object\": {field} belongs to a gel dataset's object.json, not a push log"),
+        ));
+    }
     let r = map
         .get("probe_radius_m")
         .ok_or_else(|| invalid(path, "a push log needs \"probe_radius_m\""))?

@@ -37,7 +37,7 @@ pub enum Reader {
     Safetensors,
     /// `read_png`.
     Png,
-    /// `ObjectFile::read` (a paper-layout dataset's `object.json`).
+    /// `ObjectDescription::read` (a paper-layout dataset's `object.json`).
     ObjectJson,
     /// `MeanStdImage::read` (a recording's `mean_std_img.json`).
     MeanStdJson,
@@ -191,7 +191,7 @@ impl Scratch {
                 let _ = touchtrack_data::read_png(&write("image.png")?);
             }
             Reader::ObjectJson => {
-                if let Ok(f) = touchtrack_data::ObjectFile::read(&write("object.json")?) {
+                if let Ok(f) = touchtrack_data::ObjectDescription::read(&write("object.json")?) {
                     let _ = f.shape();
                 }
             }

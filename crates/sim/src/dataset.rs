@@ -8,7 +8,7 @@ use crate::record::{write_paper_episodes, write_sequence};
 use crate::trajectory::{simulate_sequence, SequenceConfig};
 use rayon::prelude::*;
 use std::path::{Path, PathBuf};
-use touchtrack_data::{DatasetError, Manifest, ObjectFile, Split, SplitRule, OBJECT_FILE};
+use touchtrack_data::{DatasetError, Manifest, ObjectDescription, Split, SplitRule, OBJECT_FILE};
 use touchtrack_geometry::{SdfGrid, Shape, ShapeKind};
 
 /// What to simulate.
@@ -179,7 +179,7 @@ pub fn write_dataset(
         SdfGrid::from_shape(&Shape::paper(k), 0.001, 0.03)?
             .write_json(&root.join("sdf.json"), touchtrack_io::Overwrite::Refuse)?;
         // The paper layout does not say what the object is; this small file does.
-        ObjectFile::of_shape(&Shape::paper(k), None).write(&root.join(OBJECT_FILE))?;
+        ObjectDescription::of_shape(&Shape::paper(k), None).write(&root.join(OBJECT_FILE))?;
     }
     let jobs: Vec<(ShapeKind, usize)> = spec
         .kinds

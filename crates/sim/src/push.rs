@@ -15,7 +15,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
-use touchtrack_data::{ObjectSpec, PushLog, PushLogFormat};
+use touchtrack_data::{ObjectDescription, PushLog, PushLogFormat};
 use touchtrack_geometry::{ObjectOutline, OutlineBase, Pose2, Shape, Vector2};
 
 /// What to simulate: the object, the probe, the push and the recording rates.
@@ -321,7 +321,7 @@ fn record_streams(
     PushLog {
         path: std::path::PathBuf::new(),
         format: PushLogFormat::PushLog,
-        object: Some(ObjectSpec::of_outline(&spec.outline)),
+        object: Some(ObjectDescription::of_outline(&spec.outline)),
         probe_radius: Some(spec.probe_radius),
         tip: tip.iter().map(|(t, p)| (CLOCK_ORIGIN + t, *p)).collect(),
         object_pose,

@@ -2,16 +2,14 @@
 //! default tactile models, evaluate every tracking mode on the held-out sequences, write the
 //! report and print the table.
 
-use crate::commands::args_with;
 use crate::commands::eval::{self, EvalArgs, RunOptions};
 use crate::commands::fit::{self, FitArgs};
 use crate::commands::simulate::{self, SimulateArgs, WorldChoice};
-use crate::commands::train::{self, FeaturesArgs, TransformArgs};
+use crate::commands::train::{self, FeatureChoice, FeaturesArgs, TransformArgs};
 use anyhow::Result;
 use clap::builder::TypedValueParser;
 use clap::Args;
 use serde_json::json;
-use std::ffi::OsStr;
 use std::path::PathBuf;
 use std::time::Instant;
 use touchtrack_track::eval::EvalSummary;
@@ -77,7 +75,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         image_size: args.image_size,
         world: args.world,
         quiet: true,
-        ..args_with([OsStr::new("--out"), data.as_os_str()])?
+        ..SimulateArgs::new(&data)
     })?;
     let mut seconds = [start.elapsed().as_secs_f64(); 5];
     // 2–3. The tactile models.
@@ -89,14 +87,8 @@ pub fn run(args: &DemoArgs) -> Result<()> {
     let theta = fit::fit(&FitArgs {
         json: true,
         final_data: Some(args.out.join("data")),
-        ..args_with([
-            OsStr::new("--data"),
-            data.as_os_str(),
-            OsStr::new("--model"),
-            tf_dir.as_os_str(),
-            OsStr::new("--out"),
-            params.as_os_str(),
-        ])?
+        model: Some(tf_dir.clone()),
+        ..FitArgs::on_dataset(&data, &params)
     })?;
     seconds[3] = start.elapsed().as_secs_f64();
     // 5. Every mode on the test split, default θ (the report) and fitted θ.
@@ -127,8 +119,8 @@ pub fn run(args: &DemoArgs) -> Result<()> {
 /// stage (simulate, auto-encoder, transform, fit, eval).
 struct Done {
     seconds: [f64; 5],
-    ae: serde_json::Value,
-    tf: serde_json::Value,
+    ae: train::FeaturesReport,
+    tf: train::TransformReport,
     theta: touchtrack_data::TrackerParamsFile,
     metrics: eval::EvalMetrics,
     fitted: EvalSummary,
@@ -143,7 +135,7 @@ fn train_models(
     say: &dyn Fn(String),
     start: &Instant,
     seconds: &mut [f64; 5],
-) -> Result<(serde_json::Value, serde_json::Value)> {
+) -> Result<(train::FeaturesReport, train::TransformReport)> {
     say("[2/5] training the keypoint auto-encoder (fast preset)".into());
     let ae_dir = models.join("autoencoder");
     let mut ae = train::features_model(
@@ -151,12 +143,7 @@ fn train_models(
             epochs: Some(args.epochs),
             seed: args.seed,
             json: args.json,
-            ..args_with([
-                OsStr::new("--data"),
-                data.as_os_str(),
-                OsStr::new("--out"),
-                ae_dir.as_os_str(),
-            ])?
+            ..FeaturesArgs::new(data, &ae_dir)
         },
         args.json,
     )?;
@@ -167,23 +154,15 @@ fn train_models(
         &TransformArgs {
             seed: args.seed,
             json: args.json,
-            ..args_with([
-                OsStr::new("--data"),
-                data.as_os_str(),
-                OsStr::new("--features"),
-                OsStr::new("keypoint"),
-                OsStr::new("--feature-model"),
-                ae_dir.as_os_str(),
-                OsStr::new("--out"),
-                tf_dir.as_os_str(),
-            ])?
+            feature_model: Some(ae_dir.clone()),
+            ..TransformArgs::new(data, FeatureChoice::Keypoint, &tf_dir)
         },
         args.json,
     )?;
     seconds[2] = start.elapsed().as_secs_f64();
     let final_models = args.out.join("models");
-    ae["model"] = json!(final_models.join("autoencoder").display().to_string());
-    tf["model"] = json!(final_models.join("learnt").display().to_string());
+    ae.model = final_models.join("autoencoder");
+    tf.model = final_models.join("learnt");
     Ok((ae, tf))
 }
 
@@ -198,9 +177,9 @@ fn evaluate_both(
     params: &std::path::Path,
     report: &std::path::Path,
 ) -> Result<(eval::EvalMetrics, EvalSummary)> {
-    let run = |params: Option<PathBuf>| -> Result<RunOptions> {
+    let run = |params: Option<PathBuf>| -> RunOptions {
         let fitted = params.is_some();
-        Ok(RunOptions {
+        RunOptions {
             seed: args.seed,
             model: Some(tf_dir.to_path_buf()),
             params,
@@ -210,12 +189,12 @@ fn evaluate_both(
                 model: Some(args.out.join("models").join("learnt")),
                 params: fitted.then(|| args.out.join("models").join("tracker.json")),
             }),
-            ..args_with([OsStr::new("--data"), data.as_os_str()])?
-        })
+            ..RunOptions::new(data)
+        }
     };
     let metrics = eval::evaluate(
         &EvalArgs {
-            run: run(None)?,
+            run: run(None),
             modes: Vec::new(),
             out: report.to_path_buf(),
             mcap: false,
@@ -224,7 +203,7 @@ fn evaluate_both(
     )?;
     let fitted_opts = RunOptions {
         skip_frame_timing: true,
-        ..run(Some(params.to_path_buf()))?
+        ..run(Some(params.to_path_buf()))
     };
     let (fitted_runs, _) = eval::run_modes(&fitted_opts, &touchtrack_track::eval::Mode::ALL)?;
     Ok((metrics, touchtrack_track::eval::summarize(&fitted_runs)))
@@ -258,9 +237,9 @@ fn print_json(args: &DemoArgs, report: &std::path::Path, d: &Done) -> Result<()>
 fn print_text(args: &DemoArgs, report: &std::path::Path, d: &Done) {
     println!(
         "keypoint vs true gel contact |correlation| {:.3}; transform validation MSE {:.3e} (const {:.3e})",
-        d.ae["training"]["keypoint_gel_correlation"].as_f64().unwrap_or(f64::NAN),
-        d.tf["val_mse"].as_f64().unwrap_or(f64::NAN),
-        d.tf["const_val_mse"].as_f64().unwrap_or(f64::NAN)
+        d.ae.training.keypoint_gel_correlation.unwrap_or(f64::NAN),
+        d.tf.val_mse,
+        d.tf.const_val_mse
     );
     train::print_untrained(&d.tf);
     eval::print_table(&d.metrics);

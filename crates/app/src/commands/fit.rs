@@ -1,9 +1,9 @@
 //! `touchtrack fit`: learns the tracker's weights θ (`tracker.json`) on recordings with
 //! ground truth, by [`touchtrack_track::params::pattern_search`] with the tracker in the loop.
 
-use crate::commands::eval::{prepare, GelPhysics, Prepared, RunOptions};
+use crate::commands::eval::{prepare, GelPhysics, Prepared, RunOptions, Split};
+use crate::commands::progress_bar;
 use crate::commands::pushlog::{log_files, LogEstimatorFlags, ObjectFlags};
-use crate::commands::{args_with, progress_bar};
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use rayon::prelude::*;
@@ -134,26 +134,18 @@ pub fn fit(args: &FitArgs) -> Result<TrackerParamsFile> {
 }
 
 /// Options of `eval` on `split` of the gel dataset, every other flag at its default.
-fn gel_options(args: &FitArgs, data: &Path, split: &str, with_model: bool) -> Result<RunOptions> {
-    let mut argv: Vec<String> = vec![
-        "--data".into(),
-        data.display().to_string(),
-        "--split".into(),
-        split.into(),
-        "--max-sequences".into(),
-        args.max_sequences.to_string(),
-        "--json".into(),
+fn gel_options(args: &FitArgs, data: &Path, split: Split, with_model: bool) -> RunOptions {
+    RunOptions {
+        split,
+        max_sequences: args.max_sequences,
+        json: true,
         // The network never trained on the validation split; its σ was calibrated there,
         // which θ's temperature multiplies (the cross-fitting).
-        "--allow-overlap".into(),
-    ];
-    if args.gel_physics == GelPhysics::Sliding {
-        argv.extend(["--physics".into(), "sliding".into()]);
+        allow_overlap: true,
+        physics: args.gel_physics,
+        model: args.model.clone().filter(|_| with_model),
+        ..RunOptions::new(data)
     }
-    if let Some(m) = args.model.as_ref().filter(|_| with_model) {
-        argv.extend(["--model".into(), m.display().to_string()]);
-    }
-    args_with::<RunOptions>(argv)
 }
 
 /// θ per recording.
@@ -364,10 +356,10 @@ fn fit_gel(args: &FitArgs, data: &Path, settings: &SearchSettings) -> Result<Tra
         modes.push(Mode::Learnt);
     }
     let train = prepare(
-        &gel_options(args, data, "train", false)?,
+        &gel_options(args, data, Split::Train, false),
         &[Mode::NoTactile],
     )?;
-    let validation = prepare(&gel_options(args, data, "validation", true)?, &modes)?;
+    let validation = prepare(&gel_options(args, data, Split::Validation, true), &modes)?;
     let shapes: BTreeSet<&str> = train
         .selection
         .recordings

@@ -2,6 +2,7 @@
 
 pub mod bench;
 pub mod calibrate;
+pub mod configs;
 pub mod contact_bench;
 pub mod dataset;
 pub mod demo;
@@ -71,9 +72,9 @@ pub fn progress_bar(len: u64, prefix: &str, quiet: bool) -> anyhow::Result<indic
     Ok(b)
 }
 
-/// The arguments of a subcommand given `args` on its command line and every other flag at its
-/// default: commands that run others (`demo`, `bench robustness`) take the defaults from the
-/// one place they are defined, the flags themselves.
+/// The arguments of a subcommand parsed from `args` as its command line would be (every other
+/// flag at its default): for callers that hold flags as text. Code builds configurations with
+/// the constructors of [`configs`] instead.
 pub fn args_with<T: clap::Args>(
     args: impl IntoIterator<Item = impl Into<std::ffi::OsString>>,
 ) -> anyhow::Result<T> {

@@ -18,9 +18,8 @@ fn esc(s: &str) -> String {
         .replace('>', "&gt;")
 }
 
-/// The HTML page: metrics table and every plot embedded as a data URI. A small script records
-/// in `body[data-images]` how many images decoded, for headless checks.
-fn html(metrics: &EvalMetrics, plots: &[(&str, &str, Vec<u8>)]) -> String {
+/// One table row per shape and mode: the final-step medians and IQRs.
+fn metric_rows(metrics: &EvalMetrics) -> String {
     let mut rows = String::new();
     for (shape, modes) in &metrics.summary.shapes {
         for m in Mode::ALL {
@@ -37,6 +36,11 @@ fn html(metrics: &EvalMetrics, plots: &[(&str, &str, Vec<u8>)]) -> String {
             ));
         }
     }
+    rows
+}
+
+/// Every plot as a figure with its PNG embedded.
+fn figures(plots: &[(&str, &str, Vec<u8>)]) -> String {
     let mut figs = String::new();
     for (file, title, png) in plots {
         figs.push_str(&format!(
@@ -47,6 +51,13 @@ fn html(metrics: &EvalMetrics, plots: &[(&str, &str, Vec<u8>)]) -> String {
             esc(file)
         ));
     }
+    figs
+}
+
+/// The HTML page: metrics table and every plot embedded as a data URI. A small script records
+/// in `body[data-images]` how many images decoded, for headless checks.
+fn html(metrics: &EvalMetrics, plots: &[(&str, &str, Vec<u8>)]) -> String {
+    let (rows, figs) = (metric_rows(metrics), figures(plots));
     format!(
         r#"<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8"><title>touchtrack evaluation</title>

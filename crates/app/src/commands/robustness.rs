@@ -2,14 +2,12 @@
 //! departs from the estimator's model — simulate at levels between ideal and hard, train once,
 //! evaluate every mode at every level on two horizons, plot and tabulate.
 
-use crate::commands::args_with;
 use crate::commands::eval::{self, Protocol, RunOptions, Split};
 use crate::commands::simulate::{self, SimulateArgs};
-use crate::commands::train::{self, FeaturesArgs, TransformArgs};
+use crate::commands::train::{self, FeatureChoice, FeaturesArgs, TransformArgs};
 use anyhow::{Context, Result};
 use clap::Args;
 use serde::Serialize;
-use std::ffi::OsStr;
 use std::path::{Path, PathBuf};
 use touchtrack_track::eval::{summarize, Mode};
 
@@ -95,7 +93,7 @@ fn simulate_into(
         image_size: args.image_size,
         world_level: Some(level),
         quiet: true,
-        ..args_with([OsStr::new("--out"), dir.as_os_str()])?
+        ..SimulateArgs::new(dir)
     })
 }
 
@@ -103,18 +101,12 @@ fn simulate_into(
 /// models, every other setting at its default).
 fn train_models(data: &Path, models: &Path, args: &RobustnessArgs) -> Result<PathBuf> {
     let (ae, tf) = (models.join("autoencoder"), models.join("learnt"));
-    let data = data.as_os_str();
     train::features_model(
         &FeaturesArgs {
             epochs: Some(args.epochs),
             seed: args.seed,
             json: true,
-            ..args_with([
-                OsStr::new("--data"),
-                data,
-                OsStr::new("--out"),
-                ae.as_os_str(),
-            ])?
+            ..FeaturesArgs::new(data, &ae)
         },
         true,
     )?;
@@ -122,16 +114,8 @@ fn train_models(data: &Path, models: &Path, args: &RobustnessArgs) -> Result<Pat
         &TransformArgs {
             seed: args.seed,
             json: true,
-            ..args_with([
-                OsStr::new("--data"),
-                data,
-                OsStr::new("--features"),
-                OsStr::new("keypoint"),
-                OsStr::new("--feature-model"),
-                ae.as_os_str(),
-                OsStr::new("--out"),
-                tf.as_os_str(),
-            ])?
+            feature_model: Some(ae.clone()),
+            ..TransformArgs::new(data, FeatureChoice::Keypoint, &tf)
         },
         true,
     )?;
@@ -150,7 +134,7 @@ fn evaluate(
         split: Split::All,
         json: true,
         fixed_lag,
-        ..args_with([OsStr::new("--data"), data.as_os_str()])?
+        ..RunOptions::new(data)
     };
     let (runs, _) = eval::run_modes(&opts, &Mode::ALL)?;
     Ok(summarize(&runs))

@@ -4,14 +4,12 @@
 //! pushing-graph proxy that `bench/gtsam_push_proxy.py` times in GTSAM (`bench/contact_step_vs_gtsam.sh`
 //! runs both in one go). One thread.
 
-use super::args_with;
 use super::eval::{self, Protocol, RunOptions, Split};
-use super::simulate::{self, SimulateArgs};
+use super::simulate::{self, ImageSize, ShapeChoice, SimulateArgs};
 use anyhow::{Context, Result};
 use clap::builder::TypedValueParser as _;
 use clap::Args;
 use serde::Serialize;
-use std::ffi::OsStr;
 use std::path::PathBuf;
 use std::time::Instant;
 use touchtrack_graph::synthetic::push_proxy_step;
@@ -181,23 +179,15 @@ fn tracker(a: &ContactStepArgs) -> Result<ContactStepProfile> {
     let data = match &a.data {
         Some(d) => d.clone(),
         None => {
-            let steps = a.steps.to_string();
-            let seed = a.seed.to_string();
-            let sim: SimulateArgs = args_with([
-                OsStr::new("--shape"),
-                OsStr::new("disc"),
-                OsStr::new("--sequences"),
-                OsStr::new("1"),
-                OsStr::new("--steps"),
-                OsStr::new(&steps),
-                OsStr::new("--image-size"),
-                OsStr::new("32x32"),
-                OsStr::new("--seed"),
-                OsStr::new(&seed),
-                OsStr::new("--quiet"),
-                OsStr::new("--out"),
-                scratch.as_os_str(),
-            ])?;
+            let sim = SimulateArgs {
+                shape: ShapeChoice::Disc,
+                sequences: 1,
+                steps: a.steps,
+                image_size: ImageSize(32, 32),
+                seed: a.seed,
+                quiet: true,
+                ..SimulateArgs::new(&scratch)
+            };
             simulate::run(&sim).context("simulating the disc push")?;
             scratch.clone()
         }
@@ -206,7 +196,7 @@ fn tracker(a: &ContactStepArgs) -> Result<ContactStepProfile> {
         protocol: Some(Protocol::Recorded),
         split: Split::All,
         json: true,
-        ..args_with([OsStr::new("--data"), data.as_os_str()])?
+        ..RunOptions::new(data)
     };
     let runs = eval::run_modes(&opts, &[Mode::Oracle]);
     if a.data.is_none() {

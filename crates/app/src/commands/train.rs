@@ -6,6 +6,7 @@ use anyhow::{Context, Result};
 use clap::builder::TypedValueParser as _;
 use clap::{Args, Subcommand, ValueEnum};
 use indicatif::ProgressBar;
+use serde::Serialize;
 use serde_json::json;
 use std::path::{Path, PathBuf};
 use touchtrack_data::{Dataset, Provenance, Split};
@@ -15,7 +16,8 @@ use touchtrack_learn::data::{PairOptions, TactileDataset};
 use touchtrack_learn::model::TactileModel;
 use touchtrack_learn::pipeline::{features, FeatureSource};
 use touchtrack_learn::training::{
-    train_autoencoder, AutoencoderJob, AutoencoderPreset, FittedTransform, TransformJob,
+    train_autoencoder, AutoencoderJob, AutoencoderPreset, AutoencoderReport, FittedTransform,
+    TransformJob,
 };
 use touchtrack_learn::transform::{FeatureType, TransformModel};
 
@@ -334,7 +336,7 @@ fn fit_autoencoder(
     data: &TactileDataset,
     job: &AutoencoderJob,
     quiet: bool,
-) -> Result<(KeypointAutoencoder, serde_json::Value)> {
+) -> Result<(KeypointAutoencoder, AutoencoderReport)> {
     let pb = bar(0, "auto-encoder", quiet)?;
     let (net, report) = train_autoencoder(ds, data, job, &mut |done, total, e, l| {
         pb.set_length(total as u64);
@@ -342,7 +344,7 @@ fn fit_autoencoder(
         pb.set_message(format!("epoch {} loss {l:.5}", e + 1));
     })?;
     pb.finish_and_clear();
-    Ok((net, serde_json::to_value(&report)?))
+    Ok((net, report))
 }
 
 fn preset_of(p: Preset) -> AutoencoderPreset {
@@ -352,16 +354,64 @@ fn preset_of(p: Preset) -> AutoencoderPreset {
     }
 }
 
-fn contact_report(data: &TactileDataset) -> serde_json::Value {
+/// The contact detector's precision and recall on one shape's images.
+#[derive(Clone, Debug, Serialize)]
+pub struct ContactPrecisionRecall {
+    /// The shape.
+    pub shape: String,
+    /// Precision.
+    pub precision: f64,
+    /// Recall.
+    pub recall: f64,
+}
+
+/// The contact detector's figures, or why there are none.
+#[derive(Clone, Debug, Serialize)]
+#[serde(untagged)]
+pub enum ContactDetection {
+    /// Per shape.
+    Measured(Vec<ContactPrecisionRecall>),
+    /// Why it was not measured.
+    NotMeasured(&'static str),
+}
+
+fn contact_report(data: &TactileDataset) -> ContactDetection {
     let rows = data.contact_precision_recall();
     if rows.is_empty() {
-        return json!("not measured: every image of this dataset is a recorded contact frame (no contact-detector calibration needed)");
+        return ContactDetection::NotMeasured("not measured: every image of this dataset is a recorded contact frame (no contact-detector calibration needed)");
     }
-    json!(rows.iter().map(|(k, p, r)| json!({"shape": format!("{k:?}").to_lowercase(), "precision": p, "recall": r})).collect::<Vec<_>>())
+    ContactDetection::Measured(
+        rows.iter()
+            .map(|(k, p, r)| ContactPrecisionRecall {
+                shape: format!("{k:?}").to_lowercase(),
+                precision: *p,
+                recall: *r,
+            })
+            .collect(),
+    )
+}
+
+/// What `train features` made: the model folder, how training went, the contact detector.
+#[derive(Clone, Debug, Serialize)]
+pub struct FeaturesReport {
+    /// The model folder.
+    pub model: PathBuf,
+    /// The auto-encoder's training.
+    pub training: AutoencoderReport,
+    /// The contact detector on the dataset.
+    pub contact_detection: ContactDetection,
+}
+
+/// The report stored beside an auto-encoder's weights.
+#[derive(Serialize)]
+struct FeaturesMeta<'a> {
+    training: &'a AutoencoderReport,
+    contact_detection: &'a ContactDetection,
+    data: &'a Path,
 }
 
 /// Trains and saves the auto-encoder of `a`; returns its report.
-pub fn features_model(a: &FeaturesArgs, quiet: bool) -> Result<serde_json::Value> {
+pub fn features_model(a: &FeaturesArgs, quiet: bool) -> Result<FeaturesReport> {
     anyhow::ensure!(
         (1..=64).contains(&a.keypoints),
         "--keypoints must be between 1 and 64"
@@ -377,50 +427,51 @@ pub fn features_model(a: &FeaturesArgs, quiet: bool) -> Result<serde_json::Value
     };
     let (net, report) = fit_autoencoder(&ds, &data, &job, quiet)?;
     let contact = contact_report(&data);
-    net.save(
-        &a.out,
-        json!({"training": report, "contact_detection": contact, "data": a.data.display().to_string()}),
-        overwrite,
-    )?;
-    Ok(
-        json!({"model": a.out.display().to_string(), "training": report, "contact_detection": contact}),
-    )
+    let meta = FeaturesMeta {
+        training: &report,
+        contact_detection: &contact,
+        data: &a.data,
+    };
+    net.save(&a.out, serde_json::to_value(&meta)?, overwrite)?;
+    Ok(FeaturesReport {
+        model: a.out.clone(),
+        training: report,
+        contact_detection: contact,
+    })
 }
 
 fn train_features(a: &FeaturesArgs) -> Result<()> {
     let doc = features_model(a, a.json)?;
-    let report = &doc["training"];
-    let contact = &doc["contact_detection"];
+    let report = &doc.training;
     if a.json {
         println!("{}", serde_json::to_string_pretty(&doc)?);
-    } else {
-        println!(
-            "trained keypoint auto-encoder on {} images ({} validation) → {}",
-            report["train_images"],
-            report["val_images"],
-            a.out.display()
-        );
-        println!(
-            "validation loss {:.6}, {:.1} s per epoch",
-            report["val_loss"].as_f64().unwrap_or(f64::NAN),
-            report["seconds_per_epoch"].as_f64().unwrap_or(f64::NAN)
-        );
-        match report["keypoint_gel_correlation"].as_f64() {
-            Some(c) => println!("keypoint x vs true gel contact location: |correlation| = {c:.4}"),
-            None => println!(
-                "keypoint x vs true gel contact location: skipped (the data records no gel_u)"
-            ),
+        return Ok(());
+    }
+    println!(
+        "trained keypoint auto-encoder on {} images ({} validation) → {}",
+        report.train_images,
+        report.val_images,
+        a.out.display()
+    );
+    println!(
+        "validation loss {:.6}, {:.1} s per epoch",
+        report.val_loss, report.seconds_per_epoch
+    );
+    match report.keypoint_gel_correlation {
+        Some(c) => println!("keypoint x vs true gel contact location: |correlation| = {c:.4}"),
+        None => {
+            println!("keypoint x vs true gel contact location: skipped (the data records no gel_u)")
         }
-        if let Some(note) = contact.as_str() {
-            println!("contact detection {note}");
-        }
-        for c in contact.as_array().into_iter().flatten() {
-            println!(
-                "contact detection {:<6} precision {:.3} recall {:.3}",
-                c["shape"].as_str().unwrap_or(""),
-                c["precision"].as_f64().unwrap_or(0.0),
-                c["recall"].as_f64().unwrap_or(0.0)
-            );
+    }
+    match &doc.contact_detection {
+        ContactDetection::NotMeasured(note) => println!("contact detection {note}"),
+        ContactDetection::Measured(rows) => {
+            for c in rows {
+                println!(
+                    "contact detection {:<6} precision {:.3} recall {:.3}",
+                    c.shape, c.precision, c.recall
+                );
+            }
         }
     }
     Ok(())
@@ -530,7 +581,7 @@ fn model_domain(
 }
 
 /// Trains and saves the transform network of `a`; returns its report.
-pub fn transform_model(a: &TransformArgs, quiet: bool) -> Result<serde_json::Value> {
+pub fn transform_model(a: &TransformArgs, quiet: bool) -> Result<TransformReport> {
     anyhow::ensure!(
         a.features != FeatureChoice::Keypoint || a.feature_model.is_some(),
         "--features keypoint needs --feature-model DIR (from `touchtrack train features`)"
@@ -581,41 +632,92 @@ pub fn transform_model(a: &TransformArgs, quiet: bool) -> Result<serde_json::Val
     // Keypoint models carry their auto-encoder, so the folder alone is enough to track with.
     TactileModel::save_bundle(&fit.net, a.feature_model.as_deref(), &a.out, overwrite)?;
     let c = &fit.net.config;
-    Ok(json!({
-        "model": a.out.display().to_string(), "val_mse": fit.val_mse, "const_val_mse": fit.const_mse,
-        "val_mse_all_classes": fit.val_mse_all_classes,
-        "val_mse_covers": "the validation pairs of the classes with training pairs (val_mse_all_classes: every pair)",
-        "paper_metric": fit.paper_metric, "const_paper_metric": fit.const_paper_metric,
-        "pairs": pairs.label(), "layout": ds.layout,
-        "pairs_by_class": fit.pairs_by_class.iter().map(|c| (c.class.to_string(), json!(c))).collect::<serde_json::Map<_, _>>(),
-        "untrained_classes": fit.untrained_classes(),
-        "trained_on_recordings": trained_on, "calibrated_on_recordings": calibrated_on,
-        "residual_sigma": c.residual_sigma, "const_residual_sigma": c.const_residual_sigma,
-        "loss": format!("{:?}", a.loss).to_lowercase(), "class_conditioned": c.class_conditioned,
-        "uncertainty": c.uncertainty, "validation_calibration": fit.calibration,
-    }))
+    Ok(TransformReport {
+        model: a.out.clone(),
+        val_mse: fit.val_mse,
+        const_val_mse: fit.const_mse,
+        val_mse_all_classes: fit.val_mse_all_classes,
+        val_mse_covers: "the validation pairs of the classes with training pairs (val_mse_all_classes: every pair)",
+        paper_metric: fit.paper_metric,
+        const_paper_metric: fit.const_paper_metric,
+        pairs: pairs.label(),
+        layout: ds.layout,
+        pairs_by_class: fit
+            .pairs_by_class
+            .iter()
+            .map(|c| (c.class.to_string(), *c))
+            .collect(),
+        untrained_classes: fit.untrained_classes(),
+        trained_on_recordings: trained_on,
+        calibrated_on_recordings: calibrated_on,
+        residual_sigma: c.residual_sigma,
+        const_residual_sigma: c.const_residual_sigma,
+        loss: format!("{:?}", a.loss).to_lowercase(),
+        class_conditioned: c.class_conditioned,
+        uncertainty: c.uncertainty.clone(),
+        validation_calibration: fit.calibration.clone(),
+    })
+}
+
+/// What `train transform` made: the model folder and its validation figures.
+#[derive(Clone, Debug, Serialize)]
+pub struct TransformReport {
+    /// The model folder.
+    pub model: PathBuf,
+    /// Validation MSE over `[tx, ty, cos θ, sin θ]` on the classes with training pairs.
+    pub val_mse: f64,
+    /// The const baseline's on the same pairs.
+    pub const_val_mse: f64,
+    /// Validation MSE over every pair, untrained classes included.
+    pub val_mse_all_classes: f64,
+    /// What `val_mse` covers.
+    pub val_mse_covers: &'static str,
+    /// The paper's validation metric.
+    pub paper_metric: f64,
+    /// The const baseline's.
+    pub const_paper_metric: f64,
+    /// Which pairs trained and validated.
+    pub pairs: String,
+    /// The dataset's layout.
+    pub layout: touchtrack_data::Layout,
+    /// Training and validation pairs per class.
+    pub pairs_by_class: std::collections::BTreeMap<String, touchtrack_learn::training::ClassPairs>,
+    /// Classes with validation pairs but no training pair.
+    pub untrained_classes: Vec<&'static str>,
+    /// Recordings trained on.
+    pub trained_on_recordings: usize,
+    /// Recordings calibrated on.
+    pub calibrated_on_recordings: usize,
+    /// The network's validation residual σ of `[tx, ty, θ]`.
+    pub residual_sigma: Option<[f64; 3]>,
+    /// The const baseline's.
+    pub const_residual_sigma: Option<[f64; 3]>,
+    /// The training loss.
+    pub loss: String,
+    /// Whether the class is in the input.
+    pub class_conditioned: bool,
+    /// The uncertainty head, when it has one.
+    pub uncertainty: Option<touchtrack_learn::transform::Uncertainty>,
+    /// The σ calibration on the validation pairs.
+    pub validation_calibration: Option<touchtrack_learn::calibration::Calibration>,
 }
 
 fn train_transform(a: &TransformArgs) -> Result<()> {
     let doc = transform_model(a, a.json)?;
-    let (mse, const_mse) = (
-        doc["val_mse"].as_f64().unwrap_or(f64::NAN),
-        doc["const_val_mse"].as_f64().unwrap_or(f64::NAN),
-    );
     if a.json {
         println!("{}", serde_json::to_string_pretty(&doc)?);
-    } else {
-        println!("validation MSE {mse:.3e} (const baseline {const_mse:.3e}; mean over [tx, ty, cos θ, sin θ] and both pair orders) → {}", a.out.display());
-        println!(
-            "paper's metric (0.5 × mean Δsin θ² over both orders) {:.3e} (const {:.3e}); pairs {}; trained on {} recordings, calibrated on {} others",
-            doc["paper_metric"].as_f64().unwrap_or(f64::NAN),
-            doc["const_paper_metric"].as_f64().unwrap_or(f64::NAN),
-            doc["pairs"].as_str().unwrap_or(""),
-            doc["trained_on_recordings"],
-            doc["calibrated_on_recordings"]
-        );
-        print_untrained(&doc);
+        return Ok(());
     }
+    println!("validation MSE {:.3e} (const baseline {:.3e}; mean over [tx, ty, cos θ, sin θ] and both pair orders) → {}", doc.val_mse, doc.const_val_mse, a.out.display());
+    println!(
+        "paper's metric (0.5 × mean Δsin θ² over both orders) {:.3e} (const {:.3e}); pairs {}; trained on {} recordings, calibrated on {} others",
+        doc.paper_metric,
+        doc.const_paper_metric,
+        doc.pairs,
+        doc.trained_on_recordings,
+        doc.calibrated_on_recordings
+    );
+    print_untrained(&doc);
     Ok(())
 }
 
@@ -623,15 +725,13 @@ fn train_transform(a: &TransformArgs) -> Result<()> {
 /// and dominate the validation MSE. Tracking gives them no tactile factors with an MSE network
 /// (their validation error does not beat `const`'s) and factors with their validated, large σ
 /// with a β-NLL one.
-pub fn print_untrained(doc: &serde_json::Value) {
-    let learnt_sigma = doc["uncertainty"].is_object();
-    for c in doc["untrained_classes"].as_array().into_iter().flatten() {
-        let c = c.as_str().unwrap_or("");
+pub fn print_untrained(doc: &TransformReport) {
+    for c in &doc.untrained_classes {
+        let validation = doc.pairs_by_class.get(*c).map_or(0, |p| p.validation);
         println!(
-            "note: {c} has no training pairs but {} validation pairs: its outputs are untrained, left out of the validation MSE (all classes: {:.3e}; {})",
-            doc["pairs_by_class"][c]["validation"],
-            doc["val_mse_all_classes"].as_f64().unwrap_or(f64::NAN),
-            if learnt_sigma {
+            "note: {c} has no training pairs but {validation} validation pairs: its outputs are untrained, left out of the validation MSE (all classes: {:.3e}; {})",
+            doc.val_mse_all_classes,
+            if doc.uncertainty.is_some() {
                 "its σ is scaled on validation, so its tactile factors weigh little"
             } else {
                 "tracking gives it no tactile factors"

@@ -1,0 +1,247 @@
+//! Every pipeline's configuration built in code: `new` takes what the command line requires
+//! and gives every other field the flag's default, so `demo`, `bench robustness`, the Python
+//! bindings and any other caller build a run by struct update (`EvalArgs { modes, ..
+//! EvalArgs::new(data, out) }`) instead of argv strings. The test below checks each against
+//! the command line's own defaults, so the two cannot drift apart.
+
+use crate::commands::dataset::DataOptions;
+use crate::commands::eval::{
+    ClassSourceName, EvalArgs, GelPhysics, RunOptions, SigmaChoice, Split, TactileFactor,
+    DEFAULT_SIGMA_SCALE,
+};
+use crate::commands::fit::{FitArgs, ObjectiveChoice};
+use crate::commands::pushlog::{
+    ContactChoice, LimitSurfaceChoice, LogEstimatorFlags, ObjectFlags, PhysicsChoice, RobustChoice,
+};
+use crate::commands::simulate::{ImageSize, ShapeChoice, SimulateArgs, WorldChoice};
+use crate::commands::solve::{Method, SolveArgs};
+use crate::commands::train::{
+    AngleChoice, FeatureChoice, FeaturesArgs, LossChoice, LossWeights, ModelChoice, Preset,
+    TransformArgs,
+};
+use std::path::PathBuf;
+use touchtrack_data::SplitRule;
+use touchtrack_track::pushlog::{
+    DEFAULT_FORCE_DIRECTION_SIGMA, DEFAULT_PROBE_FRICTION, DEFAULT_QS_PER_SECOND, DEFAULT_SDF_SIGMA,
+};
+use touchtrack_track::TactileConsistency;
+
+impl SimulateArgs {
+    /// `touchtrack simulate --out OUT`: 10 sequences per shape of 450 frames, 64×64,
+    /// realistic world, seed 0.
+    pub fn new(out: impl Into<PathBuf>) -> Self {
+        SimulateArgs {
+            shape: ShapeChoice::All,
+            sequences: 10,
+            seed: 0,
+            out: out.into(),
+            force: false,
+            steps: 450,
+            image_size: ImageSize(64, 64),
+            substeps: 10,
+            split_rule: SplitRule::default().label(),
+            world: WorldChoice::Realistic,
+            world_level: None,
+            quiet: false,
+        }
+    }
+}
+
+impl FeaturesArgs {
+    /// `touchtrack train features --data DATA --out OUT`: the fast preset, one keypoint.
+    pub fn new(data: impl Into<PathBuf>, out: impl Into<PathBuf>) -> Self {
+        FeaturesArgs {
+            data: data.into(),
+            dataset: DataOptions::default(),
+            out: out.into(),
+            force: false,
+            preset: Preset::Fast,
+            epochs: None,
+            keypoints: 1,
+            max_per_sequence: 0,
+            concentration: None,
+            seed: 0,
+            json: false,
+        }
+    }
+}
+
+impl TransformArgs {
+    /// `touchtrack train transform --data DATA --features F --out OUT`: linear, β-NLL,
+    /// 40 epochs.
+    pub fn new(data: impl Into<PathBuf>, features: FeatureChoice, out: impl Into<PathBuf>) -> Self {
+        TransformArgs {
+            data: data.into(),
+            dataset: DataOptions::default(),
+            pairs: None,
+            angle: AngleChoice::Atan2,
+            features,
+            model: ModelChoice::Linear,
+            feature_model: None,
+            out: out.into(),
+            force: false,
+            epochs: 40,
+            seed: 0,
+            loss_weights: LossWeights([1.0; 4]),
+            loss: LossChoice::BetaNll,
+            class_free: false,
+            json: false,
+        }
+    }
+}
+
+impl RunOptions {
+    /// The options of `touchtrack track`/`eval --data DATA`: the test split, the default
+    /// tracker.
+    pub fn new(data: impl Into<PathBuf>) -> Self {
+        let check = TactileConsistency::default();
+        RunOptions {
+            data: data.into(),
+            dataset: DataOptions::default(),
+            protocol: None,
+            compose_steps: 450,
+            compose_sequences: 50,
+            seed: 0,
+            allow_overlap: false,
+            sensor_noise: None,
+            model: None,
+            params: None,
+            split: Split::Test,
+            max_sequences: 0,
+            tactile: TactileFactor::Rotation,
+            tactile_sigma: SigmaChoice::Auto,
+            sigma_scale: DEFAULT_SIGMA_SCALE,
+            relin_threshold: 0.1,
+            relin_skip: 1,
+            json: false,
+            force: false,
+            fixed_lag: None,
+            full_smoothing: false,
+            physics: GelPhysics::Sticking,
+            class_source: ClassSourceName::Image,
+            friction: None,
+            robust: RobustChoice::None,
+            tactile_check_deg: check.threshold.to_degrees(),
+            tactile_check_inflation: check.inflation,
+            final_paths: None,
+            skip_frame_timing: false,
+        }
+    }
+}
+
+impl EvalArgs {
+    /// `touchtrack eval --data DATA --out OUT`: every mode the model allows.
+    pub fn new(data: impl Into<PathBuf>, out: impl Into<PathBuf>) -> Self {
+        EvalArgs {
+            run: RunOptions::new(data),
+            modes: Vec::new(),
+            out: out.into(),
+            mcap: false,
+        }
+    }
+}
+
+impl Default for ObjectFlags {
+    /// No object given: the log's own.
+    fn default() -> Self {
+        ObjectFlags {
+            shape: None,
+            size: None,
+            vertices: None,
+            corner_radius: None,
+            probe_radius: None,
+        }
+    }
+}
+
+impl Default for LogEstimatorFlags {
+    /// `track-log`'s estimator with no flag given.
+    fn default() -> Self {
+        LogEstimatorFlags {
+            contact: ContactChoice::Auto,
+            physics: PhysicsChoice::Frictionless,
+            force_direction_sigma: DEFAULT_FORCE_DIRECTION_SIGMA,
+            friction_cone: 0.0,
+            sdf_sigma: DEFAULT_SDF_SIGMA,
+            friction: DEFAULT_PROBE_FRICTION,
+            robust: RobustChoice::None,
+            relin_threshold: None,
+            quasi_static_sigma: DEFAULT_QS_PER_SECOND,
+            limit_surface: LimitSurfaceChoice::Uniform,
+            params: None,
+            allow_overlap: false,
+        }
+    }
+}
+
+impl FitArgs {
+    /// `touchtrack fit --data DATA --out OUT` (add `model` for the tactile temperature).
+    pub fn on_dataset(data: impl Into<PathBuf>, out: impl Into<PathBuf>) -> Self {
+        FitArgs {
+            data: Some(data.into()),
+            model: None,
+            gel_physics: GelPhysics::Sticking,
+            max_sequences: 0,
+            logs: Vec::new(),
+            validation: Vec::new(),
+            object: ObjectFlags::default(),
+            estimator: LogEstimatorFlags::default(),
+            objective: ObjectiveChoice::LogRmse,
+            recalibrate_marginals: false,
+            max_rounds: touchtrack_track::params::SearchSettings::default().max_rounds,
+            out: out.into(),
+            force: false,
+            json: false,
+            final_data: None,
+        }
+    }
+}
+
+impl SolveArgs {
+    /// `touchtrack solve FILE`: batch Levenberg–Marquardt, no output file.
+    pub fn new(file: impl Into<PathBuf>) -> Self {
+        SolveArgs {
+            file: file.into(),
+            method: Method::Lm,
+            max_iters: 100,
+            rel_tol: 1e-5,
+            abs_tol: 1e-5,
+            relin_threshold: 0.01,
+            relin_skip: 1,
+            wildfire: 0.001,
+            refine: 10,
+            out: None,
+            force: false,
+            json: false,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::commands::args_with;
+
+    /// `new` equals the command line with only the required flags.
+    fn same<T: std::fmt::Debug + clap::Args>(built: T, argv: &[&str]) {
+        let parsed: T = args_with(argv).expect("the required flags parse");
+        assert_eq!(format!("{built:?}"), format!("{parsed:?}"), "{argv:?}");
+    }
+
+    #[test]
+    fn every_config_has_the_command_lines_defaults() {
+        same(SimulateArgs::new("o"), &["--out", "o"]);
+        same(FeaturesArgs::new("d", "o"), &["--data", "d", "--out", "o"]);
+        same(
+            TransformArgs::new("d", FeatureChoice::Ellipse, "o"),
+            &["--data", "d", "--features", "ellipse", "--out", "o"],
+        );
+        same(RunOptions::new("d"), &["--data", "d"]);
+        same(EvalArgs::new("d", "o"), &["--data", "d", "--out", "o"]);
+        same(
+            FitArgs::on_dataset("d", "o"),
+            &["--data", "d", "--out", "o"],
+        );
+        same(SolveArgs::new("f.g2o"), &["f.g2o"]);
+    }
+}

@@ -1,0 +1,227 @@
+//! What `track-log` writes per log and for the batch: estimates, CSV, MCAP, the summary.
+
+use super::*;
+use anyhow::Result;
+use std::path::Path;
+use touchtrack_data::PushLog;
+use touchtrack_track::pushlog::{LogMethod, LogRun};
+
+/// A tracked log's estimate for viewers (`touchtrack_ros::viewer`).
+pub(crate) fn write_estimate_mcap(path: &Path, run: &LogRun) -> Result<()> {
+    let pick = |m: LogMethod| {
+        let k = LogMethod::ALL.iter().position(|x| *x == m).unwrap_or(0);
+        &run.trajectories[k]
+    };
+    let covariance: Vec<Option<[[f64; 3]; 3]>> = run
+        .smoothed_covariance
+        .iter()
+        .map(|c| c.map(|m| std::array::from_fn(|r| std::array::from_fn(|k| m[(r, k)]))))
+        .collect();
+    touchtrack_ros::viewer::write_tracked(
+        path,
+        &touchtrack_ros::viewer::TrackedLog {
+            times: &run.timeline.times,
+            estimates: vec![touchtrack_ros::viewer::Estimate {
+                name: "",
+                smoothed: pick(LogMethod::Smoothed),
+                smoothed_covariance: &covariance,
+                causal: pick(LogMethod::Causal),
+            }],
+            truth: &run.timeline.truth,
+            probe: &run.timeline.tip,
+            contact: &run.contact,
+            images: &[],
+        },
+    )?;
+    Ok(())
+}
+
+/// Per tracked log `<name>/{trajectory.csv,metrics.json,overlay.png}`, and `summary.json`.
+pub(crate) fn write_outcomes(
+    dir: &Path,
+    outcomes: &[LogOutcome],
+    summary: &[touchtrack_track::pushlog::MethodSummary],
+    mcap: bool,
+) -> Result<()> {
+    for o in outcomes {
+        let Ok((log, opts, run)) = &o.result else {
+            continue;
+        };
+        let sub = dir.join(&o.name);
+        std::fs::create_dir_all(&sub)?;
+        touchtrack_data::write_atomic(&sub.join("trajectory.csv"), trajectory_csv(run).as_bytes())?;
+        touchtrack_data::write_atomic(
+            &sub.join("metrics.json"),
+            &serde_json::to_vec_pretty(&run_json(log, run))?,
+        )?;
+        let png = crate::commands::plots::push_overlay_plot(&opts.outline, run, &o.name)?;
+        touchtrack_data::write_atomic(&sub.join("overlay.png"), &png)?;
+        if mcap {
+            write_estimate_mcap(&sub.join("estimate.mcap"), run)?;
+        }
+    }
+    touchtrack_data::write_atomic(
+        &dir.join("summary.json"),
+        &serde_json::to_vec_pretty(&batch_json(outcomes, summary))?,
+    )?;
+    Ok(())
+}
+
+/// `summary.json` (and `--json`): `n_scored`, `n_failed`, one entry per input in order
+/// (`file`, `name` — its folder under `--out` —, `warnings`, and `metrics` or `error`),
+/// and the per-method medians over the scored logs.
+pub(crate) fn batch_json(
+    outcomes: &[LogOutcome],
+    summary: &[touchtrack_track::pushlog::MethodSummary],
+) -> serde_json::Value {
+    let n_scored = outcomes.iter().filter(|o| o.result.is_ok()).count();
+    let logs: Vec<serde_json::Value> = outcomes
+        .iter()
+        .map(|o| {
+            let mut e = serde_json::json!({
+                "file": o.file, "name": o.name, "warnings": o.warnings,
+            });
+            match &o.result {
+                Ok((log, _, run)) => e["metrics"] = run_json(log, run),
+                Err(msg) => e["error"] = serde_json::json!(msg),
+            }
+            e
+        })
+        .collect();
+    serde_json::json!({
+        "n_scored": n_scored,
+        "n_failed": outcomes.len() - n_scored,
+        "logs": logs,
+        "summary": summary,
+    })
+}
+
+pub(crate) fn run_json(log: &PushLog, run: &LogRun) -> serde_json::Value {
+    let methods: serde_json::Map<String, serde_json::Value> = LogMethod::ALL
+        .iter()
+        .zip(&run.metrics)
+        .map(|(m, x)| (m.name().to_string(), serde_json::json!(x)))
+        .collect();
+    serde_json::json!({
+        "format": log.format.name(),
+        "steps": run.contact.len(),
+        "contact_steps": run.contact.iter().filter(|c| **c).count(),
+        "scored_steps": run.scored_steps,
+        "rate_hz": run.rate_hz,
+        "median_update_ms": run.median_update_ms,
+        "contact_source": run.contact_source,
+        "physics": run.physics,
+        "initial_pose": [run.initial.x, run.initial.y, run.initial.theta],
+        "limit_surface": run.limit_surface.map(|(centre, c)| {
+            serde_json::json!({"centre_of_friction_m": centre, "c_m": c})
+        }),
+        "methods": methods,
+    })
+}
+
+pub(crate) fn trajectory_csv(run: &LogRun) -> String {
+    let mut s = String::from("t,tip_x,tip_y,contact,truth_x,truth_y,truth_theta");
+    for m in LogMethod::ALL {
+        let n = m.name().replace('-', "_");
+        s.push_str(&format!(",{n}_x,{n}_y,{n}_theta"));
+    }
+    // The smoothed pose's marginal σ in its own frame (along the object's axes, rotation).
+    s.push_str(",smoothed_sigma_x,smoothed_sigma_y,smoothed_sigma_theta");
+    s.push('\n');
+    let t0 = run.timeline.times.first().copied().unwrap_or(0.0);
+    for k in 0..run.contact.len() {
+        let tip = run.timeline.tip[k];
+        s.push_str(&format!(
+            "{:.6},{:.6},{:.6},{}",
+            run.timeline.times[k] - t0,
+            tip.x,
+            tip.y,
+            u8::from(run.contact[k])
+        ));
+        match run.timeline.truth[k] {
+            Some(p) => s.push_str(&format!(",{:.6},{:.6},{:.6}", p.x, p.y, p.theta)),
+            None => s.push_str(",,,"),
+        }
+        for t in &run.trajectories {
+            s.push_str(&format!(",{:.6},{:.6},{:.6}", t[k].x, t[k].y, t[k].theta));
+        }
+        match run.smoothed_covariance.get(k).copied().flatten() {
+            Some(c) => s.push_str(&format!(
+                ",{:.3e},{:.3e},{:.3e}",
+                c[(0, 0)].max(0.0).sqrt(),
+                c[(1, 1)].max(0.0).sqrt(),
+                c[(2, 2)].max(0.0).sqrt()
+            )),
+            None => s.push_str(",,,"),
+        }
+        s.push('\n');
+    }
+    s
+}
+
+pub(crate) fn summary_text(
+    outcomes: &[LogOutcome],
+    summary: &[touchtrack_track::pushlog::MethodSummary],
+) -> String {
+    use std::fmt::Write;
+    let mut s = String::new();
+    for o in outcomes {
+        let name = &o.name;
+        let (log, run) = match &o.result {
+            Ok((log, _, run)) => (log, run),
+            Err(e) => {
+                let _ = writeln!(s, "{name}: FAILED: {e}");
+                continue;
+            }
+        };
+        let _ = writeln!(
+            s,
+            "{name} ({}, {} steps at {:.0} Hz, {} in contact, {} scored, {:.3} ms/step median)",
+            log.format.name(),
+            run.contact.len(),
+            run.rate_hz,
+            run.contact.iter().filter(|c| **c).count(),
+            run.scored_steps,
+            run.median_update_ms
+        );
+        let _ = writeln!(s, "  {}\n  {}", run.contact_source, run.physics);
+        for w in &o.warnings {
+            let _ = writeln!(s, "  warning: {w}");
+        }
+        for (m, x) in LogMethod::ALL.iter().zip(&run.metrics) {
+            let _ = writeln!(
+                s,
+                "  {:<9} RMSE {:7.2} mm {:6.2}°   final {:7.2} mm {:6.2}°",
+                m.name(),
+                x.trans_rmse_mm,
+                x.rot_rmse_deg,
+                x.final_trans_mm,
+                x.final_rot_deg
+            );
+        }
+    }
+    let scored = outcomes.iter().filter(|o| o.result.is_ok()).count();
+    let failed = outcomes.len() - scored;
+    let _ = writeln!(
+        s,
+        "summary over {scored} logs{} (median; translation Euclidean):",
+        if failed > 0 {
+            format!(", {failed} failed")
+        } else {
+            String::new()
+        }
+    );
+    let _ = writeln!(s, "  method     RMSE mm  RMSE °   final mm  final °");
+    for m in summary {
+        let _ = writeln!(
+            s,
+            "  {:<9} {:8.2} {:7.2} {:9.2} {:8.2}",
+            m.method.name(),
+            m.median_trans_rmse_mm,
+            m.median_rot_rmse_deg,
+            m.median_final_trans_mm,
+            m.median_final_rot_deg
+        );
+    }
+    s
+}
