@@ -70,9 +70,12 @@ pub use paper::{
 };
 pub use pushlog::{
     check_push_log_streams, check_setup, read_push_log, write_push_log, PushLog, PushLogFormat,
+    StampedPose,
 };
 pub use recording::{open, ContactSource, Dataset, Layout, OpenOptions, Recording};
-pub use seq::{find_seq_files, read_seq, write_seq, SeqOnDisk, SeqRecord, SEQ_FORMAT};
+pub use seq::{
+    find_seq_files, read_seq, write_seq, write_seq_record, SeqOnDisk, SeqRecord, SEQ_FORMAT,
+};
 pub use splits::{classes_shown, fingerprint, Provenance, Split, SplitRule};
 pub use tracker_params::{Param, TrackerParams, TrackerParamsFile};
 

@@ -202,6 +202,26 @@ pub fn write_seq(
     Ok(json)
 }
 
+/// Writes sequence `index`'s record under `root` (atomically) for a caller that wrote its
+/// frames itself (`seq/seq_%04d/%04d.png`, one per frame), after checking them all there.
+pub fn write_seq_record(
+    root: &Path,
+    index: usize,
+    record: &SeqRecord,
+) -> Result<PathBuf, DatasetError> {
+    let json = root.join("seq").join(format!("seq_{index:04}.json"));
+    record.validate(&json)?;
+    let dir = root.join("seq").join(format!("seq_{index:04}"));
+    if let Some(i) = (0..record.len()).find(|i| !dir.join(format!("{i:04}.png")).is_file()) {
+        return Err(invalid(
+            &json,
+            format!("frame {i} has no image in {}", dir.display()),
+        ));
+    }
+    write_json(&json, record)?;
+    Ok(json)
+}
+
 /// Reads one sequence JSON and checks that every frame image exists.
 pub fn read_seq(json: &Path) -> Result<SeqOnDisk, DatasetError> {
     let (record, checksum): (SeqRecord, String) = read_json_hashed(json)?;

@@ -85,6 +85,9 @@ impl Decoder<'_> {
         for f in fields {
             let v = match f.count {
                 Count::One => self.value(defs, &f.ty, &f.name)?,
+                Count::Fixed(n) if f.ty == FieldType::Uint(1) => {
+                    Value::Bytes(self.bytes(n, &f.name)?.to_vec())
+                }
                 Count::Fixed(n) => Value::Array(
                     (0..n)
                         .map(|_| self.value(defs, &f.ty, &f.name))
@@ -99,11 +102,14 @@ impl Decoder<'_> {
                             self.data.len()
                         )));
                     }
-                    Value::Array(
-                        (0..n)
-                            .map(|_| self.value(defs, &f.ty, &f.name))
-                            .collect::<Result<_, _>>()?,
-                    )
+                    match f.ty {
+                        FieldType::Uint(1) => Value::Bytes(self.bytes(n, &f.name)?.to_vec()),
+                        _ => Value::Array(
+                            (0..n)
+                                .map(|_| self.value(defs, &f.ty, &f.name))
+                                .collect::<Result<_, _>>()?,
+                        ),
+                    }
                 }
             };
             out.push((f.name.clone(), v));

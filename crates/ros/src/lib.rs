@@ -4,7 +4,8 @@
 //! and bag connections carry them ([`msg`]: the definition text with its dependencies), the
 //! CDR and ROS 1 encodings of their messages ([`cdr`]: any message decoded from its
 //! definition into a [`msg::Value`] tree, none hard-coded), push logs read from the standard
-//! messages of named topics ([`pushlog`]) and estimates written back as standard messages
+//! messages of named topics ([`pushlog`]), gel recordings (tactile images and poses,
+//! [`gel`]) and estimates written back as standard messages
 //! for Foxglove and Rerun ([`viewer`]).
 //!
 //! Written by hand: the crates that read MCAP pull in a derive framework and C compression
@@ -17,6 +18,7 @@
 pub mod bag;
 pub mod cdr;
 pub mod compression;
+pub mod gel;
 pub mod mcap;
 pub mod msg;
 pub mod pushlog;

@@ -216,6 +216,8 @@ pub enum Value {
     String(String),
     /// An array or sequence.
     Array(Vec<Value>),
+    /// An array or sequence of `uint8`/`byte`/`char` (image data, blobs), kept as bytes.
+    Bytes(Vec<u8>),
     /// A message: its fields in order.
     Message(Vec<(String, Value)>),
 }
@@ -244,6 +246,22 @@ impl Value {
     /// The number at `path`.
     pub fn f64_at(&self, path: &str) -> Option<f64> {
         self.get(path).and_then(Value::as_f64)
+    }
+
+    /// The bytes at `path` (a `uint8[]` field).
+    pub fn bytes_at(&self, path: &str) -> Option<&[u8]> {
+        match self.get(path)? {
+            Value::Bytes(b) => Some(b),
+            _ => None,
+        }
+    }
+
+    /// The string at `path`.
+    pub fn str_at(&self, path: &str) -> Option<&str> {
+        match self.get(path)? {
+            Value::String(s) => Some(s),
+            _ => None,
+        }
     }
 }
 

@@ -180,7 +180,7 @@ fn yaw(v: &Value, q: &str) -> Option<f64> {
     Some((2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z)))
 }
 
-fn stamp(v: &Value) -> Option<f64> {
+pub(crate) fn stamp(v: &Value) -> Option<f64> {
     let sec = v.f64_at("header.stamp.sec")?;
     let nanosec = v.f64_at("header.stamp.nanosec")?;
     Some(sec + nanosec * 1e-9)
@@ -211,17 +211,17 @@ struct Decoding {
 }
 
 /// One decoded message of a wanted topic.
-struct Decoded {
-    topic: String,
-    ty: String,
-    value: Value,
+pub(crate) struct Decoded {
+    pub(crate) topic: String,
+    pub(crate) ty: String,
+    pub(crate) value: Value,
     /// Receive time (s).
-    receive: f64,
+    pub(crate) receive: f64,
 }
 
 /// Calls `each` with every message of the `wanted` topics of an MCAP file, decoded from its
 /// schema; returns every topic the file has.
-fn mcap_messages(
+pub(crate) fn mcap_messages(
     path: &Path,
     wanted: &[&str],
     each: &mut dyn FnMut(Decoded) -> Result<(), RosError>,
@@ -288,7 +288,7 @@ fn mcap_messages(
 }
 
 /// The same for a ROS 1 bag, decoded from its connections' definitions.
-fn bag_messages(
+pub(crate) fn bag_messages(
     path: &Path,
     wanted: &[&str],
     each: &mut dyn FnMut(Decoded) -> Result<(), RosError>,

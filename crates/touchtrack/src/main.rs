@@ -25,6 +25,9 @@ enum Command {
     Solve(commands::solve::SolveArgs),
     /// Simulate pushing sequences with tactile images (paper layout + `seq` layout).
     Simulate(commands::simulate::SimulateArgs),
+    /// Import gel recordings from ROS 1 bags or MCAP files (tactile image, sensor and object
+    /// pose topics) as a dataset that `train`, `eval` and `track` read.
+    ImportGel(commands::import::ImportGelArgs),
     /// Summarise a simulated or recorded dataset; writes a contact sheet and trajectory plots.
     Inspect(commands::inspect::InspectArgs),
     /// Train tactile models: the keypoint auto-encoder, transform networks, the loss table.
@@ -61,6 +64,7 @@ fn main() {
         Command::Simulate(args) => ok(commands::simulate::run(&args)),
         Command::Train(args) => ok(commands::train::run(&args)),
         Command::Inspect(args) => ok(commands::inspect::run(&args)),
+        Command::ImportGel(args) => ok(commands::import::run(&args)),
         Command::Bench(args) => ok(commands::bench::run(&args)),
         Command::Track(args) => commands::eval::run_track(&args),
         Command::Eval(args) => commands::eval::run_eval(&args),

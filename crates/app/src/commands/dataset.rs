@@ -72,6 +72,22 @@ fn parse_pair(s: &str) -> Result<[f64; 2]> {
     ])
 }
 
+/// The shape `--shape KIND --size SIZE` give.
+pub fn shape_of(kind: ShapeName, size: &str) -> Result<touchtrack_geometry::Shape> {
+    let shape = match kind {
+        ShapeName::Disc => {
+            let r: f64 = size
+                .trim()
+                .parse()
+                .with_context(|| format!("--size {size:?}: a disc takes its radius"))?;
+            parse_shape("disc", None, Some(r), None)
+        }
+        ShapeName::Rect => parse_shape("rect", Some(parse_pair(size)?), None, None),
+        ShapeName::Ellip => parse_shape("ellip", None, None, Some(parse_pair(size)?)),
+    };
+    shape.map_err(|e| anyhow::anyhow!("--shape/--size: {e}"))
+}
+
 impl DataOptions {
     /// The split rule.
     pub fn rule(&self) -> Result<SplitRule> {
@@ -81,20 +97,7 @@ impl DataOptions {
     /// The options of [`touchtrack_data::open`].
     pub fn open_options(&self) -> Result<OpenOptions> {
         let shape = match (self.object_shape, &self.size) {
-            (Some(kind), Some(size)) => {
-                let shape = match kind {
-                    ShapeName::Disc => {
-                        let r: f64 = size
-                            .trim()
-                            .parse()
-                            .with_context(|| format!("--size {size:?}: a disc takes its radius"))?;
-                        parse_shape("disc", None, Some(r), None)
-                    }
-                    ShapeName::Rect => parse_shape("rect", Some(parse_pair(size)?), None, None),
-                    ShapeName::Ellip => parse_shape("ellip", None, None, Some(parse_pair(size)?)),
-                };
-                Some(shape.map_err(|e| anyhow::anyhow!("--shape/--size: {e}"))?)
-            }
+            (Some(kind), Some(size)) => Some(shape_of(kind, size)?),
             _ => None,
         };
         Ok(OpenOptions {

@@ -8,6 +8,7 @@ pub mod dataset;
 pub mod demo;
 pub mod eval;
 pub mod fit;
+pub mod import;
 pub mod inspect;
 pub mod plots;
 pub mod push_bench;

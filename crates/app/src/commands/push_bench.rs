@@ -7,7 +7,7 @@ use crate::commands::contact_bench::{bench_objects, first_tip_row};
 use crate::commands::pushlog::LogEstimatorFlags;
 use anyhow::Result;
 use clap::Args;
-use serde_json::json;
+use serde::Serialize;
 use touchtrack_geometry::{Pose2, Vector2};
 use touchtrack_sim::{simulate_push, PushSpec};
 use touchtrack_track::eval::quantile;
@@ -141,12 +141,15 @@ pub fn run(a: &PushingBenchArgs) -> Result<()> {
                     scores.len(), t[0], t[1], t[2], r[0], r[1], r[2], scores.len()
                 );
             }
-            rows.push(json!({
-                "world": world, "object": name, "pushes": scores.len(),
-                "trans_mm_median": {"smoothed": t[0], "causal": t[1], "open_loop": t[2]},
-                "rot_deg_median": {"smoothed": r[0], "causal": r[1], "open_loop": r[2]},
-                "smoothed_beats_open_loop": beats, "smoothed_over_causal_max": worst_sc,
-            }));
+            rows.push(PushBenchRow {
+                world: world.to_string(),
+                object: name.to_string(),
+                pushes: scores.len(),
+                trans_mm_median: ByMethod::of(&t),
+                rot_deg_median: ByMethod::of(&r),
+                smoothed_beats_open_loop: beats,
+                smoothed_over_causal_max: worst_sc,
+            });
             all.extend(scores.into_iter().map(|s| (name.to_string(), s)));
         }
     }
@@ -154,7 +157,7 @@ pub fn run(a: &PushingBenchArgs) -> Result<()> {
     if a.json {
         println!(
             "{}",
-            serde_json::to_string_pretty(&json!({"rows": rows, "summary": summary}))?
+            serde_json::to_string_pretty(&PushBenchReport { rows, summary })?
         );
     } else {
         println!("{}", serde_json::to_string_pretty(&summary)?);
@@ -162,8 +165,81 @@ pub fn run(a: &PushingBenchArgs) -> Result<()> {
     Ok(())
 }
 
+/// `bench pushing --json`: one row per world and object, and the summary over every push.
+#[derive(Serialize)]
+pub struct PushBenchReport {
+    /// Per world and object.
+    pub rows: Vec<PushBenchRow>,
+    /// Over every push.
+    pub summary: PushBenchSummary,
+}
+
+/// One world and object's medians over its pushes.
+#[derive(Serialize)]
+pub struct PushBenchRow {
+    /// The world.
+    pub world: String,
+    /// The object.
+    pub object: String,
+    /// Pushes scored.
+    pub pushes: usize,
+    /// Median translation RMSE (mm).
+    pub trans_mm_median: ByMethod,
+    /// Median rotation RMSE (°).
+    pub rot_deg_median: ByMethod,
+    /// Pushes where smoothing beats the open-loop rollout in translation.
+    pub smoothed_beats_open_loop: usize,
+    /// The largest smoothed / causal translation RMSE.
+    pub smoothed_over_causal_max: f64,
+}
+
+/// One figure per method.
+#[derive(Serialize)]
+pub struct ByMethod {
+    /// Smoothed.
+    pub smoothed: f64,
+    /// Causal.
+    pub causal: f64,
+    /// The open-loop rollout.
+    pub open_loop: f64,
+}
+
+impl ByMethod {
+    fn of(v: &[f64]) -> Self {
+        ByMethod {
+            smoothed: v[0],
+            causal: v[1],
+            open_loop: v[2],
+        }
+    }
+}
+
 /// The acceptance figures over every push.
-fn summarise(all: &[(String, PushScore)]) -> serde_json::Value {
+#[derive(Serialize)]
+pub struct PushBenchSummary {
+    /// Pushes scored.
+    pub pushes: usize,
+    /// Fraction where smoothing beats the open-loop rollout in translation.
+    pub smoothed_beats_open_loop_fraction: f64,
+    /// Median smoothed / open-loop translation RMSE.
+    pub median_trans_ratio_smoothed_over_open_loop: f64,
+    /// Median smoothed / open-loop rotation RMSE, discs left out (unobservable).
+    pub median_rot_ratio_smoothed_over_open_loop_no_disc: f64,
+    /// The largest smoothed / causal translation RMSE.
+    pub smoothed_over_causal_max: f64,
+    /// Pushes where smoothing is above 1.1× causal.
+    pub pushes_smoothed_over_1_1_causal: usize,
+    /// Median smoothed translation RMSE (mm).
+    pub median_smoothed_trans_mm: f64,
+    /// Median open-loop translation RMSE (mm).
+    pub median_open_loop_trans_mm: f64,
+    /// Median of the per-push median step times (ms).
+    pub step_ms_median_of_medians: f64,
+    /// Median of the per-push p99 step times (ms).
+    pub step_ms_p99_median: f64,
+}
+
+fn summarise(all: &[(String, PushScore)]) -> PushBenchSummary {
     let n = all.len();
     let beats = all.iter().filter(|(_, s)| s.trans[0] < s.trans[2]).count();
     let ratio_t: Vec<f64> = all
@@ -182,16 +258,22 @@ fn summarise(all: &[(String, PushScore)]) -> serde_json::Value {
     let over = sc.iter().filter(|r| **r > 1.1).count();
     let med_ms: Vec<f64> = all.iter().map(|(_, s)| s.step_ms.0).collect();
     let p99_ms: Vec<f64> = all.iter().map(|(_, s)| s.step_ms.1).collect();
-    json!({
-        "pushes": n,
-        "smoothed_beats_open_loop_fraction": beats as f64 / n.max(1) as f64,
-        "median_trans_ratio_smoothed_over_open_loop": quantile(&ratio_t, 0.5),
-        "median_rot_ratio_smoothed_over_open_loop_no_disc": quantile(&ratio_r, 0.5),
-        "smoothed_over_causal_max": sc.iter().copied().fold(0.0f64, f64::max),
-        "pushes_smoothed_over_1_1_causal": over,
-        "median_smoothed_trans_mm": quantile(&all.iter().map(|(_, s)| s.trans[0]).collect::<Vec<_>>(), 0.5),
-        "median_open_loop_trans_mm": quantile(&all.iter().map(|(_, s)| s.trans[2]).collect::<Vec<_>>(), 0.5),
-        "step_ms_median_of_medians": quantile(&med_ms, 0.5),
-        "step_ms_p99_median": quantile(&p99_ms, 0.5),
-    })
+    let median_of = |m: usize| {
+        quantile(
+            &all.iter().map(|(_, s)| s.trans[m]).collect::<Vec<_>>(),
+            0.5,
+        )
+    };
+    PushBenchSummary {
+        pushes: n,
+        smoothed_beats_open_loop_fraction: beats as f64 / n.max(1) as f64,
+        median_trans_ratio_smoothed_over_open_loop: quantile(&ratio_t, 0.5),
+        median_rot_ratio_smoothed_over_open_loop_no_disc: quantile(&ratio_r, 0.5),
+        smoothed_over_causal_max: sc.iter().copied().fold(0.0f64, f64::max),
+        pushes_smoothed_over_1_1_causal: over,
+        median_smoothed_trans_mm: median_of(0),
+        median_open_loop_trans_mm: median_of(2),
+        step_ms_median_of_medians: quantile(&med_ms, 0.5),
+        step_ms_p99_median: quantile(&p99_ms, 0.5),
+    }
 }

@@ -2,8 +2,8 @@
 
 use anyhow::{Context, Result};
 use clap::{Args, ValueEnum};
-use serde_json::json;
-use std::path::PathBuf;
+use serde::Serialize;
+use std::path::{Path, PathBuf};
 use touchtrack_graph::g2o::G2oGraph;
 use touchtrack_graph::{
     GaussNewton, GaussNewtonParams, LevenbergMarquardt, LevenbergMarquardtParams,
@@ -162,33 +162,89 @@ pub fn run(args: &SolveArgs) -> Result<()> {
 }
 
 /// The `--json` document of a batch solve.
-fn solve_json(
-    args: &SolveArgs,
+#[derive(Serialize)]
+pub struct SolveReport<'a> {
+    /// The g2o file.
+    pub file: &'a Path,
+    /// The method.
+    pub method: &'a str,
+    /// Poses in the file.
+    pub poses: usize,
+    /// Edges in the file.
+    pub edges: usize,
+    /// Factors solved (edges and the gauge prior).
+    pub factors: usize,
+    /// σ of the prior on the first pose.
+    pub prior_sigma: f64,
+    /// Whether the initial values were chained from the odometry.
+    pub chained_initialisation: bool,
+    /// Lines of the file that were not poses or edges.
+    pub skipped_lines: usize,
+    /// Error at the initial values.
+    pub initial_error: f64,
+    /// Error at the solution.
+    pub final_error: f64,
+    /// Iterations run.
+    pub iterations: usize,
+    /// Whether it converged.
+    pub converged: bool,
+    /// Wall time of the solve (s).
+    pub solve_seconds: f64,
+    /// What `*_error` means.
+    pub error_convention: &'static str,
+    /// Every iteration.
+    pub iteration_log: Vec<IterationRow>,
+}
+
+/// One iteration of a batch solve.
+#[derive(Serialize)]
+pub struct IterationRow {
+    /// 1-based iteration number.
+    pub iteration: usize,
+    /// Error after it.
+    pub error: f64,
+    /// LM damping of the accepted step.
+    pub lambda: f64,
+    /// Linear solves tried.
+    pub solves: usize,
+    /// Wall time (s).
+    pub seconds: f64,
+}
+
+fn solve_json<'a>(
+    args: &'a SolveArgs,
     g2o: &G2oGraph,
     factors: usize,
     result: &OptimizationResult,
-    method: &str,
-) -> serde_json::Value {
-    json!({
-        "file": args.file.display().to_string(),
-        "method": method,
-        "poses": g2o.vertices.len(),
-        "edges": g2o.edges.len(),
-        "factors": factors,
-        "prior_sigma": PRIOR_SIGMA,
-        "chained_initialisation": g2o.chained,
-        "skipped_lines": g2o.skipped_lines(),
-        "initial_error": result.initial_error,
-        "final_error": result.final_error,
-        "iterations": result.iterations.len(),
-        "converged": result.converged,
-        "solve_seconds": result.solve_seconds,
-        "error_convention": "0.5 * sum ||r||^2_Sigma",
-        "iteration_log": result.iterations.iter().map(|i| json!({
-            "iteration": i.iteration, "error": i.error, "lambda": i.lambda,
-            "solves": i.solves, "seconds": i.seconds
-        })).collect::<Vec<_>>(),
-    })
+    method: &'a str,
+) -> SolveReport<'a> {
+    SolveReport {
+        file: &args.file,
+        method,
+        poses: g2o.vertices.len(),
+        edges: g2o.edges.len(),
+        factors,
+        prior_sigma: PRIOR_SIGMA,
+        chained_initialisation: g2o.chained,
+        skipped_lines: g2o.skipped_lines(),
+        initial_error: result.initial_error,
+        final_error: result.final_error,
+        iterations: result.iterations.len(),
+        converged: result.converged,
+        solve_seconds: result.solve_seconds,
+        error_convention: "0.5 * sum ||r||^2_Sigma",
+        iteration_log: result
+            .iterations
+            .iter()
+            .map(|i| IterationRow {
+                iteration: i.iteration,
+                error: i.error,
+                lambda: i.lambda,
+                solves: i.solves,
+                seconds: i.seconds,
+            })
+            .collect(),
+    }
 }
 
 /// The text report of a batch solve.

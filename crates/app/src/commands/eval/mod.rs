@@ -1,12 +1,14 @@
 //! `touchtrack track` and `touchtrack eval`: tracking modes on simulated sequences, metrics,
 //! and the report.
 
+mod estimate_file;
 mod metrics;
 mod options;
 mod print;
 mod run;
 mod selection;
 
+pub use estimate_file::{EstimateFile, EstimateIndex, EstimateStep};
 pub use metrics::*;
 pub use options::*;
 pub use print::*;
@@ -15,10 +17,9 @@ pub use selection::*;
 
 use crate::commands::report;
 use anyhow::Result;
-use serde_json::json;
 use std::path::Path;
 use touchtrack_data::Recording;
-use touchtrack_track::eval::{shape_name, Mode, SequenceRun};
+use touchtrack_track::eval::{Mode, SequenceRun};
 use touchtrack_track::DEFAULT_TACTILE_WINDOW;
 
 /// Runs `touchtrack track`.
@@ -38,27 +39,7 @@ pub fn run_track(args: &TrackArgs) -> Result<i32> {
             .collect();
     crate::commands::write_dir(&args.out, overwrite, |dir| {
         for (r, file) in runs.iter().zip(&files) {
-            let rows: Vec<serde_json::Value> = (0..r.truth.len())
-                .map(|t| {
-                    json!({
-                        "t": t,
-                        "contact_detected": r.contact[t],
-                        "estimate": [r.estimate[t].x, r.estimate[t].y, r.estimate[t].theta],
-                        "causal": [r.causal[t].x, r.causal[t].y, r.causal[t].theta],
-                        "truth": [r.truth[t].x, r.truth[t].y, r.truth[t].theta],
-                        "sensor_measured": [r.sensor[t].x, r.sensor[t].y, r.sensor[t].theta],
-                        "update_ms": r.update_ms[t],
-                        "smoothed_covariance": r.smoothed_covariance.get(t).copied().flatten(),
-                        "relinearized": r.solver_work[t][0],
-                        "reeliminated": r.solver_work[t][1],
-                    })
-                })
-                .collect();
-            let doc = json!({
-                "sequence": r.name, "id": r.id, "shape": shape_name(r.shape),
-                "mode": r.mode.name(), "final": r.final_smoothed(),
-                "causal_rmse": r.causal_rmse(), "steps": rows,
-            });
+            let doc = EstimateFile::of(r);
             let path = dir.join(file);
             if let Some(parent) = path.parent() {
                 std::fs::create_dir_all(parent)?;
@@ -69,11 +50,12 @@ pub fn run_track(args: &TrackArgs) -> Result<i32> {
             }
         }
         let mut summary = metrics.to_json();
-        summary["estimates"] = runs
+        let estimates: Vec<EstimateIndex> = runs
             .iter()
             .zip(&files)
-            .map(|(r, f)| json!({"id": r.id, "file": f}))
+            .map(|(r, f)| EstimateIndex { id: &r.id, file: f })
             .collect();
+        summary["estimates"] = serde_json::to_value(estimates)?;
         std::fs::write(
             dir.join("summary.json"),
             serde_json::to_string_pretty(&summary)?,

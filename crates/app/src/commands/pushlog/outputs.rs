@@ -2,6 +2,7 @@
 
 use super::*;
 use anyhow::Result;
+use serde::Serialize;
 use std::path::Path;
 use touchtrack_data::PushLog;
 use touchtrack_track::pushlog::{LogMethod, LogRun};
@@ -70,53 +71,119 @@ pub(crate) fn write_outcomes(
 /// `summary.json` (and `--json`): `n_scored`, `n_failed`, one entry per input in order
 /// (`file`, `name` — its folder under `--out` —, `warnings`, and `metrics` or `error`),
 /// and the per-method medians over the scored logs.
-pub(crate) fn batch_json(
-    outcomes: &[LogOutcome],
-    summary: &[touchtrack_track::pushlog::MethodSummary],
-) -> serde_json::Value {
-    let n_scored = outcomes.iter().filter(|o| o.result.is_ok()).count();
-    let logs: Vec<serde_json::Value> = outcomes
-        .iter()
-        .map(|o| {
-            let mut e = serde_json::json!({
-                "file": o.file, "name": o.name, "warnings": o.warnings,
-            });
-            match &o.result {
-                Ok((log, _, run)) => e["metrics"] = run_json(log, run),
-                Err(msg) => e["error"] = serde_json::json!(msg),
-            }
-            e
-        })
-        .collect();
-    serde_json::json!({
-        "n_scored": n_scored,
-        "n_failed": outcomes.len() - n_scored,
-        "logs": logs,
-        "summary": summary,
-    })
+#[derive(Serialize)]
+pub struct BatchSummary<'a> {
+    /// Logs tracked and scored.
+    pub n_scored: usize,
+    /// Logs that could not be tracked.
+    pub n_failed: usize,
+    /// One entry per input, in order.
+    pub logs: Vec<LogEntry<'a>>,
+    /// Per-method medians over the scored logs.
+    pub summary: &'a [touchtrack_track::pushlog::MethodSummary],
 }
 
-pub(crate) fn run_json(log: &PushLog, run: &LogRun) -> serde_json::Value {
-    let methods: serde_json::Map<String, serde_json::Value> = LogMethod::ALL
+/// One input of a batch: its file, its folder under `--out`, and its metrics or error.
+#[derive(Serialize)]
+pub struct LogEntry<'a> {
+    /// The input file.
+    pub file: &'a Path,
+    /// Its folder under `--out`.
+    pub name: &'a str,
+    /// What the reader assumed.
+    pub warnings: &'a [String],
+    /// Its metrics, when tracked.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub metrics: Option<RunMetrics<'a>>,
+    /// Why it was not, when not.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub error: Option<&'a str>,
+}
+
+/// One tracked log's `metrics.json`: what was tracked and every method's errors.
+#[derive(Serialize)]
+pub struct RunMetrics<'a> {
+    /// The log's format.
+    pub format: &'static str,
+    /// Steps tracked.
+    pub steps: usize,
+    /// Steps in contact.
+    pub contact_steps: usize,
+    /// Steps with motion capture to score against.
+    pub scored_steps: usize,
+    /// The tracked rate (Hz).
+    pub rate_hz: f64,
+    /// Median iSAM2 update (ms).
+    pub median_update_ms: f64,
+    /// Where contact came from.
+    pub contact_source: &'a str,
+    /// The pushing physics.
+    pub physics: &'a str,
+    /// The initial pose `[x, y, θ]`.
+    pub initial_pose: [f64; 3],
+    /// The estimated limit surface, when estimated.
+    pub limit_surface: Option<LimitSurfaceEstimate>,
+    /// Every method's errors, by name.
+    pub methods: std::collections::BTreeMap<&'static str, touchtrack_track::pushlog::LogMetrics>,
+}
+
+/// The limit surface as estimated in the graph.
+#[derive(Serialize)]
+pub struct LimitSurfaceEstimate {
+    /// The centre of friction in the object frame (m).
+    pub centre_of_friction_m: [f64; 2],
+    /// The limit surface's c (m).
+    pub c_m: f64,
+}
+
+pub(crate) fn batch_json<'a>(
+    outcomes: &'a [LogOutcome],
+    summary: &'a [touchtrack_track::pushlog::MethodSummary],
+) -> BatchSummary<'a> {
+    let n_scored = outcomes.iter().filter(|o| o.result.is_ok()).count();
+    let logs = outcomes
         .iter()
-        .zip(&run.metrics)
-        .map(|(m, x)| (m.name().to_string(), serde_json::json!(x)))
+        .map(|o| LogEntry {
+            file: &o.file,
+            name: &o.name,
+            warnings: &o.warnings,
+            metrics: o
+                .result
+                .as_ref()
+                .ok()
+                .map(|(log, _, run)| run_json(log, run)),
+            error: o.result.as_ref().err().map(String::as_str),
+        })
         .collect();
-    serde_json::json!({
-        "format": log.format.name(),
-        "steps": run.contact.len(),
-        "contact_steps": run.contact.iter().filter(|c| **c).count(),
-        "scored_steps": run.scored_steps,
-        "rate_hz": run.rate_hz,
-        "median_update_ms": run.median_update_ms,
-        "contact_source": run.contact_source,
-        "physics": run.physics,
-        "initial_pose": [run.initial.x, run.initial.y, run.initial.theta],
-        "limit_surface": run.limit_surface.map(|(centre, c)| {
-            serde_json::json!({"centre_of_friction_m": centre, "c_m": c})
+    BatchSummary {
+        n_scored,
+        n_failed: outcomes.len() - n_scored,
+        logs,
+        summary,
+    }
+}
+
+pub(crate) fn run_json<'a>(log: &PushLog, run: &'a LogRun) -> RunMetrics<'a> {
+    RunMetrics {
+        format: log.format.name(),
+        steps: run.contact.len(),
+        contact_steps: run.contact.iter().filter(|c| **c).count(),
+        scored_steps: run.scored_steps,
+        rate_hz: run.rate_hz,
+        median_update_ms: run.median_update_ms,
+        contact_source: &run.contact_source,
+        physics: &run.physics,
+        initial_pose: [run.initial.x, run.initial.y, run.initial.theta],
+        limit_surface: run.limit_surface.map(|(centre, c)| LimitSurfaceEstimate {
+            centre_of_friction_m: centre,
+            c_m: c,
         }),
-        "methods": methods,
-    })
+        methods: LogMethod::ALL
+            .iter()
+            .zip(&run.metrics)
+            .map(|(m, x)| (m.name(), *x))
+            .collect(),
+    }
 }
 
 pub(crate) fn trajectory_csv(run: &LogRun) -> String {

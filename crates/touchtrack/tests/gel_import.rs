@@ -1,0 +1,160 @@
+//! Gel recordings from MCAP: a simulated sequence tracked with `--mcap` (its tactile images
+//! as `CompressedImage` PNG, the sensor, the truth and the contact flag as messages) comes back
+//! through `import-gel` as a dataset with the same frames, poses and images, that `eval` reads.
+
+mod common;
+
+use common::{fails, ok, s, temp_dir};
+use std::path::Path;
+
+fn seq(root: &Path) -> touchtrack_data::SeqOnDisk {
+    let files = touchtrack_data::find_seq_files(root).unwrap();
+    assert_eq!(files.len(), 1, "{files:?}");
+    touchtrack_data::read_seq(&files[0]).unwrap()
+}
+
+#[test]
+fn a_recording_in_mcap_imports_as_the_sequence_it_was() {
+    let d = temp_dir("gel-import", "round-trip");
+    let (data, tracked) = (d.join("data"), d.join("tracked"));
+    ok(&[
+        "simulate",
+        "--shape",
+        "disc",
+        "--sequences",
+        "1",
+        "--steps",
+        "240",
+        "--image-size",
+        "32x32",
+        "--seed",
+        "5",
+        "--quiet",
+        "--out",
+        &s(&data),
+    ]);
+    ok(&[
+        "track",
+        "--data",
+        &s(&data),
+        "--split",
+        "all",
+        "--mode",
+        "oracle",
+        "--mcap",
+        "--out",
+        &s(&tracked),
+    ]);
+    let mcap = tracked.join("disc/seq/seq_0000.mcap");
+    assert!(mcap.is_file(), "{}", mcap.display());
+    let topics = "image=/touchtrack/tactile,sensor=/touchtrack/probe,object=/touchtrack/mocap";
+    let imported = d.join("imported");
+    let with_flag = format!("{topics},contact=/touchtrack/contact");
+    let report = ok(&[
+        "import-gel",
+        &s(&mcap),
+        "--topics",
+        &with_flag,
+        "--shape",
+        "disc",
+        "--size",
+        "0.088",
+        "--json",
+        "--out",
+        &s(&imported),
+    ]);
+    let original = seq(&data);
+    let back = seq(&imported);
+    let (a, b) = (&original.record, &back.record);
+    assert_eq!(report[0]["frames"], a.len(), "{report}");
+    assert_eq!(b.len(), a.len());
+    let close = |x: &[[f64; 3]], y: &[[f64; 3]]| {
+        x.iter()
+            .zip(y)
+            .all(|(p, q)| (0..3).all(|k| (p[k] - q[k]).abs() < 1e-9))
+    };
+    assert!(close(&a.obj_poses2d__world, &b.obj_poses2d__world));
+    assert!(close(&a.ee_poses2d__world_measured, &b.ee_poses2d__world));
+    // The MCAP's flag is the tracker's detected contact, which the import takes as recorded.
+    let est: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(tracked.join("disc/seq/seq_0000.json")).unwrap())
+            .unwrap();
+    let detected_by_tracker: Vec<u8> = est["steps"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r["contact_detected"].as_bool().unwrap() as u8)
+        .collect();
+    assert_eq!(b.contact_flag, detected_by_tracker);
+    assert!(
+        (b.rate_hz - a.rate_hz).abs() < 1e-6,
+        "{} vs {}",
+        b.rate_hz,
+        a.rate_hz
+    );
+    for i in [0, a.len() / 2, a.len() - 1] {
+        assert_eq!(
+            original.image(i).unwrap(),
+            back.image(i).unwrap(),
+            "frame {i}"
+        );
+    }
+    // The dataset is one like any other: eval reads it (every recording: one sequence).
+    let metrics = ok(&[
+        "eval",
+        "--data",
+        &s(&imported),
+        "--split",
+        "all",
+        "--modes",
+        "no-tactile,oracle",
+        "--json",
+        "--out",
+        &s(&d.join("report")),
+    ]);
+    assert_eq!(metrics["sequences"], 1, "{metrics}");
+    // Without the flag, contact comes from the images: the detector agrees with the truth.
+    let detected = d.join("detected");
+    ok(&[
+        "import-gel",
+        &s(&mcap),
+        "--topics",
+        topics,
+        "--shape",
+        "disc",
+        "--size",
+        "0.088",
+        "--out",
+        &s(&detected),
+    ]);
+    let c = seq(&detected).record.contact_flag;
+    let agree = c
+        .iter()
+        .zip(&a.contact_flag)
+        .filter(|(x, y)| x == y)
+        .count();
+    assert!(
+        agree as f64 >= 0.95 * c.len() as f64,
+        "{agree} of {}",
+        c.len()
+    );
+    // What is not there is said, naming the file and the topic.
+    let e = fails(
+        &[
+            "import-gel",
+            &s(&mcap),
+            "--topics",
+            "image=/nope,sensor=/a,object=/b",
+            "--shape",
+            "disc",
+            "--size",
+            "0.088",
+            "--out",
+            &s(&d.join("bad")),
+        ],
+        "/nope",
+    );
+    assert!(e.contains("seq_0000.mcap"), "{e}");
+    assert!(!d.join("bad").exists());
+    std::fs::remove_dir_all(&d).ok();
+}
