@@ -69,8 +69,8 @@ pub use paper::{
     MEAN_STD_IMG,
 };
 pub use pushlog::{
-    check_push_log_streams, check_setup, read_push_log, write_push_log, PushLog, PushLogFormat,
-    StampedPose,
+    check_push_log_streams, check_setup, pose_at, read_push_log, write_push_log, PushLog,
+    PushLogFormat, StampedPose,
 };
 pub use recording::{open, ContactSource, Dataset, Layout, OpenOptions, Recording};
 pub use seq::{

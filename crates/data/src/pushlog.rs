@@ -55,6 +55,25 @@ impl PushLogFormat {
 /// One timestamped planar pose.
 pub type StampedPose = (f64, Pose2);
 
+/// The pose of a stamp-ordered stream at `t`: interpolated between the rows around it (the
+/// angle along the short way), the first or last row outside them; `None` when empty.
+pub fn pose_at(stream: &[StampedPose], t: f64) -> Option<Pose2> {
+    let k = stream.partition_point(|p| p.0 <= t);
+    match (k.checked_sub(1).map(|i| &stream[i]), stream.get(k)) {
+        (Some(a), Some(b)) if b.0 > a.0 => {
+            let s = (t - a.0) / (b.0 - a.0);
+            let dth = touchtrack_geometry::wrap_angle(b.1.theta - a.1.theta);
+            Some(Pose2::new(
+                a.1.x + s * (b.1.x - a.1.x),
+                a.1.y + s * (b.1.y - a.1.y),
+                touchtrack_geometry::wrap_angle(a.1.theta + s * dth),
+            ))
+        }
+        (Some(a), _) => Some(a.1),
+        (None, b) => b.map(|b| b.1),
+    }
+}
+
 /// A pushing log as recorded: every stream on its own timeline.
 #[derive(Clone, Debug, PartialEq)]
 pub struct PushLog {
@@ -551,6 +570,24 @@ fn rows_json<const N: usize>(rows: &[[f64; N]]) -> Value {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn poses_interpolate_the_short_way_round_and_hold_at_the_ends() {
+        let s = vec![
+            (0.0, Pose2::new(0.0, 0.0, 3.1)),
+            (1.0, Pose2::new(1.0, 2.0, -3.1)),
+        ];
+        let p = pose_at(&s, 0.5).expect("a pose");
+        assert!((p.x - 0.5).abs() < 1e-12 && (p.y - 1.0).abs() < 1e-12);
+        assert!(
+            p.theta.abs() > 3.1,
+            "through ±π, not through 0: {}",
+            p.theta
+        );
+        assert_eq!(pose_at(&s, 2.0), Some(s[1].1));
+        assert_eq!(pose_at(&s, -1.0), Some(s[0].1));
+        assert_eq!(pose_at(&[], 0.0), None);
+    }
 
     fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
         let p = dir.join(name);

@@ -14,7 +14,7 @@ use crate::viewer::{wrench_stamped, BOOL, POSE_STAMPED};
 use crate::RosError;
 use std::collections::BTreeMap;
 use std::path::Path;
-use touchtrack_data::{PushLog, PushLogFormat};
+use touchtrack_data::{PushLog, PushLogFormat, StampedPose};
 use touchtrack_geometry::Pose2;
 
 /// Where one stream's values sit in messages of a type the reader does not know (a mapping
@@ -370,7 +370,8 @@ pub fn read_push_log(path: &Path, topics: &Topics) -> Result<McapPushLog, RosErr
     Ok(McapPushLog { log, notes })
 }
 
-/// The topics a log reads (`/tf_static` last) and how many of the first must be in the file.
+/// The topics a log reads (`/tf` and `/tf_static` last) and how many of the first must be in
+/// the file.
 fn wanted_topics(topics: &Topics) -> (Vec<&str>, usize) {
     fn source(t: &str) -> &str {
         if tf_child(t).is_some() {
@@ -398,6 +399,10 @@ fn wanted_topics(topics: &Topics) -> (Vec<&str>, usize) {
         true => wanted.len() - 1,
         false => 2 - both_on_tf as usize,
     };
+    // /tf where the file has it, to connect the streams' frames.
+    if !wanted.contains(&TF) {
+        wanted.insert(wanted.len() - 1, TF);
+    }
     (wanted, needed)
 }
 
@@ -408,6 +413,8 @@ struct Gathered<'a> {
     /// Messages per topic whose receive time stood in for a stamp.
     receive_time_used: BTreeMap<String, usize>,
     tf: StaticTf,
+    /// The time-varying transforms of /tf.
+    dynamic: DynamicTf,
     /// The object's and the tip's frames, from their first headers.
     frames: [Option<String>; 2],
     /// Child frames seen on /tf.
@@ -434,6 +441,7 @@ impl<'a> Gathered<'a> {
             },
             receive_time_used: BTreeMap::new(),
             tf: StaticTf::default(),
+            dynamic: DynamicTf::default(),
             frames: [None, None],
             tf_children: Default::default(),
         }
@@ -448,6 +456,10 @@ impl<'a> Gathered<'a> {
             return Ok(());
         }
         if topic == TF {
+            self.dynamic.add(v);
+            if tf_child(&topics.object).is_none() && tf_child(&topics.tip).is_none() {
+                return Ok(());
+            }
             let frames = &mut self.frames;
             return poses_from_tf(v, topics, &mut self.log, frames, &mut self.tf_children);
         }
@@ -542,6 +554,7 @@ impl<'a> Gathered<'a> {
             mut log,
             receive_time_used,
             tf,
+            dynamic,
             frames,
             ..
         } = self;
@@ -561,10 +574,14 @@ impl<'a> Gathered<'a> {
             .collect();
         if let [Some(object_frame), Some(tip_frame)] = &frames {
             if object_frame != tip_frame {
+                let tree = TfTree {
+                    statics: &tf,
+                    dynamic: &dynamic,
+                };
                 notes.push(into_tip_frame(
                     &mut log,
                     topics,
-                    &tf,
+                    &tree,
                     object_frame,
                     tip_frame,
                 ));
@@ -575,29 +592,183 @@ impl<'a> Gathered<'a> {
 }
 
 /// Brings the object's poses from `object_frame` into the tip's through the static
-/// transforms; says what it did (or that it could not, and took the frames as one).
+/// transforms, else through the tree of static and `/tf` transforms (each time-varying one
+/// interpolated at the pose's stamp); says what it did (or that it could not, and took the
+/// frames as one).
 fn into_tip_frame(
     log: &mut PushLog,
     topics: &Topics,
-    tf: &StaticTf,
+    tree: &TfTree,
     object_frame: &str,
     tip_frame: &str,
 ) -> String {
-    match tf.between(tip_frame, object_frame) {
-        Some(t) => {
-            for (_, p) in log.object_pose.iter_mut() {
-                *p = t.compose(p);
-            }
-            format!(
-                "{}: poses in frame {object_frame:?} brought into the tip's {tip_frame:?} by {TF_STATIC}",
-                topics.object
-            )
+    if let Some(t) = tree.statics.between(tip_frame, object_frame) {
+        for (_, p) in log.object_pose.iter_mut() {
+            *p = t.compose(p);
         }
-        None => format!(
-            "{} is in frame {object_frame:?} and {} in {tip_frame:?}, and {TF_STATIC} does \
-             not connect them: taken as the same frame",
+        return format!(
+            "{}: poses in frame {object_frame:?} brought into the tip's {tip_frame:?} by {TF_STATIC}",
+            topics.object
+        );
+    }
+    let Some(path) = tree.path(tip_frame, object_frame) else {
+        return format!(
+            "{} is in frame {object_frame:?} and {} in {tip_frame:?}, and neither {TF_STATIC} \
+             nor {TF} connects them: taken as the same frame",
             topics.object, topics.tip
-        ),
+        );
+    };
+    let mut held = 0;
+    for (t, p) in log.object_pose.iter_mut() {
+        let (transform, outside) = TfTree::at(&path, *t);
+        held += outside as usize;
+        *p = transform.compose(p);
+    }
+    let mut note = format!(
+        "{}: poses in frame {object_frame:?} brought into the tip's {tip_frame:?} through {TF} \
+         (interpolated at each pose's stamp) and {TF_STATIC}",
+        topics.object
+    );
+    if held > 0 {
+        note.push_str(&format!(
+            "; {held} poses outside a transform's time span use its nearest value"
+        ));
+    }
+    note
+}
+
+/// The time-varying transforms of `/tf`, planar: per `(parent, child)`, in stamp order once
+/// read.
+#[derive(Clone, Debug, Default)]
+struct DynamicTf {
+    edges: BTreeMap<(String, String), Vec<StampedPose>>,
+}
+
+impl DynamicTf {
+    /// The transforms of one `TFMessage`.
+    fn add(&mut self, v: &Value) {
+        let Some(Value::Array(ts)) = v.get("transforms") else {
+            return;
+        };
+        for t in ts {
+            let (Some(Value::String(parent)), Some(Value::String(child))) =
+                (t.get("header.frame_id"), t.get("child_frame_id"))
+            else {
+                continue;
+            };
+            if let (Some(p), Some(time)) = (planar("geometry_msgs/TransformStamped", t), stamp(t)) {
+                let key = (frame(parent).to_string(), frame(child).to_string());
+                let series = self.edges.entry(key).or_default();
+                // Stamp order, kept as messages arrive (almost always in order already).
+                let at = series.partition_point(|q| q.0 <= time);
+                series.insert(at, (time, p));
+            }
+        }
+    }
+}
+
+fn frame(name: &str) -> &str {
+    name.trim_start_matches('/')
+}
+
+/// One edge of a path through the transform tree, walked from parent to child or back.
+enum TfStep<'a> {
+    Static(Pose2),
+    Dynamic(&'a [StampedPose], bool),
+}
+
+/// The static and the time-varying transforms together.
+struct TfTree<'a> {
+    statics: &'a StaticTf,
+    dynamic: &'a DynamicTf,
+}
+
+impl<'a> TfTree<'a> {
+    /// The edges from frame `from` to frame `to` (breadth first: the fewest edges).
+    fn path(&self, from: &str, to: &str) -> Option<Vec<TfStep<'a>>> {
+        let mut edges: Vec<(&str, &str, TfStep<'a>, TfStep<'a>)> = Vec::new();
+        for (parent, child, t) in &self.statics.edges {
+            edges.push((
+                frame(parent),
+                frame(child),
+                TfStep::Static(*t),
+                TfStep::Static(t.inverse()),
+            ));
+        }
+        for ((parent, child), series) in &self.dynamic.edges {
+            edges.push((
+                parent,
+                child,
+                TfStep::Dynamic(series, true),
+                TfStep::Dynamic(series, false),
+            ));
+        }
+        let (from, to) = (frame(from), frame(to));
+        let mut came: BTreeMap<&str, (usize, bool, &str)> = BTreeMap::new();
+        let mut queue = std::collections::VecDeque::from([from]);
+        while let Some(f) = queue.pop_front() {
+            if f == to {
+                break;
+            }
+            for (i, (parent, child, _, _)) in edges.iter().enumerate() {
+                let (next, forward) = match (*parent == f, *child == f) {
+                    (true, _) => (*child, true),
+                    (_, true) => (*parent, false),
+                    _ => continue,
+                };
+                if next != from && !came.contains_key(next) {
+                    came.insert(next, (i, forward, f));
+                    queue.push_back(next);
+                }
+            }
+        }
+        if from != to && !came.contains_key(to) {
+            return None;
+        }
+        let mut steps = Vec::new();
+        let mut at = to;
+        while at != from {
+            let (i, forward, prev) = came[at];
+            steps.push((i, forward));
+            at = prev;
+        }
+        steps.reverse();
+        let mut slots: Vec<Option<(TfStep<'a>, TfStep<'a>)>> =
+            edges.into_iter().map(|(_, _, f, b)| Some((f, b))).collect();
+        Some(
+            steps
+                .into_iter()
+                .filter_map(|(i, forward)| {
+                    let (f, b) = slots[i].take()?;
+                    Some(if forward { f } else { b })
+                })
+                .collect(),
+        )
+    }
+
+    /// The transform along `path` at time `t`, and whether a time-varying edge had to hold
+    /// its nearest value (no transform on both sides of `t`).
+    fn at(path: &[TfStep], t: f64) -> (Pose2, bool) {
+        let mut out = Pose2::identity();
+        let mut outside = false;
+        for step in path {
+            let edge = match step {
+                TfStep::Static(p) => *p,
+                TfStep::Dynamic(series, forward) => {
+                    let inside = series.first().is_some_and(|a| a.0 <= t)
+                        && series.last().is_some_and(|b| t <= b.0);
+                    outside |= !inside;
+                    let p = touchtrack_data::pose_at(series, t).unwrap_or_else(Pose2::identity);
+                    if *forward {
+                        p
+                    } else {
+                        p.inverse()
+                    }
+                }
+            };
+            out = out.compose(&edge);
+        }
+        (out, outside)
     }
 }
 

@@ -455,6 +455,88 @@ MSG: geometry_msgs/Quaternion\nfloat64 x\nfloat64 y\nfloat64 z\nfloat64 w\n";
     std::fs::remove_dir_all(&d).ok();
 }
 
+#[test]
+fn a_moving_frame_on_tf_is_interpolated_at_each_pose() {
+    let d = temp_dir("mcap", "dynamic-tf");
+    let sim = simulate_push(&PushSpec::mit_push_like(square(), 0.00475), 10);
+    // Motion capture on a cart that drives through the world: world → cart on /tf (linear in
+    // time, published at half the motion capture's rate), cart → vicon on /tf_static.
+    let t0 = sim.log.object_pose[0].0;
+    let cart = |t: f64| Pose2::new(0.01 + 0.02 * (t - t0), -0.005 * (t - t0), 0.01);
+    let cart_to_vicon = Pose2::new(0.003, 0.001, 0.5f64.to_radians());
+    let header = |b: &mut Vec<u8>, seq: u32, t: f64, frame: &str| {
+        let (sec, nsec) = touchtrack_ros::cdr::split_time(t);
+        b.extend(seq.to_le_bytes());
+        b.extend((sec as u32).to_le_bytes());
+        b.extend(nsec.to_le_bytes());
+        b.extend((frame.len() as u32).to_le_bytes());
+        b.extend(frame.as_bytes());
+    };
+    let pose7 = |b: &mut Vec<u8>, p: &Pose2| {
+        let (s, c) = (0.5 * p.theta).sin_cos();
+        for x in [p.x, p.y, 0.0, 0.0, 0.0, s, c] {
+            b.extend(x.to_le_bytes());
+        }
+    };
+    let transform = |seq: u32, t: f64, parent: &str, child: &str, p: &Pose2| {
+        let mut b = 1u32.to_le_bytes().to_vec();
+        header(&mut b, seq, t, parent);
+        b.extend((child.len() as u32).to_le_bytes());
+        b.extend(child.as_bytes());
+        pose7(&mut b, p);
+        b
+    };
+    let tf_def = format!("geometry_msgs/TransformStamped[] transforms\n================================================================================\nMSG: geometry_msgs/TransformStamped\nHeader header\nstring child_frame_id\nTransform transform\n{ROS1_HEADER_POSE}");
+    let pose_def = format!("Header header\ngeometry_msgs/Pose pose\n{ROS1_HEADER_POSE}");
+    touchtrack_ros::bag::write_bag(&d.join("cart.bag"), |bag| {
+        let fixed = bag.add_connection("/tf_static", "tf2_msgs/TFMessage", &tf_def);
+        let moving = bag.add_connection("/tf", "tf2_msgs/TFMessage", &tf_def);
+        let object = bag.add_connection("/vicon/block", "geometry_msgs/PoseStamped", &pose_def);
+        let tip = bag.add_connection("/tip", "geometry_msgs/PoseStamped", &pose_def);
+        bag.write(
+            fixed,
+            t0,
+            &transform(0, t0, "cart", "vicon", &cart_to_vicon),
+        )?;
+        let last = sim.log.object_pose.last().unwrap().0;
+        let mut k = 0;
+        let mut t = t0;
+        while t <= last + 0.02 {
+            bag.write(moving, t, &transform(k, t, "world", "cart", &cart(t)))?;
+            k += 1;
+            t += 0.02;
+        }
+        for (k, (t, p)) in sim.log.object_pose.iter().enumerate() {
+            let in_vicon = cart(*t).compose(&cart_to_vicon).inverse().compose(p);
+            let mut b = Vec::new();
+            header(&mut b, k as u32, *t, "vicon");
+            pose7(&mut b, &in_vicon);
+            bag.write(object, *t, &b)?;
+        }
+        for (k, (t, p)) in sim.log.tip.iter().enumerate() {
+            let mut b = Vec::new();
+            header(&mut b, k as u32, *t, "world");
+            pose7(&mut b, p);
+            bag.write(tip, *t, &b)?;
+        }
+        Ok(())
+    })
+    .unwrap();
+    let topics = Topics::parse("object=/vicon/block,tip=/tip").unwrap();
+    let read = read_push_log(&d.join("cart.bag"), &topics).unwrap();
+    assert_eq!(read.log.object_pose.len(), sim.log.object_pose.len());
+    for ((_, a), (_, b)) in read.log.object_pose.iter().zip(&sim.log.object_pose) {
+        let close = (a.x - b.x).abs() < 1e-9 && (a.y - b.y).abs() < 1e-9;
+        assert!(close && (a.theta - b.theta).abs() < 1e-9, "{a:?} vs {b:?}");
+    }
+    assert!(
+        read.notes.iter().any(|n| n.contains("through /tf")),
+        "{:?}",
+        read.notes
+    );
+    std::fs::remove_dir_all(&d).ok();
+}
+
 /// ROS 1 definitions the rig bag below carries.
 const ROS1_HEADER_POSE: &str =
     "================================================================================\n\

@@ -339,23 +339,8 @@ fn place_frames(dir: &Path, kept: &[usize], arrived: usize) -> Result<()> {
     Ok(())
 }
 
-/// The pose at `t`, interpolated between the rows around it (angles along the short way).
 fn interpolate(stream: &[StampedPose], t: f64) -> Pose2 {
-    let k = stream.partition_point(|p| p.0 <= t);
-    match (k.checked_sub(1).map(|i| &stream[i]), stream.get(k)) {
-        (Some(a), Some(b)) if b.0 > a.0 => {
-            let s = (t - a.0) / (b.0 - a.0);
-            let dth = touchtrack_geometry::wrap_angle(b.1.theta - a.1.theta);
-            Pose2::new(
-                a.1.x + s * (b.1.x - a.1.x),
-                a.1.y + s * (b.1.y - a.1.y),
-                touchtrack_geometry::wrap_angle(a.1.theta + s * dth),
-            )
-        }
-        (Some(a), _) => a.1,
-        (None, Some(b)) => b.1,
-        (None, None) => Pose2::identity(),
-    }
+    touchtrack_data::pose_at(stream, t).unwrap_or_else(Pose2::identity)
 }
 
 /// The flag nearest in time to `t` (stamps of one instant written by two streams may differ
@@ -490,23 +475,6 @@ mod tests {
         let c = [false, true, true, false, true];
         assert_eq!(episodes(&c), vec![-1, 0, 0, -1, 1]);
         assert_eq!(episodes(&[false, false]), vec![-1, -1]);
-    }
-
-    #[test]
-    fn poses_interpolate_the_short_way_round_and_hold_at_the_ends() {
-        let s = vec![
-            (0.0, Pose2::new(0.0, 0.0, 3.1)),
-            (1.0, Pose2::new(1.0, 2.0, -3.1)),
-        ];
-        let p = interpolate(&s, 0.5);
-        assert!((p.x - 0.5).abs() < 1e-12 && (p.y - 1.0).abs() < 1e-12);
-        assert!(
-            p.theta.abs() > 3.1,
-            "through ±π, not through 0: {}",
-            p.theta
-        );
-        assert_eq!(interpolate(&s, 2.0), s[1].1);
-        assert_eq!(interpolate(&s, -1.0), s[0].1);
     }
 
     #[test]
