@@ -53,7 +53,10 @@ fn recording<'py>(py: Python<'py>, r: &Recording) -> PyResult<Bound<'py, PyDict>
     d.set_item("layout", format!("{:?}", r.layout).to_lowercase())?;
     d.set_item("split", r.split.name())?;
     let outline = ObjectOutline::sharp(OutlineBase::Shape(r.shape));
-    d.set_item("shape", shape_dict(py, &ObjectDescription::of_outline(&outline))?)?;
+    d.set_item(
+        "shape",
+        shape_dict(py, &ObjectDescription::of_outline(&outline))?,
+    )?;
     d.set_item("rate_hz", r.rate_hz)?;
     let times: Vec<f64> = (0..n).map(|t| t as f64 / r.rate_hz).collect();
     d.set_item("times", PyArray1::from_vec(py, times))?;

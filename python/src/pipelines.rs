@@ -7,12 +7,13 @@
 use crate::err;
 use pyo3::prelude::*;
 use std::path::PathBuf;
-use touchtrack_app::commands::{eval, train};
+use touchtrack_app::commands::{dataset, eval, import, train};
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(train_features, m)?)?;
     m.add_function(wrap_pyfunction!(train_transform, m)?)?;
     m.add_function(wrap_pyfunction!(evaluate, m)?)?;
+    m.add_function(wrap_pyfunction!(import_gel, m)?)?;
     Ok(())
 }
 
@@ -34,7 +35,10 @@ fn choice<T: clap::ValueEnum>(what: &str, name: &str) -> PyResult<T> {
             .iter()
             .filter_map(|v| v.to_possible_value().map(|p| p.get_name().to_string()))
             .collect();
-        err(format!("{what} {name:?}: expected one of {}", names.join(", ")))
+        err(format!(
+            "{what} {name:?}: expected one of {}",
+            names.join(", ")
+        ))
     })
 }
 
@@ -152,4 +156,33 @@ fn evaluate(
         .allow_threads(|| eval::evaluate(&args, true))
         .map_err(app_err)?;
     to_python(py, serde_json::to_string(&metrics.to_json()))
+}
+
+/// Imports gel recordings (ROS 1 bags or MCAP files) as a seq-layout dataset at `out`, as
+/// `touchtrack import-gel`: `topics` `"image=/a,sensor=/b,object=/c[,contact=/d]"`, the
+/// object's `shape` (`"disc"`, `"rect"`, `"ellip"`) and `size` (`"0.088"`, `"0.2x0.1"`);
+/// returns one dict per recording (frames, contact frames, episodes, rate, notes).
+#[pyfunction]
+#[pyo3(signature = (recordings, out, *, topics, shape, size, contact_class=None, force=false))]
+#[allow(clippy::too_many_arguments)]
+fn import_gel(
+    py: Python<'_>,
+    recordings: Vec<PathBuf>,
+    out: PathBuf,
+    topics: &str,
+    shape: &str,
+    size: &str,
+    contact_class: Option<String>,
+    force: bool,
+) -> PyResult<PyObject> {
+    let shape: dataset::ShapeName = choice("shape", shape)?;
+    let args = import::ImportGelArgs {
+        contact_class,
+        force,
+        ..import::ImportGelArgs::new(recordings, topics, shape, size, out)
+    };
+    let report = py
+        .allow_threads(|| import::import(&args))
+        .map_err(app_err)?;
+    to_python(py, serde_json::to_string(&report))
 }

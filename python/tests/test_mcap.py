@@ -3,6 +3,7 @@ decode with mcap-ros2-support's CDR decoder: readers that are not ours."""
 
 from pathlib import Path
 
+import pytest
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from rosbags.rosbag1 import Reader as Bag1Reader
@@ -137,3 +138,83 @@ def test_recordings_compressed_by_other_writers_track_as_the_uncompressed(cli, t
                 writer.write(conns[conn.id], stamp, raw)
         cli("track-log", rewritten, *SQUARE, "--out", tmp_path / f"out_bag_{name}")
         assert _metrics(tmp_path / f"out_bag_{name}", f"bag_{name}") == expected_bag, name
+
+
+_HEADER = """================================================================================
+MSG: std_msgs/Header
+builtin_interfaces/Time stamp
+string frame_id
+================================================================================
+MSG: builtin_interfaces/Time
+int32 sec
+uint32 nanosec
+"""
+_IMAGE = "std_msgs/Header header\nuint32 height\nuint32 width\nstring encoding\nuint8 is_bigendian\nuint32 step\nuint8[] data\n" + _HEADER
+_POSE = ("std_msgs/Header header\ngeometry_msgs/Pose pose\n" + _HEADER + """================================================================================
+MSG: geometry_msgs/Pose
+geometry_msgs/Point position
+geometry_msgs/Quaternion orientation
+================================================================================
+MSG: geometry_msgs/Point
+float64 x
+float64 y
+float64 z
+================================================================================
+MSG: geometry_msgs/Quaternion
+float64 x
+float64 y
+float64 z
+float64 w
+""")
+
+
+def test_a_gel_recording_written_by_another_writer_imports_as_a_dataset(tmp_path):
+    import touchtrack as tt
+
+    """Raw `sensor_msgs/Image` frames (bgr8), poses and a contact flag written by the `mcap`
+    package's ROS 2 writer come back through `import_gel` as the frames and poses written."""
+    import math
+
+    import numpy as np
+    from mcap_ros2.writer import Writer
+
+    path = tmp_path / "gel.mcap"
+    rate, n, w, h = 30.0, 90, 8, 6
+    rng = np.random.default_rng(4)
+    frames = [rng.integers(0, 255, size=(h, w, 3), dtype=np.uint8) for _ in range(n)]
+    stamp = lambda t: {"sec": int(t), "nanosec": int(round((t - int(t)) * 1e9))}
+    with open(path, "wb") as f:
+        writer = Writer(f)
+        image = writer.register_msgdef("sensor_msgs/msg/Image", _IMAGE)
+        pose = writer.register_msgdef("geometry_msgs/msg/PoseStamped", _POSE)
+        flag = writer.register_msgdef("std_msgs/msg/Bool", "bool data\n")
+        for k in range(n):
+            t = 100.0 + k / rate
+            ns = int(round(t * 1e9))
+            header = {"stamp": stamp(t), "frame_id": "world"}
+            bgr = frames[k][:, :, ::-1].tobytes()
+            writer.write_message("/digit", image, {"header": header, "height": h, "width": w,
+                                 "encoding": "bgr8", "is_bigendian": 0, "step": 3 * w, "data": bgr},
+                                 log_time=ns, publish_time=ns)
+            yaw = 0.01 * k
+            ee = {"position": {"x": 0.1 + 0.001 * k, "y": 0.0, "z": 0.0},
+                  "orientation": {"x": 0.0, "y": 0.0, "z": math.sin(yaw / 2), "w": math.cos(yaw / 2)}}
+            writer.write_message("/ee", pose, {"header": header, "pose": ee}, log_time=ns, publish_time=ns)
+            obj = {"position": {"x": 0.0, "y": 0.0, "z": 0.0},
+                   "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}}
+            writer.write_message("/obj", pose, {"header": header, "pose": obj}, log_time=ns, publish_time=ns)
+            writer.write_message("/contact", flag, {"data": 40 <= k < 70}, log_time=ns, publish_time=ns)
+        writer.finish()
+    out = tmp_path / "data"
+    report = tt.import_gel([path], out, topics="image=/digit,sensor=/ee,object=/obj,contact=/contact",
+                           shape="disc", size="0.05")
+    assert report[0]["frames"] == n and report[0]["episodes"] == 1 and report[0]["contact_frames"] == 30
+    rec = tt.read_dataset(out)[0]
+    assert len(rec["images"]) == n
+    assert np.array_equal(tt.read_image(rec["images"][50]), frames[50])
+    assert np.allclose(rec["sensor_measured"][:, 0], 0.1 + 0.001 * np.arange(n), atol=1e-12)
+    assert np.allclose(rec["sensor_measured"][:, 2], 0.01 * np.arange(n), atol=1e-9)
+    assert rec["contact"].sum() == 30
+    with pytest.raises(tt.TouchtrackError, match="/nope"):
+        tt.import_gel([path], tmp_path / "bad", topics="image=/nope,sensor=/ee,object=/obj",
+                      shape="disc", size="0.05")

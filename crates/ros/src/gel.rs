@@ -134,7 +134,7 @@ pub fn read_gel_recording(
         true => bag_messages(path, &wanted, &mut take)?,
         false => mcap_messages(path, &wanted, &mut take)?,
     };
-    if !seen.iter().any(|t| *t == topics.image) {
+    if !seen.contains(&topics.image) {
         return Err(content(format!(
             "has no topic {} (topics: {})",
             topics.image,

@@ -5,11 +5,13 @@
 //! the command line's own defaults, so the two cannot drift apart.
 
 use crate::commands::dataset::DataOptions;
+use crate::commands::dataset::ShapeName;
 use crate::commands::eval::{
     ClassSourceName, EvalArgs, GelPhysics, RunOptions, SigmaChoice, Split, TactileFactor,
     DEFAULT_SIGMA_SCALE,
 };
 use crate::commands::fit::{FitArgs, ObjectiveChoice};
+use crate::commands::import::ImportGelArgs;
 use crate::commands::pushlog::{
     ContactChoice, LimitSurfaceChoice, LogEstimatorFlags, ObjectFlags, PhysicsChoice, RobustChoice,
 };
@@ -217,6 +219,30 @@ impl SolveArgs {
     }
 }
 
+impl ImportGelArgs {
+    /// `touchtrack import-gel RECORDINGS --topics T --shape S --size X --out OUT`.
+    pub fn new(
+        recordings: Vec<PathBuf>,
+        topics: impl Into<String>,
+        shape: ShapeName,
+        size: impl Into<String>,
+        out: impl Into<PathBuf>,
+    ) -> Self {
+        ImportGelArgs {
+            recordings,
+            topics: topics.into(),
+            shape,
+            size: size.into(),
+            contact_class: None,
+            sensor_noise: vec![1e-5, 1e-5],
+            contact_threshold: 0.01,
+            out: out.into(),
+            force: false,
+            json: false,
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -243,5 +269,17 @@ mod tests {
             &["--data", "d", "--out", "o"],
         );
         same(SolveArgs::new("f.g2o"), &["f.g2o"]);
+        same(
+            ImportGelArgs::new(
+                vec!["r.bag".into()],
+                "image=/i",
+                ShapeName::Disc,
+                "0.05",
+                "o",
+            ),
+            &[
+                "r.bag", "--topics", "image=/i", "--shape", "disc", "--size", "0.05", "--out", "o",
+            ],
+        );
     }
 }
