@@ -168,3 +168,15 @@ def evaluate(
     force: bool = False,
 ) -> dict:
     """Tracking modes on ``data``'s ``split``; writes the HTML report, plots and metrics.json into ``out`` (``touchtrack eval``); the metrics."""
+
+def import_gel(
+    recordings: Sequence[Path],
+    out: Path,
+    *,
+    topics: str,
+    shape: str,
+    size: str,
+    contact_class: Optional[str] = None,
+    force: bool = False,
+) -> list:
+    """Gel recordings (ROS 1 bags, MCAP) as a seq-layout dataset at ``out`` (``touchtrack import-gel``): ``topics`` ``"image=/a,sensor=/b,object=/c[,contact=/d]"``; one dict per recording."""

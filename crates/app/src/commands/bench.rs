@@ -140,9 +140,9 @@ fn autoencoder_bench(a: &AutoencoderBenchArgs) -> Result<()> {
     let t = Instant::now();
     net.train(&data, &train, |_, _, _, _| {})?;
     let seconds = t.elapsed().as_secs_f64();
-    let doc = json!({"framework": "touchtrack (candle 0.11 CPU)", "preset": if a.fast { "fast" } else { "paper" }, "images": train.len(), "batch": cfg.batch,
-                     "input": cfg.input, "threads": rayon::current_num_threads(), "epoch_seconds": seconds, "step_seconds": seconds / train.len().div_ceil(cfg.batch) as f64});
     if a.json {
+        let doc = json!({"framework": "touchtrack (candle 0.9 CPU)", "preset": if a.fast { "fast" } else { "paper" }, "images": train.len(), "batch": cfg.batch,
+                         "input": cfg.input, "threads": rayon::current_num_threads(), "epoch_seconds": seconds, "step_seconds": seconds / train.len().div_ceil(cfg.batch) as f64});
         println!("{doc}");
     } else {
         println!(
@@ -362,29 +362,65 @@ fn chain_step(
     Ok((g, v, p))
 }
 
-/// The figures of a checkpoint after `steps` steps, over the steps since the last.
+/// The figures of a fixed-lag run after `steps` steps, over the steps since the last
+/// checkpoint (step = update + estimate).
+#[derive(serde::Serialize)]
+pub struct FixedLagCheckpoint {
+    /// Steps so far.
+    pub steps: usize,
+    /// Mean step (ms).
+    pub step_ms_mean: f64,
+    /// Median step (ms).
+    pub step_ms_median: f64,
+    /// 99th percentile step (ms).
+    pub step_ms_p99: f64,
+    /// Slowest step (ms).
+    pub step_ms_max: f64,
+    /// Resident memory (MiB), where the system says.
+    pub rss_mib: Option<f64>,
+    /// Variables in the solver.
+    pub variables: usize,
+    /// Factors in the solver.
+    pub factors: usize,
+    /// Cliques of its Bayes tree.
+    pub cliques: usize,
+    /// Allocated variable slots.
+    pub slots_variables: usize,
+    /// Allocated factor slots.
+    pub slots_factors: usize,
+    /// Allocated clique slots.
+    pub slots_cliques: usize,
+    /// Wall time so far (s).
+    pub elapsed_seconds: f64,
+}
+
 fn checkpoint(
     smoother: &FixedLagSmoother,
     steps: usize,
     window_ms: &[f64],
     start: &Instant,
-) -> serde_json::Value {
+) -> FixedLagCheckpoint {
     let s = step_stats(window_ms);
-    let mean = window_ms.iter().sum::<f64>() / window_ms.len() as f64;
     let (vs, fs, cs) = smoother.isam().capacity();
-    json!({
-        "steps": steps,
-        "step_ms_mean": mean, "step_ms_median": s.median, "step_ms_p99": s.p99, "step_ms_max": s.max,
-        "rss_mib": rss_mib(),
-        "variables": smoother.isam().num_variables(), "factors": smoother.isam().num_factors(),
-        "cliques": smoother.isam().num_cliques(),
-        "slots_variables": vs, "slots_factors": fs, "slots_cliques": cs,
-        "elapsed_seconds": start.elapsed().as_secs_f64(),
-    })
+    FixedLagCheckpoint {
+        steps,
+        step_ms_mean: window_ms.iter().sum::<f64>() / window_ms.len() as f64,
+        step_ms_median: s.median,
+        step_ms_p99: s.p99,
+        step_ms_max: s.max,
+        rss_mib: rss_mib(),
+        variables: smoother.isam().num_variables(),
+        factors: smoother.isam().num_factors(),
+        cliques: smoother.isam().num_cliques(),
+        slots_variables: vs,
+        slots_factors: fs,
+        slots_cliques: cs,
+        elapsed_seconds: start.elapsed().as_secs_f64(),
+    }
 }
 
 /// The checkpoints as JSON or as a table.
-fn print_fixed_lag(a: &FixedLagArgs, checkpoints: &[serde_json::Value]) -> Result<()> {
+fn print_fixed_lag(a: &FixedLagArgs, checkpoints: &[FixedLagCheckpoint]) -> Result<()> {
     if a.json {
         println!(
             "{}",
@@ -413,17 +449,17 @@ fn print_fixed_lag(a: &FixedLagArgs, checkpoints: &[serde_json::Value]) -> Resul
         for c in checkpoints {
             println!(
                 "{:>9} {:>10.4} {:>10.4} {:>10.4} {:>10.4} {:>9.1} {:>7} {:>8} {:>22}",
-                c["steps"].as_u64().unwrap_or(0),
-                c["step_ms_mean"].as_f64().unwrap_or(0.0),
-                c["step_ms_median"].as_f64().unwrap_or(0.0),
-                c["step_ms_p99"].as_f64().unwrap_or(0.0),
-                c["step_ms_max"].as_f64().unwrap_or(0.0),
-                c["rss_mib"].as_f64().unwrap_or(f64::NAN),
-                c["variables"].as_u64().unwrap_or(0),
-                c["factors"].as_u64().unwrap_or(0),
+                c.steps,
+                c.step_ms_mean,
+                c.step_ms_median,
+                c.step_ms_p99,
+                c.step_ms_max,
+                c.rss_mib.unwrap_or(f64::NAN),
+                c.variables,
+                c.factors,
                 format!(
                     "{}/{}/{}",
-                    c["slots_variables"], c["slots_factors"], c["slots_cliques"]
+                    c.slots_variables, c.slots_factors, c.slots_cliques
                 )
             );
         }

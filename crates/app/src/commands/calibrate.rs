@@ -59,19 +59,19 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
         })
         .collect();
     let fit = calibrate(&inputs).context("calibrating from the logs' contacts")?;
-    let doc = serde_json::json!({
-        "format": "touchtrack-rig-calibration/1",
-        "frame": fit.calibration.frame,
-        "time_offset_s": fit.calibration.time_offset_s,
-        "markers": fit.calibration.markers,
-        "sigma": fit.sigma,
-        "samples": fit.samples,
-        "residual_mm": {"before": fit.residual_mm[0], "after": fit.residual_mm[1]},
-        "median_abs_residual_mm": {"before": fit.median_abs_residual_mm[0], "after": fit.median_abs_residual_mm[1]},
-        "iterations": fit.iterations,
-        "logs": files.iter().map(|f| f.display().to_string()).collect::<Vec<_>>(),
-        "warnings": warnings,
-    });
+    let doc = CalibrationFile {
+        format: CALIBRATION_FORMAT,
+        frame: fit.calibration.frame,
+        time_offset_s: fit.calibration.time_offset_s,
+        markers: &fit.calibration.markers,
+        sigma: &fit.sigma,
+        samples: fit.samples,
+        residual_mm: BeforeAfter::of(fit.residual_mm),
+        median_abs_residual_mm: BeforeAfter::of(fit.median_abs_residual_mm),
+        iterations: fit.iterations,
+        logs: &files,
+        warnings: &warnings,
+    };
     touchtrack_io::write_file(
         &args.out,
         serde_json::to_string_pretty(&doc)?.as_bytes(),
@@ -106,4 +106,51 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
         );
     }
     Ok(())
+}
+
+/// The format tag of `calibrate --out`.
+pub const CALIBRATION_FORMAT: &str = "touchtrack-rig-calibration/1";
+
+/// `calibrate --out`: the rig calibration (read back by `--calib` as a
+/// [`touchtrack_track::rig::RigCalibration`]: `frame`, `time_offset_s`, `markers`) and how it
+/// was fitted.
+#[derive(serde::Serialize)]
+pub struct CalibrationFile<'a> {
+    /// [`CALIBRATION_FORMAT`].
+    pub format: &'static str,
+    /// The motion capture's frame in the robot's `[x, y, θ]` (m, rad).
+    pub frame: [f64; 3],
+    /// The robot clock's offset (s).
+    pub time_offset_s: f64,
+    /// Each object's marker offset.
+    pub markers: &'a std::collections::BTreeMap<String, [f64; 2]>,
+    /// Posterior σ of each parameter.
+    pub sigma: &'a std::collections::BTreeMap<String, f64>,
+    /// Contact samples used.
+    pub samples: usize,
+    /// RMS residual before and after (mm).
+    pub residual_mm: BeforeAfter,
+    /// Median |residual| before and after (mm).
+    pub median_abs_residual_mm: BeforeAfter,
+    /// Levenberg–Marquardt iterations.
+    pub iterations: usize,
+    /// The logs it was fitted on.
+    pub logs: &'a [std::path::PathBuf],
+    /// What reading them assumed.
+    pub warnings: &'a [String],
+}
+
+/// A figure before and after calibration.
+#[derive(serde::Serialize)]
+pub struct BeforeAfter {
+    /// Without the calibration.
+    pub before: f64,
+    /// With it.
+    pub after: f64,
+}
+
+impl BeforeAfter {
+    fn of([before, after]: [f64; 2]) -> Self {
+        BeforeAfter { before, after }
+    }
 }

@@ -185,30 +185,7 @@ fn import_one(
 ) -> Result<(PathBuf, ImportedRecording)> {
     // 1. The images, to PNG files in arrival order, each with its stamp.
     let frames_dir = root.join("seq").join(format!("seq_{index:04}"));
-    std::fs::create_dir_all(&frames_dir)?;
-    let mut stamps: Vec<f64> = Vec::new();
-    let mut size: Option<(u32, u32)> = None;
-    let mut each = |t: f64, img: TactileImage| -> Result<(), String> {
-        let rgb = to_rgb(&img).map_err(|e| format!("image {}: {e}", stamps.len()))?;
-        match size {
-            None => size = Some(rgb.dimensions()),
-            Some(s) if s != rgb.dimensions() => {
-                return Err(format!(
-                    "image {} is {}×{}, the first was {}×{}",
-                    stamps.len(),
-                    rgb.width(),
-                    rgb.height(),
-                    s.0,
-                    s.1
-                ))
-            }
-            Some(_) => {}
-        }
-        write_png(&arrival_path(&frames_dir, stamps.len()), &rgb).map_err(|e| e.to_string())?;
-        stamps.push(t);
-        Ok(())
-    };
-    let streams = read_gel_recording(file, opts.topics, &mut each)?;
+    let (stamps, size, streams) = read_images(file, &frames_dir, opts.topics)?;
     let mut notes = streams.notes.clone();
     // 2. Stamp order; frames the pose streams do not cover are left out.
     let frames = kept_frames(&stamps, &streams.sensor, &streams.object, &mut notes);
@@ -246,30 +223,11 @@ fn import_one(
         .collect();
     // 4. The record.
     let rate_hz = median_rate(&times);
-    let pose3 = |p: &Pose2| [p.x, p.y, p.theta];
-    let (w, h) = size.unwrap_or((0, 0));
     let record = SeqRecord {
-        format: SEQ_FORMAT.into(),
-        shape: opts.shape,
-        mu: 0.0,
-        limit_surface_c: 0.0,
-        speed: 0.0,
-        rate_hz,
-        image_size: [w, h],
-        ee_noise: opts.noise,
-        seed: 0,
-        obj_poses2d__world: object.iter().map(pose3).collect(),
-        ee_poses2d__world: sensor.iter().map(pose3).collect(),
-        ee_poses2d__world_measured: sensor.iter().map(pose3).collect(),
         contact_flag: contact.iter().map(|&c| c as u8).collect(),
         contact_episode: episode.clone(),
         class_label: class,
-        contact_point__world: vec![None; times.len()],
-        gel_u: vec![None; times.len()],
-        world: Some(serde_json::json!({
-            "recorded": file.display().to_string(),
-            "note": "imported: mu, limit_surface_c, speed and seed are not known (0)",
-        })),
+        ..seq_record(opts, file, rate_hz, size, &object, &sensor)
     };
     let json = write_seq_record(root, index, &record)?;
     let report = ImportedRecording {
@@ -287,6 +245,76 @@ fn import_one(
         notes,
     };
     Ok((json, report))
+}
+
+/// Streams the recording's images to PNG files in arrival order; their stamps, their size and
+/// the pose streams.
+fn read_images(
+    file: &Path,
+    frames_dir: &Path,
+    topics: &GelTopics,
+) -> Result<(Vec<f64>, (u32, u32), touchtrack_ros::gel::GelStreams)> {
+    std::fs::create_dir_all(frames_dir)?;
+    let mut stamps: Vec<f64> = Vec::new();
+    let mut size: Option<(u32, u32)> = None;
+    let mut each = |t: f64, img: TactileImage| -> Result<(), String> {
+        let rgb = to_rgb(&img).map_err(|e| format!("image {}: {e}", stamps.len()))?;
+        match size {
+            None => size = Some(rgb.dimensions()),
+            Some(s) if s != rgb.dimensions() => {
+                return Err(format!(
+                    "image {} is {}×{}, the first was {}×{}",
+                    stamps.len(),
+                    rgb.width(),
+                    rgb.height(),
+                    s.0,
+                    s.1
+                ))
+            }
+            Some(_) => {}
+        }
+        write_png(&arrival_path(frames_dir, stamps.len()), &rgb).map_err(|e| e.to_string())?;
+        stamps.push(t);
+        Ok(())
+    };
+    let streams = read_gel_recording(file, topics, &mut each)?;
+    Ok((stamps, size.unwrap_or((0, 0)), streams))
+}
+
+/// A sequence record of the frames' poses, every contact field empty.
+fn seq_record(
+    opts: &Options,
+    file: &Path,
+    rate_hz: f64,
+    (w, h): (u32, u32),
+    object: &[Pose2],
+    sensor: &[Pose2],
+) -> SeqRecord {
+    let pose3 = |p: &Pose2| [p.x, p.y, p.theta];
+    let n = object.len();
+    SeqRecord {
+        format: SEQ_FORMAT.into(),
+        shape: opts.shape,
+        mu: 0.0,
+        limit_surface_c: 0.0,
+        speed: 0.0,
+        rate_hz,
+        image_size: [w, h],
+        ee_noise: opts.noise,
+        seed: 0,
+        obj_poses2d__world: object.iter().map(pose3).collect(),
+        ee_poses2d__world: sensor.iter().map(pose3).collect(),
+        ee_poses2d__world_measured: sensor.iter().map(pose3).collect(),
+        contact_flag: vec![0; n],
+        contact_episode: vec![-1; n],
+        class_label: vec![None; n],
+        contact_point__world: vec![None; n],
+        gel_u: vec![None; n],
+        world: Some(serde_json::json!({
+            "recorded": file.display().to_string(),
+            "note": "imported: mu, limit_surface_c, speed and seed are not known (0)",
+        })),
+    }
 }
 
 fn arrival_path(dir: &Path, k: usize) -> PathBuf {

@@ -2,9 +2,55 @@
 
 use super::solve::{SolveArgs, PRIOR_SIGMA};
 use anyhow::{Context, Result};
-use serde_json::json;
 use touchtrack_graph::g2o::G2oGraph;
 use touchtrack_graph::Isam2Params;
+
+/// `solve --method isam2 --json`: the replay of a g2o file through iSAM2.
+#[derive(serde::Serialize)]
+pub struct ReplayReport<'a> {
+    /// The g2o file.
+    pub file: &'a std::path::Path,
+    /// Always `isam2`.
+    pub method: &'static str,
+    /// Poses in the file.
+    pub poses: usize,
+    /// Edges in the file.
+    pub edges: usize,
+    /// Factors in the solver at the end.
+    pub factors: usize,
+    /// σ of the prior on the first pose.
+    pub prior_sigma: f64,
+    /// Relinearisation threshold.
+    pub relin_threshold: f64,
+    /// Relinearise every this many steps.
+    pub relin_skip: usize,
+    /// Wildfire threshold.
+    pub wildfire_threshold: f64,
+    /// Error after the convergence updates.
+    pub final_error: f64,
+    /// Error after the last step of the replay.
+    pub replay_error: f64,
+    /// Convergence updates run.
+    pub refine_updates: usize,
+    /// Their wall time (s).
+    pub refine_seconds: f64,
+    /// Steps replayed.
+    pub steps: usize,
+    /// Median step (update + full estimate, ms).
+    pub step_ms_median: f64,
+    /// 99th percentile step (ms).
+    pub step_ms_p99: f64,
+    /// Slowest step (ms).
+    pub step_ms_max: f64,
+    /// Wall time of everything (s).
+    pub total_seconds: f64,
+    /// Variables re-eliminated per step, on average.
+    pub mean_reeliminated_variables: f64,
+    /// Poses nothing constrained at the end.
+    pub held_back_at_end: Vec<String>,
+    /// What `*_error` means.
+    pub error_convention: &'static str,
+}
 
 /// Per-step timing summary (milliseconds).
 pub struct StepStats {
@@ -57,29 +103,29 @@ pub fn run(args: &SolveArgs) -> Result<()> {
     let stats = step_stats(&step_ms);
     let mean_reelim = reeliminated.iter().sum::<usize>() as f64 / reeliminated.len().max(1) as f64;
     if args.json {
-        let doc = json!({
-            "file": args.file.display().to_string(),
-            "method": "isam2",
-            "poses": g2o.vertices.len(),
-            "edges": g2o.edges.len(),
-            "factors": isam.num_factors(),
-            "prior_sigma": PRIOR_SIGMA,
-            "relin_threshold": args.relin_threshold,
-            "relin_skip": args.relin_skip,
-            "wildfire_threshold": args.wildfire,
-            "final_error": final_error,
-            "replay_error": replay_error,
-            "refine_updates": refine_updates,
-            "refine_seconds": refine_seconds,
-            "steps": step_ms.len(),
-            "step_ms_median": stats.median,
-            "step_ms_p99": stats.p99,
-            "step_ms_max": stats.max,
-            "total_seconds": total_seconds,
-            "mean_reeliminated_variables": mean_reelim,
-            "held_back_at_end": held_back.iter().map(|k| k.to_string()).collect::<Vec<_>>(),
-            "error_convention": "0.5 * sum ||r||^2_Sigma",
-        });
+        let doc = ReplayReport {
+            file: &args.file,
+            method: "isam2",
+            poses: g2o.vertices.len(),
+            edges: g2o.edges.len(),
+            factors: isam.num_factors(),
+            prior_sigma: PRIOR_SIGMA,
+            relin_threshold: args.relin_threshold,
+            relin_skip: args.relin_skip,
+            wildfire_threshold: args.wildfire,
+            final_error,
+            replay_error,
+            refine_updates,
+            refine_seconds,
+            steps: step_ms.len(),
+            step_ms_median: stats.median,
+            step_ms_p99: stats.p99,
+            step_ms_max: stats.max,
+            total_seconds,
+            mean_reeliminated_variables: mean_reelim,
+            held_back_at_end: held_back.iter().map(|k| k.to_string()).collect(),
+            error_convention: "0.5 * sum ||r||^2_Sigma",
+        };
         println!("{}", serde_json::to_string_pretty(&doc)?);
     } else {
         println!("file          {}", args.file.display());
