@@ -5,7 +5,9 @@
 //! mapping for vendor messages, `/tf_static` between frames).
 
 use crate::msg::Value;
-use crate::pushlog::{bag_messages, mcap_messages, read_push_log, stamp, Decoded, Topics};
+use crate::pushlog::{
+    bag_messages, mcap_messages, read_push_log, stamp, topic_roles, Decoded, Topics,
+};
 use crate::RosError;
 use std::path::Path;
 use touchtrack_data::StampedPose;
@@ -27,21 +29,12 @@ impl GelTopics {
     /// Parses `image=/a,sensor=/b,object=/c[,contact=/d]`.
     pub fn parse(s: &str) -> Result<GelTopics, String> {
         let mut t = GelTopics::default();
-        for part in s.split(',').map(str::trim).filter(|p| !p.is_empty()) {
-            let (role, topic) = part
-                .split_once('=')
-                .ok_or_else(|| format!("--topics {s:?}: expected ROLE=/topic, got {part:?}"))?;
-            let topic = topic.trim().to_string();
-            match role.trim() {
+        for (role, topic) in topic_roles(s, &["image", "sensor", "object", "contact"])? {
+            match role {
                 "image" => t.image = topic,
                 "sensor" => t.sensor = topic,
                 "object" => t.object = topic,
-                "contact" => t.contact = Some(topic),
-                other => {
-                    return Err(format!(
-                        "--topics: unknown role {other:?} (image, sensor, object, contact)"
-                    ))
-                }
+                _ => t.contact = Some(topic),
             }
         }
         if t.image.is_empty() || t.sensor.is_empty() || t.object.is_empty() {

@@ -134,21 +134,12 @@ impl Topics {
     /// Parses `object=/a,tip=/b[,wrench=/c][,contact=/d]`.
     pub fn parse(s: &str) -> Result<Topics, String> {
         let mut t = Topics::default();
-        for part in s.split(',').map(str::trim).filter(|p| !p.is_empty()) {
-            let (role, topic) = part
-                .split_once('=')
-                .ok_or_else(|| format!("--topics {s:?}: expected ROLE=/topic, got {part:?}"))?;
-            let topic = topic.trim().to_string();
-            match role.trim() {
+        for (role, topic) in topic_roles(s, &["object", "tip", "wrench", "contact"])? {
+            match role {
                 "object" => t.object = topic,
                 "tip" => t.tip = topic,
                 "wrench" => t.wrench = Some(topic),
-                "contact" => t.contact = Some(topic),
-                other => {
-                    return Err(format!(
-                        "--topics: unknown role {other:?} (object, tip, wrench, contact)"
-                    ))
-                }
+                _ => t.contact = Some(topic),
             }
         }
         t.required = true;
@@ -159,6 +150,30 @@ impl Topics {
         }
         Ok(t)
     }
+}
+
+/// The `ROLE=/topic` pairs of a `--topics` list, each role one of `known`.
+pub(crate) fn topic_roles<'a>(
+    s: &'a str,
+    known: &[&str],
+) -> Result<Vec<(&'a str, String)>, String> {
+    s.split(',')
+        .map(str::trim)
+        .filter(|p| !p.is_empty())
+        .map(|part| {
+            let (role, topic) = part
+                .split_once('=')
+                .ok_or_else(|| format!("--topics {s:?}: expected ROLE=/topic, got {part:?}"))?;
+            let role = role.trim();
+            match known.contains(&role) {
+                true => Ok((role, topic.trim().to_string())),
+                false => Err(format!(
+                    "--topics: unknown role {role:?} ({})",
+                    known.join(", ")
+                )),
+            }
+        })
+        .collect()
 }
 
 /// A push log read from an MCAP, and what its reading assumed.
@@ -647,16 +662,8 @@ struct DynamicTf {
 impl DynamicTf {
     /// The transforms of one `TFMessage`.
     fn add(&mut self, v: &Value) {
-        let Some(Value::Array(ts)) = v.get("transforms") else {
-            return;
-        };
-        for t in ts {
-            let (Some(Value::String(parent)), Some(Value::String(child))) =
-                (t.get("header.frame_id"), t.get("child_frame_id"))
-            else {
-                continue;
-            };
-            if let (Some(p), Some(time)) = (planar("geometry_msgs/TransformStamped", t), stamp(t)) {
+        for (parent, child, p, time) in planar_transforms(v) {
+            if let Some(time) = time {
                 let key = (frame(parent).to_string(), frame(child).to_string());
                 let series = self.edges.entry(key).or_default();
                 // Stamp order, kept as messages arrive (almost always in order already).
@@ -665,6 +672,24 @@ impl DynamicTf {
             }
         }
     }
+}
+
+/// The planar transforms of a `TFMessage`: parent, child, pose and stamp.
+fn planar_transforms(v: &Value) -> Vec<(&str, &str, Pose2, Option<f64>)> {
+    let Some(Value::Array(ts)) = v.get("transforms") else {
+        return Vec::new();
+    };
+    ts.iter()
+        .filter_map(
+            |t| match (t.get("header.frame_id"), t.get("child_frame_id")) {
+                (Some(Value::String(parent)), Some(Value::String(child))) => {
+                    let p = planar("geometry_msgs/TransformStamped", t)?;
+                    Some((parent.as_str(), child.as_str(), p, stamp(t)))
+                }
+                _ => None,
+            },
+        )
+        .collect()
 }
 
 fn frame(name: &str) -> &str {
@@ -831,18 +856,8 @@ struct StaticTf {
 impl StaticTf {
     /// The transforms of one `TFMessage`.
     fn add(&mut self, v: &Value) {
-        let Some(Value::Array(ts)) = v.get("transforms") else {
-            return;
-        };
-        for t in ts {
-            let (Some(Value::String(parent)), Some(Value::String(child))) =
-                (t.get("header.frame_id"), t.get("child_frame_id"))
-            else {
-                continue;
-            };
-            if let Some(p) = planar("geometry_msgs/TransformStamped", t) {
-                self.edges.push((parent.clone(), child.clone(), p));
-            }
+        for (parent, child, p, _) in planar_transforms(v) {
+            self.edges.push((parent.to_string(), child.to_string(), p));
         }
     }
 

@@ -350,20 +350,6 @@ fn a_static_transform_brings_the_motion_capture_into_the_robot_frame() {
     let d = temp_dir("mcap", "tf");
     let sim = simulate_push(&PushSpec::mit_push_like(square(), 0.00475), 9);
     let world_to_vicon = Pose2::new(0.005, -0.002, 1f64.to_radians());
-    let header = |b: &mut Vec<u8>, seq: u32, t: f64, frame: &str| {
-        let (sec, nsec) = touchtrack_ros::cdr::split_time(t);
-        b.extend(seq.to_le_bytes());
-        b.extend((sec as u32).to_le_bytes());
-        b.extend(nsec.to_le_bytes());
-        b.extend((frame.len() as u32).to_le_bytes());
-        b.extend(frame.as_bytes());
-    };
-    let pose7 = |b: &mut Vec<u8>, p: &Pose2| {
-        let (s, c) = (0.5 * p.theta).sin_cos();
-        for x in [p.x, p.y, 0.0, 0.0, 0.0, s, c] {
-            b.extend(x.to_le_bytes());
-        }
-    };
     let defs = "================================================================================\n\
 MSG: std_msgs/Header\nuint32 seq\ntime stamp\nstring frame_id\n\
 ================================================================================\n\
@@ -388,32 +374,24 @@ MSG: geometry_msgs/Quaternion\nfloat64 x\nfloat64 y\nfloat64 z\nfloat64 w\n";
     let tf_def = format!("geometry_msgs/TransformStamped[] transforms\n================================================================================\nMSG: geometry_msgs/TransformStamped\nHeader header\nstring child_frame_id\nTransform transform\n{defs}");
     let moving = bag.add_connection("/tf", "tf2_msgs/TFMessage", &tf_def);
     // One transform in a TFMessage: `parent → child` at `t`.
-    let transform = |seq: u32, t: f64, parent: &str, child: &str, p: &Pose2| {
-        let mut b = 1u32.to_le_bytes().to_vec();
-        header(&mut b, seq, t, parent);
-        b.extend((child.len() as u32).to_le_bytes());
-        b.extend(child.as_bytes());
-        pose7(&mut b, p);
-        b
-    };
-    let b = transform(0, sim.log.tip[0].0, "world", "vicon", &world_to_vicon);
+    let b = ros1_transform(0, sim.log.tip[0].0, "world", "vicon", &world_to_vicon);
     bag.write(tf, sim.log.tip[0].0, &b)?;
     // The block also as motion capture publishes bodies: on /tf, beside another body.
     for (k, (t, p)) in sim.log.object_pose.iter().enumerate() {
         let in_vicon = world_to_vicon.inverse().compose(p);
-        bag.write(moving, *t, &transform(k as u32, *t, "vicon", "wand", &Pose2::identity()))?;
-        bag.write(moving, *t, &transform(k as u32, *t, "vicon", "block", &in_vicon))?;
+        bag.write(moving, *t, &ros1_transform(k as u32, *t, "vicon", "wand", &Pose2::identity()))?;
+        bag.write(moving, *t, &ros1_transform(k as u32, *t, "vicon", "block", &in_vicon))?;
     }
     for (k, (t, p)) in sim.log.object_pose.iter().enumerate() {
         let mut b = Vec::new();
-        header(&mut b, k as u32, *t, "vicon");
-        pose7(&mut b, &world_to_vicon.inverse().compose(p));
+        ros1_header(&mut b, k as u32, *t, "vicon");
+        ros1_pose7(&mut b, &world_to_vicon.inverse().compose(p));
         bag.write(object, *t, &b)?;
     }
     for (k, (t, p)) in sim.log.tip.iter().enumerate() {
         let mut b = Vec::new();
-        header(&mut b, k as u32, *t, "world");
-        pose7(&mut b, p);
+        ros1_header(&mut b, k as u32, *t, "world");
+        ros1_pose7(&mut b, p);
         bag.write(tip, *t, &b)?;
     }
         Ok(())
@@ -464,28 +442,6 @@ fn a_moving_frame_on_tf_is_interpolated_at_each_pose() {
     let t0 = sim.log.object_pose[0].0;
     let cart = |t: f64| Pose2::new(0.01 + 0.02 * (t - t0), -0.005 * (t - t0), 0.01);
     let cart_to_vicon = Pose2::new(0.003, 0.001, 0.5f64.to_radians());
-    let header = |b: &mut Vec<u8>, seq: u32, t: f64, frame: &str| {
-        let (sec, nsec) = touchtrack_ros::cdr::split_time(t);
-        b.extend(seq.to_le_bytes());
-        b.extend((sec as u32).to_le_bytes());
-        b.extend(nsec.to_le_bytes());
-        b.extend((frame.len() as u32).to_le_bytes());
-        b.extend(frame.as_bytes());
-    };
-    let pose7 = |b: &mut Vec<u8>, p: &Pose2| {
-        let (s, c) = (0.5 * p.theta).sin_cos();
-        for x in [p.x, p.y, 0.0, 0.0, 0.0, s, c] {
-            b.extend(x.to_le_bytes());
-        }
-    };
-    let transform = |seq: u32, t: f64, parent: &str, child: &str, p: &Pose2| {
-        let mut b = 1u32.to_le_bytes().to_vec();
-        header(&mut b, seq, t, parent);
-        b.extend((child.len() as u32).to_le_bytes());
-        b.extend(child.as_bytes());
-        pose7(&mut b, p);
-        b
-    };
     let tf_def = format!("geometry_msgs/TransformStamped[] transforms\n================================================================================\nMSG: geometry_msgs/TransformStamped\nHeader header\nstring child_frame_id\nTransform transform\n{ROS1_HEADER_POSE}");
     let pose_def = format!("Header header\ngeometry_msgs/Pose pose\n{ROS1_HEADER_POSE}");
     touchtrack_ros::bag::write_bag(&d.join("cart.bag"), |bag| {
@@ -496,27 +452,27 @@ fn a_moving_frame_on_tf_is_interpolated_at_each_pose() {
         bag.write(
             fixed,
             t0,
-            &transform(0, t0, "cart", "vicon", &cart_to_vicon),
+            &ros1_transform(0, t0, "cart", "vicon", &cart_to_vicon),
         )?;
         let last = sim.log.object_pose.last().unwrap().0;
         let mut k = 0;
         let mut t = t0;
         while t <= last + 0.02 {
-            bag.write(moving, t, &transform(k, t, "world", "cart", &cart(t)))?;
+            bag.write(moving, t, &ros1_transform(k, t, "world", "cart", &cart(t)))?;
             k += 1;
             t += 0.02;
         }
         for (k, (t, p)) in sim.log.object_pose.iter().enumerate() {
             let in_vicon = cart(*t).compose(&cart_to_vicon).inverse().compose(p);
             let mut b = Vec::new();
-            header(&mut b, k as u32, *t, "vicon");
-            pose7(&mut b, &in_vicon);
+            ros1_header(&mut b, k as u32, *t, "vicon");
+            ros1_pose7(&mut b, &in_vicon);
             bag.write(object, *t, &b)?;
         }
         for (k, (t, p)) in sim.log.tip.iter().enumerate() {
             let mut b = Vec::new();
-            header(&mut b, k as u32, *t, "world");
-            pose7(&mut b, p);
+            ros1_header(&mut b, k as u32, *t, "world");
+            ros1_pose7(&mut b, p);
             bag.write(tip, *t, &b)?;
         }
         Ok(())
@@ -562,6 +518,22 @@ fn ros1_header(b: &mut Vec<u8>, seq: u32, t: f64, frame: &str) {
     b.extend(nsec.to_le_bytes());
     b.extend((frame.len() as u32).to_le_bytes());
     b.extend(frame.as_bytes());
+}
+
+/// A ROS 1 `geometry_msgs/Pose` (or `Transform`): planar position and yaw as a quaternion.
+fn ros1_pose7(b: &mut Vec<u8>, p: &Pose2) {
+    let (s, c) = (0.5 * p.theta).sin_cos();
+    f64s(b, &[p.x, p.y, 0.0, 0.0, 0.0, s, c]);
+}
+
+/// A ROS 1 `TFMessage` of one transform, `parent → child` at `t`.
+fn ros1_transform(seq: u32, t: f64, parent: &str, child: &str, p: &Pose2) -> Vec<u8> {
+    let mut b = 1u32.to_le_bytes().to_vec();
+    ros1_header(&mut b, seq, t, parent);
+    b.extend((child.len() as u32).to_le_bytes());
+    b.extend(child.as_bytes());
+    ros1_pose7(&mut b, p);
+    b
 }
 
 fn f64s(b: &mut Vec<u8>, v: &[f64]) {
