@@ -55,7 +55,7 @@ pub struct SimulateArgs {
     pub split_rule: String,
     /// The world the objects are pushed in: `ideal` is the estimator's own model (byte for
     /// byte the simulator before worlds existed), `realistic` and `hard` depart from it in
-    /// pressure distribution, kinematics, gel compliance and shape (see the README).
+    /// pressure distribution, kinematics, gel compliance and shape (see docs/guide.md).
     #[arg(long, value_enum, default_value = "realistic")]
     pub world: WorldChoice,
     /// A world between ideal (0) and hard (1), instead of --world (realistic is 0.5).

@@ -69,7 +69,7 @@ pub enum TactileFactor {
     /// Rotation only (the paper's; with a β-NLL model, its learnt σ of θ).
     Rotation,
     /// Full SE(2) (with a β-NLL model, its learnt σ of `[tx, ty, θ]`; measured no better than
-    /// rotation only on validation, see the README).
+    /// rotation only on validation, see docs/guide.md).
     Full,
 }
 

@@ -214,7 +214,7 @@ pub struct RecordingFlags {
     #[arg(long)]
     pub topics: Option<String>,
     /// A mapping file (JSON) for recordings whose messages are not standard: per stream the
-    /// topic and where its values are (README: *Robot recordings*).
+    /// topic and where its values are (docs/guide.md: *Robot recordings*).
     #[arg(long)]
     pub mapping: Option<PathBuf>,
 }
@@ -264,7 +264,7 @@ pub struct LogEstimatorFlags {
     #[arg(long, default_value_t = touchtrack_track::pushlog::DEFAULT_QS_PER_SECOND)]
     pub quasi_static_sigma: f64,
     /// The limit surface: fixed at the centroid and the shape's c (uniform pressure), or
-    /// its centre of friction and c estimated with the poses (README: *Pushing physics*).
+    /// its centre of friction and c estimated with the poses (docs/guide.md: *Pushing logs*).
     #[arg(long, value_enum, default_value = "uniform")]
     pub limit_surface: LimitSurfaceChoice,
     /// Fitted weights θ (`tracker.json` from `touchtrack fit --logs`), multiplying the σ's,
