@@ -72,7 +72,7 @@ pub use pushlog::{
     check_push_log_streams, check_setup, pose_at, read_push_log, write_push_log, PushLog,
     PushLogFormat, StampedPose,
 };
-pub use recording::{open, ContactSource, Dataset, Layout, OpenOptions, Recording};
+pub use recording::{open, ContactSource, Dataset, Layout, OpenOptions, Recording, ScratchFolder};
 pub use seq::{
     find_seq_files, read_seq, write_seq, write_seq_record, SeqOnDisk, SeqRecord, SEQ_FORMAT,
 };

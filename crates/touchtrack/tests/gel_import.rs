@@ -113,6 +113,85 @@ fn a_recording_in_mcap_imports_as_the_sequence_it_was() {
         &s(&d.join("report")),
     ]);
     assert_eq!(metrics["sequences"], 1, "{metrics}");
+    // The recording itself as --data: imported for the command into a scratch folder that is
+    // gone when it ends, tracked to the same figures.
+    let scratch_dirs = || {
+        std::fs::read_dir(std::env::temp_dir())
+            .unwrap()
+            .filter_map(|e| e.ok())
+            .filter(|e| {
+                e.file_name()
+                    .to_string_lossy()
+                    .starts_with("touchtrack-import-")
+            })
+            .count()
+    };
+    let before = scratch_dirs();
+    let direct = ok(&[
+        "eval",
+        "--data",
+        &s(&mcap),
+        "--topics",
+        &with_flag,
+        "--shape",
+        "disc",
+        "--size",
+        "0.088",
+        "--split",
+        "all",
+        "--modes",
+        "no-tactile,oracle",
+        "--json",
+        "--out",
+        &s(&d.join("report-direct")),
+    ]);
+    for mode in ["no-tactile", "oracle"] {
+        assert_eq!(
+            direct["shapes"]["disc"][mode]["rmse_trans_mm_median"],
+            metrics["shapes"]["disc"][mode]["rmse_trans_mm_median"],
+            "{mode}"
+        );
+    }
+    assert_eq!(scratch_dirs(), before, "the scratch folder is removed");
+    // A folder of recordings: one sequence each, in file order.
+    let folder = d.join("recordings");
+    std::fs::create_dir_all(&folder).unwrap();
+    for name in ["a.mcap", "b.mcap"] {
+        std::fs::copy(&mcap, folder.join(name)).unwrap();
+    }
+    let both = ok(&[
+        "eval",
+        "--data",
+        &s(&folder),
+        "--topics",
+        &with_flag,
+        "--shape",
+        "disc",
+        "--size",
+        "0.088",
+        "--split",
+        "all",
+        "--modes",
+        "oracle",
+        "--json",
+        "--out",
+        &s(&d.join("report-folder")),
+    ]);
+    assert_eq!(both["sequences"], 2, "{both}");
+    fails(
+        &[
+            "eval",
+            "--data",
+            &s(&mcap),
+            "--shape",
+            "disc",
+            "--size",
+            "0.088",
+            "--out",
+            &s(&d.join("no-topics")),
+        ],
+        "needs --topics",
+    );
     // Without the flag, contact comes from the images: the detector agrees with the truth.
     let detected = d.join("detected");
     ok(&[

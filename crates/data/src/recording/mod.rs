@@ -86,6 +86,21 @@ pub struct Recording {
     pub sensor_noise: Option<[f64; 2]>,
     /// The checksums of its dataset's manifest, which every image read is verified against.
     pub checksums: Option<Arc<DatasetChecksums>>,
+    /// The scratch folder its frames live in, when it was imported for one command (a bag or
+    /// MCAP given as `--data`): removed once the last recording read from it is dropped.
+    pub scratch: Option<Arc<ScratchFolder>>,
+}
+
+/// A folder that lives as long as the recordings read from it hold it: removed when the last
+/// is dropped.
+#[derive(Debug)]
+pub struct ScratchFolder(pub PathBuf);
+
+impl Drop for ScratchFolder {
+    fn drop(&mut self) {
+        // Best effort: a scratch folder left behind is in the system's temporary folder.
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
 }
 
 impl Recording {
@@ -161,6 +176,7 @@ impl Recording {
             parts: Vec::new(),
             sensor_noise: Some(r.ee_noise),
             checksums,
+            scratch: None,
         }
     }
 
@@ -205,6 +221,7 @@ impl Recording {
             parts: Vec::new(),
             sensor_noise: object.sensor_noise,
             checksums,
+            scratch: None,
         }
     }
 }
