@@ -617,7 +617,8 @@ fn into_tip_frame(
     object_frame: &str,
     tip_frame: &str,
 ) -> String {
-    if let Some(t) = tree.statics.between(tip_frame, object_frame) {
+    if let Some(path) = tree.path(tip_frame, object_frame, false) {
+        let (t, _) = TfTree::at(&path, 0.0);
         for (_, p) in log.object_pose.iter_mut() {
             *p = t.compose(p);
         }
@@ -626,7 +627,7 @@ fn into_tip_frame(
             topics.object
         );
     }
-    let Some(path) = tree.path(tip_frame, object_frame) else {
+    let Some(path) = tree.path(tip_frame, object_frame, true) else {
         return format!(
             "{} is in frame {object_frame:?} and {} in {tip_frame:?}, and neither {TF_STATIC} \
              nor {TF} connects them: taken as the same frame",
@@ -697,6 +698,7 @@ fn frame(name: &str) -> &str {
 }
 
 /// One edge of a path through the transform tree, walked from parent to child or back.
+#[derive(Clone, Copy)]
 enum TfStep<'a> {
     Static(Pose2),
     Dynamic(&'a [StampedPose], bool),
@@ -709,26 +711,26 @@ struct TfTree<'a> {
 }
 
 impl<'a> TfTree<'a> {
-    /// The edges from frame `from` to frame `to` (breadth first: the fewest edges).
-    fn path(&self, from: &str, to: &str) -> Option<Vec<TfStep<'a>>> {
+    /// The edges from frame `from` to frame `to` (breadth first: the fewest edges), through
+    /// the static transforms and, with `dynamic`, the time-varying ones.
+    fn path(&self, from: &str, to: &str, dynamic: bool) -> Option<Vec<TfStep<'a>>> {
+        // Each edge: parent, child, and its step walked forward and backward.
         let mut edges: Vec<(&str, &str, TfStep<'a>, TfStep<'a>)> = Vec::new();
         for (parent, child, t) in &self.statics.edges {
-            edges.push((
-                frame(parent),
-                frame(child),
-                TfStep::Static(*t),
-                TfStep::Static(t.inverse()),
-            ));
+            let (f, b) = (TfStep::Static(*t), TfStep::Static(t.inverse()));
+            edges.push((frame(parent), frame(child), f, b));
         }
-        for ((parent, child), series) in &self.dynamic.edges {
-            edges.push((
-                parent,
-                child,
-                TfStep::Dynamic(series, true),
-                TfStep::Dynamic(series, false),
-            ));
+        if dynamic {
+            for ((parent, child), series) in &self.dynamic.edges {
+                let (f, b) = (
+                    TfStep::Dynamic(series, true),
+                    TfStep::Dynamic(series, false),
+                );
+                edges.push((parent, child, f, b));
+            }
         }
         let (from, to) = (frame(from), frame(to));
+        // Frame → (the edge that reached it, walked forward, the frame it came from).
         let mut came: BTreeMap<&str, (usize, bool, &str)> = BTreeMap::new();
         let mut queue = std::collections::VecDeque::from([from]);
         while let Some(f) = queue.pop_front() {
@@ -754,21 +756,11 @@ impl<'a> TfTree<'a> {
         let mut at = to;
         while at != from {
             let (i, forward, prev) = came[at];
-            steps.push((i, forward));
+            steps.push(if forward { edges[i].2 } else { edges[i].3 });
             at = prev;
         }
         steps.reverse();
-        let mut slots: Vec<Option<(TfStep<'a>, TfStep<'a>)>> =
-            edges.into_iter().map(|(_, _, f, b)| Some((f, b))).collect();
-        Some(
-            steps
-                .into_iter()
-                .filter_map(|(i, forward)| {
-                    let (f, b) = slots[i].take()?;
-                    Some(if forward { f } else { b })
-                })
-                .collect(),
-        )
+        Some(steps)
     }
 
     /// The transform along `path` at time `t`, and whether a time-varying edge had to hold
@@ -859,31 +851,6 @@ impl StaticTf {
         for (parent, child, p, _) in planar_transforms(v) {
             self.edges.push((parent.to_string(), child.to_string(), p));
         }
-    }
-
-    /// The pose of frame `to` in frame `from`, along the tree's edges either way.
-    fn between(&self, from: &str, to: &str) -> Option<Pose2> {
-        let mut reached: BTreeMap<String, Pose2> = [(from.to_string(), Pose2::identity())].into();
-        let mut frontier = vec![from.to_string()];
-        while let Some(f) = frontier.pop() {
-            let here = reached[&f];
-            for (parent, child, t) in &self.edges {
-                let next = if *parent == f {
-                    Some((child, here.compose(t)))
-                } else if *child == f {
-                    Some((parent, here.compose(&t.inverse())))
-                } else {
-                    None
-                };
-                if let Some((n, p)) = next {
-                    if !reached.contains_key(n) {
-                        reached.insert(n.clone(), p);
-                        frontier.push(n.clone());
-                    }
-                }
-            }
-        }
-        reached.get(to).copied()
     }
 }
 

@@ -127,24 +127,28 @@ fn a_recording_in_mcap_imports_as_the_sequence_it_was() {
             .count()
     };
     let before = scratch_dirs();
-    let direct = ok(&[
-        "eval",
-        "--data",
-        &s(&mcap),
-        "--topics",
-        &with_flag,
-        "--shape",
-        "disc",
-        "--size",
-        "0.088",
-        "--split",
-        "all",
-        "--modes",
-        "no-tactile,oracle",
-        "--json",
-        "--out",
-        &s(&d.join("report-direct")),
-    ]);
+    // `eval` on recordings given as --data, every mode in `modes`.
+    let eval_recordings = |data: &Path, modes: &str, out: &str| {
+        ok(&[
+            "eval",
+            "--data",
+            &s(data),
+            "--topics",
+            &with_flag,
+            "--shape",
+            "disc",
+            "--size",
+            "0.088",
+            "--split",
+            "all",
+            "--modes",
+            modes,
+            "--json",
+            "--out",
+            &s(&d.join(out)),
+        ])
+    };
+    let direct = eval_recordings(&mcap, "no-tactile,oracle", "report-direct");
     for mode in ["no-tactile", "oracle"] {
         assert_eq!(
             direct["shapes"]["disc"][mode]["rmse_trans_mm_median"],
@@ -159,24 +163,7 @@ fn a_recording_in_mcap_imports_as_the_sequence_it_was() {
     for name in ["a.mcap", "b.mcap"] {
         std::fs::copy(&mcap, folder.join(name)).unwrap();
     }
-    let both = ok(&[
-        "eval",
-        "--data",
-        &s(&folder),
-        "--topics",
-        &with_flag,
-        "--shape",
-        "disc",
-        "--size",
-        "0.088",
-        "--split",
-        "all",
-        "--modes",
-        "oracle",
-        "--json",
-        "--out",
-        &s(&d.join("report-folder")),
-    ]);
+    let both = eval_recordings(&folder, "oracle", "report-folder");
     assert_eq!(both["sequences"], 2, "{both}");
     fails(
         &[

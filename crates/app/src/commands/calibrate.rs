@@ -61,9 +61,7 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
     let fit = calibrate(&inputs).context("calibrating from the logs' contacts")?;
     let doc = CalibrationFile {
         format: CALIBRATION_FORMAT,
-        frame: fit.calibration.frame,
-        time_offset_s: fit.calibration.time_offset_s,
-        markers: &fit.calibration.markers,
+        calibration: &fit.calibration,
         sigma: &fit.sigma,
         samples: fit.samples,
         residual_mm: BeforeAfter::of(fit.residual_mm),
@@ -118,12 +116,9 @@ pub const CALIBRATION_FORMAT: &str = "touchtrack-rig-calibration/1";
 pub struct CalibrationFile<'a> {
     /// [`CALIBRATION_FORMAT`].
     pub format: &'static str,
-    /// The motion capture's frame in the robot's `[x, y, θ]` (m, rad).
-    pub frame: [f64; 3],
-    /// The robot clock's offset (s).
-    pub time_offset_s: f64,
-    /// Each object's marker offset.
-    pub markers: &'a std::collections::BTreeMap<String, [f64; 2]>,
+    /// The calibration: `frame`, `time_offset_s`, `markers`.
+    #[serde(flatten)]
+    pub calibration: &'a touchtrack_track::rig::RigCalibration,
     /// Posterior σ of each parameter.
     pub sigma: &'a std::collections::BTreeMap<String, f64>,
     /// Contact samples used.

@@ -143,19 +143,6 @@ impl EvalArgs {
     }
 }
 
-impl Default for ObjectFlags {
-    /// No object given: the log's own.
-    fn default() -> Self {
-        ObjectFlags {
-            shape: None,
-            size: None,
-            vertices: None,
-            corner_radius: None,
-            probe_radius: None,
-        }
-    }
-}
-
 impl Default for LogEstimatorFlags {
     /// `track-log`'s estimator with no flag given.
     fn default() -> Self {

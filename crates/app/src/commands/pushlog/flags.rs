@@ -23,8 +23,8 @@ pub enum ObjectShape {
     Polygon,
 }
 
-/// The pushed object and the probe, from the command line.
-#[derive(Args, Debug, Clone)]
+/// The pushed object and the probe, from the command line (default: none given, the log's own).
+#[derive(Args, Debug, Clone, Default)]
 pub struct ObjectFlags {
     /// The object (overrides the log's; MIT Push logs name it only in the file name).
     #[arg(long, value_enum)]
