@@ -162,6 +162,7 @@ fn eval_fits_the_sliding_friction_on_the_train_split_and_reports_the_check() {
         oracle["tactile_flagged_steps_mean"].as_f64().is_some(),
         "{oracle}"
     );
+    assert_eq!(sticking["tactile_factor"], "auto");
     let (data_s, x) = (s(&data), s(&dir.join("x")));
     fails(
         &[

@@ -17,6 +17,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         sensor_in_object: (0..r.len())
             .map(|t| p(&r.obj_poses2d__world[t]).between(&p(&r.ee_poses2d__world[t])))
             .collect(),
+        sigma: None,
     };
     let mut times = Vec::new();
     for t in 0..r.len() {

@@ -387,6 +387,7 @@ fn tactile_source(
                 .zip(&r.sensor)
                 .map(|(o, e)| o.between(e))
                 .collect(),
+            sigma: oracle_sigma(tactile_sigma),
         }),
         Mode::Const => {
             let m = model.ok_or_else(|| need("its mean training target"))?;
@@ -410,6 +411,17 @@ fn tactile_source(
             Box::new(l)
         }
     })
+}
+
+/// The oracle gets the σ policy of the network it stands in for: under the paper's σ the
+/// config's (rotation only), otherwise its own validation error — none — floored as a
+/// network's is, so a perfect measurement is not treated as worse than a learnt one.
+fn oracle_sigma(tactile_sigma: TactileSigma) -> Option<[f64; 3]> {
+    match tactile_sigma {
+        TactileSigma::Paper => None,
+        TactileSigma::Model(scale) => Some(scale_sigma([0.0; 3], scale)),
+        TactileSigma::Learned { .. } => Some(scale_sigma([0.0; 3], 1.0)),
+    }
 }
 
 /// The const baseline gets the same σ policy as the network: its own validation errors, per

@@ -76,6 +76,9 @@ pub struct ProbePushFactor {
     friction: f64,
     /// The centre of friction in the object frame (the frame's origin unless told).
     centre: Vector2,
+    /// Half-angle of the pusher's own normals about its pushing axis (rad; `None`: a round
+    /// probe, every normal): the contact normal is one both bodies have.
+    normal_range: Option<f64>,
 }
 
 /// The object's displacement `(v, ω)` (frame of the object) that a pusher displacement `vp`
@@ -121,6 +124,17 @@ pub fn motion_cone_in_contact(p: &Vector2, n: &Vector2, vp: &Vector2, c2: f64, m
         return twist(&stick);
     }
     twist(&edge) * (vp.dot(n) / along)
+}
+
+/// `n` turned towards `axis` until it is within `half_angle` of it (both unit vectors).
+fn clamp_direction(n: &Vector2, axis: &Vector2, half_angle: f64) -> Vector2 {
+    let angle = (axis[0] * n[1] - axis[1] * n[0]).atan2(axis.dot(n));
+    let a = angle.clamp(-half_angle, half_angle);
+    if a == angle {
+        return *n;
+    }
+    let (s, c) = a.sin_cos();
+    Vector2::new(c * axis[0] - s * axis[1], s * axis[0] + c * axis[1])
 }
 
 /// Tangent step of the central differences (rad or m): the residuals are smooth at 1e-9 m.
@@ -174,7 +188,17 @@ impl ProbePushFactor {
             force: None,
             friction: 0.0,
             centre: Vector2::zeros(),
+            normal_range: None,
         })
+    }
+
+    /// For a curved pusher whose normals span `half_angle` about its pushing axis (the gel):
+    /// the contact normal is the object's normal turned into that range. On a face the
+    /// sensor meets within its range the two agree; at a vertex, whose normals fan out, the
+    /// contact takes the nearest normal the gel has instead of a face's the gel may not touch.
+    pub fn with_normal_range(mut self, half_angle: f64) -> Self {
+        self.normal_range = (half_angle.is_finite() && half_angle > 0.0).then_some(half_angle);
+        self
     }
 
     /// With pusher–object friction `mu` (≥ 0; used by [`ContactModel::Sliding`]).
@@ -237,7 +261,11 @@ impl ProbePushFactor {
                 // The paper's rows with the contact's predicted velocity in place of the
                 // pusher's: equal to it while sticking, lagging it along the surface when
                 // sliding. μ → ∞ is the sticking factor.
-                let m = motion_cone_in_contact(&p, &(-g), &vp, c_squared, self.friction);
+                let n = match self.normal_range {
+                    Some(half) => clamp_direction(&(-g), &(rbt * e1.rotation()).column(0).into(), half),
+                    None => -g,
+                };
+                let m = motion_cone_in_contact(&p, &n, &vp, c_squared, self.friction);
                 let predicted = Vector2::new(m[0] - m[2] * p[1], m[1] + m[2] * p[0]);
                 let r = contact_velocity - predicted;
                 [r[0], r[1], cross(&p, &v) - c_squared * w]
@@ -611,6 +639,43 @@ mod tests {
             let err = touchtrack_graph::numerical::max_jacobian_error(&f, &refs, 1e-5).unwrap();
             assert!(err < 1e-4, "Jacobian error {err}");
         }
+    }
+
+    #[test]
+    fn the_gel_normal_range_leaves_a_face_alone_and_turns_a_vertex_normal() {
+        let square = Arc::new(Shape::Rect {
+            width: 0.1,
+            height: 0.1,
+        });
+        let noise = NoiseModel::isotropic(3, 1e-3).unwrap();
+        let f = ProbePushFactor::new(keys(), 0.03f64.powi(2), ContactModel::Sliding, square, noise)
+            .unwrap()
+            .with_friction(0.3);
+        let gel = f.clone().with_normal_range(0.4);
+        // On the face x = −0.05, pushing along +x (yaw 0.1 rad, within the range): unchanged.
+        let face = sliding_consistent(&f, Pose2::new(-0.0535, 0.0130, 0.1), 0.3);
+        assert_eq!(f.residual(&face), gel.residual(&face));
+        // Beyond the vertex (−0.05, 0.05) pushing along +x: the object's normal there points
+        // 45° off the push, outside the gel's ±0.4 rad; the clamped contact differs.
+        let mut corner = face;
+        corner[3] = Pose2::new(-0.0508, 0.0508, 0.0);
+        corner[2] = Pose2::new(-0.0518, 0.0502, 0.0);
+        let (a, b) = (f.residual(&corner), gel.residual(&corner));
+        assert!(a.iter().zip(&b).any(|(x, y)| (x - y).abs() > 1e-6), "{a:?} {b:?}");
+        // Its Jacobians are still the residual's derivatives.
+        for ps in [face, corner] {
+            let vars: Vec<Variable> = ps.iter().map(|p| Variable::Pose2(*p)).collect();
+            let refs: Vec<&Variable> = vars.iter().collect();
+            let err = touchtrack_graph::numerical::max_jacobian_error(&gel, &refs, 1e-5).unwrap();
+            assert!(err < 1e-4, "Jacobian error {err}");
+        }
+        // The clamp itself: within the range unchanged, outside on the range's edge.
+        let axis = Vector2::new(1.0, 0.0);
+        let n = Vector2::new(0.8f64.cos(), 0.8f64.sin());
+        let c = clamp_direction(&n, &axis, 0.4);
+        assert!((c[1].atan2(c[0]) - 0.4).abs() < 1e-12);
+        let inside = Vector2::new(0.3f64.cos(), -(0.3f64.sin()));
+        assert_eq!(clamp_direction(&inside, &axis, 0.4), inside);
     }
 
     #[test]

@@ -64,6 +64,7 @@ fn oracle_tracks_closely_and_beats_no_tactile_in_rotation() {
                     .iter()
                     .map(|f| f.object.between(&f.sensor))
                     .collect(),
+                sigma: None,
             },
         );
         eprintln!("{shape:?}: slowest oracle update {worst_ms:.2} ms");
@@ -93,4 +94,55 @@ fn oracle_tracks_closely_and_beats_no_tactile_in_rotation() {
             );
         }
     }
+}
+
+/// Tracks `seq` with the true relative poses: rotation only at the paper's σ, or the full
+/// pose at a perfect measurement's floored σ.
+fn oracle_run(seq: &Sequence, full: bool) -> TrajectoryError {
+    let shape = seq.config.shape;
+    let mut cfg = TrackerConfig::new(shape.limit_surface_ratio());
+    cfg.full_tactile = full;
+    let mut source = OracleTactile {
+        sensor_in_object: seq
+            .frames
+            .iter()
+            .map(|f| f.object.between(&f.sensor))
+            .collect(),
+        sigma: full.then_some([1e-4; 3]),
+    };
+    let mut tracker = Tracker::new(cfg, Arc::new(shape), seq.frames[0].object).unwrap();
+    for f in &seq.frames {
+        let frame = TrackerFrame {
+            sensor: f.sensor_measured,
+            contact: f.contact,
+            time: f.time,
+            new_episode: false,
+        };
+        tracker.step(&frame, &mut source).unwrap();
+    }
+    let truth: Vec<Pose2> = seq.frames.iter().map(|f| f.object).collect();
+    trajectory_error(&tracker.trajectory(), &truth)
+}
+
+#[test]
+fn the_full_true_pose_tracks_a_sliding_contact_that_its_rotation_alone_does_not() {
+    // In the realistic world the gel slides along the rectangle's faces; the sticking physics
+    // denies the slide, the true relative pose's translation states it.
+    let mut worst_full: f64 = 0.0;
+    for seed in [600, 601, 602] {
+        let mut c = SequenceConfig::new(Shape::PAPER_RECT, seed);
+        c.render.width = 8;
+        c.render.height = 8;
+        c.world_level = 0.5;
+        let seq = simulate_sequence(&c);
+        let (full, rotation) = (oracle_run(&seq, true), oracle_run(&seq, false));
+        eprintln!(
+            "seed {seed}: full {:.2} mm, rotation only {:.2} mm",
+            full.trans_euclidean * 1e3,
+            rotation.trans_euclidean * 1e3
+        );
+        worst_full = worst_full.max(full.trans_euclidean);
+        assert!(full.trans_euclidean <= rotation.trans_euclidean + 1e-3);
+    }
+    assert!(worst_full < 0.004, "full oracle {worst_full} m");
 }

@@ -28,6 +28,7 @@ fn oracle_of(seq: &Sequence, frames: &[(usize, TrackerFrame)]) -> OracleTactile 
             .iter()
             .map(|(k, _)| seq.frames[*k].object.between(&seq.frames[*k].sensor))
             .collect(),
+        sigma: None,
     }
 }
 

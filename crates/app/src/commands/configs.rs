@@ -110,7 +110,7 @@ impl RunOptions {
             params: None,
             split: Split::Test,
             max_sequences: 0,
-            tactile: TactileFactor::Rotation,
+            tactile: TactileFactor::Auto,
             tactile_sigma: SigmaChoice::Auto,
             sigma_scale: DEFAULT_SIGMA_SCALE,
             relin_threshold: 0.1,

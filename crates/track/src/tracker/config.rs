@@ -243,3 +243,8 @@ impl TrackerConfig {
         config
     }
 }
+
+/// Half-angle of the gel's normals about the sensor axis (rad): the DIGIT-like gel's arc,
+/// 20 mm wide on a 25 mm radius, spans ±asin(10/25) = ±23.6°. The sliding gel contact takes
+/// its normal within it (a vertex meets the gel along a normal the gel has).
+pub const GEL_NORMAL_RANGE: f64 = 0.411_516_846_067_488;

@@ -91,11 +91,16 @@ impl TactileSource for ConstTactile {
 pub struct OracleTactile {
     /// `E_t` per step.
     pub sensor_in_object: Vec<Pose2>,
+    /// The σ of every measurement (`None`: the config's, the paper's rotation-only σ).
+    pub sigma: Option<[f64; 3]>,
 }
 
 impl TactileSource for OracleTactile {
     fn measure(&mut self, i: usize, j: usize) -> Option<TactileMeasurement> {
         let (ei, ej) = (self.sensor_in_object.get(i)?, self.sensor_in_object.get(j)?);
         Some(TactileMeasurement::Full(ei.between(ej)))
+    }
+    fn sigma(&self, _i: usize, _j: usize) -> Option<[f64; 3]> {
+        self.sigma
     }
 }

@@ -148,7 +148,8 @@ impl Tracker {
             (None, None) => g.add(QuasiStaticFactor::new(t, c2, noise)?),
             (None, Some(mu)) => g.add(
                 ProbePushFactor::new(keys, c2, ContactModel::Sliding, sdf, noise)?
-                    .with_friction(mu),
+                    .with_friction(mu)
+                    .with_normal_range(GEL_NORMAL_RANGE),
             ),
             (Some(probe), _) => {
                 let f = ProbePushFactor::new(keys, c2, probe.contact, sdf, noise)?

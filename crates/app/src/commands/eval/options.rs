@@ -66,11 +66,28 @@ pub enum GelPhysics {
 /// Tactile factor variant.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum TactileFactor {
+    /// Full SE(2) for the oracle, whose translation is true (it states a slide along the
+    /// surface that touch alone cannot see and the sticking physics denies); rotation only
+    /// for the learnt and const modes, whose translation along a flat edge or a disc's
+    /// rim is unobservable from the image (measured worse on a validation dataset, see
+    /// docs/results.md).
+    Auto,
     /// Rotation only (the paper's; with a β-NLL model, its learnt σ of θ).
     Rotation,
     /// Full SE(2) (with a β-NLL model, its learnt σ of `[tx, ty, θ]`; measured no better than
     /// rotation only on validation, see docs/guide.md).
     Full,
+}
+
+impl TactileFactor {
+    /// Whether `mode`'s tactile factors constrain the full relative pose.
+    pub fn full_for(self, mode: Mode) -> bool {
+        match self {
+            TactileFactor::Auto => mode == Mode::Oracle,
+            TactileFactor::Rotation => false,
+            TactileFactor::Full => true,
+        }
+    }
 }
 
 /// Options shared by `track` and `eval`.
@@ -117,7 +134,7 @@ pub struct RunOptions {
     #[arg(long, default_value_t = 0)]
     pub max_sequences: usize,
     /// Tactile factor variant.
-    #[arg(long, value_enum, default_value = "rotation")]
+    #[arg(long, value_enum, default_value = "auto")]
     pub tactile: TactileFactor,
     /// σ of the learnt and const tactile factors: the network's own per pair, the model's
     /// validation error, or the paper's.

@@ -23,7 +23,7 @@ use touchtrack_track::TrackerConfig;
 #[derive(Clone, Debug)]
 pub(crate) struct TrackSettings {
     pub(crate) sensor_noise: Option<Vec<f64>>,
-    pub(crate) full_tactile: bool,
+    pub(crate) tactile: TactileFactor,
     pub(crate) relin_threshold: f64,
     pub(crate) relin_skip: usize,
     pub(crate) fixed_lag: Option<usize>,
@@ -37,7 +37,6 @@ impl TrackSettings {
         if let Some(n) = &self.sensor_noise {
             c.sigmas.ee_prior = [n[0], n[0], n[1]];
         }
-        c.full_tactile = self.full_tactile;
         c.relinearize_threshold = self.relin_threshold;
         c.relinearize_skip = self.relin_skip;
         c.fixed_lag_steps = self.fixed_lag;
@@ -115,7 +114,7 @@ pub fn prepare(opts: &RunOptions, modes: &[Mode]) -> Result<Prepared> {
         .collect();
     let settings = TrackSettings {
         sensor_noise: opts.sensor_noise.clone(),
-        full_tactile: opts.tactile == TactileFactor::Full,
+        tactile: opts.tactile,
         relin_threshold: opts.relin_threshold,
         relin_skip: opts.relin_skip,
         fixed_lag: opts.effective_fixed_lag(),
@@ -164,10 +163,12 @@ impl Prepared {
             .filter(|&i| self.perceived[i].is_ok() && subset.is_none_or(|s| s.contains(&i)))
             .flat_map(|i| modes.iter().map(move |m| (i, *m)))
             .collect();
-        let configure =
-            |c: &mut TrackerConfig, r: &Recording| self.settings.configure(c, r, &params(r));
         jobs.par_iter()
             .map(|&(i, m)| {
+                let configure = |c: &mut TrackerConfig, r: &Recording| {
+                    self.settings.configure(c, r, &params(r));
+                    c.full_tactile = self.settings.tactile.full_for(m);
+                };
                 let r = match &self.perceived[i] {
                     Ok(p) => {
                         run_sequence(&seqs[i], p, m, self.model.as_ref(), self.sigma, &configure)
@@ -211,6 +212,7 @@ impl Prepared {
             let r = &seqs[i];
             let mut config = touchtrack_track::eval::tracker_config(r);
             self.settings.configure(&mut config, r, &params(r));
+            config.full_tactile = self.settings.tactile.full_for(Mode::Learnt);
             let times = pool
                 .install(|| touchtrack_track::eval::time_frames(r, model, self.sigma, config))
                 .with_context(|| format!("timing the frames of {}", r.id))?;
