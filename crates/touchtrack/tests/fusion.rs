@@ -147,14 +147,14 @@ fn eval_fits_the_sliding_friction_on_the_train_split_and_reports_the_check() {
         args.extend(extra);
         ok(&args)
     };
-    let sliding = run(&["--physics", "sliding"]);
-    assert_eq!(sliding["physics"], "sliding");
+    let sliding = run(&[]);
+    assert_eq!(sliding["physics"], "sliding", "the default");
     let mu = sliding["friction"]["disc"].as_f64().unwrap();
     assert!((0.0..=1.5).contains(&mu), "{mu}");
     let given = run(&["--physics", "sliding", "--friction", "0.7"]);
     assert_eq!(given["friction"]["disc"].as_f64(), Some(0.7));
     // The check reports, per shape and mode, how often it flagged the stream.
-    let sticking = run(&[]);
+    let sticking = run(&["--physics", "sticking"]);
     assert_eq!(sticking["physics"], "sticking");
     assert!(sticking["friction"].as_object().unwrap().is_empty());
     let oracle = &sticking["shapes"]["disc"]["oracle"];

@@ -76,6 +76,21 @@ pub struct Perceived {
     pub contact_disagreements: usize,
 }
 
+impl Perceived {
+    /// Perception as the recording states it: its contact flags, no features, the shape's
+    /// default class (for modes that read no image).
+    pub fn as_recorded(rec: &Recording) -> Self {
+        let n = rec.len();
+        Perceived {
+            contact: rec.contact.clone(),
+            features: vec![None; n],
+            classes: vec![ContactClass::default_for(&rec.shape); n],
+            class_checked: [0, 0],
+            contact_disagreements: 0,
+        }
+    }
+}
+
 /// Where a frame's contact class comes from.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]

@@ -262,7 +262,9 @@ impl ProbePushFactor {
                 // pusher's: equal to it while sticking, lagging it along the surface when
                 // sliding. μ → ∞ is the sticking factor.
                 let n = match self.normal_range {
-                    Some(half) => clamp_direction(&(-g), &(rbt * e1.rotation()).column(0).into(), half),
+                    Some(half) => {
+                        clamp_direction(&(-g), &(rbt * e1.rotation()).column(0).into(), half)
+                    }
                     None => -g,
                 };
                 let m = motion_cone_in_contact(&p, &n, &vp, c_squared, self.friction);
@@ -648,9 +650,15 @@ mod tests {
             height: 0.1,
         });
         let noise = NoiseModel::isotropic(3, 1e-3).unwrap();
-        let f = ProbePushFactor::new(keys(), 0.03f64.powi(2), ContactModel::Sliding, square, noise)
-            .unwrap()
-            .with_friction(0.3);
+        let f = ProbePushFactor::new(
+            keys(),
+            0.03f64.powi(2),
+            ContactModel::Sliding,
+            square,
+            noise,
+        )
+        .unwrap()
+        .with_friction(0.3);
         let gel = f.clone().with_normal_range(0.4);
         // On the face x = −0.05, pushing along +x (yaw 0.1 rad, within the range): unchanged.
         let face = sliding_consistent(&f, Pose2::new(-0.0535, 0.0130, 0.1), 0.3);
@@ -661,7 +669,10 @@ mod tests {
         corner[3] = Pose2::new(-0.0508, 0.0508, 0.0);
         corner[2] = Pose2::new(-0.0518, 0.0502, 0.0);
         let (a, b) = (f.residual(&corner), gel.residual(&corner));
-        assert!(a.iter().zip(&b).any(|(x, y)| (x - y).abs() > 1e-6), "{a:?} {b:?}");
+        assert!(
+            a.iter().zip(&b).any(|(x, y)| (x - y).abs() > 1e-6),
+            "{a:?} {b:?}"
+        );
         // Its Jacobians are still the residual's derivatives.
         for ps in [face, corner] {
             let vars: Vec<Variable> = ps.iter().map(|p| Variable::Pose2(*p)).collect();

@@ -119,7 +119,7 @@ impl RunOptions {
             force: false,
             fixed_lag: None,
             full_smoothing: false,
-            physics: GelPhysics::Sticking,
+            physics: GelPhysics::Sliding,
             class_source: ClassSourceName::Image,
             friction: None,
             robust: RobustChoice::None,
@@ -169,7 +169,7 @@ impl FitArgs {
         FitArgs {
             data: Some(data.into()),
             model: None,
-            gel_physics: GelPhysics::Sticking,
+            gel_physics: GelPhysics::Sliding,
             max_sequences: 0,
             logs: Vec::new(),
             validation: Vec::new(),

@@ -33,7 +33,7 @@ pub struct FitArgs {
     #[arg(long, requires = "data")]
     pub model: Option<PathBuf>,
     /// The gel pusher's contact physics the fitted tracker will run with.
-    #[arg(long, value_enum, default_value = "sticking")]
+    #[arg(long, value_enum, default_value = "sliding")]
     pub gel_physics: GelPhysics,
     /// At most this many recordings per shape and split (0 = all).
     #[arg(long, default_value_t = 0)]

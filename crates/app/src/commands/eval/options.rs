@@ -58,8 +58,8 @@ pub enum Protocol {
 pub enum GelPhysics {
     /// The contact point moves with the sensor (the paper's quasi-static factor).
     Sticking,
-    /// Coulomb friction μ (`--friction`, or fitted on the train split): sticks inside the
-    /// motion cone, slides along its edge outside.
+    /// Coulomb friction μ (`--friction`, or fitted on the train split, given its true
+    /// rotations): sticks inside the motion cone, slides along its edge outside.
     Sliding,
 }
 
@@ -165,8 +165,9 @@ pub struct RunOptions {
     /// Smooth the whole stream, however long (the cost per step then grows with it).
     #[arg(long, conflicts_with = "fixed_lag")]
     pub full_smoothing: bool,
-    /// The gel pusher's contact physics.
-    #[arg(long, value_enum, default_value = "sticking")]
+    /// The gel pusher's contact physics (sliding: measured no worse than sticking on any
+    /// shape of a validation dataset and better on the rectangle, see docs/results.md).
+    #[arg(long, value_enum, default_value = "sliding")]
     pub physics: GelPhysics,
     /// Where each frame's contact class comes from: the image (the model's classifier, where
     /// validation chose one; the shape's default class otherwise) or the recording's labels

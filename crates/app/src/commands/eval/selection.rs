@@ -128,11 +128,17 @@ pub fn select_recordings(opts: &RunOptions) -> Result<Selection> {
 pub const DEFAULT_GEL_FRICTION: f64 = 0.4;
 
 /// The sliding contact's μ for each shape of `selection`: `--friction`, or fitted on the train
-/// split's poses (never on the scored recordings, unless they are the train split).
+/// split (never on the scored recordings, unless they are the train split): the μ whose
+/// tracks, given the true rotations, end closest to the truth
+/// ([`touchtrack_track::friction::rotation_conditioned_error`]).
 pub(crate) fn friction_by_shape(
     opts: &RunOptions,
     selection: &Selection,
 ) -> Result<BTreeMap<ShapeKind, f64>> {
+    use rayon::prelude::*;
+    use touchtrack_track::friction::{
+        pick_tracking_friction, rotation_conditioned_error, TRACKING_GRID,
+    };
     let shapes: std::collections::BTreeSet<ShapeKind> = selection
         .recordings
         .iter()
@@ -144,18 +150,21 @@ pub(crate) fn friction_by_shape(
     let ds = opts.dataset.open(&opts.data, true)?;
     let mut out = BTreeMap::new();
     for kind in shapes {
-        let mut steps = Vec::new();
-        let mut c2 = f64::NAN;
-        for r in ds
+        let train: Vec<&Recording> = ds
             .recordings
             .iter()
             .filter(|r| r.split == touchtrack_data::Split::Train && r.shape.kind() == kind)
-        {
-            let sdf = touchtrack_track::eval::object_sdf(r)?;
-            steps.extend(touchtrack_track::friction::push_steps(r, sdf.as_ref()));
-            c2 = r.shape.limit_surface_ratio().powi(2);
-        }
-        let mu = touchtrack_track::friction::fit_friction(&steps, c2).unwrap_or_else(|| {
+            .collect();
+        let errors = TRACKING_GRID
+            .par_iter()
+            .map(|&mu| {
+                train
+                    .iter()
+                    .map(|r| rotation_conditioned_error(r, mu))
+                    .collect::<std::result::Result<Vec<f64>, _>>()
+            })
+            .collect::<std::result::Result<Vec<_>, _>>()?;
+        let mu = pick_tracking_friction(&errors).unwrap_or_else(|| {
             eprintln!(
                 "warning: no pushes of the {} in the train split to fit μ on: μ = {DEFAULT_GEL_FRICTION}",
                 shape_name(kind)
