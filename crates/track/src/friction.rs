@@ -38,13 +38,22 @@ pub fn rotation_conditioned_error(rec: &Recording, mu: f64) -> Result<f64, crate
 }
 
 /// The μ of [`TRACKING_GRID`] with the least mean log translation error over `errors`
-/// (`errors[k][i]`: recording i at grid point k); `None` without recordings.
+/// (`errors[k][i]`: recording i at grid point k); `None` without recordings or when every μ
+/// tracks them alike (no push slid: nothing tells μ).
 pub fn pick_tracking_friction(errors: &[Vec<f64>]) -> Option<f64> {
-    errors
+    let losses: Vec<(f64, f64)> = errors
         .iter()
         .zip(TRACKING_GRID)
         .filter(|(e, _)| !e.is_empty() && e.iter().all(|x| x.is_finite()))
         .map(|(e, mu)| (mu, e.iter().map(|x| (x * 1e3 + 0.1).ln()).sum::<f64>()))
+        .collect();
+    let spread = losses.iter().map(|l| l.1).fold(f64::NEG_INFINITY, f64::max)
+        - losses.iter().map(|l| l.1).fold(f64::INFINITY, f64::min);
+    if spread.is_nan() || spread <= 1e-9 {
+        return None;
+    }
+    losses
+        .into_iter()
         .min_by(|a, b| a.1.total_cmp(&b.1))
         .map(|(mu, _)| mu)
 }

@@ -50,5 +50,8 @@ fn the_tracking_fit_follows_the_friction_the_pushes_slid_at() {
     assert!(slippery <= 0.3, "μ 0.1 fitted as {slippery}");
     assert!(grippy >= 0.8, "μ 1.0 fitted as {grippy}");
     assert_eq!(pick_tracking_friction(&[]), None);
+    // Pushes that never slid tell no μ apart.
+    let alike = vec![vec![0.002, 0.003]; TRACKING_GRID.len()];
+    assert_eq!(pick_tracking_friction(&alike), None);
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -124,8 +124,10 @@ pub fn select_recordings(opts: &RunOptions) -> Result<Selection> {
     })
 }
 
-/// Without `--friction`, fall back to this μ for a shape the train split has no pushes of.
-pub const DEFAULT_GEL_FRICTION: f64 = 0.4;
+/// Without `--friction`, fall back to this μ for a shape whose train split does not tell μ
+/// (no pushes, or none that slid): about the median of the tracking fits measured on three
+/// datasets' train splits (0.4–1.5, docs/results.md).
+pub const DEFAULT_GEL_FRICTION: f64 = 1.0;
 
 /// The sliding contact's μ for each shape of `selection`: `--friction`, or fitted on the train
 /// split (never on the scored recordings, unless they are the train split): the μ whose
@@ -166,7 +168,7 @@ pub(crate) fn friction_by_shape(
             .collect::<std::result::Result<Vec<_>, _>>()?;
         let mu = pick_tracking_friction(&errors).unwrap_or_else(|| {
             eprintln!(
-                "warning: no pushes of the {} in the train split to fit μ on: μ = {DEFAULT_GEL_FRICTION}",
+                "warning: the train split has no pushes of the {} that tell μ (none, or none that slid): μ = {DEFAULT_GEL_FRICTION}",
                 shape_name(kind)
             );
             DEFAULT_GEL_FRICTION
