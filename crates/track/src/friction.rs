@@ -4,10 +4,21 @@
 //! tracks end closest to the truth wins. Only poses and contact flags are used, so real
 //! recordings in the paper's layout fit as well as simulated ones.
 
+#[cfg(feature = "learnt")]
 use touchtrack_data::Recording;
 
-/// The μ candidates of [`rotation_conditioned_error`]'s fit (each tracks the train split).
-pub const TRACKING_GRID: [f64; 8] = [0.2, 0.3, 0.4, 0.5, 0.65, 0.8, 1.0, 1.5];
+/// A μ at which the motion cone all but never slides (only a push within 6° of the surface):
+/// the sticking contact, as a candidate of the fit.
+pub const STICKING_FRICTION: f64 = 10.0;
+
+/// The μ candidates of the tracking fit (each tracks the train split).
+pub const TRACKING_GRID: [f64; 9] = [0.2, 0.3, 0.4, 0.5, 0.65, 0.8, 1.0, 1.5, STICKING_FRICTION];
+
+/// The fit's loss over recordings' translation errors (m): their mean log (in mm, +0.1 so a
+/// perfect track does not dominate).
+pub fn mean_log_error(errors: &[f64]) -> f64 {
+    errors.iter().map(|x| (x * 1e3 + 0.1).ln()).sum::<f64>() / errors.len().max(1) as f64
+}
 
 /// The smoothed translation RMSE (m) of `rec` tracked with the sliding gel contact at
 /// friction `mu` and its true relative rotations as tactile measurements (the paper's
@@ -16,6 +27,7 @@ pub const TRACKING_GRID: [f64; 8] = [0.2, 0.3, 0.4, 0.5, 0.65, 0.8, 1.0, 1.5];
 /// of each step's motion to the motion cone also absorbed the limit surface's error, a real
 /// pressure not being the nominal one, and chose too low a μ; with the physics alone μ barely
 /// moves the track.)
+#[cfg(feature = "learnt")]
 pub fn rotation_conditioned_error(rec: &Recording, mu: f64) -> Result<f64, crate::TrackError> {
     use crate::eval::{run_sequence, Mode, Perceived};
     let perceived = Perceived::as_recorded(rec);
@@ -45,7 +57,7 @@ pub fn pick_tracking_friction(errors: &[Vec<f64>]) -> Option<f64> {
         .iter()
         .zip(TRACKING_GRID)
         .filter(|(e, _)| !e.is_empty() && e.iter().all(|x| x.is_finite()))
-        .map(|(e, mu)| (mu, e.iter().map(|x| (x * 1e3 + 0.1).ln()).sum::<f64>()))
+        .map(|(e, mu)| (mu, mean_log_error(e)))
         .collect();
     let spread = losses.iter().map(|l| l.1).fold(f64::NEG_INFINITY, f64::max)
         - losses.iter().map(|l| l.1).fold(f64::INFINITY, f64::min);

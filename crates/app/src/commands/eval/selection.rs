@@ -132,15 +132,14 @@ pub const DEFAULT_GEL_FRICTION: f64 = 1.0;
 /// The sliding contact's μ for each shape of `selection`: `--friction`, or fitted on the train
 /// split (never on the scored recordings, unless they are the train split): the μ whose
 /// tracks, given the true rotations, end closest to the truth
-/// ([`touchtrack_track::friction::rotation_conditioned_error`]).
+/// ([`touchtrack_track::friction::rotation_conditioned_error`]; the grid's last μ is the
+/// sticking contact). Gating the fit on the validation split was tried and dropped: two
+/// validation recordings a shape chose worse than the train split's fit did.
 pub(crate) fn friction_by_shape(
     opts: &RunOptions,
     selection: &Selection,
 ) -> Result<BTreeMap<ShapeKind, f64>> {
-    use rayon::prelude::*;
-    use touchtrack_track::friction::{
-        pick_tracking_friction, rotation_conditioned_error, TRACKING_GRID,
-    };
+    use touchtrack_track::friction::{pick_tracking_friction, TRACKING_GRID};
     let shapes: std::collections::BTreeSet<ShapeKind> = selection
         .recordings
         .iter()
@@ -152,21 +151,15 @@ pub(crate) fn friction_by_shape(
     let ds = opts.dataset.open(&opts.data, true)?;
     let mut out = BTreeMap::new();
     for kind in shapes {
-        let train: Vec<&Recording> = ds
-            .recordings
-            .iter()
-            .filter(|r| r.split == touchtrack_data::Split::Train && r.shape.kind() == kind)
-            .collect();
-        let errors = TRACKING_GRID
-            .par_iter()
-            .map(|&mu| {
-                train
-                    .iter()
-                    .map(|r| rotation_conditioned_error(r, mu))
-                    .collect::<std::result::Result<Vec<f64>, _>>()
-            })
-            .collect::<std::result::Result<Vec<_>, _>>()?;
-        let mu = pick_tracking_friction(&errors).unwrap_or_else(|| {
+        let of = |split| -> Vec<&Recording> {
+            ds.recordings
+                .iter()
+                .filter(|r| r.split == split && r.shape.kind() == kind)
+                .collect()
+        };
+        use touchtrack_data::Split as S;
+        let train = of(S::Train);
+        let mu = pick_tracking_friction(&errors_at(&train, &TRACKING_GRID)?).unwrap_or_else(|| {
             eprintln!(
                 "warning: the train split has no pushes of the {} that tell μ (none, or none that slid): μ = {DEFAULT_GEL_FRICTION}",
                 shape_name(kind)
@@ -176,6 +169,22 @@ pub(crate) fn friction_by_shape(
         out.insert(kind, mu);
     }
     Ok(out)
+}
+
+/// [`touchtrack_track::friction::rotation_conditioned_error`] of every recording at every μ
+/// (`[μ][recording]`), the μ in parallel.
+fn errors_at(recordings: &[&Recording], grid: &[f64]) -> Result<Vec<Vec<f64>>> {
+    use rayon::prelude::*;
+    use touchtrack_track::friction::rotation_conditioned_error;
+    Ok(grid
+        .par_iter()
+        .map(|&mu| {
+            recordings
+                .iter()
+                .map(|r| rotation_conditioned_error(r, mu))
+                .collect::<std::result::Result<Vec<f64>, _>>()
+        })
+        .collect::<std::result::Result<Vec<_>, _>>()?)
 }
 
 /// Every contact episode of `chosen`, each on its own.
