@@ -14,14 +14,18 @@ def test_streaming_estimate_equals_the_command_lines(cli, small_dataset, tmp_pat
         json_out=True)
     recordings = tt.read_dataset(small_dataset)
     assert len(recordings) == 3
-    # summary.json maps each recording id (its path in the dataset) to its estimate file.
-    files = {e["id"]: e["file"] for e in json.loads((out / "summary.json").read_text())["estimates"]}
+    # summary.json maps each recording id (its path in the dataset) to its estimate file, and
+    # states the gel contact's μ the command line fitted (its default physics slides).
+    summary = json.loads((out / "summary.json").read_text())
+    files = {e["id"]: e["file"] for e in summary["estimates"]}
+    assert summary["physics"] == "sliding"
+    mu = summary["friction"]["disc"]
     for rec in recordings:
         doc = json.loads((out / files[f"disc/seq/{pathlib_stem(rec['source'])}"]).read_text())
         steps = doc["steps"]
         n = len(steps)
         assert n == len(rec["times"]) == 300
-        config = {}
+        config = {"gel_friction": mu}
         if rec["sensor_noise"] is not None:
             config["sensor_noise"] = tuple(rec["sensor_noise"])
         tr = tt.Tracker(rec["shape"], initial_pose=tuple(rec["object"][0]), sdf=rec["sdf"], **config)

@@ -734,7 +734,7 @@ pub fn print_table(file: &TrackerParamsFile, out: &Path) {
         println!("{row}");
     }
     println!(
-        "validation loss: default {:.4}, fitted {:.4} ({} rounds moved θ)",
+        "validation loss: default {:.4}, fitted {:.4} ({} search rounds; θ kept where validation was best)",
         file.default_validation_loss,
         file.validation_loss,
         file.rounds.len()
