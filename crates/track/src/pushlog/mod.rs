@@ -105,11 +105,11 @@ impl LogTrackOptions {
 /// σ of the SDF factor for a rigid probe (m).
 pub const DEFAULT_SDF_SIGMA: f64 = 1e-3;
 /// σ of the contact-force direction (rad): the force leaves the normal by up to the friction
-/// angle (μ 0.1–0.3 for a steel probe on plastic: 0.1–0.29 rad), so about μ 0.2's angle. On
-/// validation pushes (`bench pushing`, seeds 100–115) 0.2 beat 0.1 on the fraction of pushes
-/// where smoothing beats the rollout (0.854 → 0.875, 0.75 → 0.833), on rotation and on the
-/// pushes smoothed worse than causal (14 → 11, 16 → 9); median translation within ±0.35 mm.
-pub const DEFAULT_FORCE_DIRECTION_SIGMA: f64 = 0.2;
+/// angle (μ 0.1–0.3 for a steel probe on plastic), 0.1 rad measured best on validation pushes
+/// (0.05–0.25 within 1 mm of it). 0.2 (μ 0.2's angle) was tried: better on the validation
+/// seeds' "smoothing beats the rollout" and rotation, mixed on the test seeds, and on a
+/// miscalibrated rig's logs calibrating then no longer helped (docs/results.md).
+pub const DEFAULT_FORCE_DIRECTION_SIGMA: f64 = 0.1;
 /// Pusher–object friction μ of the sliding contact when none is given: a steel or plastic
 /// probe on a metal or plastic block is μ 0.1–0.3; the middle of that range.
 pub const DEFAULT_PROBE_FRICTION: f64 = 0.2;
