@@ -382,18 +382,9 @@ MSG: geometry_msgs/Quaternion\nfloat64 x\nfloat64 y\nfloat64 z\nfloat64 w\n";
         bag.write(moving, *t, &ros1_transform(k as u32, *t, "vicon", "wand", &Pose2::identity()))?;
         bag.write(moving, *t, &ros1_transform(k as u32, *t, "vicon", "block", &in_vicon))?;
     }
-    for (k, (t, p)) in sim.log.object_pose.iter().enumerate() {
-        let mut b = Vec::new();
-        ros1_header(&mut b, k as u32, *t, "vicon");
-        ros1_pose7(&mut b, &world_to_vicon.inverse().compose(p));
-        bag.write(object, *t, &b)?;
-    }
-    for (k, (t, p)) in sim.log.tip.iter().enumerate() {
-        let mut b = Vec::new();
-        ros1_header(&mut b, k as u32, *t, "world");
-        ros1_pose7(&mut b, p);
-        bag.write(tip, *t, &b)?;
-    }
+    write_object_and_tip(bag, &sim.log, (object, tip), |_, p| {
+        world_to_vicon.inverse().compose(p)
+    })?;
         Ok(())
     })
     .unwrap();
@@ -462,19 +453,9 @@ fn a_moving_frame_on_tf_is_interpolated_at_each_pose() {
             k += 1;
             t += 0.02;
         }
-        for (k, (t, p)) in sim.log.object_pose.iter().enumerate() {
-            let in_vicon = cart(*t).compose(&cart_to_vicon).inverse().compose(p);
-            let mut b = Vec::new();
-            ros1_header(&mut b, k as u32, *t, "vicon");
-            ros1_pose7(&mut b, &in_vicon);
-            bag.write(object, *t, &b)?;
-        }
-        for (k, (t, p)) in sim.log.tip.iter().enumerate() {
-            let mut b = Vec::new();
-            ros1_header(&mut b, k as u32, *t, "world");
-            ros1_pose7(&mut b, p);
-            bag.write(tip, *t, &b)?;
-        }
+        write_object_and_tip(bag, &sim.log, (object, tip), |t, p| {
+            cart(t).compose(&cart_to_vicon).inverse().compose(p)
+        })?;
         Ok(())
     })
     .unwrap();
@@ -524,6 +505,35 @@ fn ros1_header(b: &mut Vec<u8>, seq: u32, t: f64, frame: &str) {
 fn ros1_pose7(b: &mut Vec<u8>, p: &Pose2) {
     let (s, c) = (0.5 * p.theta).sin_cos();
     f64s(b, &[p.x, p.y, 0.0, 0.0, 0.0, s, c]);
+}
+
+/// A ROS 1 `geometry_msgs/PoseStamped`.
+fn ros1_pose_stamped(seq: u32, t: f64, frame: &str, p: &Pose2) -> Vec<u8> {
+    let mut b = Vec::new();
+    ros1_header(&mut b, seq, t, frame);
+    ros1_pose7(&mut b, p);
+    b
+}
+
+/// The log's object poses as motion capture publishes them (in the `vicon` frame, by
+/// `to_vicon(t, pose)`) and its tip poses (in `world`), on the `(object, tip)` connections.
+fn write_object_and_tip<W: std::io::Write + std::io::Seek>(
+    bag: &mut touchtrack_ros::bag::BagWriter<W>,
+    log: &touchtrack_data::PushLog,
+    (object, tip): (u32, u32),
+    to_vicon: impl Fn(f64, &Pose2) -> Pose2,
+) -> std::io::Result<()> {
+    for (k, (t, p)) in log.object_pose.iter().enumerate() {
+        bag.write(
+            object,
+            *t,
+            &ros1_pose_stamped(k as u32, *t, "vicon", &to_vicon(*t, p)),
+        )?;
+    }
+    for (k, (t, p)) in log.tip.iter().enumerate() {
+        bag.write(tip, *t, &ros1_pose_stamped(k as u32, *t, "world", p))?;
+    }
+    Ok(())
 }
 
 /// A ROS 1 `TFMessage` of one transform, `parent → child` at `t`.

@@ -16,7 +16,7 @@ pub const TRACKING_GRID: [f64; 9] = [0.2, 0.3, 0.4, 0.5, 0.65, 0.8, 1.0, 1.5, ST
 
 /// The fit's loss over recordings' translation errors (m): their mean log (in mm, +0.1 so a
 /// perfect track does not dominate).
-pub fn mean_log_error(errors: &[f64]) -> f64 {
+fn mean_log_error(errors: &[f64]) -> f64 {
     errors.iter().map(|x| (x * 1e3 + 0.1).ln()).sum::<f64>() / errors.len().max(1) as f64
 }
 

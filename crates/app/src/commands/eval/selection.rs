@@ -151,14 +151,11 @@ pub(crate) fn friction_by_shape(
     let ds = opts.dataset.open(&opts.data, true)?;
     let mut out = BTreeMap::new();
     for kind in shapes {
-        let of = |split| -> Vec<&Recording> {
-            ds.recordings
-                .iter()
-                .filter(|r| r.split == split && r.shape.kind() == kind)
-                .collect()
-        };
-        use touchtrack_data::Split as S;
-        let train = of(S::Train);
+        let train: Vec<&Recording> = ds
+            .recordings
+            .iter()
+            .filter(|r| r.split == touchtrack_data::Split::Train && r.shape.kind() == kind)
+            .collect();
         let mu = pick_tracking_friction(&errors_at(&train, &TRACKING_GRID)?).unwrap_or_else(|| {
             eprintln!(
                 "warning: the train split has no pushes of the {} that tell μ (none, or none that slid): μ = {DEFAULT_GEL_FRICTION}",
