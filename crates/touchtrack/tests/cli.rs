@@ -1,12 +1,10 @@
 //! End-to-end tests of the `touchtrack` binary on small files it is given or makes.
 
-use std::path::PathBuf;
-
 mod common;
 
 use common::{bin, copy_tree, read_tree};
 
-fn temp_dir(name: &str) -> PathBuf {
+fn temp_dir(name: &str) -> common::TestDir {
     common::temp_dir("cli", name)
 }
 

@@ -2,14 +2,14 @@
 //! against the binary. Each now gives a clear error (exit 1, no panic) or the documented safe
 //! behaviour, and no existing file is lost.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Output};
 
 mod common;
 
 use common::{bin, copy_tree, fails, read_tree as tree, s};
 
-fn temp_dir(name: &str) -> PathBuf {
+fn temp_dir(name: &str) -> common::TestDir {
     common::temp_dir("safe", name)
 }
 

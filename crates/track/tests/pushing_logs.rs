@@ -10,12 +10,28 @@ use touchtrack_track::pushlog::{summarise, track_log, LogMethod, LogRun, LogTrac
 
 const PROBE: f64 = 0.00475;
 
-/// A fresh folder for one test.
-fn temp_dir(group: &str, name: &str) -> PathBuf {
+/// A fresh folder for one test, removed when it ends (passing or not).
+fn temp_dir(group: &str, name: &str) -> TestDir {
     let d = std::env::temp_dir().join(format!("touchtrack-{group}-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();
-    d
+    TestDir(d)
+}
+
+/// A test's folder: a path that removes itself on drop.
+struct TestDir(PathBuf);
+
+impl std::ops::Deref for TestDir {
+    type Target = PathBuf;
+    fn deref(&self) -> &PathBuf {
+        &self.0
+    }
+}
+
+impl Drop for TestDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
 }
 
 fn square_block() -> ObjectOutline {

@@ -11,12 +11,35 @@ pub fn bin() -> Command {
     Command::new(env!("CARGO_BIN_EXE_touchtrack"))
 }
 
-/// A fresh folder for one test (`group` names the test file).
-pub fn temp_dir(group: &str, name: &str) -> PathBuf {
+/// A fresh folder for one test (`group` names the test file), removed when the test ends
+/// (passing or not: a failed test's folder goes too, so runs leave nothing behind).
+pub fn temp_dir(group: &str, name: &str) -> TestDir {
     let d = std::env::temp_dir().join(format!("touchtrack-{group}-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();
-    d
+    TestDir(d)
+}
+
+/// A test's folder: a path that removes itself on drop.
+pub struct TestDir(PathBuf);
+
+impl std::ops::Deref for TestDir {
+    type Target = PathBuf;
+    fn deref(&self) -> &PathBuf {
+        &self.0
+    }
+}
+
+impl AsRef<Path> for TestDir {
+    fn as_ref(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl Drop for TestDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
 }
 
 /// Every file under `dir` (relative path → bytes).
