@@ -226,6 +226,20 @@ fn demo_runs_the_whole_pipeline_and_is_deterministic() {
             assert!((0.0..=1.0).contains(&right), "{shape}: {c}");
         }
     }
+    // A σ scale the model's own σ would ignore is refused, not dropped silently.
+    let scaled = bin()
+        .args(["track", "--mode", "learnt", "--sigma-scale", "3", "--data"])
+        .arg(d.join("a/data"))
+        .arg("--model")
+        .arg(d.join("a/models/learnt"))
+        .arg("--out")
+        .arg(d.join("scaled"))
+        .output()
+        .unwrap();
+    let e = String::from_utf8_lossy(&scaled.stderr);
+    assert_eq!(scaled.status.code(), Some(1), "{e}");
+    assert!(e.contains("--tactile-sigma model"), "{e}");
+    assert!(!d.join("scaled").exists());
     let b = run(&d.join("b"));
     assert!(b.status.success(), "{}", String::from_utf8_lossy(&b.stderr));
     // Same seed, same results (timings and paths aside).

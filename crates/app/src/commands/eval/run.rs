@@ -138,6 +138,15 @@ pub fn prepare(opts: &RunOptions, modes: &[Mode]) -> Result<Prepared> {
         SigmaChoice::Auto | SigmaChoice::Model => TactileSigma::Model(opts.sigma_scale),
         SigmaChoice::Paper => TactileSigma::Paper,
     };
+    anyhow::ensure!(
+        !matches!(sigma, TactileSigma::Learned { .. })
+            || opts.sigma_scale == touchtrack_track::DEFAULT_SIGMA_SCALE,
+        "--sigma-scale {} scales the per-class σ of `--tactile-sigma model`, but this model \
+         reports its own σ per pair (its uncertainty head, `--tactile-sigma auto` / `learned`): \
+         pass `--tactile-sigma model` to use the scale, or scale the learnt σ with the tactile \
+         temperature of a fitted θ (`--params`)",
+        opts.sigma_scale
+    );
     Ok(Prepared {
         model,
         selection,
