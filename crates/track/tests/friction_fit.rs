@@ -41,17 +41,18 @@ fn fit_at(mu: f64, dir: &std::path::Path) -> f64 {
 
 #[test]
 fn the_tracking_fit_follows_the_friction_the_pushes_slid_at() {
-    let dir = std::env::temp_dir().join(format!("touchtrack-friction-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    let dir = tempfile::Builder::new()
+        .prefix("touchtrack-friction-")
+        .tempdir()
+        .unwrap();
     // The factor's contact is at the sensor's reference point, not where the gel really
     // touches, so the fit is an effective μ (pushes at 0.3 fit as 1.5): low for slippery
     // pushes, high for grippy ones.
-    let (slippery, grippy) = (fit_at(0.1, &dir), fit_at(1.0, &dir));
+    let (slippery, grippy) = (fit_at(0.1, dir.path()), fit_at(1.0, dir.path()));
     assert!(slippery <= 0.3, "μ 0.1 fitted as {slippery}");
     assert!(grippy >= 0.8, "μ 1.0 fitted as {grippy}");
     assert_eq!(pick_tracking_friction(&[]), None);
     // Pushes that never slid tell no μ apart.
     let alike = vec![vec![0.002, 0.003]; TRACKING_GRID.len()];
     assert_eq!(pick_tracking_friction(&alike), None);
-    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -2,7 +2,6 @@
 //! and as our push log, read back and tracked against their motion capture; the filtered force
 //! contact detector at a real F/T sensor's noise.
 
-use std::path::PathBuf;
 use touchtrack_data::{read_push_log, write_push_log, PushLogFormat};
 use touchtrack_geometry::{ObjectOutline, OutlineBase, Polygon, Vector2};
 use touchtrack_sim::{simulate_push, PushSpec};
@@ -11,27 +10,11 @@ use touchtrack_track::pushlog::{summarise, track_log, LogMethod, LogRun, LogTrac
 const PROBE: f64 = 0.00475;
 
 /// A fresh folder for one test, removed when it ends (passing or not).
-fn temp_dir(group: &str, name: &str) -> TestDir {
-    let d = std::env::temp_dir().join(format!("touchtrack-{group}-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    TestDir(d)
-}
-
-/// A test's folder: a path that removes itself on drop.
-struct TestDir(PathBuf);
-
-impl std::ops::Deref for TestDir {
-    type Target = PathBuf;
-    fn deref(&self) -> &PathBuf {
-        &self.0
-    }
-}
-
-impl Drop for TestDir {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
+fn temp_dir(group: &str, name: &str) -> tempfile::TempDir {
+    tempfile::Builder::new()
+        .prefix(&format!("touchtrack-{group}-{name}-"))
+        .tempdir()
+        .unwrap()
 }
 
 fn square_block() -> ObjectOutline {
@@ -53,7 +36,7 @@ fn round_trip(level: f64, seeds: std::ops::Range<u64>, name: &str) -> (Vec<LogRu
             (PushLogFormat::MitPush, &mut mit),
             (PushLogFormat::PushLog, &mut ours),
         ] {
-            let path = dir.join(format!("{}-{seed}.json", format.name()));
+            let path = dir.path().join(format!("{}-{seed}.json", format.name()));
             write_push_log(&path, &sim.log, format).unwrap();
             let log = read_push_log(&path).unwrap();
             assert_eq!(log.format, format);

@@ -14,31 +14,30 @@ pub fn bin() -> Command {
 /// A fresh folder for one test (`group` names the test file), removed when the test ends
 /// (passing or not: a failed test's folder goes too, so runs leave nothing behind).
 pub fn temp_dir(group: &str, name: &str) -> TestDir {
-    let d = std::env::temp_dir().join(format!("touchtrack-{group}-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    TestDir(d)
+    let dir = tempfile::Builder::new()
+        .prefix(&format!("touchtrack-{group}-{name}-"))
+        .tempdir()
+        .unwrap();
+    let path = dir.path().to_path_buf();
+    TestDir { _dir: dir, path }
 }
 
-/// A test's folder: a path that removes itself on drop.
-pub struct TestDir(PathBuf);
+/// A test's folder: a [`tempfile::TempDir`] (removed on drop) that reads as its path.
+pub struct TestDir {
+    _dir: tempfile::TempDir,
+    path: PathBuf,
+}
 
 impl std::ops::Deref for TestDir {
     type Target = PathBuf;
     fn deref(&self) -> &PathBuf {
-        &self.0
+        &self.path
     }
 }
 
 impl AsRef<Path> for TestDir {
     fn as_ref(&self) -> &Path {
-        &self.0
-    }
-}
-
-impl Drop for TestDir {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
+        &self.path
     }
 }
 
