@@ -59,6 +59,11 @@ impl Factor for ConditionedFactor {
         true
     }
 
+    /// The inner factor's: the same measurement, with the same rows.
+    fn label(&self) -> &'static str {
+        self.inner.label()
+    }
+
     fn evaluate(
         &self,
         vars: &[&Variable],

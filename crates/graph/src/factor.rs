@@ -33,6 +33,13 @@ pub trait Factor: Send + Sync + std::fmt::Debug {
     fn dim(&self) -> usize {
         self.noise().dim()
     }
+
+    /// What kind of measurement this is (`"prior"`, `"between"`, …), for code that treats
+    /// groups of factors alike — e.g. learning one noise scale per kind
+    /// ([`crate::noise_scale_sensitivity`]). Empty when the factor does not say.
+    fn label(&self) -> &'static str {
+        ""
+    }
 }
 
 /// Collects the variables of `factor` from `values`.

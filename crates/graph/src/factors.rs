@@ -48,6 +48,11 @@ impl Factor for PriorFactor {
     fn keys(&self) -> &[Key] {
         &self.keys
     }
+
+    fn label(&self) -> &'static str {
+        "prior"
+    }
+
     fn noise(&self) -> &NoiseModel {
         &self.noise
     }
@@ -116,6 +121,11 @@ impl Factor for BetweenFactor {
     fn keys(&self) -> &[Key] {
         &self.keys
     }
+
+    fn label(&self) -> &'static str {
+        "between"
+    }
+
     fn noise(&self) -> &NoiseModel {
         &self.noise
     }
@@ -184,6 +194,11 @@ impl Factor for VectorBetweenFactor {
     fn keys(&self) -> &[Key] {
         &self.keys
     }
+
+    fn label(&self) -> &'static str {
+        "vector-between"
+    }
+
     fn noise(&self) -> &NoiseModel {
         &self.noise
     }

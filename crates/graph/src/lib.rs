@@ -10,7 +10,9 @@
 //! fluid relinearisation and partial state updates, iSAM2-class, whose estimate is kept current
 //! where the solution changed so no update costs O(graph)), variables dropped by
 //! marginalisation ([`LinearContainerFactor`]) or conditioning ([`ConditionedFactor`]), and the
-//! [`FixedLagSmoother`] on top of it; and reading / writing g2o pose graphs ([`g2o`]). The block-Hessian assembly, the
+//! [`FixedLagSmoother`] on top of it; the derivative of a loss of a minimiser with respect to
+//! the factors' noise scales by implicit differentiation ([`noise_scale_sensitivity`]); and
+//! reading / writing g2o pose graphs ([`g2o`]). The block-Hessian assembly, the
 //! optimiser loops and the whole Bayes tree (no crate has an incremental solver) are written
 //! here, on `faer`'s sparse Cholesky, AMD ordering and dense kernels.
 //!
@@ -49,6 +51,7 @@ mod noise;
 pub mod numerical;
 mod optimizer;
 pub mod replay;
+mod sensitivity;
 mod sparse;
 #[cfg(feature = "synthetic")]
 pub mod synthetic;
@@ -68,6 +71,7 @@ pub use optimizer::{
     GaussNewton, GaussNewtonParams, IterationInfo, LevenbergMarquardt, LevenbergMarquardtParams,
     OptimizationResult, Optimizer,
 };
+pub use sensitivity::noise_scale_sensitivity;
 pub use values::{Values, Variable};
 
 /// Dynamic matrix type used for Jacobian blocks.

@@ -127,6 +127,48 @@ fn fit_on_a_gel_dataset_writes_theta_that_eval_takes_and_refuses_on_its_own_data
         "{}",
         sliding["method"]
     );
+    // The σ's by their implicit gradient: a θ as valid, reproducible, and said so.
+    let implicit = |out: &str| {
+        ok(&[
+            "fit",
+            "--data",
+            &data,
+            "--method",
+            "implicit",
+            "--max-rounds",
+            "1",
+            "--json",
+            "--out",
+            out,
+        ])
+    };
+    let first = implicit(&s(&dir.join("implicit.json")));
+    assert!(
+        first["method"]
+            .as_str()
+            .unwrap()
+            .contains("implicit differentiation"),
+        "{}",
+        first["method"]
+    );
+    let theta = params_of(&first);
+    assert!(theta.iter().all(|v| v.is_finite() && *v > 0.0), "{theta:?}");
+    let second = implicit(&s(&dir.join("implicit-again.json")));
+    assert_eq!(params_of(&second), theta);
+    fails(
+        &[
+            "fit",
+            "--data",
+            &data,
+            "--method",
+            "implicit",
+            "--objective",
+            "nll",
+            "--out",
+            &s(&dir.join("nll.json")),
+        ],
+        "--method implicit differentiates the log-rmse objective",
+    );
     // A file that is not θ is refused by name.
     let bad = dir.join("bad.json");
     std::fs::write(&bad, r#"{"format": "something-else"}"#).unwrap();

@@ -322,6 +322,19 @@ pub fn run_sequence(
     tactile_sigma: TactileSigma,
     configure: &dyn Fn(&mut TrackerConfig, &Recording),
 ) -> Result<SequenceRun, TrackError> {
+    run_sequence_tracker(seq, perceived, mode, model, tactile_sigma, configure).map(|(run, _)| run)
+}
+
+/// [`run_sequence`], and the tracker as it stands after the last step (its graph, for what
+/// is computed from the whole run: `params::log_rmse_sensitivity`).
+pub fn run_sequence_tracker(
+    seq: &Recording,
+    perceived: &Perceived,
+    mode: Mode,
+    model: Option<&Arc<TactileModel>>,
+    tactile_sigma: TactileSigma,
+    configure: &dyn Fn(&mut TrackerConfig, &Recording),
+) -> Result<(SequenceRun, Tracker), TrackError> {
     // 1. Perception must cover the recording.
     let n = seq.len();
     if n == 0 || perceived.contact.len() != n || perceived.classes.len() != n {
@@ -375,7 +388,7 @@ pub fn run_sequence(
     // 4. The smoothed trajectory's marginals, standardised against the truth.
     out.tactile_factors = counting.count;
     out.score_smoothed(tracker.smoothed_covariances());
-    Ok(out)
+    Ok((out, tracker))
 }
 
 /// The tactile measurements of `mode`: none, the truth's, the mean training target's, or the

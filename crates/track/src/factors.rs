@@ -5,6 +5,20 @@ use std::sync::Arc;
 use touchtrack_geometry::{wrap_angle, Matrix2, Pose2, SdfGrid, Shape, Vector2};
 use touchtrack_graph::{Factor, GraphError, Key, Matrix, NoiseModel, Variable};
 
+/// The [`Factor::label`]s of the tracker's factors (what `fit` groups noise scales by).
+pub mod labels {
+    /// [`super::TactileRelativeFactor`].
+    pub const TACTILE: &str = "tactile";
+    /// [`super::QuasiStaticFactor`].
+    pub const QUASI_STATIC: &str = "quasi-static";
+    /// [`super::SdfFactor`].
+    pub const SDF: &str = "sdf";
+    /// [`crate::probe::ProbePushFactor`] (the probe's and the sliding gel's pushing factor).
+    pub const PUSHING: &str = "pushing";
+    /// [`crate::probe::ContactForceFactor`].
+    pub const CONTACT_FORCE: &str = "contact-force";
+}
+
 /// Key of the object pose at step `t`.
 pub fn object_key(t: usize) -> Key {
     Key::symbol('o', t as u64)
@@ -186,6 +200,10 @@ impl TactileRelativeFactor {
 }
 
 impl Factor for TactileRelativeFactor {
+    fn label(&self) -> &'static str {
+        labels::TACTILE
+    }
+
     fn keys(&self) -> &[Key] {
         &self.keys
     }
@@ -351,6 +369,10 @@ impl QuasiStaticFactor {
 }
 
 impl Factor for QuasiStaticFactor {
+    fn label(&self) -> &'static str {
+        labels::QUASI_STATIC
+    }
+
     fn keys(&self) -> &[Key] {
         &self.keys
     }
@@ -437,6 +459,10 @@ impl SdfFactor {
 }
 
 impl Factor for SdfFactor {
+    fn label(&self) -> &'static str {
+        labels::SDF
+    }
+
     fn keys(&self) -> &[Key] {
         &self.keys
     }

@@ -1,21 +1,34 @@
 //! Fitting the tracker's weights θ ([`TrackerParams`]) on recordings with ground truth.
 //!
-//! θ is searched in log space (so every σ and physical constant stays positive) by a
-//! compass (pattern) search with the tracker — iSAM2 and all its gates — in the loop: each
-//! trial tracks the fit recordings and scores the smoothed trajectories against the truth;
-//! after each round θ is scored on the validation recordings, which alone select the result
-//! and stop the search. The loss is not differentiable in θ (the measurement gate, the
-//! tactile consistency check, robust kernels and relinearisation all make discrete
-//! decisions), which is why the search uses no gradient: with 5–8 parameters it costs a few
-//! dozen tracking passes.
+//! θ is searched in log space (so every σ and physical constant stays positive). Two methods:
+//!
+//! - [`pattern_search`]: a compass search with the tracker — iSAM2 and all its gates — in the
+//!   loop: each trial tracks the fit recordings and scores the smoothed trajectories against
+//!   the truth. It needs no gradient, which the tracked loss does not have (the measurement
+//!   gate, the tactile consistency check, robust kernels and relinearisation all make
+//!   discrete decisions); with 5–8 parameters it costs a few dozen tracking passes.
+//! - [`gradient_descent`] on the noise σ's ([`NOISE_PARAMS`]) with the derivative from
+//!   [`log_rmse_sensitivity`]: implicit differentiation of the converged graph of each run
+//!   (`touchtrack_graph::noise_scale_sensitivity`), one tracking pass per step for every σ
+//!   at once. Physical constants (c², μ) change the residuals themselves and stay with the
+//!   search.
+//!
+//! Either way, after each round θ is scored on the validation recordings, which alone select
+//! the result and stop the search.
 
 #[cfg(feature = "learnt")]
 use crate::eval::SequenceRun;
+use crate::factors::{labels, object_key};
 use crate::pushlog::{LogMethod, LogRun};
-use crate::TrackerConfig;
+use crate::{Tracker, TrackerConfig};
 use serde::{Deserialize, Serialize};
+use std::collections::HashMap;
 use touchtrack_data::tracker_params::FitRound;
 use touchtrack_data::{Param, TrackerParams};
+use touchtrack_geometry::{wrap_angle, Pose2};
+use touchtrack_graph::{
+    Factor, GraphError, LevenbergMarquardt, LevenbergMarquardtParams, Optimizer,
+};
 
 /// Applies θ to a tracker configuration (multiplying its defaults).
 pub fn apply(params: &TrackerParams, config: &mut TrackerConfig) {
@@ -226,6 +239,182 @@ pub fn pattern_search<E>(
     Ok(out)
 }
 
+/// The multipliers of θ that are noise σ's, in the order of [`NoiseSensitivity::gradient`]:
+/// what [`gradient_descent`] fits.
+pub const NOISE_PARAMS: [Param; 6] = [
+    Param::QuasiStaticX,
+    Param::QuasiStaticY,
+    Param::QuasiStaticTheta,
+    Param::Sdf,
+    Param::ForceDirection,
+    Param::Tactile,
+];
+
+/// Which of [`NOISE_PARAMS`] scales a factor's residual row (as [`apply`] does).
+fn noise_group(factor: &dyn Factor, row: usize) -> Option<usize> {
+    match factor.label() {
+        labels::QUASI_STATIC | labels::PUSHING => (row < 3).then_some(row),
+        labels::SDF => Some(3),
+        labels::CONTACT_FORCE => Some(4),
+        labels::TACTILE => Some(5),
+        _ => None,
+    }
+}
+
+/// A run's loss and its derivative with respect to the noise multipliers.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct NoiseSensitivity {
+    /// ln(translation RMSE in mm + rotation RMSE in degrees) of the converged trajectory.
+    pub loss: f64,
+    /// `d loss / d ln θ_p` for each of [`NOISE_PARAMS`].
+    pub gradient: [f64; 6],
+}
+
+/// The log-RMSE loss ([`FitObjective::LogRmse`]) of `tracker`'s trajectory against `truth`,
+/// converged by Levenberg–Marquardt on every factor it holds, and the loss's derivative with
+/// respect to ln of each noise multiplier by implicit differentiation of that minimum.
+/// Steps the fixed lag dropped count in the loss at their frozen poses and have no
+/// derivative.
+pub fn log_rmse_sensitivity(
+    tracker: &Tracker,
+    truth: &[Pose2],
+) -> Result<NoiseSensitivity, GraphError> {
+    let solver = tracker.solver();
+    let graph = solver.factor_graph();
+    // Converged well past the tracker's tolerance: the derivative holds at a minimum only.
+    let converge = LevenbergMarquardtParams {
+        relative_tolerance: 1e-10,
+        absolute_tolerance: 1e-12,
+        ..Default::default()
+    };
+    let minimum = LevenbergMarquardt::new(converge)
+        .optimize(&graph, &solver.calculate_estimate())?
+        .values;
+    // 1. The loss over every step, the held ones at the minimum.
+    let steps = tracker.steps().min(truth.len());
+    let mut held = HashMap::new();
+    let (mut trans, mut rot) = (0.0, 0.0);
+    for (k, p) in truth.iter().enumerate().take(steps) {
+        let e = match minimum.pose2(object_key(k)) {
+            Some(e) => {
+                held.insert(object_key(k), k);
+                e
+            }
+            None => tracker.object_estimate(k).unwrap_or(Pose2::identity()),
+        };
+        trans += (e.x - p.x).powi(2) + (e.y - p.y).powi(2);
+        rot += wrap_angle(e.theta - p.theta).powi(2);
+    }
+    let n = steps.max(1) as f64;
+    let (t_rms, r_rms) = ((trans / n).sqrt(), (rot / n).sqrt());
+    let total = t_rms * 1e3 + r_rms.to_degrees();
+    let loss = total.max(RMSE_FLOOR).ln();
+    if total <= RMSE_FLOOR {
+        return Ok(NoiseSensitivity {
+            loss,
+            gradient: [0.0; 6],
+        });
+    }
+    // 2. ∂loss/∂δ of each held pose (right perturbation: the position moves by R δ).
+    let per_m = if t_rms > 0.0 {
+        1e3 / (n * t_rms * total)
+    } else {
+        0.0
+    };
+    let per_rad = if r_rms > 0.0 {
+        1f64.to_degrees() / (n * r_rms * total)
+    } else {
+        0.0
+    };
+    let loss_gradient = |key, v: &touchtrack_graph::Variable| {
+        let k = *held.get(&key)?;
+        let (e, p) = (v.as_pose2()?, truth[k]);
+        let (gx, gy) = ((e.x - p.x) * per_m, (e.y - p.y) * per_m);
+        let (c, s) = (e.theta.cos(), e.theta.sin());
+        let gt = wrap_angle(e.theta - p.theta) * per_rad;
+        Some(vec![c * gx + s * gy, -s * gx + c * gy, gt])
+    };
+    // 3. Through the minimum to every noise scale.
+    let d = touchtrack_graph::noise_scale_sensitivity(
+        graph.factors(),
+        &minimum,
+        NOISE_PARAMS.len(),
+        &noise_group,
+        &loss_gradient,
+    )?;
+    let mut gradient = [0.0; 6];
+    gradient.copy_from_slice(&d);
+    Ok(NoiseSensitivity { loss, gradient })
+}
+
+/// Normalised gradient descent in ln θ over `active` (a subset of [`NOISE_PARAMS`]) from
+/// `start`: each round steps every active multiplier by `−step · g / max|g|` and keeps the
+/// step if `fit` says the loss fell, else halves the step (down to `min_step`). After a round
+/// that moved θ, `validation_loss` scores it; the best validation θ is returned, and
+/// `patience` rounds without a better one stop the descent. `fit` returns the loss and
+/// `d loss / d ln θ_p` for each of [`NOISE_PARAMS`].
+pub fn gradient_descent<E>(
+    start: &TrackerParams,
+    active: &[Param],
+    settings: &SearchSettings,
+    fit: &mut dyn FnMut(&TrackerParams) -> Result<NoiseSensitivity, E>,
+    validation_loss: &mut dyn FnMut(&TrackerParams) -> Result<f64, E>,
+) -> Result<SearchOutcome, E> {
+    let mut theta = start.clone();
+    let mut at = fit(&theta)?;
+    let start_validation = validation_loss(&theta)?;
+    let mut out = SearchOutcome {
+        best: theta.clone(),
+        validation_loss: start_validation,
+        start_validation_loss: start_validation,
+        rounds: Vec::new(),
+        evaluations: 1,
+    };
+    let slot = |p: Param| NOISE_PARAMS.iter().position(|q| *q == p);
+    let mut step = settings.initial_step;
+    let mut stalled = 0;
+    for _ in 0..settings.max_rounds * 2 {
+        let g: Vec<(Param, f64)> = active
+            .iter()
+            .filter_map(|&p| slot(p).map(|i| (p, at.gradient[i])))
+            .collect();
+        let largest = g.iter().map(|(_, d)| d.abs()).fold(0.0, f64::max);
+        if !(largest > 0.0 && largest.is_finite()) || step < settings.min_step {
+            break;
+        }
+        let mut trial = theta.clone();
+        for (p, d) in &g {
+            let v = trial.get_mut(*p);
+            *v = (*v * (-step * d / largest).exp()).clamp(settings.bounds.0, settings.bounds.1);
+        }
+        let next = fit(&trial)?;
+        out.evaluations += 1;
+        if !(next.loss < at.loss - 1e-9 * at.loss.abs().max(1.0)) {
+            step /= 2.0;
+            continue;
+        }
+        (theta, at) = (trial, next);
+        let v = validation_loss(&theta)?;
+        out.rounds.push(FitRound {
+            shape: None,
+            params: theta.clone(),
+            fit_loss: at.loss,
+            validation_loss: v,
+        });
+        if v < out.validation_loss {
+            out.best = theta.clone();
+            out.validation_loss = v;
+            stalled = 0;
+        } else {
+            stalled += 1;
+            if stalled >= settings.patience {
+                break;
+            }
+        }
+    }
+    Ok(out)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -281,6 +470,116 @@ mod tests {
         .unwrap();
         assert_eq!(out.best, TrackerParams::default());
         assert!(out.rounds.is_empty());
+    }
+
+    /// An off-centre push of a 10 cm square (it turns), with a constant tactile rotation.
+    fn tracked_square(theta: &TrackerParams, truth: Option<&[Pose2]>) -> (Vec<Pose2>, Tracker) {
+        use crate::factors::TactileMeasurement;
+        use crate::tracker::{ConstTactile, TrackerFrame};
+        let square = touchtrack_geometry::Shape::Rect {
+            width: 0.1,
+            height: 0.1,
+        };
+        let mut config = TrackerConfig::new(square.limit_surface_ratio());
+        config.sigmas.tactile = [1.0, 1.0, 0.02];
+        apply(theta, &mut config);
+        let mut tracker =
+            Tracker::new(config, std::sync::Arc::new(square), Pose2::identity()).unwrap();
+        let mut tactile = ConstTactile(TactileMeasurement::Rotation(0.004));
+        for t in 0..60 {
+            let x = -0.06 + 0.001 * t as f64;
+            let frame = TrackerFrame {
+                sensor: Pose2::new(x, 0.02, 0.0),
+                contact: x >= -0.05,
+                time: t as f64 / 30.0,
+                new_episode: false,
+            };
+            tracker.step(&frame, &mut tactile).unwrap();
+        }
+        let estimate = truth.map_or_else(|| tracker.trajectory(), |t| t.to_vec());
+        (estimate, tracker)
+    }
+
+    /// The implicit derivative of the converged loss against central differences of it, for
+    /// every noise multiplier the run has factors of.
+    #[test]
+    fn the_noise_sensitivity_matches_central_differences() {
+        // The "truth": the same push tracked under another limit surface and rotation σ.
+        let other = TrackerParams {
+            limit_surface: 2.0,
+            quasi_static: [1.0, 1.0, 0.3],
+            ..Default::default()
+        };
+        let (truth, _) = tracked_square(&other, None);
+        let base = TrackerParams::default();
+        let (_, tracker) = tracked_square(&base, Some(&truth));
+        let s = log_rmse_sensitivity(&tracker, &truth).unwrap();
+        let h = 0.05;
+        for (i, p) in NOISE_PARAMS.iter().enumerate() {
+            let at = |u: f64| {
+                let mut theta = base.clone();
+                *theta.get_mut(*p) *= u.exp();
+                let (_, t) = tracked_square(&theta, Some(&truth));
+                log_rmse_sensitivity(&t, &truth).unwrap().loss
+            };
+            let numeric = (at(h) - at(-h)) / (2.0 * h);
+            let implicit = s.gradient[i];
+            if *p == Param::ForceDirection {
+                assert_eq!(implicit, 0.0, "no contact-force factor on the gel");
+                continue;
+            }
+            assert!(
+                numeric.abs() > 1e-4,
+                "{p:?}: the loss must depend on it ({numeric})"
+            );
+            assert!(
+                (implicit - numeric).abs() <= 0.1 * numeric.abs(),
+                "{p:?}: implicit {implicit} vs numeric {numeric}"
+            );
+        }
+    }
+
+    /// A loss with its minimum at known multipliers and its exact log-space gradient: the
+    /// descent walks to it, and untouched multipliers stay.
+    #[test]
+    fn gradient_descent_finds_a_quadratic_minimum_in_log_space() {
+        let target = [2.0, 0.5];
+        let params = [Param::Sdf, Param::Tactile];
+        let sensitivity = |t: &TrackerParams| -> Result<NoiseSensitivity, ()> {
+            let mut gradient = [0.0; 6];
+            let mut loss = 0.0;
+            for (p, x) in params.iter().zip(target) {
+                let d = t.get(*p).ln() - f64::ln(x);
+                loss += d * d;
+                let i = NOISE_PARAMS.iter().position(|q| q == p).unwrap();
+                gradient[i] = 2.0 * d;
+            }
+            Ok(NoiseSensitivity { loss, gradient })
+        };
+        let validation = |t: &TrackerParams| sensitivity(t).map(|s| s.loss);
+        let settings = SearchSettings {
+            min_step: 1e-3,
+            max_rounds: 60,
+            patience: 60,
+            ..Default::default()
+        };
+        let out = gradient_descent(
+            &TrackerParams::default(),
+            &params,
+            &settings,
+            &mut { sensitivity },
+            &mut { validation },
+        )
+        .unwrap();
+        for (p, x) in params.iter().zip(target) {
+            assert!(
+                (out.best.get(*p) / x - 1.0).abs() < 0.05,
+                "{p:?} {}",
+                out.best.get(*p)
+            );
+        }
+        assert_eq!(out.best.quasi_static, [1.0; 3]);
+        assert!(out.validation_loss < out.start_validation_loss);
     }
 
     #[test]

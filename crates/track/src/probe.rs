@@ -5,6 +5,7 @@
 //! the cone slides along its edge). A radius of 0 is the gel pusher, whose contact point is
 //! the sensor's reference point. The motion cone is written here by hand (no crate has it).
 
+use crate::factors::labels;
 use crate::factors::SignedDistance;
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
@@ -290,6 +291,10 @@ impl ProbePushFactor {
 }
 
 impl Factor for ProbePushFactor {
+    fn label(&self) -> &'static str {
+        labels::PUSHING
+    }
+
     fn keys(&self) -> &[Key] {
         &self.keys
     }
@@ -403,6 +408,10 @@ impl ContactForceFactor {
 }
 
 impl Factor for ContactForceFactor {
+    fn label(&self) -> &'static str {
+        labels::CONTACT_FORCE
+    }
+
     fn keys(&self) -> &[Key] {
         &self.keys
     }

@@ -10,7 +10,7 @@ use crate::commands::eval::{
     ClassSourceName, EvalArgs, GelPhysics, RunOptions, SigmaChoice, Split, TactileFactor,
     DEFAULT_SIGMA_SCALE,
 };
-use crate::commands::fit::{FitArgs, ObjectiveChoice};
+use crate::commands::fit::{FitArgs, FitMethod, ObjectiveChoice};
 use crate::commands::import::ImportGelArgs;
 use crate::commands::pushlog::{
     ContactChoice, LimitSurfaceChoice, LogEstimatorFlags, ObjectFlags, PhysicsChoice, RobustChoice,
@@ -176,6 +176,7 @@ impl FitArgs {
             object: ObjectFlags::default(),
             estimator: LogEstimatorFlags::default(),
             objective: ObjectiveChoice::LogRmse,
+            method: FitMethod::Search,
             recalibrate_marginals: false,
             max_rounds: touchtrack_track::params::SearchSettings::default().max_rounds,
             out: out.into(),

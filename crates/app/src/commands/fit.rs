@@ -1,5 +1,7 @@
 //! `touchtrack fit`: learns the tracker's weights θ (`tracker.json`) on recordings with
-//! ground truth, by [`touchtrack_track::params::pattern_search`] with the tracker in the loop.
+//! ground truth, by [`touchtrack_track::params::pattern_search`] with the tracker in the loop,
+//! or (`--method implicit`, gel datasets) the noise σ's by
+//! [`touchtrack_track::params::gradient_descent`] on implicit derivatives.
 
 use crate::commands::eval::{prepare, GelPhysics, Prepared, RunOptions, Split};
 use crate::commands::progress_bar;
@@ -17,7 +19,8 @@ use touchtrack_data::tracker_params::{
 use touchtrack_data::{read_push_log, Param, PushLog, TrackerParams, TrackerParamsFile};
 use touchtrack_track::eval::{shape_name, Mode};
 use touchtrack_track::params::{
-    log_loss, pattern_search, sequence_loss, FitObjective, SearchOutcome, SearchSettings,
+    gradient_descent, log_loss, pattern_search, sequence_loss, FitObjective, NoiseSensitivity,
+    SearchOutcome, SearchSettings,
 };
 use touchtrack_track::pushlog::{track_log, LogTrackOptions};
 
@@ -54,6 +57,10 @@ pub struct FitArgs {
     /// What the search minimises.
     #[arg(long, value_enum, default_value = "log-rmse")]
     pub objective: ObjectiveChoice,
+    /// How the physics and geometry σ's of a gel fit are searched (c² and μ are searched
+    /// either way).
+    #[arg(long, value_enum, default_value = "search")]
+    pub method: FitMethod,
     /// Also rescale the reported marginals per component x, y, θ so that 68.3% of the
     /// validation errors fall within 1σ in each (off by default: with 8 validation
     /// sequences per shape it moved the test coverage further from 68.3%, not closer).
@@ -75,6 +82,17 @@ pub struct FitArgs {
     /// staging folder): the path the file names.
     #[arg(skip)]
     pub final_data: Option<PathBuf>,
+}
+
+/// `--method`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum FitMethod {
+    /// Compass search with the tracker in the loop (every parameter tried up and down).
+    Search,
+    /// Gradient descent on the σ's, the gradient by implicit differentiation of each
+    /// recording's converged graph (one tracking pass per step for all σ's; log-rmse only),
+    /// then the compass search on c² and μ.
+    Implicit,
 }
 
 /// `--objective`.
@@ -117,6 +135,14 @@ pub fn fit(args: &FitArgs) -> Result<TrackerParamsFile> {
     touchtrack_io::check_target(&args.out, overwrite)?;
     if args.estimator.params.is_some() {
         bail!("fit starts from the defaults: --params is for the trackers, not for fit");
+    }
+    if args.method == FitMethod::Implicit
+        && (args.data.is_none() || args.objective != ObjectiveChoice::LogRmse)
+    {
+        bail!(
+            "--method implicit differentiates the log-rmse objective of a gel fit (--data); \
+             push logs and --objective nll are fitted by --method search"
+        );
     }
     let start = Instant::now();
     let settings = SearchSettings {
@@ -201,6 +227,32 @@ fn gel_loss(
     mean(&losses)
 }
 
+/// The mean loss and gradient of the recordings' sensitivities (an infinite loss when one
+/// failed, so the descent does not step there; an error when none ran).
+fn mean_sensitivity(
+    runs: Vec<std::result::Result<NoiseSensitivity, String>>,
+) -> Result<NoiseSensitivity> {
+    if runs.is_empty() {
+        bail!("no recording to differentiate");
+    }
+    let n = runs.len() as f64;
+    let mut out = NoiseSensitivity {
+        loss: 0.0,
+        gradient: [0.0; 6],
+    };
+    for r in runs {
+        let Ok(s) = r else {
+            out.loss = f64::INFINITY;
+            continue;
+        };
+        out.loss += s.loss / n;
+        for (g, d) in out.gradient.iter_mut().zip(s.gradient) {
+            *g += d / n;
+        }
+    }
+    Ok(out)
+}
+
 fn mean(v: &[f64]) -> f64 {
     v.iter().sum::<f64>() / v.len().max(1) as f64
 }
@@ -243,13 +295,53 @@ fn fit_gel_shape(
             pb,
         ))
     };
-    let physics = pattern_search(
-        &TrackerParams::default(),
-        &active,
-        settings,
-        &mut |t| no_tactile(train, train_idx, t),
-        &mut |t| no_tactile(validation, val_idx, t),
-    )?;
+    let physics = match args.method {
+        FitMethod::Search => pattern_search(
+            &TrackerParams::default(),
+            &active,
+            settings,
+            &mut |t| no_tactile(train, train_idx, t),
+            &mut |t| no_tactile(validation, val_idx, t),
+        )?,
+        FitMethod::Implicit => {
+            // The σ's by their implicit gradient, then the physical constants by the search.
+            let sigmas = [
+                Param::QuasiStaticX,
+                Param::QuasiStaticY,
+                Param::QuasiStaticTheta,
+                Param::Sdf,
+            ];
+            let mut sensitivity = |t: &TrackerParams| {
+                pb.inc(1);
+                mean_sensitivity(train.sensitivities(Mode::NoTactile, t, train_idx))
+            };
+            let noise = gradient_descent(
+                &TrackerParams::default(),
+                &sigmas,
+                settings,
+                &mut sensitivity,
+                &mut |t| no_tactile(validation, val_idx, t),
+            )?;
+            let constants: Vec<Param> = active
+                .iter()
+                .copied()
+                .filter(|p| !sigmas.contains(p))
+                .collect();
+            let mut out = pattern_search(
+                &noise.best,
+                &constants,
+                settings,
+                &mut |t| no_tactile(train, train_idx, t),
+                &mut |t| no_tactile(validation, val_idx, t),
+            )?;
+            out.start_validation_loss = noise.start_validation_loss;
+            out.evaluations += noise.evaluations;
+            let mut rounds = noise.rounds;
+            rounds.append(&mut out.rounds);
+            out.rounds = rounds;
+            out
+        }
+    };
     let mut theta = physics.best.clone();
     let mut rounds = physics.rounds;
     // 2. The tactile temperature, cross-fitted on the halves of the validation split.
@@ -447,10 +539,17 @@ fn gel_method(
     if args.gel_physics == GelPhysics::Sliding {
         active.push_str(", friction μ");
     }
+    let how = match args.method {
+        FitMethod::Search => "",
+        FitMethod::Implicit => {
+            " (their σ's by normalised gradient descent, the gradient by implicit \
+             differentiation of each recording's converged graph; then c² and μ by the search)"
+        }
+    };
     let mut method = format!(
         "per shape, compass search in log space with the tracker in the loop; loss: {}. \
-         Physics and geometry ({active}) on the train split without tactile factors, selected \
-         on the validation split",
+         Physics and geometry ({active}) on the train split without tactile factors{how}, \
+         selected on the validation split",
         objective.describe()
     );
     if args.model.is_some() {

@@ -207,6 +207,18 @@ impl SparseSystem {
     /// Solves `(H + λ·D) δ = −g` where `D` is the identity (`diagonal_damping` false) or
     /// `diag(H)` clamped to `[1e-6, 1e32]` (true). `δ` is returned per variable index.
     pub fn solve(&mut self, lambda: f64, diagonal_damping: bool) -> Result<Vec<f64>, GraphError> {
+        let rhs = self.gradient.iter().map(|g| -g).collect();
+        self.solve_with(lambda, diagonal_damping, rhs)
+    }
+
+    /// Solves `(H + λ·D) x = rhs` (`D` as in [`SparseSystem::solve`]), `rhs` in the system's
+    /// scalar layout.
+    pub fn solve_with(
+        &mut self,
+        lambda: f64,
+        diagonal_damping: bool,
+        mut x: Vec<f64>,
+    ) -> Result<Vec<f64>, GraphError> {
         let mut a = self.hessian.clone();
         if lambda > 0.0 {
             for &p in &self.diag_pos {
@@ -249,7 +261,6 @@ impl SparseSystem {
                     key: self.keys[self.scalar_owner[index.min(self.n - 1)]],
                 }
             })?;
-        let mut x: Vec<f64> = self.gradient.iter().map(|g| -g).collect();
         let stack = MemStack::new(&mut self.mem);
         llt.solve_in_place_with_conj(
             Conj::No,
@@ -263,6 +274,28 @@ impl SparseSystem {
             });
         }
         Ok(x)
+    }
+
+    /// The variables' keys, in index order.
+    pub fn keys(&self) -> &[Key] {
+        &self.keys
+    }
+
+    /// Variable index → its first scalar in the system's layout, and its dimension.
+    pub fn scalar_range(&self, variable: usize) -> std::ops::Range<usize> {
+        self.offsets[variable]..self.offsets[variable] + self.dims[variable]
+    }
+
+    /// The scalar size of the system.
+    pub fn size(&self) -> usize {
+        self.n
+    }
+
+    /// Factor `f` as last linearised: its whitened residual, Jacobian blocks and variable
+    /// indices (in its key order).
+    pub fn whitened(&self, f: usize) -> (&[f64], &[Matrix], &[usize]) {
+        let w = &self.work[f];
+        (&w.residual, &w.jacobians, &self.factor_vars[f])
     }
 
     /// The decrease of the quadratic model `½‖r‖²` predicted for `delta`:

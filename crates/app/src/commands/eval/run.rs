@@ -12,7 +12,8 @@ use touchtrack_data::{TrackerParams, TrackerParamsFile};
 use touchtrack_geometry::ShapeKind;
 use touchtrack_learn::model::TactileModel;
 use touchtrack_track::eval::{
-    perceive, run_sequence, shape_name, ClassSource, Mode, SequenceRun, TactileSigma,
+    perceive, run_sequence, run_sequence_tracker, shape_name, ClassSource, Mode, SequenceRun,
+    TactileSigma,
 };
 use touchtrack_track::eval::{FrameFigures, FrameTimes};
 use touchtrack_track::tactile_calibration::calibration_by_shape;
@@ -188,6 +189,39 @@ impl Prepared {
                 pb.inc(1);
                 pb.set_message(format!("{} {}", seqs[i].id, m.name()));
                 (i, r)
+            })
+            .collect()
+    }
+
+    /// Tracks the recordings in `subset` in `mode` with θ and differentiates each run's
+    /// converged log-RMSE loss with respect to θ's noise multipliers
+    /// ([`touchtrack_track::params::log_rmse_sensitivity`]).
+    pub fn sensitivities(
+        &self,
+        mode: Mode,
+        params: &TrackerParams,
+        subset: &[usize],
+    ) -> Vec<std::result::Result<touchtrack_track::params::NoiseSensitivity, String>> {
+        let seqs = &self.selection.recordings;
+        let jobs: Vec<usize> = subset.iter().copied().filter(|&i| i < seqs.len()).collect();
+        jobs.par_iter()
+            .map(|&i| {
+                let configure = |c: &mut TrackerConfig, r: &Recording| {
+                    self.settings.configure(c, r, params);
+                    c.full_tactile = self.settings.tactile.full_for(mode);
+                };
+                let p = self.perceived[i].as_ref().map_err(Clone::clone)?;
+                let (run, tracker) = run_sequence_tracker(
+                    &seqs[i],
+                    p,
+                    mode,
+                    self.model.as_ref(),
+                    self.sigma,
+                    &configure,
+                )
+                .map_err(|e| format!("mode {}: {e}", mode.name()))?;
+                touchtrack_track::params::log_rmse_sensitivity(&tracker, &run.truth)
+                    .map_err(|e| format!("{}: sensitivity: {e}", seqs[i].id))
             })
             .collect()
     }
