@@ -389,7 +389,9 @@ pub fn gradient_descent<E>(
         }
         let next = fit(&trial)?;
         out.evaluations += 1;
-        if !(next.loss < at.loss - 1e-9 * at.loss.abs().max(1.0)) {
+        // A NaN loss is no improvement either.
+        let improved = next.loss < at.loss - 1e-9 * at.loss.abs().max(1.0);
+        if !improved {
             step /= 2.0;
             continue;
         }

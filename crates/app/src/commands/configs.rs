@@ -176,7 +176,7 @@ impl FitArgs {
             object: ObjectFlags::default(),
             estimator: LogEstimatorFlags::default(),
             objective: ObjectiveChoice::LogRmse,
-            method: FitMethod::Search,
+            method: FitMethod::Auto,
             recalibrate_marginals: false,
             max_rounds: touchtrack_track::params::SearchSettings::default().max_rounds,
             out: out.into(),

@@ -59,7 +59,7 @@ pub struct FitArgs {
     pub objective: ObjectiveChoice,
     /// How the physics and geometry σ's of a gel fit are searched (c² and μ are searched
     /// either way).
-    #[arg(long, value_enum, default_value = "search")]
+    #[arg(long, value_enum, default_value = "auto")]
     pub method: FitMethod,
     /// Also rescale the reported marginals per component x, y, θ so that 68.3% of the
     /// validation errors fall within 1σ in each (off by default: with 8 validation
@@ -87,12 +87,31 @@ pub struct FitArgs {
 /// `--method`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum FitMethod {
+    /// `implicit` for a gel dataset's log-rmse fit, `search` otherwise (push logs, nll): on
+    /// three 16-per-shape validation splits `implicit` ended lower on two and on the mean
+    /// (docs/guide.md, `touchtrack fit`).
+    Auto,
     /// Compass search with the tracker in the loop (every parameter tried up and down).
     Search,
     /// Gradient descent on the σ's, the gradient by implicit differentiation of each
-    /// recording's converged graph (one tracking pass per step for all σ's; log-rmse only),
-    /// then the compass search on c² and μ.
+    /// recording's converged graph (one tracking pass per step for all σ's; gel datasets and
+    /// log-rmse only), then the compass search on c² and μ.
     Implicit,
+}
+
+impl FitMethod {
+    /// The method `auto` stands for with these arguments.
+    fn resolve(self, args: &FitArgs) -> FitMethod {
+        match self {
+            FitMethod::Auto
+                if args.data.is_some() && args.objective == ObjectiveChoice::LogRmse =>
+            {
+                FitMethod::Implicit
+            }
+            FitMethod::Auto => FitMethod::Search,
+            m => m,
+        }
+    }
 }
 
 /// `--objective`.
@@ -136,7 +155,7 @@ pub fn fit(args: &FitArgs) -> Result<TrackerParamsFile> {
     if args.estimator.params.is_some() {
         bail!("fit starts from the defaults: --params is for the trackers, not for fit");
     }
-    if args.method == FitMethod::Implicit
+    if args.method.resolve(args) == FitMethod::Implicit
         && (args.data.is_none() || args.objective != ObjectiveChoice::LogRmse)
     {
         bail!(
@@ -295,8 +314,8 @@ fn fit_gel_shape(
             pb,
         ))
     };
-    let physics = match args.method {
-        FitMethod::Search => pattern_search(
+    let physics = match args.method.resolve(args) {
+        FitMethod::Search | FitMethod::Auto => pattern_search(
             &TrackerParams::default(),
             &active,
             settings,
@@ -539,8 +558,8 @@ fn gel_method(
     if args.gel_physics == GelPhysics::Sliding {
         active.push_str(", friction μ");
     }
-    let how = match args.method {
-        FitMethod::Search => "",
+    let how = match args.method.resolve(args) {
+        FitMethod::Search | FitMethod::Auto => "",
         FitMethod::Implicit => {
             " (their σ's by normalised gradient descent, the gradient by implicit \
              differentiation of each recording's converged graph; then c² and μ by the search)"
