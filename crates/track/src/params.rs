@@ -279,6 +279,18 @@ pub fn log_rmse_sensitivity(
     tracker: &Tracker,
     truth: &[Pose2],
 ) -> Result<NoiseSensitivity, GraphError> {
+    let truth: Vec<Option<Pose2>> = truth.iter().copied().map(Some).collect();
+    scored_sensitivity(tracker, &truth, Pose2::identity())
+}
+
+/// [`log_rmse_sensitivity`] for a run scored as push logs are: only the steps with a truth
+/// count, and each estimate is scored as `estimate ∘ frame` (the log tracker estimates the
+/// object's centroid; `frame` takes it back to the log's object frame).
+pub fn scored_sensitivity(
+    tracker: &Tracker,
+    truth: &[Option<Pose2>],
+    frame: Pose2,
+) -> Result<NoiseSensitivity, GraphError> {
     let solver = tracker.solver();
     let graph = solver.factor_graph();
     // Converged well past the tracker's tolerance: the derivative holds at a minimum only.
@@ -290,22 +302,25 @@ pub fn log_rmse_sensitivity(
     let minimum = LevenbergMarquardt::new(converge)
         .optimize(&graph, &solver.calculate_estimate())?
         .values;
-    // 1. The loss over every step, the held ones at the minimum.
+    // 1. The loss over the scored steps, the held ones at the minimum.
     let steps = tracker.steps().min(truth.len());
     let mut held = HashMap::new();
-    let (mut trans, mut rot) = (0.0, 0.0);
+    let (mut trans, mut rot, mut n) = (0.0, 0.0, 0usize);
     for (k, p) in truth.iter().enumerate().take(steps) {
+        let Some(p) = p else { continue };
         let e = match minimum.pose2(object_key(k)) {
             Some(e) => {
                 held.insert(object_key(k), k);
                 e
             }
             None => tracker.object_estimate(k).unwrap_or(Pose2::identity()),
-        };
+        }
+        .compose(&frame);
         trans += (e.x - p.x).powi(2) + (e.y - p.y).powi(2);
         rot += wrap_angle(e.theta - p.theta).powi(2);
+        n += 1;
     }
-    let n = steps.max(1) as f64;
+    let n = n.max(1) as f64;
     let (t_rms, r_rms) = ((trans / n).sqrt(), (rot / n).sqrt());
     let total = t_rms * 1e3 + r_rms.to_degrees();
     let loss = total.max(RMSE_FLOOR).ln();
@@ -315,7 +330,8 @@ pub fn log_rmse_sensitivity(
             gradient: [0.0; 6],
         });
     }
-    // 2. ∂loss/∂δ of each held pose (right perturbation: the position moves by R δ).
+    // 2. ∂loss/∂δ of each held pose. Right perturbation: the estimate's position moves by
+    //    R δ_xy, the scored point `e ∘ frame` also by R [−f_y, f_x] δθ.
     let per_m = if t_rms > 0.0 {
         1e3 / (n * t_rms * total)
     } else {
@@ -328,11 +344,14 @@ pub fn log_rmse_sensitivity(
     };
     let loss_gradient = |key, v: &touchtrack_graph::Variable| {
         let k = *held.get(&key)?;
-        let (e, p) = (v.as_pose2()?, truth[k]);
-        let (gx, gy) = ((e.x - p.x) * per_m, (e.y - p.y) * per_m);
-        let (c, s) = (e.theta.cos(), e.theta.sin());
-        let gt = wrap_angle(e.theta - p.theta) * per_rad;
-        Some(vec![c * gx + s * gy, -s * gx + c * gy, gt])
+        let (e, p) = (v.as_pose2()?, truth[k]?);
+        let s = e.compose(&frame);
+        let (gx, gy) = ((s.x - p.x) * per_m, (s.y - p.y) * per_m);
+        let (c, sn) = (e.theta.cos(), e.theta.sin());
+        // R [−f_y, f_x]: the lever of the scored point about the estimate.
+        let (lx, ly) = (-c * frame.y - sn * frame.x, -sn * frame.y + c * frame.x);
+        let gt = wrap_angle(s.theta - p.theta) * per_rad + gx * lx + gy * ly;
+        Some(vec![c * gx + sn * gy, -sn * gx + c * gy, gt])
     };
     // 3. Through the minimum to every noise scale.
     let d = touchtrack_graph::noise_scale_sensitivity(
@@ -537,6 +556,50 @@ mod tests {
             assert!(
                 (implicit - numeric).abs() <= 0.1 * numeric.abs(),
                 "{p:?}: implicit {implicit} vs numeric {numeric}"
+            );
+        }
+    }
+
+    /// The same through a scoring frame and with steps without a truth (as push logs score).
+    #[test]
+    fn the_scored_sensitivity_matches_central_differences_through_a_frame() {
+        let other = TrackerParams {
+            limit_surface: 2.0,
+            quasi_static: [1.0, 1.0, 0.3],
+            ..Default::default()
+        };
+        let frame = Pose2::new(0.01, -0.02, 0.1);
+        let (truth, _) = tracked_square(&other, None);
+        let truth: Vec<Option<Pose2>> = truth
+            .iter()
+            .enumerate()
+            .map(|(k, p)| (k % 3 != 1).then(|| p.compose(&frame)))
+            .collect();
+        let base = TrackerParams::default();
+        let run = |theta: &TrackerParams| {
+            let (_, t) = tracked_square(theta, Some(&[]));
+            scored_sensitivity(&t, &truth, frame).unwrap()
+        };
+        let s = run(&base);
+        let h = 0.05;
+        for (i, p) in NOISE_PARAMS.iter().enumerate() {
+            if *p == Param::ForceDirection {
+                continue;
+            }
+            let at = |u: f64| {
+                let mut theta = base.clone();
+                *theta.get_mut(*p) *= u.exp();
+                run(&theta).loss
+            };
+            let numeric = (at(h) - at(-h)) / (2.0 * h);
+            assert!(
+                numeric.abs() > 1e-4,
+                "{p:?}: the loss must depend on it ({numeric})"
+            );
+            assert!(
+                (s.gradient[i] - numeric).abs() <= 0.1 * numeric.abs(),
+                "{p:?}: implicit {} vs numeric {numeric}",
+                s.gradient[i]
             );
         }
     }

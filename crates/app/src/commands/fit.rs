@@ -1,7 +1,7 @@
 //! `touchtrack fit`: learns the tracker's weights θ (`tracker.json`) on recordings with
 //! ground truth, by [`touchtrack_track::params::pattern_search`] with the tracker in the loop,
-//! or (`--method implicit`, gel datasets) the noise σ's by
-//! [`touchtrack_track::params::gradient_descent`] on implicit derivatives.
+//! the noise σ's by [`touchtrack_track::params::gradient_descent`] on implicit derivatives
+//! (`--method implicit`, the default for the log-rmse objective).
 
 use crate::commands::eval::{prepare, GelPhysics, Prepared, RunOptions, Split};
 use crate::commands::progress_bar;
@@ -57,8 +57,7 @@ pub struct FitArgs {
     /// What the search minimises.
     #[arg(long, value_enum, default_value = "log-rmse")]
     pub objective: ObjectiveChoice,
-    /// How the physics and geometry σ's of a gel fit are searched (c² and μ are searched
-    /// either way).
+    /// How the physics and geometry σ's are fitted (c² and μ are searched either way).
     #[arg(long, value_enum, default_value = "auto")]
     pub method: FitMethod,
     /// Also rescale the reported marginals per component x, y, θ so that 68.3% of the
@@ -87,15 +86,15 @@ pub struct FitArgs {
 /// `--method`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum FitMethod {
-    /// `implicit` for a gel dataset's log-rmse fit, `search` otherwise (push logs, nll): on
-    /// three 16-per-shape validation splits `implicit` ended lower on two and on the mean
-    /// (docs/guide.md, `touchtrack fit`).
+    /// `implicit` for the log-rmse objective, `search` for nll: `implicit` ended lower on
+    /// two of three gel validation splits and on the mean, and on both push-log validation
+    /// sets (docs/guide.md, `touchtrack fit`).
     Auto,
     /// Compass search with the tracker in the loop (every parameter tried up and down).
     Search,
     /// Gradient descent on the σ's, the gradient by implicit differentiation of each
-    /// recording's converged graph (one tracking pass per step for all σ's; gel datasets and
-    /// log-rmse only), then the compass search on c² and μ.
+    /// recording's converged graph (one tracking pass per step for all σ's; log-rmse only),
+    /// then the compass search on c² and μ.
     Implicit,
 }
 
@@ -103,11 +102,7 @@ impl FitMethod {
     /// The method `auto` stands for with these arguments.
     fn resolve(self, args: &FitArgs) -> FitMethod {
         match self {
-            FitMethod::Auto
-                if args.data.is_some() && args.objective == ObjectiveChoice::LogRmse =>
-            {
-                FitMethod::Implicit
-            }
+            FitMethod::Auto if args.objective == ObjectiveChoice::LogRmse => FitMethod::Implicit,
             FitMethod::Auto => FitMethod::Search,
             m => m,
         }
@@ -156,11 +151,11 @@ pub fn fit(args: &FitArgs) -> Result<TrackerParamsFile> {
         bail!("fit starts from the defaults: --params is for the trackers, not for fit");
     }
     if args.method.resolve(args) == FitMethod::Implicit
-        && (args.data.is_none() || args.objective != ObjectiveChoice::LogRmse)
+        && args.objective != ObjectiveChoice::LogRmse
     {
         bail!(
-            "--method implicit differentiates the log-rmse objective of a gel fit (--data); \
-             push logs and --objective nll are fitted by --method search"
+            "--method implicit differentiates the log-rmse objective; --objective nll is fitted \
+             by --method search"
         );
     }
     let start = Instant::now();
@@ -705,6 +700,22 @@ fn read_logs(args: &FitArgs, files: &[PathBuf]) -> Result<Vec<LogJob>> {
         .collect()
 }
 
+/// Each job's loss and its derivative with respect to θ's noise multipliers.
+fn logs_sensitivity(
+    jobs: &[LogJob],
+    theta: &TrackerParams,
+) -> Vec<std::result::Result<NoiseSensitivity, String>> {
+    jobs.par_iter()
+        .map(|j| {
+            let mut opts = j.opts.clone();
+            opts.params = theta.clone();
+            touchtrack_track::pushlog::log_sensitivity(&j.log, &opts)
+                .map(|(_, s)| s)
+                .map_err(|e| e.to_string())
+        })
+        .collect()
+}
+
 /// The loss of `jobs` with θ (infinite when one cannot be tracked).
 fn logs_loss(jobs: &[LogJob], theta: &TrackerParams, pb: &indicatif::ProgressBar) -> f64 {
     let runs: Option<Vec<_>> = jobs
@@ -764,13 +775,45 @@ fn fit_logs(args: &FitArgs, settings: &SearchSettings) -> Result<TrackerParamsFi
         "fit",
         args.json,
     )?;
-    let out = pattern_search(
-        &TrackerParams::default(),
-        &active,
-        settings,
-        &mut |t| Ok::<f64, anyhow::Error>(logs_loss(&fit, t, &pb)),
-        &mut |t| Ok::<f64, anyhow::Error>(logs_loss(&validation, t, &pb)),
-    )?;
+    let mut validation_loss = |t: &TrackerParams| Ok(logs_loss(&validation, t, &pb));
+    let out = match args.method.resolve(args) {
+        FitMethod::Search | FitMethod::Auto => pattern_search(
+            &TrackerParams::default(),
+            &active,
+            settings,
+            &mut |t| Ok::<f64, anyhow::Error>(logs_loss(&fit, t, &pb)),
+            &mut validation_loss,
+        )?,
+        FitMethod::Implicit => {
+            let (sigmas, constants): (Vec<Param>, Vec<Param>) = active
+                .iter()
+                .partition(|p| touchtrack_track::params::NOISE_PARAMS.contains(p));
+            let mut sensitivity = |t: &TrackerParams| {
+                pb.inc(1);
+                mean_sensitivity(logs_sensitivity(&fit, t))
+            };
+            let noise = gradient_descent(
+                &TrackerParams::default(),
+                &sigmas,
+                settings,
+                &mut sensitivity,
+                &mut validation_loss,
+            )?;
+            let mut out = pattern_search(
+                &noise.best,
+                &constants,
+                settings,
+                &mut |t| Ok::<f64, anyhow::Error>(logs_loss(&fit, t, &pb)),
+                &mut validation_loss,
+            )?;
+            out.start_validation_loss = noise.start_validation_loss;
+            out.evaluations += noise.evaluations;
+            let mut rounds = noise.rounds;
+            rounds.append(&mut out.rounds);
+            out.rounds = rounds;
+            out
+        }
+    };
     pb.finish_and_clear();
     let mut fingerprints: Vec<String> = fit
         .iter()
@@ -790,8 +833,15 @@ fn fit_logs(args: &FitArgs, settings: &SearchSettings) -> Result<TrackerParamsFi
         params: out.best,
         by_shape: BTreeMap::new(),
         method: format!(
-            "compass search in log space, the tracker in the loop; loss: {} ({}), on the fit \
+            "compass search in log space, the tracker in the loop{}; loss: {} ({}), on the fit \
              logs, selected on the validation logs",
+            match args.method.resolve(args) {
+                FitMethod::Implicit => {
+                    " (the σ's by normalised gradient descent, the gradient by implicit \
+                     differentiation of each log's converged graph; then c² and μ by the search)"
+                }
+                _ => "",
+            },
             FitObjective::LogRmse.describe(),
             names(&active)
         ),

@@ -202,6 +202,27 @@ fn invalid(log: &PushLog, problem: String) -> TrackError {
 
 /// Tracks `log` with `opts`.
 pub fn track_log(log: &PushLog, opts: &LogTrackOptions) -> Result<LogRun, TrackError> {
+    track_log_tracker(log, opts).map(|(run, _, _)| run)
+}
+
+/// [`track_log`], and the log's loss on its motion capture differentiated with respect to
+/// θ's noise multipliers ([`crate::params::scored_sensitivity`], the converged graph of the run).
+pub fn log_sensitivity(
+    log: &PushLog,
+    opts: &LogTrackOptions,
+) -> Result<(LogRun, crate::params::NoiseSensitivity), TrackError> {
+    let (run, tracker, from_centroid) = track_log_tracker(log, opts)?;
+    let s = crate::params::scored_sensitivity(&tracker, &run.timeline.truth, from_centroid)
+        .map_err(|e| invalid(log, format!("sensitivity: {e}")))?;
+    Ok((run, s))
+}
+
+/// [`track_log`], the tracker after the last step and the pose taking its (centroid) estimates
+/// to the log's object frame.
+fn track_log_tracker(
+    log: &PushLog,
+    opts: &LogTrackOptions,
+) -> Result<(LogRun, Tracker, Pose2), TrackError> {
     // 1. One timeline, from the first motion-capture pose (or the whole log with a given pose).
     let (timeline, initial) = timeline_and_start(log, opts)?;
     // 2. Work about the centroid (the centre of friction of a uniform pressure).
@@ -261,7 +282,7 @@ pub fn track_log(log: &PushLog, opts: &LogTrackOptions) -> Result<LogRun, TrackE
         let centre = centroid + Vector2::from(probe.centre) + Vector2::new(dx, dy);
         ([centre[0], centre[1]], c * s.exp())
     });
-    Ok(LogRun {
+    let run = LogRun {
         scored_steps: timeline.truth.iter().flatten().count(),
         median_update_ms: crate::stats::quantile(&online.update_ms, 0.5),
         p99_update_ms: crate::stats::quantile(&online.update_ms, 0.99),
@@ -275,7 +296,8 @@ pub fn track_log(log: &PushLog, opts: &LogTrackOptions) -> Result<LogRun, TrackE
         initial,
         smoothed_covariance,
         limit_surface,
-    })
+    };
+    Ok((run, tracker, from_centroid))
 }
 
 /// The probe as the options describe it, its centre of friction (if given) about the
