@@ -436,6 +436,28 @@ pub fn gradient_descent<E>(
     Ok(out)
 }
 
+/// The σ's among `active` by [`gradient_descent`] from `start`, then the rest (c², μ) by
+/// [`pattern_search`] from where it ended; one outcome, the descent's rounds first.
+pub fn descend_then_search<E>(
+    start: &TrackerParams,
+    active: &[Param],
+    settings: &SearchSettings,
+    sensitivity: &mut dyn FnMut(&TrackerParams) -> Result<NoiseSensitivity, E>,
+    fit_loss: &mut dyn FnMut(&TrackerParams) -> Result<f64, E>,
+    validation_loss: &mut dyn FnMut(&TrackerParams) -> Result<f64, E>,
+) -> Result<SearchOutcome, E> {
+    let (sigmas, constants): (Vec<Param>, Vec<Param>) =
+        active.iter().partition(|p| NOISE_PARAMS.contains(p));
+    let noise = gradient_descent(start, &sigmas, settings, sensitivity, validation_loss)?;
+    let mut out = pattern_search(&noise.best, &constants, settings, fit_loss, validation_loss)?;
+    out.start_validation_loss = noise.start_validation_loss;
+    out.evaluations += noise.evaluations;
+    let mut rounds = noise.rounds;
+    rounds.append(&mut out.rounds);
+    out.rounds = rounds;
+    Ok(out)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -521,69 +543,26 @@ mod tests {
         (estimate, tracker)
     }
 
-    /// The implicit derivative of the converged loss against central differences of it, for
-    /// every noise multiplier the run has factors of.
-    #[test]
-    fn the_noise_sensitivity_matches_central_differences() {
-        // The "truth": the same push tracked under another limit surface and rotation σ.
+    /// The square push's "truth": the same push tracked under another limit surface and
+    /// rotation σ.
+    fn other_truth() -> Vec<Pose2> {
         let other = TrackerParams {
             limit_surface: 2.0,
             quasi_static: [1.0, 1.0, 0.3],
             ..Default::default()
         };
-        let (truth, _) = tracked_square(&other, None);
-        let base = TrackerParams::default();
-        let (_, tracker) = tracked_square(&base, Some(&truth));
-        let s = log_rmse_sensitivity(&tracker, &truth).unwrap();
-        let h = 0.05;
-        for (i, p) in NOISE_PARAMS.iter().enumerate() {
-            let at = |u: f64| {
-                let mut theta = base.clone();
-                *theta.get_mut(*p) *= u.exp();
-                let (_, t) = tracked_square(&theta, Some(&truth));
-                log_rmse_sensitivity(&t, &truth).unwrap().loss
-            };
-            let numeric = (at(h) - at(-h)) / (2.0 * h);
-            let implicit = s.gradient[i];
-            if *p == Param::ForceDirection {
-                assert_eq!(implicit, 0.0, "no contact-force factor on the gel");
-                continue;
-            }
-            assert!(
-                numeric.abs() > 1e-4,
-                "{p:?}: the loss must depend on it ({numeric})"
-            );
-            assert!(
-                (implicit - numeric).abs() <= 0.1 * numeric.abs(),
-                "{p:?}: implicit {implicit} vs numeric {numeric}"
-            );
-        }
+        tracked_square(&other, None).0
     }
 
-    /// The same through a scoring frame and with steps without a truth (as push logs score).
-    #[test]
-    fn the_scored_sensitivity_matches_central_differences_through_a_frame() {
-        let other = TrackerParams {
-            limit_surface: 2.0,
-            quasi_static: [1.0, 1.0, 0.3],
-            ..Default::default()
-        };
-        let frame = Pose2::new(0.01, -0.02, 0.1);
-        let (truth, _) = tracked_square(&other, None);
-        let truth: Vec<Option<Pose2>> = truth
-            .iter()
-            .enumerate()
-            .map(|(k, p)| (k % 3 != 1).then(|| p.compose(&frame)))
-            .collect();
+    /// `run(θ)`'s implicit derivative against central differences of its converged loss, for
+    /// every noise multiplier the run has factors of (the gel has no contact-force factor).
+    fn check_against_central_differences(run: &dyn Fn(&TrackerParams) -> NoiseSensitivity) {
         let base = TrackerParams::default();
-        let run = |theta: &TrackerParams| {
-            let (_, t) = tracked_square(theta, Some(&[]));
-            scored_sensitivity(&t, &truth, frame).unwrap()
-        };
         let s = run(&base);
         let h = 0.05;
         for (i, p) in NOISE_PARAMS.iter().enumerate() {
             if *p == Param::ForceDirection {
+                assert_eq!(s.gradient[i], 0.0, "no contact-force factor on the gel");
                 continue;
             }
             let at = |u: f64| {
@@ -602,6 +581,30 @@ mod tests {
                 s.gradient[i]
             );
         }
+    }
+
+    #[test]
+    fn the_noise_sensitivity_matches_central_differences() {
+        let truth = other_truth();
+        check_against_central_differences(&|theta| {
+            let (_, t) = tracked_square(theta, Some(&truth));
+            log_rmse_sensitivity(&t, &truth).unwrap()
+        });
+    }
+
+    /// The same through a scoring frame and with steps without a truth (as push logs score).
+    #[test]
+    fn the_scored_sensitivity_matches_central_differences_through_a_frame() {
+        let frame = Pose2::new(0.01, -0.02, 0.1);
+        let truth: Vec<Option<Pose2>> = other_truth()
+            .iter()
+            .enumerate()
+            .map(|(k, p)| (k % 3 != 1).then(|| p.compose(&frame)))
+            .collect();
+        check_against_central_differences(&|theta| {
+            let (_, t) = tracked_square(theta, Some(&[]));
+            scored_sensitivity(&t, &truth, frame).unwrap()
+        });
     }
 
     /// A loss with its minimum at known multipliers and its exact log-space gradient: the

@@ -19,7 +19,7 @@ use touchtrack_data::tracker_params::{
 use touchtrack_data::{read_push_log, Param, PushLog, TrackerParams, TrackerParamsFile};
 use touchtrack_track::eval::{shape_name, Mode};
 use touchtrack_track::params::{
-    gradient_descent, log_loss, pattern_search, sequence_loss, FitObjective, NoiseSensitivity,
+    descend_then_search, log_loss, pattern_search, sequence_loss, FitObjective, NoiseSensitivity,
     SearchOutcome, SearchSettings,
 };
 use touchtrack_track::pushlog::{track_log, LogTrackOptions};
@@ -317,44 +317,17 @@ fn fit_gel_shape(
             &mut |t| no_tactile(train, train_idx, t),
             &mut |t| no_tactile(validation, val_idx, t),
         )?,
-        FitMethod::Implicit => {
-            // The σ's by their implicit gradient, then the physical constants by the search.
-            let sigmas = [
-                Param::QuasiStaticX,
-                Param::QuasiStaticY,
-                Param::QuasiStaticTheta,
-                Param::Sdf,
-            ];
-            let mut sensitivity = |t: &TrackerParams| {
+        FitMethod::Implicit => descend_then_search(
+            &TrackerParams::default(),
+            &active,
+            settings,
+            &mut |t| {
                 pb.inc(1);
                 mean_sensitivity(train.sensitivities(Mode::NoTactile, t, train_idx))
-            };
-            let noise = gradient_descent(
-                &TrackerParams::default(),
-                &sigmas,
-                settings,
-                &mut sensitivity,
-                &mut |t| no_tactile(validation, val_idx, t),
-            )?;
-            let constants: Vec<Param> = active
-                .iter()
-                .copied()
-                .filter(|p| !sigmas.contains(p))
-                .collect();
-            let mut out = pattern_search(
-                &noise.best,
-                &constants,
-                settings,
-                &mut |t| no_tactile(train, train_idx, t),
-                &mut |t| no_tactile(validation, val_idx, t),
-            )?;
-            out.start_validation_loss = noise.start_validation_loss;
-            out.evaluations += noise.evaluations;
-            let mut rounds = noise.rounds;
-            rounds.append(&mut out.rounds);
-            out.rounds = rounds;
-            out
-        }
+            },
+            &mut |t| no_tactile(train, train_idx, t),
+            &mut |t| no_tactile(validation, val_idx, t),
+        )?,
     };
     let mut theta = physics.best.clone();
     let mut rounds = physics.rounds;
@@ -784,35 +757,17 @@ fn fit_logs(args: &FitArgs, settings: &SearchSettings) -> Result<TrackerParamsFi
             &mut |t| Ok::<f64, anyhow::Error>(logs_loss(&fit, t, &pb)),
             &mut validation_loss,
         )?,
-        FitMethod::Implicit => {
-            let (sigmas, constants): (Vec<Param>, Vec<Param>) = active
-                .iter()
-                .partition(|p| touchtrack_track::params::NOISE_PARAMS.contains(p));
-            let mut sensitivity = |t: &TrackerParams| {
+        FitMethod::Implicit => descend_then_search(
+            &TrackerParams::default(),
+            &active,
+            settings,
+            &mut |t| {
                 pb.inc(1);
                 mean_sensitivity(logs_sensitivity(&fit, t))
-            };
-            let noise = gradient_descent(
-                &TrackerParams::default(),
-                &sigmas,
-                settings,
-                &mut sensitivity,
-                &mut validation_loss,
-            )?;
-            let mut out = pattern_search(
-                &noise.best,
-                &constants,
-                settings,
-                &mut |t| Ok::<f64, anyhow::Error>(logs_loss(&fit, t, &pb)),
-                &mut validation_loss,
-            )?;
-            out.start_validation_loss = noise.start_validation_loss;
-            out.evaluations += noise.evaluations;
-            let mut rounds = noise.rounds;
-            rounds.append(&mut out.rounds);
-            out.rounds = rounds;
-            out
-        }
+            },
+            &mut |t| Ok(logs_loss(&fit, t, &pb)),
+            &mut validation_loss,
+        )?,
     };
     pb.finish_and_clear();
     let mut fingerprints: Vec<String> = fit
