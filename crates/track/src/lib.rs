@@ -20,7 +20,10 @@
 //! centre, sticking, frictionless, along a measured force, or sticking-or-sliding on the
 //! motion cone with a friction μ that [`friction`] fits on training recordings; at radius 0
 //! the gel's sliding contact), and [`pushlog`] tracks recorded pushing logs against their
-//! motion capture. Jacobians are analytic and checked against central differences in the tests,
+//! motion capture. [`params`] fits the tracker's weights θ on recordings with ground truth: a
+//! compass search with the tracker in the loop, and for the noise σ's gradient descent on the
+//! implicit derivative of each run's converged graph. Jacobians are analytic and checked
+//! against central differences in the tests,
 //! except the probe factor's, which are central differences (its residual goes through the
 //! SDF's gradient).
 //!
