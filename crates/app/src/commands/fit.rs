@@ -241,17 +241,15 @@ fn gel_loss(
     mean(&losses)
 }
 
-/// The mean loss and gradient of the recordings' sensitivities (an infinite loss when one
-/// failed, so the descent does not step there; an error when none ran).
+/// The mean loss and gradient of the recordings' sensitivities: an infinite loss when one
+/// failed or none ran, so the descent does not step there (as the search's loss is infinite
+/// then too, and θ stays where it started).
 fn mean_sensitivity(
     runs: Vec<std::result::Result<NoiseSensitivity, String>>,
 ) -> Result<NoiseSensitivity> {
-    if runs.is_empty() {
-        bail!("no recording to differentiate");
-    }
     let n = runs.len() as f64;
     let mut out = NoiseSensitivity {
-        loss: 0.0,
+        loss: if runs.is_empty() { f64::INFINITY } else { 0.0 },
         gradient: [0.0; 6],
     };
     for r in runs {
