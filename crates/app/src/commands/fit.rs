@@ -109,6 +109,17 @@ impl FitMethod {
     }
 }
 
+/// What `tracker.json`'s method says of `--method implicit` (nothing for the search).
+fn implicit_note(args: &FitArgs) -> &'static str {
+    match args.method.resolve(args) {
+        FitMethod::Implicit => {
+            " (the σ's by normalised gradient descent, the gradient by implicit differentiation \
+             of each recording's converged graph; then c² and μ by the search)"
+        }
+        FitMethod::Search | FitMethod::Auto => "",
+    }
+}
+
 /// `--objective`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum ObjectiveChoice {
@@ -244,9 +255,7 @@ fn gel_loss(
 /// The mean loss and gradient of the recordings' sensitivities: an infinite loss when one
 /// failed or none ran, so the descent does not step there (as the search's loss is infinite
 /// then too, and θ stays where it started).
-fn mean_sensitivity(
-    runs: Vec<std::result::Result<NoiseSensitivity, String>>,
-) -> Result<NoiseSensitivity> {
+fn mean_sensitivity(runs: Vec<std::result::Result<NoiseSensitivity, String>>) -> NoiseSensitivity {
     let n = runs.len() as f64;
     let mut out = NoiseSensitivity {
         loss: if runs.is_empty() { f64::INFINITY } else { 0.0 },
@@ -262,7 +271,7 @@ fn mean_sensitivity(
             *g += d / n;
         }
     }
-    Ok(out)
+    out
 }
 
 fn mean(v: &[f64]) -> f64 {
@@ -321,7 +330,11 @@ fn fit_gel_shape(
             settings,
             &mut |t| {
                 pb.inc(1);
-                mean_sensitivity(train.sensitivities(Mode::NoTactile, t, train_idx))
+                Ok(mean_sensitivity(train.sensitivities(
+                    Mode::NoTactile,
+                    t,
+                    train_idx,
+                )))
             },
             &mut |t| no_tactile(train, train_idx, t),
             &mut |t| no_tactile(validation, val_idx, t),
@@ -524,13 +537,7 @@ fn gel_method(
     if args.gel_physics == GelPhysics::Sliding {
         active.push_str(", friction μ");
     }
-    let how = match args.method.resolve(args) {
-        FitMethod::Search | FitMethod::Auto => "",
-        FitMethod::Implicit => {
-            " (their σ's by normalised gradient descent, the gradient by implicit \
-             differentiation of each recording's converged graph; then c² and μ by the search)"
-        }
-    };
+    let how = implicit_note(args);
     let mut method = format!(
         "per shape, compass search in log space with the tracker in the loop; loss: {}. \
          Physics and geometry ({active}) on the train split without tactile factors{how}, \
@@ -761,7 +768,7 @@ fn fit_logs(args: &FitArgs, settings: &SearchSettings) -> Result<TrackerParamsFi
             settings,
             &mut |t| {
                 pb.inc(1);
-                mean_sensitivity(logs_sensitivity(&fit, t))
+                Ok(mean_sensitivity(logs_sensitivity(&fit, t)))
             },
             &mut |t| Ok(logs_loss(&fit, t, &pb)),
             &mut validation_loss,
@@ -788,13 +795,7 @@ fn fit_logs(args: &FitArgs, settings: &SearchSettings) -> Result<TrackerParamsFi
         method: format!(
             "compass search in log space, the tracker in the loop{}; loss: {} ({}), on the fit \
              logs, selected on the validation logs",
-            match args.method.resolve(args) {
-                FitMethod::Implicit => {
-                    " (the σ's by normalised gradient descent, the gradient by implicit \
-                     differentiation of each log's converged graph; then c² and μ by the search)"
-                }
-                _ => "",
-            },
+            implicit_note(args),
             FitObjective::LogRmse.describe(),
             names(&active)
         ),

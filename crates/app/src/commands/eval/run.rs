@@ -12,8 +12,7 @@ use touchtrack_data::{TrackerParams, TrackerParamsFile};
 use touchtrack_geometry::ShapeKind;
 use touchtrack_learn::model::TactileModel;
 use touchtrack_track::eval::{
-    perceive, run_sequence, run_sequence_tracker, shape_name, ClassSource, Mode, SequenceRun,
-    TactileSigma,
+    perceive, run_sequence_tracker, shape_name, ClassSource, Mode, SequenceRun, TactileSigma,
 };
 use touchtrack_track::eval::{FrameFigures, FrameTimes};
 use touchtrack_track::tactile_calibration::calibration_by_shape;
@@ -175,17 +174,7 @@ impl Prepared {
             .collect();
         jobs.par_iter()
             .map(|&(i, m)| {
-                let configure = |c: &mut TrackerConfig, r: &Recording| {
-                    self.settings.configure(c, r, &params(r));
-                    c.full_tactile = self.settings.tactile.full_for(m);
-                };
-                let r = match &self.perceived[i] {
-                    Ok(p) => {
-                        run_sequence(&seqs[i], p, m, self.model.as_ref(), self.sigma, &configure)
-                            .map_err(|e| format!("mode {}: {e}", m.name()))
-                    }
-                    Err(e) => Err(e.clone()),
-                };
+                let r = self.run_one(i, m, &params(&seqs[i])).map(|(run, _)| run);
                 pb.inc(1);
                 pb.set_message(format!("{} {}", seqs[i].id, m.name()));
                 (i, r)
@@ -206,24 +195,28 @@ impl Prepared {
         let jobs: Vec<usize> = subset.iter().copied().filter(|&i| i < seqs.len()).collect();
         jobs.par_iter()
             .map(|&i| {
-                let configure = |c: &mut TrackerConfig, r: &Recording| {
-                    self.settings.configure(c, r, params);
-                    c.full_tactile = self.settings.tactile.full_for(mode);
-                };
-                let p = self.perceived[i].as_ref().map_err(Clone::clone)?;
-                let (run, tracker) = run_sequence_tracker(
-                    &seqs[i],
-                    p,
-                    mode,
-                    self.model.as_ref(),
-                    self.sigma,
-                    &configure,
-                )
-                .map_err(|e| format!("mode {}: {e}", mode.name()))?;
+                let (run, tracker) = self.run_one(i, mode, params)?;
                 touchtrack_track::params::log_rmse_sensitivity(&tracker, &run.truth)
                     .map_err(|e| format!("{}: sensitivity: {e}", seqs[i].id))
             })
             .collect()
+    }
+
+    /// Recording `i` tracked in `mode` with θ, and the tracker after its last step.
+    fn run_one(
+        &self,
+        i: usize,
+        mode: Mode,
+        params: &TrackerParams,
+    ) -> std::result::Result<(SequenceRun, touchtrack_track::Tracker), String> {
+        let configure = |c: &mut TrackerConfig, r: &Recording| {
+            self.settings.configure(c, r, params);
+            c.full_tactile = self.settings.tactile.full_for(mode);
+        };
+        let p = self.perceived[i].as_ref().map_err(Clone::clone)?;
+        let r = &self.selection.recordings[i];
+        run_sequence_tracker(r, p, mode, self.model.as_ref(), self.sigma, &configure)
+            .map_err(|e| format!("mode {}: {e}", mode.name()))
     }
 
     /// The learnt mode's per-frame wall time on the recordings `indices` whose images decide
