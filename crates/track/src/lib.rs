@@ -23,9 +23,8 @@
 //! motion capture. [`params`] fits the tracker's weights θ on recordings with ground truth: a
 //! compass search with the tracker in the loop, and for the noise σ's gradient descent on the
 //! implicit derivative of each run's converged graph. Jacobians are analytic and checked
-//! against central differences in the tests,
-//! except the probe factor's, which are central differences (its residual goes through the
-//! SDF's gradient).
+//! against central differences in the tests, except the probe factor's, which are central
+//! differences (its residual goes through the SDF's gradient).
 //!
 //! The perception layer — [`TouchTracker`], [`LearntTactile`], [`tactile_calibration`] and
 //! [`eval`], everything that runs a network — is the default feature `learnt`; without it the

@@ -109,6 +109,33 @@ impl FitMethod {
     }
 }
 
+/// `active` fitted from the defaults by the method `args` names: the compass search on
+/// `fit_loss`, or (implicit) the σ's by the descent on `sensitivity` and the constants by
+/// the search after it; `validation_loss` selects and stops either.
+fn fit_from_defaults(
+    args: &FitArgs,
+    active: &[Param],
+    settings: &SearchSettings,
+    sensitivity: &mut dyn FnMut(&TrackerParams) -> Result<NoiseSensitivity>,
+    fit_loss: &mut dyn FnMut(&TrackerParams) -> Result<f64>,
+    validation_loss: &mut dyn FnMut(&TrackerParams) -> Result<f64>,
+) -> Result<SearchOutcome> {
+    let start = TrackerParams::default();
+    match args.method.resolve(args) {
+        FitMethod::Search | FitMethod::Auto => {
+            pattern_search(&start, active, settings, fit_loss, validation_loss)
+        }
+        FitMethod::Implicit => descend_then_search(
+            &start,
+            active,
+            settings,
+            sensitivity,
+            fit_loss,
+            validation_loss,
+        ),
+    }
+}
+
 /// What `tracker.json`'s method says of `--method implicit` (nothing for the search).
 fn implicit_note(args: &FitArgs) -> &'static str {
     match args.method.resolve(args) {
@@ -316,30 +343,21 @@ fn fit_gel_shape(
             pb,
         ))
     };
-    let physics = match args.method.resolve(args) {
-        FitMethod::Search | FitMethod::Auto => pattern_search(
-            &TrackerParams::default(),
-            &active,
-            settings,
-            &mut |t| no_tactile(train, train_idx, t),
-            &mut |t| no_tactile(validation, val_idx, t),
-        )?,
-        FitMethod::Implicit => descend_then_search(
-            &TrackerParams::default(),
-            &active,
-            settings,
-            &mut |t| {
-                pb.inc(1);
-                Ok(mean_sensitivity(train.sensitivities(
-                    Mode::NoTactile,
-                    t,
-                    train_idx,
-                )))
-            },
-            &mut |t| no_tactile(train, train_idx, t),
-            &mut |t| no_tactile(validation, val_idx, t),
-        )?,
-    };
+    let physics = fit_from_defaults(
+        args,
+        &active,
+        settings,
+        &mut |t| {
+            pb.inc(1);
+            Ok(mean_sensitivity(train.sensitivities(
+                Mode::NoTactile,
+                t,
+                train_idx,
+            )))
+        },
+        &mut |t| no_tactile(train, train_idx, t),
+        &mut |t| no_tactile(validation, val_idx, t),
+    )?;
     let mut theta = physics.best.clone();
     let mut rounds = physics.rounds;
     // 2. The tactile temperature, cross-fitted on the halves of the validation split.
@@ -753,27 +771,17 @@ fn fit_logs(args: &FitArgs, settings: &SearchSettings) -> Result<TrackerParamsFi
         "fit",
         args.json,
     )?;
-    let mut validation_loss = |t: &TrackerParams| Ok(logs_loss(&validation, t, &pb));
-    let out = match args.method.resolve(args) {
-        FitMethod::Search | FitMethod::Auto => pattern_search(
-            &TrackerParams::default(),
-            &active,
-            settings,
-            &mut |t| Ok::<f64, anyhow::Error>(logs_loss(&fit, t, &pb)),
-            &mut validation_loss,
-        )?,
-        FitMethod::Implicit => descend_then_search(
-            &TrackerParams::default(),
-            &active,
-            settings,
-            &mut |t| {
-                pb.inc(1);
-                Ok(mean_sensitivity(logs_sensitivity(&fit, t)))
-            },
-            &mut |t| Ok(logs_loss(&fit, t, &pb)),
-            &mut validation_loss,
-        )?,
-    };
+    let out = fit_from_defaults(
+        args,
+        &active,
+        settings,
+        &mut |t| {
+            pb.inc(1);
+            Ok(mean_sensitivity(logs_sensitivity(&fit, t)))
+        },
+        &mut |t| Ok(logs_loss(&fit, t, &pb)),
+        &mut |t| Ok(logs_loss(&validation, t, &pb)),
+    )?;
     pb.finish_and_clear();
     let mut fingerprints: Vec<String> = fit
         .iter()
