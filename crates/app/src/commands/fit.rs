@@ -60,9 +60,9 @@ pub struct FitArgs {
     /// How the physics and geometry σ's are fitted (c² and μ are searched either way).
     #[arg(long, value_enum, default_value = "auto")]
     pub method: FitMethod,
-    /// Also rescale the reported marginals per component x, y, θ so that 68.3% of the
-    /// validation errors fall within 1σ in each (off by default: with 8 validation
-    /// sequences per shape it moved the test coverage further from 68.3%, not closer).
+    /// Also rescale the reported marginals per component x, y, θ, each by its own scale
+    /// for 1σ and 2σ coverage of the validation errors (off by default: with 8 validation
+    /// sequences per shape it did not bring the test coverage closer than one scale does).
     #[arg(long)]
     pub recalibrate_marginals: bool,
     /// Most search rounds.
@@ -377,9 +377,9 @@ fn fit_gel_shape(
     // 3. The posterior's scale: the MAP depends (almost) only on the ratios of the object
     //    factors' σ's — the kinematic prior pins the sensor poses — so scaling all of them by
     //    one s leaves the estimate and scales every marginal σ by s. s is chosen on the
-    //    validation split so that 68.3% of the standardised errors fall within 1σ.
-    let scale = coverage_quantiles(validation, val_idx, mode, &theta)
-        .map(|q| (q.iter().map(|v| v.ln()).sum::<f64>() / 3.0).exp());
+    //    validation split so that the standardised errors' coverage within 1σ and 2σ is
+    //    closest to the Gaussian's in the worst component and level.
+    let scale = posterior_scale(validation, val_idx, mode, &theta);
     if let Some(s) = scale {
         for v in theta.quasi_static.iter_mut() {
             *v *= s;
@@ -390,7 +390,7 @@ fn fit_gel_shape(
         // 4. Optionally, what one s cannot do per component, a recalibration of the reported
         //    marginals (the estimate does not depend on it).
         if args.recalibrate_marginals {
-            if let Some(q) = coverage_quantiles(validation, val_idx, mode, &theta) {
+            if let Some(q) = component_scales(validation, val_idx, mode, &theta) {
                 theta.covariance = q;
             }
         }
@@ -501,8 +501,20 @@ fn fit_gel(args: &FitArgs, data: &Path, settings: &SearchSettings) -> Result<Tra
                 by_shape.insert(shape.to_string(), f.theta);
             }
             Err(why) => {
+                // The estimate stays the defaults'; what they report is still calibrated, by
+                // the same scale on the reported marginals alone.
+                let mut defaults = TrackerParams::default();
+                let scale = if args.recalibrate_marginals {
+                    component_scales(&validation, &vi, mode, &defaults)
+                } else {
+                    posterior_scale(&validation, &vi, mode, &defaults).map(|s| [s; 3])
+                };
+                if let Some(q) = scale {
+                    defaults.covariance = q;
+                    scales.push(format!("{shape} {:.3} (reported σ only)", q[0]));
+                }
                 kept.push(format!("{shape} ({why})"));
-                by_shape.insert(shape.to_string(), TrackerParams::default());
+                by_shape.insert(shape.to_string(), defaults);
             }
         }
         pb.inc(2);
@@ -569,14 +581,15 @@ fn gel_method(
         );
     }
     method.push_str(&format!(
-        "; then every object factor's σ × s so that the smoothed poses' 1σ marginals cover \
-         68.3% of the validation split's errors (s: {})",
+        "; then every object factor's σ × s so that the smoothed poses' marginals cover the \
+         validation split's errors within 1σ and 2σ as close to the Gaussian's 68.3% and \
+         95.4% as one s allows, in the worst component and level (s: {})",
         scales.join(", ")
     ));
     if args.recalibrate_marginals {
         method.push_str(
-            "; then the reported marginals' σ rescaled per component so that 68.3% of the \
-             validation errors fall within 1σ in each",
+            "; then the reported marginals' σ rescaled per component, each by its own \
+             scale for 1σ and 2σ coverage of the validation errors",
         );
     }
     if !kept.is_empty() {
@@ -651,31 +664,58 @@ fn gel_fit_data(args: &FitArgs, data: &Path, train: &Prepared, validation: &Prep
     }
 }
 
-/// Per component `[x, y, θ]`, the multiplier of the marginal σ that puts 68.3% of the
-/// validation runs' standardised smoothed errors within 1σ.
-fn coverage_quantiles(
+/// The one scale of the σ's that brings the smoothed marginals' coverage of `subset`'s errors
+/// within 1σ and 2σ closest to the Gaussian's, in the worst component and level.
+fn posterior_scale(
+    prepared: &Prepared,
+    subset: &[usize],
+    mode: Mode,
+    theta: &TrackerParams,
+) -> Option<f64> {
+    let z = standardised_errors(prepared, subset, mode, theta)?;
+    touchtrack_track::stats::minimax_coverage_scale(&z, &touchtrack_track::stats::GAUSSIAN_COVERAGE)
+}
+
+/// Per component `[x, y, θ]`, the `|error / σ|` of the validation runs' smoothed poses
+/// (finite values only; `None` when a component has none).
+fn standardised_errors(
+    prepared: &Prepared,
+    subset: &[usize],
+    mode: Mode,
+    theta: &TrackerParams,
+) -> Option<Vec<Vec<f64>>> {
+    let runs: Vec<_> = track_subset(prepared, mode, subset, &|_| theta.clone())
+        .into_iter()
+        .filter_map(Result::ok)
+        .collect();
+    let z: Vec<Vec<f64>> = (0..3)
+        .map(|c| {
+            runs.iter()
+                .flat_map(|r| r.smoothed_z.iter().flatten().map(move |z| z[c].abs()))
+                .filter(|z| z.is_finite())
+                .collect()
+        })
+        .collect();
+    z.iter().all(|v| !v.is_empty()).then_some(z)
+}
+
+/// Per component `[x, y, θ]`, the reported σ's own minimax scale ([`posterior_scale`] for
+/// each component alone).
+fn component_scales(
     prepared: &Prepared,
     subset: &[usize],
     mode: Mode,
     theta: &TrackerParams,
 ) -> Option<[f64; 3]> {
-    let runs: Vec<_> = track_subset(prepared, mode, subset, &|_| theta.clone())
-        .into_iter()
-        .filter_map(Result::ok)
-        .collect();
+    let z = standardised_errors(prepared, subset, mode, theta)?;
     let mut q = [1.0; 3];
-    for (c, q) in q.iter_mut().enumerate() {
-        let z: Vec<f64> = runs
-            .iter()
-            .flat_map(|r| r.smoothed_z.iter().flatten().map(move |z| z[c].abs()))
-            .filter(|z| z.is_finite())
-            .collect();
-        *q = touchtrack_track::eval::quantile(&z, 0.683);
-        if !(q.is_finite() && *q > 0.0) {
-            return None;
-        }
+    for (q, z) in q.iter_mut().zip(z) {
+        *q = touchtrack_track::stats::minimax_coverage_scale(
+            &[z],
+            &touchtrack_track::stats::GAUSSIAN_COVERAGE,
+        )?;
     }
-    Some(q.map(|v| v.clamp(1e-2, 1e2)))
+    Some(q)
 }
 
 /// One log ready to track.
