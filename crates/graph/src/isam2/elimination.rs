@@ -5,7 +5,6 @@
 use super::front::{add_boundary, add_symmetric_lower, EliminatedFront};
 use super::{Clique, Isam2, Item, NewClique, NONE};
 use crate::{GraphError, UpdateReport};
-use faer::Mat;
 use std::time::Instant;
 
 /// Relaxed supernodes: most variables a merge may add to a front's separator …
@@ -151,7 +150,9 @@ impl Isam2 {
     /// cliques' ids, children first.
     fn install_cliques(&mut self, top: &Top, new_cliques: &mut [NewClique]) -> Vec<usize> {
         for &c in &top.cliques {
-            self.cliques[c] = None;
+            if let Some(dropped) = self.cliques[c].take() {
+                self.keep_spare_front(dropped.elim.front);
+            }
             self.free_cliques.push(c);
         }
         for &v in &top.dropped {
@@ -363,7 +364,7 @@ impl Isam2 {
             dim += self.var(v).dim;
         }
         let nf: usize = k.frontals.iter().map(|&v| self.var(v).dim).sum();
-        let mut front = Mat::<f64>::zeros(dim, dim);
+        let mut front = self.zeroed_front(dim);
         let offset = &self.scratch2;
         let mut b = vec![0.0; dim];
         let var_dim = |v: usize| self.var(v).dim;

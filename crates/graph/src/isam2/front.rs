@@ -47,7 +47,44 @@ impl EliminatedFront {
     }
 }
 
+/// Most spare fronts kept: one update re-eliminates a few large fronts.
+const SPARE_FRONTS: usize = 8;
+/// Smallest front worth keeping: below it a new front comes from the heap's free lists
+/// (glibc serves blocks under 128 KiB from the heap, whose memory is already touched).
+const SPARE_MIN_DIM: usize = 64;
+
 impl Isam2 {
+    /// A `dim × dim` zero front: in a dropped clique's memory when one of about that size is
+    /// spare (the smallest that holds it, at most a quarter larger, so the front stays
+    /// compact), else new.
+    pub(super) fn zeroed_front(&mut self, dim: usize) -> Mat<f64> {
+        let fits = |n: usize| n >= dim && n <= dim + dim / 4 + 8;
+        let best = (0..self.spare_fronts.len())
+            .filter(|&i| fits(self.spare_fronts[i].nrows()))
+            .min_by_key(|&i| self.spare_fronts[i].nrows());
+        let Some(i) = best.filter(|_| dim >= SPARE_MIN_DIM) else {
+            return Mat::zeros(dim, dim);
+        };
+        let mut front = self.spare_fronts.swap_remove(i);
+        front.truncate(dim, dim);
+        front.as_mut().fill(0.0);
+        front
+    }
+
+    /// Keeps a dropped clique's front for reuse (the largest [`SPARE_FRONTS`]).
+    pub(super) fn keep_spare_front(&mut self, front: Mat<f64>) {
+        if front.nrows() < SPARE_MIN_DIM {
+            return;
+        }
+        self.spare_fronts.push(front);
+        if self.spare_fronts.len() > SPARE_FRONTS {
+            let smallest = (0..self.spare_fronts.len())
+                .min_by_key(|&i| self.spare_fronts[i].nrows())
+                .unwrap_or(0);
+            self.spare_fronts.swap_remove(smallest);
+        }
+    }
+
     pub(super) fn reserve_mem(&mut self, dim: usize) {
         let req = cholesky_in_place_scratch::<f64>(dim, Par::Seq, Default::default());
         if self.mem.len() < req.unaligned_bytes_required() + 256 {
@@ -311,6 +348,26 @@ mod tests {
             }
             assert_eq!((front[(0, 2)], front[(1, 1)]), (0.0, 0.0));
             assert_eq!((b[offsets[0]], b[offsets[1]]), (1.0, 2.0));
+        }
+    }
+
+    #[test]
+    fn a_spare_front_comes_back_zeroed_at_the_size_asked_and_only_when_it_fits() {
+        let mut isam = Isam2::new(Isam2Params::default());
+        isam.keep_spare_front(Mat::from_fn(100, 100, |_, _| 7.0));
+        isam.keep_spare_front(Mat::from_fn(10, 10, |_, _| 7.0)); // too small to keep
+        assert_eq!(isam.spare_fronts.len(), 1);
+        // Too large for it, and too small to use it compactly: new fronts.
+        for dim in [101, 70] {
+            let f = isam.zeroed_front(dim);
+            assert_eq!((f.nrows(), f.ncols()), (dim, dim));
+            assert_eq!(isam.spare_fronts.len(), 1, "dim {dim}");
+        }
+        let f = isam.zeroed_front(90);
+        assert!(isam.spare_fronts.is_empty(), "the spare was used");
+        assert_eq!((f.nrows(), f.ncols()), (90, 90));
+        for j in 0..90 {
+            assert!(f.col_as_slice(j).iter().all(|&v| v == 0.0), "column {j}");
         }
     }
 

@@ -121,6 +121,9 @@ pub struct Isam2 {
     /// Factor slots not yet in the system (held back).
     pending: Vec<usize>,
     mem: MemBuffer,
+    /// Dense fronts of dropped cliques, reused by the next re-elimination: a fresh front is
+    /// new memory whose first touch page-faults (a 250-dimension front is 500 KB).
+    spare_fronts: Vec<faer::Mat<f64>>,
     /// `Θ ⊕ Δ` of every variable, kept current where the solution changed (the wildfire
     /// knows where), so reading the estimate never costs O(graph) per step.
     estimate: Values,
@@ -182,6 +185,7 @@ impl Isam2 {
             clique_mark: Vec::new(),
             pending: Vec::new(),
             mem: MemBuffer::new(faer::dyn_stack::StackReq::empty()),
+            spare_fronts: Vec::new(),
             estimate: Values::new(),
             touched: Vec::new(),
             relin_candidates: std::collections::BTreeSet::new(),
