@@ -639,6 +639,13 @@ fn geometric_mean(by_shape: &BTreeMap<String, TrackerParams>) -> TrackerParams {
             *params.get_mut(p) = (ln.iter().sum::<f64>() / ln.len() as f64).exp();
         }
     }
+    // The reported σ's too: a shape that kept the defaults carries its posterior scale there.
+    for c in 0..3 {
+        let ln: Vec<f64> = by_shape.values().map(|t| t.covariance[c].ln()).collect();
+        if !ln.is_empty() {
+            params.covariance[c] = (ln.iter().sum::<f64>() / ln.len() as f64).exp();
+        }
+    }
     params
 }
 
