@@ -17,10 +17,10 @@ pub const GAUSSIAN_COVERAGE: [(f64, f64); 2] = [(1.0, 0.6827), (2.0, 0.9545)];
 
 /// The factor `s` for every σ that brings the coverage of standardised errors closest to its
 /// targets in the worst component and level: with `abs_z[c]` the `|error / σ|` of component
-/// `c` and `levels` pairs `(k, target)`, the σ's times `s` cover `k` of them within `kσ` at
-/// the fraction `#{|z| ≤ k·s} / n`; `s` minimises the largest `|coverage − target|` over a
-/// log grid from 1e-2 to 1e2 (the middle of the best run of grid points, since coverage is a
-/// step function). Heavy tails — errors that vary more between recordings than a Gaussian
+/// `c` and `levels` pairs `(k, target)`, σ's multiplied by `s` hold the fraction
+/// `#{|z| ≤ k·s} / n` of a component's errors within `kσ`; `s` minimises the largest
+/// `|fraction − target|` over a log grid from 1e-2 to 1e2 (the middle of the best run of grid
+/// points, since the fractions are step functions). Heavy tails — errors that vary more between recordings than a Gaussian
 /// allows — make the 1σ and 2σ levels disagree; one σ scale then splits the difference
 /// instead of meeting 1σ and missing 2σ by far. `None` when a component has no finite value.
 pub fn minimax_coverage_scale(abs_z: &[Vec<f64>], levels: &[(f64, f64)]) -> Option<f64> {

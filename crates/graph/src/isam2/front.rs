@@ -49,8 +49,8 @@ impl EliminatedFront {
 
 /// Most spare fronts kept: one update re-eliminates a few large fronts.
 const SPARE_FRONTS: usize = 8;
-/// Smallest front worth keeping: below it a new front comes from the heap's free lists
-/// (glibc serves blocks under 128 KiB from the heap, whose memory is already touched).
+/// Smallest front worth keeping: below it (32 KB) a new front is cheap, and glibc serves it
+/// from memory its heap has already touched.
 const SPARE_MIN_DIM: usize = 64;
 
 impl Isam2 {
