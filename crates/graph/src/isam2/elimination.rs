@@ -131,9 +131,10 @@ impl Isam2 {
         for &v in top_vars {
             for &f in &self.var(v).factors {
                 let fs = self.fac(f);
-                if fs.in_system
+                // A factor is listed under each of its variables: test it under its first.
+                if fs.vars[0] == v
+                    && fs.in_system
                     && fs.vars.iter().all(|&u| self.scratch[u] != NONE)
-                    && fs.vars[0] == v
                 {
                     items.push(f);
                 }
