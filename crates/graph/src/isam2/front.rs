@@ -67,7 +67,10 @@ impl Isam2 {
         };
         let mut front = self.spare_fronts.swap_remove(i);
         front.truncate(dim, dim);
-        front.as_mut().fill(0.0);
+        // Fronts are read through their lower triangle only: the rest may keep old values.
+        for j in 0..dim {
+            front.col_as_slice_mut(j)[j..].fill(0.0);
+        }
         front
     }
 
@@ -367,7 +370,10 @@ mod tests {
         assert!(isam.spare_fronts.is_empty(), "the spare was used");
         assert_eq!((f.nrows(), f.ncols()), (90, 90));
         for j in 0..90 {
-            assert!(f.col_as_slice(j).iter().all(|&v| v == 0.0), "column {j}");
+            assert!(
+                f.col_as_slice(j)[j..].iter().all(|&v| v == 0.0),
+                "column {j}"
+            );
         }
     }
 
