@@ -16,15 +16,17 @@ pub fn quantile(values: &[f64], q: f64) -> f64 {
 pub const GAUSSIAN_COVERAGE: [(f64, f64); 2] = [(1.0, 0.6827), (2.0, 0.9545)];
 
 /// The factor `s` for every σ that brings the coverage of standardised errors closest to its
-/// targets in the worst component and level: with `abs_z[c]` the `|error / σ|` of component
-/// `c` and `levels` pairs `(k, target)`, σ's multiplied by `s` hold the fraction
-/// `#{|z| ≤ k·s} / n` of a component's errors within `kσ`; `s` minimises the largest
-/// `|fraction − target|` over a log grid from 1e-2 to 1e2 (the middle of the best run of grid
-/// points, since the fractions are step functions). Heavy tails — errors that vary more between recordings than a Gaussian
-/// allows — make the 1σ and 2σ levels disagree; one σ scale then splits the difference
-/// instead of meeting 1σ and missing 2σ by far. `None` when a component has no finite value.
-pub fn minimax_coverage_scale(abs_z: &[Vec<f64>], levels: &[(f64, f64)]) -> Option<f64> {
-    let sorted: Vec<Vec<f64>> = abs_z
+/// targets in the worst component and level: with `z[c]` the standardised errors `error / σ`
+/// of component `c` (their magnitudes are taken, values that are not finite skipped) and
+/// `levels` pairs `(k, target)`, σ's multiplied by `s` hold the fraction `#{|z| ≤ k·s} / n`
+/// of a component's errors within `kσ`; `s` minimises the largest `|fraction − target|` over
+/// a log grid from 1e-2 to 1e2 (the middle of the best run of grid points, since the
+/// fractions are step functions). Heavy tails — errors that vary more between recordings
+/// than a Gaussian allows — make the 1σ and 2σ levels disagree; one σ scale then splits the
+/// difference instead of meeting 1σ and missing 2σ by far. `None` when a component has no
+/// finite value.
+pub fn minimax_coverage_scale(z: &[Vec<f64>], levels: &[(f64, f64)]) -> Option<f64> {
+    let sorted: Vec<Vec<f64>> = z
         .iter()
         .map(|z| {
             let mut v: Vec<f64> = z
@@ -108,11 +110,10 @@ mod tests {
         mixed.extend(half_normal(2000, 3.0));
         let z = vec![mixed];
         let s = minimax_coverage_scale(&z, &GAUSSIAN_COVERAGE).unwrap();
-        let within = |k: f64| z[0].iter().filter(|&&v| v <= k * s).count() as f64 / 4000.0;
-        let one_sigma_only = quantile(&z[0], 0.6827);
         let within_at =
             |k: f64, s: f64| z[0].iter().filter(|&&v| v <= k * s).count() as f64 / 4000.0;
-        let (e1, e2) = (within(1.0) - 0.6827, within(2.0) - 0.9545);
+        let one_sigma_only = quantile(&z[0], 0.6827);
+        let (e1, e2) = (within_at(1.0, s) - 0.6827, within_at(2.0, s) - 0.9545);
         assert!((e1 + e2).abs() < 0.01, "deviations {e1} {e2} balance");
         assert!(
             (within_at(2.0, one_sigma_only) - 0.9545).abs() > e1.abs().max(e2.abs()),

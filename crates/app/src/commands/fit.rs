@@ -504,10 +504,9 @@ fn fit_gel(args: &FitArgs, data: &Path, settings: &SearchSettings) -> Result<Tra
                 // The estimate stays the defaults'; what they report is still calibrated, by
                 // the same scale on the reported marginals alone.
                 let mut defaults = TrackerParams::default();
-                let scale = if args.recalibrate_marginals {
-                    component_scales(&validation, &vi, mode, &defaults)
-                } else {
-                    posterior_scale(&validation, &vi, mode, &defaults).map(|s| [s; 3])
+                let scale = match args.recalibrate_marginals {
+                    true => component_scales(&validation, &vi, mode, &defaults),
+                    false => posterior_scale(&validation, &vi, mode, &defaults).map(|s| [s; 3]),
                 };
                 if let Some(q) = scale {
                     defaults.covariance = q;
@@ -627,23 +626,22 @@ fn beats_defaults(
     }
 }
 
-/// θ per parameter: the geometric mean of the shapes' (the defaults where there are none).
+/// θ per parameter: the geometric mean of the shapes' (the defaults where there are none),
+/// the reported σ's too (a shape that kept the defaults carries its posterior scale there).
 fn geometric_mean(by_shape: &BTreeMap<String, TrackerParams>) -> TrackerParams {
+    let mean_of = |value: &dyn Fn(&TrackerParams) -> f64| -> Option<f64> {
+        let ln: Vec<f64> = by_shape.values().map(|t| value(t).ln()).collect();
+        (!ln.is_empty()).then(|| (ln.iter().sum::<f64>() / ln.len() as f64).exp())
+    };
     let mut params = TrackerParams::default();
     for p in Param::ALL {
-        let ln: Vec<f64> = by_shape
-            .values()
-            .map(|t: &TrackerParams| t.get(p).ln())
-            .collect();
-        if !ln.is_empty() {
-            *params.get_mut(p) = (ln.iter().sum::<f64>() / ln.len() as f64).exp();
+        if let Some(m) = mean_of(&|t| t.get(p)) {
+            *params.get_mut(p) = m;
         }
     }
-    // The reported σ's too: a shape that kept the defaults carries its posterior scale there.
     for c in 0..3 {
-        let ln: Vec<f64> = by_shape.values().map(|t| t.covariance[c].ln()).collect();
-        if !ln.is_empty() {
-            params.covariance[c] = (ln.iter().sum::<f64>() / ln.len() as f64).exp();
+        if let Some(m) = mean_of(&|t| t.covariance[c]) {
+            params.covariance[c] = m;
         }
     }
     params
@@ -679,31 +677,30 @@ fn posterior_scale(
     mode: Mode,
     theta: &TrackerParams,
 ) -> Option<f64> {
-    let z = standardised_errors(prepared, subset, mode, theta)?;
+    let z = standardised_errors(prepared, subset, mode, theta);
     touchtrack_track::stats::minimax_coverage_scale(&z, &touchtrack_track::stats::GAUSSIAN_COVERAGE)
 }
 
-/// Per component `[x, y, θ]`, the `|error / σ|` of the validation runs' smoothed poses
-/// (finite values only; `None` when a component has none).
+/// Per component `[x, y, θ]`, the standardised errors `error / σ` of the runs' smoothed
+/// poses ([`touchtrack_track::stats::minimax_coverage_scale`] takes their magnitudes and
+/// skips what is not finite).
 fn standardised_errors(
     prepared: &Prepared,
     subset: &[usize],
     mode: Mode,
     theta: &TrackerParams,
-) -> Option<Vec<Vec<f64>>> {
+) -> Vec<Vec<f64>> {
     let runs: Vec<_> = track_subset(prepared, mode, subset, &|_| theta.clone())
         .into_iter()
         .filter_map(Result::ok)
         .collect();
-    let z: Vec<Vec<f64>> = (0..3)
+    (0..3)
         .map(|c| {
             runs.iter()
-                .flat_map(|r| r.smoothed_z.iter().flatten().map(move |z| z[c].abs()))
-                .filter(|z| z.is_finite())
+                .flat_map(|r| r.smoothed_z.iter().flatten().map(move |z| z[c]))
                 .collect()
         })
-        .collect();
-    z.iter().all(|v| !v.is_empty()).then_some(z)
+        .collect()
 }
 
 /// Per component `[x, y, θ]`, the reported σ's own minimax scale ([`posterior_scale`] for
@@ -714,7 +711,7 @@ fn component_scales(
     mode: Mode,
     theta: &TrackerParams,
 ) -> Option<[f64; 3]> {
-    let z = standardised_errors(prepared, subset, mode, theta)?;
+    let z = standardised_errors(prepared, subset, mode, theta);
     let mut q = [1.0; 3];
     for (q, z) in q.iter_mut().zip(z) {
         *q = touchtrack_track::stats::minimax_coverage_scale(

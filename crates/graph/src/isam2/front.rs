@@ -58,11 +58,11 @@ impl Isam2 {
     /// spare (the smallest that holds it, at most a quarter larger, so the front stays
     /// compact), else new.
     pub(super) fn zeroed_front(&mut self, dim: usize) -> Mat<f64> {
-        let fits = |n: usize| n >= dim && n <= dim + dim / 4 + 8;
+        let fits = |n: usize| dim >= SPARE_MIN_DIM && n >= dim && n <= dim + dim / 4 + 8;
         let best = (0..self.spare_fronts.len())
             .filter(|&i| fits(self.spare_fronts[i].nrows()))
             .min_by_key(|&i| self.spare_fronts[i].nrows());
-        let Some(i) = best.filter(|_| dim >= SPARE_MIN_DIM) else {
+        let Some(i) = best else {
             return Mat::zeros(dim, dim);
         };
         let mut front = self.spare_fronts.swap_remove(i);
