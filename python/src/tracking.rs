@@ -140,12 +140,43 @@ const CONFIG_KEYS: &[&str] = &[
     "probe_radius",
     "contact_model",
     "force_direction_sigma",
+    "force_friction",
     "friction",
     "gel_friction",
     "robust",
     "tactile_check_deg",
+    "limit_surface",
     "c",
 ];
+
+/// `limit_surface="exact"` (a probe's pushing factors on the exact limit surface of a uniform
+/// pressure over `outline`, as `track-log` has them) or `"ellipsoid"` (the default).
+fn limit_surface_of(
+    outline: &ObjectOutline,
+    cfg: &TrackerConfig,
+    config: Option<&Bound<'_, PyDict>>,
+) -> PyResult<Option<touchtrack_track::SupportLimitSurface>> {
+    let Some(v) = config.and_then(|d| d.get_item("limit_surface").ok().flatten()) else {
+        return Ok(None);
+    };
+    match v.extract::<String>()?.as_str() {
+        "ellipsoid" => Ok(None),
+        "exact" => match cfg.probe {
+            Some(p)
+                if touchtrack_track::pushlog::LimitSurfaceShape::Exact.applies_to(p.contact) =>
+            {
+                Ok(touchtrack_track::SupportLimitSurface::uniform(
+                    outline,
+                    touchtrack_track::pushlog::SUPPORT_GRID_CELLS,
+                ))
+            }
+            _ => Err(err(
+                "limit_surface=\"exact\" needs probe_radius and a contact_model other than sliding",
+            )),
+        },
+        other => Err(err(format!("limit_surface {other:?}: exact or ellipsoid"))),
+    }
+}
 
 /// The tracker settings from `**config` on top of the defaults for `c`.
 fn config_of(c: f64, config: Option<&Bound<'_, PyDict>>) -> PyResult<TrackerConfig> {
@@ -189,6 +220,10 @@ fn config_of(c: f64, config: Option<&Bound<'_, PyDict>>) -> PyResult<TrackerConf
                 .map(|v| v.extract())
                 .transpose()?,
             friction_cone: 0.0,
+            force_friction: get("force_friction")
+                .map(|v| v.extract())
+                .transpose()?
+                .unwrap_or(0.0),
             friction: get("friction")
                 .map(|v| v.extract())
                 .transpose()?
@@ -338,10 +373,12 @@ fn trajectory_array<'py>(py: Python<'py>, poses: &[Pose2]) -> Bound<'py, PyArray
 /// `quasi_static_sigma`, `quasi_static_per_second`, `sdf_sigma`, `first_pose_sigma`,
 /// `at_rest_sigma`, `tactile_k=(kmin, kmax)`, `full_tactile`, `relinearize_threshold`,
 /// `relinearize_skip`, `gate`, `fixed_lag_steps`, `probe_radius`, `contact_model`
-/// (`frictionless`, `sticking`, `measured`, `sliding`), `force_direction_sigma`, `friction`
+/// (`frictionless`, `sticking`, `measured`, `sliding`), `force_direction_sigma`,
+/// `force_friction` (Coulomb μ of the force direction's slip-signed lean; 0 or absent: none), `friction`
 /// (μ of a sliding probe), `gel_friction` (μ of the gel's sliding contact; absent: sticking),
 /// `robust` (`none`, `huber`, `cauchy`), `tactile_check_deg` (the tactile consistency check's
-/// threshold; 0 or absent: off), `c`, `params` (a `tracker.json` from `touchtrack fit`: its θ
+/// threshold; 0 or absent: off), `limit_surface` (`ellipsoid`, or `exact` for a probe: the
+/// exact surface of a uniform pressure), `c`, `params` (a `tracker.json` from `touchtrack fit`: its θ
 /// multiplies the rest; `fixed_lag_steps` is 500 unless given, `None` smooths everything).
 #[pyclass(module = "touchtrack")]
 pub struct Tracker {
@@ -359,7 +396,8 @@ impl Tracker {
         config: Option<&Bound<'_, PyDict>>,
     ) -> PyResult<Self> {
         let outline = outline_of(shape)?;
-        let cfg = config_of(outline.limit_surface_ratio(), config)?;
+        let mut cfg = config_of(outline.limit_surface_ratio(), config)?;
+        cfg.limit_surface = limit_surface_of(&outline, &cfg, config)?;
         let field: Arc<dyn SignedDistance> = match sdf {
             Some(path) => Arc::new(SdfGrid::read_json(&path).map_err(err)?),
             None => Arc::new(outline),

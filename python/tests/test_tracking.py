@@ -87,6 +87,25 @@ def test_sliding_contact_robust_loss_and_the_tactile_check_from_python():
         tt.Tracker("disc", (0, 0, 0), probe_radius=0.005, contact_model="rolling")
 
 
+def test_a_probe_on_the_exact_limit_surface_from_python():
+    def push(**config):
+        tr = tt.Tracker("rect", (0.0, 0.0, 0.0), probe_radius=0.005, **config)
+        for t in range(80):
+            # Off the centre line: the block turns as it goes.
+            tr.step((-0.055 + 0.0005 * max(t - 10, 0), 0.02, 0.0), t / 100.0, t >= 10)
+        return tr.trajectory()[-1]
+
+    ellipsoid, exact = push(), push(limit_surface="exact")
+    assert np.isfinite(exact).all() and np.hypot(exact[0], exact[1]) > 0.005
+    # The two surfaces turn an off-centre push differently.
+    assert abs(exact[2] - ellipsoid[2]) > 1e-3
+    assert push(limit_surface="ellipsoid").tolist() == ellipsoid.tolist()
+    with pytest.raises(tt.TouchtrackError, match="needs probe_radius"):
+        tt.Tracker("rect", (0, 0, 0), limit_surface="exact")
+    with pytest.raises(tt.TouchtrackError, match="exact or ellipsoid"):
+        tt.Tracker("rect", (0, 0, 0), probe_radius=0.005, limit_surface="cube")
+
+
 def test_bad_input_raises_with_the_rust_message():
     with pytest.raises(tt.TouchtrackError, match="not finite"):
         tt.Tracker("disc", initial_pose=(float("nan"), 0.0, 0.0))

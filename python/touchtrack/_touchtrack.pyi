@@ -38,7 +38,9 @@ class Tracker:
     quasi_static_per_second, sdf_sigma, first_pose_sigma, at_rest_sigma, tactile_k=(kmin, kmax),
     full_tactile, relinearize_threshold, relinearize_skip, gate, fixed_lag_steps, probe_radius,
     contact_model ("frictionless" | "sticking" | "measured" | "sliding"), force_direction_sigma,
-    friction, gel_friction, robust ("none" | "huber" | "cauchy"), tactile_check_deg, c,
+    force_friction (the force direction's Coulomb μ, leaning towards the probe's slip),
+    friction, gel_friction, robust ("none" | "huber" | "cauchy"), tactile_check_deg,
+    limit_surface ("ellipsoid" | "exact": a probe's exact limit surface of a uniform pressure), c,
     params (path of a tracker.json from `touchtrack fit`).
     """
     def __init__(self, shape: Shape, initial_pose: Pose, sdf: Optional[Path] = None, **config: Any) -> None: ...

@@ -368,6 +368,10 @@ impl CustomOp2 for ConvBackwardData {
     }
 }
 
+/// Samples per partial weight gradient: small enough that a batch of 32 keeps 8 threads busy,
+/// large enough that the partials' reduction stays negligible.
+const SAMPLES_PER_PARTIAL: usize = 4;
+
 impl CustomOp2 for ConvBackwardWeight {
     fn name(&self) -> &'static str {
         "conv-backward-weight"
@@ -387,11 +391,12 @@ impl CustomOp2 for ConvBackwardWeight {
         let (ho, wo) = g.out();
         let (l, kk) = (ho * wo, g.c * g.k * g.k);
         let per_x = g.c * g.h * g.w;
-        // One partial sum per chunk of samples, then a fixed-order reduction (deterministic).
-        let chunk = b.div_ceil(rayon::current_num_threads().max(1)).max(1);
+        // One partial sum per fixed chunk of samples, then a fixed-order reduction: the sums'
+        // order depends on the batch alone, so the trained bytes do not depend on the thread
+        // count.
         let partials: Vec<(Vec<f32>, Vec<f32>)> = (0..b)
             .collect::<Vec<_>>()
-            .par_chunks(chunk)
+            .par_chunks(SAMPLES_PER_PARTIAL)
             .map(|ns| {
                 let mut dw = vec![0f32; cout * kk];
                 let mut db = vec![0f32; cout];
@@ -723,6 +728,60 @@ mod tests {
                     assert!(d < 1e-3, "backward k {k} s {stride}: {d}");
                 }
             }
+        }
+    }
+
+    #[test]
+    fn weight_gradient_does_not_depend_on_the_thread_count() {
+        let grads = |threads: usize| -> Vec<f32> {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            pool.install(|| {
+                let dev = Device::Cpu;
+                let mut vm = VarMap::new();
+                let vb = VarBuilder::from_varmap(&vm, DType::F32, &dev);
+                let conv = fast_conv2d(2, 4, 3, 1, vb).unwrap();
+                // Fixed weights: candle's initialiser is not seeded.
+                let w: Vec<f32> = (0..4 * 2 * 3 * 3)
+                    .map(|i| (i as f32 * 0.29).cos())
+                    .collect();
+                vm.set_one("weight", Tensor::from_vec(w, (4, 2, 3, 3), &dev).unwrap())
+                    .unwrap();
+                let v: Vec<f32> = (0..11 * 2 * 6 * 6)
+                    .map(|i| (i as f32 * 0.713).sin())
+                    .collect();
+                let x = Tensor::from_vec(v, (11, 2, 6, 6), &dev).unwrap();
+                let g = conv
+                    .forward(&x)
+                    .unwrap()
+                    .sqr()
+                    .unwrap()
+                    .sum_all()
+                    .unwrap()
+                    .backward()
+                    .unwrap();
+                let mut out: Vec<f32> = g
+                    .get(&conv.weight)
+                    .unwrap()
+                    .flatten_all()
+                    .unwrap()
+                    .to_vec1()
+                    .unwrap();
+                out.extend(g.get(&conv.bias).unwrap().to_vec1::<f32>().unwrap());
+                out
+            })
+        };
+        let one = grads(1);
+        assert!(one.iter().any(|v| *v != 0.0));
+        for threads in [2, 3] {
+            let many = grads(threads);
+            let same = one
+                .iter()
+                .zip(&many)
+                .all(|(a, b)| a.to_bits() == b.to_bits());
+            assert!(same, "{threads} threads");
         }
     }
 }

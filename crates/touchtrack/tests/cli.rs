@@ -169,6 +169,19 @@ fn demo_runs_the_whole_pipeline_and_is_deterministic() {
     );
     assert!(v["eval"]["data"].as_str().unwrap().ends_with("a/data"));
     assert!(!v.to_string().contains(".tmp-"), "a staging path leaked");
+    // Nor does any file it wrote: a model's report names the dataset where it will stay.
+    let mut dirs = vec![d.join("a")];
+    while let Some(dir) = dirs.pop() {
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let p = entry.unwrap().path();
+            if p.is_dir() {
+                dirs.push(p);
+            } else if p.extension().is_some_and(|e| e == "json" || e == "html") {
+                let text = std::fs::read_to_string(&p).unwrap();
+                assert!(!text.contains(".tmp-"), "{}: a staging path", p.display());
+            }
+        }
+    }
     let html = std::fs::read_to_string(d.join("a/report/report.html")).unwrap();
     assert!(html.contains("realistic world"));
     // Four tracking plots, the tactile σ's reliability diagram and the per-frame stages.

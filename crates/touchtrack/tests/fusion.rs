@@ -20,6 +20,8 @@ fn track_log_takes_the_sliding_contact_and_robust_losses() {
         &s(&sims),
     ]);
     let logs = s(&sims.join("push-log"));
+    // Whether a log's physics description says `words`.
+    let says = |m: &serde_json::Value, words: &str| m["physics"].as_str().unwrap().contains(words);
     let out = s(&dir.join("tracked"));
     let summary = ok(&[
         "track-log",
@@ -50,18 +52,18 @@ fn track_log_takes_the_sliding_contact_and_robust_losses() {
                 .contains("40 ms average"),
             "{m}"
         );
+        // The motion cone is the ellipsoid's.
+        assert!(says(m, "ellipsoidal limit surface"), "{m}");
         let smoothed = m["methods"]["smoothed"]["trans_rmse_mm"].as_f64().unwrap();
         assert!(smoothed.is_finite() && smoothed < 100.0, "{m}");
-        assert!(m["limit_surface"].is_null(), "fixed by default: {m}");
     }
-    // The limit surface estimated with the poses: near the uniform one it starts from (the
-    // square block's centroid and c = 37.9 mm), within a few prior σ.
+    // By default: the measured force's direction on the exact limit surface, estimated with
+    // the poses near the uniform pressure's it starts from (the square block's centroid and
+    // c = 37.9 mm), within a few prior σ.
     let estimated = ok(&[
         "track-log",
         "--json",
         "--quiet",
-        "--limit-surface",
-        "estimated",
         "--out",
         &s(&dir.join("estimated")),
         &logs,
@@ -69,7 +71,9 @@ fn track_log_takes_the_sliding_contact_and_robust_losses() {
     assert_eq!(estimated["n_scored"].as_u64(), Some(2), "{estimated}");
     for log in estimated["logs"].as_array().unwrap() {
         let m = &log["metrics"];
-        assert!(m["physics"].as_str().unwrap().contains("estimated"), "{m}");
+        for words in ["measured contact", "exact limit surface", "estimated"] {
+            assert!(says(m, words), "{words}: {m}");
+        }
         let ls = &m["limit_surface"];
         let c = ls["c_m"].as_f64().unwrap();
         assert!((0.030..0.046).contains(&c), "{ls}");
@@ -78,6 +82,22 @@ fn track_log_takes_the_sliding_contact_and_robust_losses() {
         }
         let smoothed = m["methods"]["smoothed"]["trans_rmse_mm"].as_f64().unwrap();
         assert!(smoothed.is_finite() && smoothed < 100.0, "{m}");
+    }
+    // The paper's ellipsoid, fixed.
+    let fixed = ok(&[
+        "track-log",
+        "--json",
+        "--quiet",
+        "--limit-surface",
+        "ellipsoid",
+        "--out",
+        &s(&dir.join("fixed")),
+        &logs,
+    ]);
+    for log in fixed["logs"].as_array().unwrap() {
+        let m = &log["metrics"];
+        assert!(m["limit_surface"].is_null(), "fixed: {m}");
+        assert!(says(m, "ellipsoidal limit surface"), "{m}");
     }
     for bad in [
         ["--friction", "-1"],

@@ -646,16 +646,18 @@ fn a_rig_bag_with_a_vendor_tip_a_tf_chain_and_a_wrench_tracks_as_its_json() {
         "{:?}",
         from_bag.notes
     );
-    // Tracked the same: every pose within 1e-9, every RMSE within 1e-6 relative.
+    // Tracked the same: every pose within 1e-7 (the two inputs differ in their last bits —
+    // millimetres, quaternions — and the solver's relinearisation decisions can follow
+    // them), every RMSE within 1e-6 relative.
     let opts = touchtrack_track::pushlog::LogTrackOptions::new(square(), 0.00475);
     let a = touchtrack_track::pushlog::track_log(&from_json, &opts).unwrap();
     let b = touchtrack_track::pushlog::track_log(&from_bag.log, &opts).unwrap();
     for (ta, tb) in a.trajectories.iter().zip(&b.trajectories) {
         assert_eq!(ta.len(), tb.len());
         for (pa, pb) in ta.iter().zip(tb) {
-            let close = (pa.x - pb.x).abs() < 1e-9
-                && (pa.y - pb.y).abs() < 1e-9
-                && (pa.theta - pb.theta).abs() < 1e-9;
+            let close = (pa.x - pb.x).abs() < 1e-7
+                && (pa.y - pb.y).abs() < 1e-7
+                && (pa.theta - pb.theta).abs() < 1e-7;
             assert!(close, "{pa:?} vs {pb:?}");
         }
     }

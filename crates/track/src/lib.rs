@@ -58,6 +58,7 @@
 pub mod eval;
 mod factors;
 pub mod friction;
+mod limit_surface;
 pub mod params;
 #[cfg(feature = "learnt")]
 mod perception;
@@ -97,8 +98,10 @@ pub use factors::{
     object_key, sensor_key, FactorSigmas, QuasiStaticFactor, SdfFactor, SignedDistance,
     TactileMeasurement, TactileRelativeFactor,
 };
+pub use limit_surface::SupportLimitSurface;
 pub use probe::{
     motion_cone_in_contact, motion_cone_twist, ContactForceFactor, ContactModel, ProbePushFactor,
+    SLIP_FRACTION,
 };
 pub use tracker::{
     trajectory_error, ClassSigma, ConstTactile, MeasurementGate, NoTactile, OracleTactile,

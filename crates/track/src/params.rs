@@ -50,6 +50,7 @@ pub fn apply(params: &TrackerParams, config: &mut TrackerConfig) {
             .force_direction_sigma
             .map(|s| s * params.force_direction);
         probe.friction *= params.friction;
+        probe.force_friction *= params.friction;
     }
 }
 
@@ -105,7 +106,9 @@ pub fn sequence_loss(runs: &[SequenceRun], objective: FitObjective) -> f64 {
     mean_or_infinite(&per)
 }
 
-/// The loss of push-log runs (smoothed trajectories against the motion capture).
+/// The loss of push-log runs (smoothed trajectories against the motion capture): mean
+/// ln(translation RMSE in mm + rotation RMSE in degrees), the rotation left out where it is
+/// not observable (a disc's: tens of degrees that no θ can make right would rule the mean).
 pub fn log_loss(runs: &[LogRun]) -> f64 {
     let k = LogMethod::ALL
         .iter()
@@ -115,7 +118,12 @@ pub fn log_loss(runs: &[LogRun]) -> f64 {
         .iter()
         .map(|r| {
             let m = &r.metrics[k];
-            (m.trans_rmse_mm + m.rot_rmse_deg).max(RMSE_FLOOR).ln()
+            let rot = if r.rotation_observable {
+                m.rot_rmse_deg
+            } else {
+                0.0
+            };
+            (m.trans_rmse_mm + rot).max(RMSE_FLOOR).ln()
         })
         .collect();
     mean_or_infinite(&per)
@@ -280,16 +288,18 @@ pub fn log_rmse_sensitivity(
     truth: &[Pose2],
 ) -> Result<NoiseSensitivity, GraphError> {
     let truth: Vec<Option<Pose2>> = truth.iter().copied().map(Some).collect();
-    scored_sensitivity(tracker, &truth, Pose2::identity())
+    scored_sensitivity(tracker, &truth, Pose2::identity(), true)
 }
 
 /// [`log_rmse_sensitivity`] for a run scored as push logs are: only the steps with a truth
 /// count, and each estimate is scored as `estimate ∘ frame` (the log tracker estimates the
-/// object's centroid; `frame` takes it back to the log's object frame).
+/// object's centroid; `frame` takes it back to the log's object frame); the rotation counts
+/// only if `rotation_scored` (as [`log_loss`] has it).
 pub fn scored_sensitivity(
     tracker: &Tracker,
     truth: &[Option<Pose2>],
     frame: Pose2,
+    rotation_scored: bool,
 ) -> Result<NoiseSensitivity, GraphError> {
     let solver = tracker.solver();
     let graph = solver.factor_graph();
@@ -322,6 +332,7 @@ pub fn scored_sensitivity(
     }
     let n = n.max(1) as f64;
     let (t_rms, r_rms) = ((trans / n).sqrt(), (rot / n).sqrt());
+    let r_rms = if rotation_scored { r_rms } else { 0.0 };
     let total = t_rms * 1e3 + r_rms.to_degrees();
     let loss = total.max(RMSE_FLOOR).ln();
     if total <= RMSE_FLOOR {
@@ -601,10 +612,13 @@ mod tests {
             .enumerate()
             .map(|(k, p)| (k % 3 != 1).then(|| p.compose(&frame)))
             .collect();
-        check_against_central_differences(&|theta| {
-            let (_, t) = tracked_square(theta, Some(&[]));
-            scored_sensitivity(&t, &truth, frame).unwrap()
-        });
+        // With the rotation scored, and without it (a disc's loss).
+        for rotation in [true, false] {
+            check_against_central_differences(&|theta| {
+                let (_, t) = tracked_square(theta, Some(&[]));
+                scored_sensitivity(&t, &truth, frame, rotation).unwrap()
+            });
+        }
     }
 
     /// A loss with its minimum at known multipliers and its exact log-space gradient: the

@@ -2,11 +2,14 @@
 //! point nearest the probe centre, not the pusher's reference point, and the contact may be
 //! sticking (the paper's model), frictionless, along a measured force, or sticking-or-sliding
 //! with a friction coefficient μ (the motion cone of Mason and Lynch: a pusher motion outside
-//! the cone slides along its edge). A radius of 0 is the gel pusher, whose contact point is
-//! the sensor's reference point. The motion cone is written here by hand (no crate has it).
+//! the cone slides along its edge), on the ellipsoidal limit surface or the exact one of point
+//! supports ([`crate::SupportLimitSurface`]). A radius of 0 is the gel pusher, whose contact
+//! point is the sensor's reference point. The motion cone is written here by hand (no crate
+//! has it).
 
 use crate::factors::labels;
 use crate::factors::SignedDistance;
+use crate::limit_surface::SupportLimitSurface;
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 use touchtrack_geometry::{wrap_angle, Pose2, Vector2, Vector3};
@@ -60,6 +63,13 @@ impl ContactModel {
 ///   prediction ([`motion_cone_in_contact`] of `V_p` at friction μ), for `V_p`: equal to it
 ///   inside the cone, sliding along the surface outside it.
 ///
+/// With an exact limit surface ([`Self::with_support`]) the ellipsoid's wrench `(v, c²ω)`
+/// in those rows becomes `W̃(V)`, the wrench the supports' friction needs at the twist, scaled
+/// to the twist's size ([`SupportLimitSurface::scaled_wrench`]), all about the frame's
+/// origin: sticking `[v + ω×p − V_p, p × W̃_v − W̃_ω]`, frictionless and measured `[f × W̃_v,
+/// (W̃_ω − (p×f)(f·W̃_v))/c, (v + ω×p − V_p)·n]`. On an ellipsoidal surface they are the rows
+/// above.
+///
 /// The residual goes through the SDF's gradient, whose derivative (the outline's curvature) a
 /// sampled grid does not have, so the Jacobians are central differences on the manifold
 /// (12 evaluations of a few SDF queries), checked against the analytic sticking factor.
@@ -80,6 +90,9 @@ pub struct ProbePushFactor {
     /// Half-angle of the pusher's own normals about its pushing axis (rad; `None`: a round
     /// probe, every normal): the contact normal is one both bodies have.
     normal_range: Option<f64>,
+    /// The exact limit surface of these supports in place of the ellipsoid (sticking,
+    /// frictionless and measured contacts), moved to the centre of friction and scaled to c.
+    support: Option<Arc<SupportLimitSurface>>,
 }
 
 /// The object's displacement `(v, ω)` (frame of the object) that a pusher displacement `vp`
@@ -190,6 +203,7 @@ impl ProbePushFactor {
             friction: 0.0,
             centre: Vector2::zeros(),
             normal_range: None,
+            support: None,
         })
     }
 
@@ -199,6 +213,14 @@ impl ProbePushFactor {
     /// contact takes the nearest normal the gel has instead of a face's the gel may not touch.
     pub fn with_normal_range(mut self, half_angle: f64) -> Self {
         self.normal_range = (half_angle.is_finite() && half_angle > 0.0).then_some(half_angle);
+        self
+    }
+
+    /// With the exact limit surface of `support` in place of the ellipsoid of c (the
+    /// sliding contact's motion cone stays the ellipsoid's). The supports are moved to the
+    /// centre of friction and scaled so that their ellipsoid's c is the factor's.
+    pub fn with_support(mut self, support: Option<Arc<SupportLimitSurface>>) -> Self {
+        self.support = support;
         self
     }
 
@@ -232,6 +254,31 @@ impl ProbePushFactor {
         self
     }
 
+    /// The exact surface's scaled wrench at the object poses of `poses` (as the residual
+    /// computes it).
+    fn exact_wrench(
+        &self,
+        support: &SupportLimitSurface,
+        poses: &[Pose2; 4],
+        physics: [f64; 3],
+    ) -> Vector3 {
+        let [a, b, ..] = poses;
+        let centre = self.centre + Vector2::new(physics[0], physics[1]);
+        let c = (self.c_squared * (2.0 * physics[2]).exp()).sqrt();
+        let v0 = b.rotation().transpose() * (b.translation() - a.translation());
+        let w = wrap_angle(b.theta - a.theta);
+        support.scaled_wrench(&v0, w, &centre, c / support.c(), c)
+    }
+
+    /// The force's direction in the object frame (`rbt`: the object's rotation transposed):
+    /// the measured one for [`ContactModel::Measured`] where there is one, else `normal`.
+    fn force_direction(&self, rbt: &touchtrack_geometry::Matrix2, normal: &Vector2) -> Vector2 {
+        match (self.model, self.force) {
+            (ContactModel::Measured, Some(fw)) => (rbt * fw).normalize(),
+            _ => *normal,
+        }
+    }
+
     /// The residual at explicit poses `(o_{t−1}, o_t, e_{t−1}, e_t)`.
     pub fn residual(&self, poses: &[Pose2; 4]) -> [f64; 3] {
         self.residual_with(poses, [0.0; 3])
@@ -239,6 +286,18 @@ impl ProbePushFactor {
 
     /// The residual with the physics variable at `[δx, δy, s]` ([`Self::with_physics`]).
     pub fn residual_with(&self, poses: &[Pose2; 4], physics: [f64; 3]) -> [f64; 3] {
+        self.residual_reusing(poses, physics, None)
+    }
+
+    /// [`Self::residual_with`], taking the exact surface's wrench from `known` when the
+    /// object poses are the ones it was computed at (the Jacobians' steps of the sensor poses
+    /// leave the object's twist, and so the wrench, as they were).
+    fn residual_reusing(
+        &self,
+        poses: &[Pose2; 4],
+        physics: [f64; 3],
+        known: Option<&([Pose2; 2], Vector3)>,
+    ) -> [f64; 3] {
         let [a, b, e0, e1] = poses;
         let centre = self.centre + Vector2::new(physics[0], physics[1]);
         let c_squared = self.c_squared * (2.0 * physics[2]).exp();
@@ -253,6 +312,31 @@ impl ProbePushFactor {
         let v = v + Vector2::new(-w * centre[1], w * centre[0]);
         let cross = |x: &Vector2, y: &Vector2| x[0] * y[1] - x[1] * y[0];
         let contact_velocity = Vector2::new(v[0] - w * p[1], v[1] + w * p[0]);
+        if let (Some(support), false) = (&self.support, self.model == ContactModel::Sliding) {
+            // The same rows about the frame's origin, with the exact surface's wrench W̃ in
+            // place of the ellipsoid's (v, c²ω).
+            let c = c_squared.sqrt();
+            let p0 = q - g * d;
+            let wt = match known {
+                Some((ab, wt)) if ab[0] == *a && ab[1] == *b => *wt,
+                _ => self.exact_wrench(support, poses, physics),
+            };
+            let wv = Vector2::new(wt[0], wt[1]);
+            return match self.model {
+                ContactModel::Sticking => {
+                    let r = contact_velocity - vp;
+                    [r[0], r[1], cross(&p0, &wv) - wt[2]]
+                }
+                _ => {
+                    let f = self.force_direction(&rbt, &(-g));
+                    [
+                        cross(&f, &wv),
+                        (wt[2] - cross(&p0, &f) * f.dot(&wv)) / c,
+                        (contact_velocity - vp).dot(&(-g)),
+                    ]
+                }
+            };
+        }
         match self.model {
             ContactModel::Sticking => {
                 let r = contact_velocity - vp;
@@ -275,10 +359,7 @@ impl ProbePushFactor {
             }
             ContactModel::Frictionless | ContactModel::Measured => {
                 let n = -g;
-                let f = match (self.model, self.force) {
-                    (ContactModel::Measured, Some(fw)) => (rbt * fw).normalize(),
-                    _ => n,
-                };
+                let f = self.force_direction(&rbt, &n);
                 let c = c_squared.sqrt();
                 [
                     cross(&f, &v),
@@ -318,8 +399,12 @@ impl Factor for ProbePushFactor {
         residual.copy_from_slice(&self.residual_with(&poses, physics));
         if let Some(js) = jacobians {
             let (pose_js, physics_j) = js.split_at_mut(4);
+            let known = self
+                .support
+                .as_ref()
+                .map(|s| ([poses[0], poses[1]], self.exact_wrench(s, &poses, physics)));
             let r = |p: &[Pose2]| {
-                self.residual_with(&[p[0], p[1], p[2], p[3]], physics)
+                self.residual_reusing(&[p[0], p[1], p[2], p[3]], physics, known.as_ref())
                     .to_vec()
             };
             central_differences(&poses, pose_js, r, |d| d);
@@ -357,16 +442,30 @@ fn physics_of(var: &Variable, key: Key) -> Result<[f64; 3], GraphError> {
 /// along the inward surface normal at the contact (within the friction cone, whose half-angle
 /// the noise σ stands for). Residual: `wrap(∠(R_oᵀ f) − ∠n(q))`, `q = o⁻¹·xy(e)`. It is the
 /// direct evidence of the object's orientation that a force sensor gives on a flat face.
+/// With Coulomb friction μ ([`Self::with_slip_friction`], on `(o_t, e_t, o_{t−1}, e_{t−1})`)
+/// the force leans off the normal by `atan μ · tanh(s / ε)`, towards the probe's slip `s`
+/// along the surface relative to the object over the step (`q_t − q_{t−1}` along the
+/// tangent), `ε` [`SLIP_FRACTION`] of the probe's step: on the friction cone's edge while it
+/// slides, along the normal while it sticks.
 /// Jacobians by central differences, as for [`ProbePushFactor`].
 #[derive(Clone, Debug)]
 pub struct ContactForceFactor {
-    keys: [Key; 2],
+    /// `(o_t, e_t)`, then `(o_{t−1}, e_{t−1})` with slip friction.
+    keys: Vec<Key>,
     force: Vector2,
     /// Half-angle of the friction cone inside which the residual is zero (rad).
     dead_zone: f64,
+    /// Coulomb μ of the slip-signed lean (0: none).
+    friction: f64,
     sdf: Arc<dyn SignedDistance>,
     noise: NoiseModel,
 }
+
+/// The slip speed, as a fraction of the probe's own over the step, at which the contact
+/// force's lean reaches tanh(1) of the friction angle: a sticking probe's slip is the
+/// estimate's noise, a sliding one's a sizable part of its motion (0.05 and 0.3 measured on
+/// validation pushes; 0.3 better).
+pub const SLIP_FRACTION: f64 = 0.3;
 
 impl ContactForceFactor {
     /// A factor on `(o_t, e_t)` for the measured force `force` (world, non-zero).
@@ -382,12 +481,24 @@ impl ContactForceFactor {
             ));
         }
         Ok(Self {
-            keys,
+            keys: keys.to_vec(),
             force,
             dead_zone: 0.0,
+            friction: 0.0,
             sdf,
             noise,
         })
+    }
+
+    /// With Coulomb friction `mu` (≥ 0) at the contact, the force leaning towards the
+    /// probe's slip since the step `previous` (`(o_{t−1}, e_{t−1})`), which joins the keys.
+    pub fn with_slip_friction(mut self, mu: f64, previous: [Key; 2]) -> Self {
+        if mu.is_finite() && mu > 0.0 {
+            self.friction = mu;
+            self.keys.truncate(2);
+            self.keys.extend(previous);
+        }
+        self
     }
 
     /// With a friction cone of half-angle `dead_zone` (rad): a force anywhere inside it costs
@@ -397,12 +508,22 @@ impl ContactForceFactor {
         self
     }
 
-    /// The residual at explicit poses `(o_t, e_t)`.
+    /// The residual at explicit poses `(o_t, e_t)` (no slip friction).
     pub fn residual(&self, o: &Pose2, e: &Pose2) -> f64 {
+        self.residual_after(o, e, None)
+    }
+
+    /// The residual at `(o_t, e_t)`, with `(o_{t−1}, e_{t−1})` for the slip friction.
+    pub fn residual_after(&self, o: &Pose2, e: &Pose2, previous: Option<(&Pose2, &Pose2)>) -> f64 {
         let q = o.transform_to(&e.translation());
         let (_, g) = self.sdf.distance(&q);
         let f = o.rotation().transpose() * self.force;
-        let angle = wrap_angle(f[1].atan2(f[0]) - (-g[1]).atan2(-g[0]));
+        let mut angle = wrap_angle(f[1].atan2(f[0]) - (-g[1]).atan2(-g[0]));
+        if let (Some((o0, e0)), true) = (previous, self.friction > 0.0) {
+            let slip = (q - o0.transform_to(&e0.translation())).dot(&Vector2::new(g[1], -g[0]));
+            let eps = SLIP_FRACTION * (e.translation() - e0.translation()).norm() + 1e-7;
+            angle = wrap_angle(angle - self.friction.atan() * (slip / eps).tanh());
+        }
         angle.signum() * (angle.abs() - self.dead_zone).max(0.0)
     }
 }
@@ -424,14 +545,17 @@ impl Factor for ContactForceFactor {
         residual: &mut [f64],
         jacobians: Option<&mut [Matrix]>,
     ) -> Result<(), GraphError> {
-        let poses = [
-            vars[0].pose2_for(self.keys[0])?,
-            vars[1].pose2_for(self.keys[1])?,
-        ];
-        residual[0] = self.residual(&poses[0], &poses[1]);
+        let mut poses = Vec::with_capacity(self.keys.len());
+        for (var, key) in vars.iter().zip(&self.keys) {
+            poses.push(var.pose2_for(*key)?);
+        }
+        let r = |p: &[Pose2]| match p {
+            [o, e, o0, e0] => self.residual_after(o, e, Some((o0, e0))),
+            _ => self.residual(&p[0], &p[1]),
+        };
+        residual[0] = r(&poses);
         if let Some(js) = jacobians {
-            let r = |p: &[Pose2]| vec![self.residual(&p[0], &p[1])];
-            central_differences(&poses, js, r, wrap_angle);
+            central_differences(&poses, js, |p| vec![r(p)], wrap_angle);
         }
         Ok(())
     }
@@ -526,6 +650,68 @@ mod tests {
         let j = touchtrack_graph::numerical::analytic_jacobians(&f, &refs).unwrap();
         // d(residual)/dθ_o = −1 on a flat face.
         assert!((j[0][(0, 2)] + 1.0).abs() < 1e-6, "{}", j[0]);
+    }
+
+    #[test]
+    fn slip_friction_leans_the_force_towards_the_slip_and_not_while_sticking() {
+        let square = Shape::Rect {
+            width: 0.1,
+            height: 0.1,
+        };
+        let mu = 0.2;
+        // The probe on the left face (inward normal +x, tangent (g_y, −g_x) = −y), the
+        // object at rest.
+        let o = Pose2::identity();
+        let e0 = Pose2::new(-0.055, 0.01, 0.0);
+        let lean = |angle: f64| Vector2::new(angle.cos(), angle.sin());
+        let f = |force: Vector2| {
+            ContactForceFactor::new(
+                [object_key(1), sensor_key(1)],
+                force,
+                Arc::new(square),
+                NoiseModel::isotropic(1, 0.1).unwrap(),
+            )
+            .unwrap()
+            .with_slip_friction(mu, [object_key(0), sensor_key(0)])
+        };
+        // Pushing straight in, the probe sticks: the force along the normal costs nothing.
+        let e_in = Pose2::new(-0.054, 0.01, 0.0);
+        assert!(
+            f(lean(0.0))
+                .residual_after(&o, &e_in, Some((&o, &e0)))
+                .abs()
+                < 1e-9
+        );
+        // Sliding along −y (the tangent): the force leans atan μ towards −y.
+        let e_slide = Pose2::new(-0.054, 0.008, 0.0);
+        let towards = f(lean(-mu.atan()));
+        let r = towards.residual_after(&o, &e_slide, Some((&o, &e0)));
+        assert!(r.abs() < 0.01 * mu.atan(), "{r}");
+        let normal = f(lean(0.0)).residual_after(&o, &e_slide, Some((&o, &e0)));
+        assert!(
+            (normal.abs() - mu.atan()).abs() < 0.01 * mu.atan(),
+            "{normal}"
+        );
+        // Without the previous step it is the plain factor; with it, four poses and
+        // derivative Jacobians.
+        assert_eq!(towards.keys().len(), 4);
+        let vars: Vec<Variable> = [o, e_slide, o, e0]
+            .iter()
+            .map(|p| Variable::Pose2(*p))
+            .collect();
+        let refs: Vec<&Variable> = vars.iter().collect();
+        // (A small step: the lean's tanh turns over within a millimetre of slip.)
+        let err = touchtrack_graph::numerical::max_jacobian_error(&towards, &refs, 1e-6).unwrap();
+        assert!(err < 1e-4, "Jacobian error {err}");
+        let none = ContactForceFactor::new(
+            [object_key(1), sensor_key(1)],
+            lean(0.0),
+            Arc::new(square),
+            NoiseModel::isotropic(1, 0.1).unwrap(),
+        )
+        .unwrap()
+        .with_slip_friction(0.0, [object_key(0), sensor_key(0)]);
+        assert_eq!(none.keys().len(), 2, "μ 0 is the plain factor");
     }
 
     #[test]
@@ -707,14 +893,21 @@ mod tests {
         let c2 = 0.03f64.powi(2);
         let noise = NoiseModel::isotropic(3, 1e-3).unwrap();
         let ps = poses();
-        for model in [
-            ContactModel::Frictionless,
-            ContactModel::Sticking,
-            ContactModel::Sliding,
+        let outline = touchtrack_geometry::ObjectOutline::sharp(
+            touchtrack_geometry::OutlineBase::Shape(*square),
+        );
+        let exact = SupportLimitSurface::uniform(&outline, 8).map(Arc::new);
+        for (model, support) in [
+            (ContactModel::Frictionless, None),
+            (ContactModel::Sticking, None),
+            (ContactModel::Sliding, None),
+            (ContactModel::Frictionless, exact.clone()),
+            (ContactModel::Sticking, exact.clone()),
         ] {
             let f = ProbePushFactor::new(keys(), c2, model, square.clone(), noise.clone())
                 .unwrap()
-                .with_friction(0.2);
+                .with_friction(0.2)
+                .with_support(support.clone());
             let phys = [0.004, -0.003, 0.2];
             let moved = f.clone().with_centre(Vector2::new(phys[0], phys[1]));
             let scaled = ProbePushFactor::new(
@@ -726,7 +919,8 @@ mod tests {
             )
             .unwrap()
             .with_friction(0.2)
-            .with_centre(Vector2::new(phys[0], phys[1]));
+            .with_centre(Vector2::new(phys[0], phys[1]))
+            .with_support(support);
             let r = f.residual_with(&ps, phys);
             let expected = scaled.residual(&ps);
             for (a, b) in r.iter().zip(&expected) {
@@ -755,6 +949,75 @@ mod tests {
             let mut bad = refs.clone();
             bad[4] = &short;
             assert!(with.evaluate(&bad, &mut out, None).is_err());
+        }
+    }
+
+    #[test]
+    fn the_exact_surface_s_rows_vanish_on_its_own_motion_and_have_derivative_jacobians() {
+        // A square block pushed on its −x face: pick the object's twist, take the wrench it
+        // needs (the measured force and its line of action), put the contact where that line
+        // meets the face and move the probe with the contact's normal velocity.
+        let outline = touchtrack_geometry::ObjectOutline::sharp(
+            touchtrack_geometry::OutlineBase::Shape(Shape::Rect {
+                width: 0.1,
+                height: 0.1,
+            }),
+        );
+        let support = Arc::new(SupportLimitSurface::uniform(&outline, 12).unwrap());
+        let c = support.c();
+        let (v, w) = (Vector2::new(0.002, 0.0004), 0.03);
+        let wrench = support.wrench(&v, w, &Vector2::zeros(), 1.0);
+        let f = Vector2::new(wrench[0], wrench[1]);
+        // On x = −0.05: p × f = −0.05·f_y − p_y·f_x = τ gives p_y.
+        let py = -(wrench[2] + 0.05 * f[1]) / f[0];
+        assert!(py.abs() < 0.05, "the line of action meets the face: {py}");
+        let p = Vector2::new(-0.05, py);
+        // The factor reads the displacement in the frame of the object's new pose.
+        let o1 = Pose2::identity();
+        let o0 = Pose2::new(-v[0], -v[1], -w);
+        // The probe touches at p, its centre one radius out along the normal, having moved
+        // with the contact point.
+        let radius = 0.005;
+        let e1 = Pose2::new(-0.05 - radius, py, 0.0);
+        let contact_velocity = v + Vector2::new(-w * p[1], w * p[0]);
+        let e0 = Pose2::new(e1.x - contact_velocity[0], e1.y - contact_velocity[1], 0.0);
+        let ps = [o0, o1, e0, e1];
+        let factor = |support: Option<Arc<SupportLimitSurface>>| {
+            ProbePushFactor::new(
+                keys(),
+                c * c,
+                ContactModel::Measured,
+                Arc::new(outline.clone()),
+                NoiseModel::isotropic(3, 1e-3).unwrap(),
+            )
+            .unwrap()
+            .with_force(Some(o1.rotation() * f))
+            .with_support(support)
+        };
+        let exact = factor(Some(support.clone()));
+        let r = exact.residual(&ps);
+        assert!(r.iter().all(|x| x.abs() < 1e-12), "{r:?}");
+        let ellipsoid = factor(None).residual(&ps);
+        assert!(ellipsoid.iter().any(|x| x.abs() > 2e-5), "{ellipsoid:?}");
+        let vars: Vec<Variable> = ps.iter().map(|p| Variable::Pose2(*p)).collect();
+        let refs: Vec<&Variable> = vars.iter().collect();
+        for model in [
+            ContactModel::Measured,
+            ContactModel::Frictionless,
+            ContactModel::Sticking,
+        ] {
+            let f = ProbePushFactor::new(
+                keys(),
+                c * c,
+                model,
+                Arc::new(outline.clone()),
+                NoiseModel::isotropic(3, 1e-3).unwrap(),
+            )
+            .unwrap()
+            .with_force(Some(o1.rotation() * f))
+            .with_support(Some(support.clone()));
+            let err = touchtrack_graph::numerical::max_jacobian_error(&f, &refs, 1e-5).unwrap();
+            assert!(err < 1e-4, "{model:?}: Jacobian error {err}");
         }
     }
 }

@@ -5,7 +5,9 @@
 use touchtrack_data::{read_push_log, write_push_log, PushLogFormat};
 use touchtrack_geometry::{ObjectOutline, OutlineBase, Polygon, Vector2};
 use touchtrack_sim::{simulate_push, PushSpec};
-use touchtrack_track::pushlog::{summarise, track_log, LogMethod, LogRun, LogTrackOptions};
+use touchtrack_track::pushlog::{
+    summarise, track_log, LimitSurfaceShape, LogMethod, LogRun, LogTrackOptions,
+};
 
 const PROBE: f64 = 0.00475;
 
@@ -26,6 +28,16 @@ fn square_block() -> ObjectOutline {
 /// Tracks `pushes` simulated pushes at `level` through both formats; the runs of the MIT Push
 /// files (object and probe given by the caller) and of the push logs (object inside).
 fn round_trip(level: f64, seeds: std::ops::Range<u64>, name: &str) -> (Vec<LogRun>, Vec<LogRun>) {
+    round_trip_with(level, seeds, name, |o| o)
+}
+
+/// [`round_trip`] with the options changed by `adjust`.
+fn round_trip_with(
+    level: f64,
+    seeds: std::ops::Range<u64>,
+    name: &str,
+    adjust: impl Fn(LogTrackOptions) -> LogTrackOptions,
+) -> (Vec<LogRun>, Vec<LogRun>) {
     let dir = temp_dir("pushing-logs", name);
     let mut spec = PushSpec::mit_push_like(square_block(), PROBE);
     spec.level = level;
@@ -44,7 +56,8 @@ fn round_trip(level: f64, seeds: std::ops::Range<u64>, name: &str) -> (Vec<LogRu
                 (Some(o), Some(r)) => (o.outline().unwrap(), r),
                 _ => (square_block(), PROBE),
             };
-            runs.push(track_log(&log, &LogTrackOptions::new(outline, radius)).unwrap());
+            let opts = adjust(LogTrackOptions::new(outline, radius));
+            runs.push(track_log(&log, &opts).unwrap());
         }
     }
     (mit, ours)
@@ -86,10 +99,26 @@ fn simulated_pushes_track_through_both_formats_and_beat_both_baselines() {
 
 #[test]
 fn in_the_estimators_own_world_the_push_is_tracked_to_a_millimetre() {
-    let (_, runs) = round_trip(0.0, 2000..2004, "ideal");
+    // The ideal world moves the object on the ellipsoidal limit surface with a frictionless
+    // probe: with that model, fixed, the estimator's own.
+    let ellipsoid = |mut o: LogTrackOptions| {
+        o.limit_surface_shape = LimitSurfaceShape::Ellipsoid;
+        o.estimate_limit_surface = false;
+        o.force_friction = 0.0;
+        o
+    };
+    let (_, runs) = round_trip_with(0.0, 2000..2004, "ideal", ellipsoid);
     for run in &runs {
         let m = run.metrics[1];
         assert!(m.trans_rmse_mm < 1.0 && m.rot_rmse_deg < 1.0, "{m:?}");
+    }
+    // The default is the wrong model there — the exact surface of a uniform pressure, and a
+    // probe friction of 0.1 leaning the force towards the slip of a probe that has none —
+    // by 2–3.5 mm and 2.5–4°.
+    let (_, runs) = round_trip(0.0, 2000..2004, "ideal-default");
+    for run in &runs {
+        let m = run.metrics[1];
+        assert!(m.trans_rmse_mm < 4.5 && m.rot_rmse_deg < 5.0, "{m:?}");
     }
 }
 
@@ -182,4 +211,28 @@ fn filtered_force_contact_finds_light_pushes_at_a_real_sensors_noise() {
         filtered.recall() > today.recall(),
         "{filtered:?} vs {today:?}"
     );
+}
+
+#[test]
+fn the_fit_loss_scores_rotation_only_where_it_is_observable() {
+    use touchtrack_geometry::Shape;
+    let disc = ObjectOutline::sharp(OutlineBase::Shape(Shape::Disc { radius: 0.05 }));
+    let k = LogMethod::ALL
+        .iter()
+        .position(|m| *m == LogMethod::Smoothed)
+        .unwrap();
+    for (outline, observable) in [(disc, false), (square_block(), true)] {
+        let sim = simulate_push(&PushSpec::mit_push_like(outline.clone(), PROBE), 4100);
+        let run = track_log(&sim.log, &LogTrackOptions::new(outline, PROBE)).unwrap();
+        assert_eq!(run.rotation_observable, observable);
+        let m = run.metrics[k];
+        let scored = m.trans_rmse_mm + if observable { m.rot_rmse_deg } else { 0.0 };
+        let loss = touchtrack_track::params::log_loss(std::slice::from_ref(&run));
+        assert!(
+            (loss - scored.ln()).abs() < 1e-12,
+            "{loss} vs {}",
+            scored.ln()
+        );
+        assert!(m.rot_rmse_deg > 0.0);
+    }
 }

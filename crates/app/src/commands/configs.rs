@@ -24,7 +24,8 @@ use crate::commands::train::{
 use std::path::PathBuf;
 use touchtrack_data::SplitRule;
 use touchtrack_track::pushlog::{
-    DEFAULT_FORCE_DIRECTION_SIGMA, DEFAULT_PROBE_FRICTION, DEFAULT_QS_PER_SECOND, DEFAULT_SDF_SIGMA,
+    DEFAULT_FORCE_DIRECTION_SIGMA, DEFAULT_FORCE_FRICTION, DEFAULT_PROBE_FRICTION,
+    DEFAULT_QS_PER_SECOND, DEFAULT_SDF_SIGMA,
 };
 use touchtrack_track::TactileConsistency;
 
@@ -64,6 +65,7 @@ impl FeaturesArgs {
             concentration: None,
             seed: 0,
             json: false,
+            data_as_recorded: None,
         }
     }
 }
@@ -148,15 +150,16 @@ impl Default for LogEstimatorFlags {
     fn default() -> Self {
         LogEstimatorFlags {
             contact: ContactChoice::Auto,
-            physics: PhysicsChoice::Frictionless,
+            physics: PhysicsChoice::Measured,
             force_direction_sigma: DEFAULT_FORCE_DIRECTION_SIGMA,
             friction_cone: 0.0,
+            force_friction: DEFAULT_FORCE_FRICTION,
             sdf_sigma: DEFAULT_SDF_SIGMA,
             friction: DEFAULT_PROBE_FRICTION,
             robust: RobustChoice::None,
             relin_threshold: None,
             quasi_static_sigma: DEFAULT_QS_PER_SECOND,
-            limit_surface: LimitSurfaceChoice::Uniform,
+            limit_surface: LimitSurfaceChoice::EstimatedExact,
             params: None,
             allow_overlap: false,
         }

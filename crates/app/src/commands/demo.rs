@@ -143,6 +143,7 @@ fn train_models(
             epochs: Some(args.epochs),
             seed: args.seed,
             json: args.json,
+            data_as_recorded: Some(args.out.join("data")),
             ..FeaturesArgs::new(data, &ae_dir)
         },
         args.json,

@@ -807,7 +807,8 @@ fn fit_logs(args: &FitArgs, settings: &SearchSettings) -> Result<TrackerParamsFi
     {
         active.push(Param::ForceDirection);
     }
-    if fit[0].opts.contact_model == touchtrack_track::ContactModel::Sliding {
+    let slip_friction = fit[0].opts.force_friction > 0.0 && active.contains(&Param::ForceDirection);
+    if fit[0].opts.contact_model == touchtrack_track::ContactModel::Sliding || slip_friction {
         active.push(Param::Friction);
     }
     let pb = progress_bar(

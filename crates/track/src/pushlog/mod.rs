@@ -12,7 +12,7 @@ pub mod timeline;
 
 use crate::probe::ContactModel;
 use crate::tracker::{NoTactile, RobustLoss, RoundProbe, Tracker, TrackerConfig, TrackerFrame};
-use crate::TrackError;
+use crate::{SupportLimitSurface, TrackError};
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 use touchtrack_data::PushLog;
@@ -46,6 +46,9 @@ pub struct LogTrackOptions {
     pub force_direction_sigma: Option<f64>,
     /// Friction-cone half-angle of that factor (rad; 0: the force along the normal).
     pub friction_cone: f64,
+    /// Coulomb μ of that factor: the force leans `atan μ` towards the probe's slip while it
+    /// slides (0: along the normal).
+    pub force_friction: f64,
     /// σ of the quasi-static residual per second (m/s).
     pub quasi_static_per_second: f64,
     /// Geometric contact: the probe pushes at step `t` when, moved to its new pose, it would
@@ -67,28 +70,33 @@ pub struct LogTrackOptions {
     /// Estimate the centre of friction and c with the poses, from the ones above
     /// ([`crate::tracker::PhysicsEstimate`]).
     pub estimate_limit_surface: bool,
+    /// The limit surface's shape: exact for a uniform pressure, or its ellipsoid.
+    pub limit_surface_shape: LimitSurfaceShape,
     /// Fitted multipliers of the estimator's weights and physics (`touchtrack fit`); the
     /// open-loop baseline keeps the defaults, so it does not move with the estimator.
     pub params: touchtrack_data::TrackerParams,
 }
 
 impl LogTrackOptions {
-    /// Defaults for `outline` pushed by a probe of `probe_radius`: frictionless contact (no
-    /// friction is known) with the measured force's direction as evidence of the surface
-    /// normal where a force sensor is there, c from the shape, contact from the log's signals.
-    /// The σ's were chosen on simulated validation pushes (seeds 100–111, MIT-Push-like block,
-    /// realistic and hard worlds), never on the pushes the tests score.
+    /// Defaults for `outline` pushed by a probe of `probe_radius`: the measured force's
+    /// direction drives the limit surface where a force sensor is there (frictionless
+    /// contact, no friction known, where it is not), and is evidence of the surface normal;
+    /// the exact limit surface of a uniform pressure, its centre of friction and c estimated
+    /// with the poses from the centroid and the shape's c; contact from the log's signals.
+    /// The σ's and the physics were chosen on simulated validation pushes (seeds 100–111,
+    /// 200–211 and 300–311, realistic and hard worlds), never on the pushes the tests score.
     pub fn new(outline: ObjectOutline, probe_radius: f64) -> Self {
         LogTrackOptions {
             outline,
             probe_radius,
             contact: ContactSignal::Auto,
             force: ForceContact::default(),
-            contact_model: ContactModel::Frictionless,
+            contact_model: ContactModel::Measured,
             initial_pose: None,
             sdf_sigma: DEFAULT_SDF_SIGMA,
             force_direction_sigma: Some(DEFAULT_FORCE_DIRECTION_SIGMA),
             friction_cone: 0.0,
+            force_friction: DEFAULT_FORCE_FRICTION,
             quasi_static_per_second: DEFAULT_QS_PER_SECOND,
             geometry_tolerance: 0.0,
             friction: DEFAULT_PROBE_FRICTION,
@@ -97,19 +105,52 @@ impl LogTrackOptions {
             params: touchtrack_data::TrackerParams::default(),
             centre_of_friction: None,
             limit_surface_c: None,
-            estimate_limit_surface: false,
+            estimate_limit_surface: true,
+            limit_surface_shape: LimitSurfaceShape::Exact,
         }
     }
 }
 
+/// The shape of the limit surface a probe's pushing factors assume (the sliding contact's
+/// motion cone is always the ellipsoid's).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LimitSurfaceShape {
+    /// The exact surface of a uniform pressure over the footprint
+    /// ([`SupportLimitSurface::uniform`] on a grid of [`SUPPORT_GRID_CELLS`]²): chosen on
+    /// validation pushes, where it cut the rotation error against the rollout by about 30%
+    /// (docs/results.md, *The exact limit surface*).
+    #[default]
+    Exact,
+    /// The ellipsoid of the same c (the paper's).
+    Ellipsoid,
+}
+
+impl LimitSurfaceShape {
+    /// Whether the pushing factors of `model` move on the exact surface (the sliding
+    /// contact's motion cone is the ellipsoid's whatever the shape).
+    pub fn applies_to(self, model: ContactModel) -> bool {
+        self == LimitSurfaceShape::Exact && model != ContactModel::Sliding
+    }
+}
+
+/// Grid cells per side of the exact limit surface's supports: 8–16 measured alike on
+/// validation pushes; 12 puts 70–144 supports inside the objects measured.
+pub const SUPPORT_GRID_CELLS: usize = 12;
+
 /// σ of the SDF factor for a rigid probe (m).
 pub const DEFAULT_SDF_SIGMA: f64 = 1e-3;
 /// σ of the contact-force direction (rad): the force leaves the normal by up to the friction
-/// angle (μ 0.1–0.3 for a steel probe on plastic), 0.1 rad measured best on validation pushes
-/// (0.05–0.25 within 1 mm of it). 0.2 (μ 0.2's angle) was tried: better on the validation
-/// seeds' "smoothing beats the rollout" and rotation, mixed on the test seeds, and on a
-/// miscalibrated rig's logs calibrating then no longer helped (docs/results.md).
-pub const DEFAULT_FORCE_DIRECTION_SIGMA: f64 = 0.1;
+/// angle (μ 0.1–0.3 for a steel probe on plastic), so μ 0.2's angle. On the exact limit
+/// surface 0.15–0.25 beat 0.1 on three validation seed sets (smoothed beats the rollout 0.79
+/// → 0.84, median error 4.78 → 4.26 mm, at twice the pushes ending above 1.1× causal:
+/// docs/results.md, *The force direction's σ, again*); on the ellipsoid 0.1 had measured best.
+pub const DEFAULT_FORCE_DIRECTION_SIGMA: f64 = 0.2;
+/// Coulomb μ of the contact-force factor's slip-signed lean: on three validation seed sets
+/// 0.05 and 0.1 beat none (0.1 best with [`crate::SLIP_FRACTION`] 0.3: smoothed beats the
+/// rollout 0.842 → 0.868, median 4.26 → 3.77 mm, pushes above 1.1× causal 28 → 24 of 432), 0.2
+/// was worse than none; `fit --logs` fits it (θ's μ).
+pub const DEFAULT_FORCE_FRICTION: f64 = 0.1;
 /// Pusher–object friction μ of the sliding contact when none is given: a steel or plastic
 /// probe on a metal or plastic block is μ 0.1–0.3; the middle of that range.
 pub const DEFAULT_PROBE_FRICTION: f64 = 0.2;
@@ -194,6 +235,17 @@ pub struct LogRun {
     /// The estimated limit surface at the end (`--limit-surface estimated`): the centre of
     /// friction in the log's object frame (m) and c (m).
     pub limit_surface: Option<([f64; 2], f64)>,
+    /// Whether the object's rotation can be told at all (not a disc, which looks and pushes
+    /// the same at every angle): `fit`'s loss scores it only then.
+    pub rotation_observable: bool,
+}
+
+/// Whether pushing and touching `outline` can tell its rotation (every outline but a disc).
+pub fn rotation_observable(outline: &ObjectOutline) -> bool {
+    !matches!(
+        outline.base(),
+        touchtrack_geometry::OutlineBase::Shape(touchtrack_geometry::Shape::Disc { .. })
+    )
 }
 
 fn invalid(log: &PushLog, problem: String) -> TrackError {
@@ -212,8 +264,13 @@ pub fn log_sensitivity(
     opts: &LogTrackOptions,
 ) -> Result<(LogRun, crate::params::NoiseSensitivity), TrackError> {
     let (run, tracker, from_centroid) = track_log_tracker(log, opts)?;
-    let s = crate::params::scored_sensitivity(&tracker, &run.timeline.truth, from_centroid)
-        .map_err(|e| invalid(log, format!("sensitivity: {e}")))?;
+    let s = crate::params::scored_sensitivity(
+        &tracker,
+        &run.timeline.truth,
+        from_centroid,
+        run.rotation_observable,
+    )
+    .map_err(|e| invalid(log, format!("sensitivity: {e}")))?;
     Ok((run, s))
 }
 
@@ -296,6 +353,7 @@ fn track_log_tracker(
         initial,
         smoothed_covariance,
         limit_surface,
+        rotation_observable: rotation_observable(&opts.outline),
     };
     Ok((run, tracker, from_centroid))
 }
@@ -308,6 +366,7 @@ fn round_probe(opts: &LogTrackOptions, contact: ContactModel, centroid: &Vector2
         contact,
         force_direction_sigma: opts.force_direction_sigma,
         friction_cone: opts.friction_cone,
+        force_friction: opts.force_friction,
         friction: opts.friction,
         centre: opts
             .centre_of_friction
@@ -370,8 +429,12 @@ fn describe_physics(
     measured_force: bool,
     opts: &LogTrackOptions,
 ) -> String {
+    let surface = match opts.limit_surface_shape.applies_to(model) {
+        true => "exact",
+        false => "ellipsoidal",
+    };
     format!(
-        "quasi-static pushing, {} contact, c = {:.2} mm from the shape{}; {}",
+        "quasi-static pushing, {} contact, {surface} limit surface of a uniform pressure, c = {:.2} mm from the shape{}; {}",
         match model {
             ContactModel::Sliding => format!("sliding (μ {:.2})", opts.friction),
             m => m.name().to_string(),
@@ -405,6 +468,9 @@ fn log_tracker(
     if opts.estimate_limit_surface {
         let h = outline.half_extents();
         config.physics = Some(crate::tracker::PhysicsEstimate::for_extent(h[0].max(h[1])));
+    }
+    if opts.limit_surface_shape.applies_to(probe.contact) {
+        config.limit_surface = SupportLimitSurface::uniform(outline, SUPPORT_GRID_CELLS);
     }
     config.relinearize_threshold = opts.relinearize_threshold;
     crate::params::apply(&opts.params, &mut config);

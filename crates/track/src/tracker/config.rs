@@ -3,6 +3,7 @@
 
 use super::*;
 use crate::factors::FactorSigmas;
+use crate::limit_surface::SupportLimitSurface;
 use crate::probe::ContactModel;
 use serde::{Deserialize, Serialize};
 use touchtrack_graph::{Key, NoiseModel, RobustKernel};
@@ -66,6 +67,11 @@ pub struct TrackerConfig {
     /// the centre of friction and c as configured).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub physics: Option<PhysicsEstimate>,
+    /// A probe's exact limit surface: these supports' friction in place of the ellipsoid of
+    /// `c_squared` for the sticking, frictionless and measured contacts, moved to the centre
+    /// of friction and scaled to `c` (`None`: the ellipsoid).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub limit_surface: Option<SupportLimitSurface>,
 }
 
 pub(super) fn unit_scale() -> [f64; 3] {
@@ -194,6 +200,10 @@ pub struct RoundProbe {
     /// Friction-cone half-angle of that factor (rad): no cost inside it.
     #[serde(default)]
     pub friction_cone: f64,
+    /// Coulomb μ of that factor: the force leans `atan μ` off the normal towards the probe's
+    /// slip while it slides (0: along the normal).
+    #[serde(default)]
+    pub force_friction: f64,
     /// Pusher–object friction μ of [`ContactModel::Sliding`].
     #[serde(default)]
     pub friction: f64,
@@ -230,6 +240,7 @@ impl TrackerConfig {
             consistency: None,
             covariance_scale: [1.0; 3],
             physics: None,
+            limit_surface: None,
         }
     }
 

@@ -103,6 +103,8 @@ pub struct Tracker {
     flagged: bool,
     /// The last step's physics estimate `[δx, δy, s]` ([`PhysicsEstimate`]).
     last_physics: [f64; 3],
+    /// The config's exact limit surface, shared by the pushing factors.
+    support: Option<Arc<crate::SupportLimitSurface>>,
 }
 
 impl std::fmt::Debug for Tracker {
@@ -144,6 +146,7 @@ impl Tracker {
             // re-eliminated top to that window.
             ordering: TopOrdering::Insertion,
         });
+        let support = config.limit_surface.clone().map(Arc::new);
         Ok(Self {
             config,
             sdf,
@@ -160,6 +163,7 @@ impl Tracker {
             recent_tactile: std::collections::VecDeque::new(),
             flagged: false,
             last_physics: [0.0; 3],
+            support,
         })
         .and_then(|mut tracker: Tracker| {
             if tracker.config.consistency.is_some() {

@@ -155,7 +155,8 @@ impl Tracker {
                 let f = ProbePushFactor::new(keys, c2, probe.contact, sdf, noise)?
                     .with_force(force)
                     .with_friction(probe.friction)
-                    .with_centre(Vector2::from(probe.centre));
+                    .with_centre(Vector2::from(probe.centre))
+                    .with_support(self.support.clone());
                 g.add(match self.config.physics {
                     Some(_) => f.with_physics(physics_key(t)),
                     None => f,
@@ -171,7 +172,11 @@ impl Tracker {
                         Arc::clone(&self.sdf),
                         robust.apply(NoiseModel::isotropic(1, sigma)?),
                     )?
-                    .with_dead_zone(probe.friction_cone),
+                    .with_dead_zone(probe.friction_cone)
+                    .with_slip_friction(
+                        probe.force_friction,
+                        [object_key(t - 1), sensor_key(t - 1)],
+                    ),
                 );
             }
         }

@@ -155,7 +155,8 @@ pub enum PhysicsChoice {
     Frictionless,
     /// The contact point moves with the probe (the paper's factor).
     Sticking,
-    /// The measured force's direction drives the limit surface.
+    /// The measured force's direction drives the limit surface (frictionless where no force
+    /// is measured).
     Measured,
     /// Coulomb friction μ (`--friction`): sticks inside the motion cone, slides along its
     /// edge outside.
@@ -238,8 +239,9 @@ pub struct LogEstimatorFlags {
     /// Where contact comes from.
     #[arg(long, value_enum, default_value = "auto")]
     pub contact: ContactChoice,
-    /// The pushing physics the estimator assumes.
-    #[arg(long, value_enum, default_value = "frictionless")]
+    /// The pushing physics the estimator assumes (`measured`: the force sensor's direction
+    /// where there is one, else `frictionless`).
+    #[arg(long, value_enum, default_value = "measured")]
     pub physics: PhysicsChoice,
     /// σ of the contact-force direction factor (rad); 0 turns it off.
     #[arg(long, allow_negative_numbers = true, default_value_t = touchtrack_track::pushlog::DEFAULT_FORCE_DIRECTION_SIGMA)]
@@ -248,6 +250,10 @@ pub struct LogEstimatorFlags {
     /// normal costs nothing.
     #[arg(long, allow_negative_numbers = true, default_value_t = 0.0)]
     pub friction_cone: f64,
+    /// Coulomb μ of the force direction factor: the force leans `atan μ` off the normal
+    /// towards the probe's slip while it slides; 0: along the normal.
+    #[arg(long, allow_negative_numbers = true, default_value_t = touchtrack_track::pushlog::DEFAULT_FORCE_FRICTION)]
+    pub force_friction: f64,
     /// σ of the SDF factor (m).
     #[arg(long, allow_negative_numbers = true, default_value_t = touchtrack_track::pushlog::DEFAULT_SDF_SIGMA)]
     pub sdf_sigma: f64,
@@ -263,9 +269,10 @@ pub struct LogEstimatorFlags {
     /// σ of the quasi-static residual per second (m/s).
     #[arg(long, default_value_t = touchtrack_track::pushlog::DEFAULT_QS_PER_SECOND)]
     pub quasi_static_sigma: f64,
-    /// The limit surface: fixed at the centroid and the shape's c (uniform pressure), or
-    /// its centre of friction and c estimated with the poses (docs/guide.md: *Pushing logs*).
-    #[arg(long, value_enum, default_value = "uniform")]
+    /// The limit surface: a uniform pressure's, exact or its ellipsoid, at the centroid and
+    /// the shape's c; or with its centre of friction and c estimated with the poses
+    /// (docs/guide.md: *Pushing logs*).
+    #[arg(long, value_enum, default_value = "estimated-exact")]
     pub limit_surface: LimitSurfaceChoice,
     /// Fitted weights θ (`tracker.json` from `touchtrack fit --logs`), multiplying the σ's,
     /// c² and μ above. Refused on a log θ was fitted on, unless --allow-overlap.
@@ -279,10 +286,15 @@ pub struct LogEstimatorFlags {
 /// Limit-surface names.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum LimitSurfaceChoice {
-    /// A slowly varying variable of the graph, from the shape's under uniform pressure.
+    /// The exact surface of a uniform pressure over the footprint (a grid of supports), fixed.
+    Exact,
+    /// Its ellipsoid (the paper's), fixed.
+    #[value(alias = "uniform")]
+    Ellipsoid,
+    /// The ellipsoid with its centre of friction and c slowly varying variables of the graph.
     Estimated,
-    /// The shape's under uniform pressure, fixed.
-    Uniform,
+    /// The exact surface with its centre of friction and c slowly varying variables.
+    EstimatedExact,
 }
 
 /// Robust loss names.
@@ -384,6 +396,13 @@ impl LogEstimatorFlags {
             bail!("--friction {}: expected μ in [0, 10]", self.friction);
         }
         o.friction = self.friction;
+        if !(self.force_friction.is_finite() && (0.0..=2.0).contains(&self.force_friction)) {
+            bail!(
+                "--force-friction {}: expected μ in [0, 2]",
+                self.force_friction
+            );
+        }
+        o.force_friction = self.force_friction;
         o.robust = self.robust.loss();
         if !(self.quasi_static_sigma.is_finite() && self.quasi_static_sigma > 0.0) {
             bail!(
@@ -392,7 +411,13 @@ impl LogEstimatorFlags {
             );
         }
         o.quasi_static_per_second = self.quasi_static_sigma;
-        o.estimate_limit_surface = self.limit_surface == LimitSurfaceChoice::Estimated;
+        use touchtrack_track::pushlog::LimitSurfaceShape;
+        (o.limit_surface_shape, o.estimate_limit_surface) = match self.limit_surface {
+            LimitSurfaceChoice::Exact => (LimitSurfaceShape::Exact, false),
+            LimitSurfaceChoice::Ellipsoid => (LimitSurfaceShape::Ellipsoid, false),
+            LimitSurfaceChoice::Estimated => (LimitSurfaceShape::Ellipsoid, true),
+            LimitSurfaceChoice::EstimatedExact => (LimitSurfaceShape::Exact, true),
+        };
         if let Some(t) = self.relin_threshold {
             if !(t.is_finite() && t >= 0.0) {
                 bail!("--relin-threshold {t}: expected a finite number ≥ 0");

@@ -59,6 +59,10 @@ pub struct FeaturesArgs {
     /// Print one JSON object at the end.
     #[arg(long)]
     pub json: bool,
+    /// The dataset path the model's report records, when `data` is a staging folder that
+    /// will be renamed (the demo's); `data` otherwise.
+    #[arg(skip)]
+    pub data_as_recorded: Option<PathBuf>,
 }
 
 /// The library's auto-encoder training with a progress bar; the report as JSON.
@@ -161,7 +165,7 @@ pub fn features_model(a: &FeaturesArgs, quiet: bool) -> Result<FeaturesReport> {
     let meta = FeaturesMeta {
         training: &report,
         contact_detection: &contact,
-        data: &a.data,
+        data: a.data_as_recorded.as_deref().unwrap_or(&a.data),
     };
     net.save(&a.out, serde_json::to_value(&meta)?, overwrite)?;
     Ok(FeaturesReport {
