@@ -318,16 +318,21 @@ fn fixed_lag_bench_prints_checkpoints() {
 #[test]
 fn contact_step_bench_profiles_every_graph_and_leaves_nothing_behind() {
     let o = bin()
-        .args(["bench", "contact-step", "--steps", "200", "--json"])
+        .args(["bench", "contact-step", "--steps", "450", "--json"])
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     let graphs = v.as_array().unwrap();
-    assert_eq!(graphs.len(), 3);
+    assert_eq!(graphs.len(), 4);
+    // The tracker's contact steps take the solver's root-extension path, unless told not to.
+    let extended = |i: usize| graphs[i]["extended_root_steps"].as_u64().unwrap();
+    assert_eq!(graphs[3]["graph"], "tracker (oracle, general path)");
+    assert_eq!(extended(3), 0);
+    assert!(2 * extended(2) > graphs[2]["contact_steps"].as_u64().unwrap());
     for g in graphs {
         let name = g["graph"].as_str().unwrap();
-        assert_eq!(g["steps"], 200, "{name}");
+        assert_eq!(g["steps"], 450, "{name}");
         assert!(g["contact_steps"].as_u64().unwrap() > 0, "{name}");
         assert!(g["fronts"].as_f64().unwrap() >= 1.0, "{name}");
         assert!(g["factors_assembled"].as_f64().unwrap() > 0.0, "{name}");

@@ -121,6 +121,7 @@ impl RunOptions {
             force: false,
             fixed_lag: None,
             full_smoothing: false,
+            general_path: false,
             physics: GelPhysics::Sliding,
             class_source: ClassSourceName::Image,
             friction: None,

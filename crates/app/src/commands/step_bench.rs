@@ -67,6 +67,8 @@ pub struct ContactStepProfile {
     pub kernel_gflops: f64,
     /// The contact update's median over the floor.
     pub over_floor: f64,
+    /// Contact steps the solver's root-extension fast path took.
+    pub extended_root_steps: usize,
 }
 
 const PHASES: [&str; 8] = [
@@ -124,6 +126,7 @@ fn profile_of(
     let gflops = UpdateProfile::flops_of_front(nf, n - nf) / kernel_s.max(1e-12) / 1e9;
     let floor_ms = flops / (gflops * 1e9) * 1e3;
     let contact_median = quantile(&update, 0.5);
+    let extended_root_steps = touching.iter().filter(|p| p.extended_root).count();
     ContactStepProfile {
         graph: graph.to_string(),
         steps: step_s.len(),
@@ -142,6 +145,7 @@ fn profile_of(
         floor_ms,
         kernel_gflops: gflops,
         over_floor: contact_median / floor_ms.max(1e-12),
+        extended_root_steps,
     }
 }
 
@@ -172,8 +176,9 @@ fn proxy(steps: usize, ordering: TopOrdering) -> Result<ContactStepProfile> {
     Ok(profile_of(name, &step_s, &contact, &profiles))
 }
 
-/// The tracker on a dataset (default: one simulated disc push), oracle mode, default settings.
-fn tracker(a: &ContactStepArgs) -> Result<ContactStepProfile> {
+/// The tracker on a dataset (default: one simulated disc push), oracle mode, default settings
+/// (`general_path`: every update by the general re-elimination, for comparison).
+fn tracker(a: &ContactStepArgs, general_path: bool) -> Result<ContactStepProfile> {
     let scratch =
         std::env::temp_dir().join(format!("touchtrack-contact-step-{}", std::process::id()));
     let data = match &a.data {
@@ -196,6 +201,7 @@ fn tracker(a: &ContactStepArgs) -> Result<ContactStepProfile> {
         protocol: Some(Protocol::Recorded),
         split: Split::All,
         json: true,
+        general_path,
         ..RunOptions::new(data)
     };
     let runs = eval::run_modes(&opts, &[Mode::Oracle]);
@@ -209,13 +215,18 @@ fn tracker(a: &ContactStepArgs) -> Result<ContactStepProfile> {
         contact.extend(r.contact.iter().copied());
         profiles.extend(r.update_profile.iter().copied());
     }
-    Ok(profile_of("tracker (oracle)", &step_s, &contact, &profiles))
+    let name = if general_path {
+        "tracker (oracle, general path)"
+    } else {
+        "tracker (oracle)"
+    };
+    Ok(profile_of(name, &step_s, &contact, &profiles))
 }
 
 fn print(p: &ContactStepProfile) {
     println!(
-        "{}: {} steps ({} in contact); step median {:.3} ms, p99 {:.3} ms, max {:.2} ms; contact update median {:.3} ms, p99 {:.3} ms",
-        p.graph, p.steps, p.contact_steps, p.step_ms[0], p.step_ms[1], p.step_ms[2],
+        "{}: {} steps ({} in contact, {} of them on the root-extension path); step median {:.3} ms, p99 {:.3} ms, max {:.2} ms; contact update median {:.3} ms, p99 {:.3} ms",
+        p.graph, p.steps, p.contact_steps, p.extended_root_steps, p.step_ms[0], p.step_ms[1], p.step_ms[2],
         p.contact_update_ms[0], p.contact_update_ms[1]
     );
     let phases: Vec<String> = PHASES
@@ -237,7 +248,8 @@ pub fn run(a: &ContactStepArgs) -> Result<()> {
         Ok([
             proxy(a.steps, TopOrdering::Amd)?,
             proxy(a.steps, TopOrdering::Insertion)?,
-            tracker(a)?,
+            tracker(a, false)?,
+            tracker(a, true)?,
         ])
     })?;
     if a.json {

@@ -2,6 +2,7 @@
 //! (multifrontal, relaxed supernodes) from the cached linear factors inside it and the orphans'
 //! boundaries, put the new cliques in its place, re-attach the orphans and back-substitute.
 
+use super::extend_root::{RootCache, UnfactoredFront, ROOT_CACHE_MIN_DIM};
 use super::front::{add_boundary, add_symmetric_lower, EliminatedFront};
 use super::{Clique, Isam2, Item, NewClique, NONE};
 use crate::{GraphError, UpdateReport};
@@ -13,15 +14,15 @@ const RELAX_EXTRA: usize = 2;
 const RELAX_FRONTALS: usize = 8;
 
 /// The part of the tree an update re-eliminates.
-struct Top {
+pub(super) struct Top {
     /// Its cliques: those of the affected variables and all their ancestors.
-    cliques: Vec<usize>,
+    pub(super) cliques: Vec<usize>,
     /// Its variables that keep a solved factor (marked in `scratch` until `factors_inside`).
-    vars: Vec<usize>,
+    pub(super) vars: Vec<usize>,
     /// Its variables that lost every solved factor: they leave the system.
-    dropped: Vec<usize>,
+    pub(super) dropped: Vec<usize>,
     /// Children of top cliques outside the top.
-    orphans: Vec<usize>,
+    pub(super) orphans: Vec<usize>,
 }
 
 impl Isam2 {
@@ -40,6 +41,9 @@ impl Isam2 {
         self.ensure_scratch();
         // 5. The top, and 6. the solved factors wholly inside it.
         let top = self.find_top(affected);
+        if let Some(cache) = self.root_cache.take_if(|c| top.cliques.contains(&c.clique)) {
+            self.keep_spare_front(cache.into_front());
+        }
         let items_f = self.factors_inside(&top.vars);
         // 7. Order it (the observed variables last) and eliminate.
         let order = self.constrained_order(&top.vars, observed, &items_f, &top.orphans)?;
@@ -51,7 +55,7 @@ impl Isam2 {
             self.scratch[v] = NONE;
             self.scratch2[v] = NONE;
         }
-        let mut new_cliques = result?;
+        let (mut new_cliques, root_front) = result?;
         report.reeliminated_variables = order.len();
         report.reeliminated_cliques = new_cliques.len();
         let solving = Instant::now();
@@ -60,6 +64,9 @@ impl Isam2 {
             (solving - started).as_secs_f64() - self.profile.assemble - self.profile.factor;
         // 8. The new cliques replace the top; the orphans hang below them again.
         let ids = self.install_cliques(&top, &mut new_cliques);
+        if let (Some((h, b)), Some(&root)) = (root_front, ids.last()) {
+            self.root_cache = Some(RootCache::new(root, h, b));
+        }
         // 9. Back-substitution.
         report.solved_cliques = self.backsubstitute_top(&ids, &new_cliques);
         self.profile.solve = solving.elapsed().as_secs_f64();
@@ -149,7 +156,11 @@ impl Isam2 {
     /// Step 8: drops the top's cliques, takes the dropped variables out of the system, stores
     /// the new cliques and links them with each other and with the orphans. Returns the new
     /// cliques' ids, children first.
-    fn install_cliques(&mut self, top: &Top, new_cliques: &mut [NewClique]) -> Vec<usize> {
+    pub(super) fn install_cliques(
+        &mut self,
+        top: &Top,
+        new_cliques: &mut [NewClique],
+    ) -> Vec<usize> {
         for &c in &top.cliques {
             if let Some(dropped) = self.cliques[c].take() {
                 self.keep_spare_front(dropped.elim.front);
@@ -203,7 +214,7 @@ impl Isam2 {
 
     /// Step 9: the new cliques top-down (reverse creation), then the wildfire into the orphans,
     /// descending only where Δ changed by more than α. Returns the cliques solved.
-    fn backsubstitute_top(&mut self, ids: &[usize], new_cliques: &[NewClique]) -> usize {
+    pub(super) fn backsubstitute_top(&mut self, ids: &[usize], new_cliques: &[NewClique]) -> usize {
         let mut solved = 0;
         for &id in ids.iter().rev() {
             self.solve_clique(id);
@@ -225,24 +236,28 @@ impl Isam2 {
     }
 
     /// Symbolic and numeric multifrontal elimination of `order` (positions in `scratch`);
-    /// the cliques come back children first.
+    /// the cliques come back children first, with the last one's unfactored front when it is
+    /// a root worth keeping for the fast path.
     fn eliminate(
         &mut self,
         order: &[usize],
         items_f: &[usize],
         orphans: &[usize],
-    ) -> Result<Vec<NewClique>, GraphError> {
+    ) -> Result<(Vec<NewClique>, Option<UnfactoredFront>), GraphError> {
         let assigned = self.assign_items(order.len(), items_f, orphans);
         let mut cliques = self.symbolic(order, assigned);
         // Numeric, children first: cliques by their last frontal's position.
         let mut by_done: Vec<usize> = (0..cliques.len()).collect();
         by_done
             .sort_unstable_by_key(|&c| self.scratch[*cliques[c].frontals.last().expect("frontal")]);
-        for &c in &by_done {
-            let e = self.eliminate_front(&cliques, c)?;
+        let mut root_front = None;
+        for (i, &c) in by_done.iter().enumerate() {
+            let keep = self.params.extend_root && i + 1 == by_done.len();
+            let (e, kept) = self.eliminate_front(&cliques, c, keep)?;
             cliques[c].numeric = Some(e);
+            root_front = kept;
         }
-        Ok(children_first(cliques, &by_done))
+        Ok((children_first(cliques, &by_done), root_front))
     }
 
     /// Each factor and orphan boundary goes to its first-eliminated variable's position.
@@ -350,12 +365,14 @@ impl Isam2 {
     }
 
     /// Assembles clique `c`'s front from its items and its children's boundaries and
-    /// eliminates its frontal variables.
+    /// eliminates its frontal variables; with `keep_root`, a root's unfactored front comes
+    /// back too (when it is large enough to be worth keeping).
     fn eliminate_front(
         &mut self,
         cliques: &[NewClique],
         c: usize,
-    ) -> Result<EliminatedFront, GraphError> {
+        keep_root: bool,
+    ) -> Result<(EliminatedFront, Option<UnfactoredFront>), GraphError> {
         let assembling = Instant::now();
         let k = &cliques[c];
         // Offsets within a front go in the second scratch map.
@@ -407,13 +424,15 @@ impl Isam2 {
         self.profile.assemble += (extending - assembling).as_secs_f64();
         self.profile.extend_add += (factoring - extending).as_secs_f64();
         self.profile.factors_assembled += factors;
-        let e = self.partial_cholesky(front, b, nf, &k.frontals);
+        let kept = (keep_root && k.separator.is_empty() && dim >= ROOT_CACHE_MIN_DIM)
+            .then(|| (self.spare_copy(&front), b.clone()));
+        let e = self.partial_cholesky(front, b, nf, &k.frontals)?;
         self.profile.factor += factoring.elapsed().as_secs_f64();
         let p = &mut self.profile;
         p.fronts += 1;
         p.largest_front = p.largest_front.max(dim);
         p.front_flops += super::UpdateProfile::flops_of_front(nf, dim - nf);
-        e
+        Ok((e, kept))
     }
 }
 

@@ -58,20 +58,32 @@ impl Isam2 {
     /// spare (the smallest that holds it, at most a quarter larger, so the front stays
     /// compact), else new.
     pub(super) fn zeroed_front(&mut self, dim: usize) -> Mat<f64> {
-        let fits = |n: usize| dim >= SPARE_MIN_DIM && n >= dim && n <= dim + dim / 4 + 8;
-        let best = (0..self.spare_fronts.len())
-            .filter(|&i| fits(self.spare_fronts[i].nrows()))
-            .min_by_key(|&i| self.spare_fronts[i].nrows());
-        let Some(i) = best else {
+        let Some(mut front) = self.take_spare_front(dim) else {
             return Mat::zeros(dim, dim);
         };
-        let mut front = self.spare_fronts.swap_remove(i);
-        front.truncate(dim, dim);
         // Fronts are read through their lower triangle only: the rest may keep old values.
         for j in 0..dim {
             front.col_as_slice_mut(j)[j..].fill(0.0);
         }
         front
+    }
+
+    /// A `dim × dim` front whose entries are whatever its memory held (the caller writes its
+    /// whole lower triangle): a spare one as [`Self::zeroed_front`] picks, else new.
+    pub(super) fn unzeroed_front(&mut self, dim: usize) -> Mat<f64> {
+        self.take_spare_front(dim)
+            .unwrap_or_else(|| Mat::zeros(dim, dim))
+    }
+
+    /// The smallest spare front that holds `dim` with at most a quarter to spare, cut to size.
+    fn take_spare_front(&mut self, dim: usize) -> Option<Mat<f64>> {
+        let fits = |n: usize| dim >= SPARE_MIN_DIM && n >= dim && n <= dim + dim / 4 + 8;
+        let best = (0..self.spare_fronts.len())
+            .filter(|&i| fits(self.spare_fronts[i].nrows()))
+            .min_by_key(|&i| self.spare_fronts[i].nrows())?;
+        let mut front = self.spare_fronts.swap_remove(best);
+        front.truncate(dim, dim);
+        Some(front)
     }
 
     /// Keeps a dropped clique's front for reuse (the largest [`SPARE_FRONTS`]).
@@ -187,10 +199,18 @@ pub(super) fn add_boundary(
     // New cliques' separators are sorted by position, as their parent's front is: then the
     // lower triangle lands in the lower triangle, column by column.
     let monotonic = map.windows(2).all(|w| w[0] < w[1]);
+    // A child's separator is often one block of its parent's front: whole columns then add
+    // as slices (vectorised), without the row map.
+    let contiguous = map.windows(2).all(|w| w[1] == w[0] + 1);
     for (c, &fc) in map.iter().enumerate() {
         // Boundaries keep only their lower triangle: rows c.. of column c.
         let column = &h.col(c).as_slice()[c..];
-        add_column(front, fc, &map[c..], column, monotonic);
+        if contiguous {
+            let dst = &mut front.col_as_slice_mut(fc)[fc..fc + column.len()];
+            dst.iter_mut().zip(column).for_each(|(d, &v)| *d += v);
+        } else {
+            add_column(front, fc, &map[c..], column, monotonic);
+        }
         b[fc] += hb[c];
     }
 }

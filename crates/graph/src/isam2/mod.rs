@@ -32,6 +32,7 @@
 mod admit;
 mod covariance;
 mod elimination;
+mod extend_root;
 mod front;
 mod gather;
 mod marginal;
@@ -136,6 +137,8 @@ pub struct Isam2 {
     in_system_vars: usize,
     /// The current update's profile (moved into its report).
     profile: UpdateProfile,
+    /// The root clique's unfactored front, for the next update's fast path.
+    root_cache: Option<extend_root::RootCache>,
 }
 
 /// Seconds since `clock`, which moves to now.
@@ -191,6 +194,7 @@ impl Isam2 {
             relin_candidates: std::collections::BTreeSet::new(),
             in_system_vars: 0,
             profile: UpdateProfile::default(),
+            root_cache: None,
         }
     }
 
@@ -259,7 +263,15 @@ impl Isam2 {
             .flat_map(|&f| self.fac(f).vars.clone())
             .collect();
         self.profile.relinearize = started.elapsed().as_secs_f64();
-        // 5. Re-eliminate the affected top, re-attach the orphans, back-substitute.
+        // 5. Re-eliminate the affected top, re-attach the orphans, back-substitute — on the
+        // fast path when the update only extends the root.
+        let only_adds = removed.is_empty() && report.relinearized_variables == 0;
+        if only_adds
+            && self.params.extend_root
+            && self.try_extend_root(&affected, &undo.admitted_factors, report)
+        {
+            return Ok(());
+        }
         self.reeliminate(&affected, &observed, report)
     }
 

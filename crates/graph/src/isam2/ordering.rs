@@ -30,15 +30,30 @@ impl Isam2 {
         Ok(order)
     }
 
-    /// `top` split into the unconstrained variables and the observed ones, each in `top`'s order.
+    /// `top` split into the unconstrained variables and the observed ones (with, in time
+    /// order, those newer than the median observed one), each in `top`'s order.
     fn order_groups(&mut self, top: &[usize], observed: &[usize]) -> [Vec<usize>; 2] {
         // scratch2 holds the group: 0 unconstrained, 1 observed.
         for &v in top {
             self.scratch2[v] = 0;
         }
+        let mut births: Vec<u64> = Vec::new();
         for &v in observed {
             if self.scratch2[v] == 0 {
                 self.scratch2[v] = 1;
+                births.push(self.var(v).birth);
+            }
+        }
+        // In time order, the variables newer than the median observed one go last as well: a
+        // tactile window's gap (steps t−1 … t−k_min, not observed now, observed soon) then
+        // stays in the root with the window, and the next update touches the root alone.
+        if self.params.ordering == TopOrdering::Insertion && !births.is_empty() {
+            births.sort_unstable();
+            let median = births[births.len() / 2];
+            for &v in top {
+                if self.scratch2[v] == 0 && self.var(v).birth > median {
+                    self.scratch2[v] = 1;
+                }
             }
         }
         let group = |g: usize| -> Vec<usize> {

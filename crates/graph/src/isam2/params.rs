@@ -12,6 +12,10 @@ pub struct Isam2Params {
     pub wildfire_threshold: f64,
     /// How the re-eliminated top is ordered (the variables of new factors always go last).
     pub ordering: TopOrdering,
+    /// Take the fast path when an update only extends the root clique: its assembled front is
+    /// kept between updates instead of re-assembled from every factor inside it (same system,
+    /// numbers equal up to rounding). Off only to compare with the general path.
+    pub extend_root: bool,
 }
 
 /// Elimination ordering of the re-eliminated top of the Bayes tree.
@@ -33,6 +37,7 @@ impl Default for Isam2Params {
             relinearize_skip: 10,
             wildfire_threshold: 0.001,
             ordering: TopOrdering::Amd,
+            extend_root: true,
         }
     }
 }
@@ -93,6 +98,9 @@ pub struct UpdateProfile {
     /// block, the triangular solve for the separator rows, the Schur complement's lower
     /// triangle): `nf³/3 + nf²·ns + nf·ns²`.
     pub front_flops: f64,
+    /// The update took the root-extension fast path (no symbolic phase, no re-assembly of the
+    /// root's factors).
+    pub extended_root: bool,
 }
 
 impl UpdateProfile {

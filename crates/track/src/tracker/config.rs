@@ -72,10 +72,22 @@ pub struct TrackerConfig {
     /// of friction and scaled to `c` (`None`: the ellipsoid).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub limit_surface: Option<SupportLimitSurface>,
+    /// The solver's root-extension fast path on contact steps (the same system solved; off
+    /// only to compare with the general re-elimination).
+    #[serde(default = "yes", skip_serializing_if = "is_true")]
+    pub extend_root: bool,
 }
 
 pub(super) fn unit_scale() -> [f64; 3] {
     [1.0; 3]
+}
+
+fn yes() -> bool {
+    true
+}
+
+fn is_true(b: &bool) -> bool {
+    *b
 }
 
 /// The limit surface as a slowly varying variable of the graph: per step a vector
@@ -241,6 +253,7 @@ impl TrackerConfig {
             covariance_scale: [1.0; 3],
             physics: None,
             limit_surface: None,
+            extend_root: true,
         }
     }
 

@@ -145,6 +145,7 @@ impl Tracker {
             // Tactile factors span a bounded window of steps: time order keeps the
             // re-eliminated top to that window.
             ordering: TopOrdering::Insertion,
+            extend_root: config.extend_root,
         });
         let support = config.limit_surface.clone().map(Arc::new);
         Ok(Self {

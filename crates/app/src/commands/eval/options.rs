@@ -165,6 +165,10 @@ pub struct RunOptions {
     /// Smooth the whole stream, however long (the cost per step then grows with it).
     #[arg(long, conflicts_with = "fixed_lag")]
     pub full_smoothing: bool,
+    /// Re-eliminate every update the general way (no root-extension fast path): the same
+    /// system and numbers up to rounding, for comparing the two.
+    #[arg(long)]
+    pub general_path: bool,
     /// The gel pusher's contact physics (sliding: measured no worse than sticking on any
     /// shape of a validation dataset and better on the rectangle, see docs/results.md).
     #[arg(long, value_enum, default_value = "sliding")]

@@ -30,6 +30,7 @@ pub(crate) struct TrackSettings {
     pub(crate) friction: BTreeMap<ShapeKind, f64>,
     pub(crate) robust: touchtrack_track::RobustLoss,
     pub(crate) consistency: Option<touchtrack_track::TactileConsistency>,
+    pub(crate) extend_root: bool,
 }
 
 impl TrackSettings {
@@ -43,6 +44,7 @@ impl TrackSettings {
         c.gel_friction = self.friction.get(&r.shape.kind()).copied();
         c.robust = self.robust;
         c.consistency = self.consistency;
+        c.extend_root = self.extend_root;
         touchtrack_track::params::apply(params, c);
     }
 }
@@ -118,6 +120,7 @@ pub fn prepare(opts: &RunOptions, modes: &[Mode]) -> Result<Prepared> {
         relin_threshold: opts.relin_threshold,
         relin_skip: opts.relin_skip,
         fixed_lag: opts.effective_fixed_lag(),
+        extend_root: !opts.general_path,
         friction,
         robust: opts.robust.loss(),
         consistency: (opts.tactile_check_deg > 0.0).then(|| touchtrack_track::TactileConsistency {

@@ -1,0 +1,547 @@
+//! The contact step's fast path: extending the root.
+//!
+//! On a tactile window every contact step's new factors reach back into the root clique, so
+//! the general path removes the root, re-assembles it from every cached factor inside it (~680
+//! on the learnt mode's window) and the orphans' boundaries, and re-runs the symbolic phase,
+//! before the dense factorisation that is the step's floor. When an update only adds factors
+//! and variables (nothing removed, nothing relinearised) and every variable its new factors
+//! touch lies in the root or is new, the new top is the root alone — and the root's assembled,
+//! unfactored front from the last update already holds all of it but the new factors. This
+//! path takes the root's leading variables that no new factor touches out into a child clique
+//! (assembled from their own factors and orphans, as the general path would, so its boundary
+//! is what a later re-elimination expects), folds their Schur complement into the kept front,
+//! appends the new variables, adds the new factors and factors the root. The Bayes tree is a
+//! valid elimination of the same system; its numbers agree with the general path's up to
+//! rounding (summation order). Anything else takes the general path, which keeps the cache
+//! current ([`Isam2Params::extend_root`] turns this path off, for comparisons).
+//!
+//! [`Isam2Params::extend_root`]: super::Isam2Params::extend_root
+
+use super::elimination::Top;
+use super::front::{add_boundary, add_symmetric_lower, EliminatedFront};
+use super::{Isam2, NewClique, NONE};
+use crate::UpdateReport;
+use faer::linalg::matmul::matmul;
+use faer::linalg::matmul::triangular::{matmul as triangular_matmul, BlockStructure};
+use faer::{Accum, Mat, MatMut, Par};
+use std::time::Instant;
+
+/// The root clique's front before factorisation, kept for the next update's fast path.
+pub(super) struct RootCache {
+    /// The root clique it belongs to.
+    pub(super) clique: usize,
+    /// Lower triangle of the front over the clique's frontals, in their order.
+    h: Mat<f64>,
+    /// Its right-hand side.
+    b: Vec<f64>,
+    /// The root's dimension when the general path last ordered it: this path may grow it
+    /// (when the oldest variables are still touched) only so far before the general path
+    /// orders it afresh.
+    base_dim: usize,
+}
+
+/// A front's lower triangle and right-hand side before factorisation.
+pub(super) type UnfactoredFront = (Mat<f64>, Vec<f64>);
+
+/// Fewest dimensions split off the root at once: a split clique keeps a front as large as its
+/// separator (the whole window), so splitting one step's variables at a time allocates a new
+/// ~0.5 MB front every step (`bench contact-step`: 0.51 ms per contact update splitting every
+/// step, 0.39 every second, 0.41 every fourth, 0.44 every sixth).
+const SPLIT_MIN_DIM: usize = 12;
+
+/// Smallest root worth keeping: below it the general path's assembly is cheap.
+pub(super) const ROOT_CACHE_MIN_DIM: usize = 48;
+
+impl RootCache {
+    /// The cache of a root front the general path just assembled.
+    pub(super) fn new(clique: usize, h: Mat<f64>, b: Vec<f64>) -> Self {
+        let base_dim = h.nrows();
+        Self {
+            clique,
+            h,
+            b,
+            base_dim,
+        }
+    }
+
+    /// Its memory, for the spare fronts.
+    pub(super) fn into_front(self) -> Mat<f64> {
+        self.h
+    }
+
+    fn growth_limit(&self) -> usize {
+        self.base_dim + self.base_dim / 4 + 12
+    }
+}
+
+/// The child clique split off the root: its frontals, separator, conditional and orphans.
+struct SplitChild {
+    frontals: Vec<usize>,
+    separator: Vec<usize>,
+    elim: EliminatedFront,
+    orphans: Vec<usize>,
+}
+
+impl Isam2 {
+    /// Steps 5–9 on the fast path when it applies; false (nothing changed) when it does not.
+    /// The caller has checked that nothing was removed or relinearised.
+    pub(super) fn try_extend_root(
+        &mut self,
+        affected: &[usize],
+        admitted: &[usize],
+        report: &mut UpdateReport,
+    ) -> bool {
+        let saved = self.profile;
+        let extended = self.extend_root(affected, admitted, report);
+        if !extended {
+            self.profile = saved;
+        }
+        extended
+    }
+
+    fn extend_root(
+        &mut self,
+        affected: &[usize],
+        admitted: &[usize],
+        report: &mut UpdateReport,
+    ) -> bool {
+        let started = Instant::now();
+        if affected.is_empty() || admitted.is_empty() {
+            return false;
+        }
+        let Some(root) = self.extendable_root(affected) else {
+            return false;
+        };
+        self.ensure_scratch();
+        let old = self.clique(root).frontals.clone();
+        let new_vars = self.new_variables(affected);
+        let (lead, kept) = self.split_of_root(&old, admitted);
+        let dim_of = |s: &Self, vs: &[usize]| vs.iter().map(|&v| s.var(v).dim).sum::<usize>();
+        let new_dim = dim_of(self, &kept) + dim_of(self, &new_vars);
+        let cache = self.root_cache.as_ref().expect("checked");
+        if cache.h.nrows() != dim_of(self, &old) || new_dim > cache.growth_limit() {
+            return false;
+        }
+        // The kept frontals' rows in the cached front (increasing: they keep the root's order).
+        let mut rows = Vec::with_capacity(new_dim);
+        let mut offset = 0;
+        for (p, &v) in old.iter().enumerate() {
+            self.scratch[v] = p;
+            let d = self.var(v).dim;
+            if !lead.contains(&v) {
+                rows.extend(offset..offset + d);
+            }
+            offset += d;
+        }
+        self.profile.symbolic += started.elapsed().as_secs_f64();
+        let child = if lead.is_empty() {
+            Ok(None)
+        } else {
+            self.split_child(root, &lead)
+        };
+        for &v in &old {
+            self.scratch[v] = NONE;
+        }
+        let Ok(child) = child else {
+            return false;
+        };
+        let frontals: Vec<usize> = kept.iter().chain(&new_vars).copied().collect();
+        let Some((root_elim, h, b)) =
+            self.extended_root_front(&frontals, new_dim, &rows, child.as_ref(), admitted)
+        else {
+            if let Some(c) = child {
+                self.keep_spare_front(c.elim.front);
+            }
+            return false;
+        };
+        self.install_extended_root(root, frontals, root_elim, child, (h, b), report);
+        self.profile.extended_root = true;
+        true
+    }
+
+    /// The cached root, when every affected variable lies in it or is new.
+    fn extendable_root(&self, affected: &[usize]) -> Option<usize> {
+        let root = self.root_cache.as_ref()?.clique;
+        let rc = self.cliques.get(root)?.as_ref()?;
+        if rc.parent != NONE || !rc.separator.is_empty() {
+            return None;
+        }
+        affected
+            .iter()
+            .all(|&v| {
+                let s = self.var(v);
+                s.clique == root || (s.clique == NONE && s.in_system)
+            })
+            .then_some(root)
+    }
+
+    /// The affected variables not yet in the tree, once each, by insertion.
+    fn new_variables(&self, affected: &[usize]) -> Vec<usize> {
+        let mut vars: Vec<usize> = affected
+            .iter()
+            .copied()
+            .filter(|&v| self.var(v).clique == NONE)
+            .collect();
+        vars.sort_unstable_by_key(|&v| (self.var(v).birth, v));
+        vars.dedup();
+        vars
+    }
+
+    /// The root's frontals split into those that leave it for a child clique — no admitted
+    /// factor touches them and they are older than the median variable the admitted factors
+    /// touch (a window moving on), at least [`SPLIT_MIN_DIM`] of them — and those it keeps,
+    /// each in the root's order.
+    fn split_of_root(
+        &mut self,
+        frontals: &[usize],
+        admitted: &[usize],
+    ) -> (Vec<usize>, Vec<usize>) {
+        let mut births: Vec<u64> = Vec::new();
+        for &f in admitted {
+            for &v in &self.factors[f].as_ref().expect("live").vars {
+                if self.scratch2[v] == NONE {
+                    self.scratch2[v] = 0;
+                    births.push(self.vars[v].as_ref().expect("live").birth);
+                }
+            }
+        }
+        births.sort_unstable();
+        let median = births[births.len() / 2];
+        let (mut lead, mut kept): (Vec<usize>, Vec<usize>) = frontals
+            .iter()
+            .partition(|&&v| self.scratch2[v] == NONE && self.var(v).birth < median);
+        if lead.iter().map(|&v| self.var(v).dim).sum::<usize>() < SPLIT_MIN_DIM {
+            kept = frontals.to_vec();
+            lead.clear();
+        }
+        for &f in admitted {
+            for &v in &self.factors[f].as_ref().expect("live").vars {
+                self.scratch2[v] = NONE;
+            }
+        }
+        (lead, kept)
+    }
+
+    /// The child clique of the root frontals `lead` (root positions in `scratch`): assembled
+    /// from the factors and orphans of the root that touch them, and partially eliminated. `Err` when it is not positive definite (the general path then
+    /// reports it).
+    fn split_child(
+        &mut self,
+        root: usize,
+        lead: &[usize],
+    ) -> Result<Option<SplitChild>, crate::GraphError> {
+        let assembling = Instant::now();
+        let mut factors: Vec<usize> = Vec::new();
+        for &v in lead {
+            for &f in &self.var(v).factors {
+                let fs = self.fac(f);
+                if fs.in_system && fs.vars.iter().all(|&u| self.scratch[u] != NONE) {
+                    factors.push(f);
+                }
+            }
+        }
+        factors.sort_unstable();
+        factors.dedup();
+        let n_lead = lead.len();
+        for &v in lead {
+            self.scratch2[v] = 0;
+        }
+        let orphans: Vec<usize> = self
+            .clique(root)
+            .children
+            .iter()
+            .copied()
+            .filter(|&ch| {
+                self.clique(ch)
+                    .separator
+                    .iter()
+                    .any(|&u| self.scratch2[u] == 0)
+            })
+            .collect();
+        // Its pattern: the leading frontals, then what its items reach, in root order.
+        let mut pattern: Vec<usize> = Vec::new();
+        for &f in &factors {
+            pattern.extend(self.fac(f).vars.iter().copied());
+        }
+        for &o in &orphans {
+            pattern.extend(self.clique(o).separator.iter().copied());
+        }
+        // The lead first (marked 0 in scratch2), the rest in root order.
+        pattern.sort_unstable_by_key(|&v| (self.scratch2[v] != 0, self.scratch[v]));
+        pattern.dedup();
+        for &v in lead {
+            self.scratch2[v] = NONE;
+        }
+        debug_assert!(pattern.len() >= n_lead && pattern[..n_lead] == *lead);
+        let separator = pattern[n_lead..].to_vec();
+        let mut dim = 0;
+        for &v in &pattern {
+            self.scratch2[v] = dim;
+            dim += self.var(v).dim;
+        }
+        let nf: usize = lead.iter().map(|&v| self.var(v).dim).sum();
+        let mut front = self.zeroed_front(dim);
+        let mut b = vec![0.0; dim];
+        let var_dim = |v: usize| self.var(v).dim;
+        for &f in &factors {
+            let fs = self.fac(f);
+            add_symmetric_lower(
+                &mut front,
+                &mut b,
+                &fs.vars,
+                &fs.hess,
+                &fs.b,
+                &self.scratch2,
+                var_dim,
+            );
+        }
+        for &o in &orphans {
+            let cl = self.clique(o);
+            let (h, hb) = (cl.elim.boundary_h(), cl.elim.boundary_b());
+            add_boundary(
+                &mut front,
+                &mut b,
+                &cl.separator,
+                h,
+                hb,
+                &self.scratch2,
+                var_dim,
+            );
+        }
+        for &v in &pattern {
+            self.scratch2[v] = NONE;
+        }
+        let factoring = Instant::now();
+        self.profile.assemble += (factoring - assembling).as_secs_f64();
+        let elim = self.partial_cholesky(front, b, nf, lead)?;
+        self.profile.factor += factoring.elapsed().as_secs_f64();
+        self.count_front(nf, dim, factors.len());
+        Ok(Some(SplitChild {
+            frontals: lead.to_vec(),
+            separator,
+            elim,
+            orphans,
+        }))
+    }
+
+    /// The new root's front: the cached one's `rows` (the kept frontals'), the split child's
+    /// Schur complement folded in, the new variables appended and the admitted factors
+    /// added; then factored. Returns the factored root and the unfactored front (the next
+    /// cache), or `None` when it is not positive definite.
+    fn extended_root_front(
+        &mut self,
+        frontals: &[usize],
+        dim: usize,
+        rows: &[usize],
+        child: Option<&SplitChild>,
+        admitted: &[usize],
+    ) -> Option<(EliminatedFront, Mat<f64>, Vec<f64>)> {
+        let assembling = Instant::now();
+        // Every entry of the lower triangle is written: the kept rows gathered, the new
+        // variables' rows zeroed.
+        let mut h = self.unzeroed_front(dim);
+        let mut b = vec![0.0; dim];
+        {
+            let cache = self.root_cache.as_ref().expect("checked");
+            let kept = rows.len();
+            for j in 0..dim {
+                let dst = h.col_as_slice_mut(j);
+                if j < kept {
+                    let src = cache.h.col_as_slice(rows[j]);
+                    for (d, &ri) in dst[j..kept].iter_mut().zip(&rows[j..]) {
+                        *d = src[ri];
+                    }
+                    b[j] = cache.b[rows[j]];
+                }
+                dst[j.max(kept)..].fill(0.0);
+            }
+        }
+        let mut offset = 0;
+        for &v in frontals {
+            self.scratch2[v] = offset;
+            offset += self.var(v).dim;
+        }
+        let folding = Instant::now();
+        if let Some(c) = child {
+            self.fold_child(&mut h, &mut b, c);
+        }
+        let adding = Instant::now();
+        let var_dim = |v: usize| self.var(v).dim;
+        for &f in admitted {
+            let fs = self.fac(f);
+            add_symmetric_lower(
+                &mut h,
+                &mut b,
+                &fs.vars,
+                &fs.hess,
+                &fs.b,
+                &self.scratch2,
+                var_dim,
+            );
+        }
+        for &v in frontals {
+            self.scratch2[v] = NONE;
+        }
+        let mut front = self.spare_copy(&h);
+        let factoring = Instant::now();
+        let p = &mut self.profile;
+        p.assemble += ((folding - assembling) + (factoring - adding)).as_secs_f64();
+        p.extend_add += (adding - folding).as_secs_f64();
+        front = match self.partial_cholesky(front, b.clone(), dim, frontals) {
+            Ok(e) => {
+                self.profile.factor += factoring.elapsed().as_secs_f64();
+                self.count_front(dim, dim, admitted.len());
+                return Some((e, h, b));
+            }
+            Err(_) => h,
+        };
+        self.keep_spare_front(front);
+        None
+    }
+
+    /// Subtracts the split child's Schur complement `L₂₁L₂₁ᵀ` (and `L₂₁d` from `b`) at its
+    /// separator's offsets (in `scratch2`): in place where the separator's rows are one
+    /// contiguous block of the root's (the usual case: a window's variables in time order).
+    fn fold_child(&mut self, h: &mut Mat<f64>, b: &mut [f64], c: &SplitChild) {
+        let (l21, d) = (c.elim.l21(), c.elim.d());
+        let ns = l21.nrows();
+        let first = self.scratch2[c.separator[0]];
+        let mut next = first;
+        let contiguous = c.separator.iter().all(|&v| {
+            let at = self.scratch2[v] == next;
+            next += self.var(v).dim;
+            at
+        });
+        let d = faer::MatRef::from_column_major_slice(d, d.len(), 1);
+        if contiguous {
+            triangular_matmul(
+                h.as_mut().submatrix_mut(first, first, ns, ns),
+                BlockStructure::TriangularLower,
+                Accum::Add,
+                l21,
+                BlockStructure::Rectangular,
+                l21.transpose(),
+                BlockStructure::Rectangular,
+                -1.0,
+                Par::Seq,
+            );
+            matmul(
+                MatMut::from_column_major_slice_mut(&mut b[first..first + ns], ns, 1),
+                Accum::Add,
+                l21,
+                d,
+                -1.0,
+                Par::Seq,
+            );
+            return;
+        }
+        let mut update = self.unzeroed_front(ns);
+        triangular_matmul(
+            update.as_mut(),
+            BlockStructure::TriangularLower,
+            Accum::Replace,
+            l21,
+            BlockStructure::Rectangular,
+            l21.transpose(),
+            BlockStructure::Rectangular,
+            -1.0,
+            Par::Seq,
+        );
+        let mut ub = vec![0.0; ns];
+        matmul(
+            MatMut::from_column_major_slice_mut(&mut ub, ns, 1),
+            Accum::Replace,
+            l21,
+            d,
+            -1.0,
+            Par::Seq,
+        );
+        let var_dim = |v: usize| self.var(v).dim;
+        add_boundary(
+            h,
+            b,
+            &c.separator,
+            update.as_ref(),
+            &ub,
+            &self.scratch2,
+            var_dim,
+        );
+        self.keep_spare_front(update);
+    }
+
+    /// Steps 8–9 of the fast path: the child and the new root replace the old root, the cache
+    /// moves to the new root, back-substitution.
+    fn install_extended_root(
+        &mut self,
+        root: usize,
+        frontals: Vec<usize>,
+        root_elim: EliminatedFront,
+        child: Option<SplitChild>,
+        (h, b): (Mat<f64>, Vec<f64>),
+        report: &mut UpdateReport,
+    ) {
+        let solving = Instant::now();
+        let old_children = self.clique(root).children.clone();
+        let mut new_cliques = Vec::with_capacity(2);
+        let mut moved: Vec<usize> = Vec::new();
+        if let Some(c) = child {
+            moved = c.orphans.clone();
+            report.reeliminated_variables += c.frontals.len();
+            new_cliques.push(NewClique {
+                frontals: c.frontals,
+                separator: c.separator,
+                items: Vec::new(),
+                children: Vec::new(),
+                orphans: c.orphans,
+                numeric: Some(c.elim),
+            });
+        }
+        report.reeliminated_variables += frontals.len();
+        new_cliques.push(NewClique {
+            frontals,
+            separator: Vec::new(),
+            items: Vec::new(),
+            children: (0..new_cliques.len()).collect(),
+            orphans: old_children
+                .iter()
+                .copied()
+                .filter(|o| !moved.contains(o))
+                .collect(),
+            numeric: Some(root_elim),
+        });
+        report.reeliminated_cliques = new_cliques.len();
+        let top = Top {
+            cliques: vec![root],
+            vars: Vec::new(),
+            dropped: Vec::new(),
+            orphans: old_children,
+        };
+        let ids = self.install_cliques(&top, &mut new_cliques);
+        let new_root = *ids.last().expect("the root");
+        let cache = self.root_cache.as_mut().expect("checked");
+        let old_h = std::mem::replace(&mut cache.h, h);
+        cache.b = b;
+        cache.clique = new_root;
+        self.keep_spare_front(old_h);
+        report.solved_cliques = self.backsubstitute_top(&ids, &new_cliques);
+        self.profile.solve = solving.elapsed().as_secs_f64();
+    }
+
+    /// A copy of `src`'s lower triangle, in a spare front when one fits.
+    pub(super) fn spare_copy(&mut self, src: &Mat<f64>) -> Mat<f64> {
+        let n = src.nrows();
+        let mut dst = self.unzeroed_front(n);
+        for j in 0..n {
+            dst.col_as_slice_mut(j)[j..].copy_from_slice(&src.col_as_slice(j)[j..]);
+        }
+        dst
+    }
+
+    fn count_front(&mut self, nf: usize, dim: usize, factors: usize) {
+        let p = &mut self.profile;
+        p.fronts += 1;
+        p.factors_assembled += factors;
+        p.largest_front = p.largest_front.max(dim);
+        p.front_flops += super::UpdateProfile::flops_of_front(nf, dim - nf);
+    }
+}

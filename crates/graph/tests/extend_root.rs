@@ -1,0 +1,141 @@
+//! The root-extension fast path (`Isam2Params::extend_root`) on windowed time series — the
+//! tracker's graph shape: every step's factors reach back over a window of steps (with a gap,
+//! as the tactile window's k_min leaves one), and one old variable is observed by every step.
+//! The fast path must be taken, and solve the same system as the general path and as batch.
+
+use std::sync::Arc;
+use touchtrack_geometry::Pose2;
+use touchtrack_graph::{
+    BetweenFactor, Factor, FactorGraph, GaussNewton, GaussNewtonParams, Isam2, Isam2Params, Key,
+    NoiseModel, Optimizer, PriorFactor, TopOrdering, Values,
+};
+
+/// Step `t`'s new factors and value: a between to `t−1`, betweens to `t−k` for `k` in
+/// `window`, and (with `global`) a between from the global variable `G` to `x_t`.
+fn step(t: u64, window: (u64, u64), global: bool, seed: u64) -> (FactorGraph, Values) {
+    let x = |i: u64| Key::symbol('x', i);
+    let tight = NoiseModel::diagonal(&[0.01, 0.01, 0.005]).unwrap();
+    let loose = NoiseModel::diagonal(&[0.05, 0.05, 0.02]).unwrap();
+    // A deterministic wiggle, so the measurements disagree a little with the initial values.
+    let wiggle = |i: u64, j: u64| (((i * 31 + j * 17 + seed) % 13) as f64 - 6.0) * 1e-3;
+    let truth = |i: u64| Pose2::new(0.01 * i as f64, 0.002 * i as f64, 0.001 * i as f64);
+    let mut g = FactorGraph::new();
+    let mut v = Values::new();
+    v.insert(
+        x(t),
+        truth(t).compose(&Pose2::new(wiggle(t, 1), wiggle(t, 2), 0.0)),
+    );
+    if t == 0 {
+        g.add(PriorFactor::new(x(0), truth(0), tight.clone()).unwrap());
+        if global {
+            v.insert(Key::symbol('g', 0), Pose2::new(0.1, 0.0, 0.0));
+            g.add(
+                PriorFactor::new(
+                    Key::symbol('g', 0),
+                    Pose2::new(0.1, 0.0, 0.0),
+                    loose.clone(),
+                )
+                .unwrap(),
+            );
+        }
+        return (g, v);
+    }
+    let between = |i: u64| {
+        let z = truth(i)
+            .between(&truth(t))
+            .compose(&Pose2::new(wiggle(i, t), wiggle(t, i), 0.0));
+        BetweenFactor::new(x(i), x(t), z, loose.clone()).unwrap()
+    };
+    g.add(BetweenFactor::new(x(t - 1), x(t), truth(t - 1).between(&truth(t)), tight).unwrap());
+    for k in window.0..window.1 {
+        if k <= t && k > 1 {
+            g.add(between(t - k));
+        }
+    }
+    if global {
+        let z = Pose2::new(0.1, 0.0, 0.0).between(&truth(t));
+        g.add(BetweenFactor::new(Key::symbol('g', 0), x(t), z, loose).unwrap());
+    }
+    (g, v)
+}
+
+fn max_diff(a: &Values, b: &Values) -> f64 {
+    a.iter()
+        .map(|(k, p)| {
+            let (p, q) = (p.as_pose2().unwrap(), b.pose2(k).unwrap());
+            p.local(&q).abs().max()
+        })
+        .fold(0.0, f64::max)
+}
+
+fn solver(extend_root: bool) -> Isam2 {
+    Isam2::new(Isam2Params {
+        // No relinearisation and no wildfire cut-off: every update is one exact linear solve
+        // at the initial values, which a batch Gauss–Newton step reproduces.
+        relinearize_threshold: f64::INFINITY,
+        relinearize_skip: 1,
+        wildfire_threshold: 0.0,
+        ordering: TopOrdering::Insertion,
+        extend_root,
+    })
+}
+
+fn check_window(window: (u64, u64), global: bool, steps: u64) {
+    let (mut fast, mut general) = (solver(true), solver(false));
+    let mut extended = 0;
+    let mut all: Vec<Arc<dyn Factor>> = Vec::new();
+    for t in 0..steps {
+        let (g, v) = step(t, window, global, 7);
+        all.extend(g.factors().iter().cloned());
+        let r = fast.update(&g, &v, &[]).unwrap();
+        extended += usize::from(r.profile.extended_root);
+        general.update(&g, &v, &[]).unwrap();
+        assert!(
+            !general
+                .update(&FactorGraph::new(), &Values::new(), &[])
+                .unwrap()
+                .profile
+                .extended_root
+        );
+        let d = max_diff(&fast.calculate_estimate(), &general.calculate_estimate());
+        assert!(d < 1e-9, "step {t}: fast and general paths differ by {d}");
+    }
+    // Most steps once the window is full (its root ≥ 48 dimensions) take the fast path.
+    let eligible = steps - window.1 - 2;
+    assert!(
+        extended as u64 >= eligible * 9 / 10,
+        "window {window:?}, global {global}: fast path on {extended} of {eligible} steps"
+    );
+    let mut graph = FactorGraph::new();
+    all.into_iter().for_each(|f| graph.add_shared(f));
+    let one_step = GaussNewton::new(GaussNewtonParams {
+        max_iterations: 1,
+        relative_tolerance: 0.0,
+        absolute_tolerance: 0.0,
+    })
+    .optimize(&graph, &fast.linearization_point())
+    .unwrap();
+    let d = max_diff(&fast.calculate_estimate(), &one_step.values);
+    assert!(d < 1e-9, "the fast path differs from batch by {d}");
+    // The Bayes tree's marginals are the same system's.
+    let (mf, mg) = (
+        fast.marginal_covariances().unwrap(),
+        general.marginal_covariances().unwrap(),
+    );
+    for (k, c) in &mf {
+        let e = (c - &mg[k]).abs().max();
+        assert!(e < 1e-9 * mg[k].abs().max(), "{k}: marginal differs by {e}");
+    }
+}
+
+#[test]
+fn a_contiguous_window_extends_the_root() {
+    check_window((2, 24), false, 120);
+}
+
+#[test]
+fn a_window_with_a_gap_and_a_global_variable_extends_the_root() {
+    // Steps t−1 … t−4 are not observed by step t (beyond its chain edge), and `g` — born
+    // first — is observed by every step: the split is not a prefix of the root.
+    check_window((5, 26), true, 120);
+}
