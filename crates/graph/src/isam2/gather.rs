@@ -5,7 +5,6 @@
 use super::undo::Undo;
 use super::{FactorSlot, Isam2, VarSlot, NONE};
 use crate::factor::linearize_whitened;
-use crate::sparse::with_refs;
 use crate::{Factor, FactorId, GraphError, Matrix, Values, Variable};
 use faer::MatMut;
 use std::sync::Arc;
@@ -219,29 +218,30 @@ impl Isam2 {
         &self,
         f: &FactorSlot,
     ) -> Result<(Vec<f64>, Vec<f64>), GraphError> {
-        let thetas: Vec<Variable> = f.vars.iter().map(|&v| self.var(v).theta.clone()).collect();
         let m = f.factor.dim();
         let mut r = vec![0.0; m];
-        let mut js: Vec<Matrix> = thetas.iter().map(|t| Matrix::zeros(m, t.dim())).collect();
-        let idx: Vec<usize> = (0..thetas.len()).collect();
-        with_refs(&thetas, &idx, |refs| {
-            linearize_whitened(f.factor.as_ref(), refs, &mut r, &mut js)
-        })?;
-        let n: usize = thetas.iter().map(|t| t.dim()).sum();
-        let mut j = Matrix::zeros(m, n);
-        let mut c = 0;
-        for jb in &js {
-            j.columns_mut(c, jb.ncols()).copy_from(jb);
-            c += jb.ncols();
-        }
-        let h = j.transpose() * &j;
-        let b = -(j.transpose() * crate::Vector::from_vec(r));
-        // Packed lower triangle, column by column: half the bytes every re-elimination reads.
+        let mut js: Vec<Matrix> = f
+            .vars
+            .iter()
+            .map(|&v| Matrix::zeros(m, self.var(v).dim))
+            .collect();
+        let refs: Vec<&Variable> = f.vars.iter().map(|&v| &self.var(v).theta).collect();
+        linearize_whitened(f.factor.as_ref(), &refs, &mut r, &mut js)?;
+        // The stacked Jacobian's columns, each `m` long (column-major blocks side by side).
+        let columns: Vec<&[f64]> = js
+            .iter()
+            .flat_map(|jb| (0..jb.ncols()).map(move |c| &jb.as_slice()[c * m..(c + 1) * m]))
+            .collect();
+        let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
+        // `JᵀJ` as its packed lower triangle, column by column (half the bytes every
+        // re-elimination reads), and `b = −Jᵀr`.
+        let n = columns.len();
         let mut packed = Vec::with_capacity(n * (n + 1) / 2);
         for c in 0..n {
-            packed.extend_from_slice(&h.as_slice()[c * n + c..(c + 1) * n]);
+            packed.extend((c..n).map(|q| dot(columns[q], columns[c])));
         }
-        Ok((packed, b.as_slice().to_vec()))
+        let b = columns.iter().map(|col| -dot(col, &r)).collect();
+        Ok((packed, b))
     }
 
     /// Adds factor `f`'s cached information into `h`, `b` at the offsets in `scratch`.
