@@ -3,6 +3,7 @@
 //! as the tactile window's k_min leaves one), and one old variable is observed by every step.
 //! The fast path must be taken, and solve the same system as the general path and as batch.
 
+use proptest::prelude::*;
 use std::sync::Arc;
 use touchtrack_geometry::Pose2;
 use touchtrack_graph::{
@@ -138,4 +139,79 @@ fn a_window_with_a_gap_and_a_global_variable_extends_the_root() {
     // Steps t−1 … t−4 are not observed by step t (beyond its chain edge), and `g` — born
     // first — is observed by every step: the split is not a prefix of the root.
     check_window((5, 26), true, 120);
+}
+
+/// Random windows, gaps, a global variable or not, and several steps per update: after every
+/// update the fast path's estimate equals the general path's, and at the end a batch step's.
+fn random_windows(
+    window: (u64, u64),
+    global: bool,
+    steps: u64,
+    per_update: &[u64],
+    seed: u64,
+) -> Result<usize, TestCaseError> {
+    let (mut fast, mut general) = (solver(true), solver(false));
+    let (mut all, mut extended, mut t, mut u) = (Vec::new(), 0, 0, 0);
+    let mut ids = Vec::new();
+    while t < steps {
+        let (mut g, mut v) = (FactorGraph::new(), Values::new());
+        for _ in 0..per_update[u % per_update.len()].clamp(1, steps - t) {
+            let (gs, vs) = step(t, window, global, seed);
+            gs.factors()
+                .iter()
+                .for_each(|f| g.add_shared(Arc::clone(f)));
+            vs.iter().for_each(|(k, x)| v.insert(k, x.clone()));
+            t += 1;
+        }
+        u += 1;
+        all.extend(g.factors().iter().cloned());
+        let report = fast.update(&g, &v, &[]).unwrap();
+        extended += usize::from(report.profile.extended_root);
+        ids.extend(report.factor_ids);
+        general.update(&g, &v, &[]).unwrap();
+        let d = max_diff(&fast.calculate_estimate(), &general.calculate_estimate());
+        prop_assert!(d < 1e-9, "after step {t}: paths differ by {d}");
+    }
+    // Removing a factor from the middle re-eliminates by the general path, from the boundaries
+    // the fast path's split cliques keep: the answer must still be batch's without it.
+    let middle = all.len() / 2;
+    fast.update(&FactorGraph::new(), &Values::new(), &[ids[middle]])
+        .unwrap();
+    all.remove(middle);
+    let mut graph = FactorGraph::new();
+    all.into_iter()
+        .for_each(|f: Arc<dyn Factor>| graph.add_shared(f));
+    let one_step = GaussNewton::new(GaussNewtonParams {
+        max_iterations: 1,
+        relative_tolerance: 0.0,
+        absolute_tolerance: 0.0,
+    })
+    .optimize(&graph, &fast.linearization_point())
+    .unwrap();
+    let d = max_diff(&fast.calculate_estimate(), &one_step.values);
+    prop_assert!(d < 1e-9, "the fast path differs from batch by {d}");
+    Ok(extended)
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 48, failure_persistence: None, ..ProptestConfig::default() })]
+
+    #[test]
+    fn the_fast_path_equals_the_general_path_and_batch(
+        k_min in 2u64..8,
+        span in 2u64..24,
+        global in any::<bool>(),
+        steps in 20u64..80,
+        per_update in prop::collection::vec(1u64..4, 1..4),
+        seed in 0u64..1000,
+    ) {
+        random_windows((k_min, k_min + span), global, steps, &per_update, seed)?;
+    }
+}
+
+#[test]
+fn random_windows_take_the_fast_path() {
+    // One update per step over a long enough window: the property above is not vacuous.
+    let extended = random_windows((3, 20), true, 80, &[1], 1).unwrap();
+    assert!(extended > 40, "fast path on {extended} updates");
 }
