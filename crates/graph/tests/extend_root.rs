@@ -69,6 +69,18 @@ fn max_diff(a: &Values, b: &Values) -> f64 {
         .fold(0.0, f64::max)
 }
 
+/// One batch Gauss–Newton step on `graph` from `theta`.
+fn one_batch_step(graph: &FactorGraph, theta: &Values) -> Values {
+    GaussNewton::new(GaussNewtonParams {
+        max_iterations: 1,
+        relative_tolerance: 0.0,
+        absolute_tolerance: 0.0,
+    })
+    .optimize(graph, theta)
+    .unwrap()
+    .values
+}
+
 fn solver(extend_root: bool) -> Isam2 {
     Isam2::new(Isam2Params {
         // No relinearisation and no wildfire cut-off: every update is one exact linear solve
@@ -109,14 +121,8 @@ fn check_window(window: (u64, u64), global: bool, steps: u64) {
     );
     let mut graph = FactorGraph::new();
     all.into_iter().for_each(|f| graph.add_shared(f));
-    let one_step = GaussNewton::new(GaussNewtonParams {
-        max_iterations: 1,
-        relative_tolerance: 0.0,
-        absolute_tolerance: 0.0,
-    })
-    .optimize(&graph, &fast.linearization_point())
-    .unwrap();
-    let d = max_diff(&fast.calculate_estimate(), &one_step.values);
+    let one_step = one_batch_step(&graph, &fast.linearization_point());
+    let d = max_diff(&fast.calculate_estimate(), &one_step);
     assert!(d < 1e-9, "the fast path differs from batch by {d}");
     // The Bayes tree's marginals are the same system's.
     let (mf, mg) = (
@@ -181,14 +187,8 @@ fn random_windows(
     let mut graph = FactorGraph::new();
     all.into_iter()
         .for_each(|f: Arc<dyn Factor>| graph.add_shared(f));
-    let one_step = GaussNewton::new(GaussNewtonParams {
-        max_iterations: 1,
-        relative_tolerance: 0.0,
-        absolute_tolerance: 0.0,
-    })
-    .optimize(&graph, &fast.linearization_point())
-    .unwrap();
-    let d = max_diff(&fast.calculate_estimate(), &one_step.values);
+    let one_step = one_batch_step(&graph, &fast.linearization_point());
+    let d = max_diff(&fast.calculate_estimate(), &one_step);
     prop_assert!(d < 1e-9, "the fast path differs from batch by {d}");
     Ok(extended)
 }

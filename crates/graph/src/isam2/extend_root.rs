@@ -282,19 +282,8 @@ impl Isam2 {
         let nf: usize = lead.iter().map(|&v| self.var(v).dim).sum();
         let mut front = self.zeroed_front(dim);
         let mut b = vec![0.0; dim];
+        self.add_factors(&mut front, &mut b, &factors);
         let var_dim = |v: usize| self.var(v).dim;
-        for &f in &factors {
-            let fs = self.fac(f);
-            add_symmetric_lower(
-                &mut front,
-                &mut b,
-                &fs.vars,
-                &fs.hess,
-                &fs.b,
-                &self.scratch2,
-                var_dim,
-            );
-        }
         for &o in &orphans {
             let cl = self.clique(o);
             let (h, hb) = (cl.elim.boundary_h(), cl.elim.boundary_b());
@@ -366,19 +355,7 @@ impl Isam2 {
             self.fold_child(&mut h, &mut b, c);
         }
         let adding = Instant::now();
-        let var_dim = |v: usize| self.var(v).dim;
-        for &f in admitted {
-            let fs = self.fac(f);
-            add_symmetric_lower(
-                &mut h,
-                &mut b,
-                &fs.vars,
-                &fs.hess,
-                &fs.b,
-                &self.scratch2,
-                var_dim,
-            );
-        }
+        self.add_factors(&mut h, &mut b, admitted);
         for &v in frontals {
             self.scratch2[v] = NONE;
         }
@@ -414,48 +391,15 @@ impl Isam2 {
         });
         let d = faer::MatRef::from_column_major_slice(d, d.len(), 1);
         if contiguous {
-            triangular_matmul(
-                h.as_mut().submatrix_mut(first, first, ns, ns),
-                BlockStructure::TriangularLower,
-                Accum::Add,
-                l21,
-                BlockStructure::Rectangular,
-                l21.transpose(),
-                BlockStructure::Rectangular,
-                -1.0,
-                Par::Seq,
-            );
-            matmul(
-                MatMut::from_column_major_slice_mut(&mut b[first..first + ns], ns, 1),
-                Accum::Add,
-                l21,
-                d,
-                -1.0,
-                Par::Seq,
-            );
+            let dst = h.as_mut().submatrix_mut(first, first, ns, ns);
+            let db = MatMut::from_column_major_slice_mut(&mut b[first..first + ns], ns, 1);
+            subtract_outer(dst, db, l21, d, Accum::Add);
             return;
         }
         let mut update = self.unzeroed_front(ns);
-        triangular_matmul(
-            update.as_mut(),
-            BlockStructure::TriangularLower,
-            Accum::Replace,
-            l21,
-            BlockStructure::Rectangular,
-            l21.transpose(),
-            BlockStructure::Rectangular,
-            -1.0,
-            Par::Seq,
-        );
         let mut ub = vec![0.0; ns];
-        matmul(
-            MatMut::from_column_major_slice_mut(&mut ub, ns, 1),
-            Accum::Replace,
-            l21,
-            d,
-            -1.0,
-            Par::Seq,
-        );
+        let db = MatMut::from_column_major_slice_mut(&mut ub, ns, 1);
+        subtract_outer(update.as_mut(), db, l21, d, Accum::Replace);
         let var_dim = |v: usize| self.var(v).dim;
         add_boundary(
             h,
@@ -527,6 +471,15 @@ impl Isam2 {
         self.profile.solve = solving.elapsed().as_secs_f64();
     }
 
+    /// Adds the cached information of `factors` at the offsets in `scratch2`.
+    fn add_factors(&self, front: &mut Mat<f64>, b: &mut [f64], factors: &[usize]) {
+        let var_dim = |v: usize| self.var(v).dim;
+        for &f in factors {
+            let fs = self.fac(f);
+            add_symmetric_lower(front, b, &fs.vars, &fs.hess, &fs.b, &self.scratch2, var_dim);
+        }
+    }
+
     /// A copy of `src`'s lower triangle, in a spare front when one fits.
     pub(super) fn spare_copy(&mut self, src: &Mat<f64>) -> Mat<f64> {
         let n = src.nrows();
@@ -544,4 +497,27 @@ impl Isam2 {
         p.largest_front = p.largest_front.max(dim);
         p.front_flops += super::UpdateProfile::flops_of_front(nf, dim - nf);
     }
+}
+
+/// `h ← h − L₂₁L₂₁ᵀ` (lower triangle) and `b ← b − L₂₁d`, or with [`Accum::Replace`] the
+/// negated products alone.
+fn subtract_outer(
+    h: MatMut<'_, f64>,
+    b: MatMut<'_, f64>,
+    l21: faer::MatRef<'_, f64>,
+    d: faer::MatRef<'_, f64>,
+    accum: Accum,
+) {
+    triangular_matmul(
+        h,
+        BlockStructure::TriangularLower,
+        accum,
+        l21,
+        BlockStructure::Rectangular,
+        l21.transpose(),
+        BlockStructure::Rectangular,
+        -1.0,
+        Par::Seq,
+    );
+    matmul(b, accum, l21, d, -1.0, Par::Seq);
 }
