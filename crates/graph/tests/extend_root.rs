@@ -210,6 +210,33 @@ proptest! {
 }
 
 #[test]
+fn a_disconnected_variable_or_tree_takes_the_general_path() {
+    // A step adding only a variable of its own (a prior, as the tracker's sensor pose between
+    // contacts) must not be folded into the window's root, nor a second tree beside it.
+    let (mut fast, mut general) = (solver(true), solver(false));
+    let noise = NoiseModel::diagonal(&[0.01, 0.01, 0.005]).unwrap();
+    for t in 0..60 {
+        for isam in [&mut fast, &mut general] {
+            let (g, v) = step(t, (3, 20), false, 3);
+            isam.update(&g, &v, &[]).unwrap();
+            let (mut g, mut v) = (FactorGraph::new(), Values::new());
+            let lone = Key::symbol('l', t);
+            v.insert(lone, Pose2::new(1.0, 2.0, 0.1 * t as f64));
+            g.add(PriorFactor::new(lone, Pose2::new(1.0, 2.0, 0.0), noise.clone()).unwrap());
+            // Singletons on even steps, linked to the previous on odd ones.
+            if t % 2 == 1 {
+                let z = Pose2::new(0.0, 0.0, 0.1);
+                let previous = Key::symbol('l', t - 1);
+                g.add(BetweenFactor::new(previous, lone, z, noise.clone()).unwrap());
+            }
+            isam.update(&g, &v, &[]).unwrap();
+        }
+        let d = max_diff(&fast.calculate_estimate(), &general.calculate_estimate());
+        assert!(d < 1e-9, "step {t}: paths differ by {d}");
+    }
+}
+
+#[test]
 fn random_windows_take_the_fast_path() {
     // One update per step over a long enough window: the property above is not vacuous.
     let extended = random_windows((3, 20), true, 80, &[1], 1).unwrap();

@@ -69,6 +69,7 @@ impl RootCache {
         self.h
     }
 
+    /// The largest root this path builds before the general path orders it afresh.
     fn growth_limit(&self) -> usize {
         self.base_dim + self.base_dim / 4 + 12
     }
@@ -99,6 +100,8 @@ impl Isam2 {
         extended
     }
 
+    /// The fast path's steps: the root and its split, the split child, the new root's front,
+    /// then installing both and back-substituting.
     fn extend_root(
         &mut self,
         affected: &[usize],
@@ -119,7 +122,12 @@ impl Isam2 {
         let dim_of = |s: &Self, vs: &[usize]| vs.iter().map(|&v| s.var(v).dim).sum::<usize>();
         let new_dim = dim_of(self, &kept) + dim_of(self, &new_vars);
         let cache = self.root_cache.as_ref().expect("checked");
-        if cache.h.nrows() != dim_of(self, &old) || new_dim > cache.growth_limit() {
+        // Nothing of the root kept (the new factors do not reach it): a new tree, not this
+        // root's extension.
+        if kept.is_empty()
+            || cache.h.nrows() != dim_of(self, &old)
+            || new_dim > cache.growth_limit()
+        {
             return false;
         }
         // The kept frontals' rows in the cached front (increasing: they keep the root's order).
@@ -274,6 +282,12 @@ impl Isam2 {
         }
         debug_assert!(pattern.len() >= n_lead && pattern[..n_lead] == *lead);
         let separator = pattern[n_lead..].to_vec();
+        if separator.is_empty() {
+            // Not connected to the rest of the root: the general path makes it a root.
+            return Err(crate::GraphError::InvalidInput(
+                "a split with no separator".into(),
+            ));
+        }
         let mut dim = 0;
         for &v in &pattern {
             self.scratch2[v] = dim;
