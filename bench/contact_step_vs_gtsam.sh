@@ -22,5 +22,6 @@ for p in json.loads(sys.argv[2]):
     ours = p["contact_update_ms"][0]
     print(f"{p['graph']}: contact update median {ours:.3f} ms = GTSAM proxy / {gtsam / ours:.1f}; "
           f"p99 / median {p['contact_update_ms'][1] / ours:.1f}; floor {p['floor_ms']:.3f} ms "
-          f"(GTSAM proxy / {gtsam / p['floor_ms']:.1f}); update / floor {p['over_floor']:.1f}")
+          f"(GTSAM proxy / {gtsam / p['floor_ms']:.1f}); update / floor {p['over_floor']:.1f} "
+          f"(/ the floor at a third frontal: {ours / p['floor_third_frontal_ms']:.1f})")
 PYEOF

@@ -59,11 +59,16 @@ pub struct ContactStepProfile {
     pub factors_assembled: f64,
     /// See `fronts`.
     pub mflop: f64,
-    /// The floor (ms): the contact step's median flops over the dense throughput measured,
-    /// warm and alone, at its median largest front (smaller fronts run slower, so this is
-    /// below what the fronts could cost).
+    /// The floor (ms), median over contact steps: each step's dense work at the throughput
+    /// measured, warm and alone, at its two largest fronts' own shapes (the rest of its flops
+    /// at the largest's; smaller fronts run slower, so this is below what they could cost).
     pub floor_ms: f64,
-    /// Throughput of the dense kernel at that front (GFlop/s).
+    /// The floor with the kernel timed at a third frontal instead (its first definition; a
+    /// partial factorisation runs faster than a whole one, so this floor is lower).
+    pub floor_third_frontal_ms: f64,
+    /// The largest front's frontal dimension (median).
+    pub largest_front_frontal: f64,
+    /// Throughput of the dense kernel at the median largest front and split (GFlop/s).
     pub kernel_gflops: f64,
     /// The contact update's median over the floor.
     pub over_floor: f64,
@@ -95,6 +100,46 @@ fn phases(p: &UpdateProfile) -> [f64; 8] {
     ]
 }
 
+/// The dense kernel's throughput by front shape, each shape timed once (warm, alone).
+#[derive(Default)]
+struct KernelTimes {
+    gflops: std::collections::HashMap<(usize, usize), f64>,
+}
+
+impl KernelTimes {
+    /// GFlop/s of partially eliminating an `n`-dimension front with `nf` frontal.
+    fn gflops(&mut self, nf: usize, n: usize) -> f64 {
+        let n = n.max(1);
+        let nf = nf.clamp(1, n);
+        *self.gflops.entry((nf, n)).or_insert_with(|| {
+            let s = Isam2::dense_front_seconds(nf, n - nf, 200);
+            UpdateProfile::flops_of_front(nf, n - nf) / s.max(1e-12) / 1e9
+        })
+    }
+
+    /// One update's floor (s): its two largest fronts at their own throughput, the rest of
+    /// its flops at the largest's.
+    fn floor_s(&mut self, p: &UpdateProfile) -> f64 {
+        if p.largest_front == 0 {
+            return 0.0;
+        }
+        let mut rest = p.front_flops;
+        let mut s = 0.0;
+        for (n, nf) in [
+            (p.largest_front, p.largest_front_frontal),
+            (p.second_front, p.second_front_frontal),
+        ] {
+            if n > 0 && nf > 0 {
+                let f = UpdateProfile::flops_of_front(nf, n - nf);
+                rest -= f;
+                s += f / (self.gflops(nf, n) * 1e9);
+            }
+        }
+        let largest = self.gflops(p.largest_front_frontal, p.largest_front);
+        s + rest.max(0.0) / (largest * 1e9)
+    }
+}
+
 /// Medians and the floor over the contact steps' profiles.
 fn profile_of(
     graph: &str,
@@ -119,12 +164,17 @@ fn profile_of(
     }
     let flops = median(&|p| p.front_flops);
     let largest = median(&|p| p.largest_front as f64);
-    // Throughput at the largest front, split as the tracker's fronts are (a third frontal).
+    let split = median(&|p| p.largest_front_frontal as f64);
+    let mut kernel = KernelTimes::default();
+    // Each step's floor: its two largest fronts at their own shapes' throughput (a whole
+    // factorisation runs slower than a partial one, a thin one slower still), the rest at
+    // the largest's.
+    let floors: Vec<f64> = touching.iter().map(|p| kernel.floor_s(p)).collect();
+    let floor_ms = quantile(&floors, 0.5) * 1e3;
     let n = largest.round().max(1.0) as usize;
-    let nf = (n / 3).max(1);
-    let kernel_s = Isam2::dense_front_seconds(nf, n - nf, 200);
-    let gflops = UpdateProfile::flops_of_front(nf, n - nf) / kernel_s.max(1e-12) / 1e9;
-    let floor_ms = flops / (gflops * 1e9) * 1e3;
+    let gflops = kernel.gflops(split.round() as usize, n);
+    // As the floor was first defined: every flop at a third-frontal front of the largest size.
+    let floor_third_ms = flops / (kernel.gflops(n / 3, n) * 1e9) * 1e3;
     let contact_median = quantile(&update, 0.5);
     let extended_root_steps = touching.iter().filter(|p| p.extended_root).count();
     ContactStepProfile {
@@ -143,6 +193,8 @@ fn profile_of(
         largest_front: largest,
         mflop: flops / 1e6,
         floor_ms,
+        floor_third_frontal_ms: floor_third_ms,
+        largest_front_frontal: split as f64,
         kernel_gflops: gflops,
         over_floor: contact_median / floor_ms.max(1e-12),
         extended_root_steps,
@@ -236,8 +288,8 @@ fn print(p: &ContactStepProfile) {
         .collect();
     println!("  phases, median ms: {}", phases.join(", "));
     println!(
-        "  {:.0} fronts ({:.0} factors assembled), largest {:.0}, {:.2} MFlop per contact step; kernel {:.2} GFlop/s at that front → floor {:.3} ms; update / floor {:.1}×",
-        p.fronts, p.factors_assembled, p.largest_front, p.mflop, p.kernel_gflops, p.floor_ms, p.over_floor
+        "  {:.0} fronts ({:.0} factors assembled), largest {:.0} ({:.0} frontal), {:.2} MFlop per contact step; kernel {:.2} GFlop/s at that front → floor {:.3} ms (at a third frontal {:.3}); update / floor {:.1}×",
+        p.fronts, p.factors_assembled, p.largest_front, p.largest_front_frontal, p.mflop, p.kernel_gflops, p.floor_ms, p.floor_third_frontal_ms, p.over_floor
     );
 }
 

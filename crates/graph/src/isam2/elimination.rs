@@ -423,15 +423,11 @@ impl Isam2 {
         let factoring = Instant::now();
         self.profile.assemble += (extending - assembling).as_secs_f64();
         self.profile.extend_add += (factoring - extending).as_secs_f64();
-        self.profile.factors_assembled += factors;
         let kept = (keep_root && k.separator.is_empty() && dim >= ROOT_CACHE_MIN_DIM)
             .then(|| (self.spare_copy(&front), b.clone()));
         let e = self.partial_cholesky(front, b, nf, &k.frontals)?;
         self.profile.factor += factoring.elapsed().as_secs_f64();
-        let p = &mut self.profile;
-        p.fronts += 1;
-        p.largest_front = p.largest_front.max(dim);
-        p.front_flops += super::UpdateProfile::flops_of_front(nf, dim - nf);
+        self.profile.count_front(nf, dim, factors);
         Ok((e, kept))
     }
 }

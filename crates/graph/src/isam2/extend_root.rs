@@ -318,7 +318,7 @@ impl Isam2 {
         self.profile.assemble += (factoring - assembling).as_secs_f64();
         let elim = self.partial_cholesky(front, b, nf, lead)?;
         self.profile.factor += factoring.elapsed().as_secs_f64();
-        self.count_front(nf, dim, factors.len());
+        self.profile.count_front(nf, dim, factors.len());
         Ok(Some(SplitChild {
             frontals: lead.to_vec(),
             separator,
@@ -381,7 +381,7 @@ impl Isam2 {
         front = match self.partial_cholesky(front, b.clone(), dim, frontals) {
             Ok(e) => {
                 self.profile.factor += factoring.elapsed().as_secs_f64();
-                self.count_front(dim, dim, admitted.len());
+                self.profile.count_front(dim, dim, admitted.len());
                 return Some((e, h, b));
             }
             Err(_) => h,
@@ -502,14 +502,6 @@ impl Isam2 {
             dst.col_as_slice_mut(j)[j..].copy_from_slice(&src.col_as_slice(j)[j..]);
         }
         dst
-    }
-
-    fn count_front(&mut self, nf: usize, dim: usize, factors: usize) {
-        let p = &mut self.profile;
-        p.fronts += 1;
-        p.factors_assembled += factors;
-        p.largest_front = p.largest_front.max(dim);
-        p.front_flops += super::UpdateProfile::flops_of_front(nf, dim - nf);
     }
 }
 

@@ -94,6 +94,13 @@ pub struct UpdateProfile {
     pub factors_assembled: usize,
     /// Largest front (frontal + separator dimension).
     pub largest_front: usize,
+    /// Frontal dimension of that front (the floor times the kernel at each of the two largest
+    /// fronts' own shapes).
+    pub largest_front_frontal: usize,
+    /// Second largest front, and its frontal dimension (0 when there was one front).
+    pub second_front: usize,
+    /// See `second_front`.
+    pub second_front_frontal: usize,
     /// Floating-point operations of the fronts' partial Cholesky (Cholesky of the frontal
     /// block, the triangular solve for the separator rows, the Schur complement's lower
     /// triangle): `nf³/3 + nf²·ns + nf·ns²`.
@@ -114,6 +121,23 @@ impl UpdateProfile {
             + self.factor
             + self.solve
             + self.estimate
+    }
+
+    /// Counts one eliminated front of `nf` frontal dimensions out of `dim`, with `factors`
+    /// cached factors assembled into it.
+    pub(crate) fn count_front(&mut self, nf: usize, dim: usize, factors: usize) {
+        self.fronts += 1;
+        self.factors_assembled += factors;
+        if dim > self.largest_front {
+            self.second_front = self.largest_front;
+            self.second_front_frontal = self.largest_front_frontal;
+            self.largest_front = dim;
+            self.largest_front_frontal = nf;
+        } else if dim > self.second_front {
+            self.second_front = dim;
+            self.second_front_frontal = nf;
+        }
+        self.front_flops += Self::flops_of_front(nf, dim - nf);
     }
 
     /// Flops of partially eliminating a front of `nf` frontal and `ns` separator dimensions.
