@@ -111,8 +111,9 @@ impl KernelTimes {
     fn gflops(&mut self, nf: usize, n: usize) -> f64 {
         let n = n.max(1);
         let nf = nf.clamp(1, n);
+        // Median of 31 runs per shape: the steps' shapes are many (the window's size moves).
         *self.gflops.entry((nf, n)).or_insert_with(|| {
-            let s = Isam2::dense_front_seconds(nf, n - nf, 200);
+            let s = Isam2::dense_front_seconds(nf, n - nf, 31);
             UpdateProfile::flops_of_front(nf, n - nf) / s.max(1e-12) / 1e9
         })
     }
@@ -194,7 +195,7 @@ fn profile_of(
         mflop: flops / 1e6,
         floor_ms,
         floor_third_frontal_ms: floor_third_ms,
-        largest_front_frontal: split as f64,
+        largest_front_frontal: split,
         kernel_gflops: gflops,
         over_floor: contact_median / floor_ms.max(1e-12),
         extended_root_steps,
