@@ -43,11 +43,13 @@ pub(super) struct RootCache {
 /// A front's lower triangle and right-hand side before factorisation.
 pub(super) type UnfactoredFront = (Mat<f64>, Vec<f64>);
 
-/// Fewest dimensions split off the root at once: a split clique keeps a front as large as its
-/// separator (the whole window), so splitting one step's variables at a time allocates a new
-/// ~0.5 MB front every step (`bench contact-step`: 0.51 ms per contact update splitting every
-/// step, 0.39 every second, 0.41 every fourth, 0.44 every sixth).
-const SPLIT_MIN_DIM: usize = 12;
+/// Fewest dimensions split off the root at once (four steps of two SE(2) poses): a split
+/// clique keeps a front as large as its separator (the whole window), so splitting one step's
+/// variables at a time allocates and keeps a new ~0.5 MB front every step (`bench
+/// contact-step`: 0.51 ms per contact update splitting every step, 0.39 every second, 0.41
+/// every fourth, 0.44 every sixth). Every fourth holds what the general path holds (387 against
+/// 388 MB on a 3000-step oracle stream; every second 455 MB) for 5% more per contact update.
+const SPLIT_MIN_DIM: usize = 24;
 
 /// Smallest root worth keeping: below it the general path's assembly is cheap.
 pub(super) const ROOT_CACHE_MIN_DIM: usize = 48;
@@ -197,7 +199,7 @@ impl Isam2 {
 
     /// The root's frontals split into those that leave it for a child clique — no admitted
     /// factor touches them and they are older than the median variable the admitted factors
-    /// touch (a window moving on), at least [`SPLIT_MIN_DIM`] of them — and those it keeps,
+    /// touch (a window moving on), at least [`SPLIT_MIN_DIM`] dimensions of them — and those it keeps,
     /// each in the root's order.
     fn split_of_root(
         &mut self,
