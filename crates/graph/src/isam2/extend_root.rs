@@ -1,19 +1,21 @@
 //! The contact step's fast path: extending the root.
 //!
 //! On a tactile window every contact step's new factors reach back into the root clique, so
-//! the general path removes the root, re-assembles it from every cached factor inside it (~680
+//! the general path removes the root, re-assembles it from every cached factor inside it (~650
 //! on the learnt mode's window) and the orphans' boundaries, and re-runs the symbolic phase,
 //! before the dense factorisation that is the step's floor. When an update only adds factors
 //! and variables (nothing removed, nothing relinearised) and every variable its new factors
 //! touch lies in the root or is new, the new top is the root alone — and the root's assembled,
 //! unfactored front from the last update already holds all of it but the new factors. This
-//! path takes the root's leading variables that no new factor touches out into a child clique
-//! (assembled from their own factors and orphans, as the general path would, so its boundary
-//! is what a later re-elimination expects), folds their Schur complement into the kept front,
-//! appends the new variables, adds the new factors and factors the root. The Bayes tree is a
-//! valid elimination of the same system; its numbers agree with the general path's up to
-//! rounding (summation order). Anything else takes the general path, which keeps the cache
-//! current ([`Isam2Params::extend_root`] turns this path off, for comparisons).
+//! path takes the root's oldest variables that no new factor touches (older than the median
+//! touched one, four steps' worth at once) out into a child clique (assembled from their own
+//! factors and orphans, as the general path would, so its boundary is what a later
+//! re-elimination expects), folds their Schur complement into the kept front, appends the new
+//! variables, adds the new factors and factors the root. The Bayes tree is a valid elimination
+//! of the same system: with exact back-substitution its numbers agree with the general path's
+//! up to rounding, and with a wildfire threshold within that threshold's reach (the two trees
+//! stop descending in different cliques). Anything else takes the general path, which keeps
+//! the cache current ([`Isam2Params::extend_root`] turns this path off, for comparisons).
 //!
 //! [`Isam2Params::extend_root`]: super::Isam2Params::extend_root
 
