@@ -13,8 +13,9 @@ pub struct Isam2Params {
     /// How the re-eliminated top is ordered (the variables of new factors always go last).
     pub ordering: TopOrdering,
     /// Take the fast path when an update only extends the root clique: its assembled front is
-    /// kept between updates instead of re-assembled from every factor inside it (same system,
-    /// numbers equal up to rounding). Off only to compare with the general path.
+    /// kept between updates instead of re-assembled from every factor inside it (the same
+    /// system; the estimate agrees with the general path's up to rounding when α is 0, within
+    /// α's reach otherwise). Off only to compare with the general path.
     pub extend_root: bool,
 }
 

@@ -166,7 +166,7 @@ pub struct RunOptions {
     #[arg(long, conflicts_with = "fixed_lag")]
     pub full_smoothing: bool,
     /// Re-eliminate every update the general way (no root-extension fast path): the same
-    /// system and numbers up to rounding, for comparing the two.
+    /// system, the figures equal within the wildfire threshold's reach, for comparing the two.
     #[arg(long)]
     pub general_path: bool,
     /// The gel pusher's contact physics (sliding: measured no worse than sticking on any
