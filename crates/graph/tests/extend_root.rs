@@ -82,13 +82,17 @@ fn one_batch_step(graph: &FactorGraph, theta: &Values) -> Values {
 }
 
 fn solver(extend_root: bool) -> Isam2 {
+    solver_ordered(extend_root, TopOrdering::Insertion)
+}
+
+fn solver_ordered(extend_root: bool, ordering: TopOrdering) -> Isam2 {
     Isam2::new(Isam2Params {
         // No relinearisation and no wildfire cut-off: every update is one exact linear solve
         // at the initial values, which a batch Gauss–Newton step reproduces.
         relinearize_threshold: f64::INFINITY,
         relinearize_skip: 1,
         wildfire_threshold: 0.0,
-        ordering: TopOrdering::Insertion,
+        ordering,
         extend_root,
     })
 }
@@ -155,8 +159,12 @@ fn random_windows(
     steps: u64,
     per_update: &[u64],
     seed: u64,
+    ordering: TopOrdering,
 ) -> Result<usize, TestCaseError> {
-    let (mut fast, mut general) = (solver(true), solver(false));
+    let (mut fast, mut general) = (
+        solver_ordered(true, ordering),
+        solver_ordered(false, ordering),
+    );
     let (mut all, mut extended, mut t, mut u) = (Vec::new(), 0, 0, 0);
     let mut ids = Vec::new();
     while t < steps {
@@ -204,8 +212,11 @@ proptest! {
         steps in 20u64..80,
         per_update in prop::collection::vec(1u64..4, 1..4),
         seed in 0u64..1000,
+        amd in any::<bool>(),
     ) {
-        random_windows((k_min, k_min + span), global, steps, &per_update, seed)?;
+        // AMD orders the root without regard to time, as a general graph's would be.
+        let ordering = if amd { TopOrdering::Amd } else { TopOrdering::Insertion };
+        random_windows((k_min, k_min + span), global, steps, &per_update, seed, ordering)?;
     }
 }
 
@@ -239,6 +250,6 @@ fn a_disconnected_variable_or_tree_takes_the_general_path() {
 #[test]
 fn random_windows_take_the_fast_path() {
     // One update per step over a long enough window: the property above is not vacuous.
-    let extended = random_windows((3, 20), true, 80, &[1], 1).unwrap();
+    let extended = random_windows((3, 20), true, 80, &[1], 1, TopOrdering::Insertion).unwrap();
     assert!(extended > 40, "fast path on {extended} updates");
 }
