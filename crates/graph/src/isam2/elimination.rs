@@ -420,11 +420,13 @@ impl Isam2 {
                 var_dim,
             );
         }
-        let factoring = Instant::now();
-        self.profile.assemble += (extending - assembling).as_secs_f64();
-        self.profile.extend_add += (factoring - extending).as_secs_f64();
+        let extended = Instant::now();
+        // The fast path's copy of the root, before it is factored (assembly's time).
         let kept = (keep_root && k.separator.is_empty() && dim >= ROOT_CACHE_MIN_DIM)
             .then(|| (self.spare_copy(&front), b.clone()));
+        let factoring = Instant::now();
+        self.profile.assemble += ((extending - assembling) + (factoring - extended)).as_secs_f64();
+        self.profile.extend_add += (extended - extending).as_secs_f64();
         let e = self.partial_cholesky(front, b, nf, &k.frontals)?;
         self.profile.factor += factoring.elapsed().as_secs_f64();
         self.profile.count_front(nf, dim, factors);
