@@ -7,7 +7,9 @@
 //! distance functions and gradients, the general outline of a pushed object ([`ObjectOutline`]:
 //! either of those, corners optionally rounded), a
 //! sampled signed-distance grid ([`SdfGrid`]) that reads and writes the paper's SDF JSON, and the
-//! limit-surface ratio `c = τ_max / f_max` used by quasi-static pushing. Everything here is
+//! limit-surface ratio `c = τ_max / f_max` used by quasi-static pushing, and the wrench of point
+//! supports sliding at a twist ([`support_wrench`]: the exact limit surface the simulator and
+//! the estimator share). Everything here is
 //! hand-written because it is small, performance-critical and must match the spec exactly; small
 //! fixed-size linear algebra comes from `nalgebra`.
 //!
@@ -31,9 +33,11 @@ mod polygon;
 mod pose2;
 mod sdf;
 mod shape;
+mod support;
 
 pub use outline::{ObjectOutline, OutlineBase};
 pub use polygon::Polygon;
 pub use pose2::{wrap_angle, Matrix2, Matrix3, Pose2, Vector2, Vector3};
 pub use sdf::{SdfError, SdfGrid, SdfSample};
 pub use shape::{Shape, ShapeKind};
+pub use support::{point_velocity, support_wrench};

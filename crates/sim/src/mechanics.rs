@@ -478,7 +478,7 @@ impl SupportFriction {
     }
 
     fn point_velocity(p: &Vector2, v: &Vector3) -> Vector2 {
-        Vector2::new(v[0] - v[2] * p[1], v[1] + v[2] * p[0])
+        touchtrack_geometry::point_velocity(p, &Vector2::new(v[0], v[1]), v[2])
     }
 
     /// Frictional power dissipated by the body twist `v` (body frame `[vx, vy, ω]`), ≥ 0.
@@ -493,14 +493,8 @@ impl SupportFriction {
     /// The wrench `[fx, fy, τ]` a pusher must apply to keep the body moving at `v` (the
     /// support friction's opposite); its power `w·v` equals [`Self::dissipation`].
     pub fn applied_wrench(&self, v: &Vector3) -> Vector3 {
-        let mut w = Vector3::zeros();
-        for (p, m) in self.points.iter().zip(&self.m) {
-            let pv = Self::point_velocity(p, v);
-            let s = (pv.norm_squared() + SPEED_EPS * SPEED_EPS).sqrt();
-            let u = pv / s;
-            w += Vector3::new(u[0], u[1], p[0] * u[1] - p[1] * u[0]) * *m;
-        }
-        w
+        let supports = self.points.iter().copied().zip(self.m.iter().copied());
+        touchtrack_geometry::support_wrench(supports, &Vector2::new(v[0], v[1]), v[2], SPEED_EPS)
     }
 
     /// Gradient and Hessian of the (regularised) dissipation at `v`.

@@ -134,14 +134,9 @@ impl SupportLimitSurface {
     /// centre of friction and a scaled `c`.
     pub fn wrench(&self, v: &Vector2, w: f64, centre: &Vector2, scale: f64) -> Vector3 {
         let own = self.centre;
-        let mut out = Vector3::zeros();
-        for (p, m) in self.points.iter().zip(&self.weights) {
-            let p = centre + (Vector2::from(*p) - own) * scale;
-            let pv = Vector2::new(v[0] - w * p[1], v[1] + w * p[0]);
-            let u = pv / (pv.norm_squared() + SPEED_EPS * SPEED_EPS).sqrt();
-            out += Vector3::new(u[0], u[1], p[0] * u[1] - p[1] * u[0]) * *m;
-        }
-        out
+        let moved = self.points.iter().zip(&self.weights);
+        let supports = moved.map(|(p, m)| (centre + (Vector2::from(*p) - own) * scale, *m));
+        touchtrack_geometry::support_wrench(supports, v, w, SPEED_EPS)
     }
 
     /// [`Self::wrench`] as the ellipsoid's rows use it: scaled to the twist's size, so that

@@ -217,8 +217,8 @@ impl Isam2 {
                 }
             }
         }
-        births.sort_unstable();
-        let median = births[births.len() / 2];
+        let median =
+            super::ordering::median_birth(&mut births).expect("admitted factors have variables");
         let (mut lead, mut kept): (Vec<usize>, Vec<usize>) = frontals
             .iter()
             .partition(|&&v| self.scratch2[v] == NONE && self.var(v).birth < median);

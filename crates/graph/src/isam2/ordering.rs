@@ -47,9 +47,9 @@ impl Isam2 {
         // In time order, the variables newer than the median observed one go last as well: a
         // tactile window's gap (steps t−1 … t−k_min, not observed now, observed soon) then
         // stays in the root with the window, and the next update touches the root alone.
-        if self.params.ordering == TopOrdering::Insertion && !births.is_empty() {
-            births.sort_unstable();
-            let median = births[births.len() / 2];
+        if let Some(median) =
+            median_birth(&mut births).filter(|_| self.params.ordering == TopOrdering::Insertion)
+        {
             for &v in top {
                 if self.scratch2[v] == 0 && self.var(v).birth > median {
                     self.scratch2[v] = 1;
@@ -117,4 +117,12 @@ impl Isam2 {
         }
         Ok(by_pos)
     }
+}
+
+/// The median of distinct variables' insertion counters: where a time series' observed
+/// window is centred. The ordering keeps what is newer in the root, and the fast path
+/// (`extend_root`) splits off what is older — one rule, so the two agree on the window.
+pub(super) fn median_birth(births: &mut [u64]) -> Option<u64> {
+    births.sort_unstable();
+    births.get(births.len() / 2).copied()
 }
