@@ -344,25 +344,16 @@ impl Isam2 {
         admitted: &[usize],
     ) -> Option<(EliminatedFront, Mat<f64>, Vec<f64>)> {
         let assembling = Instant::now();
-        // Every entry of the lower triangle is written: the kept rows gathered, the new
-        // variables' rows zeroed.
-        let mut h = self.unzeroed_front(dim);
-        let mut b = vec![0.0; dim];
-        {
-            let cache = self.root_cache.as_ref().expect("checked");
-            let kept = rows.len();
-            for j in 0..dim {
-                let dst = h.col_as_slice_mut(j);
-                if j < kept {
-                    let src = cache.h.col_as_slice(rows[j]);
-                    for (d, &ri) in dst[j..kept].iter_mut().zip(&rows[j..]) {
-                        *d = src[ri];
-                    }
-                    b[j] = cache.b[rows[j]];
-                }
-                dst[j.max(kept)..].fill(0.0);
-            }
-        }
+        // The cached front becomes the new one in place: its kept rows move up, the new
+        // variables' rows are zeroed (no copy of the whole window per step).
+        let cache = self.root_cache.as_mut().expect("checked");
+        let limit = cache.growth_limit();
+        let mut h = std::mem::replace(&mut cache.h, Mat::new());
+        let mut b = std::mem::take(&mut cache.b);
+        h.reserve(limit, limit);
+        keep_rows(&mut h, &mut b, rows);
+        h.resize_with(dim, dim, |_, _| 0.0);
+        b.resize(dim, 0.0);
         let mut offset = 0;
         for &v in frontals {
             self.scratch2[v] = offset;
@@ -377,20 +368,19 @@ impl Isam2 {
         for &v in frontals {
             self.scratch2[v] = NONE;
         }
-        let mut front = self.spare_copy(&h);
+        let front = self.spare_copy(&h);
         let factoring = Instant::now();
         let p = &mut self.profile;
         p.assemble += ((folding - assembling) + (factoring - adding)).as_secs_f64();
         p.extend_add += (adding - folding).as_secs_f64();
-        front = match self.partial_cholesky(front, b.clone(), dim, frontals) {
-            Ok(e) => {
-                self.profile.factor += factoring.elapsed().as_secs_f64();
-                self.profile.count_front(dim, dim, admitted.len());
-                return Some((e, h, b));
-            }
-            Err(_) => h,
-        };
-        self.keep_spare_front(front);
+        if let Ok(e) = self.partial_cholesky(front, b.clone(), dim, frontals) {
+            self.profile.factor += factoring.elapsed().as_secs_f64();
+            self.profile.count_front(dim, dim, admitted.len());
+            return Some((e, h, b));
+        }
+        // The cache was consumed: the general path assembles the root afresh.
+        self.keep_spare_front(h);
+        self.root_cache = None;
         None
     }
 
@@ -481,10 +471,9 @@ impl Isam2 {
         let ids = self.install_cliques(&top, &mut new_cliques);
         let new_root = *ids.last().expect("the root");
         let cache = self.root_cache.as_mut().expect("checked");
-        let old_h = std::mem::replace(&mut cache.h, h);
+        cache.h = h;
         cache.b = b;
         cache.clique = new_root;
-        self.keep_spare_front(old_h);
         report.solved_cliques = self.backsubstitute_top(&ids, &new_cliques);
         self.profile.solve = solving.elapsed().as_secs_f64();
     }
@@ -507,6 +496,51 @@ impl Isam2 {
         }
         dst
     }
+}
+
+/// Keeps the rows and columns `rows` (increasing) of a front's lower triangle and its
+/// right-hand side, moved up and to the left in place, and truncates it to them. Column `j`
+/// reads column `rows[j] ≥ j` at rows `rows[i] ≥ i`, so ascending order reads every entry
+/// before it is overwritten.
+fn keep_rows(h: &mut Mat<f64>, b: &mut Vec<f64>, rows: &[usize]) {
+    let kept = rows.len();
+    let contiguous = rows.windows(2).all(|w| w[1] == w[0] + 1);
+    for j in 0..kept {
+        let src = rows[j];
+        if src == j {
+            if contiguous {
+                break; // the identity from here on
+            }
+            let col = h.col_as_slice_mut(j);
+            for i in j..kept {
+                col[i] = col[rows[i]];
+            }
+        } else {
+            let (left, right) = h.as_mut().split_at_col_mut(src);
+            let from = right
+                .col(0)
+                .try_as_col_major()
+                .expect("a front is column-major");
+            let to = left
+                .col_mut(j)
+                .try_as_col_major_mut()
+                .expect("a front is column-major")
+                .as_slice_mut();
+            let from = from.as_slice();
+            if contiguous {
+                to[j..kept].copy_from_slice(&from[src..src + kept - j]);
+            } else {
+                for i in j..kept {
+                    to[i] = from[rows[i]];
+                }
+            }
+        }
+    }
+    for (j, &src) in rows.iter().enumerate() {
+        b[j] = b[src];
+    }
+    h.truncate(kept, kept);
+    b.truncate(kept);
 }
 
 /// `h ← h − L₂₁L₂₁ᵀ` (lower triangle) and `b ← b − L₂₁d`, or with [`Accum::Replace`] the

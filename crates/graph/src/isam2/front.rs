@@ -5,7 +5,9 @@
 use super::Isam2;
 use crate::GraphError;
 use faer::dyn_stack::{MemBuffer, MemStack};
-use faer::linalg::cholesky::llt::factor::{cholesky_in_place, cholesky_in_place_scratch, LltError};
+use faer::linalg::cholesky::llt::factor::{
+    cholesky_in_place, cholesky_in_place_scratch, LltError, LltParams,
+};
 use faer::linalg::matmul::matmul;
 use faer::linalg::triangular_solve::solve_lower_triangular_in_place;
 use faer::reborrow::*;
@@ -127,7 +129,7 @@ impl Isam2 {
                 Default::default(),
                 Par::Seq,
                 MemStack::new(&mut self.mem),
-                Default::default(),
+                llt_params(),
             ) {
                 let mut acc = 0;
                 let mut key = self.var(frontals[0]).key;
@@ -180,6 +182,16 @@ impl Isam2 {
         }
         Ok(EliminatedFront { nf, front, b })
     }
+}
+
+/// faer's blocking for the fronts' Cholesky: recursion below 32 columns in blocks of 64, where its
+/// default (64, 128) is tuned for larger matrices. Measured alone on one thread: a 126-dimension
+/// front 54 → 39 µs, a 252-dimension one 200 → 192 µs (median of 400).
+fn llt_params() -> faer::Spec<LltParams, f64> {
+    let mut params: LltParams = faer::Auto::<f64>::auto();
+    params.recursion_threshold = 32;
+    params.block_size = 64;
+    faer::Spec::new(params)
 }
 
 pub(super) fn add_boundary(

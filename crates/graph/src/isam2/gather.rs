@@ -7,6 +7,7 @@ use super::{FactorSlot, Isam2, VarSlot, NONE};
 use crate::factor::linearize_whitened;
 use crate::{Factor, FactorId, GraphError, Matrix, Values, Variable};
 use faer::MatMut;
+use std::cell::RefCell;
 use std::sync::Arc;
 
 impl Isam2 {
@@ -219,29 +220,45 @@ impl Isam2 {
         f: &FactorSlot,
     ) -> Result<(Vec<f64>, Vec<f64>), GraphError> {
         let m = f.factor.dim();
-        let mut r = vec![0.0; m];
-        let mut js: Vec<Matrix> = f
-            .vars
-            .iter()
-            .map(|&v| Matrix::zeros(m, self.var(v).dim))
-            .collect();
-        let refs: Vec<&Variable> = f.vars.iter().map(|&v| &self.var(v).theta).collect();
-        linearize_whitened(f.factor.as_ref(), &refs, &mut r, &mut js)?;
-        // The stacked Jacobian's columns, each `m` long (column-major blocks side by side).
-        let columns: Vec<&[f64]> = js
-            .iter()
-            .flat_map(|jb| (0..jb.ncols()).map(move |c| &jb.as_slice()[c * m..(c + 1) * m]))
-            .collect();
-        let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
-        // `JᵀJ` as its packed lower triangle, column by column (half the bytes every
-        // re-elimination reads), and `b = −Jᵀr`.
-        let n = columns.len();
-        let mut packed = Vec::with_capacity(n * (n + 1) / 2);
-        for c in 0..n {
-            packed.extend((c..n).map(|q| dot(columns[q], columns[c])));
-        }
-        let b = columns.iter().map(|col| -dot(col, &r)).collect();
-        Ok((packed, b))
+        let k = f.vars.len();
+        // A contact step linearises ~30 small factors: the scratch (Jacobian blocks, residual,
+        // the variables' references and the stacked columns) is reused, not allocated per factor.
+        JACOBIANS.with_borrow_mut(|pool| {
+            if pool.len() < k {
+                pool.resize_with(k, || Matrix::zeros(0, 0));
+            }
+            let js = &mut pool[..k];
+            for (j, &v) in js.iter_mut().zip(&f.vars) {
+                let d = self.var(v).dim;
+                if j.shape() == (m, d) {
+                    j.fill(0.0);
+                } else {
+                    *j = Matrix::zeros(m, d);
+                }
+            }
+            let mut r_stack = [0.0; SMALL];
+            let mut r_heap = Vec::new();
+            let r: &mut [f64] = if m <= SMALL {
+                &mut r_stack[..m]
+            } else {
+                r_heap.resize(m, 0.0);
+                &mut r_heap
+            };
+            let first = &self.var(f.vars[0]).theta;
+            let mut refs_stack = [first; SMALL];
+            let mut refs_heap = Vec::new();
+            let refs: &[&Variable] = if k <= SMALL {
+                for (slot, &v) in refs_stack.iter_mut().zip(&f.vars) {
+                    *slot = &self.var(v).theta;
+                }
+                &refs_stack[..k]
+            } else {
+                refs_heap.extend(f.vars.iter().map(|&v| &self.var(v).theta));
+                &refs_heap
+            };
+            linearize_whitened(f.factor.as_ref(), refs, r, js)?;
+            Ok(information(js, r, m))
+        })
     }
 
     /// Adds factor `f`'s cached information into `h`, `b` at the offsets in `scratch`.
@@ -270,6 +287,45 @@ impl Isam2 {
             local += di;
         }
     }
+}
+
+/// Factors with at most this many variables, rows or stacked columns use stack scratch.
+const SMALL: usize = 16;
+
+thread_local! {
+    /// Jacobian blocks reused across linearisations (a factor's rows × its variables' dims).
+    static JACOBIANS: RefCell<Vec<Matrix>> = const { RefCell::new(Vec::new()) };
+}
+
+/// `JᵀJ` as its packed lower triangle, column by column (half the bytes every re-elimination
+/// reads), and `b = −Jᵀr`, from the whitened Jacobian blocks of one factor (`m` rows each).
+fn information(js: &[Matrix], r: &[f64], m: usize) -> (Vec<f64>, Vec<f64>) {
+    let n: usize = js.iter().map(|j| j.ncols()).sum();
+    let mut stack: [&[f64]; 4 * SMALL] = [&[]; 4 * SMALL];
+    let mut heap = Vec::new();
+    let columns: &[&[f64]] = if n <= stack.len() {
+        let mut c = 0;
+        for jb in js {
+            for q in 0..jb.ncols() {
+                stack[c] = &jb.as_slice()[q * m..(q + 1) * m];
+                c += 1;
+            }
+        }
+        &stack[..n]
+    } else {
+        heap.extend(
+            js.iter()
+                .flat_map(|jb| (0..jb.ncols()).map(move |q| &jb.as_slice()[q * m..(q + 1) * m])),
+        );
+        &heap
+    };
+    let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
+    let mut packed = Vec::with_capacity(n * (n + 1) / 2);
+    for c in 0..n {
+        packed.extend((c..n).map(|q| dot(columns[q], columns[c])));
+    }
+    let b = columns.iter().map(|col| -dot(col, r)).collect();
+    (packed, b)
 }
 
 /// Entry `(r, c)` of a symmetric `m × m` matrix stored as its packed lower triangle, column by
