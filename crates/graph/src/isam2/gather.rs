@@ -301,30 +301,35 @@ thread_local! {
 /// reads), and `b = −Jᵀr`, from the whitened Jacobian blocks of one factor (`m` rows each).
 fn information(js: &[Matrix], r: &[f64], m: usize) -> (Vec<f64>, Vec<f64>) {
     let n: usize = js.iter().map(|j| j.ncols()).sum();
-    let mut stack: [&[f64]; 4 * SMALL] = [&[]; 4 * SMALL];
-    let mut heap = Vec::new();
-    let columns: &[&[f64]] = if n <= stack.len() {
+    let mut packed = vec![0.0; n * (n + 1) / 2];
+    let mut b = vec![0.0; n];
+    // Row by row: each whitened row `j` adds `jᵀj` to the packed lower triangle and `−j r` to b.
+    let mut row = [0.0; 4 * SMALL];
+    let mut row_heap = Vec::new();
+    let row: &mut [f64] = if n <= row.len() {
+        &mut row[..n]
+    } else {
+        row_heap.resize(n, 0.0);
+        &mut row_heap
+    };
+    for (k, &rk) in r.iter().enumerate().take(m) {
         let mut c = 0;
         for jb in js {
             for q in 0..jb.ncols() {
-                stack[c] = &jb.as_slice()[q * m..(q + 1) * m];
+                row[c] = jb[(k, q)];
                 c += 1;
             }
         }
-        &stack[..n]
-    } else {
-        heap.extend(
-            js.iter()
-                .flat_map(|jb| (0..jb.ncols()).map(move |q| &jb.as_slice()[q * m..(q + 1) * m])),
-        );
-        &heap
-    };
-    let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
-    let mut packed = Vec::with_capacity(n * (n + 1) / 2);
-    for c in 0..n {
-        packed.extend((c..n).map(|q| dot(columns[q], columns[c])));
+        let mut at = 0;
+        for c in 0..n {
+            let rc = row[c];
+            for (p, &rq) in packed[at..at + n - c].iter_mut().zip(&row[c..]) {
+                *p += rq * rc;
+            }
+            at += n - c;
+            b[c] -= rc * rk;
+        }
     }
-    let b = columns.iter().map(|col| -dot(col, r)).collect();
     (packed, b)
 }
 
