@@ -1,7 +1,8 @@
 //! Fixed-lag smoothing: an [`Isam2`] that marginalises variables older than a time window.
 
+use crate::hash::IntMap;
 use crate::{FactorGraph, GraphError, Isam2, Isam2Params, Key, UpdateReport, Values, Variable};
-use std::collections::{BTreeSet, HashMap};
+use std::collections::BTreeSet;
 
 /// Keeps the variables whose timestamp lies within `lag` of the newest; older ones are
 /// marginalised into a [`crate::LinearContainerFactor`] on their neighbours (linearisation point
@@ -11,7 +12,7 @@ use std::collections::{BTreeSet, HashMap};
 pub struct FixedLagSmoother {
     isam: Isam2,
     lag: f64,
-    stamp: HashMap<Key, f64>,
+    stamp: IntMap<Key, f64>,
     /// (timestamp, key) in time order.
     by_time: BTreeSet<(OrderedTime, Key)>,
 }
@@ -55,7 +56,7 @@ impl FixedLagSmoother {
         Ok(Self {
             isam: Isam2::new(params),
             lag,
-            stamp: HashMap::new(),
+            stamp: IntMap::default(),
             by_time: BTreeSet::new(),
         })
     }
@@ -78,7 +79,7 @@ impl FixedLagSmoother {
         new_values: &Values,
         timestamps: &[(Key, f64)],
     ) -> Result<FixedLagReport, GraphError> {
-        let given: HashMap<Key, f64> = timestamps.iter().copied().collect();
+        let given: IntMap<Key, f64> = timestamps.iter().copied().collect();
         for (k, _) in new_values.iter() {
             match given.get(&k) {
                 Some(t) if t.is_finite() => {}

@@ -44,6 +44,7 @@ mod factors;
 mod fixed_lag;
 pub mod g2o;
 mod graph;
+mod hash;
 mod isam2;
 mod key;
 mod linear_container;

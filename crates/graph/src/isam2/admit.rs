@@ -4,11 +4,11 @@
 
 use super::undo::Undo;
 use super::Isam2;
+use crate::hash::IntMap;
 use crate::GraphError;
-use std::collections::HashMap;
 
 /// The representative of `x` in a union-find forest.
-fn root(parent: &HashMap<usize, usize>, mut x: usize) -> usize {
+fn root(parent: &IntMap<usize, usize>, mut x: usize) -> usize {
     while let Some(&q) = parent.get(&x) {
         if q == x {
             break;
@@ -63,15 +63,17 @@ impl Isam2 {
     /// gauge.
     fn anchored_held_back(&self, pending: &[usize]) -> Vec<usize> {
         // Union-find over held-back variables through held-back factors.
-        let mut parent: HashMap<usize, usize> = HashMap::new();
+        let mut parent: IntMap<usize, usize> = IntMap::default();
+        let mut held: Vec<usize> = Vec::new();
         for &f in pending {
-            let held: Vec<usize> = self
-                .fac(f)
-                .vars
-                .iter()
-                .copied()
-                .filter(|&v| !self.var(v).in_system)
-                .collect();
+            held.clear();
+            held.extend(
+                self.fac(f)
+                    .vars
+                    .iter()
+                    .copied()
+                    .filter(|&v| !self.var(v).in_system),
+            );
             for &v in &held {
                 parent.entry(v).or_insert(v);
             }
@@ -82,7 +84,7 @@ impl Isam2 {
                 }
             }
         }
-        let mut anchored: HashMap<usize, bool> = HashMap::new();
+        let mut anchored: IntMap<usize, bool> = IntMap::default();
         for &f in pending {
             let fs = self.fac(f);
             let touches_system = fs.vars.iter().any(|&v| self.var(v).in_system);

@@ -43,10 +43,10 @@ mod undo;
 
 pub use params::{FactorId, Isam2Params, TopOrdering, UpdateProfile, UpdateReport};
 
+use crate::hash::IntMap;
 use crate::{Factor, FactorGraph, GraphError, Key, Values, Variable};
 use faer::dyn_stack::MemBuffer;
 use front::EliminatedFront;
-use std::collections::HashMap;
 use std::sync::Arc;
 use std::time::Instant;
 use undo::Undo;
@@ -106,7 +106,7 @@ pub struct Isam2 {
     params: Isam2Params,
     vars: Vec<Option<VarSlot>>,
     free_vars: Vec<usize>,
-    key_slot: HashMap<Key, usize>,
+    key_slot: IntMap<Key, usize>,
     factors: Vec<Option<FactorSlot>>,
     free_factors: Vec<usize>,
     cliques: Vec<Option<Clique>>,
@@ -176,7 +176,7 @@ impl Isam2 {
             },
             vars: Vec::new(),
             free_vars: Vec::new(),
-            key_slot: HashMap::new(),
+            key_slot: IntMap::default(),
             factors: Vec::new(),
             free_factors: Vec::new(),
             cliques: Vec::new(),
@@ -260,7 +260,7 @@ impl Isam2 {
         let observed: Vec<usize> = undo
             .admitted_factors
             .iter()
-            .flat_map(|&f| self.fac(f).vars.clone())
+            .flat_map(|&f| self.fac(f).vars.iter().copied())
             .collect();
         self.profile.relinearize = started.elapsed().as_secs_f64();
         // 5. Re-eliminate the affected top, re-attach the orphans, back-substitute — on the

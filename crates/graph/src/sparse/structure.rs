@@ -3,6 +3,7 @@
 //! upper-triangle CSC pattern, where each factor's blocks land, and the symbolic Cholesky.
 
 use super::BlockTarget;
+use crate::hash::IntMap;
 use crate::{Factor, GraphError, Key, Values};
 use faer::dyn_stack::{MemBuffer, StackReq};
 use faer::sparse::linalg::cholesky::{
@@ -10,7 +11,6 @@ use faer::sparse::linalg::cholesky::{
 };
 use faer::sparse::SymbolicSparseColMatRef;
 use faer::{Par, Side};
-use std::collections::HashMap;
 use std::sync::Arc;
 
 fn union_find_root(parent: &mut [usize], mut i: usize) -> usize {
@@ -40,8 +40,7 @@ impl GraphIndex {
         }
         values.check_finite()?;
         let keys: Vec<Key> = values.keys().collect();
-        let key_index: HashMap<Key, usize> =
-            keys.iter().enumerate().map(|(i, k)| (*k, i)).collect();
+        let key_index: IntMap<Key, usize> = keys.iter().enumerate().map(|(i, k)| (*k, i)).collect();
         let nv = keys.len();
         let dims: Vec<usize> = values.iter().map(|(_, v)| v.dim()).collect();
         let mut factor_vars = Vec::with_capacity(factors.len());
@@ -153,7 +152,7 @@ pub(super) struct UpperPattern {
     /// Value index of each scalar diagonal entry.
     pub diag_pos: Vec<usize>,
     /// `(a, b)` → row offset of variable `a`'s block in `b`'s columns.
-    pub rel: HashMap<(usize, usize), usize>,
+    pub rel: IntMap<(usize, usize), usize>,
 }
 
 impl UpperPattern {
@@ -167,7 +166,7 @@ impl UpperPattern {
         let offsets = &layout.offsets;
         let mut col_ptr = Vec::with_capacity(layout.n + 1);
         let mut row_idx = Vec::new();
-        let mut rel: HashMap<(usize, usize), usize> = HashMap::new();
+        let mut rel: IntMap<(usize, usize), usize> = IntMap::default();
         col_ptr.push(0);
         let mut diag_pos = vec![0usize; layout.n];
         for &b in &layout.by_pos {
