@@ -301,6 +301,55 @@ thread_local! {
 /// reads), and `b = −Jᵀr`, from the whitened Jacobian blocks of one factor (`m` rows each).
 fn information(js: &[Matrix], r: &[f64], m: usize) -> (Vec<f64>, Vec<f64>) {
     let n: usize = js.iter().map(|j| j.ncols()).sum();
+    // Most factors have 1–3 rows: their columns fit fixed arrays the compiler unrolls over.
+    if n <= 4 * SMALL {
+        match m {
+            1 => return information_rows::<1>(js, r, n),
+            2 => return information_rows::<2>(js, r, n),
+            3 => return information_rows::<3>(js, r, n),
+            _ => {}
+        }
+    }
+    information_any(js, r, m, n)
+}
+
+/// [`information`] for `M` rows and at most `4 · SMALL` columns; the same sums in the same
+/// order as [`information_any`].
+fn information_rows<const M: usize>(js: &[Matrix], r: &[f64], n: usize) -> (Vec<f64>, Vec<f64>) {
+    let mut cols = [[0.0; M]; 4 * SMALL];
+    let mut c = 0;
+    for jb in js {
+        for col in jb.as_slice().chunks_exact(M) {
+            cols[c].copy_from_slice(col);
+            c += 1;
+        }
+    }
+    let cols = &cols[..n];
+    let mut packed = Vec::with_capacity(n * (n + 1) / 2);
+    for (c, cc) in cols.iter().enumerate() {
+        for cq in &cols[c..] {
+            let mut s = 0.0;
+            for k in 0..M {
+                s += cq[k] * cc[k];
+            }
+            packed.push(s);
+        }
+    }
+    let b = cols
+        .iter()
+        .map(|cc| {
+            let mut s = 0.0;
+            for k in 0..M {
+                s -= cc[k] * r[k];
+            }
+            s
+        })
+        .collect();
+    (packed, b)
+}
+
+/// [`information`] for any number of rows.
+fn information_any(js: &[Matrix], r: &[f64], m: usize, n: usize) -> (Vec<f64>, Vec<f64>) {
     let mut packed = vec![0.0; n * (n + 1) / 2];
     let mut b = vec![0.0; n];
     // Row by row: each whitened row `j` adds `jᵀj` to the packed lower triangle and `−j r` to b.
@@ -348,6 +397,43 @@ pub(super) fn packed_column_start(m: usize, c: usize) -> usize {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_unrolled_information_equals_the_general_one_bit_for_bit() {
+        for m in 1..=3 {
+            let dims = [3, 3, 2, 3];
+            let js: Vec<Matrix> = dims
+                .iter()
+                .enumerate()
+                .map(|(b, &d)| {
+                    Matrix::from_fn(m, d, |i, j| ((i * 7 + j * 3 + b * 5) as f64 * 0.37).sin())
+                })
+                .collect();
+            let r: Vec<f64> = (0..m).map(|k| (k as f64 * 1.3).cos()).collect();
+            let n = dims.iter().sum();
+            let fast = information(&js, &r, m);
+            let general = information_any(&js, &r, m, n);
+            assert_eq!(fast.0.len(), n * (n + 1) / 2);
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&fast.0), bits(&general.0), "{m} rows");
+            assert_eq!(bits(&fast.1), bits(&general.1), "{m} rows");
+            // And it is JᵀJ, −Jᵀr.
+            let mut j = Matrix::zeros(m, n);
+            let mut at = 0;
+            for jb in &js {
+                j.columns_mut(at, jb.ncols()).copy_from(jb);
+                at += jb.ncols();
+            }
+            let h = j.transpose() * &j;
+            let mut p = 0;
+            for c in 0..n {
+                for q in c..n {
+                    assert!((fast.0[p] - h[(q, c)]).abs() < 1e-12);
+                    p += 1;
+                }
+            }
+        }
+    }
 
     #[test]
     fn a_packed_lower_triangle_gives_back_every_entry_of_the_symmetric_matrix() {
