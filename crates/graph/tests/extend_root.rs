@@ -144,6 +144,33 @@ fn a_contiguous_window_extends_the_root() {
     check_window((2, 24), false, 120);
 }
 
+/// While a window fills (each step's factors reach back to the first step), the last group
+/// — every observed variable — is one root clique, so the next step, which observes the same
+/// old variables again, extends it instead of re-eliminating a chain of cliques.
+#[test]
+fn a_filling_window_extends_the_root() {
+    let window = (10, 40);
+    let (mut fast, mut general) = (solver(true), solver(false));
+    let mut filling = Vec::new();
+    for t in 0..window.1 {
+        let (g, v) = step(t, window, false, 3);
+        let r = fast.update(&g, &v, &[]).unwrap();
+        general.update(&g, &v, &[]).unwrap();
+        let d = max_diff(&fast.calculate_estimate(), &general.calculate_estimate());
+        assert!(d < 1e-9, "step {t}: fast and general paths differ by {d}");
+        // From 16 steps of 3 dimensions the root is worth keeping (48); from 20 on, extended.
+        if t >= 20 {
+            filling.push(r.profile.extended_root);
+        }
+    }
+    let extended = filling.iter().filter(|&&e| e).count();
+    assert!(
+        extended * 10 >= filling.len() * 9,
+        "fast path on {extended} of {} filling steps",
+        filling.len()
+    );
+}
+
 #[test]
 fn a_window_with_a_gap_and_a_global_variable_extends_the_root() {
     // Steps t−1 … t−4 are not observed by step t (beyond its chain edge), and `g` — born

@@ -46,11 +46,12 @@ impl Isam2 {
         }
         let items_f = self.factors_inside(&top.vars);
         // 7. Order it (the observed variables last) and eliminate.
-        let order = self.constrained_order(&top.vars, observed, &items_f, &top.orphans)?;
+        let (order, dense_from) =
+            self.constrained_order(&top.vars, observed, &items_f, &top.orphans)?;
         for (p, &v) in order.iter().enumerate() {
             self.scratch[v] = p;
         }
-        let result = self.eliminate(&order, &items_f, &top.orphans);
+        let result = self.eliminate(&order, dense_from, &items_f, &top.orphans);
         for &v in &order {
             self.scratch[v] = NONE;
             self.scratch2[v] = NONE;
@@ -241,11 +242,12 @@ impl Isam2 {
     fn eliminate(
         &mut self,
         order: &[usize],
+        dense_from: Option<usize>,
         items_f: &[usize],
         orphans: &[usize],
     ) -> Result<(Vec<NewClique>, Option<UnfactoredFront>), GraphError> {
         let assigned = self.assign_items(order.len(), items_f, orphans);
-        let mut cliques = self.symbolic(order, assigned);
+        let mut cliques = self.symbolic(order, assigned, dense_from);
         // Numeric, children first: cliques by their last frontal's position.
         let mut by_done: Vec<usize> = (0..cliques.len()).collect();
         by_done
@@ -277,7 +279,12 @@ impl Isam2 {
 
     /// The symbolic elimination: each variable's pattern from its items and its children's
     /// separators, merged into relaxed supernodes.
-    fn symbolic(&self, order: &[usize], mut assigned: Vec<Vec<Item>>) -> Vec<NewClique> {
+    fn symbolic(
+        &self,
+        order: &[usize],
+        mut assigned: Vec<Vec<Item>>,
+        dense_from: Option<usize>,
+    ) -> Vec<NewClique> {
         let n = order.len();
         let mut cliques: Vec<NewClique> = Vec::new();
         let mut waiting: Vec<Vec<usize>> = vec![Vec::new(); n]; // new cliques whose separator starts at p
@@ -285,7 +292,12 @@ impl Isam2 {
         for p in 0..n {
             let children = std::mem::take(&mut waiting[p]);
             let items = std::mem::take(&mut assigned[p]);
-            let pat = self.pattern(p, &items, &children, &cliques, &mut seen);
+            let mut pat = self.pattern(p, &items, &children, &cliques, &mut seen);
+            // A dense root: its first position reaches every later one, so each later
+            // position's pattern is its child's separator and merges into it.
+            if dense_from == Some(p) {
+                pat = (p..n).collect();
+            }
             let sep: Vec<usize> = pat[1..].iter().map(|&q| order[q]).collect();
             let idx = match merge_target(&cliques, &children, pat.len()) {
                 Some(c) => {

@@ -4,18 +4,27 @@
 use super::{Isam2, NONE};
 use crate::{GraphError, TopOrdering};
 
+/// Largest last group made one dense root ([`Isam2::dense_root_from`]): a tactile window of
+/// 40 steps of two SE(2) poses is 246 dimensions; a first update with every variable observed
+/// (a batch) is eliminated by its own structure.
+const DENSE_ROOT_MAX_DIM: usize = 384;
+
 impl Isam2 {
     /// The top's variables in elimination order: the unconstrained ones, then the `observed`
-    /// ones (those of the factors admitted now), each group ordered as the parameters say.
+    /// ones (those of the factors admitted now), each group ordered as the parameters say;
+    /// and, where the last group is to be one dense root clique ([`Self::dense_root_from`]),
+    /// its first position.
     pub(super) fn constrained_order(
         &mut self,
         top: &[usize],
         observed: &[usize],
         items_f: &[usize],
         orphans: &[usize],
-    ) -> Result<Vec<usize>, GraphError> {
+    ) -> Result<(Vec<usize>, Option<usize>), GraphError> {
         let mut order = Vec::with_capacity(top.len());
-        for members in self.order_groups(top, observed) {
+        let groups = self.order_groups(top, observed);
+        let dense_from = self.dense_root_from(&groups);
+        for members in groups {
             if members.is_empty() {
                 continue;
             }
@@ -27,7 +36,24 @@ impl Isam2 {
                 order.extend(self.amd_of(&members, items_f, orphans)?);
             }
         }
-        Ok(order)
+        Ok((order, dense_from))
+    }
+
+    /// In time order, with the fast path on, the last group — the observed variables and the
+    /// ones newer than the median observed — is eliminated as one root clique (where it is
+    /// not larger than [`DENSE_ROOT_MAX_DIM`]). Eliminated by its own structure, a window
+    /// that is still filling (a contact's first 40 steps, whose new factors reach back to its
+    /// first step) leaves its oldest observed variables in a chain of cliques below the root,
+    /// so the next step, which observes them again, takes the general path with them; in one
+    /// root, the next step extends the root. The root is dense after its first few variables
+    /// anyway (a tactile window's fill-in): the explicit zeros cost little.
+    fn dense_root_from(&self, groups: &[Vec<usize>; 2]) -> Option<usize> {
+        let dim: usize = groups[1].iter().map(|&v| self.var(v).dim).sum();
+        (self.params.ordering == TopOrdering::Insertion
+            && self.params.extend_root
+            && !groups[1].is_empty()
+            && dim <= DENSE_ROOT_MAX_DIM)
+            .then_some(groups[0].len())
     }
 
     /// `top` split into the unconstrained variables and the observed ones (with, in time
