@@ -1,6 +1,7 @@
 //! The elimination order of the re-eliminated top: the variables of the new factors last
 //! (constrained ordering), each group by approximate minimum degree or by insertion order.
 
+use super::extend_root::ROOT_CACHE_MIN_DIM;
 use super::{Isam2, NONE};
 use crate::{GraphError, TopOrdering};
 
@@ -40,8 +41,11 @@ impl Isam2 {
     }
 
     /// In time order, with the fast path on, the last group — the observed variables and the
-    /// ones newer than the median observed — is eliminated as one root clique (where it is
-    /// not larger than [`DENSE_ROOT_MAX_DIM`]). Eliminated by its own structure, a window
+    /// ones newer than the median observed — is eliminated as one root clique where it is as
+    /// large as a root the fast path keeps and not larger than [`DENSE_ROOT_MAX_DIM`] (a
+    /// small group, as a physics-only chain's four poses, keeps its own structure: made one
+    /// clique, a physics-only tracker's tree under full smoothing turned into a chain whose
+    /// relinearisations re-eliminated most of it). Eliminated by its own structure, a window
     /// that is still filling (a contact's first 40 steps, whose new factors reach back to its
     /// first step) leaves its oldest observed variables in a chain of cliques below the root,
     /// so the next step, which observes them again, takes the general path with them; in one
@@ -51,8 +55,7 @@ impl Isam2 {
         let dim: usize = groups[1].iter().map(|&v| self.var(v).dim).sum();
         (self.params.ordering == TopOrdering::Insertion
             && self.params.extend_root
-            && !groups[1].is_empty()
-            && dim <= DENSE_ROOT_MAX_DIM)
+            && (ROOT_CACHE_MIN_DIM..=DENSE_ROOT_MAX_DIM).contains(&dim))
             .then_some(groups[0].len())
     }
 
