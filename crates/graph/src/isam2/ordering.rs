@@ -56,7 +56,7 @@ impl Isam2 {
         (self.params.ordering == TopOrdering::Insertion
             && self.params.extend_root
             && (ROOT_CACHE_MIN_DIM..=DENSE_ROOT_MAX_DIM).contains(&dim))
-            .then_some(groups[0].len())
+        .then_some(groups[0].len())
     }
 
     /// `top` split into the unconstrained variables and the observed ones (with, in time

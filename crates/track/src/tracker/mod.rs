@@ -170,6 +170,7 @@ impl Tracker {
             if tracker.config.consistency.is_some() {
                 let mut physics = tracker.config.clone();
                 physics.consistency = None;
+                physics.fixed_lag_steps = Some(shadow_lag(&tracker.config));
                 let shadow = Tracker::new(physics, Arc::clone(&tracker.sdf), initial_object)?;
                 tracker.shadow = Some(Box::new(shadow));
             }
@@ -418,4 +419,32 @@ mod tests {
         let (ea, eb) = (sa[59].unwrap(), sb[59].unwrap());
         assert!((eb[0][0] / ea[0][0] - 4.0).abs() < 1e-9);
     }
+
+    #[test]
+    fn the_consistency_check_keeps_a_short_lag_within_the_trackers_own() {
+        let mut config = TrackerConfig::new(1.0);
+        config.fixed_lag_steps = None;
+        assert_eq!(shadow_lag(&config), SHADOW_MIN_LAG);
+        config.fixed_lag_steps = Some(500);
+        assert_eq!(shadow_lag(&config), SHADOW_MIN_LAG);
+        config.fixed_lag_steps = Some(60);
+        assert_eq!(shadow_lag(&config), 60);
+        config.fixed_lag_steps = None;
+        config.tactile_k = (10, 150);
+        assert_eq!(shadow_lag(&config), 160);
+    }
 }
+
+/// The consistency check's physics-only tracker reads its estimates of the last `k_max`
+/// steps only: it keeps a short lag ([`SHADOW_MIN_LAG`] steps, or the tactile window's reach
+/// and 10 more if that is longer; never more than the tracker's own), so its cost stays flat
+/// on long streams. With the tracker's 500 steps (or full smoothing) its relinearisations
+/// re-eliminated up to the whole lag: the update's p99 was 6.2–6.7 ms on a 9000-step oracle
+/// stream (1.5–1.7 with 100; 160, 250 and 400 steps gave 3.0–3.6, 5.3 and 7.3).
+fn shadow_lag(config: &TrackerConfig) -> usize {
+    let short = SHADOW_MIN_LAG.max(config.tactile_k.1 + 10);
+    config.fixed_lag_steps.map_or(short, |lag| lag.min(short))
+}
+
+/// Fewest steps the consistency check's physics-only tracker keeps ([`shadow_lag`]).
+const SHADOW_MIN_LAG: usize = 100;
