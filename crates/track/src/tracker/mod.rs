@@ -276,6 +276,20 @@ impl Tracker {
     }
 }
 
+/// The consistency check's physics-only tracker reads its estimates of the last `k_max`
+/// steps only: it keeps a short lag ([`SHADOW_MIN_LAG`] steps, or the tactile window's reach
+/// and 10 more if that is longer; never more than the tracker's own), so its cost stays flat
+/// on long streams. With the tracker's 500 steps (or full smoothing) its relinearisations
+/// re-eliminated up to the whole lag: the update's p99 was 6.2–6.7 ms on a 9000-step oracle
+/// stream (1.5–1.7 with 100; 160, 250 and 400 steps gave 3.0–3.6, 5.3 and 7.3).
+fn shadow_lag(config: &TrackerConfig) -> usize {
+    let short = SHADOW_MIN_LAG.max(config.tactile_k.1 + 10);
+    config.fixed_lag_steps.map_or(short, |lag| lag.min(short))
+}
+
+/// Fewest steps the consistency check's physics-only tracker keeps ([`shadow_lag`]).
+const SHADOW_MIN_LAG: usize = 100;
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -434,17 +448,3 @@ mod tests {
         assert_eq!(shadow_lag(&config), 160);
     }
 }
-
-/// The consistency check's physics-only tracker reads its estimates of the last `k_max`
-/// steps only: it keeps a short lag ([`SHADOW_MIN_LAG`] steps, or the tactile window's reach
-/// and 10 more if that is longer; never more than the tracker's own), so its cost stays flat
-/// on long streams. With the tracker's 500 steps (or full smoothing) its relinearisations
-/// re-eliminated up to the whole lag: the update's p99 was 6.2–6.7 ms on a 9000-step oracle
-/// stream (1.5–1.7 with 100; 160, 250 and 400 steps gave 3.0–3.6, 5.3 and 7.3).
-fn shadow_lag(config: &TrackerConfig) -> usize {
-    let short = SHADOW_MIN_LAG.max(config.tactile_k.1 + 10);
-    config.fixed_lag_steps.map_or(short, |lag| lag.min(short))
-}
-
-/// Fewest steps the consistency check's physics-only tracker keeps ([`shadow_lag`]).
-const SHADOW_MIN_LAG: usize = 100;
