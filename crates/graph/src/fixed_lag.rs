@@ -6,8 +6,9 @@ use std::collections::BTreeSet;
 
 /// Keeps the variables whose timestamp lies within `lag` of the newest; older ones are
 /// marginalised into a [`crate::LinearContainerFactor`] on their neighbours (linearisation point
-/// kept), so per-step cost and memory stay flat on endless streams. Factor, variable and clique
-/// slots are reused.
+/// kept) — where they are leaves of the Bayes tree without re-eliminating anything
+/// ([`Isam2::marginalize_leaves`]), the rest by [`Isam2::marginalize`] — so per-step cost and
+/// memory stay flat on endless streams. Factor, variable and clique slots are reused.
 #[derive(Debug)]
 pub struct FixedLagSmoother {
     isam: Isam2,
@@ -116,7 +117,17 @@ impl FixedLagSmoother {
             .map(|(_, k)| *k)
             .collect();
         if !old.is_empty() {
-            self.isam.marginalize(&old)?;
+            // Leaves first (nothing re-eliminated); what shares a clique with a kept variable
+            // the general way.
+            let gone = self.isam.marginalize_leaves(&old)?;
+            let rest: Vec<Key> = old
+                .iter()
+                .copied()
+                .filter(|k| gone.binary_search(k).is_err())
+                .collect();
+            if !rest.is_empty() {
+                self.isam.marginalize(&rest)?;
+            }
             for k in &old {
                 if let Some(t) = self.stamp.remove(k) {
                     self.by_time.remove(&(OrderedTime(t), *k));

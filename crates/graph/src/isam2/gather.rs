@@ -62,6 +62,7 @@ impl Isam2 {
                 factors: Vec::new(),
                 in_system: false,
                 birth: self.births,
+                fixed: false,
             };
             self.births += 1;
             let s = match self.free_vars.pop() {
@@ -154,9 +155,9 @@ impl Isam2 {
             .iter()
             .copied()
             .filter(|&v| {
-                self.vars[v]
-                    .as_ref()
-                    .is_some_and(|s| s.in_system && s.delta.iter().any(|d| d.abs() > beta))
+                self.vars[v].as_ref().is_some_and(|s| {
+                    s.in_system && !s.fixed && s.delta.iter().any(|d| d.abs() > beta)
+                })
             })
             .collect();
         let mut refresh: Vec<usize> = Vec::new();

@@ -35,6 +35,7 @@ mod elimination;
 mod extend_root;
 mod front;
 mod gather;
+mod leaves;
 mod marginal;
 mod ordering;
 pub mod params;
@@ -65,12 +66,17 @@ struct VarSlot {
     in_system: bool,
     /// Insertion counter (for [`TopOrdering::Insertion`]).
     birth: u64,
+    /// Θ frozen: a leaf marginal's container holds the variable at Θ (`leaves.rs`), and
+    /// relinearising it would only make that Gaussian's linearisation inconsistent (as GTSAM's
+    /// fixed variables).
+    fixed: bool,
 }
 
 struct FactorSlot {
     factor: Arc<dyn Factor>,
     vars: Vec<usize>,
-    /// `H = JᵀJ` (column-major, `m × m`, `m` = Σ dims) and `b = −Jᵀr` at Θ.
+    /// `H = JᵀJ` (its lower triangle packed column by column, order `m` = Σ dims) and
+    /// `b = −Jᵀr` at Θ.
     hess: Vec<f64>,
     b: Vec<f64>,
     in_system: bool,
@@ -289,7 +295,7 @@ impl Isam2 {
             } else {
                 slot.theta.clone()
             };
-            if slot.in_system && slot.delta.iter().any(|d| d.abs() > beta) {
+            if slot.in_system && !slot.fixed && slot.delta.iter().any(|d| d.abs() > beta) {
                 self.relin_candidates.insert(v);
             } else {
                 self.relin_candidates.remove(&v);

@@ -37,9 +37,9 @@ pub struct TrackerConfig {
     #[serde(default = "default_gate")]
     pub gate: Option<MeasurementGate>,
     /// Fixed-lag smoothing: keep at least this many recent steps, dropping older ones in
-    /// blocks of this size (by conditioning on their estimates), so per-step cost and memory
-    /// stay flat on endless streams (`None`: smooth everything). Must exceed the tactile
-    /// window's `k_max`. [`DEFAULT_FIXED_LAG`] by default.
+    /// blocks of half this size (marginalised where they are leaves of the Bayes tree), so
+    /// per-step cost and memory stay flat on endless streams (`None`: smooth everything). Must
+    /// exceed the tactile window's `k_max`. [`DEFAULT_FIXED_LAG`] by default.
     #[serde(default)]
     pub fixed_lag_steps: Option<usize>,
     /// The pusher is a round probe centred at the sensor pose (`None`: the tactile sensor,

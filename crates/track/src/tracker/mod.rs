@@ -89,8 +89,11 @@ pub struct Tracker {
     gate: GateState,
     /// Consecutive steps whose sensor measurement was rejected.
     rejected_run: usize,
-    /// Object poses of the steps already dropped (fixed lag), as last estimated.
-    frozen: Vec<Pose2>,
+    /// Per step up to the fixed lag's drop point: the object pose as last estimated once its
+    /// variable is dropped, `None` while the solver still holds it.
+    frozen: Vec<Option<Pose2>>,
+    /// Variables of steps the fixed lag asked to drop that the solver still holds (step, key).
+    drop_waiting: Vec<(usize, touchtrack_graph::Key)>,
     /// The physics-only tracker of the consistency check.
     shadow: Option<Box<Tracker>>,
     /// Median disagreement of each recent contact step with measurements (rad).
@@ -159,6 +162,7 @@ impl Tracker {
             gate: GateState::default(),
             rejected_run: 0,
             frozen: Vec::new(),
+            drop_waiting: Vec::new(),
             shadow: None,
             disagreement: std::collections::VecDeque::new(),
             recent_tactile: std::collections::VecDeque::new(),
@@ -180,7 +184,7 @@ impl Tracker {
 
     /// The object pose of step `k` as held now (dropped steps: as last estimated).
     pub fn object_estimate(&self, k: usize) -> Option<Pose2> {
-        self.frozen.get(k).copied().or_else(|| {
+        self.frozen.get(k).copied().flatten().or_else(|| {
             self.isam
                 .estimate(object_key(k))
                 .and_then(|v| v.as_pose2().copied())
@@ -269,6 +273,7 @@ impl Tracker {
                 self.frozen
                     .get(k)
                     .copied()
+                    .flatten()
                     .or_else(|| result.values.pose2(object_key(k)))
                     .unwrap_or(Pose2::identity())
             })

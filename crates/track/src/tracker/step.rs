@@ -14,35 +14,61 @@ use touchtrack_graph::{
 };
 
 impl Tracker {
-    /// Fixed lag: once `2 · lag` steps are held, drops the oldest `lag` of them at once
-    /// (conditioning the factors that reach them on their estimates), keeping those estimates.
-    /// A drop re-eliminates the window up to the newest step whatever its size (the tactile
-    /// factors tie each step to 30 later ones), so it is done in blocks: its cost lands on one
-    /// step in `lag`, and the solver holds `lag` to `2 · lag` steps.
+    /// Fixed lag: once `lag + block` steps are held ([`drop_block`]), drops the oldest `block`
+    /// by marginalising them where they are leaves of the Bayes tree — nothing is
+    /// re-eliminated, so a drop costs less than a step. A variable that shares a clique with a
+    /// newer one waits for the next drop; one still there after it is conditioned on its
+    /// estimate (which re-eliminates up to the root), so the solver holds at most
+    /// `lag + 2 · block` steps whatever the tree's shape.
     pub(super) fn slide_window(&mut self) -> Result<(), GraphError> {
         let Some(lag) = self.config.fixed_lag_steps else {
             return Ok(());
         };
-        let block = lag.max(1);
+        let block = drop_block(lag);
         let first = self.frozen.len();
         if self.t < first + lag + block {
             return Ok(());
         }
-        let mut keys = Vec::with_capacity(2 * block);
         for k in first..first + block {
-            let pose = self
-                .isam
-                .estimate(object_key(k))
-                .and_then(|v| v.as_pose2().copied())
-                .unwrap_or(Pose2::identity());
-            self.frozen.push(pose);
-            keys.extend([object_key(k), sensor_key(k)]);
+            self.frozen.push(None);
+            let mut keys = vec![object_key(k), sensor_key(k)];
             if self.config.physics.is_some() && self.config.probe.is_some() {
                 keys.push(physics_key(k));
             }
+            self.drop_waiting.extend(
+                keys.into_iter()
+                    .filter(|&key| self.isam.contains(key))
+                    .map(|key| (k, key)),
+            );
         }
-        // Conditioning, not marginalisation: a marginal would be dense over the tactile window.
-        self.isam.condition(&keys)?;
+        // The object poses as last estimated, read before their variables go.
+        let poses: Vec<(usize, Pose2)> = self
+            .drop_waiting
+            .iter()
+            .filter(|&&(k, key)| key == object_key(k))
+            .map(|&(k, key)| {
+                let pose = self.isam.estimate(key).and_then(|v| v.as_pose2().copied());
+                (k, pose.unwrap_or(Pose2::identity()))
+            })
+            .collect();
+        let keys: Vec<_> = self.drop_waiting.iter().map(|&(_, key)| key).collect();
+        self.isam.marginalize_leaves(&keys)?;
+        let stale: Vec<_> = self
+            .drop_waiting
+            .iter()
+            .filter(|&&(k, key)| k < first && self.isam.contains(key))
+            .map(|&(_, key)| key)
+            .collect();
+        if !stale.is_empty() {
+            self.isam.condition(&stale)?;
+        }
+        for (k, pose) in poses {
+            if !self.isam.contains(object_key(k)) {
+                self.frozen[k] = Some(pose);
+            }
+        }
+        let isam = &self.isam;
+        self.drop_waiting.retain(|&(_, key)| isam.contains(key));
         Ok(())
     }
 
@@ -378,4 +404,12 @@ impl Tracker {
         self.slide_window()?;
         Ok(object)
     }
+}
+
+/// Steps the fixed lag drops at once: half the lag. A drop re-eliminates nothing, but it
+/// frees every factor on the dropped steps (~1 µs each, ~40 per contact step), so a drop of `B`
+/// steps costs `~40·B` µs on one step in `B`: at half the lag that is one step in 250 at the
+/// default lag (below the p99's one in 100), ~10 ms, and the solver holds `L` to `1.5·L` steps.
+pub(super) fn drop_block(lag: usize) -> usize {
+    (lag / 2).max(1)
 }
