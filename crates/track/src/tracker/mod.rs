@@ -439,6 +439,63 @@ mod tests {
         assert!((eb[0][0] / ea[0][0] - 4.0).abs() < 1e-9);
     }
 
+    /// A round probe pushing the square off centre for `steps`, with the force measured and
+    /// the physics (centre of friction, c) estimated: three variables a step.
+    fn probe_push(lag: Option<usize>, steps: usize) -> (Vec<Pose2>, usize, usize) {
+        let square = Shape::Rect {
+            width: 0.1,
+            height: 0.1,
+        };
+        let probe = RoundProbe {
+            radius: 0.005,
+            contact: crate::probe::ContactModel::Measured,
+            force_direction_sigma: Some(0.1),
+            friction_cone: 0.0,
+            force_friction: 0.0,
+            friction: 0.0,
+            centre: [0.0, 0.0],
+        };
+        let mut config = TrackerConfig::for_probe(square.limit_surface_ratio(), probe);
+        config.physics = Some(PhysicsEstimate::for_extent(0.05));
+        config.fixed_lag_steps = lag;
+        let mut tracker = Tracker::new(config, Arc::new(square), Pose2::identity()).unwrap();
+        let mut most = 0;
+        for t in 0..steps {
+            let x = -0.056 + 0.0005 * t as f64;
+            let frame = TrackerFrame {
+                sensor: Pose2::new(x, 0.01, 0.0),
+                contact: x >= -0.055,
+                time: t as f64 / 100.0,
+                new_episode: false,
+            };
+            let force = frame
+                .contact
+                .then(|| touchtrack_geometry::Vector2::new(1.0, 0.0));
+            tracker
+                .step_with_force(&frame, &mut NoTactile, force)
+                .unwrap_or_else(|e| panic!("lag {lag:?}, step {t}: {e}"));
+            most = most.max(tracker.solver().num_variables());
+        }
+        (tracker.trajectory(), most, tracker.solver().num_variables())
+    }
+
+    #[test]
+    fn the_fixed_lag_drops_a_probe_pushs_three_variables_a_step_and_stays_bounded() {
+        let (full, _, all) = probe_push(None, 400);
+        let (lagged, most, _) = probe_push(Some(60), 400);
+        assert_eq!(all, 3 * 400);
+        // At most the lag and two blocks (a variable that waits one drop), three a step.
+        assert!(most <= 3 * (60 + 2 * 30 + 1), "{most} variables held");
+        // Marginalised, the old steps still inform the window: the tracks stay together.
+        let gap = full
+            .iter()
+            .zip(&lagged)
+            .map(|(a, b)| a.local(b).abs().max())
+            .fold(0.0, f64::max);
+        assert!(gap < 2e-3, "fixed lag moved a pose by {gap}");
+        assert!(lagged[399].x > 0.1, "{:?}", lagged[399]);
+    }
+
     #[test]
     fn the_consistency_check_keeps_a_short_lag_within_the_trackers_own() {
         let mut config = TrackerConfig::new(1.0);
