@@ -407,9 +407,10 @@ impl Tracker {
 }
 
 /// Steps the fixed lag drops at once: half the lag. A drop re-eliminates nothing, but it
-/// frees every factor on the dropped steps (~1 µs each, ~40 per contact step), so a drop of `B`
-/// steps costs `~40·B` µs on one step in `B`: at half the lag that is one step in 250 at the
-/// default lag (below the p99's one in 100), 11–22 ms on a 9000-step oracle stream, and the solver holds `L` to `1.5·L` steps.
+/// frees every factor on the dropped steps (~1 µs each, ~40 per contact step), so a drop of
+/// `B` steps costs `~40·B` µs on one step in `B`: at half the lag that is one step in 250 at
+/// the default lag (below the p99's one in 100; 11–22 ms on a 9000-step oracle stream), and
+/// the solver holds `L` to `1.5·L` steps.
 pub(super) fn drop_block(lag: usize) -> usize {
     (lag / 2).max(1)
 }
