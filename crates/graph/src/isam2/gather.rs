@@ -91,31 +91,38 @@ impl Isam2 {
         let mut ids = Vec::with_capacity(new_factors.len());
         for f in new_factors {
             let vars: Vec<usize> = f.keys().iter().map(|k| self.key_slot[k]).collect();
-            let slot = FactorSlot {
+            let s = self.store_factor(FactorSlot {
                 factor: Arc::clone(f),
-                vars: vars.clone(),
+                vars,
                 hess: Vec::new(),
                 b: Vec::new(),
                 in_system: false,
-            };
-            let s = match self.free_factors.pop() {
-                Some(s) => {
-                    self.factors[s] = Some(slot);
-                    s
-                }
-                None => {
-                    self.factors.push(Some(slot));
-                    self.factors.len() - 1
-                }
-            };
-            for &v in &vars {
-                self.var_mut(v).factors.push(s);
-            }
+            });
             self.pending.push(s);
             undo.new_factors.push(s);
             ids.push(FactorId(s));
         }
         ids
+    }
+
+    /// Puts a factor in a free slot (or a new one) and lists it under each of its variables;
+    /// returns the slot.
+    pub(super) fn store_factor(&mut self, slot: FactorSlot) -> usize {
+        let vars = slot.vars.clone();
+        let s = match self.free_factors.pop() {
+            Some(s) => {
+                self.factors[s] = Some(slot);
+                s
+            }
+            None => {
+                self.factors.push(Some(slot));
+                self.factors.len() - 1
+            }
+        };
+        for v in vars {
+            self.var_mut(v).factors.push(s);
+        }
+        s
     }
 
     /// Step 2: takes the removed factors out of the system; returns the variables they touched.

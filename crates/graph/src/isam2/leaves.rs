@@ -201,27 +201,15 @@ impl Isam2 {
     /// A factor whose linearisation the tree already holds: in the system, nothing affected;
     /// its variables' Θ is frozen from now on.
     fn insert_solved(&mut self, boundary: Boundary) {
-        let slot = FactorSlot {
+        self.store_factor(FactorSlot {
             factor: boundary.factor,
             vars: boundary.vars.clone(),
             hess: boundary.hess,
             b: boundary.b,
             in_system: true,
-        };
-        let f = match self.free_factors.pop() {
-            Some(f) => {
-                self.factors[f] = Some(slot);
-                f
-            }
-            None => {
-                self.factors.push(Some(slot));
-                self.factors.len() - 1
-            }
-        };
+        });
         for v in boundary.vars {
-            let slot = self.var_mut(v);
-            slot.factors.push(f);
-            slot.fixed = true;
+            self.var_mut(v).fixed = true;
             self.relin_candidates.remove(&v);
         }
     }
