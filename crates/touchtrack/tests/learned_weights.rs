@@ -66,8 +66,8 @@ fn fit_on_a_gel_dataset_writes_theta_that_eval_takes_and_refuses_on_its_own_data
     assert_eq!(file["data"]["validated_on"].as_array().unwrap().len(), 2);
     let theta = params_of(&file);
     assert!(theta.iter().all(|v| v.is_finite() && *v > 0.0), "{theta:?}");
-    // Every shape's posterior is calibrated on the validation split: a fitted θ scales the
-    // object factors' σ's, defaults that were kept scale the marginals they report.
+    // Every shape's posterior is calibrated on the validation split: the scale goes on the
+    // object factors' σ's where that validates better, else on the marginals θ reports.
     for (shape, p) in file["by_shape"].as_object().unwrap() {
         let ones = |k: &str| match p[k].as_array() {
             Some(a) => a.iter().all(|x| x.as_f64() == Some(1.0)),

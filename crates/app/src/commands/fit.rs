@@ -374,23 +374,39 @@ fn fit_gel_shape(
         }
         rounds.extend(more);
     }
-    // 3. The posterior's scale: the MAP depends (almost) only on the ratios of the object
-    //    factors' σ's — the kinematic prior pins the sensor poses — so scaling all of them by
-    //    one s leaves the estimate and scales every marginal σ by s. s is chosen on the
-    //    validation split so that the standardised errors' coverage within 1σ and 2σ is
-    //    closest to the Gaussian's in the worst component and level.
+    // 3. The posterior's scale s, chosen on the validation split so that the standardised
+    //    errors' coverage within 1σ and 2σ is closest to the Gaussian's in the worst component
+    //    and level. On every object factor's σ it would scale every marginal by s if the
+    //    kinematic prior pinned the sensor poses; it does not quite (its σ is finite), so
+    //    there it moves the estimate too — by ×0.06–8 a long way (the demo's rect: 5.5 →
+    //    7.8 mm on test). It goes on the σ's only where that validates better in the shape's
+    //    mode, else on the reported marginals alone, where it cannot move the estimate.
     let scale = posterior_scale(validation, val_idx, mode, &theta);
     if let Some(s) = scale {
-        for v in theta.quasi_static.iter_mut() {
+        let mut scaled = theta.clone();
+        for v in scaled.quasi_static.iter_mut() {
             *v *= s;
         }
-        theta.sdf *= s;
-        theta.tactile *= s;
-        theta.force_direction *= s;
+        scaled.sdf *= s;
+        scaled.tactile *= s;
+        scaled.force_direction *= s;
+        let loss =
+            |t: &TrackerParams| gel_loss(validation, mode, val_idx, objective, &|_| t.clone(), pb);
+        theta = match loss(&scaled) < loss(&theta) {
+            true => scaled,
+            false => TrackerParams {
+                covariance: [s; 3],
+                ..theta
+            },
+        };
         // 4. Optionally, what one s cannot do per component, a recalibration of the reported
         //    marginals (the estimate does not depend on it).
         if args.recalibrate_marginals {
-            if let Some(q) = component_scales(validation, val_idx, mode, &theta) {
+            let unit = TrackerParams {
+                covariance: [1.0; 3],
+                ..theta.clone()
+            };
+            if let Some(q) = component_scales(validation, val_idx, mode, &unit) {
                 theta.covariance = q;
             }
         }
