@@ -140,3 +140,26 @@ fn dropping_leaves_is_exact_on_the_general_path() {
 fn dropping_leaves_is_exact_with_the_fast_path() {
     run(true);
 }
+
+#[test]
+fn an_unknown_key_is_refused_and_a_non_leaf_stays() {
+    let mut isam = Isam2::new(Isam2Params {
+        ordering: TopOrdering::Insertion,
+        ..Default::default()
+    });
+    for t in 0..12 {
+        let (g, v) = step(t);
+        isam.update(&g, &v, &[]).unwrap();
+    }
+    let before = isam.calculate_estimate();
+    // An unknown key: an error, and nothing dropped.
+    assert!(isam
+        .marginalize_leaves(&[Key::symbol('x', 0), Key::symbol('y', 3)])
+        .is_err());
+    assert_eq!(isam.calculate_estimate(), before);
+    // The newest variable sits in the root with older ones: asked alone, it stays.
+    let newest = Key::symbol('x', 11);
+    assert!(isam.marginalize_leaves(&[newest]).unwrap().is_empty());
+    assert!(isam.contains(newest));
+    assert_eq!(isam.calculate_estimate(), before);
+}
