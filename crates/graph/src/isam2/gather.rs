@@ -212,14 +212,20 @@ impl Isam2 {
         }
         for &v in forget {
             if self.vars[v].as_ref().is_some_and(|s| s.factors.is_empty()) {
-                self.set_in_system(v, false);
-                let key = self.var(v).key;
-                self.key_slot.remove(&key);
-                self.estimate.remove(key);
-                self.vars[v] = None;
-                self.free_vars.push(v);
+                self.free_variable(v);
             }
         }
+    }
+
+    /// Takes variable slot `v` out of the solver: out of the system, its key and estimate
+    /// gone, the slot free for reuse.
+    pub(super) fn free_variable(&mut self, v: usize) {
+        self.set_in_system(v, false);
+        let key = self.var(v).key;
+        self.key_slot.remove(&key);
+        self.estimate.remove(key);
+        self.vars[v] = None;
+        self.free_vars.push(v);
     }
 
     /// A factor's whitened linearisation at Θ in information form `(H = JᵀJ, b = −Jᵀr)`.

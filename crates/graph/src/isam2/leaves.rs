@@ -183,12 +183,7 @@ impl Isam2 {
         }
         for &v in &gone {
             self.scratch[v] = NONE;
-            self.set_in_system(v, false);
-            let key = self.var(v).key;
-            self.key_slot.remove(&key);
-            self.estimate.remove(key);
-            self.vars[v] = None;
-            self.free_vars.push(v);
+            self.free_variable(v);
         }
         for &c in dropped {
             if let Some(clique) = self.cliques[c].take() {
