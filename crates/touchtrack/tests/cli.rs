@@ -138,6 +138,9 @@ fn demo_runs_the_whole_pipeline_and_is_deterministic() {
                 "demo",
                 "--sequences",
                 "4",
+                // Long enough for every contact class to train and validate.
+                "--steps",
+                "300",
                 "--image-size",
                 "16x16",
                 "--epochs",

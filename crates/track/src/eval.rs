@@ -9,12 +9,13 @@ use crate::tracker::{
     trajectory_error, ClassSigma, ConstTactile, NoTactile, OracleTactile, TactileSource, Tracker,
     TrackerConfig, TrackerFrame, TrajectoryError,
 };
-use crate::{SignedDistance, TactileMeasurement, TrackError};
+use crate::{TactileMeasurement, TrackError};
+pub use crate::object_sdf::object_sdf;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::sync::Arc;
 use touchtrack_data::{ContactClass, ContactSource, MeanStdImage, Recording};
-use touchtrack_geometry::{wrap_angle, Pose2, SdfGrid, Shape, ShapeKind, Vector2};
+use touchtrack_geometry::{wrap_angle, Pose2, Shape, ShapeKind};
 use touchtrack_learn::model::TactileModel;
 
 /// Where the tactile factors come from.
@@ -322,7 +323,27 @@ pub fn run_sequence(
     tactile_sigma: TactileSigma,
     configure: &dyn Fn(&mut TrackerConfig, &Recording),
 ) -> Result<SequenceRun, TrackError> {
-    run_sequence_tracker(seq, perceived, mode, model, tactile_sigma, configure).map(|(run, _)| run)
+    run_sequence_tracker(
+        seq,
+        perceived,
+        mode,
+        model,
+        tactile_sigma,
+        configure,
+        Marginals::Score,
+    )
+    .map(|(run, _)| run)
+}
+
+/// Whether a run computes and scores the smoothed trajectory's marginal covariances (one
+/// pass over the Bayes tree at the end: what a fit's inner loop, which reads only the
+/// estimate, does not need).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Marginals {
+    /// Computed, standardised against the truth ([`SequenceRun::smoothed_z`]).
+    Score,
+    /// Left out: the run's covariances and standardised errors are empty.
+    Skip,
 }
 
 /// [`run_sequence`], and the tracker as it stands after the last step (its graph, for what
@@ -334,6 +355,7 @@ pub fn run_sequence_tracker(
     model: Option<&Arc<TactileModel>>,
     tactile_sigma: TactileSigma,
     configure: &dyn Fn(&mut TrackerConfig, &Recording),
+    marginals: Marginals,
 ) -> Result<(SequenceRun, Tracker), TrackError> {
     // 1. Perception must cover the recording.
     let n = seq.len();
@@ -387,7 +409,9 @@ pub fn run_sequence_tracker(
     }
     // 4. The smoothed trajectory's marginals, standardised against the truth.
     out.tactile_factors = counting.count;
-    out.score_smoothed(tracker.smoothed_covariances());
+    if marginals == Marginals::Score {
+        out.score_smoothed(tracker.smoothed_covariances());
+    }
     Ok((out, tracker))
 }
 
@@ -695,45 +719,6 @@ impl FrameFigures {
                 .collect(),
         }
     }
-}
-
-/// The object's signed distance: the dataset's `sdf.json` when there is one, as the paper's
-/// estimator reads it, after checking it against the shape the recording records; the exact
-/// shape otherwise.
-pub fn object_sdf(seq: &Recording) -> Result<Arc<dyn SignedDistance>, TrackError> {
-    let shape = seq.shape;
-    let Some(path) = seq.sdf.clone() else {
-        return Ok(Arc::new(shape));
-    };
-    let grid = SdfGrid::read_json(&path).map_err(|e| {
-        TrackError::Invalid(format!("{e} (the object SDF of {})", seq.source.display()))
-    })?;
-    // Agreement inside the grid, away from its border: a grid of another object is an error.
-    let (cols, rows) = grid.size();
-    let tolerance = 2.0 * grid.resolution() + 1e-3;
-    for i in 1..8 {
-        for j in 1..8 {
-            let p = grid.origin()
-                + Vector2::new(
-                    grid.resolution() * (cols - 1) as f64 * i as f64 / 8.0,
-                    grid.resolution() * (rows - 1) as f64 * j as f64 / 8.0,
-                );
-            let (exact, _) = shape.sdf_with_gradient(&p);
-            let stored = grid.sample(&p).value;
-            if (exact - stored).abs() > tolerance {
-                return Err(TrackError::Invalid(format!(
-                    "{}: the SDF is {stored:.4} m at ({:.3}, {:.3}) but the {} recorded in {} \
-                     gives {exact:.4} m: not this object's SDF",
-                    path.display(),
-                    p.x,
-                    p.y,
-                    shape.kind().name(),
-                    seq.source.display()
-                )));
-            }
-        }
-    }
-    Ok(Arc::new(grid))
 }
 
 /// The smoothed error is scored at about this many steps of a sequence (every step up to

@@ -29,9 +29,9 @@ fn mean_log_error(errors: &[f64]) -> f64 {
 /// moves the track.)
 #[cfg(feature = "learnt")]
 pub fn rotation_conditioned_error(rec: &Recording, mu: f64) -> Result<f64, crate::TrackError> {
-    use crate::eval::{run_sequence, Mode, Perceived};
+    use crate::eval::{run_sequence_tracker, Marginals, Mode, Perceived};
     let perceived = Perceived::as_recorded(rec);
-    let run = run_sequence(
+    let (run, _) = run_sequence_tracker(
         rec,
         &perceived,
         Mode::Oracle,
@@ -45,6 +45,7 @@ pub fn rotation_conditioned_error(rec: &Recording, mu: f64) -> Result<f64, crate
             // True rotations need no check against the physics.
             c.consistency = None;
         },
+        Marginals::Skip,
     )?;
     Ok(crate::trajectory_error(&run.estimate, &run.truth).trans_euclidean)
 }

@@ -27,6 +27,9 @@ pub struct DemoArgs {
     /// file order (at least 4).
     #[arg(long, default_value_t = 8)]
     pub sequences: usize,
+    /// Frames per sequence (30 Hz; 60 or more: the first 2 s are contact-free).
+    #[arg(long, default_value_t = 450)]
+    pub steps: usize,
     /// Tactile image size WxH.
     #[arg(long, default_value = "64x64")]
     pub image_size: super::simulate::ImageSize,
@@ -71,6 +74,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
     ));
     simulate::run(&SimulateArgs {
         sequences: args.sequences,
+        steps: args.steps,
         seed: args.seed,
         image_size: args.image_size,
         world: args.world,

@@ -14,7 +14,7 @@ use touchtrack_learn::model::TactileModel;
 use touchtrack_track::eval::{
     perceive, run_sequence_tracker, shape_name, ClassSource, Mode, SequenceRun, TactileSigma,
 };
-use touchtrack_track::eval::{FrameFigures, FrameTimes};
+use touchtrack_track::eval::{FrameFigures, FrameTimes, Marginals};
 use touchtrack_track::tactile_calibration::calibration_by_shape;
 use touchtrack_track::TrackerConfig;
 
@@ -177,7 +177,9 @@ impl Prepared {
             .collect();
         jobs.par_iter()
             .map(|&(i, m)| {
-                let r = self.run_one(i, m, &params(&seqs[i])).map(|(run, _)| run);
+                let r = self
+                    .run_one(i, m, &params(&seqs[i]), Marginals::Score)
+                    .map(|(run, _)| run);
                 pb.inc(1);
                 pb.set_message(format!("{} {}", seqs[i].id, m.name()));
                 (i, r)
@@ -198,19 +200,22 @@ impl Prepared {
         let jobs: Vec<usize> = subset.iter().copied().filter(|&i| i < seqs.len()).collect();
         jobs.par_iter()
             .map(|&i| {
-                let (run, tracker) = self.run_one(i, mode, params)?;
+                // The sensitivity reads the estimate only.
+                let (run, tracker) = self.run_one(i, mode, params, Marginals::Skip)?;
                 touchtrack_track::params::log_rmse_sensitivity(&tracker, &run.truth)
                     .map_err(|e| format!("{}: sensitivity: {e}", seqs[i].id))
             })
             .collect()
     }
 
-    /// Recording `i` tracked in `mode` with θ, and the tracker after its last step.
+    /// Recording `i` tracked in `mode` with θ (its marginals scored or not), and the tracker
+    /// after its last step.
     fn run_one(
         &self,
         i: usize,
         mode: Mode,
         params: &TrackerParams,
+        marginals: Marginals,
     ) -> std::result::Result<(SequenceRun, touchtrack_track::Tracker), String> {
         let configure = |c: &mut TrackerConfig, r: &Recording| {
             self.settings.configure(c, r, params);
@@ -218,7 +223,15 @@ impl Prepared {
         };
         let p = self.perceived[i].as_ref().map_err(Clone::clone)?;
         let r = &self.selection.recordings[i];
-        run_sequence_tracker(r, p, mode, self.model.as_ref(), self.sigma, &configure)
+        run_sequence_tracker(
+            r,
+            p,
+            mode,
+            self.model.as_ref(),
+            self.sigma,
+            &configure,
+            marginals,
+        )
             .map_err(|e| format!("mode {}: {e}", mode.name()))
     }
 
