@@ -12,7 +12,7 @@
 //! tracker loads (feature extractor + transform network in one folder); [`training`] runs both
 //! trainings as library calls with typed reports, and [`torch_weights`] moves auto-encoder
 //! weights to and from the repository's PyTorch reference model. Networks run on `candle`
-//! (CPU) with our own fused ops where candle's are slow ([`conv`]: tiled im2col convolution,
+//! (CPU) with our own fused ops where candle's are slow ([`conv`]: im2col convolution, in place for stride 1,
 //! add-ReLU, 2× upsampling) and glibc told to keep freed buffers ([`allocator`]); weights are
 //! initialised from our own seeded generator so training is reproducible.
 //! The contact detector, Otsu, region growing and the ellipse fit are hand-written (small and

@@ -2,6 +2,7 @@
 //! paper's smoothed error and the causal error at every step, per-update runtimes, and the
 //! per-shape, per-mode summary.
 
+pub use crate::object_sdf::object_sdf;
 use crate::perception::{
     scale_sigma, ContactPerception, FrameTiming, LearntTactile, TouchFrame, TouchTracker,
 };
@@ -10,7 +11,6 @@ use crate::tracker::{
     TrackerConfig, TrackerFrame, TrajectoryError,
 };
 use crate::{TactileMeasurement, TrackError};
-pub use crate::object_sdf::object_sdf;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::sync::Arc;

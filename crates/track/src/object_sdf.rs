@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex, OnceLock};
 use std::time::SystemTime;
 use touchtrack_data::Recording;
-use touchtrack_geometry::{SdfGrid, SdfError, Vector2};
+use touchtrack_geometry::{SdfError, SdfGrid, Vector2};
 
 /// Grids kept at most; a fit tracks the same few objects' recordings hundreds of times, and
 /// parsing a grid's JSON (~1 MB) cost as much as tracking a short recording.
@@ -18,8 +18,11 @@ const CACHED_GRIDS: usize = 8;
 /// read again).
 type Version = (u64, Option<SystemTime>);
 
-fn cache() -> &'static Mutex<HashMap<PathBuf, (Version, Arc<SdfGrid>)>> {
-    static GRIDS: OnceLock<Mutex<HashMap<PathBuf, (Version, Arc<SdfGrid>)>>> = OnceLock::new();
+/// The grids read, by path.
+type Grids = HashMap<PathBuf, (Version, Arc<SdfGrid>)>;
+
+fn cache() -> &'static Mutex<Grids> {
+    static GRIDS: OnceLock<Mutex<Grids>> = OnceLock::new();
     GRIDS.get_or_init(|| Mutex::new(HashMap::new()))
 }
 
@@ -85,4 +88,3 @@ pub fn object_sdf(seq: &Recording) -> Result<Arc<dyn SignedDistance>, TrackError
     }
     Ok(grid)
 }
-

@@ -232,7 +232,7 @@ impl Prepared {
             &configure,
             marginals,
         )
-            .map_err(|e| format!("mode {}: {e}", mode.name()))
+        .map_err(|e| format!("mode {}: {e}", mode.name()))
     }
 
     /// The learnt mode's per-frame wall time on the recordings `indices` whose images decide

@@ -1,15 +1,19 @@
-//! A faster 2-D convolution for training on CPU: im2col + candle's GEMM.
+//! A faster 2-D convolution for training on CPU: implicit or explicit im2col + faer's GEMM.
 //!
 //! candle 0.11's CPU convolution backward goes through a direct transposed convolution and a
 //! large-kernel convolution, ~5× its forward (measured). Here a convolution is one custom op,
 //! `y_n = W·im2col(x_n)` per sample, whose backward is two more (`dx_n = col2im(Wᵀ·dy_n)`,
-//! `dW = Σ dy_n·im2col(x_n)ᵀ`): faer GEMMs (AVX-512 where the CPU has it) on one reused
-//! per-thread im2col buffer, samples in parallel — no batch-sized column matrices. Weight names match
-//! `candle_nn::conv2d` (`weight`, `bias`).
+//! `dW = Σ dy_n·im2col(x_n)ᵀ`): faer GEMMs (AVX-512 where the CPU has it), samples in
+//! parallel — no batch-sized column matrices. Stride-1 convolutions read their im2col rows in
+//! place from a padded channels-last copy of the sample ([`implicit`]); strided ones copy them
+//! into one reused per-thread buffer. Weight names match `candle_nn::conv2d` (`weight`,
+//! `bias`).
 
 use candle_core::{CpuStorage, CustomOp1, CustomOp2, CustomOp3, Layout, Module, Shape, Tensor};
 use candle_nn::VarBuilder;
 use rayon::prelude::*;
+
+mod implicit;
 
 /// Geometry of an im2col transform.
 #[derive(Clone, Copy, Debug)]
@@ -272,6 +276,14 @@ impl CustomOp3 for ConvForward {
         let (l, kk) = (ho * wo, g.c * g.k * g.k);
         let per_x = g.c * g.h * g.w;
         let mut y = vec![0f32; b * cout * l];
+        if implicit::applies(&g) {
+            let kernel = implicit::kernel_rows(w, cout, g.c, g.k, false);
+            y.par_chunks_mut(cout * l).enumerate().for_each(|(n, yn)| {
+                let xn = &x[n * per_x..(n + 1) * per_x];
+                implicit::forward_sample(&g, &kernel, Some(bias), self.relu, xn, yn);
+            });
+            return Ok((CpuStorage::F32(y), Shape::from((b, cout, l))));
+        }
         y.par_chunks_mut(cout * l).enumerate().for_each(|(n, yn)| {
             for (row, bv) in yn.chunks_mut(l).zip(bias) {
                 row.fill(*bv);
@@ -353,6 +365,16 @@ impl CustomOp2 for ConvBackwardData {
         let (l, kk) = (ho * wo, g.c * g.k * g.k);
         let per_x = g.c * g.h * g.w;
         let mut dx = vec![0f32; b * per_x];
+        if implicit::applies(&g) {
+            // The same convolution of dy with the kernel flipped, channels swapped.
+            let kernel = implicit::kernel_rows(w, cout, g.c, g.k, true);
+            let gt = Geometry { c: cout, ..g };
+            dx.par_chunks_mut(per_x).enumerate().for_each(|(n, dxn)| {
+                let dy_n = &dy[n * cout * l..(n + 1) * cout * l];
+                implicit::forward_sample(&gt, &kernel, None, false, dy_n, dxn);
+            });
+            return Ok((CpuStorage::F32(dx), Shape::from((b, g.c, g.h, g.w))));
+        }
         dx.par_chunks_mut(per_x).enumerate().for_each(|(n, dxn)| {
             let dy_n = &dy[n * cout * l..(n + 1) * cout * l];
             for rows in tiles(&g, kk) {
@@ -400,6 +422,19 @@ impl CustomOp2 for ConvBackwardWeight {
             .map(|ns| {
                 let mut dw = vec![0f32; cout * kk];
                 let mut db = vec![0f32; cout];
+                if implicit::applies(&g) {
+                    let mut rows = vec![vec![0f32; cout * g.k * g.c]; g.k];
+                    for &n in ns {
+                        let dy_n = &dy[n * cout * l..(n + 1) * cout * l];
+                        let xn = &x[n * per_x..(n + 1) * per_x];
+                        implicit::add_weight_gradient(&g, xn, dy_n, &mut rows);
+                        for (b, row) in db.iter_mut().zip(dy_n.chunks(l)) {
+                            *b += row.iter().sum::<f32>();
+                        }
+                    }
+                    implicit::scatter_weight_gradient(&g, &rows, cout, &mut dw, kk);
+                    return (dw, db);
+                }
                 for &n in ns {
                     let (dy_n, xn) = (
                         &dy[n * cout * l..(n + 1) * cout * l],
