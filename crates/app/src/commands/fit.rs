@@ -17,7 +17,7 @@ use touchtrack_data::tracker_params::{
     log_fingerprint, recording_fingerprints, FitData, TRACKER_PARAMS_FORMAT, TRACKER_PARAMS_VERSION,
 };
 use touchtrack_data::{read_push_log, Param, PushLog, TrackerParams, TrackerParamsFile};
-use touchtrack_track::eval::{shape_name, Mode};
+use touchtrack_track::eval::{shape_name, Marginals, Mode};
 use touchtrack_track::params::{
     descend_then_search, log_loss, pattern_search, sequence_loss, FitObjective, NoiseSensitivity,
     SearchOutcome, SearchSettings,
@@ -229,18 +229,21 @@ fn gel_options(args: &FitArgs, data: &Path, split: Split, with_model: bool) -> R
 /// θ per recording.
 type ParamsOf<'a> = &'a (dyn Fn(&touchtrack_data::Recording) -> TrackerParams + Sync);
 
-/// Tracks `prepared`'s recordings in `subset` in `mode`, each with the θ `params` gives it.
+/// Tracks `prepared`'s recordings in `subset` in `mode`, each with the θ `params` gives it,
+/// their marginals scored or not.
 fn track_subset(
     prepared: &Prepared,
     mode: Mode,
     subset: &[usize],
     params: ParamsOf,
+    marginals: Marginals,
 ) -> Vec<std::result::Result<touchtrack_track::eval::SequenceRun, String>> {
     prepared
         .track(
             &[mode],
             params,
             Some(subset),
+            marginals,
             &indicatif::ProgressBar::hidden(),
         )
         .into_iter()
@@ -256,7 +259,12 @@ fn per_recording_loss(
     objective: FitObjective,
     params: ParamsOf,
 ) -> Vec<f64> {
-    track_subset(prepared, mode, subset, params)
+    // Only the NLL reads the marginals.
+    let marginals = match objective {
+        FitObjective::Nll => Marginals::Score,
+        FitObjective::LogRmse => Marginals::Skip,
+    };
+    track_subset(prepared, mode, subset, params, marginals)
         .into_iter()
         .map(|r| r.map_or(f64::INFINITY, |r| sequence_loss(&[r], objective)))
         .collect()
@@ -706,7 +714,7 @@ fn standardised_errors(
     mode: Mode,
     theta: &TrackerParams,
 ) -> Vec<Vec<f64>> {
-    let runs: Vec<_> = track_subset(prepared, mode, subset, &|_| theta.clone())
+    let runs: Vec<_> = track_subset(prepared, mode, subset, &|_| theta.clone(), Marginals::Score)
         .into_iter()
         .filter_map(Result::ok)
         .collect();

@@ -161,13 +161,15 @@ pub fn prepare(opts: &RunOptions, modes: &[Mode]) -> Result<Prepared> {
 
 impl Prepared {
     /// Tracks every perceived recording (of `subset`, or all) in every mode with θ (per
-    /// recording: `params` picks it, e.g. by shape), in parallel; per job the recording's
-    /// index and the run (or its error), in recording-then-mode order.
+    /// recording: `params` picks it, e.g. by shape), in parallel, scoring the marginals or
+    /// not; per job the recording's index and the run (or its error), in recording-then-mode
+    /// order.
     pub fn track(
         &self,
         modes: &[Mode],
         params: &(dyn Fn(&Recording) -> TrackerParams + Sync),
         subset: Option<&[usize]>,
+        marginals: Marginals,
         pb: &indicatif::ProgressBar,
     ) -> Vec<(usize, std::result::Result<SequenceRun, String>)> {
         let seqs = &self.selection.recordings;
@@ -178,7 +180,7 @@ impl Prepared {
         jobs.par_iter()
             .map(|&(i, m)| {
                 let r = self
-                    .run_one(i, m, &params(&seqs[i]), Marginals::Score)
+                    .run_one(i, m, &params(&seqs[i]), marginals)
                     .map(|(run, _)| run);
                 pb.inc(1);
                 pb.set_message(format!("{} {}", seqs[i].id, m.name()));
@@ -333,7 +335,7 @@ pub fn run_modes(opts: &RunOptions, modes: &[Mode]) -> Result<(Vec<SequenceRun>,
         None => TrackerParams::default(),
     };
     let pb = progress_bar(prepared.jobs(modes) as u64, "track", opts.json)?;
-    let results = prepared.track(modes, &params, None, &pb);
+    let results = prepared.track(modes, &params, None, Marginals::Score, &pb);
     let fitted = file.as_ref().map(|f| f.params_by_shape());
     pb.finish_and_clear();
     let tracked: Vec<usize> = results
