@@ -169,19 +169,72 @@ pub(crate) fn friction_by_shape(
 }
 
 /// [`touchtrack_track::friction::rotation_conditioned_error`] of every recording at every μ
-/// (`[μ][recording]`), the μ in parallel.
+/// (`[μ][recording]`), the μ in parallel, each pair computed once per process (`demo` fits
+/// θ and then evaluates twice on one train split: the same 100-odd tracks three times).
 fn errors_at(recordings: &[&Recording], grid: &[f64]) -> Result<Vec<Vec<f64>>> {
     use rayon::prelude::*;
     use touchtrack_track::friction::rotation_conditioned_error;
+    let keys: Vec<u64> = recordings.iter().map(|r| recording_key(r)).collect();
     Ok(grid
         .par_iter()
         .map(|&mu| {
             recordings
                 .iter()
-                .map(|r| rotation_conditioned_error(r, mu))
-                .collect::<std::result::Result<Vec<f64>, _>>()
+                .zip(&keys)
+                .map(|(r, &key)| {
+                    let key = (key, mu.to_bits());
+                    if let Some(e) = friction_errors().get(&key) {
+                        return Ok(*e);
+                    }
+                    let e = rotation_conditioned_error(r, mu)?;
+                    let mut memo = friction_errors();
+                    if memo.len() >= MEMO_ENTRIES {
+                        memo.clear();
+                    }
+                    memo.insert(key, e);
+                    Ok(e)
+                })
+                .collect::<std::result::Result<Vec<f64>, touchtrack_track::TrackError>>()
         })
         .collect::<std::result::Result<Vec<_>, _>>()?)
+}
+
+/// Tracks remembered at most (a few datasets' train splits over the grid).
+const MEMO_ENTRIES: usize = 4096;
+
+/// The remembered errors by (recording, μ).
+fn friction_errors() -> std::sync::MutexGuard<'static, std::collections::HashMap<(u64, u64), f64>> {
+    static MEMO: std::sync::OnceLock<std::sync::Mutex<std::collections::HashMap<(u64, u64), f64>>> =
+        std::sync::OnceLock::new();
+    MEMO.get_or_init(Default::default)
+        .lock()
+        .unwrap_or_else(|e| e.into_inner())
+}
+
+/// A hash of everything a rotation-conditioned track reads from `r`: where it came from, its
+/// object, its poses, contact, classes and gel contact, its rate and noise.
+fn recording_key(r: &Recording) -> u64 {
+    use std::hash::{Hash, Hasher};
+    let mut h = std::collections::hash_map::DefaultHasher::new();
+    r.source.hash(&mut h);
+    r.sdf.hash(&mut h);
+    format!("{:?}", r.shape).hash(&mut h);
+    r.rate_hz.to_bits().hash(&mut h);
+    for p in r.object.iter().chain(&r.sensor).chain(&r.sensor_measured) {
+        for v in [p.x, p.y, p.theta] {
+            v.to_bits().hash(&mut h);
+        }
+    }
+    r.contact.hash(&mut h);
+    r.episode.hash(&mut h);
+    format!("{:?}", r.class).hash(&mut h);
+    if let Some(u) = &r.gel_u {
+        for v in u {
+            v.map(f64::to_bits).hash(&mut h);
+        }
+    }
+    r.sensor_noise.map(|n| n.map(f64::to_bits)).hash(&mut h);
+    h.finish()
 }
 
 /// Every contact episode of `chosen`, each on its own.
