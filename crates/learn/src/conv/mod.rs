@@ -390,6 +390,27 @@ impl CustomOp2 for ConvBackwardData {
     }
 }
 
+/// Adds one sample's `dW = dy · im2col(x)ᵀ` to `dw` (`cout × C·k·k`), tile by tile.
+fn add_weight_gradient_im2col(g: &Geometry, xn: &[f32], dy_n: &[f32], dw: &mut [f32], cout: usize) {
+    let (ho, wo) = g.out();
+    let (l, kk) = (ho * wo, g.c * g.k * g.k);
+    for rows in tiles(g, kk) {
+        let tl = rows.len() * wo;
+        with_cols(kk * tl, |col| {
+            im2col(g, xn, rows.clone(), col);
+            let dyt = View::new(&dy_n[rows.start * wo..], l);
+            sgemm((cout, kk, tl), dw, kk, true, dyt, View::new(col, tl).t());
+        });
+    }
+}
+
+/// Adds one sample's bias gradient (each output channel's sum of `dy`, `l` values a channel).
+fn add_bias_gradient(db: &mut [f32], dy_n: &[f32], l: usize) {
+    for (b, row) in db.iter_mut().zip(dy_n.chunks(l)) {
+        *b += row.iter().sum::<f32>();
+    }
+}
+
 /// Samples per partial weight gradient: small enough that a batch of 32 keeps 8 threads busy,
 /// large enough that the partials' reduction stays negligible.
 const SAMPLES_PER_PARTIAL: usize = 4;
@@ -422,41 +443,23 @@ impl CustomOp2 for ConvBackwardWeight {
             .map(|ns| {
                 let mut dw = vec![0f32; cout * kk];
                 let mut db = vec![0f32; cout];
+                let samples = ns.iter().map(|&n| {
+                    (
+                        &x[n * per_x..(n + 1) * per_x],
+                        &dy[n * cout * l..(n + 1) * cout * l],
+                    )
+                });
                 if implicit::applies(&g) {
                     let mut rows = vec![vec![0f32; cout * g.k * g.c]; g.k];
-                    for &n in ns {
-                        let dy_n = &dy[n * cout * l..(n + 1) * cout * l];
-                        let xn = &x[n * per_x..(n + 1) * per_x];
+                    for (xn, dy_n) in samples {
                         implicit::add_weight_gradient(&g, xn, dy_n, &mut rows);
-                        for (b, row) in db.iter_mut().zip(dy_n.chunks(l)) {
-                            *b += row.iter().sum::<f32>();
-                        }
+                        add_bias_gradient(&mut db, dy_n, l);
                     }
                     implicit::scatter_weight_gradient(&g, &rows, cout, &mut dw, kk);
-                    return (dw, db);
-                }
-                for &n in ns {
-                    let (dy_n, xn) = (
-                        &dy[n * cout * l..(n + 1) * cout * l],
-                        &x[n * per_x..(n + 1) * per_x],
-                    );
-                    for rows in tiles(&g, kk) {
-                        let tl = rows.len() * wo;
-                        with_cols(kk * tl, |col| {
-                            im2col(&g, xn, rows.clone(), col);
-                            let dyt = View::new(&dy_n[rows.start * wo..], l);
-                            sgemm(
-                                (cout, kk, tl),
-                                &mut dw,
-                                kk,
-                                true,
-                                dyt,
-                                View::new(col, tl).t(),
-                            );
-                        });
-                    }
-                    for (b, row) in db.iter_mut().zip(dy_n.chunks(l)) {
-                        *b += row.iter().sum::<f32>();
+                } else {
+                    for (xn, dy_n) in samples {
+                        add_weight_gradient_im2col(&g, xn, dy_n, &mut dw, cout);
+                        add_bias_gradient(&mut db, dy_n, l);
                     }
                 }
                 (dw, db)
