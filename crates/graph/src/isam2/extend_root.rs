@@ -23,9 +23,7 @@ use super::elimination::Top;
 use super::front::{add_boundary, add_symmetric_lower, EliminatedFront};
 use super::{Isam2, NewClique, NONE};
 use crate::UpdateReport;
-use faer::linalg::matmul::matmul;
-use faer::linalg::matmul::triangular::{matmul as triangular_matmul, BlockStructure};
-use faer::{Accum, Mat, MatMut, Par};
+use faer::Mat;
 use std::time::Instant;
 
 /// The root clique's front before factorisation, kept for the next update's fast path.
@@ -79,12 +77,15 @@ impl RootCache {
     }
 }
 
-/// The child clique split off the root: its frontals, separator, conditional and orphans.
+/// The child clique split off the root: its frontals, separator, conditional and orphans,
+/// and its separator block as assembled, before elimination (what the elimination took from
+/// it is the Schur complement the root folds in).
 struct SplitChild {
     frontals: Vec<usize>,
     separator: Vec<usize>,
     elim: EliminatedFront,
     orphans: Vec<usize>,
+    assembled: (Mat<f64>, Vec<f64>),
 }
 
 impl Isam2 {
@@ -158,9 +159,13 @@ impl Isam2 {
             return false;
         };
         let frontals: Vec<usize> = kept.iter().chain(&new_vars).copied().collect();
-        let Some((root_elim, h, b)) =
-            self.extended_root_front(&frontals, new_dim, &rows, child.as_ref(), admitted)
-        else {
+        let extended =
+            self.extended_root_front(&frontals, new_dim, &rows, child.as_ref(), admitted);
+        let child = child.map(|mut c| {
+            self.keep_spare_front(std::mem::replace(&mut c.assembled.0, Mat::new()));
+            c
+        });
+        let Some((root_elim, h, b)) = extended else {
             if let Some(c) = child {
                 self.keep_spare_front(c.elim.front);
             }
@@ -318,9 +323,22 @@ impl Isam2 {
         for &v in &pattern {
             self.scratch2[v] = NONE;
         }
+        let ns = dim - nf;
+        let mut assembled = self.unzeroed_front(ns);
+        for j in 0..ns {
+            assembled.col_as_slice_mut(j)[j..]
+                .copy_from_slice(&front.col_as_slice(nf + j)[nf + j..]);
+        }
+        let assembled_b = b[nf..].to_vec();
         let factoring = Instant::now();
         self.profile.assemble += (factoring - assembling).as_secs_f64();
-        let elim = self.partial_cholesky(front, b, nf, lead)?;
+        let elim = match self.partial_cholesky(front, b, nf, lead) {
+            Ok(e) => e,
+            Err(e) => {
+                self.keep_spare_front(assembled);
+                return Err(e);
+            }
+        };
         self.profile.factor += factoring.elapsed().as_secs_f64();
         self.profile.count_front(nf, dim, factors.len());
         Ok(Some(SplitChild {
@@ -328,6 +346,7 @@ impl Isam2 {
             separator,
             elim,
             orphans,
+            assembled: (assembled, assembled_b),
         }))
     }
 
@@ -385,11 +404,15 @@ impl Isam2 {
     }
 
     /// Subtracts the split child's Schur complement `L₂₁L₂₁ᵀ` (and `L₂₁d` from `b`) at its
-    /// separator's offsets (in `scratch2`): in place where the separator's rows are one
-    /// contiguous block of the root's (the usual case: a window's variables in time order).
+    /// separator's offsets (in `scratch2`). The child's elimination already took it from its
+    /// assembled separator block, so it is read off as the boundary minus that block — one
+    /// pass over the block instead of a second rank-`nf` product. In place where the
+    /// separator's rows are one contiguous block of the root's (the usual case: a window's
+    /// variables in time order).
     fn fold_child(&mut self, h: &mut Mat<f64>, b: &mut [f64], c: &SplitChild) {
-        let (l21, d) = (c.elim.l21(), c.elim.d());
-        let ns = l21.nrows();
+        let (nf, ns) = (c.elim.nf, c.elim.ns());
+        let (assembled, assembled_b) = (&c.assembled.0, &c.assembled.1);
+        let boundary_b = c.elim.boundary_b();
         let first = self.scratch2[c.separator[0]];
         let mut next = first;
         let contiguous = c.separator.iter().all(|&v| {
@@ -397,17 +420,26 @@ impl Isam2 {
             next += self.var(v).dim;
             at
         });
-        let d = faer::MatRef::from_column_major_slice(d, d.len(), 1);
+        let add_difference = |dst: &mut Mat<f64>, at: usize, db: &mut [f64]| {
+            for j in 0..ns {
+                let boundary = &c.elim.front.col_as_slice(nf + j)[nf + j..];
+                let before = &assembled.col_as_slice(j)[j..];
+                let col = &mut dst.col_as_slice_mut(at + j)[at + j..at + ns];
+                for ((d, a), p) in col.iter_mut().zip(boundary).zip(before) {
+                    *d += a - p;
+                }
+            }
+            for ((d, a), p) in db.iter_mut().zip(boundary_b).zip(assembled_b) {
+                *d += a - p;
+            }
+        };
         if contiguous {
-            let dst = h.as_mut().submatrix_mut(first, first, ns, ns);
-            let db = MatMut::from_column_major_slice_mut(&mut b[first..first + ns], ns, 1);
-            subtract_outer(dst, db, l21, d, Accum::Add);
+            add_difference(h, first, &mut b[first..first + ns]);
             return;
         }
-        let mut update = self.unzeroed_front(ns);
+        let mut update = self.zeroed_front(ns);
         let mut ub = vec![0.0; ns];
-        let db = MatMut::from_column_major_slice_mut(&mut ub, ns, 1);
-        subtract_outer(update.as_mut(), db, l21, d, Accum::Replace);
+        add_difference(&mut update, 0, &mut ub);
         let var_dim = |v: usize| self.var(v).dim;
         add_boundary(
             h,
@@ -541,27 +573,4 @@ fn keep_rows(h: &mut Mat<f64>, b: &mut Vec<f64>, rows: &[usize]) {
     }
     h.truncate(kept, kept);
     b.truncate(kept);
-}
-
-/// `h ← h − L₂₁L₂₁ᵀ` (lower triangle) and `b ← b − L₂₁d`, or with [`Accum::Replace`] the
-/// negated products alone.
-fn subtract_outer(
-    h: MatMut<'_, f64>,
-    b: MatMut<'_, f64>,
-    l21: faer::MatRef<'_, f64>,
-    d: faer::MatRef<'_, f64>,
-    accum: Accum,
-) {
-    triangular_matmul(
-        h,
-        BlockStructure::TriangularLower,
-        accum,
-        l21,
-        BlockStructure::Rectangular,
-        l21.transpose(),
-        BlockStructure::Rectangular,
-        -1.0,
-        Par::Seq,
-    );
-    matmul(b, accum, l21, d, -1.0, Par::Seq);
 }
