@@ -88,3 +88,33 @@ pub fn object_sdf(seq: &Recording) -> Result<Arc<dyn SignedDistance>, TrackError
     }
     Ok(grid)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use touchtrack_geometry::Shape;
+
+    #[test]
+    fn a_grid_is_read_once_and_again_when_its_file_changes() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("sdf.json");
+        let disc = |r: f64| SdfGrid::from_shape(&Shape::Disc { radius: r }, 0.002, 0.02).unwrap();
+        disc(0.05)
+            .write_json(&path, touchtrack_io::Overwrite::Refuse)
+            .unwrap();
+        let first = read_grid(&path).unwrap();
+        assert!(
+            Arc::ptr_eq(&first, &read_grid(&path).unwrap()),
+            "read twice"
+        );
+        // Another object in its place (another size, so another length): read again.
+        std::fs::remove_file(&path).unwrap();
+        disc(0.06)
+            .write_json(&path, touchtrack_io::Overwrite::Refuse)
+            .unwrap();
+        let second = read_grid(&path).unwrap();
+        assert!(!Arc::ptr_eq(&first, &second));
+        assert_eq!(*second, disc(0.06));
+        assert!(read_grid(&dir.path().join("missing.json")).is_err());
+    }
+}
