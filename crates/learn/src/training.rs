@@ -234,7 +234,7 @@ pub fn fit_transform(
     let val = examples(data, &val_idx, job.feats, &job.pairs, !job.class_free);
     if train.is_empty() || val.is_empty() {
         return Err(LearnError::Invalid(format!(
-            "not enough pairs (train {}, validation {}, {}): simulate more sequences",
+            "not enough pairs (train {}, validation {}, {}): simulate more or longer sequences (a pair needs a contact episode longer than the smallest k)",
             train.len(),
             val.len(),
             job.pairs.label()
