@@ -27,6 +27,12 @@ struct Geometry {
 }
 
 impl Geometry {
+    /// Per sample: output positions `L`, im2col rows `C·k·k`, input values `C·H·W`.
+    fn sizes(&self) -> (usize, usize, usize) {
+        let (ho, wo) = self.out();
+        (ho * wo, self.c * self.k * self.k, self.c * self.h * self.w)
+    }
+
     fn out(&self) -> (usize, usize) {
         (
             (self.h + 2 * self.pad - self.k) / self.stride + 1,
@@ -272,9 +278,8 @@ impl CustomOp3 for ConvForward {
         let bias = contiguous(s3, l3, "conv")?;
         let b = l1.dims()[0];
         let cout = l2.dims()[0];
-        let (ho, wo) = g.out();
-        let (l, kk) = (ho * wo, g.c * g.k * g.k);
-        let per_x = g.c * g.h * g.w;
+        let (l, kk, per_x) = g.sizes();
+        let wo = g.out().1;
         let mut y = vec![0f32; b * cout * l];
         if implicit::applies(&g) {
             let kernel = implicit::kernel_rows(w, cout, g.c, g.k, false);
@@ -361,9 +366,8 @@ impl CustomOp2 for ConvBackwardData {
         let w = contiguous(s2, l2, "conv backward")?;
         let b = l1.dims()[0];
         let cout = l2.dims()[0];
-        let (ho, wo) = g.out();
-        let (l, kk) = (ho * wo, g.c * g.k * g.k);
-        let per_x = g.c * g.h * g.w;
+        let (l, kk, per_x) = g.sizes();
+        let wo = g.out().1;
         let mut dx = vec![0f32; b * per_x];
         if implicit::applies(&g) {
             // The same convolution of dy with the kernel flipped, channels swapped.
@@ -392,8 +396,8 @@ impl CustomOp2 for ConvBackwardData {
 
 /// Adds one sample's `dW = dy · im2col(x)ᵀ` to `dw` (`cout × C·k·k`), tile by tile.
 fn add_weight_gradient_im2col(g: &Geometry, xn: &[f32], dy_n: &[f32], dw: &mut [f32], cout: usize) {
-    let (ho, wo) = g.out();
-    let (l, kk) = (ho * wo, g.c * g.k * g.k);
+    let (l, kk, _) = g.sizes();
+    let wo = g.out().1;
     for rows in tiles(g, kk) {
         let tl = rows.len() * wo;
         with_cols(kk * tl, |col| {
@@ -431,9 +435,7 @@ impl CustomOp2 for ConvBackwardWeight {
         let dy = contiguous(s2, l2, "conv backward")?;
         let b = l1.dims()[0];
         let cout = l2.dims()[1];
-        let (ho, wo) = g.out();
-        let (l, kk) = (ho * wo, g.c * g.k * g.k);
-        let per_x = g.c * g.h * g.w;
+        let (l, kk, per_x) = g.sizes();
         // One partial sum per fixed chunk of samples, then a fixed-order reduction: the sums'
         // order depends on the batch alone, so the trained bytes do not depend on the thread
         // count.
