@@ -97,15 +97,18 @@ fn solver_ordered(extend_root: bool, ordering: TopOrdering) -> Isam2 {
     })
 }
 
-fn check_window(window: (u64, u64), global: bool, steps: u64) {
+/// Checks the fast path on `steps` steps of `window`; returns the updates that reused the
+/// root's band.
+fn check_window(window: (u64, u64), global: bool, steps: u64) -> usize {
     let (mut fast, mut general) = (solver(true), solver(false));
-    let mut extended = 0;
+    let (mut extended, mut banded) = (0, 0);
     let mut all: Vec<Arc<dyn Factor>> = Vec::new();
     for t in 0..steps {
         let (g, v) = step(t, window, global, 7);
         all.extend(g.factors().iter().cloned());
         let r = fast.update(&g, &v, &[]).unwrap();
         extended += usize::from(r.profile.extended_root);
+        banded += usize::from(r.profile.band_reused);
         general.update(&g, &v, &[]).unwrap();
         assert!(
             !general
@@ -137,11 +140,26 @@ fn check_window(window: (u64, u64), global: bool, steps: u64) {
         let e = (c - &mg[k]).abs().max();
         assert!(e < 1e-9 * mg[k].abs().max(), "{k}: marginal differs by {e}");
     }
+    banded
 }
 
 #[test]
 fn a_contiguous_window_extends_the_root() {
     check_window((2, 24), false, 120);
+}
+
+/// The tracker's window (10, 40): steps t−2 … t−9 are not observed by step t, so the root's
+/// factor leads with a band of them and most updates factor only the rest — and still solve
+/// the same system as the general path and batch.
+#[test]
+fn the_tactile_window_reuses_the_root_band() {
+    let steps = 160;
+    let banded = check_window((10, 40), false, steps);
+    assert!(
+        banded as u64 >= (steps - 40) / 2,
+        "the band reused on {banded} of {steps} steps"
+    );
+    assert!(check_window((10, 40), true, steps) > 0);
 }
 
 /// While a window fills (each step's factors reach back to the first step), the last group

@@ -66,7 +66,8 @@ impl Isam2 {
         // 8. The new cliques replace the top; the orphans hang below them again.
         let ids = self.install_cliques(&top, &mut new_cliques);
         if let (Some((h, b)), Some(&root)) = (root_front, ids.last()) {
-            self.root_cache = Some(RootCache::new(root, h, b));
+            let order = self.clique(root).frontals.clone();
+            self.root_cache = Some(RootCache::new(root, order, h, b));
         }
         // 9. Back-substitution.
         report.solved_cliques = self.backsubstitute_top(&ids, &new_cliques);

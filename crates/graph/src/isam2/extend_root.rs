@@ -21,6 +21,7 @@
 
 use super::elimination::Top;
 use super::front::{add_boundary, add_symmetric_lower, EliminatedFront};
+use super::root_band::{Band, FactoredRoot};
 use super::{Isam2, NewClique, NONE};
 use crate::UpdateReport;
 use faer::Mat;
@@ -30,7 +31,10 @@ use std::time::Instant;
 pub(super) struct RootCache {
     /// The root clique it belongs to.
     pub(super) clique: usize,
-    /// Lower triangle of the front over the clique's frontals, in their order.
+    /// The front's variables in its order: the root's frontals, in the root's order unless
+    /// a band leads the root's factor.
+    order: Vec<usize>,
+    /// Lower triangle of the front over `order`.
     h: Mat<f64>,
     /// Its right-hand side.
     b: Vec<f64>,
@@ -38,6 +42,8 @@ pub(super) struct RootCache {
     /// (when the oldest variables are still touched) only so far before the general path
     /// orders it afresh.
     base_dim: usize,
+    /// The root factor's leading band, while it holds ([`super::root_band`]).
+    band: Option<Band>,
 }
 
 /// A front's lower triangle and right-hand side before factorisation.
@@ -55,14 +61,17 @@ const SPLIT_MIN_DIM: usize = 24;
 pub(super) const ROOT_CACHE_MIN_DIM: usize = 48;
 
 impl RootCache {
-    /// The cache of a root front the general path just assembled.
-    pub(super) fn new(clique: usize, h: Mat<f64>, b: Vec<f64>) -> Self {
+    /// The cache of a root front the general path just assembled over `order`, the root's
+    /// frontals.
+    pub(super) fn new(clique: usize, order: Vec<usize>, h: Mat<f64>, b: Vec<f64>) -> Self {
         let base_dim = h.nrows();
         Self {
             clique,
+            order,
             h,
             b,
             base_dim,
+            band: None,
         }
     }
 
@@ -121,7 +130,10 @@ impl Isam2 {
             return false;
         };
         self.ensure_scratch();
-        let old = self.clique(root).frontals.clone();
+        let old = self.root_cache.as_ref().expect("checked").order.clone();
+        if old.len() != self.clique(root).frontals.len() {
+            return false;
+        }
         let new_vars = self.new_variables(affected);
         let (lead, kept) = self.split_of_root(&old, admitted);
         let dim_of = |s: &Self, vs: &[usize]| vs.iter().map(|&v| s.var(v).dim).sum::<usize>();
@@ -159,19 +171,48 @@ impl Isam2 {
             return false;
         };
         let frontals: Vec<usize> = kept.iter().chain(&new_vars).copied().collect();
-        let extended =
-            self.extended_root_front(&frontals, new_dim, &rows, child.as_ref(), admitted);
+        let band = match self.root_cache.as_mut().expect("checked").band.take() {
+            Some(band) if child.is_none() && self.band_holds(root, &band, admitted) => Some(band),
+            Some(stale) => {
+                self.keep_spare_front(stale.into_front());
+                None
+            }
+            None => None,
+        };
+        let (h, b) = self.extended_root_front(&frontals, new_dim, &rows, child.as_ref(), admitted);
+        let factored = match band {
+            Some(band) => {
+                let rest: Vec<usize> = frontals
+                    .iter()
+                    .copied()
+                    .filter(|v| !band.vars.contains(v))
+                    .collect();
+                let new_dim = dim_of(self, &new_vars);
+                self.timed_factor(admitted.len(), true, |s| {
+                    s.banded_root_factor(root, band, &rest, new_dim, admitted)
+                })
+            }
+            None => {
+                let band = self.choose_band(&frontals, admitted);
+                self.timed_factor(admitted.len(), false, |s| {
+                    s.factor_root(&h, &b, &frontals, band)
+                })
+            }
+        };
         let child = child.map(|mut c| {
             self.keep_spare_front(std::mem::replace(&mut c.assembled.0, Mat::new()));
             c
         });
-        let Some((root_elim, h, b)) = extended else {
+        let Some(factored) = factored else {
+            // The cache was consumed: the general path assembles the root afresh.
+            self.keep_spare_front(h);
+            self.root_cache = None;
             if let Some(c) = child {
                 self.keep_spare_front(c.elim.front);
             }
             return false;
         };
-        self.install_extended_root(root, frontals, root_elim, child, (h, b), report);
+        self.install_extended_root(root, frontals, factored, child, (h, b), report);
         self.profile.extended_root = true;
         true
     }
@@ -350,10 +391,9 @@ impl Isam2 {
         }))
     }
 
-    /// The new root's front: the cached one's `rows` (the kept frontals'), the split child's
-    /// Schur complement folded in, the new variables appended and the admitted factors
-    /// added; then factored. Returns the factored root and the unfactored front (the next
-    /// cache), or `None` when it is not positive definite.
+    /// The new root's front, unfactored (the next cache): the cached one's `rows` (the kept
+    /// frontals'), the split child's Schur complement folded in, the new variables appended
+    /// and the admitted factors added.
     fn extended_root_front(
         &mut self,
         frontals: &[usize],
@@ -361,7 +401,7 @@ impl Isam2 {
         rows: &[usize],
         child: Option<&SplitChild>,
         admitted: &[usize],
-    ) -> Option<(EliminatedFront, Mat<f64>, Vec<f64>)> {
+    ) -> (Mat<f64>, Vec<f64>) {
         let assembling = Instant::now();
         // The cached front becomes the new one in place: its kept rows move up, the new
         // variables' rows are zeroed (no copy of the whole window per step).
@@ -387,20 +427,55 @@ impl Isam2 {
         for &v in frontals {
             self.scratch2[v] = NONE;
         }
-        let front = self.spare_copy(&h);
-        let factoring = Instant::now();
         let p = &mut self.profile;
-        p.assemble += ((folding - assembling) + (factoring - adding)).as_secs_f64();
+        p.assemble += ((folding - assembling) + adding.elapsed()).as_secs_f64();
         p.extend_add += (adding - folding).as_secs_f64();
-        if let Ok(e) = self.partial_cholesky(front, b.clone(), dim, frontals) {
-            self.profile.factor += factoring.elapsed().as_secs_f64();
-            self.profile.count_front(dim, dim, admitted.len());
-            return Some((e, h, b));
+        (h, b)
+    }
+
+    /// The root's factor on a step whose band (if any) no longer holds: with `band` first
+    /// when it is not empty (the next steps' band), else in the front's order. `None` when
+    /// it is not positive definite.
+    fn factor_root(
+        &mut self,
+        h: &Mat<f64>,
+        b: &[f64],
+        frontals: &[usize],
+        band: Vec<usize>,
+    ) -> Option<FactoredRoot> {
+        if !band.is_empty() {
+            return self.factor_with_band(h, b, frontals, band);
         }
-        // The cache was consumed: the general path assembles the root afresh.
-        self.keep_spare_front(h);
-        self.root_cache = None;
-        None
+        let front = self.spare_copy(h);
+        let elim = self
+            .partial_cholesky(front, b.to_vec(), h.nrows(), frontals)
+            .ok()?;
+        Some(FactoredRoot {
+            elim,
+            frontals: frontals.to_vec(),
+            band: None,
+        })
+    }
+
+    /// Runs a root factorisation `f`, its time and flops in the profile: those of the
+    /// front it factored, the band's block column excepted when `reused`.
+    fn timed_factor(
+        &mut self,
+        admitted: usize,
+        reused: bool,
+        f: impl FnOnce(&mut Self) -> Option<FactoredRoot>,
+    ) -> Option<FactoredRoot> {
+        let factoring = Instant::now();
+        let factored = f(self)?;
+        self.profile.factor += factoring.elapsed().as_secs_f64();
+        let n = factored.elim.front.nrows();
+        let reused = match (reused, &factored.band) {
+            (true, Some(band)) => band.dim,
+            _ => 0,
+        };
+        self.profile.band_reused = reused > 0;
+        self.profile.count_front(n - reused, n - reused, admitted);
+        Some(factored)
     }
 
     /// Subtracts the split child's Schur complement `L₂₁L₂₁ᵀ` (and `L₂₁d` from `b`) at its
@@ -458,8 +533,8 @@ impl Isam2 {
     fn install_extended_root(
         &mut self,
         root: usize,
-        frontals: Vec<usize>,
-        root_elim: EliminatedFront,
+        order: Vec<usize>,
+        factored: FactoredRoot,
         child: Option<SplitChild>,
         (h, b): (Mat<f64>, Vec<f64>),
         report: &mut UpdateReport,
@@ -480,6 +555,11 @@ impl Isam2 {
                 numeric: Some(c.elim),
             });
         }
+        let FactoredRoot {
+            elim: root_elim,
+            frontals,
+            band,
+        } = factored;
         report.reeliminated_variables += frontals.len();
         new_cliques.push(NewClique {
             frontals,
@@ -505,6 +585,8 @@ impl Isam2 {
         let cache = self.root_cache.as_mut().expect("checked");
         cache.h = h;
         cache.b = b;
+        cache.order = order;
+        cache.band = band;
         cache.clique = new_root;
         report.solved_cliques = self.backsubstitute_top(&ids, &new_cliques);
         self.profile.solve = solving.elapsed().as_secs_f64();

@@ -187,7 +187,7 @@ impl Isam2 {
 /// faer's blocking for the fronts' Cholesky: recursion below 32 columns in blocks of 64, where its
 /// default (64, 128) is tuned for larger matrices. Measured alone on one thread: a 126-dimension
 /// front 54 → 39 µs, a 252-dimension one 200 → 192 µs (median of 400).
-fn llt_params() -> faer::Spec<LltParams, f64> {
+pub(super) fn llt_params() -> faer::Spec<LltParams, f64> {
     let mut params: LltParams = faer::Auto::<f64>::auto();
     params.recursion_threshold = 32;
     params.block_size = 64;

@@ -39,6 +39,7 @@ mod leaves;
 mod marginal;
 mod ordering;
 pub mod params;
+mod root_band;
 mod solve;
 mod undo;
 

@@ -109,6 +109,9 @@ pub struct UpdateProfile {
     /// The update took the root-extension fast path (no symbolic phase, no re-assembly of the
     /// root's factors).
     pub extended_root: bool,
+    /// The fast path reused the root factor's leading band (its block column kept from the
+    /// last update, only the rest factored).
+    pub band_reused: bool,
 }
 
 impl UpdateProfile {

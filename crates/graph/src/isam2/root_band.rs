@@ -1,0 +1,307 @@
+//! The root's leading band: a contact step's dense work cut to the variables it touches.
+//!
+//! On a tactile window a step's new factors reach back `k_min..k_max` steps and to the step
+//! before, so the root holds a run of recent variables that no new factor touches for a few
+//! steps (on the tracker's window, steps t−2 … t−9). Ordered first in the root's front, their
+//! block column of the Cholesky factor (`L_BB`, `L_TB`) depends only on entries that no new
+//! factor changes, and so does the Schur complement `S = A_TT − L_TB L_TBᵀ` they leave on the
+//! rest `T` — up to the new factors, which add to it. The band is chosen where the fast path
+//! factors the whole root anyway (a split step, or when the last band was touched): the
+//! younger half of the untouched variables born after the median touched one, those that
+//! stay untouched longest as the window moves on. Until then each step adds its factors to
+//! `S`, copies `L_BB`, `L_TB` and `d_B` from the last factor, and factors `S` alone: on the
+//! tracker's window a 228-dimension front instead of 252 (0.73 of the flops). The factor is
+//! the root's Cholesky factor in the order band first, then the rest; the cache's full front
+//! stays in its own order for the next choice. Hand-written: a supernodal refactorisation
+//! that keeps a clique's leading block columns is not something faer (or GTSAM) offers.
+
+use super::front::{add_symmetric_lower, EliminatedFront};
+use super::{Isam2, NONE};
+use crate::GraphError;
+use faer::dyn_stack::MemStack;
+use faer::linalg::cholesky::llt::factor::{cholesky_in_place, LltError};
+use faer::linalg::triangular_solve::solve_lower_triangular_in_place;
+use faer::{Mat, MatMut};
+
+/// Fewest dimensions worth a band (two steps of two SE(2) poses).
+const BAND_MIN_DIM: usize = 12;
+
+/// The root's leading band and the Schur complement it leaves on the rest of the root.
+pub(super) struct Band {
+    /// The band's variables, the root's first frontals, in the cache's order.
+    pub(super) vars: Vec<usize>,
+    /// Their dimension.
+    pub(super) dim: usize,
+    /// Lower triangle of `A_TT − L_TB L_TBᵀ` plus every factor added since, over the rest of
+    /// the root in the cache's order, unfactored.
+    schur: Mat<f64>,
+    /// Its right-hand side, `b_T − L_TB d_B` plus the factors added since.
+    schur_b: Vec<f64>,
+}
+
+impl Band {
+    /// Its memory, for the spare fronts.
+    pub(super) fn into_front(self) -> Mat<f64> {
+        self.schur
+    }
+}
+
+/// A root front factored on the fast path: the factor, its frontals in the factor's order,
+/// and the band to keep (if any).
+pub(super) struct FactoredRoot {
+    pub(super) elim: EliminatedFront,
+    pub(super) frontals: Vec<usize>,
+    pub(super) band: Option<Band>,
+}
+
+impl Isam2 {
+    /// The band for a root front whose variables are `frontals` (the cache's order), after
+    /// factors `admitted` were added: the younger half, by birth, of the variables no admitted
+    /// factor touches that were born after the median touched one; in `frontals`' order.
+    /// Empty when it would be smaller than [`BAND_MIN_DIM`].
+    pub(super) fn choose_band(&mut self, frontals: &[usize], admitted: &[usize]) -> Vec<usize> {
+        let mut births: Vec<u64> = Vec::new();
+        for &f in admitted {
+            for &v in &self.factors[f].as_ref().expect("live").vars {
+                if self.scratch2[v] == NONE {
+                    self.scratch2[v] = 0;
+                    births.push(self.var(v).birth);
+                }
+            }
+        }
+        let median = super::ordering::median_birth(&mut births);
+        let mut candidates: Vec<usize> = match median {
+            Some(m) => frontals
+                .iter()
+                .copied()
+                .filter(|&v| self.scratch2[v] == NONE && self.var(v).birth > m)
+                .collect(),
+            None => Vec::new(),
+        };
+        for &f in admitted {
+            for &v in &self.factors[f].as_ref().expect("live").vars {
+                self.scratch2[v] = NONE;
+            }
+        }
+        // Youngest first: they stay untouched longest as the window moves on.
+        candidates.sort_unstable_by_key(|&v| std::cmp::Reverse((self.var(v).birth, v)));
+        let total: usize = candidates.iter().map(|&v| self.var(v).dim).sum();
+        let mut taken = 0;
+        let mut band = Vec::new();
+        for v in candidates {
+            if 2 * taken >= total {
+                break;
+            }
+            taken += self.var(v).dim;
+            band.push(v);
+        }
+        if taken < BAND_MIN_DIM {
+            return Vec::new();
+        }
+        for &v in &band {
+            self.scratch2[v] = 0;
+        }
+        let ordered: Vec<usize> = frontals
+            .iter()
+            .copied()
+            .filter(|&v| self.scratch2[v] == 0)
+            .collect();
+        for &v in &band {
+            self.scratch2[v] = NONE;
+        }
+        ordered
+    }
+
+    /// Factors the root front `(h, b)` over `frontals` (its order) with the band `band`
+    /// first: a permuted copy, partially eliminated over the band, its Schur complement kept,
+    /// then factored. `None` when it is not positive definite.
+    pub(super) fn factor_with_band(
+        &mut self,
+        h: &Mat<f64>,
+        b: &[f64],
+        frontals: &[usize],
+        band: Vec<usize>,
+    ) -> Option<FactoredRoot> {
+        for &v in &band {
+            self.scratch2[v] = 0;
+        }
+        let rest = frontals.iter().copied().filter(|&v| self.scratch2[v] != 0);
+        let order: Vec<usize> = band.iter().copied().chain(rest).collect();
+        for &v in &band {
+            self.scratch2[v] = NONE;
+        }
+        // Row of the cached front for each row of the permuted one.
+        let mut offset = 0;
+        for &v in frontals {
+            self.scratch[v] = offset;
+            offset += self.var(v).dim;
+        }
+        let src: Vec<usize> = order
+            .iter()
+            .flat_map(|&v| self.scratch[v]..self.scratch[v] + self.var(v).dim)
+            .collect();
+        for &v in frontals {
+            self.scratch[v] = NONE;
+        }
+        let n = src.len();
+        let nb: usize = band.iter().map(|&v| self.var(v).dim).sum();
+        let mut front = self.unzeroed_front(n);
+        for (j, &c) in src.iter().enumerate() {
+            let col = front.col_as_slice_mut(j);
+            for (i, &r) in src.iter().enumerate().skip(j) {
+                col[i] = if r >= c { h[(r, c)] } else { h[(c, r)] };
+            }
+        }
+        let pb: Vec<f64> = src.iter().map(|&r| b[r]).collect();
+        let mut elim = self.partial_cholesky(front, pb, nb, &order).ok()?;
+        let nt = n - nb;
+        let mut schur = self.unzeroed_front(nt);
+        for j in 0..nt {
+            schur.col_as_slice_mut(j)[j..]
+                .copy_from_slice(&elim.front.col_as_slice(nb + j)[nb + j..]);
+        }
+        let schur_b = elim.b[nb..].to_vec();
+        if self
+            .factor_trailing(&mut elim.front, &mut elim.b, nb, &order)
+            .is_err()
+        {
+            self.keep_spare_front(schur);
+            self.keep_spare_front(elim.front);
+            return None;
+        }
+        elim.nf = n;
+        Some(FactoredRoot {
+            elim,
+            frontals: order,
+            band: Some(Band {
+                vars: band,
+                dim: nb,
+                schur,
+                schur_b,
+            }),
+        })
+    }
+
+    /// Whether the cached band still holds for the root `root` after `admitted`: the root's
+    /// factor leads with it and no admitted factor touches it.
+    pub(super) fn band_holds(&self, root: usize, band: &Band, admitted: &[usize]) -> bool {
+        let frontals = &self.clique(root).frontals;
+        frontals.len() >= band.vars.len()
+            && frontals[..band.vars.len()] == band.vars[..]
+            && admitted
+                .iter()
+                .all(|&f| self.fac(f).vars.iter().all(|v| !band.vars.contains(v)))
+    }
+
+    /// The root's factor on a step the band holds: the rest's Schur complement `band.schur`
+    /// grown by the new variables' `new_dim` dimensions and given the admitted factors (at
+    /// the rest's offsets, `rest` in the cache's order), the band's block column and `d_B`
+    /// copied from the root's last factor, then the rest factored. `None` (the band
+    /// consumed) when it is not positive definite.
+    pub(super) fn banded_root_factor(
+        &mut self,
+        root: usize,
+        mut band: Band,
+        rest: &[usize],
+        new_dim: usize,
+        admitted: &[usize],
+    ) -> Option<FactoredRoot> {
+        let nb = band.dim;
+        let nt_old = band.schur.nrows();
+        // The band's Schur complement is of the rest of the root's last factor.
+        if self.clique(root).elim.front.nrows() != nb + nt_old {
+            self.keep_spare_front(band.into_front());
+            return None;
+        }
+        let nt = nt_old + new_dim;
+        let n = nb + nt;
+        band.schur.resize_with(nt, nt, |_, _| 0.0);
+        band.schur_b.resize(nt, 0.0);
+        let mut offset = 0;
+        for &v in rest {
+            self.scratch2[v] = offset;
+            offset += self.var(v).dim;
+        }
+        let var_dim = |v: usize| self.var(v).dim;
+        for &f in admitted {
+            let fs = self.fac(f);
+            add_symmetric_lower(
+                &mut band.schur,
+                &mut band.schur_b,
+                &fs.vars,
+                &fs.hess,
+                &fs.b,
+                &self.scratch2,
+                var_dim,
+            );
+        }
+        for &v in rest {
+            self.scratch2[v] = NONE;
+        }
+        let mut front = self.unzeroed_front(n);
+        let mut b = vec![0.0; n];
+        {
+            let last = &self.clique(root).elim;
+            for j in 0..nb {
+                let col = front.col_as_slice_mut(j);
+                col[j..nb + nt_old].copy_from_slice(&last.front.col_as_slice(j)[j..]);
+                col[nb + nt_old..].fill(0.0);
+            }
+            b[..nb].copy_from_slice(&last.b[..nb]);
+        }
+        for j in 0..nt {
+            front.col_as_slice_mut(nb + j)[nb + j..]
+                .copy_from_slice(&band.schur.col_as_slice(j)[j..]);
+        }
+        b[nb..].copy_from_slice(&band.schur_b);
+        let frontals: Vec<usize> = band.vars.iter().chain(rest).copied().collect();
+        if self
+            .factor_trailing(&mut front, &mut b, nb, &frontals)
+            .is_err()
+        {
+            self.keep_spare_front(front);
+            self.keep_spare_front(band.into_front());
+            return None;
+        }
+        Some(FactoredRoot {
+            elim: EliminatedFront { nf: n, front, b },
+            frontals,
+            band: Some(band),
+        })
+    }
+
+    /// Factors the trailing block `from..` of a front whose leading columns are factored and
+    /// whose trailing block holds their Schur complement, and solves its part of `d`.
+    fn factor_trailing(
+        &mut self,
+        front: &mut Mat<f64>,
+        b: &mut [f64],
+        from: usize,
+        frontals: &[usize],
+    ) -> Result<(), GraphError> {
+        let n = front.nrows();
+        self.reserve_mem(n - from);
+        let mut trailing = front.as_mut().submatrix_mut(from, from, n - from, n - from);
+        if let Err(LltError::NonPositivePivot { .. }) = cholesky_in_place(
+            trailing.as_mut(),
+            Default::default(),
+            faer::Par::Seq,
+            MemStack::new(&mut self.mem),
+            super::front::llt_params(),
+        ) {
+            let key = self.var(frontals[0]).key;
+            return Err(GraphError::IndeterminateSystem { key });
+        }
+        solve_lower_triangular_in_place(
+            trailing.as_ref(),
+            MatMut::from_column_major_slice_mut(&mut b[from..], n - from, 1),
+            faer::Par::Seq,
+        );
+        if b.iter().any(|v| !v.is_finite()) {
+            return Err(GraphError::NonFinite {
+                what: format!("elimination of variable {}", self.var(frontals[0]).key),
+            });
+        }
+        Ok(())
+    }
+}
