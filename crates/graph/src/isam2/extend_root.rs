@@ -16,6 +16,8 @@
 //! up to rounding, and with a wildfire threshold within that threshold's reach (the two trees
 //! stop descending in different cliques). Anything else takes the general path, which keeps
 //! the cache current ([`Isam2Params::extend_root`] turns this path off, for comparisons).
+//! Where the root's factor leads with a band of variables no new factor touches, only the
+//! rest is factored ([`super::root_band`]).
 //!
 //! [`Isam2Params::extend_root`]: super::Isam2Params::extend_root
 

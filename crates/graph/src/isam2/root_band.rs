@@ -146,16 +146,14 @@ impl Isam2 {
         let n = src.len();
         let nb: usize = band.iter().map(|&v| self.var(v).dim).sum();
         let mut front = self.unzeroed_front(n);
-        for (j, &c) in src.iter().enumerate() {
-            let col = front.col_as_slice_mut(j);
-            for (i, &r) in src.iter().enumerate().skip(j) {
-                col[i] = if r >= c { h[(r, c)] } else { h[(c, r)] };
-            }
-        }
+        permuted_lower(h, &src, &mut front);
         let pb: Vec<f64> = src.iter().map(|&r| b[r]).collect();
         let mut elim = self.partial_cholesky(front, pb, nb, &order).ok()?;
         let nt = n - nb;
         let mut schur = self.unzeroed_front(nt);
+        // It grows by each update's new variables until the next choice: room for that now,
+        // not a reallocation per update.
+        schur.reserve(nt + nt / 4 + 12, nt + nt / 4 + 12);
         for j in 0..nt {
             schur.col_as_slice_mut(j)[j..]
                 .copy_from_slice(&elim.front.col_as_slice(nb + j)[nb + j..]);
@@ -303,5 +301,69 @@ impl Isam2 {
             });
         }
         Ok(())
+    }
+}
+
+/// Writes the lower triangle of `P h Pᵀ` into `dst`, where row `i` of the result is row
+/// `src[i]` of the symmetric `h` (its lower triangle read). The rows come in runs of
+/// consecutive source rows (variables keep their dimensions together, a band is one run), so
+/// each column is a few slice copies, plus a strided read where a run lies above the source
+/// column's diagonal.
+fn permuted_lower(h: &Mat<f64>, src: &[usize], dst: &mut Mat<f64>) {
+    // Runs (first destination row, first source row, length).
+    let mut runs: Vec<(usize, usize, usize)> = Vec::new();
+    for (i, &r) in src.iter().enumerate() {
+        match runs.last_mut() {
+            Some((d0, s0, len)) if *d0 + *len == i && *s0 + *len == r => *len += 1,
+            _ => runs.push((i, r, 1)),
+        }
+    }
+    for (j, &c) in src.iter().enumerate() {
+        let col = dst.col_as_slice_mut(j);
+        for &(d0, s0, len) in &runs {
+            if d0 + len <= j {
+                continue;
+            }
+            // Destination rows max(d0, j) .. d0 + len, source rows from s0 on.
+            let first = d0.max(j);
+            let (lo, hi) = (s0 + first - d0, s0 + len);
+            // Source rows at or below the diagonal `c` are read down column `c`; those above
+            // it along row `c` (the symmetric entry).
+            let split = c.clamp(lo, hi);
+            for (k, r) in (lo..split).enumerate() {
+                col[first + k] = h[(c, r)];
+            }
+            let below = first + (split - lo);
+            col[below..d0 + len].copy_from_slice(&h.col_as_slice(c)[split..hi]);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_permuted_front_is_the_symmetric_gather() {
+        let n = 23;
+        let h = Mat::<f64>::from_fn(n, n, |i, j| {
+            let (a, b) = (i.max(j), i.min(j));
+            (a * 31 + b * 7) as f64 * 0.01
+        });
+        // A band from the middle first, single rows and runs, the rest in order.
+        let src: Vec<usize> = (9..15)
+            .chain([3, 20])
+            .chain(0..3)
+            .chain(4..9)
+            .chain(15..20)
+            .chain(21..23)
+            .collect();
+        let mut dst = Mat::<f64>::zeros(n, n);
+        permuted_lower(&h, &src, &mut dst);
+        for j in 0..n {
+            for i in j..n {
+                assert_eq!(dst[(i, j)], h[(src[i], src[j])], "({i}, {j})");
+            }
+        }
     }
 }
