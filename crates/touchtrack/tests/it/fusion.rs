@@ -2,7 +2,7 @@
 //! losses on pushing logs, the pushing benchmark, and `eval`'s sliding gel contact (μ fitted
 //! on the train split) and tactile consistency check.
 
-mod common;
+use crate::common;
 
 use common::{fails, ok, s, temp_dir};
 

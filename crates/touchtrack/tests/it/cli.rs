@@ -1,6 +1,6 @@
 //! End-to-end tests of the `touchtrack` binary on small files it is given or makes.
 
-mod common;
+use crate::common;
 
 use common::{bin, copy_tree, read_tree};
 

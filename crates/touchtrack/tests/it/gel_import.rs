@@ -2,7 +2,7 @@
 //! as `CompressedImage` PNG, the sensor, the truth and the contact flag as messages) comes back
 //! through `import-gel` as a dataset with the same frames, poses and images, that `eval` reads.
 
-mod common;
+use crate::common;
 
 use common::{fails, ok, s, temp_dir};
 use std::path::Path;

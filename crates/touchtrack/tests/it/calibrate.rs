@@ -3,7 +3,7 @@
 //! origin) gives those offsets back from its contacts, and tracking with them is as good as
 //! with a calibrated rig.
 
-mod common;
+use crate::common;
 
 use common::{bin, temp_dir};
 

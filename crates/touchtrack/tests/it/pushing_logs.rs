@@ -2,7 +2,7 @@
 //! refused with the file and stream named (the library's round trip and contact detector are
 //! tested in `crates/track/tests/pushing_logs.rs`).
 
-mod common;
+use crate::common;
 
 use common::{fails, ok, s, temp_dir};
 use std::path::Path;

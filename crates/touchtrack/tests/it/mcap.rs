@@ -4,7 +4,7 @@
 //! receive time; a rig's bag (a vendor message for the tip, a static tf chain, F/T) tracks as
 //! its JSON.
 
-mod common;
+use crate::common;
 
 use common::{bin, temp_dir};
 use touchtrack_geometry::{ObjectOutline, OutlineBase, Polygon, Pose2, Vector2};

@@ -3,7 +3,7 @@
 //! Each test reproduces one reported defect and checks the clear error or the documented safe
 //! behaviour, and that no file outside `--out` changed.
 
-mod common;
+use crate::common;
 
 use common::{bin, copy_tree, fails, ok, read_tree, s, temp_dir};
 use std::path::{Path, PathBuf};

@@ -1,7 +1,7 @@
 //! Worlds: `ideal` is the simulator as it was before worlds existed, byte for byte; other
 //! worlds record what they sampled, and the estimator never reads it.
 
-mod common;
+use crate::common;
 
 use common::{ok, s, temp_dir};
 use std::path::Path;

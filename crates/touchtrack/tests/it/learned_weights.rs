@@ -2,7 +2,7 @@
 //! splits and on push logs, written as `tracker.json`, taken by `eval` and `track-log` with
 //! `--params`, refused on the recordings it was fitted on, and reproducible.
 
-mod common;
+use crate::common;
 
 use common::{fails, ok, s, temp_dir};
 

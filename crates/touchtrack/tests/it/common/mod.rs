@@ -1,7 +1,5 @@
 //! Setup shared by the CLI integration tests: the binary, temporary folders, tree copies.
 
-#![allow(dead_code)]
-
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::Command;

@@ -1,7 +1,7 @@
 //! Datasets end to end: the paper's layout alone trains and evaluates, splits keep reports off
 //! the data a model has seen, and a model trained at 64×64 tracks 240×320 recordings.
 
-mod common;
+use crate::common;
 
 use common::{copy_tree, fails, ok, s, temp_dir};
 use std::path::Path;
