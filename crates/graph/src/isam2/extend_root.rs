@@ -176,7 +176,7 @@ impl Isam2 {
         let band = match self.root_cache.as_mut().expect("checked").band.take() {
             Some(band) if child.is_none() && self.band_holds(root, &band, admitted) => Some(band),
             Some(stale) => {
-                self.keep_spare_front(stale.into_front());
+                self.band_spare = Some(stale.into_front());
                 None
             }
             None => None,

@@ -146,6 +146,9 @@ pub struct Isam2 {
     profile: UpdateProfile,
     /// The root clique's unfactored front, for the next update's fast path.
     root_cache: Option<extend_root::RootCache>,
+    /// The last band's Schur complement: its memory, sized for a band's growth, for the next
+    /// band (a new one would be fresh pages on the split step that chooses it).
+    band_spare: Option<faer::Mat<f64>>,
 }
 
 /// Seconds since `clock`, which moves to now.
@@ -202,6 +205,7 @@ impl Isam2 {
             in_system_vars: 0,
             profile: UpdateProfile::default(),
             root_cache: None,
+            band_spare: None,
         }
     }
 

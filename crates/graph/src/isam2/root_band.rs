@@ -150,10 +150,22 @@ impl Isam2 {
         let pb: Vec<f64> = src.iter().map(|&r| b[r]).collect();
         let mut elim = self.partial_cholesky(front, pb, nb, &order).ok()?;
         let nt = n - nb;
-        let mut schur = self.unzeroed_front(nt);
-        // It grows by each update's new variables until the next choice: room for that now,
-        // not a reallocation per update.
-        schur.reserve(nt + nt / 4 + 12, nt + nt / 4 + 12);
+        // It grows by each update's new variables until the next choice: room for that once
+        // (the last band's memory, which has it), not a reallocation per update.
+        let mut schur = match self.band_spare.take() {
+            Some(mut m) if m.nrows() >= nt => {
+                m.truncate(nt, nt);
+                m
+            }
+            other => {
+                if let Some(m) = other {
+                    self.keep_spare_front(m);
+                }
+                let mut m = self.unzeroed_front(nt);
+                m.reserve(nt + nt / 4 + 12, nt + nt / 4 + 12);
+                m
+            }
+        };
         for j in 0..nt {
             schur.col_as_slice_mut(j)[j..]
                 .copy_from_slice(&elim.front.col_as_slice(nb + j)[nb + j..]);
