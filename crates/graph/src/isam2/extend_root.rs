@@ -23,7 +23,7 @@
 
 use super::elimination::Top;
 use super::front::{add_boundary, add_symmetric_lower, EliminatedFront};
-use super::root_band::{Band, FactoredRoot};
+use super::root_band::{Band, FactoredRoot, RootFront};
 use super::{Isam2, NewClique, NONE};
 use crate::UpdateReport;
 use faer::Mat;
@@ -173,34 +173,16 @@ impl Isam2 {
             return false;
         };
         let frontals: Vec<usize> = kept.iter().chain(&new_vars).copied().collect();
-        let band = match self.root_cache.as_mut().expect("checked").band.take() {
-            Some(band) if child.is_none() && self.band_holds(root, &band, admitted) => Some(band),
-            Some(stale) => {
-                self.band_spare = Some(stale.into_front());
-                None
-            }
-            None => None,
-        };
         let (h, b) = self.extended_root_front(&frontals, new_dim, &rows, child.as_ref(), admitted);
-        let factored = match band {
-            Some(band) => {
-                let rest: Vec<usize> = frontals
-                    .iter()
-                    .copied()
-                    .filter(|v| !band.vars.contains(v))
-                    .collect();
-                let new_dim = dim_of(self, &new_vars);
-                self.timed_factor(admitted.len(), true, |s| {
-                    s.banded_root_factor(root, band, &rest, new_dim, admitted)
-                })
-            }
-            None => {
-                let band = self.choose_band(&frontals, admitted);
-                self.timed_factor(admitted.len(), false, |s| {
-                    s.factor_root(&h, &b, &frontals, band)
-                })
-            }
+        let band = self.root_cache.as_mut().expect("checked").band.take();
+        let new_dim = dim_of(self, &new_vars);
+        let root_front = RootFront {
+            h: &h,
+            b: &b,
+            frontals: &frontals,
+            new_dim,
         };
+        let factored = self.factor_extended_root(root, band, child.is_some(), root_front, admitted);
         let child = child.map(|mut c| {
             self.keep_spare_front(std::mem::replace(&mut c.assembled.0, Mat::new()));
             c
@@ -433,51 +415,6 @@ impl Isam2 {
         p.assemble += ((folding - assembling) + adding.elapsed()).as_secs_f64();
         p.extend_add += (adding - folding).as_secs_f64();
         (h, b)
-    }
-
-    /// The root's factor on a step whose band (if any) no longer holds: with `band` first
-    /// when it is not empty (the next steps' band), else in the front's order. `None` when
-    /// it is not positive definite.
-    fn factor_root(
-        &mut self,
-        h: &Mat<f64>,
-        b: &[f64],
-        frontals: &[usize],
-        band: Vec<usize>,
-    ) -> Option<FactoredRoot> {
-        if !band.is_empty() {
-            return self.factor_with_band(h, b, frontals, band);
-        }
-        let front = self.spare_copy(h);
-        let elim = self
-            .partial_cholesky(front, b.to_vec(), h.nrows(), frontals)
-            .ok()?;
-        Some(FactoredRoot {
-            elim,
-            frontals: frontals.to_vec(),
-            band: None,
-        })
-    }
-
-    /// Runs a root factorisation `f`, its time and flops in the profile: those of the
-    /// front it factored, the band's block column excepted when `reused`.
-    fn timed_factor(
-        &mut self,
-        admitted: usize,
-        reused: bool,
-        f: impl FnOnce(&mut Self) -> Option<FactoredRoot>,
-    ) -> Option<FactoredRoot> {
-        let factoring = Instant::now();
-        let factored = f(self)?;
-        self.profile.factor += factoring.elapsed().as_secs_f64();
-        let n = factored.elim.front.nrows();
-        let reused = match (reused, &factored.band) {
-            (true, Some(band)) => band.dim,
-            _ => 0,
-        };
-        self.profile.band_reused = reused > 0;
-        self.profile.count_front(n - reused, n - reused, admitted);
-        Some(factored)
     }
 
     /// Subtracts the split child's Schur complement `L₂₁L₂₁ᵀ` (and `L₂₁d` from `b`) at its

@@ -22,6 +22,7 @@ use faer::dyn_stack::MemStack;
 use faer::linalg::cholesky::llt::factor::{cholesky_in_place, LltError};
 use faer::linalg::triangular_solve::solve_lower_triangular_in_place;
 use faer::{Mat, MatMut};
+use std::time::Instant;
 
 /// Fewest dimensions worth a band (two steps of two SE(2) poses).
 const BAND_MIN_DIM: usize = 12;
@@ -54,12 +55,70 @@ pub(super) struct FactoredRoot {
     pub(super) band: Option<Band>,
 }
 
+/// The new root's front on the fast path, unfactored: its lower triangle and right-hand side
+/// over `frontals` (the cache's order), of which the last `new_dim` dimensions are the step's
+/// new variables.
+pub(super) struct RootFront<'a> {
+    pub(super) h: &'a Mat<f64>,
+    pub(super) b: &'a [f64],
+    pub(super) frontals: &'a [usize],
+    pub(super) new_dim: usize,
+}
+
 impl Isam2 {
+    /// The new root's factor: with the cached `band` when it still holds (nothing was `split`
+    /// this step, the root's factor leads with it, no admitted factor touches it), else with a
+    /// band chosen afresh (or none) over the whole front. Its time and flops go to the
+    /// profile: those of what was factored. `None` when it is not positive definite.
+    pub(super) fn factor_extended_root(
+        &mut self,
+        root: usize,
+        band: Option<Band>,
+        split: bool,
+        front: RootFront<'_>,
+        admitted: &[usize],
+    ) -> Option<FactoredRoot> {
+        let band = match band {
+            Some(band) if !split && self.band_holds(root, &band, admitted) => Some(band),
+            Some(stale) => {
+                self.band_spare = Some(stale.into_front());
+                None
+            }
+            None => None,
+        };
+        let factoring = Instant::now();
+        let reused = band.is_some();
+        let factored = match band {
+            Some(band) => {
+                let rest: Vec<usize> = front
+                    .frontals
+                    .iter()
+                    .copied()
+                    .filter(|v| !band.vars.contains(v))
+                    .collect();
+                self.banded_root_factor(root, band, &rest, front.new_dim, admitted)
+            }
+            None => {
+                let band = self.choose_band(front.frontals, admitted);
+                self.factor_root(front.h, front.b, front.frontals, band)
+            }
+        }?;
+        self.profile.factor += factoring.elapsed().as_secs_f64();
+        let n = factored.elim.front.nrows();
+        let kept = match (reused, &factored.band) {
+            (true, Some(band)) => band.dim,
+            _ => 0,
+        };
+        self.profile.band_reused = kept > 0;
+        self.profile.count_front(n - kept, n - kept, admitted.len());
+        Some(factored)
+    }
+
     /// The band for a root front whose variables are `frontals` (the cache's order), after
     /// factors `admitted` were added: the younger half, by birth, of the variables no admitted
     /// factor touches that were born after the median touched one; in `frontals`' order.
     /// Empty when it would be smaller than [`BAND_MIN_DIM`].
-    pub(super) fn choose_band(&mut self, frontals: &[usize], admitted: &[usize]) -> Vec<usize> {
+    fn choose_band(&mut self, frontals: &[usize], admitted: &[usize]) -> Vec<usize> {
         let mut births: Vec<u64> = Vec::new();
         for &f in admitted {
             for &v in &self.factors[f].as_ref().expect("live").vars {
@@ -113,15 +172,27 @@ impl Isam2 {
     }
 
     /// Factors the root front `(h, b)` over `frontals` (its order) with the band `band`
-    /// first: a permuted copy, partially eliminated over the band, its Schur complement kept,
-    /// then factored. `None` when it is not positive definite.
-    pub(super) fn factor_with_band(
+    /// first — a permuted copy, partially eliminated over the band, its Schur complement kept
+    /// for the next steps, then factored — or, with no band, a copy in the front's order.
+    /// `None` when it is not positive definite.
+    fn factor_root(
         &mut self,
         h: &Mat<f64>,
         b: &[f64],
         frontals: &[usize],
         band: Vec<usize>,
     ) -> Option<FactoredRoot> {
+        if band.is_empty() {
+            let front = self.spare_copy(h);
+            let elim = self
+                .partial_cholesky(front, b.to_vec(), h.nrows(), frontals)
+                .ok()?;
+            return Some(FactoredRoot {
+                elim,
+                frontals: frontals.to_vec(),
+                band: None,
+            });
+        }
         for &v in &band {
             self.scratch2[v] = 0;
         }
@@ -194,7 +265,7 @@ impl Isam2 {
 
     /// Whether the cached band still holds for the root `root` after `admitted`: the root's
     /// factor leads with it and no admitted factor touches it.
-    pub(super) fn band_holds(&self, root: usize, band: &Band, admitted: &[usize]) -> bool {
+    fn band_holds(&self, root: usize, band: &Band, admitted: &[usize]) -> bool {
         let frontals = &self.clique(root).frontals;
         frontals.len() >= band.vars.len()
             && frontals[..band.vars.len()] == band.vars[..]
@@ -208,7 +279,7 @@ impl Isam2 {
     /// the rest's offsets, `rest` in the cache's order), the band's block column and `d_B`
     /// copied from the root's last factor, then the rest factored. `None` (the band
     /// consumed) when it is not positive definite.
-    pub(super) fn banded_root_factor(
+    fn banded_root_factor(
         &mut self,
         root: usize,
         mut band: Band,
