@@ -269,6 +269,9 @@ pub struct SequenceRun {
     pub tactile_factors: usize,
     /// Steps at which the tactile stream disagreed with the physics and was down-weighted.
     pub tactile_flagged_steps: usize,
+    /// Per step, whether the tactile stream was flagged at it.
+    #[serde(default)]
+    pub tactile_flagged: Vec<bool>,
     /// Per step, the causal error in the estimate's tangent space divided by the marginal σ
     /// of each component `[x, y, θ]` (`None` where the solver gave no covariance).
     pub causal_z: Vec<Option<[f64; 3]>>,
@@ -532,6 +535,7 @@ impl SequenceRun {
             contact: perceived.contact.clone(),
             tactile_factors: 0,
             tactile_flagged_steps: 0,
+            tactile_flagged: Vec::with_capacity(n),
             causal_z: Vec::with_capacity(n),
             smoothed_z: Vec::new(),
             smoothed_nll: None,
@@ -544,6 +548,7 @@ impl SequenceRun {
         let truth = self.truth[t];
         self.update_ms.push(step.seconds * 1e3);
         self.tactile_flagged_steps += step.tactile_flagged as usize;
+        self.tactile_flagged.push(step.tactile_flagged);
         self.causal_z.push(
             step.covariance
                 .map(|c| standardised(&step.object, &truth, &c)),

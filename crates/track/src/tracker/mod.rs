@@ -376,6 +376,53 @@ mod tests {
         assert!(agrees < 1e-3 && flagged == 0, "{agrees} {flagged}");
     }
 
+    /// Wrong (0.3 rad) for the pairs ending before step 70, right (no rotation) after.
+    struct WrongThenRight;
+
+    impl TactileSource for WrongThenRight {
+        fn measure(&mut self, _i: usize, j: usize) -> Option<TactileMeasurement> {
+            Some(TactileMeasurement::Rotation(if j < 70 { 0.3 } else { 0.0 }))
+        }
+        fn sigma(&self, _i: usize, _j: usize) -> Option<[f64; 3]> {
+            Some([1.0, 1.0, 0.05])
+        }
+    }
+
+    #[test]
+    fn a_cleared_flag_keeps_what_disagreed_down_weighted() {
+        let (physics, _) = push_square(None, &mut NoTactile);
+        let (trusted, _) = push_square(None, &mut WrongThenRight);
+        assert!(
+            trusted > 0.1,
+            "the wrong phase alone turns the square by {trusted}"
+        );
+        let square = Shape::Rect {
+            width: 0.1,
+            height: 0.1,
+        };
+        let mut config = TrackerConfig::new(square.limit_surface_ratio());
+        config.consistency = Some(TactileConsistency::default());
+        let mut tracker = Tracker::new(config, Arc::new(square), Pose2::identity()).unwrap();
+        let flags: Vec<bool> = (0..120)
+            .map(|t| {
+                let frame = square_push_frame(t);
+                tracker
+                    .step(&frame, &mut WrongThenRight)
+                    .unwrap()
+                    .tactile_flagged
+            })
+            .collect();
+        // Flagged in the wrong phase, cleared once the stream agrees again…
+        assert!(flags[..80].iter().any(|&f| f), "never flagged");
+        assert!(!flags[119], "still flagged at the end");
+        // …and the measurements made while it disagreed did not come back at full weight.
+        let cleared = tracker.trajectory()[119].theta.abs();
+        assert!(
+            (cleared - physics).abs() < 0.2 * trusted,
+            "{cleared} against the physics' {physics} (trusted {trusted})"
+        );
+    }
+
     #[test]
     fn every_step_reports_the_current_poses_marginal_covariance() {
         let square = Shape::Rect {

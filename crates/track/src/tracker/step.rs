@@ -257,15 +257,16 @@ impl Tracker {
         if frame.contact {
             touch = self.add_contact_factors(&mut g, &sensor, tactile)?;
         }
-        // 5. A changed flag puts the recent tactile factors back at the new weight.
+        // 5. A changed flag re-weights the recent tactile factors (a cleared one only those
+        //    that agreed with the physics).
         let (remove, readded) = self.reweight_tactile(touch.flagged)?;
         self.flagged = touch.flagged;
-        let tactile_factors = touch.new.iter().filter(|(_, f)| f.is_some()).count();
+        let tactile_factors = touch.new.iter().filter(|(_, f, _)| f.is_some()).count();
         let first_tactile = g.len();
         for f in touch
             .new
             .iter()
-            .filter_map(|(_, f)| f.as_ref())
+            .filter_map(|(_, f, _)| f.as_ref())
             .chain(&readded)
         {
             g.add(f.clone());
@@ -275,13 +276,7 @@ impl Tracker {
         let factors_seconds = ((start - entered).as_secs_f64() - shadow_seconds).max(0.0);
         let report = self.isam.update(&g, &v, &remove)?;
         let update_seconds = start.elapsed().as_secs_f64();
-        self.remember_tactile(
-            t,
-            &report.factor_ids,
-            first_tactile,
-            touch.new,
-            readded.len(),
-        );
+        self.remember_tactile(t, &report.factor_ids, first_tactile, touch.new);
         // 7. The estimate read back, the window slid, the current marginal.
         let object = self.finish_step(frame, rejected_sensor)?;
         let seconds = start.elapsed().as_secs_f64() + shadow_seconds;

@@ -9,9 +9,25 @@ use std::sync::Arc;
 use touchtrack_geometry::Pose2;
 use touchtrack_graph::{FactorGraph, FactorId, GraphError, Key, NoiseModel};
 
-/// One step's tactile factors: the step, and per factor its id in the solver (`None`: left
-/// out while flagged) and the factor.
-pub(super) type RecentTactile = (usize, Vec<(Option<FactorId>, TactileRelativeFactor)>);
+/// One step's tactile factors: the step and each factor as the check keeps it.
+pub(super) type RecentTactile = (usize, Vec<RecentFactor>);
+
+/// A recent tactile factor, as the consistency check keeps it to re-weight it.
+pub(super) struct RecentFactor {
+    /// Its id in the solver (`None`: left out, or being re-added this step).
+    id: Option<FactorId>,
+    /// The factor as last added (its own σ kept in it).
+    factor: TactileRelativeFactor,
+    /// Whether its rotation agreed with the physics' when it was measured (or could not be
+    /// compared).
+    agreed: bool,
+    /// Re-added this step: its new id comes with the update's.
+    readding: bool,
+}
+
+/// A new tactile factor: at its own σ, as added now (`None`: left out), and whether it
+/// agreed with the physics.
+pub(super) type NewTactile = (TactileRelativeFactor, Option<TactileRelativeFactor>, bool);
 
 /// The noise of a tactile measurement with σ `sigma × inflation`.
 pub(super) fn tactile_noise(
@@ -93,25 +109,25 @@ impl Tracker {
         t: usize,
         ids: &[FactorId],
         first: usize,
-        added: Vec<(TactileRelativeFactor, Option<TactileRelativeFactor>)>,
-        readded: usize,
+        added: Vec<NewTactile>,
     ) {
         let Some(check) = self.config.consistency else {
             return;
         };
         let mut ids = ids[first..].iter().copied();
         let mut fresh = Vec::with_capacity(added.len());
-        for (own, now) in added {
-            match now {
-                Some(f) => fresh.push((ids.next(), f)),
-                None => fresh.push((None, own)),
-            }
+        for (own, now, agreed) in added {
+            fresh.push(RecentFactor {
+                id: now.and_then(|_| ids.next()),
+                factor: own,
+                agreed,
+                readding: false,
+            });
         }
-        if readded > 0 {
-            for (_, factors) in self.recent_tactile.iter_mut() {
-                for (id, _) in factors.iter_mut() {
-                    *id = ids.next();
-                }
+        for (_, factors) in self.recent_tactile.iter_mut() {
+            for f in factors.iter_mut().filter(|f| f.readding) {
+                f.id = ids.next();
+                f.readding = false;
             }
         }
         if !fresh.is_empty() {
@@ -128,10 +144,11 @@ impl Tracker {
 
     /// Records this step's disagreements; whether the stream is flagged now (as before until
     /// half a window of contact steps has been compared).
-    pub(super) fn flag_tactile(&mut self, disagreements: &mut [f64]) -> bool {
+    pub(super) fn flag_tactile(&mut self, disagreements: &[Option<f64>]) -> bool {
         let Some(check) = self.config.consistency else {
             return false;
         };
+        let mut disagreements: Vec<f64> = disagreements.iter().flatten().copied().collect();
         if disagreements.is_empty() {
             return self.flagged;
         }
@@ -204,28 +221,33 @@ impl Tracker {
         let Some(start) = self.episode_start else {
             return Ok(touch);
         };
-        let (measured, mut disagreements) =
+        let (measured, disagreements) =
             self.tactile_measurements(start, sensor, tactile, &mut touch.rejected);
-        touch.flagged = self.flag_tactile(&mut disagreements);
+        touch.flagged = self.flag_tactile(&disagreements);
         let inflation = self.tactile_inflation(touch.flagged);
-        for (i, m, sigma) in measured {
+        let threshold = self
+            .config
+            .consistency
+            .map_or(f64::INFINITY, |c| c.threshold);
+        for ((i, m, sigma), d) in measured.into_iter().zip(disagreements) {
+            let (own, added) = self.tactile_factor(i, t, m, sigma, inflation)?;
             touch
                 .new
-                .push(self.tactile_factor(i, t, m, sigma, inflation)?);
+                .push((own, added, d.is_none_or(|d| d <= threshold)));
         }
         Ok(touch)
     }
 
     /// Step 4: this step's tactile measurements `(i, measurement, σ)` for `i` in the tactile
     /// window since `start`, the gate's outliers counted in `rejected` and left out, and
-    /// each one's rotation disagreement with the physics.
+    /// each one's rotation disagreement with the physics (`None`: no physics to compare).
     pub(super) fn tactile_measurements(
         &mut self,
         start: usize,
         sensor: &Pose2,
         tactile: &mut dyn TactileSource,
         rejected: &mut usize,
-    ) -> (Vec<PairMeasurement>, Vec<f64>) {
+    ) -> (Vec<PairMeasurement>, Vec<Option<f64>>) {
         let (t, s) = (self.t, &self.config.sigmas);
         let (kmin, kmax) = self.config.tactile_k;
         let mut measured = Vec::with_capacity(kmax - kmin);
@@ -251,20 +273,24 @@ impl Tracker {
                 *rejected += 1;
                 continue;
             }
-            if let Some(phys) = self.physics_relative_rotation(t - k, t) {
-                let theta = match m {
-                    TactileMeasurement::Rotation(th) => th,
-                    TactileMeasurement::Full(p) => p.theta,
-                };
-                disagreements.push(touchtrack_geometry::wrap_angle(theta - phys).abs());
-            }
+            let theta = match m {
+                TactileMeasurement::Rotation(th) => th,
+                TactileMeasurement::Full(p) => p.theta,
+            };
+            disagreements.push(
+                self.physics_relative_rotation(t - k, t)
+                    .map(|phys| touchtrack_geometry::wrap_angle(theta - phys).abs()),
+            );
             measured.push((t - k, m, sigma));
         }
         (measured, disagreements)
     }
 
     /// Step 5: when the stream's flag changed (and re-weighting is safe), the recent tactile
-    /// factors to remove and to add back at the new weight (none at an infinite inflation).
+    /// factors to remove and to add back at the new weight: all of them down-weighted on a new
+    /// flag (none at an infinite inflation), only those that agreed with the physics back at
+    /// full weight when it clears — the measurements made while it disagreed stay
+    /// down-weighted (all put back at once they can throw the track into another basin).
     pub(super) fn reweight_tactile(
         &mut self,
         flagged: bool,
@@ -276,15 +302,21 @@ impl Tracker {
         let inflation = self.tactile_inflation(flagged);
         let robust = self.config.robust;
         for (_, factors) in self.recent_tactile.iter_mut() {
-            for (id, f) in factors.iter_mut() {
-                remove.extend(id.take());
-                let Some(noise) = tactile_noise(&f.measured(), f.sigma(), inflation)? else {
+            if !flagged {
+                // Those that disagreed are settled: a new flag need not reach them.
+                factors.retain(|f| f.agreed);
+            }
+            for f in factors.iter_mut() {
+                remove.extend(f.id.take());
+                let (m, sigma) = (f.factor.measured(), f.factor.sigma());
+                let Some(noise) = tactile_noise(&m, sigma, inflation)? else {
                     continue;
                 };
-                let (i, j) = f.steps();
-                *f = TactileRelativeFactor::new(i, j, f.measured(), robust.apply(noise))?
-                    .with_sigma(f.sigma());
-                readded.push(f.clone());
+                let (i, j) = f.factor.steps();
+                f.factor =
+                    TactileRelativeFactor::new(i, j, m, robust.apply(noise))?.with_sigma(sigma);
+                f.readding = true;
+                readded.push(f.factor.clone());
             }
         }
         Ok((remove, readded))
@@ -298,7 +330,7 @@ pub(super) type PairMeasurement = (usize, TactileMeasurement, [f64; 3]);
 /// now), how many measurements the gate rejected, and the stream's flag.
 #[derive(Default)]
 pub(super) struct TouchFactors {
-    pub(super) new: Vec<(TactileRelativeFactor, Option<TactileRelativeFactor>)>,
+    pub(super) new: Vec<NewTactile>,
     pub(super) rejected: usize,
     pub(super) flagged: bool,
 }

@@ -48,6 +48,8 @@ pub struct EstimateStep {
     pub relinearized: usize,
     /// Variables re-eliminated by it.
     pub reeliminated: usize,
+    /// Whether the tactile stream disagreed with the physics at this step (down-weighted).
+    pub tactile_flagged: bool,
 }
 
 /// Where one recording's estimate is, for `summary.json`'s `estimates`.
@@ -78,6 +80,7 @@ impl<'a> EstimateFile<'a> {
                 smoothed_covariance: r.smoothed_covariance.get(t).copied().flatten(),
                 relinearized: r.solver_work[t][0],
                 reeliminated: r.solver_work[t][1],
+                tactile_flagged: r.tactile_flagged.get(t).copied().unwrap_or(false),
             })
             .collect();
         EstimateFile {
