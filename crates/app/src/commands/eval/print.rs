@@ -78,7 +78,7 @@ pub fn print_table(metrics: &EvalMetrics) {
         }
     }
     println!(
-        "update time: median {:.3} ms, p99 {:.3} ms, max {:.3} ms over {} updates (in contact: median {:.3} ms, p99 {:.3} ms)",
+        "solver time per step, all modes (run in parallel where there are threads): median {:.3} ms, p99 {:.3} ms, max {:.3} ms over {} updates (in contact: median {:.3} ms, p99 {:.3} ms; one thread alone: the 'update' stage below)",
         summary.runtime_ms_median,
         summary.runtime_ms_p99,
         summary.runtime_ms_max,
