@@ -77,8 +77,13 @@ pub fn print_table(metrics: &EvalMetrics) {
             );
         }
     }
+    let alone = if metrics.frame_timing.is_some() {
+        "; one thread alone: the 'update' stage below"
+    } else {
+        ""
+    };
     println!(
-        "solver time per step, all modes (run in parallel where there are threads): median {:.3} ms, p99 {:.3} ms, max {:.3} ms over {} updates (in contact: median {:.3} ms, p99 {:.3} ms; one thread alone: the 'update' stage below)",
+        "solver time per step, all modes (run in parallel where there are threads): median {:.3} ms, p99 {:.3} ms, max {:.3} ms over {} updates (in contact: median {:.3} ms, p99 {:.3} ms{alone})",
         summary.runtime_ms_median,
         summary.runtime_ms_p99,
         summary.runtime_ms_max,
