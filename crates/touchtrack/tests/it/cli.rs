@@ -718,7 +718,13 @@ fn track_and_eval_on(
         &std::fs::read_to_string(tracked.join("rect/seq/seq_0001.json")).unwrap(),
     )
     .unwrap();
-    assert_eq!(est["steps"].as_array().unwrap().len(), 300);
+    let steps = est["steps"].as_array().unwrap();
+    assert_eq!(steps.len(), 300);
+    // Each step says whether the tactile stream was flagged at it.
+    assert!(
+        steps.iter().all(|r| r["tactile_flagged"].is_boolean()),
+        "every step has tactile_flagged"
+    );
     assert!(tracked.join("summary.json").is_file());
 
     let fails = |args: &[&str], needle: &str, out: &std::path::Path| {
