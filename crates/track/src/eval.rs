@@ -267,9 +267,8 @@ pub struct SequenceRun {
     pub contact: Vec<bool>,
     /// Tactile factors added.
     pub tactile_factors: usize,
-    /// Steps at which the tactile stream disagreed with the physics and was down-weighted.
-    pub tactile_flagged_steps: usize,
-    /// Per step, whether the tactile stream was flagged at it.
+    /// Per step, whether the tactile stream disagreed with the physics at it (and was
+    /// down-weighted).
     #[serde(default)]
     pub tactile_flagged: Vec<bool>,
     /// Per step, the causal error in the estimate's tangent space divided by the marginal σ
@@ -289,6 +288,11 @@ pub struct SequenceRun {
 }
 
 impl SequenceRun {
+    /// Steps at which the tactile stream was flagged.
+    pub fn tactile_flagged_steps(&self) -> usize {
+        self.tactile_flagged.iter().filter(|&&f| f).count()
+    }
+
     /// Final smoothed error (the paper's metric).
     pub fn final_smoothed(&self) -> TrajectoryError {
         self.smoothed_error.last().copied().unwrap_or_default()
@@ -534,7 +538,6 @@ impl SequenceRun {
             update_profile: Vec::with_capacity(n),
             contact: perceived.contact.clone(),
             tactile_factors: 0,
-            tactile_flagged_steps: 0,
             tactile_flagged: Vec::with_capacity(n),
             causal_z: Vec::with_capacity(n),
             smoothed_z: Vec::new(),
@@ -547,7 +550,6 @@ impl SequenceRun {
     fn record_step(&mut self, step: &crate::tracker::StepResult, t: usize) {
         let truth = self.truth[t];
         self.update_ms.push(step.seconds * 1e3);
-        self.tactile_flagged_steps += step.tactile_flagged as usize;
         self.tactile_flagged.push(step.tactile_flagged);
         self.causal_z.push(
             step.covariance
@@ -904,11 +906,11 @@ pub fn summarize(runs: &[SequenceRun]) -> EvalSummary {
                 smoothed_within_2sigma: coverage(&rs, 2.0, |r| &r.smoothed_z[..]),
                 tactile_flagged_sequences: rs
                     .iter()
-                    .filter(|r| r.tactile_flagged_steps > 0)
+                    .filter(|r| r.tactile_flagged_steps() > 0)
                     .count(),
                 tactile_flagged_steps_mean: rs
                     .iter()
-                    .map(|r| r.tactile_flagged_steps as f64)
+                    .map(|r| r.tactile_flagged_steps() as f64)
                     .sum::<f64>()
                     / rs.len() as f64,
             },

@@ -109,6 +109,53 @@ impl Isam2 {
         }
     }
 
+    /// Cholesky of a front's diagonal block in place, and `d = L⁻¹ rhs` over it: the block
+    /// starts `offset` dimensions into `frontals` (a non-positive pivot names its variable).
+    pub(super) fn factor_diagonal_block(
+        &mut self,
+        mut block: MatMut<'_, f64>,
+        rhs: &mut [f64],
+        frontals: &[usize],
+        offset: usize,
+    ) -> Result<(), GraphError> {
+        let n = block.nrows();
+        self.reserve_mem(n);
+        if let Err(LltError::NonPositivePivot { index }) = cholesky_in_place(
+            block.rb_mut(),
+            Default::default(),
+            Par::Seq,
+            MemStack::new(&mut self.mem),
+            llt_params(),
+        ) {
+            let mut acc = 0;
+            let mut key = self.var(frontals[0]).key;
+            for &v in frontals {
+                if offset + index < acc + self.var(v).dim {
+                    key = self.var(v).key;
+                    break;
+                }
+                acc += self.var(v).dim;
+            }
+            return Err(GraphError::IndeterminateSystem { key });
+        }
+        solve_lower_triangular_in_place(
+            block.rb(),
+            MatMut::from_column_major_slice_mut(rhs, n, 1),
+            Par::Seq,
+        );
+        Ok(())
+    }
+
+    /// An error unless every entry of an eliminated right-hand side is finite.
+    pub(super) fn check_finite(&self, b: &[f64], frontals: &[usize]) -> Result<(), GraphError> {
+        if b.iter().any(|v| !v.is_finite()) {
+            return Err(GraphError::NonFinite {
+                what: format!("elimination of variable {}", self.var(frontals[0]).key),
+            });
+        }
+        Ok(())
+    }
+
     /// Partial Cholesky of a front: returns `L₁₁`, `L₂₁`, `d = L₁₁⁻¹b₁`, and the boundary
     /// `(A₂₂ − L₂₁L₂₁ᵀ, b₂ − L₂₁d)`.
     pub(super) fn partial_cholesky(
@@ -120,30 +167,13 @@ impl Isam2 {
     ) -> Result<EliminatedFront, GraphError> {
         let n = front.nrows();
         let ns = n - nf;
-        self.reserve_mem(nf);
         {
             let (top, rest) = front.as_mut().split_at_row_mut(nf);
             let (mut l11, _) = top.split_at_col_mut(nf);
-            if let Err(LltError::NonPositivePivot { index }) = cholesky_in_place(
-                l11.rb_mut(),
-                Default::default(),
-                Par::Seq,
-                MemStack::new(&mut self.mem),
-                llt_params(),
-            ) {
-                let mut acc = 0;
-                let mut key = self.var(frontals[0]).key;
-                for &v in frontals {
-                    if index < acc + self.var(v).dim {
-                        key = self.var(v).key;
-                        break;
-                    }
-                    acc += self.var(v).dim;
-                }
-                return Err(GraphError::IndeterminateSystem { key });
-            }
-            let (mut l21, mut a22) = rest.split_at_col_mut(nf);
+            let (b1, b2) = b.split_at_mut(nf);
+            self.factor_diagonal_block(l11.rb_mut(), b1, frontals, 0)?;
             if ns > 0 {
+                let (mut l21, mut a22) = rest.split_at_col_mut(nf);
                 solve_lower_triangular_in_place(l11.rb(), l21.rb_mut().transpose_mut(), Par::Seq);
                 // Only the lower triangle of the Schur complement is used.
                 faer::linalg::matmul::triangular::matmul(
@@ -157,14 +187,6 @@ impl Isam2 {
                     -1.0,
                     Par::Seq,
                 );
-            }
-            let (b1, b2) = b.split_at_mut(nf);
-            solve_lower_triangular_in_place(
-                l11.rb(),
-                MatMut::from_column_major_slice_mut(b1, nf, 1),
-                Par::Seq,
-            );
-            if ns > 0 {
                 matmul(
                     MatMut::from_column_major_slice_mut(b2, ns, 1),
                     Accum::Add,
@@ -175,11 +197,7 @@ impl Isam2 {
                 );
             }
         }
-        if b.iter().any(|v| !v.is_finite()) {
-            return Err(GraphError::NonFinite {
-                what: format!("elimination of variable {}", self.var(frontals[0]).key),
-            });
-        }
+        self.check_finite(&b, frontals)?;
         Ok(EliminatedFront { nf, front, b })
     }
 }
@@ -187,7 +205,7 @@ impl Isam2 {
 /// faer's blocking for the fronts' Cholesky: recursion below 32 columns in blocks of 64, where its
 /// default (64, 128) is tuned for larger matrices. Measured alone on one thread: a 126-dimension
 /// front 54 → 39 µs, a 252-dimension one 200 → 192 µs (median of 400).
-pub(super) fn llt_params() -> faer::Spec<LltParams, f64> {
+fn llt_params() -> faer::Spec<LltParams, f64> {
     let mut params: LltParams = faer::Auto::<f64>::auto();
     params.recursion_threshold = 32;
     params.block_size = 64;

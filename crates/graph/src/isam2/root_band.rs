@@ -18,10 +18,7 @@
 use super::front::{add_symmetric_lower, EliminatedFront};
 use super::{Isam2, NONE};
 use crate::GraphError;
-use faer::dyn_stack::MemStack;
-use faer::linalg::cholesky::llt::factor::{cholesky_in_place, LltError};
-use faer::linalg::triangular_solve::solve_lower_triangular_in_place;
-use faer::{Mat, MatMut};
+use faer::Mat;
 use std::time::Instant;
 
 /// Fewest dimensions worth a band (two steps of two SE(2) poses).
@@ -361,29 +358,9 @@ impl Isam2 {
         frontals: &[usize],
     ) -> Result<(), GraphError> {
         let n = front.nrows();
-        self.reserve_mem(n - from);
-        let mut trailing = front.as_mut().submatrix_mut(from, from, n - from, n - from);
-        if let Err(LltError::NonPositivePivot { .. }) = cholesky_in_place(
-            trailing.as_mut(),
-            Default::default(),
-            faer::Par::Seq,
-            MemStack::new(&mut self.mem),
-            super::front::llt_params(),
-        ) {
-            let key = self.var(frontals[0]).key;
-            return Err(GraphError::IndeterminateSystem { key });
-        }
-        solve_lower_triangular_in_place(
-            trailing.as_ref(),
-            MatMut::from_column_major_slice_mut(&mut b[from..], n - from, 1),
-            faer::Par::Seq,
-        );
-        if b.iter().any(|v| !v.is_finite()) {
-            return Err(GraphError::NonFinite {
-                what: format!("elimination of variable {}", self.var(frontals[0]).key),
-            });
-        }
-        Ok(())
+        let trailing = front.as_mut().submatrix_mut(from, from, n - from, n - from);
+        self.factor_diagonal_block(trailing, &mut b[from..], frontals, from)?;
+        self.check_finite(b, frontals)
     }
 }
 
