@@ -59,6 +59,7 @@ pub mod eval;
 mod factors;
 pub mod friction;
 mod limit_surface;
+#[cfg(feature = "learnt")]
 mod object_sdf;
 pub mod params;
 #[cfg(feature = "learnt")]
