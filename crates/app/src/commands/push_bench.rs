@@ -39,6 +39,8 @@ struct PushScore {
     trans: [f64; 3],
     rot: [f64; 3],
     step_ms: (f64, f64),
+    /// The world's pusher–object friction (the estimator is not told it).
+    probe_mu: f64,
 }
 
 /// Smoothed, causal and open loop, in that order.
@@ -91,12 +93,14 @@ fn score_push(
         trans,
         rot,
         step_ms: (run.median_update_ms, run.p99_update_ms),
+        probe_mu: sim.world.probe_mu,
     })
 }
 
 /// Runs the benchmark.
 pub fn run(a: &PushingBenchArgs) -> Result<()> {
     let mut rows = Vec::new();
+    let mut pushes = Vec::new();
     let mut all: Vec<(String, PushScore)> = Vec::new();
     if !a.json {
         println!(
@@ -122,6 +126,14 @@ pub fn run(a: &PushingBenchArgs) -> Result<()> {
                                 a.seed + k, s.trans[0], s.trans[1], s.trans[2]
                             );
                         }
+                        pushes.push(PushBenchPush {
+                            world: world.to_string(),
+                            object: name.to_string(),
+                            seed: a.seed + k,
+                            trans_mm: ByMethod::of(&s.trans),
+                            rot_deg: ByMethod::of(&s.rot),
+                            probe_mu: s.probe_mu,
+                        });
                         scores.push(s)
                     }
                     Err(e) => eprintln!("{world} {name} seed {}: {e:#}", a.seed + k),
@@ -157,7 +169,11 @@ pub fn run(a: &PushingBenchArgs) -> Result<()> {
     if a.json {
         println!(
             "{}",
-            serde_json::to_string_pretty(&PushBenchReport { rows, summary })?
+            serde_json::to_string_pretty(&PushBenchReport {
+                rows,
+                pushes,
+                summary
+            })?
         );
     } else {
         println!("{}", serde_json::to_string_pretty(&summary)?);
@@ -170,6 +186,8 @@ pub fn run(a: &PushingBenchArgs) -> Result<()> {
 pub struct PushBenchReport {
     /// Per world and object.
     pub rows: Vec<PushBenchRow>,
+    /// Every push scored, in the order run.
+    pub pushes: Vec<PushBenchPush>,
     /// Over every push.
     pub summary: PushBenchSummary,
 }
@@ -191,6 +209,23 @@ pub struct PushBenchRow {
     pub smoothed_beats_open_loop: usize,
     /// The largest smoothed / causal translation RMSE.
     pub smoothed_over_causal_max: f64,
+}
+
+/// One push's figures.
+#[derive(Serialize)]
+pub struct PushBenchPush {
+    /// The world.
+    pub world: String,
+    /// The object.
+    pub object: String,
+    /// Its seed (push k of `--seed S` has seed S + k).
+    pub seed: u64,
+    /// Translation RMSE (mm) against the true pose.
+    pub trans_mm: ByMethod,
+    /// Rotation RMSE (°).
+    pub rot_deg: ByMethod,
+    /// The world's pusher–object friction μ, which the estimator is not told.
+    pub probe_mu: f64,
 }
 
 /// One figure per method.

@@ -118,6 +118,17 @@ fn the_pushing_benchmark_scores_every_method_against_the_true_pose() {
     ]);
     let rows = v["rows"].as_array().unwrap();
     assert_eq!(rows.len(), 12, "six objects in two worlds");
+    let pushes = v["pushes"].as_array().unwrap();
+    assert_eq!(pushes.len(), 12, "one push a row");
+    for p in pushes {
+        assert_eq!(p["seed"].as_u64(), Some(9100), "{p}");
+        let mu = p["probe_mu"].as_f64().unwrap();
+        assert!((0.0..=0.4).contains(&mu), "{p}");
+        for m in ["smoothed", "causal", "open_loop"] {
+            assert!(p["trans_mm"][m].as_f64().unwrap() > 0.0, "{p}");
+            assert!(p["rot_deg"][m].as_f64().unwrap() >= 0.0, "{p}");
+        }
+    }
     let sum = &v["summary"];
     assert_eq!(sum["pushes"].as_u64(), Some(12), "{sum}");
     let beats = sum["smoothed_beats_open_loop_fraction"].as_f64().unwrap();
