@@ -261,12 +261,12 @@ impl Tracker {
         //    that agreed with the physics).
         let (remove, readded) = self.reweight_tactile(touch.flagged)?;
         self.flagged = touch.flagged;
-        let tactile_factors = touch.new.iter().filter(|(_, f, _)| f.is_some()).count();
+        let tactile_factors = touch.new.iter().filter(|f| f.added.is_some()).count();
         let first_tactile = g.len();
         for f in touch
             .new
             .iter()
-            .filter_map(|(_, f, _)| f.as_ref())
+            .filter_map(|f| f.added.as_ref())
             .chain(&readded)
         {
             g.add(f.clone());

@@ -25,9 +25,15 @@ pub(super) struct RecentFactor {
     readding: bool,
 }
 
-/// A new tactile factor: at its own σ, as added now (`None`: left out), and whether it
-/// agreed with the physics.
-pub(super) type NewTactile = (TactileRelativeFactor, Option<TactileRelativeFactor>, bool);
+/// A new tactile factor of this step.
+pub(super) struct NewTactile {
+    /// At its own σ.
+    own: TactileRelativeFactor,
+    /// As added now, at the flag's weight (`None`: left out).
+    pub(super) added: Option<TactileRelativeFactor>,
+    /// Whether its rotation agreed with the physics' (or could not be compared).
+    agreed: bool,
+}
 
 /// The noise of a tactile measurement with σ `sigma × inflation`.
 pub(super) fn tactile_noise(
@@ -116,11 +122,11 @@ impl Tracker {
         };
         let mut ids = ids[first..].iter().copied();
         let mut fresh = Vec::with_capacity(added.len());
-        for (own, now, agreed) in added {
+        for f in added {
             fresh.push(RecentFactor {
-                id: now.and_then(|_| ids.next()),
-                factor: own,
-                agreed,
+                id: f.added.and_then(|_| ids.next()),
+                factor: f.own,
+                agreed: f.agreed,
                 readding: false,
             });
         }
@@ -231,9 +237,11 @@ impl Tracker {
             .map_or(f64::INFINITY, |c| c.threshold);
         for ((i, m, sigma), d) in measured.into_iter().zip(disagreements) {
             let (own, added) = self.tactile_factor(i, t, m, sigma, inflation)?;
-            touch
-                .new
-                .push((own, added, d.is_none_or(|d| d <= threshold)));
+            touch.new.push(NewTactile {
+                own,
+                added,
+                agreed: d.is_none_or(|d| d <= threshold),
+            });
         }
         Ok(touch)
     }
