@@ -33,6 +33,9 @@ pub struct TrackerParams {
     pub force_direction: f64,
     /// Tactile σ (the temperature; it multiplies the model's own calibrated σ).
     pub tactile: f64,
+    /// σ of the gel-contact reading (it multiplies the readout's validated σ).
+    #[serde(default = "one")]
+    pub gel_contact: f64,
     /// Limit-surface ratio c² of each shape.
     pub limit_surface: f64,
     /// Pusher–object friction μ of the sliding contact.
@@ -47,6 +50,10 @@ fn unit3() -> [f64; 3] {
     [1.0; 3]
 }
 
+fn one() -> f64 {
+    1.0
+}
+
 impl Default for TrackerParams {
     fn default() -> Self {
         Self {
@@ -54,6 +61,7 @@ impl Default for TrackerParams {
             sdf: 1.0,
             force_direction: 1.0,
             tactile: 1.0,
+            gel_contact: 1.0,
             limit_surface: 1.0,
             friction: 1.0,
             covariance: [1.0; 3],
@@ -77,6 +85,8 @@ pub enum Param {
     ForceDirection,
     /// Tactile temperature.
     Tactile,
+    /// Gel-contact σ.
+    GelContact,
     /// Limit-surface c².
     LimitSurface,
     /// Friction μ.
@@ -85,13 +95,14 @@ pub enum Param {
 
 impl Param {
     /// Every parameter, in file order.
-    pub const ALL: [Param; 8] = [
+    pub const ALL: [Param; 9] = [
         Param::QuasiStaticX,
         Param::QuasiStaticY,
         Param::QuasiStaticTheta,
         Param::Sdf,
         Param::ForceDirection,
         Param::Tactile,
+        Param::GelContact,
         Param::LimitSurface,
         Param::Friction,
     ];
@@ -105,6 +116,7 @@ impl Param {
             Param::Sdf => "SDF σ",
             Param::ForceDirection => "force-direction σ",
             Param::Tactile => "tactile temperature",
+            Param::GelContact => "gel-contact σ",
             Param::LimitSurface => "limit surface c²",
             Param::Friction => "friction μ",
         }
@@ -121,6 +133,7 @@ impl TrackerParams {
             Param::Sdf => self.sdf,
             Param::ForceDirection => self.force_direction,
             Param::Tactile => self.tactile,
+            Param::GelContact => self.gel_contact,
             Param::LimitSurface => self.limit_surface,
             Param::Friction => self.friction,
         }
@@ -135,6 +148,7 @@ impl TrackerParams {
             Param::Sdf => &mut self.sdf,
             Param::ForceDirection => &mut self.force_direction,
             Param::Tactile => &mut self.tactile,
+            Param::GelContact => &mut self.gel_contact,
             Param::LimitSurface => &mut self.limit_surface,
             Param::Friction => &mut self.friction,
         }

@@ -38,6 +38,6 @@ mod support;
 pub use outline::{ObjectOutline, OutlineBase};
 pub use polygon::Polygon;
 pub use pose2::{wrap_angle, Matrix2, Matrix3, Pose2, Vector2, Vector3};
-pub use sdf::{SdfError, SdfGrid, SdfSample};
+pub use sdf::{facing_normal_angle, SdfError, SdfGrid, SdfSample};
 pub use shape::{Shape, ShapeKind};
 pub use support::{point_velocity, support_wrench};

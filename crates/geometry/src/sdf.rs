@@ -1,6 +1,6 @@
 //! Sampled signed distance fields in the paper's JSON layout.
 
-use crate::pose2::Vector2;
+use crate::pose2::{wrap_angle, Pose2, Vector2};
 use crate::shape::Shape;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -256,6 +256,13 @@ impl SdfGrid {
         })?;
         Ok(touchtrack_io::write_file(path, text.as_bytes(), overwrite)?)
     }
+}
+
+/// The angle, in a sensor's frame, of the surface normal it faces: the outward normal
+/// `gradient` (object frame) of the surface point nearest the sensor, turned by π (the sensor
+/// looks into the surface), seen from the sensor at `sensor_in_object`.
+pub fn facing_normal_angle(gradient: &Vector2, sensor_in_object: &Pose2) -> f64 {
+    wrap_angle(gradient.y.atan2(gradient.x) - std::f64::consts::PI - sensor_in_object.theta)
 }
 
 #[cfg(test)]

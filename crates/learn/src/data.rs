@@ -39,6 +39,9 @@ pub struct Sample {
     pub gel_u: Option<f64>,
     /// Truth: sensor pose in the object frame, `E = o⁻¹·e`.
     pub sensor_in_object: Pose2,
+    /// Truth: the gel-contact readout's target ([`crate::gel_contact::normal_angle_target`];
+    /// a recording's SDF grid, where it has one, agrees with its shape).
+    pub normal_angle: Option<f64>,
 }
 
 /// One recording's part of a dataset.
@@ -310,6 +313,10 @@ fn load_one(
                 image: img,
                 gel_u: r.gel_u.as_ref().and_then(|g| g[i]),
                 sensor_in_object: r.object[i].between(&r.sensor[i]),
+                normal_angle: crate::gel_contact::normal_angle_target(
+                    &r.shape,
+                    &r.object[i].between(&r.sensor[i]),
+                ),
             });
         }
     }

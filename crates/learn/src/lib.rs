@@ -7,7 +7,9 @@
 //! convolutional decoder); the [`transform`] networks (features of two images ⊗ one-hot class,
 //! or class-free → `[tx, ty, cos θ, sin θ]`, optionally with a β-NLL-trained log-variance of
 //! `[tx, ty, θ]` per pair); [`calibration`] (coverage, NLL, reliability, the validated temperature
-//! and episode design effect of that σ); the [`data`] pipeline (sequences → samples → training pairs); and
+//! and episode design effect of that σ); the [`gel_contact`] readout (one frame's features →
+//! the angle between the sensor and the surface normal it touches, an absolute reading beside
+//! the relative poses); the [`data`] pipeline (sequences → samples → training pairs); and
 //! checkpoints as safetensors plus a JSON config ([`checkpoint`]); and the [`model`] bundle the
 //! tracker loads (feature extractor + transform network in one folder); [`training`] runs both
 //! trainings as library calls with typed reports, and [`torch_weights`] moves auto-encoder
@@ -42,6 +44,7 @@ pub mod contact;
 pub mod conv;
 pub mod data;
 pub mod ellipse;
+pub mod gel_contact;
 pub mod model;
 pub mod pipeline;
 pub mod torch_weights;

@@ -263,6 +263,7 @@ pub fn fit_transform(
     // The validation errors become the tactile factor's noise when tracking.
     net.calibrate(&val)?;
     net.config.class_from_image = fit_class_from_image(data, job.feats, &train_idx, &val_idx);
+    net.config.gel_contact = fit_gel_contact(data, job.feats, &train_idx, &val_idx);
     let calibration = net.calibration(&val)?;
     Ok(FittedTransform {
         calibration,
@@ -294,6 +295,30 @@ fn fit_class_from_image(
             .collect()
     };
     crate::class_from_image::ImageClassifier::fit(&frames(train_idx), &frames(val_idx))
+}
+
+/// The gel-contact readout, fitted on the training split's contact frames and calibrated on
+/// the validation split's (see [`crate::gel_contact`]).
+fn fit_gel_contact(
+    data: &TactileDataset,
+    feats: &[Vec<f64>],
+    train_idx: &[usize],
+    val_idx: &[usize],
+) -> Option<crate::gel_contact::GelContactReadout> {
+    let frames = |idx: &[usize]| -> Vec<crate::gel_contact::ReadoutFrame> {
+        idx.iter()
+            .filter_map(|&i| {
+                let s = &data.samples[i];
+                Some(crate::gel_contact::ReadoutFrame {
+                    features: feats[i].clone(),
+                    class: s.class,
+                    target: s.normal_angle?,
+                    episode: s.seq * 1_000_000 + s.episode,
+                })
+            })
+            .collect()
+    };
+    crate::gel_contact::GelContactReadout::fit(&frames(train_idx), &frames(val_idx))
 }
 
 /// Pairs per contact class of `train` and `val`.

@@ -18,6 +18,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             .map(|t| p(&r.obj_poses2d__world[t]).between(&p(&r.ee_poses2d__world[t])))
             .collect(),
         sigma: None,
+        gel_contact: Vec::new(),
     };
     let mut times = Vec::new();
     for t in 0..r.len() {

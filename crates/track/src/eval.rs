@@ -10,7 +10,7 @@ use crate::tracker::{
     trajectory_error, ClassSigma, ConstTactile, NoTactile, OracleTactile, TactileSource, Tracker,
     TrackerConfig, TrackerFrame, TrajectoryError,
 };
-use crate::{TactileMeasurement, TrackError};
+use crate::{GelContact, TactileMeasurement, TrackError};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::sync::Arc;
@@ -318,6 +318,9 @@ impl TactileSource for Counting<'_> {
     fn sigma(&self, i: usize, j: usize) -> Option<[f64; 3]> {
         self.inner.sigma(i, j)
     }
+    fn gel_contact(&mut self, t: usize) -> Option<crate::GelContact> {
+        self.inner.gel_contact(t)
+    }
 }
 
 /// Tracks one sequence in one mode. `model` is needed by `const` (its mean training target) and
@@ -376,13 +379,14 @@ pub fn run_sequence_tracker(
     }
     // 2. The mode's tactile source and the tracker's settings.
     let mut config = tracker_config(seq);
-    let mut source = tactile_source(seq, perceived, mode, model, tactile_sigma)?;
+    let sdf = object_sdf(seq)?;
+    let mut source = tactile_source(seq, perceived, mode, model, tactile_sigma, sdf.as_ref())?;
     if mode == Mode::Const {
         source = const_sigma_policy(source, &mut config, perceived, model, tactile_sigma);
     }
     configure(&mut config, seq);
     // 3. Online, step by step, scored as it goes.
-    let mut tracker = Tracker::new(config, object_sdf(seq)?, seq.object[0])?;
+    let mut tracker = Tracker::new(config, sdf, seq.object[0])?;
     let mut counting = Counting {
         inner: source.as_mut(),
         count: 0,
@@ -430,6 +434,7 @@ fn tactile_source(
     mode: Mode,
     model: Option<&Arc<TactileModel>>,
     tactile_sigma: TactileSigma,
+    sdf: &dyn crate::factors::SignedDistance,
 ) -> Result<Box<dyn TactileSource>, TrackError> {
     let need = |what: &str| {
         TrackError::Invalid(format!(
@@ -439,15 +444,27 @@ fn tactile_source(
     };
     Ok(match mode {
         Mode::NoTactile => Box::new(NoTactile),
-        Mode::Oracle => Box::new(OracleTactile {
-            sensor_in_object: r
+        Mode::Oracle => {
+            let sensor_in_object: Vec<Pose2> = r
                 .object
                 .iter()
                 .zip(&r.sensor)
                 .map(|(o, e)| o.between(e))
-                .collect(),
-            sigma: oracle_sigma(tactile_sigma),
-        }),
+                .collect();
+            let gel_contact = sensor_in_object
+                .iter()
+                .zip(&perceived.contact)
+                .map(|(s, &c)| {
+                    c.then(|| GelContact::truth(sdf, s, ORACLE_GEL_SIGMA))
+                        .flatten()
+                })
+                .collect();
+            Box::new(OracleTactile {
+                sensor_in_object,
+                sigma: oracle_sigma(tactile_sigma),
+                gel_contact,
+            })
+        }
         Mode::Const => {
             let m = model.ok_or_else(|| need("its mean training target"))?;
             let t = m
@@ -471,6 +488,9 @@ fn tactile_source(
         }
     })
 }
+
+/// σ of the oracle's gel-contact reading (rad): the truth's, at 0.06°.
+pub const ORACLE_GEL_SIGMA: f64 = 1e-3;
 
 /// The oracle gets the σ policy of the network it stands in for: under the paper's σ the
 /// config's (rotation only), otherwise its own validation error — none — floored as a

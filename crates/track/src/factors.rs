@@ -17,6 +17,8 @@ pub mod labels {
     pub const PUSHING: &str = "pushing";
     /// [`crate::probe::ContactForceFactor`].
     pub const CONTACT_FORCE: &str = "contact-force";
+    /// [`crate::ContactNormalFactor`].
+    pub const CONTACT_NORMAL: &str = "contact-normal";
 }
 
 /// Key of the object pose at step `t`.
@@ -60,6 +62,9 @@ pub struct FactorSigmas {
     /// model's own, its per-class σ or `tactile`); 1 by default.
     #[serde(default = "unit", skip_serializing_if = "is_unit")]
     pub tactile_scale: f64,
+    /// Multiplier of the gel-contact reading's σ (the readout's validated σ); 1 by default.
+    #[serde(default = "unit", skip_serializing_if = "is_unit")]
+    pub gel_contact_scale: f64,
 }
 
 fn unit3() -> [f64; 3] {
@@ -87,6 +92,7 @@ impl Default for FactorSigmas {
             at_rest: 1e-5,
             quasi_static_axes: [1.0; 3],
             tactile_scale: 1.0,
+            gel_contact_scale: 1.0,
         }
     }
 }

@@ -44,6 +44,10 @@ pub fn rotation_conditioned_error(rec: &Recording, mu: f64) -> Result<f64, crate
             c.tactile_k = (c.tactile_k.0, c.tactile_k.0 + 2);
             // True rotations need no check against the physics.
             c.consistency = None;
+            // Nor the gel's absolute reading: with the rotation known, what is left of the
+            // error is the slide, which is what tells μ (with the reading the fit stopped
+            // following the friction the pushes slid at: tests/friction_fit.rs).
+            c.gel_contact = false;
         },
         Marginals::Skip,
     )?;

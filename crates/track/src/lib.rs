@@ -3,7 +3,9 @@
 //! This crate owns what is specific to tactile pushing (docs/design.md §6): the factors that tie object
 //! poses `o_t` and sensor poses `e_t` together — [`TactileRelativeFactor`] (the learned relative
 //! sensor motion in the object frame), [`QuasiStaticFactor`] (quasi-static pushing physics),
-//! [`SdfFactor`] (the contact lies on the object surface) — plus the paper's noise settings
+//! [`SdfFactor`] (the contact lies on the object surface), [`ContactNormalFactor`] (an absolute
+//! reading of how the sensor is turned against the surface it touches, where the contact sits
+//! on the gel: [`TactileSource::gel_contact`]) — plus the paper's noise settings
 //! ([`FactorSigmas`]) and the variable naming ([`object_key`], [`sensor_key`]). Priors and the
 //! "object at rest" link reuse the graph crate's `PriorFactor` and `BetweenFactor`. The online
 //! [`Tracker`] adds, per step, the new poses and factors (tactile factors come from any
@@ -23,8 +25,8 @@
 //! motion capture. [`params`] fits the tracker's weights θ on recordings with ground truth: a
 //! compass search with the tracker in the loop, and for the noise σ's gradient descent on the
 //! implicit derivative of each run's converged graph. Jacobians are analytic and checked
-//! against central differences in the tests, except the probe factor's, which are central
-//! differences (its residual goes through the SDF's gradient).
+//! against central differences in the tests, except the probe and contact-normal factors',
+//! which are central differences (their residuals go through the SDF's gradient).
 //!
 //! The perception layer — [`TouchTracker`], [`LearntTactile`], [`tactile_calibration`] and
 //! [`eval`], everything that runs a network — is the default feature `learnt`; without it the
@@ -54,6 +56,7 @@
 
 #![warn(missing_docs)]
 
+mod contact_normal;
 #[cfg(feature = "learnt")]
 pub mod eval;
 mod factors;
@@ -96,6 +99,7 @@ pub enum TrackError {
     Invalid(String),
 }
 
+pub use contact_normal::{ContactNormalFactor, GelContact};
 pub use factors::{
     object_key, sensor_key, FactorSigmas, QuasiStaticFactor, SdfFactor, SignedDistance,
     TactileMeasurement, TactileRelativeFactor,

@@ -38,6 +38,7 @@ pub fn apply(params: &TrackerParams, config: &mut TrackerConfig) {
     }
     s.sdf *= params.sdf;
     s.tactile_scale *= params.tactile;
+    s.gel_contact_scale *= params.gel_contact;
     config.c_squared *= params.limit_surface;
     for (d, m) in config.covariance_scale.iter_mut().zip(params.covariance) {
         *d *= m;

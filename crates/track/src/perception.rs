@@ -286,6 +286,18 @@ impl TactileSource for LearntTactile {
         }
     }
 
+    fn gel_contact(&mut self, t: usize) -> Option<crate::GelContact> {
+        let readout = self.model.transform.config.gel_contact.as_ref()?;
+        let features = self.features.get(t)?.as_ref()?;
+        let (angle, sigma, design_effect) = readout.read(features, *self.classes.get(t)?)?;
+        // Its validation σ, the variance inflated by the episode's shared error (as a pair's).
+        Some(crate::GelContact {
+            point: [0.0, 0.0],
+            normal_angle: angle,
+            sigma: sigma * design_effect.sqrt(),
+        })
+    }
+
     fn sigma(&self, i: usize, j: usize) -> Option<[f64; 3]> {
         match self.last_sigma {
             Some((a, b, s)) if (a, b) == (i, j) => Some(s),

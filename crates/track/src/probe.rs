@@ -156,7 +156,7 @@ const STEP: f64 = 1e-7;
 
 /// Jacobians of `residual` by central differences in every tangent direction of every pose;
 /// `difference` maps `r(x + h) − r(x − h)` (e.g. wraps an angle).
-fn central_differences(
+pub(crate) fn central_differences(
     poses: &[Pose2],
     jacobians: &mut [Matrix],
     residual: impl Fn(&[Pose2]) -> Vec<f64>,

@@ -5,7 +5,7 @@ use std::sync::Arc;
 use touchtrack_geometry::{Pose2, Shape};
 use touchtrack_sim::{simulate_sequence, Sequence, SequenceConfig};
 use touchtrack_track::{
-    trajectory_error, NoTactile, OracleTactile, TactileSource, Tracker, TrackerConfig,
+    trajectory_error, GelContact, NoTactile, OracleTactile, TactileSource, Tracker, TrackerConfig,
     TrackerFrame, TrajectoryError,
 };
 
@@ -65,6 +65,7 @@ fn oracle_tracks_closely_and_beats_no_tactile_in_rotation() {
                     .map(|f| f.object.between(&f.sensor))
                     .collect(),
                 sigma: None,
+                gel_contact: Vec::new(),
             },
         );
         eprintln!("{shape:?}: slowest oracle update {worst_ms:.2} ms");
@@ -109,6 +110,7 @@ fn oracle_run(seq: &Sequence, full: bool) -> TrajectoryError {
             .map(|f| f.object.between(&f.sensor))
             .collect(),
         sigma: full.then_some([1e-4; 3]),
+        gel_contact: Vec::new(),
     };
     let mut tracker = Tracker::new(cfg, Arc::new(shape), seq.frames[0].object).unwrap();
     for f in &seq.frames {
@@ -145,4 +147,44 @@ fn the_full_true_pose_tracks_a_sliding_contact_that_its_rotation_alone_does_not(
         assert!(full.trans_euclidean <= rotation.trans_euclidean + 1e-3);
     }
     assert!(worst_full < 0.004, "full oracle {worst_full} m");
+}
+
+/// The gel-contact reading is absolute: with the truth's reading and no relative pairs at all,
+/// a disc's position — which pushing physics alone places only up to its slide along the rim —
+/// is tracked far closer, and the incremental estimate still equals the batch reference.
+#[test]
+fn the_gel_contact_reading_alone_places_a_disc() {
+    let shape = Shape::PAPER_DISC;
+    let mut c = SequenceConfig::new(shape, 611);
+    c.render.width = 8;
+    c.render.height = 8;
+    let seq = simulate_sequence(&c);
+    let gel_contact = seq
+        .frames
+        .iter()
+        .map(|f| {
+            let truth = GelContact::truth(&shape, &f.object.between(&f.sensor), 1e-3);
+            truth.filter(|_| f.contact)
+        })
+        .collect();
+    let mut readings = OracleTactile {
+        sensor_in_object: Vec::new(),
+        sigma: None,
+        gel_contact,
+    };
+    let (gel, _, batch) = run_with_batch(&seq, &mut readings);
+    let (none, _) = run(&seq, &mut NoTactile);
+    eprintln!(
+        "disc: gel-contact reading {:.2} mm, physics alone {:.2} mm",
+        gel.trans_euclidean * 1e3,
+        none.trans_euclidean * 1e3
+    );
+    assert!(
+        gel.trans_euclidean < 0.5 * none.trans_euclidean,
+        "gel {gel:?} vs no-tactile {none:?}"
+    );
+    assert!(
+        (gel.trans_euclidean - batch.trans_euclidean).abs() < 1e-3,
+        "incremental {gel:?} vs batch {batch:?}"
+    );
 }

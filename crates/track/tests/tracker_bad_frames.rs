@@ -29,6 +29,7 @@ fn oracle_of(seq: &Sequence, frames: &[(usize, TrackerFrame)]) -> OracleTactile 
             .map(|(k, _)| seq.frames[*k].object.between(&seq.frames[*k].sensor))
             .collect(),
         sigma: None,
+        gel_contact: Vec::new(),
     }
 }
 

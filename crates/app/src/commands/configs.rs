@@ -126,6 +126,7 @@ impl RunOptions {
             class_source: ClassSourceName::Image,
             friction: None,
             robust: RobustChoice::None,
+            gel_contact: true,
             tactile_check_deg: check.threshold.to_degrees(),
             tactile_check_inflation: check.inflation,
             final_paths: None,

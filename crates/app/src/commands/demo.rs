@@ -247,6 +247,9 @@ fn print_text(args: &DemoArgs, report: &std::path::Path, d: &Done) {
         d.tf.const_val_mse
     );
     train::print_untrained(&d.tf);
+    if let Some(r) = &d.tf.gel_contact {
+        train::print_gel_contact(r);
+    }
     eval::print_table(&d.metrics);
     fit::print_table(&d.theta, &args.out.join("models").join("tracker.json"));
     print_default_vs_fitted(&d.metrics.summary, &d.fitted);

@@ -368,7 +368,8 @@ fn fit_gel_shape(
     )?;
     let mut theta = physics.best.clone();
     let mut rounds = physics.rounds;
-    // 2. The tactile temperature, cross-fitted on the halves of the validation split.
+    // 2. The tactile temperature and the gel-contact σ, cross-fitted on the halves of the
+    //    validation split.
     let mode = if args.model.is_some() {
         Mode::Learnt
     } else {
@@ -377,8 +378,9 @@ fn fit_gel_shape(
     if args.model.is_some() {
         let (tactile, more) =
             cross_fit_temperature(&theta, settings, validation, val_idx, objective, pb)?;
-        if let Some(t) = tactile {
+        if let Some([t, g]) = tactile {
             theta.tactile = t;
+            theta.gel_contact = g;
         }
         rounds.extend(more);
     }
@@ -397,6 +399,7 @@ fn fit_gel_shape(
         }
         scaled.sdf *= s;
         scaled.tactile *= s;
+        scaled.gel_contact *= s;
         scaled.force_direction *= s;
         let loss =
             |t: &TrackerParams| gel_loss(validation, mode, val_idx, objective, &|_| t.clone(), pb);
@@ -426,9 +429,10 @@ fn fit_gel_shape(
     })
 }
 
-/// Step 2 of a shape's fit: the tactile temperature by the search on each half of the
-/// validation split, selected on the other half (learnt mode); their geometric mean (none
-/// when the split has no two halves), and the search's rounds.
+/// Step 2 of a shape's fit: the tactile temperature and the gel-contact σ by the search on
+/// each half of the validation split, selected on the other half (learnt mode); their
+/// geometric means `[temperature, gel-contact σ]` (none when the split has no two halves), and
+/// the search's rounds.
 fn cross_fit_temperature(
     theta: &TrackerParams,
     settings: &SearchSettings,
@@ -436,7 +440,7 @@ fn cross_fit_temperature(
     val_idx: &[usize],
     objective: FitObjective,
     pb: &indicatif::ProgressBar,
-) -> Result<(Option<f64>, Vec<FitRound>)> {
+) -> Result<(Option<[f64; 2]>, Vec<FitRound>)> {
     let mut rounds = Vec::new();
     let halves: [Vec<usize>; 2] = [
         val_idx.iter().copied().step_by(2).collect(),
@@ -460,15 +464,16 @@ fn cross_fit_temperature(
         };
         let out: SearchOutcome = pattern_search(
             theta,
-            &[Param::Tactile],
+            &[Param::Tactile, Param::GelContact],
             settings,
             &mut |t| learnt(fit, t),
             &mut |t| learnt(check, t),
         )?;
-        ln.push(out.best.tactile.ln());
+        ln.push([out.best.tactile.ln(), out.best.gel_contact.ln()]);
         rounds.extend(out.rounds);
     }
-    let tactile = (!ln.is_empty()).then(|| (ln.iter().sum::<f64>() / ln.len() as f64).exp());
+    let mean = |k: usize| (ln.iter().map(|l| l[k]).sum::<f64>() / ln.len() as f64).exp();
+    let tactile = (!ln.is_empty()).then(|| [mean(0), mean(1)]);
     Ok((tactile, rounds))
 }
 

@@ -103,6 +103,10 @@ pub struct TransformConfig {
     /// needs no class label).
     #[serde(default)]
     pub class_from_image: Option<crate::class_from_image::ImageClassifier>,
+    /// Where the contact sits on the gel, read from one image's features (fitted on the
+    /// train split, its σ on the validation split; `None`: not fitted).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gel_contact: Option<crate::gel_contact::GelContactReadout>,
 }
 
 /// The data a tactile model was trained on, to check later inputs against.
@@ -267,6 +271,7 @@ impl TransformConfig {
             domain: None,
             features_fnv1a64: None,
             class_from_image: None,
+            gel_contact: None,
         }
     }
 

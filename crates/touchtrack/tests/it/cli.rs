@@ -580,6 +580,16 @@ fn train_commands_run_end_to_end_on_a_tiny_dataset() {
     let cal = &v["validation_calibration"];
     assert_eq!(cal["within_1sigma"].as_array().unwrap().len(), 3, "{v}");
     assert!(v["uncertainty"]["design_effect"].is_array(), "{v}");
+    // Simulated data records poses and shapes: the gel-contact readout is fitted, with a
+    // validated σ and design effect for the classes with enough frames.
+    let classes = v["gel_contact"]["classes"].as_array().expect("a readout");
+    assert!(
+        classes
+            .iter()
+            .any(|c| c["sigma"].as_f64().is_some_and(|s| s > 0.0)
+                && c["design_effect"].as_f64().is_some_and(|d| d >= 1.0)),
+        "{v}"
+    );
     // The table gains NLL and coverage tables, with a value for every β-NLL row.
     let o = bin()
         .args([

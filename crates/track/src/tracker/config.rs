@@ -29,6 +29,10 @@ pub struct TrackerConfig {
     pub sdf_offset: f64,
     /// Use the full SE(2) tactile factor instead of rotation only.
     pub full_tactile: bool,
+    /// Add a [`crate::ContactNormalFactor`] at each contact step whose tactile source reads
+    /// where the contact sits on the gel.
+    #[serde(default = "yes")]
+    pub gel_contact: bool,
     /// Incremental solver settings.
     pub relinearize_threshold: f64,
     /// Incremental solver settings.
@@ -240,6 +244,7 @@ impl TrackerConfig {
             c_squared: c * c,
             sdf_offset: 0.0,
             full_tactile: false,
+            gel_contact: true,
             // GTSAM's default threshold. At 0.01 a noisy measurement relinearises variables
             // near the start of an episode, and re-eliminating from there costs 10–20 ms.
             relinearize_threshold: 0.1,

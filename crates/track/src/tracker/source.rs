@@ -29,6 +29,12 @@ pub trait TactileSource {
     fn sigma(&self, _i: usize, _j: usize) -> Option<[f64; 3]> {
         None
     }
+
+    /// Where the contact of step `t` sits on the gel, read from its image, when the source
+    /// reads it (an absolute [`crate::ContactNormalFactor`] then joins the step).
+    fn gel_contact(&mut self, _t: usize) -> Option<crate::GelContact> {
+        None
+    }
 }
 
 impl<T: TactileSource + ?Sized> TactileSource for Box<T> {
@@ -37,6 +43,9 @@ impl<T: TactileSource + ?Sized> TactileSource for Box<T> {
     }
     fn sigma(&self, i: usize, j: usize) -> Option<[f64; 3]> {
         (**self).sigma(i, j)
+    }
+    fn gel_contact(&mut self, t: usize) -> Option<crate::GelContact> {
+        (**self).gel_contact(t)
     }
 }
 
@@ -62,6 +71,9 @@ impl<S: TactileSource> TactileSource for ClassSigma<S> {
             .copied()
             .flatten()
             .or_else(|| self.inner.sigma(i, j))
+    }
+    fn gel_contact(&mut self, t: usize) -> Option<crate::GelContact> {
+        self.inner.gel_contact(t)
     }
 }
 
@@ -93,6 +105,8 @@ pub struct OracleTactile {
     pub sensor_in_object: Vec<Pose2>,
     /// The σ of every measurement (`None`: the config's, the paper's rotation-only σ).
     pub sigma: Option<[f64; 3]>,
+    /// The exact gel-contact reading per step ([`crate::GelContact::truth`]; empty: none).
+    pub gel_contact: Vec<Option<crate::GelContact>>,
 }
 
 impl TactileSource for OracleTactile {
@@ -102,5 +116,8 @@ impl TactileSource for OracleTactile {
     }
     fn sigma(&self, _i: usize, _j: usize) -> Option<[f64; 3]> {
         self.sigma
+    }
+    fn gel_contact(&mut self, t: usize) -> Option<crate::GelContact> {
+        self.gel_contact.get(t).copied().flatten()
     }
 }

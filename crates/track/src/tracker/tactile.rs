@@ -203,7 +203,7 @@ impl Tracker {
         }
     }
 
-    /// Step 4: the SDF factor, and the tactile measurements of this step's pairs within the
+    /// Step 4: the SDF factor, the gel-contact reading, and the tactile measurements of this step's pairs within the
     /// episode — each against the gate, its rotation compared with the physics' — as factors
     /// at the weight the stream's flag gives.
     pub(super) fn add_contact_factors(
@@ -220,6 +220,7 @@ impl Tracker {
             self.config.sdf_offset,
             self.config.robust.apply(sdf_noise),
         )?);
+        self.add_gel_contact_factor(g, sensor, tactile)?;
         let mut touch = TouchFactors {
             flagged: self.flagged,
             ..Default::default()
@@ -244,6 +245,30 @@ impl Tracker {
             });
         }
         Ok(touch)
+    }
+
+    /// Step 4: where the source reads the contact's place on the gel, its absolute
+    /// [`crate::ContactNormalFactor`] — unless the surface's normal is ill-defined there or
+    /// the reading is far from the object held at its last estimate
+    /// ([`crate::ContactNormalFactor::admissible`]).
+    fn add_gel_contact_factor(
+        &self,
+        g: &mut FactorGraph,
+        sensor: &Pose2,
+        tactile: &mut dyn TactileSource,
+    ) -> Result<(), GraphError> {
+        let t = self.t;
+        let Some(contact) = tactile.gel_contact(t).filter(|_| self.config.gel_contact) else {
+            return Ok(());
+        };
+        let sigma = contact.sigma * self.config.sigmas.gel_contact_scale;
+        let noise = self.config.robust.apply(NoiseModel::isotropic(1, sigma)?);
+        let factor = crate::ContactNormalFactor::new(t, contact, Arc::clone(&self.sdf), noise)?;
+        let predicted = t.checked_sub(1).and_then(|k| self.object_estimate(k));
+        if predicted.is_some_and(|o| factor.admissible(&o, sensor)) {
+            g.add(factor);
+        }
+        Ok(())
     }
 
     /// Step 4: this step's tactile measurements `(i, measurement, σ)` for `i` in the tactile

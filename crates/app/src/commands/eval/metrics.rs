@@ -82,6 +82,8 @@ pub struct EvalMetrics {
     pub perception_check: BTreeMap<String, PerceptionCheck>,
     /// The robust loss on the pushing, SDF and tactile factors.
     pub robust: String,
+    /// Whether the gel-contact readings joined the graph (`--gel-contact`).
+    pub gel_contact: bool,
     /// Those recordings, with their error.
     pub failed: Vec<FailedRecording>,
     /// The file θ came from (`--params`) and θ (`null`: the defaults).
@@ -141,6 +143,7 @@ pub fn metrics_json(runs: &[SequenceRun], selection: &Selection, opts: &RunOptio
         class_source: opts.class_source.into(),
         perception_check: selection.perception.clone(),
         robust: opts.robust.loss().name().to_string(),
+        gel_contact: opts.gel_contact,
         failed: selection.failed.clone(),
         params_file: opts
             .final_paths

@@ -185,6 +185,11 @@ pub struct RunOptions {
     /// Robust loss on the pushing, SDF and tactile factors.
     #[arg(long, value_enum, default_value = "none")]
     pub robust: crate::commands::pushlog::RobustChoice,
+    /// Add each contact frame's absolute reading of where the contact sits on the gel (the
+    /// model's gel-contact readout in `learnt` mode, the truth's in `oracle`; a model trained
+    /// before the readout existed has none). `false` tracks with the relative pairs alone.
+    #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
+    pub gel_contact: bool,
     /// Check the tactile stream against the physics alone and down-weight it while they
     /// disagree by more than this (degrees, median over 30 contact steps; 0: no check).
     #[arg(long, default_value_t = touchtrack_track::TactileConsistency::default().threshold.to_degrees())]

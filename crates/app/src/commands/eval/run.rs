@@ -29,6 +29,7 @@ pub(crate) struct TrackSettings {
     pub(crate) fixed_lag: Option<usize>,
     pub(crate) friction: BTreeMap<ShapeKind, f64>,
     pub(crate) robust: touchtrack_track::RobustLoss,
+    pub(crate) gel_contact: bool,
     pub(crate) consistency: Option<touchtrack_track::TactileConsistency>,
     pub(crate) extend_root: bool,
 }
@@ -43,6 +44,7 @@ impl TrackSettings {
         c.fixed_lag_steps = self.fixed_lag;
         c.gel_friction = self.friction.get(&r.shape.kind()).copied();
         c.robust = self.robust;
+        c.gel_contact = self.gel_contact;
         c.consistency = self.consistency;
         c.extend_root = self.extend_root;
         touchtrack_track::params::apply(params, c);
@@ -123,6 +125,7 @@ pub fn prepare(opts: &RunOptions, modes: &[Mode]) -> Result<Prepared> {
         extend_root: !opts.general_path,
         friction,
         robust: opts.robust.loss(),
+        gel_contact: opts.gel_contact,
         consistency: (opts.tactile_check_deg > 0.0).then(|| touchtrack_track::TactileConsistency {
             threshold: opts.tactile_check_deg.to_radians(),
             inflation: opts.tactile_check_inflation,

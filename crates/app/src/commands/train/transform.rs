@@ -317,6 +317,7 @@ pub fn transform_model(a: &TransformArgs, quiet: bool) -> Result<TransformReport
         class_conditioned: c.class_conditioned,
         uncertainty: c.uncertainty.clone(),
         validation_calibration: fit.calibration.clone(),
+        gel_contact: c.gel_contact.clone(),
     })
 }
 
@@ -361,6 +362,8 @@ pub struct TransformReport {
     pub uncertainty: Option<touchtrack_learn::transform::Uncertainty>,
     /// The σ calibration on the validation pairs.
     pub validation_calibration: Option<touchtrack_learn::calibration::Calibration>,
+    /// The gel-contact readout (`null`: none fitted).
+    pub gel_contact: Option<touchtrack_learn::gel_contact::GelContactReadout>,
 }
 
 pub(crate) fn train_transform(a: &TransformArgs) -> Result<()> {
@@ -378,6 +381,9 @@ pub(crate) fn train_transform(a: &TransformArgs) -> Result<()> {
         doc.trained_on_recordings,
         doc.calibrated_on_recordings
     );
+    if let Some(r) = &doc.gel_contact {
+        print_gel_contact(r);
+    }
     print_untrained(&doc);
     Ok(())
 }
@@ -399,4 +405,25 @@ pub fn print_untrained(doc: &TransformReport) {
             }
         );
     }
+}
+
+/// One line per class of the gel-contact readout: its validation σ and design effect.
+pub fn print_gel_contact(r: &touchtrack_learn::gel_contact::GelContactReadout) {
+    let classes: Vec<String> = touchtrack_data::ContactClass::ALL
+        .iter()
+        .filter_map(|c| {
+            let k = r.classes.get(c.index())?.as_ref()?;
+            Some(format!(
+                "{} {:.2}° (design effect {:.0}, {} frames)",
+                c.name(),
+                k.sigma.to_degrees(),
+                k.design_effect,
+                k.validation_frames
+            ))
+        })
+        .collect();
+    println!(
+        "gel-contact readout, validation σ of the surface normal's angle to the sensor: {}",
+        classes.join(", ")
+    );
 }
