@@ -18,6 +18,7 @@ fn params_of(file: &serde_json::Value) -> Vec<f64> {
         "sdf",
         "force_direction",
         "tactile",
+        "gel_contact",
         "limit_surface",
         "friction",
     ] {
