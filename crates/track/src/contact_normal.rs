@@ -8,8 +8,7 @@
 use crate::factors::{labels, object_key, sensor_key, SignedDistance};
 use crate::probe::central_differences;
 use std::sync::Arc;
-use touchtrack_geometry::Vector2;
-use touchtrack_geometry::{facing_normal_angle, wrap_angle, Pose2};
+use touchtrack_geometry::{facing_normal_angle, wrap_angle, Pose2, Vector2};
 use touchtrack_graph::{Factor, GraphError, Key, Matrix, NoiseModel, Variable};
 
 /// Half-span (m) along the surface over which the normal must stay within

@@ -203,9 +203,9 @@ impl Tracker {
         }
     }
 
-    /// Step 4: the SDF factor, the gel-contact reading, and the tactile measurements of this step's pairs within the
-    /// episode — each against the gate, its rotation compared with the physics' — as factors
-    /// at the weight the stream's flag gives.
+    /// Step 4: the SDF factor, the gel-contact reading, and the tactile measurements of this
+    /// step's pairs within the episode — each against the gate, its rotation compared with the
+    /// physics' — as factors at the weight the stream's flag gives.
     pub(super) fn add_contact_factors(
         &mut self,
         g: &mut FactorGraph,
