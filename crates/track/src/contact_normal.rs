@@ -102,8 +102,7 @@ impl ContactNormalFactor {
     /// reading is within [`GATE_RAD`] of the prediction (a rectangle's faces give four
     /// consistent headings 90° apart: far off, the reading is another face's).
     pub fn admissible(&self, o: &Pose2, e: &Pose2) -> bool {
-        let c = Vector2::from(self.contact.point);
-        let q = o.transform_to(&e.transform_from(&c));
+        let q = self.contact_in_object(o, e);
         let n = normal_angle_at(self.sdf.as_ref(), &q);
         let tangent = Vector2::new(-n.sin(), n.cos()) * SMOOTH_SPAN_M;
         let a = normal_angle_at(self.sdf.as_ref(), &(q + tangent));
@@ -112,11 +111,14 @@ impl ContactNormalFactor {
         turn <= SMOOTH_TURN_RAD && self.residual(o, e).abs() <= GATE_RAD
     }
 
+    /// The measured contact point in the object frame, `q = o⁻¹·(e·c)`.
+    fn contact_in_object(&self, o: &Pose2, e: &Pose2) -> Vector2 {
+        o.transform_to(&e.transform_from(&Vector2::from(self.contact.point)))
+    }
+
     /// The residual at explicit poses.
     pub fn residual(&self, o: &Pose2, e: &Pose2) -> f64 {
-        let c = Vector2::from(self.contact.point);
-        let q = o.transform_to(&e.transform_from(&c));
-        let n = normal_angle_at(self.sdf.as_ref(), &q);
+        let n = normal_angle_at(self.sdf.as_ref(), &self.contact_in_object(o, e));
         let g = Vector2::new(n.cos(), n.sin());
         wrap_angle(facing_normal_angle(&g, &o.between(e)) - self.contact.normal_angle)
     }

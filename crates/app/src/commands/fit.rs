@@ -377,7 +377,7 @@ fn fit_gel_shape(
     };
     if args.model.is_some() {
         let (tactile, more) =
-            cross_fit_temperature(&theta, settings, validation, val_idx, objective, pb)?;
+            cross_fit_tactile_sigmas(&theta, settings, validation, val_idx, objective, pb)?;
         if let Some([t, g]) = tactile {
             theta.tactile = t;
             theta.gel_contact = g;
@@ -433,7 +433,7 @@ fn fit_gel_shape(
 /// each half of the validation split, selected on the other half (learnt mode); their
 /// geometric means `[temperature, gel-contact σ]` (none when the split has no two halves), and
 /// the search's rounds.
-fn cross_fit_temperature(
+fn cross_fit_tactile_sigmas(
     theta: &TrackerParams,
     settings: &SearchSettings,
     validation: &Prepared,

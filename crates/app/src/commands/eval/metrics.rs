@@ -82,7 +82,8 @@ pub struct EvalMetrics {
     pub perception_check: BTreeMap<String, PerceptionCheck>,
     /// The robust loss on the pushing, SDF and tactile factors.
     pub robust: String,
-    /// Whether the gel-contact readings joined the graph (`--gel-contact`).
+    /// Whether gel-contact readings were allowed into the graph (`--gel-contact`): the oracle's
+    /// always, learnt mode's where the model has a readout (`gel_contact` in its config).
     pub gel_contact: bool,
     /// Those recordings, with their error.
     pub failed: Vec<FailedRecording>,
