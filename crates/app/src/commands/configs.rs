@@ -182,7 +182,7 @@ impl FitArgs {
             estimator: LogEstimatorFlags::default(),
             objective: ObjectiveChoice::LogRmse,
             method: FitMethod::Auto,
-            recalibrate_marginals: false,
+            recalibrate_marginals: true,
             max_rounds: touchtrack_track::params::SearchSettings::default().max_rounds,
             out: out.into(),
             force: false,

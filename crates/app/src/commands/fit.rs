@@ -60,10 +60,13 @@ pub struct FitArgs {
     /// How the physics and geometry σ's are fitted (c² and μ are searched either way).
     #[arg(long, value_enum, default_value = "auto")]
     pub method: FitMethod,
-    /// Also rescale the reported marginals per component x, y, θ, each by its own scale
-    /// for 1σ and 2σ coverage of the validation errors (off by default: with 8 validation
-    /// sequences per shape it did not bring the test coverage closer than one scale does).
-    #[arg(long)]
+    /// Rescale the reported marginals per component x, y, θ, each by its own scale for 1σ
+    /// and 2σ coverage of the validation errors, after the shape's one posterior scale.
+    /// `false` keeps the one scale. On by default: since the gel-contact reading the errors
+    /// of x and y and of θ no longer share a scale (a disc's position under-covered while
+    /// its heading is over-covered, in sample too), and on two held-out protocols per-
+    /// component scales covered as well or better (docs/guide.md, posterior calibration).
+    #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
     pub recalibrate_marginals: bool,
     /// Most search rounds.
     #[arg(long, default_value_t = SearchSettings::default().max_rounds)]
@@ -410,8 +413,8 @@ fn fit_gel_shape(
                 ..theta
             },
         };
-        // 4. Optionally, what one s cannot do per component, a recalibration of the reported
-        //    marginals (the estimate does not depend on it).
+        // 4. What one s cannot do per component (unless told not to), a recalibration of the
+        //    reported marginals (the estimate does not depend on it).
         if args.recalibrate_marginals {
             let unit = TrackerParams {
                 covariance: [1.0; 3],
