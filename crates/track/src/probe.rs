@@ -61,7 +61,8 @@ impl ContactModel {
 ///   of `o_t`) in place of `n` in the first two rows;
 /// - sliding: the sticking rows with `v*_c`, the contact velocity of the motion cone's
 ///   prediction ([`motion_cone_in_contact`] of `V_p` at friction μ), for `V_p`: equal to it
-///   inside the cone, sliding along the surface outside it.
+///   inside the cone, sliding along the surface outside it. For a curved gel
+///   ([`Self::with_gel_radius`]) `p` is where the gel's arc meets the surface.
 ///
 /// With an exact limit surface ([`Self::with_support`]) the ellipsoid's wrench `(v, c²ω)`
 /// in those rows becomes `W̃(V)`, the wrench the supports' friction needs at the twist, scaled
@@ -90,6 +91,9 @@ pub struct ProbePushFactor {
     /// Half-angle of the pusher's own normals about its pushing axis (rad; `None`: a round
     /// probe, every normal): the contact normal is one both bodies have.
     normal_range: Option<f64>,
+    /// Radius of a curved gel's arc about the pusher's axis (m; `None`: the contact is the
+    /// surface point nearest the reference point, as for a round probe).
+    gel_radius: Option<f64>,
     /// The exact limit surface of these supports in place of the ellipsoid (sticking,
     /// frictionless and measured contacts), moved to the centre of friction and scaled to c.
     support: Option<Arc<SupportLimitSurface>>,
@@ -203,6 +207,7 @@ impl ProbePushFactor {
             friction: 0.0,
             centre: Vector2::zeros(),
             normal_range: None,
+            gel_radius: None,
             support: None,
         })
     }
@@ -222,6 +227,27 @@ impl ProbePushFactor {
     pub fn with_support(mut self, support: Option<Arc<SupportLimitSurface>>) -> Self {
         self.support = support;
         self
+    }
+
+    /// A curved gel of arc radius `radius` (m) about the pusher's axis: the contact is
+    /// where the gel's arc meets the surface, the surface point nearest its centre of
+    /// curvature `q − r·axis`. That is where the two normals are opposite, which on a flat face
+    /// lies `r·sin φ` along it from the reference point's foot, φ being the sensor's tilt to the
+    /// face.
+    pub fn with_gel_radius(mut self, radius: f64) -> Self {
+        self.gel_radius = (radius.is_finite() && radius > 0.0).then_some(radius);
+        self
+    }
+
+    /// Where the pusher at `q` (object frame; `axis` its pushing axis there) touches: the
+    /// point the contact is sought from, and the SDF's value and gradient there.
+    fn contact_query(&self, q: &Vector2, axis: &Vector2) -> (Vector2, f64, Vector2) {
+        let from = match self.gel_radius {
+            Some(r) => q - axis * r,
+            None => *q,
+        };
+        let (d, g) = self.sdf.distance(&from);
+        (from, d, g)
     }
 
     /// With pusher–object friction `mu` (≥ 0; used by [`ContactModel::Sliding`]).
@@ -306,9 +332,10 @@ impl ProbePushFactor {
         let w = wrap_angle(b.theta - a.theta);
         let vp = rbt * (e1.translation() - e0.translation());
         let q = rbt * (e1.translation() - b.translation());
-        let (d, g) = self.sdf.distance(&q);
+        let axis: Vector2 = (rbt * e1.rotation()).column(0).into();
+        let (from, d, g) = self.contact_query(&q, &axis);
         // About the centre of friction: the contact point from it, the velocity of it.
-        let p = q - g * d - centre;
+        let p = from - g * d - centre;
         let v = v + Vector2::new(-w * centre[1], w * centre[0]);
         let cross = |x: &Vector2, y: &Vector2| x[0] * y[1] - x[1] * y[0];
         let contact_velocity = Vector2::new(v[0] - w * p[1], v[1] + w * p[0]);
@@ -316,7 +343,7 @@ impl ProbePushFactor {
             // The same rows about the frame's origin, with the exact surface's wrench W̃ in
             // place of the ellipsoid's (v, c²ω).
             let c = c_squared.sqrt();
-            let p0 = q - g * d;
+            let p0 = from - g * d;
             let wt = match known {
                 Some((ab, wt)) if ab[0] == *a && ab[1] == *b => *wt,
                 _ => self.exact_wrench(support, poses, physics),
@@ -347,9 +374,7 @@ impl ProbePushFactor {
                 // pusher's: equal to it while sticking, lagging it along the surface when
                 // sliding. μ → ∞ is the sticking factor.
                 let n = match self.normal_range {
-                    Some(half) => {
-                        clamp_direction(&(-g), &(rbt * e1.rotation()).column(0).into(), half)
-                    }
+                    Some(half) => clamp_direction(&(-g), &axis, half),
                     None => -g,
                 };
                 let m = motion_cone_in_contact(&p, &n, &vp, c_squared, self.friction);
@@ -836,6 +861,51 @@ mod tests {
             let err = touchtrack_graph::numerical::max_jacobian_error(&f, &refs, 1e-5).unwrap();
             assert!(err < 1e-4, "Jacobian error {err}");
         }
+    }
+
+    #[test]
+    fn a_curved_gel_touches_a_tilted_face_off_its_reference_point() {
+        let square = Arc::new(Shape::Rect {
+            width: 0.1,
+            height: 0.1,
+        });
+        let f = ProbePushFactor::new(
+            keys(),
+            0.03f64.powi(2),
+            ContactModel::Sliding,
+            square,
+            NoiseModel::isotropic(3, 1e-3).unwrap(),
+        )
+        .unwrap()
+        .with_friction(0.3);
+        let r = 0.025;
+        let gel = f.clone().with_gel_radius(r);
+        // The face x = −0.05 (inward normal +x); the pushing axis tilted by φ from it.
+        let (q, phi) = (Vector2::new(-0.0505, 0.01), 0.2f64);
+        let axis = Vector2::new(phi.cos(), phi.sin());
+        let (from, d, g) = f.contact_query(&q, &axis);
+        assert_eq!(from, q);
+        assert!(((from - g * d) - Vector2::new(-0.05, 0.01)).norm() < 1e-12);
+        // The arc's centre lies r behind the reference point; the contact is its foot on
+        // the face, r·sin φ along the face from the reference point's.
+        let (from, d, g) = gel.contact_query(&q, &axis);
+        let contact = from - g * d;
+        assert!((contact[0] + 0.05).abs() < 1e-12, "{contact}");
+        assert!(
+            (contact[1] - (0.01 - r * phi.sin())).abs() < 1e-12,
+            "{contact}"
+        );
+        // Head-on the two agree; an invalid radius is none.
+        let ahead = Vector2::new(1.0, 0.0);
+        let (a, da, ga) = gel.contact_query(&q, &ahead);
+        assert!(((a - ga * da) - Vector2::new(-0.05, 0.01)).norm() < 1e-12);
+        assert_eq!(f.clone().with_gel_radius(f64::NAN).gel_radius, None);
+        // Its Jacobians (the axis now turns with the sensor) are derivatives.
+        let ps = sliding_consistent(&gel, Pose2::new(-0.0535, 0.0130, 0.1), 0.3);
+        let vars: Vec<Variable> = ps.iter().map(|p| Variable::Pose2(*p)).collect();
+        let refs: Vec<&Variable> = vars.iter().collect();
+        let err = touchtrack_graph::numerical::max_jacobian_error(&gel, &refs, 1e-5).unwrap();
+        assert!(err < 1e-4, "Jacobian error {err}");
     }
 
     #[test]

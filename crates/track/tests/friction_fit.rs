@@ -45,12 +45,12 @@ fn the_tracking_fit_follows_the_friction_the_pushes_slid_at() {
         .prefix("touchtrack-friction-")
         .tempdir()
         .unwrap();
-    // The factor's contact is at the sensor's reference point, not where the gel really
-    // touches, so the fit is an effective μ (pushes at 0.3 fit as 1.5): low for slippery
-    // pushes, high for grippy ones.
+    // The fit is an effective μ, on a grid that starts at 0.2: low for slippery pushes, high
+    // for grippy ones (with the contact where the gel really touches, pushes at 1.0 track
+    // alike from 0.65 up, and the fit takes the lowest of them).
     let (slippery, grippy) = (fit_at(0.1, dir.path()), fit_at(1.0, dir.path()));
     assert!(slippery <= 0.3, "μ 0.1 fitted as {slippery}");
-    assert!(grippy >= 0.8, "μ 1.0 fitted as {grippy}");
+    assert!(grippy >= 0.6, "μ 1.0 fitted as {grippy}");
     assert_eq!(pick_tracking_friction(&[]), None);
     // Pushes that never slid tell no μ apart.
     let alike = vec![vec![0.002, 0.003]; TRACKING_GRID.len()];

@@ -277,3 +277,7 @@ impl TrackerConfig {
 /// 20 mm wide on a 25 mm radius, spans ±asin(10/25) = ±23.6°. The sliding gel contact takes
 /// its normal within it (a vertex meets the gel along a normal the gel has).
 pub const GEL_NORMAL_RANGE: f64 = 0.411_516_846_067_488;
+
+/// Radius of the DIGIT-like gel's arc in the pushing plane (m): the sliding gel contact
+/// touches where this arc meets the surface, not at the sensor's reference point.
+pub const GEL_RADIUS: f64 = 0.025;

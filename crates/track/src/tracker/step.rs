@@ -175,7 +175,8 @@ impl Tracker {
             (None, Some(mu)) => g.add(
                 ProbePushFactor::new(keys, c2, ContactModel::Sliding, sdf, noise)?
                     .with_friction(mu)
-                    .with_normal_range(GEL_NORMAL_RANGE),
+                    .with_normal_range(GEL_NORMAL_RANGE)
+                    .with_gel_radius(GEL_RADIUS),
             ),
             (Some(probe), _) => {
                 let f = ProbePushFactor::new(keys, c2, probe.contact, sdf, noise)?
