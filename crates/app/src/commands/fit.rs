@@ -65,7 +65,7 @@ pub struct FitArgs {
     /// `false` keeps the one scale. On by default: since the gel-contact reading the errors
     /// of x and y and of θ no longer share a scale (a disc's position under-covered while
     /// its heading is over-covered, in sample too), and on two held-out protocols per-
-    /// component scales covered as well or better (docs/guide.md, posterior calibration).
+    /// component scales covered as well or better (docs/guide.md, *Per-component scales*).
     #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
     pub recalibrate_marginals: bool,
     /// Most search rounds.

@@ -339,11 +339,16 @@ fn contact_step_bench_profiles_every_graph_and_leaves_nothing_behind() {
         assert!(g["contact_steps"].as_u64().unwrap() > 0, "{name}");
         assert!(g["fronts"].as_f64().unwrap() >= 1.0, "{name}");
         assert!(g["factors_assembled"].as_f64().unwrap() > 0.0, "{name}");
-        // The floor is the dense kernels' share: positive, and below the whole update.
+        // The floor is the dense kernels' share: positive, and of the update's order. Both
+        // are timings of this run (the floor's throughput is measured apart from the update),
+        // so on a busy machine the floor of a small graph, ~0.6 of its median update, once
+        // landed above it; the margin keeps a timing's noise from failing a correctness test
+        // and still catches a floor off by an order of magnitude.
         let floor = g["floor_ms"].as_f64().unwrap();
+        let update = g["contact_update_ms"][0].as_f64().unwrap();
         assert!(
-            floor > 0.0 && floor < g["contact_update_ms"][0].as_f64().unwrap(),
-            "{name}"
+            floor > 0.0 && floor < 3.0 * update,
+            "{name}: {floor} {update}"
         );
         assert_eq!(g["phases_ms"].as_array().unwrap().len(), 8, "{name}");
     }
