@@ -97,6 +97,8 @@ pub struct ProbePushFactor {
     /// The exact limit surface of these supports in place of the ellipsoid (sticking,
     /// frictionless and measured contacts), moved to the centre of friction and scaled to c.
     support: Option<Arc<SupportLimitSurface>>,
+    /// The step on which the pusher reaches the object ([`Self::with_first_contact`]).
+    first_contact: bool,
 }
 
 /// The object's displacement `(v, ω)` (frame of the object) that a pusher displacement `vp`
@@ -209,6 +211,7 @@ impl ProbePushFactor {
             normal_range: None,
             gel_radius: None,
             support: None,
+            first_contact: false,
         })
     }
 
@@ -248,6 +251,34 @@ impl ProbePushFactor {
         };
         let (d, g) = self.sdf.distance(&from);
         (from, d, g)
+    }
+
+    /// As the step on which the pusher reaches the object (used by [`ContactModel::Sliding`]):
+    /// the object rested until the pusher closed the gap it started the step at, so only the
+    /// rest of the pusher's motion pushes ([`Self::pushing_fraction`]). An object held at rest
+    /// through that step cannot turn as a push at a corner turns it at once, and a whole
+    /// step's push overstates the motion.
+    pub fn with_first_contact(mut self, first: bool) -> Self {
+        self.first_contact = first;
+        self
+    }
+
+    /// The fraction of the pusher's motion `vp` (object frame) that pushes on the first step
+    /// of contact: what is left once the pusher at `e0` has closed its gap to the object at
+    /// `o0` along the inward normal `n` (1 when it started in contact, 0 when it does not reach
+    /// the surface).
+    fn pushing_fraction(&self, o0: &Pose2, e0: &Pose2, vp: &Vector2, n: &Vector2) -> f64 {
+        let rat = o0.rotation().transpose();
+        let q0 = rat * (e0.translation() - o0.translation());
+        let axis0: Vector2 = (rat * e0.rotation()).column(0).into();
+        let (_, d0, _) = self.contact_query(&q0, &axis0);
+        let gap = (d0 - self.gel_radius.unwrap_or(0.0)).max(0.0);
+        let approach = vp.dot(n);
+        match (gap > 0.0, approach > 0.0) {
+            (false, _) => 1.0,
+            (true, false) => 0.0,
+            (true, true) => (1.0 - gap / approach).clamp(0.0, 1.0),
+        }
     }
 
     /// With pusher–object friction `mu` (≥ 0; used by [`ContactModel::Sliding`]).
@@ -376,6 +407,10 @@ impl ProbePushFactor {
                 let n = match self.normal_range {
                     Some(half) => clamp_direction(&(-g), &axis, half),
                     None => -g,
+                };
+                let vp = match self.first_contact {
+                    true => vp * self.pushing_fraction(a, e0, &vp, &n),
+                    false => vp,
                 };
                 let m = motion_cone_in_contact(&p, &n, &vp, c_squared, self.friction);
                 let predicted = Vector2::new(m[0] - m[2] * p[1], m[1] + m[2] * p[0]);
@@ -861,6 +896,63 @@ mod tests {
             let err = touchtrack_graph::numerical::max_jacobian_error(&f, &refs, 1e-5).unwrap();
             assert!(err < 1e-4, "Jacobian error {err}");
         }
+    }
+
+    #[test]
+    fn the_first_step_of_contact_pushes_only_after_the_gap_closes() {
+        let square = Arc::new(Shape::Rect {
+            width: 0.1,
+            height: 0.1,
+        });
+        let radius = 0.025;
+        let f = ProbePushFactor::new(
+            keys(),
+            0.03f64.powi(2),
+            ContactModel::Sliding,
+            square,
+            NoiseModel::isotropic(3, 1e-3).unwrap(),
+        )
+        .unwrap()
+        .with_friction(0.4)
+        .with_gel_radius(radius);
+        // The gel's tip `gap` before the face x = −0.05, pushing along +x by `approach`.
+        let fraction = |gap: f64, approach: f64| {
+            let e0 = Pose2::new(-0.05 - gap, 0.01, 0.0);
+            let vp = Vector2::new(approach, 0.0);
+            f.pushing_fraction(&Pose2::identity(), &e0, &vp, &Vector2::new(1.0, 0.0))
+        };
+        assert!((fraction(0.0, 4e-3) - 1.0).abs() < 1e-9);
+        assert!((fraction(1e-3, 4e-3) - 0.75).abs() < 1e-9);
+        assert_eq!(fraction(5e-3, 4e-3), 0.0);
+        assert_eq!(fraction(1e-3, -1e-3), 0.0);
+        // The residual is the plain factor's with the pusher's motion cut to that fraction,
+        // and its Jacobians are derivatives.
+        let first = f.clone().with_first_contact(true);
+        let (a, b) = (Pose2::new(0.0, 0.0, 0.0), Pose2::new(0.001, 0.0002, 0.004));
+        let (e0, e1) = (
+            Pose2::new(-0.0525, 0.012, 0.03),
+            Pose2::new(-0.0485, 0.0125, 0.03),
+        );
+        let rbt = b.rotation().transpose();
+        let vp = rbt * (e1.translation() - e0.translation());
+        let n = Vector2::new(1.0, 0.0);
+        let k = f.pushing_fraction(&a, &e0, &vp, &n);
+        assert!(k > 0.2 && k < 0.8, "fraction {k}");
+        let moved = e1.translation() - (e1.translation() - e0.translation()) * k;
+        let e0_at_touch = Pose2::new(moved[0], moved[1], e0.theta);
+        let (r1, r0) = (
+            first.residual(&[a, b, e0, e1]),
+            f.residual(&[a, b, e0_at_touch, e1]),
+        );
+        assert!(
+            r1.iter().zip(&r0).all(|(x, y)| (x - y).abs() < 1e-12),
+            "{r1:?} {r0:?}"
+        );
+        assert!((r1[0] - f.residual(&[a, b, e0, e1])[0]).abs() > 1e-6);
+        let vars: Vec<Variable> = [a, b, e0, e1].iter().map(|p| Variable::Pose2(*p)).collect();
+        let refs: Vec<&Variable> = vars.iter().collect();
+        let err = touchtrack_graph::numerical::max_jacobian_error(&first, &refs, 1e-5).unwrap();
+        assert!(err < 1e-4, "Jacobian error {err}");
     }
 
     #[test]

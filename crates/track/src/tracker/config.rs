@@ -55,6 +55,13 @@ pub struct TrackerConfig {
     /// sensor's reference point). A probe has its own contact model.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub gel_friction: Option<f64>,
+    /// With the sliding gel contact: an episode's first step of contact gets the pushing
+    /// factor too, its push counted from where the gel reached the object
+    /// ([`ProbePushFactor::with_first_contact`](crate::ProbePushFactor::with_first_contact)),
+    /// in place of the at-rest link (`false`: the at-rest link, as before). Round probes keep
+    /// the at-rest link.
+    #[serde(default = "yes")]
+    pub push_on_first_contact: bool,
     /// Robust kernel on the measurement factors (pushing, SDF, force direction, tactile);
     /// priors and the at-rest link stay Gaussian.
     #[serde(default)]
@@ -253,6 +260,7 @@ impl TrackerConfig {
             fixed_lag_steps: Some(DEFAULT_FIXED_LAG),
             probe: None,
             gel_friction: None,
+            push_on_first_contact: true,
             robust: RobustLoss::None,
             consistency: None,
             covariance_scale: [1.0; 3],

@@ -176,7 +176,8 @@ impl Tracker {
                 ProbePushFactor::new(keys, c2, ContactModel::Sliding, sdf, noise)?
                     .with_friction(mu)
                     .with_normal_range(GEL_NORMAL_RANGE)
-                    .with_gel_radius(GEL_RADIUS),
+                    .with_gel_radius(GEL_RADIUS)
+                    .with_first_contact(self.episode_start == Some(t)),
             ),
             (Some(probe), _) => {
                 let f = ProbePushFactor::new(keys, c2, probe.contact, sdf, noise)?
@@ -327,8 +328,10 @@ impl Tracker {
         self.add_physics_variable(g, v, t, time)
     }
 
-    /// Step 3: the motion since the last step — the pushing factor inside a contact episode,
-    /// at rest out of contact and at an episode's first step — and the episode bookkeeping.
+    /// Step 3: the motion since the last step — the pushing factor inside a contact episode
+    /// (for the sliding gel from its first step, the push counted once the gel reached the
+    /// object), at rest out of contact and at a probe's first step — and the episode
+    /// bookkeeping.
     pub(super) fn add_motion_factor(
         &mut self,
         g: &mut FactorGraph,
@@ -336,8 +339,16 @@ impl Tracker {
         force: Option<Vector2>,
     ) -> Result<(), GraphError> {
         let t = self.t;
-        let in_episode =
-            frame.contact && t > 0 && self.episode_start.is_some() && !frame.new_episode;
+        // The first step of contact: the gel's push began inside it. Held at rest there, an
+        // object a corner push turns at once had its heading error carried into the whole
+        // episode (docs/results.md, fifteenth session). A probe keeps the link.
+        let first_push = self.config.push_on_first_contact
+            && self.config.probe.is_none()
+            && self.config.gel_friction.is_some()
+            && self.episode_start.is_none();
+        let in_episode = frame.contact
+            && t > 0
+            && (first_push || self.episode_start.is_some() && !frame.new_episode);
         if frame.contact && (self.episode_start.is_none() || frame.new_episode) {
             self.episode_start = Some(t);
         }
