@@ -861,14 +861,13 @@ mod tests {
         [a, b, e0, e1]
     }
 
-    #[test]
-    fn sliding_residual_vanishes_on_the_model_and_its_jacobians_are_derivatives() {
+    /// The sliding factor on a 10 cm square (c 3 cm, σ 1e-3) at friction `mu`.
+    fn sliding_on_square(mu: f64) -> ProbePushFactor {
         let square = Shape::Rect {
             width: 0.1,
             height: 0.1,
         };
-        let mu = 0.25;
-        let f = ProbePushFactor::new(
+        ProbePushFactor::new(
             keys(),
             0.03f64.powi(2),
             ContactModel::Sliding,
@@ -876,7 +875,13 @@ mod tests {
             NoiseModel::isotropic(3, 1e-3).unwrap(),
         )
         .unwrap()
-        .with_friction(mu);
+        .with_friction(mu)
+    }
+
+    #[test]
+    fn sliding_residual_vanishes_on_the_model_and_its_jacobians_are_derivatives() {
+        let mu = 0.25;
+        let f = sliding_on_square(mu);
         // Sticking (head-on) and sliding (steeply oblique) pushes.
         for e1 in [
             Pose2::new(-0.0535, 0.0102, 0.0),
@@ -900,21 +905,7 @@ mod tests {
 
     #[test]
     fn the_first_step_of_contact_pushes_only_after_the_gap_closes() {
-        let square = Arc::new(Shape::Rect {
-            width: 0.1,
-            height: 0.1,
-        });
-        let radius = 0.025;
-        let f = ProbePushFactor::new(
-            keys(),
-            0.03f64.powi(2),
-            ContactModel::Sliding,
-            square,
-            NoiseModel::isotropic(3, 1e-3).unwrap(),
-        )
-        .unwrap()
-        .with_friction(0.4)
-        .with_gel_radius(radius);
+        let f = sliding_on_square(0.4).with_gel_radius(0.025);
         // The gel's tip `gap` before the face x = −0.05, pushing along +x by `approach`.
         let fraction = |gap: f64, approach: f64| {
             let e0 = Pose2::new(-0.05 - gap, 0.01, 0.0);
