@@ -255,9 +255,8 @@ impl ProbePushFactor {
 
     /// As the step on which the pusher reaches the object (used by [`ContactModel::Sliding`]):
     /// the object rested until the pusher closed the gap it started the step at, so only the
-    /// rest of the pusher's motion pushes ([`Self::pushing_fraction`]). An object held at rest
-    /// through that step cannot turn as a push at a corner turns it at once, and a whole
-    /// step's push overstates the motion.
+    /// rest of the pusher's motion pushes ([`Self::pushing_fraction`]); a whole step's push
+    /// would overstate the motion.
     pub fn with_first_contact(mut self, first: bool) -> Self {
         self.first_contact = first;
         self

@@ -339,9 +339,10 @@ impl Tracker {
         force: Option<Vector2>,
     ) -> Result<(), GraphError> {
         let t = self.t;
-        // The first step of contact: the gel's push began inside it. Held at rest there, an
-        // object a corner push turns at once had its heading error carried into the whole
-        // episode (docs/results.md, fifteenth session). A probe keeps the link.
+        // The first step of contact: the gel's push began inside it. The pushing factor leaves
+        // the heading as free as on any pushing step, so a new episode's evidence can turn an
+        // estimate that arrived with a heading error instead of bending the episode before
+        // (docs/results.md, fifteenth session). A probe keeps the at-rest link.
         let first_push = self.config.push_on_first_contact
             && self.config.probe.is_none()
             && self.config.gel_friction.is_some()
