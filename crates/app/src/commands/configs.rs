@@ -127,6 +127,7 @@ impl RunOptions {
             friction: None,
             robust: RobustChoice::None,
             gel_contact: true,
+            first_contact_push: true,
             tactile_check_deg: check.threshold.to_degrees(),
             tactile_check_inflation: check.inflation,
             final_paths: None,

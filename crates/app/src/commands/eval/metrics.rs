@@ -85,6 +85,9 @@ pub struct EvalMetrics {
     /// Whether gel-contact readings were allowed into the graph (`--gel-contact`): the oracle's
     /// always, learnt mode's where the model has a readout (`gel_contact` in its config).
     pub gel_contact: bool,
+    /// Whether the sliding gel pushed on an episode's first step of contact
+    /// (`--first-contact-push`; `false`: the at-rest link there).
+    pub first_contact_push: bool,
     /// Those recordings, with their error.
     pub failed: Vec<FailedRecording>,
     /// The file θ came from (`--params`) and θ (`null`: the defaults).
@@ -145,6 +148,7 @@ pub fn metrics_json(runs: &[SequenceRun], selection: &Selection, opts: &RunOptio
         perception_check: selection.perception.clone(),
         robust: opts.robust.loss().name().to_string(),
         gel_contact: opts.gel_contact,
+        first_contact_push: opts.first_contact_push,
         failed: selection.failed.clone(),
         params_file: opts
             .final_paths

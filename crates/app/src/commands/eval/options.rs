@@ -190,6 +190,11 @@ pub struct RunOptions {
     /// before the readout existed has none). `false` tracks with the relative pairs alone.
     #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
     pub gel_contact: bool,
+    /// With the sliding gel, push on an episode's first step of contact (the pusher's motion
+    /// counted once the gel reached the object); `false` keeps the object at rest through it,
+    /// as before the fifteenth session (docs/results.md compares the two).
+    #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
+    pub first_contact_push: bool,
     /// Check the tactile stream against the physics alone and down-weight it while they
     /// disagree by more than this (degrees, median over 30 contact steps; 0: no check).
     #[arg(long, default_value_t = touchtrack_track::TactileConsistency::default().threshold.to_degrees())]

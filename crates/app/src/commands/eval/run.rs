@@ -30,6 +30,7 @@ pub(crate) struct TrackSettings {
     pub(crate) friction: BTreeMap<ShapeKind, f64>,
     pub(crate) robust: touchtrack_track::RobustLoss,
     pub(crate) gel_contact: bool,
+    pub(crate) first_contact_push: bool,
     pub(crate) consistency: Option<touchtrack_track::TactileConsistency>,
     pub(crate) extend_root: bool,
 }
@@ -45,6 +46,7 @@ impl TrackSettings {
         c.gel_friction = self.friction.get(&r.shape.kind()).copied();
         c.robust = self.robust;
         c.gel_contact = self.gel_contact;
+        c.push_on_first_contact = self.first_contact_push;
         c.consistency = self.consistency;
         c.extend_root = self.extend_root;
         touchtrack_track::params::apply(params, c);
@@ -126,6 +128,7 @@ pub fn prepare(opts: &RunOptions, modes: &[Mode]) -> Result<Prepared> {
         friction,
         robust: opts.robust.loss(),
         gel_contact: opts.gel_contact,
+        first_contact_push: opts.first_contact_push,
         consistency: (opts.tactile_check_deg > 0.0).then(|| touchtrack_track::TactileConsistency {
             threshold: opts.tactile_check_deg.to_radians(),
             inflation: opts.tactile_check_inflation,
