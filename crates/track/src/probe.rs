@@ -860,6 +860,14 @@ mod tests {
         [a, b, e0, e1]
     }
 
+    /// The largest Jacobian error of `f` at pose-only `poses` (central differences at 1e-7
+    /// against a coarser difference of 1e-5).
+    fn pose_jacobian_error(f: &ProbePushFactor, poses: &[Pose2]) -> f64 {
+        let vars: Vec<Variable> = poses.iter().map(|p| Variable::Pose2(*p)).collect();
+        let refs: Vec<&Variable> = vars.iter().collect();
+        touchtrack_graph::numerical::max_jacobian_error(f, &refs, 1e-5).unwrap()
+    }
+
     /// The sliding factor on a 10 cm square (c 3 cm, σ 1e-3) at friction `mu`.
     fn sliding_on_square(mu: f64) -> ProbePushFactor {
         let square = Shape::Rect {
@@ -895,9 +903,7 @@ mod tests {
                 assert!(other.residual(&ps).iter().any(|x| x.abs() > 1e-5));
             }
             // Jacobians (central differences at 1e-7) against a coarser difference.
-            let vars: Vec<Variable> = ps.iter().map(|p| Variable::Pose2(*p)).collect();
-            let refs: Vec<&Variable> = vars.iter().collect();
-            let err = touchtrack_graph::numerical::max_jacobian_error(&f, &refs, 1e-5).unwrap();
+            let err = pose_jacobian_error(&f, &ps);
             assert!(err < 1e-4, "Jacobian error {err}");
         }
     }
@@ -939,27 +945,13 @@ mod tests {
             "{r1:?} {r0:?}"
         );
         assert!((r1[0] - f.residual(&[a, b, e0, e1])[0]).abs() > 1e-6);
-        let vars: Vec<Variable> = [a, b, e0, e1].iter().map(|p| Variable::Pose2(*p)).collect();
-        let refs: Vec<&Variable> = vars.iter().collect();
-        let err = touchtrack_graph::numerical::max_jacobian_error(&first, &refs, 1e-5).unwrap();
+        let err = pose_jacobian_error(&first, &[a, b, e0, e1]);
         assert!(err < 1e-4, "Jacobian error {err}");
     }
 
     #[test]
     fn a_curved_gel_touches_a_tilted_face_off_its_reference_point() {
-        let square = Arc::new(Shape::Rect {
-            width: 0.1,
-            height: 0.1,
-        });
-        let f = ProbePushFactor::new(
-            keys(),
-            0.03f64.powi(2),
-            ContactModel::Sliding,
-            square,
-            NoiseModel::isotropic(3, 1e-3).unwrap(),
-        )
-        .unwrap()
-        .with_friction(0.3);
+        let f = sliding_on_square(0.3);
         let r = 0.025;
         let gel = f.clone().with_gel_radius(r);
         // The face x = −0.05 (inward normal +x); the pushing axis tilted by φ from it.
@@ -984,9 +976,7 @@ mod tests {
         assert_eq!(f.clone().with_gel_radius(f64::NAN).gel_radius, None);
         // Its Jacobians (the axis now turns with the sensor) are derivatives.
         let ps = sliding_consistent(&gel, Pose2::new(-0.0535, 0.0130, 0.1), 0.3);
-        let vars: Vec<Variable> = ps.iter().map(|p| Variable::Pose2(*p)).collect();
-        let refs: Vec<&Variable> = vars.iter().collect();
-        let err = touchtrack_graph::numerical::max_jacobian_error(&gel, &refs, 1e-5).unwrap();
+        let err = pose_jacobian_error(&gel, &ps);
         assert!(err < 1e-4, "Jacobian error {err}");
     }
 
@@ -1022,9 +1012,7 @@ mod tests {
         );
         // Its Jacobians are still the residual's derivatives.
         for ps in [face, corner] {
-            let vars: Vec<Variable> = ps.iter().map(|p| Variable::Pose2(*p)).collect();
-            let refs: Vec<&Variable> = vars.iter().collect();
-            let err = touchtrack_graph::numerical::max_jacobian_error(&gel, &refs, 1e-5).unwrap();
+            let err = pose_jacobian_error(&gel, &ps);
             assert!(err < 1e-4, "Jacobian error {err}");
         }
         // The clamp itself: within the range unchanged, outside on the range's edge.

@@ -143,13 +143,14 @@ impl Tracker {
     }
 
     /// The quasi-static factor between steps `t − 1` and `t` (at `time`), for the pusher the
-    /// config names.
+    /// config names; `first_contact`: `t` is the first step of the gel's contact.
     pub(super) fn add_pushing_factor(
         &self,
         g: &mut FactorGraph,
         t: usize,
         time: f64,
         force: Option<Vector2>,
+        first_contact: bool,
     ) -> Result<(), GraphError> {
         let s = &self.config.sigmas;
         let sigma = match (s.quasi_static_per_second, self.last_time) {
@@ -177,7 +178,7 @@ impl Tracker {
                     .with_friction(mu)
                     .with_normal_range(GEL_NORMAL_RANGE)
                     .with_gel_radius(GEL_RADIUS)
-                    .with_first_contact(self.episode_start == Some(t)),
+                    .with_first_contact(first_contact),
             ),
             (Some(probe), _) => {
                 let f = ProbePushFactor::new(keys, c2, probe.contact, sdf, noise)?
@@ -360,7 +361,7 @@ impl Tracker {
             return Ok(());
         }
         if in_episode {
-            return self.add_pushing_factor(g, t, frame.time, force);
+            return self.add_pushing_factor(g, t, frame.time, force, first_push);
         }
         let noise = NoiseModel::isotropic(3, self.config.sigmas.at_rest)?;
         g.add(BetweenFactor::new(
