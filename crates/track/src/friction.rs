@@ -11,7 +11,7 @@ use touchtrack_data::Recording;
 /// the sticking contact, as a candidate of the fit.
 pub const STICKING_FRICTION: f64 = 10.0;
 
-/// The μ candidates of the tracking fit (each tracks the train split).
+/// The μ candidates of the tracking fit (each tracks the recordings fitted on).
 pub const TRACKING_GRID: [f64; 9] = [0.2, 0.3, 0.4, 0.5, 0.65, 0.8, 1.0, 1.5, STICKING_FRICTION];
 
 /// The fit's loss over recordings' translation errors (m): their mean log (in mm, +0.1 so a

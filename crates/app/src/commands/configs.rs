@@ -7,8 +7,8 @@
 use crate::commands::dataset::DataOptions;
 use crate::commands::dataset::ShapeName;
 use crate::commands::eval::{
-    ClassSourceName, EvalArgs, GelPhysics, RunOptions, SigmaChoice, Split, TactileFactor,
-    DEFAULT_SIGMA_SCALE,
+    ClassSourceName, EvalArgs, FrictionFit, GelPhysics, RunOptions, SigmaChoice, Split,
+    TactileFactor, DEFAULT_SIGMA_SCALE,
 };
 use crate::commands::fit::{FitArgs, FitMethod, ObjectiveChoice};
 use crate::commands::import::ImportGelArgs;
@@ -132,6 +132,7 @@ impl RunOptions {
             tactile_check_inflation: check.inflation,
             final_paths: None,
             skip_frame_timing: false,
+            friction_fit: FrictionFit::default(),
         }
     }
 }

@@ -3,7 +3,7 @@
 //! the noise σ's by [`touchtrack_track::params::gradient_descent`] on implicit derivatives
 //! (`--method implicit`, the default for the log-rmse objective).
 
-use crate::commands::eval::{prepare, GelPhysics, Prepared, RunOptions, Split};
+use crate::commands::eval::{prepare, FrictionFit, GelPhysics, Prepared, RunOptions, Split};
 use crate::commands::progress_bar;
 use crate::commands::pushlog::{log_files, LogEstimatorFlags, ObjectFlags};
 use anyhow::{bail, Context, Result};
@@ -225,6 +225,8 @@ fn gel_options(args: &FitArgs, data: &Path, split: Split, with_model: bool) -> R
         allow_overlap: true,
         physics: args.gel_physics,
         model: args.model.clone().filter(|_| with_model),
+        // The μ that `eval` on the test split will use, on both of the fit's splits.
+        friction_fit: FrictionFit::TrainAndValidation,
         ..RunOptions::new(data)
     }
 }

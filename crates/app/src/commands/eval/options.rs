@@ -58,8 +58,9 @@ pub enum Protocol {
 pub enum GelPhysics {
     /// The contact point moves with the sensor (the paper's quasi-static factor).
     Sticking,
-    /// Coulomb friction μ (`--friction`, or fitted on the train split, given its true
-    /// rotations): sticks inside the motion cone, slides along its edge outside.
+    /// Coulomb friction μ (`--friction`, or fitted on the train and validation splits'
+    /// poses, given their true rotations): sticks inside the motion cone, slides along its
+    /// edge outside.
     Sliding,
 }
 
@@ -179,7 +180,8 @@ pub struct RunOptions {
     #[arg(long = "class", value_enum, default_value = "image")]
     pub class_source: ClassSourceName,
     /// Pusher–object friction μ of `--physics sliding` (default: fitted per shape on the
-    /// dataset's train split, from its poses).
+    /// dataset's train split and, unless it is scored, its validation split, from their
+    /// poses).
     #[arg(long, allow_negative_numbers = true)]
     pub friction: Option<f64>,
     /// Robust loss on the pushing, SDF and tactile factors.
@@ -209,6 +211,44 @@ pub struct RunOptions {
     /// Leave out the per-frame timing pass (a caller that has it from another run).
     #[arg(skip)]
     pub skip_frame_timing: bool,
+    /// Which recordings the sliding contact's μ is fitted on (without `--friction`).
+    #[arg(skip)]
+    pub friction_fit: FrictionFit,
+}
+
+/// Which recordings of the dataset the sliding gel contact's μ is fitted on
+/// ([`touchtrack_track::friction`]; poses only, never the network's output).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum FrictionFit {
+    /// The train split, and the validation split too unless it is scored (`--split
+    /// validation` or `all`). A demo's train split holds 8 sequences a shape; with its 4
+    /// validation sequences a rectangle's fit falls below μ 0.4 less often, where the
+    /// rectangle's fusion loses to its physics two to three times as often (docs/results.md).
+    #[default]
+    Unscored,
+    /// The train and validation splits, whatever is scored: `fit`, whose θ is then used on
+    /// the test split with the μ fitted there.
+    TrainAndValidation,
+}
+
+impl FrictionFit {
+    /// Whether μ is fitted on the recordings of `split` when `scored` is evaluated (the test
+    /// split never).
+    pub fn uses(self, split: touchtrack_data::Split, scored: Split) -> bool {
+        match split {
+            touchtrack_data::Split::Train => true,
+            touchtrack_data::Split::Validation => self.uses_validation(scored),
+            touchtrack_data::Split::Test => false,
+        }
+    }
+
+    /// Whether the validation split joins the train split in the fit.
+    pub fn uses_validation(self, scored: Split) -> bool {
+        match self {
+            FrictionFit::TrainAndValidation => true,
+            FrictionFit::Unscored => !matches!(scored, Split::Validation | Split::All),
+        }
+    }
 }
 
 /// The paths a report names for its data and model, when they differ from where they are
@@ -383,4 +423,25 @@ pub fn modes_of(names: &[ModeName]) -> Vec<Mode> {
         }
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use touchtrack_data::Split as Data;
+
+    #[test]
+    fn the_friction_fit_borrows_the_validation_poses_only_when_they_are_not_scored() {
+        let fit = FrictionFit::default();
+        assert!(fit.uses(Data::Train, Split::Test) && fit.uses(Data::Validation, Split::Test));
+        assert!(fit.uses(Data::Validation, Split::Train));
+        for scored in [Split::Validation, Split::All] {
+            assert!(fit.uses(Data::Train, scored) && !fit.uses(Data::Validation, scored));
+        }
+        let pooled = FrictionFit::TrainAndValidation;
+        for scored in [Split::Test, Split::Validation, Split::Train, Split::All] {
+            assert!(pooled.uses(Data::Validation, scored));
+            assert!(!fit.uses(Data::Test, scored) && !pooled.uses(Data::Test, scored));
+        }
+    }
 }

@@ -124,17 +124,20 @@ pub fn select_recordings(opts: &RunOptions) -> Result<Selection> {
     })
 }
 
-/// Without `--friction`, fall back to this μ for a shape whose train split does not tell μ
+/// Without `--friction`, fall back to this μ for a shape whose recordings do not tell μ
 /// (no pushes, or none that slid): about the median of the tracking fits measured on three
 /// datasets' train splits (0.4–1.5, docs/results.md).
 pub const DEFAULT_GEL_FRICTION: f64 = 1.0;
 
-/// The sliding contact's μ for each shape of `selection`: `--friction`, or fitted on the train
-/// split (never on the scored recordings, unless they are the train split): the μ whose
-/// tracks, given the true rotations, end closest to the truth
-/// ([`touchtrack_track::friction::rotation_conditioned_error`]; the grid's last μ is the
-/// sticking contact). Gating the fit on the validation split was tried and dropped: two
-/// validation recordings a shape chose worse than the train split's fit did.
+/// The sliding contact's μ for each shape of `selection`: `--friction`, or fitted on the
+/// recordings [`FrictionFit`] names (the train split, and the validation split unless it is
+/// scored; never the test split): the μ whose tracks, given the true rotations, end closest
+/// to the truth ([`touchtrack_track::friction::rotation_conditioned_error`]; the grid's last
+/// μ is the sticking contact). The fit reads poses only, so the validation split, where the
+/// network's σ is calibrated, lends its poses without its images. Gating the choice of
+/// sliding on the validation split was tried and dropped: two validation recordings a shape
+/// chose worse than the train split's fit did; pooling them with the train split is what
+/// helps (docs/results.md).
 pub(crate) fn friction_by_shape(
     opts: &RunOptions,
     selection: &Selection,
@@ -149,16 +152,20 @@ pub(crate) fn friction_by_shape(
         return Ok(shapes.into_iter().map(|k| (k, mu)).collect());
     }
     let ds = opts.dataset.open(&opts.data, true)?;
+    let splits = match opts.friction_fit.uses_validation(opts.split) {
+        true => "train and validation splits have",
+        false => "train split has",
+    };
     let mut out = BTreeMap::new();
     for kind in shapes {
-        let train: Vec<&Recording> = ds
+        let pool: Vec<&Recording> = ds
             .recordings
             .iter()
-            .filter(|r| r.split == touchtrack_data::Split::Train && r.shape.kind() == kind)
+            .filter(|r| opts.friction_fit.uses(r.split, opts.split) && r.shape.kind() == kind)
             .collect();
-        let mu = pick_tracking_friction(&errors_at(&train, &TRACKING_GRID)?).unwrap_or_else(|| {
+        let mu = pick_tracking_friction(&errors_at(&pool, &TRACKING_GRID)?).unwrap_or_else(|| {
             eprintln!(
-                "warning: the train split has no pushes of the {} that tell μ (none, or none that slid): μ = {DEFAULT_GEL_FRICTION}",
+                "warning: the {splits} no pushes of the {} that tell μ (none, or none that slid): μ = {DEFAULT_GEL_FRICTION}",
                 shape_name(kind)
             );
             DEFAULT_GEL_FRICTION
