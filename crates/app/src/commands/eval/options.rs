@@ -222,8 +222,8 @@ pub struct RunOptions {
 pub enum FrictionFit {
     /// The train split, and the validation split too unless it is scored (`--split
     /// validation` or `all`). A demo's train split holds 8 sequences a shape; with its 4
-    /// validation sequences a rectangle's fit falls below μ 0.4 less often, where the
-    /// rectangle's fusion loses to its physics two to three times as often (docs/results.md).
+    /// validation sequences a rectangle's fit falls below μ 0.4 less often. Below 0.4 the
+    /// rectangle's fusion loses to its physics 2.5–3.5 times as often (docs/results.md).
     #[default]
     Unscored,
     /// The train and validation splits, whatever is scored: `fit`, whose θ is then used on
