@@ -1,10 +1,11 @@
 //! Fusion against its own physics from the command line: the sliding contact and robust
 //! losses on pushing logs, the pushing benchmark, and `eval`'s sliding gel contact (μ fitted
-//! on the train split) and tactile consistency check.
+//! on the train and validation splits) and tactile consistency check.
 
 use crate::common;
 
 use common::{fails, ok, s, temp_dir};
+use touchtrack_track::friction::TRACKING_GRID;
 
 #[test]
 fn track_log_takes_the_sliding_contact_and_robust_losses() {
@@ -143,7 +144,7 @@ fn the_pushing_benchmark_scores_every_method_against_the_true_pose() {
 }
 
 #[test]
-fn eval_fits_the_sliding_friction_on_the_train_split_and_reports_the_check() {
+fn eval_fits_the_sliding_friction_on_the_train_and_validation_poses_and_reports_the_check() {
     let dir = temp_dir("fusion", "eval");
     let data = dir.join("data");
     ok(&[
@@ -181,9 +182,15 @@ fn eval_fits_the_sliding_friction_on_the_train_split_and_reports_the_check() {
     let sliding = run(&[]);
     assert_eq!(sliding["physics"], "sliding", "the default");
     let mu = sliding["friction"]["disc"].as_f64().unwrap();
-    assert!((0.0..=1.5).contains(&mu), "{mu}");
+    assert!(TRACKING_GRID.contains(&mu), "{mu}");
+    // Scoring the test split, μ is fitted on the train and validation splits' poses.
+    assert_eq!(
+        sliding["friction_fitted_on"],
+        serde_json::json!(["train", "validation"])
+    );
     let given = run(&["--physics", "sliding", "--friction", "0.7"]);
     assert_eq!(given["friction"]["disc"].as_f64(), Some(0.7));
+    assert_eq!(given["friction_fitted_on"], serde_json::json!([]));
     // The check reports, per shape and mode, how often it flagged the stream.
     let sticking = run(&["--physics", "sticking"]);
     assert_eq!(sticking["physics"], "sticking");

@@ -73,6 +73,9 @@ pub struct EvalMetrics {
     pub physics: GelPhysics,
     /// The sliding contact's μ per shape (empty with sticking physics).
     pub friction: BTreeMap<String, f64>,
+    /// The splits μ was fitted on (`train`, `validation`; empty when `--friction` gave it
+    /// or the contact sticks).
+    pub friction_fitted_on: Vec<&'static str>,
     /// Where each frame's contact class came from (`image`: what a robot has; `labels`: the
     /// recordings' ground truth).
     pub class_source: ClassSource,
@@ -115,6 +118,17 @@ impl EvalMetrics {
     }
 }
 
+/// The splits the sliding contact's μ was fitted on under `opts` ([`FrictionFit`]).
+fn friction_fitted_on(opts: &RunOptions) -> Vec<&'static str> {
+    match (opts.physics, opts.friction) {
+        (GelPhysics::Sliding, None) if opts.friction_fit.uses_validation(opts.split) => {
+            vec!["train", "validation"]
+        }
+        (GelPhysics::Sliding, None) => vec!["train"],
+        _ => Vec::new(),
+    }
+}
+
 /// The metrics of `runs` with the settings they ran under.
 pub fn metrics_json(runs: &[SequenceRun], selection: &Selection, opts: &RunOptions) -> EvalMetrics {
     let recordings = selection
@@ -144,6 +158,7 @@ pub fn metrics_json(runs: &[SequenceRun], selection: &Selection, opts: &RunOptio
         n_failed: selection.failed.len(),
         physics: opts.physics,
         friction: selection.friction.clone(),
+        friction_fitted_on: friction_fitted_on(opts),
         class_source: opts.class_source.into(),
         perception_check: selection.perception.clone(),
         robust: opts.robust.loss().name().to_string(),
