@@ -121,10 +121,7 @@ impl EvalMetrics {
 /// The splits the sliding contact's μ was fitted on under `opts` ([`FrictionFit`]).
 fn friction_fitted_on(opts: &RunOptions) -> Vec<&'static str> {
     match (opts.physics, opts.friction) {
-        (GelPhysics::Sliding, None) if opts.friction_fit.uses_validation(opts.split) => {
-            vec!["train", "validation"]
-        }
-        (GelPhysics::Sliding, None) => vec!["train"],
+        (GelPhysics::Sliding, None) => opts.friction_fit.splits(opts.split).to_vec(),
         _ => Vec::new(),
     }
 }

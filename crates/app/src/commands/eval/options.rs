@@ -242,6 +242,14 @@ impl FrictionFit {
         }
     }
 
+    /// The splits μ is fitted on when `scored` is evaluated, by name.
+    pub fn splits(self, scored: Split) -> &'static [&'static str] {
+        match self.uses_validation(scored) {
+            true => &["train", "validation"],
+            false => &["train"],
+        }
+    }
+
     /// Whether the validation split joins the train split in the fit.
     pub fn uses_validation(self, scored: Split) -> bool {
         match self {

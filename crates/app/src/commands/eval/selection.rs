@@ -152,9 +152,9 @@ pub(crate) fn friction_by_shape(
         return Ok(shapes.into_iter().map(|k| (k, mu)).collect());
     }
     let ds = opts.dataset.open(&opts.data, true)?;
-    let splits = match opts.friction_fit.uses_validation(opts.split) {
-        true => "train and validation splits have",
-        false => "train split has",
+    let splits = match opts.friction_fit.splits(opts.split) {
+        [one] => format!("{one} split has"),
+        names => format!("{} splits have", names.join(" and ")),
     };
     let mut out = BTreeMap::new();
     for kind in shapes {
