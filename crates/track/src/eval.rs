@@ -877,6 +877,43 @@ pub struct EvalSummary {
     pub runtime_ms_contact_median: f64,
     /// Its 99th percentile.
     pub runtime_ms_contact_p99: f64,
+    /// Every run's own figures, in run order: which recordings make a median.
+    #[serde(default)]
+    pub per_recording: Vec<RecordingScore>,
+}
+
+/// One recording's figures in one mode (the runs behind [`ModeSummary`]'s medians).
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct RecordingScore {
+    /// Recording id in its dataset.
+    pub id: String,
+    /// Shape name.
+    pub shape: String,
+    /// Mode name.
+    pub mode: String,
+    /// Smoothed Euclidean translation RMSE (mm).
+    pub rmse_trans_mm: f64,
+    /// Smoothed rotation RMSE (°).
+    pub rmse_rot_deg: f64,
+    /// Causal Euclidean translation RMSE (mm).
+    pub causal_trans_mm: f64,
+    /// Causal rotation RMSE (°).
+    pub causal_rot_deg: f64,
+}
+
+impl RecordingScore {
+    fn of(r: &SequenceRun) -> RecordingScore {
+        let (f, c) = (r.final_smoothed(), r.causal_rmse());
+        RecordingScore {
+            id: r.id.clone(),
+            shape: shape_name(r.shape).to_string(),
+            mode: r.mode.name().to_string(),
+            rmse_trans_mm: f.trans_euclidean * 1e3,
+            rmse_rot_deg: f.rot.to_degrees(),
+            causal_trans_mm: c.trans_euclidean * 1e3,
+            causal_rot_deg: c.rot.to_degrees(),
+        }
+    }
 }
 
 /// Lower-case shape name.
@@ -958,5 +995,6 @@ pub fn summarize(runs: &[SequenceRun]) -> EvalSummary {
         runtime_ms_p99: quantile(&times, 0.99),
         runtime_ms_max: times.iter().copied().fold(f64::NAN, f64::max),
         updates: times.len(),
+        per_recording: runs.iter().map(RecordingScore::of).collect(),
     }
 }

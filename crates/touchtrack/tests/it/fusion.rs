@@ -181,8 +181,28 @@ fn eval_fits_the_sliding_friction_on_the_train_and_validation_poses_and_reports_
     };
     let sliding = run(&[]);
     assert_eq!(sliding["physics"], "sliding", "the default");
+    // Every recording's own figures, once per mode, behind the medians.
+    let rows = sliding["per_recording"].as_array().unwrap();
+    let modes: Vec<&str> = rows.iter().filter_map(|r| r["mode"].as_str()).collect();
+    assert_eq!(rows.len() % 2, 0, "{rows:?}");
+    assert!(!rows.is_empty() && modes.contains(&"oracle") && modes.contains(&"no-tactile"));
+    assert!(rows.iter().all(|r| r["rmse_trans_mm"]
+        .as_f64()
+        .is_some_and(|v| v.is_finite() && v >= 0.0)));
     let mu = sliding["friction"]["disc"].as_f64().unwrap();
-    assert!(TRACKING_GRID.contains(&mu), "{mu}");
+    // Fitted from the grid, or the default, which then says so where the metrics are read.
+    let defaulted = sliding["friction_defaulted"].as_array().unwrap();
+    let warned = sliding["warnings"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .any(|w| w.as_str().is_some_and(|w| w.contains("tell μ")));
+    if defaulted.is_empty() {
+        assert!(TRACKING_GRID.contains(&mu) && !warned, "{mu}");
+    } else {
+        assert_eq!(defaulted, &[serde_json::json!("disc")]);
+        assert!(warned, "{sliding}");
+    }
     // Scoring the test split, μ is fitted on the train and validation splits' poses.
     assert_eq!(
         sliding["friction_fitted_on"],

@@ -76,6 +76,9 @@ pub struct EvalMetrics {
     /// The splits μ was fitted on (`train`, `validation`; empty when `--friction` gave it
     /// or the contact sticks).
     pub friction_fitted_on: Vec<&'static str>,
+    /// Shapes whose μ was not fitted (their recordings had no push that tells μ) but fell
+    /// back to the default (named in `warnings` too).
+    pub friction_defaulted: Vec<String>,
     /// Where each frame's contact class came from (`image`: what a robot has; `labels`: the
     /// recordings' ground truth).
     pub class_source: ClassSource,
@@ -156,6 +159,7 @@ pub fn metrics_json(runs: &[SequenceRun], selection: &Selection, opts: &RunOptio
         physics: opts.physics,
         friction: selection.friction.clone(),
         friction_fitted_on: friction_fitted_on(opts),
+        friction_defaulted: selection.friction_defaulted.clone(),
         class_source: opts.class_source.into(),
         perception_check: selection.perception.clone(),
         robust: opts.robust.loss().name().to_string(),

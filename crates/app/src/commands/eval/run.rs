@@ -112,7 +112,7 @@ pub fn prepare(opts: &RunOptions, modes: &[Mode]) -> Result<Prepared> {
     pb.finish_and_clear();
     let friction = match opts.physics {
         GelPhysics::Sticking => BTreeMap::new(),
-        GelPhysics::Sliding => friction_by_shape(opts, &selection)?,
+        GelPhysics::Sliding => friction_by_shape(opts, &mut selection)?,
     };
     selection.friction = friction
         .iter()

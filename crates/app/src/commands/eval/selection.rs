@@ -31,6 +31,8 @@ pub struct Selection {
     pub failed: Vec<FailedRecording>,
     /// The sliding contact's μ per shape (empty with sticking physics).
     pub friction: BTreeMap<String, f64>,
+    /// Shapes whose μ fell back to [`DEFAULT_GEL_FRICTION`]: nothing to fit it on.
+    pub friction_defaulted: Vec<String>,
     /// θ from `--params`, per shape name (`"*"`: any other shape; `None`: the defaults).
     pub params: Option<BTreeMap<String, TrackerParams>>,
     /// The learnt mode's per-frame wall time, all recordings timed and per shape (filled by
@@ -118,6 +120,7 @@ pub fn select_recordings(opts: &RunOptions) -> Result<Selection> {
         warnings: Vec::new(),
         failed: Vec::new(),
         friction: BTreeMap::new(),
+        friction_defaulted: Vec::new(),
         perception: BTreeMap::new(),
         params: None,
         frame_timing: None,
@@ -138,9 +141,12 @@ pub const DEFAULT_GEL_FRICTION: f64 = 1.0;
 /// sliding on the validation split was tried and dropped: two validation recordings a shape
 /// chose worse than the train split's fit did; pooling them with the train split is what
 /// helps (docs/results.md).
+///
+/// A shape that falls back to [`DEFAULT_GEL_FRICTION`] is named in `selection`'s warnings
+/// and its `friction_defaulted`, so the metrics do not claim a fit that did not happen.
 pub(crate) fn friction_by_shape(
     opts: &RunOptions,
-    selection: &Selection,
+    selection: &mut Selection,
 ) -> Result<BTreeMap<ShapeKind, f64>> {
     use touchtrack_track::friction::{pick_tracking_friction, TRACKING_GRID};
     let shapes: std::collections::BTreeSet<ShapeKind> = selection
@@ -163,13 +169,19 @@ pub(crate) fn friction_by_shape(
             .iter()
             .filter(|r| opts.friction_fit.uses(r.split, opts.split) && r.shape.kind() == kind)
             .collect();
-        let mu = pick_tracking_friction(&errors_at(&pool, &TRACKING_GRID)?).unwrap_or_else(|| {
-            eprintln!(
-                "warning: the {splits} no pushes of the {} that tell μ (none, or none that slid): μ = {DEFAULT_GEL_FRICTION}",
-                shape_name(kind)
-            );
-            DEFAULT_GEL_FRICTION
-        });
+        let mu = match pick_tracking_friction(&errors_at(&pool, &TRACKING_GRID)?) {
+            Some(mu) => mu,
+            None => {
+                let name = shape_name(kind);
+                let w = format!(
+                    "the {splits} no pushes of the {name} that tell μ (none, or none that slid): μ = {DEFAULT_GEL_FRICTION}"
+                );
+                eprintln!("warning: {w}");
+                selection.warnings.push(w);
+                selection.friction_defaulted.push(name.to_string());
+                DEFAULT_GEL_FRICTION
+            }
+        };
         out.insert(kind, mu);
     }
     Ok(out)
