@@ -141,6 +141,7 @@ const CONFIG_KEYS: &[&str] = &[
     "contact_model",
     "force_direction_sigma",
     "force_friction",
+    "force_friction_log_sigma",
     "friction",
     "gel_friction",
     "robust",
@@ -221,6 +222,10 @@ fn config_of(c: f64, config: Option<&Bound<'_, PyDict>>) -> PyResult<TrackerConf
                 .transpose()?,
             friction_cone: 0.0,
             force_friction: get("force_friction")
+                .map(|v| v.extract())
+                .transpose()?
+                .unwrap_or(0.0),
+            force_friction_log_sigma: get("force_friction_log_sigma")
                 .map(|v| v.extract())
                 .transpose()?
                 .unwrap_or(0.0),
@@ -374,7 +379,8 @@ fn trajectory_array<'py>(py: Python<'py>, poses: &[Pose2]) -> Bound<'py, PyArray
 /// `at_rest_sigma`, `tactile_k=(kmin, kmax)`, `full_tactile`, `relinearize_threshold`,
 /// `relinearize_skip`, `gate`, `fixed_lag_steps`, `probe_radius`, `contact_model`
 /// (`frictionless`, `sticking`, `measured`, `sliding`), `force_direction_sigma`,
-/// `force_friction` (Coulomb μ of the force direction's slip-signed lean; 0 or absent: none), `friction`
+/// `force_friction` (Coulomb μ of the force direction's slip-signed lean; 0 or absent: none),
+/// `force_friction_log_sigma` (estimate that μ with the poses, σ of `ln μ`'s prior; 0: fixed), `friction`
 /// (μ of a sliding probe), `gel_friction` (μ of the gel's sliding contact; absent: sticking),
 /// `robust` (`none`, `huber`, `cauchy`), `tactile_check_deg` (the tactile consistency check's
 /// threshold; 0 or absent: off), `limit_surface` (`ellipsoid`, or `exact` for a probe: the

@@ -39,6 +39,7 @@ class Tracker:
     full_tactile, relinearize_threshold, relinearize_skip, gate, fixed_lag_steps, probe_radius,
     contact_model ("frictionless" | "sticking" | "measured" | "sliding"), force_direction_sigma,
     force_friction (the force direction's Coulomb μ, leaning towards the probe's slip),
+    force_friction_log_sigma (estimate that μ with the poses: σ of ln μ's prior; 0: fixed),
     friction, gel_friction, robust ("none" | "huber" | "cauchy"), tactile_check_deg,
     limit_surface ("ellipsoid" | "exact": a probe's exact limit surface of a uniform pressure), c,
     params (path of a tracker.json from `touchtrack fit`).

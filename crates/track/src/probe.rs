@@ -497,6 +497,17 @@ fn physics_of(var: &Variable, key: Key) -> Result<[f64; 3], GraphError> {
         })
 }
 
+/// The friction variable `m` (a finite 1-vector) of a [`ContactForceFactor`].
+fn friction_log_of(var: &Variable, key: Key) -> Result<f64, GraphError> {
+    var.as_vector()
+        .filter(|v| v.len() == 1 && v[0].is_finite())
+        .map(|v| v[0])
+        .ok_or_else(|| GraphError::WrongVariable {
+            key,
+            expected: "the friction's log-multiplier [m]".into(),
+        })
+}
+
 /// Contact-force direction factor on `(o_t, e_t)`: the force measured on the object lies
 /// along the inward surface normal at the contact (within the friction cone, whose half-angle
 /// the noise σ stands for). Residual: `wrap(∠(R_oᵀ f) − ∠n(q))`, `q = o⁻¹·xy(e)`. It is the
@@ -516,6 +527,8 @@ pub struct ContactForceFactor {
     dead_zone: f64,
     /// Coulomb μ of the slip-signed lean (0: none).
     friction: f64,
+    /// Whether a fifth key, a 1-vector `m`, scales μ by `eᵐ` (μ estimated with the poses).
+    friction_variable: bool,
     sdf: Arc<dyn SignedDistance>,
     noise: NoiseModel,
 }
@@ -544,6 +557,7 @@ impl ContactForceFactor {
             force,
             dead_zone: 0.0,
             friction: 0.0,
+            friction_variable: false,
             sdf,
             noise,
         })
@@ -556,6 +570,16 @@ impl ContactForceFactor {
             self.friction = mu;
             self.keys.truncate(2);
             self.keys.extend(previous);
+        }
+        self
+    }
+
+    /// With the slip friction's μ a variable: `key` holds `m` (a 1-vector), the factor's μ is
+    /// `μ·eᵐ`, positive whatever `m` (after [`Self::with_slip_friction`]; else no change).
+    pub fn with_friction_variable(mut self, key: Key) -> Self {
+        if self.friction > 0.0 && self.keys.len() == 4 {
+            self.friction_variable = true;
+            self.keys.push(key);
         }
         self
     }
@@ -574,14 +598,25 @@ impl ContactForceFactor {
 
     /// The residual at `(o_t, e_t)`, with `(o_{t−1}, e_{t−1})` for the slip friction.
     pub fn residual_after(&self, o: &Pose2, e: &Pose2, previous: Option<(&Pose2, &Pose2)>) -> f64 {
+        self.residual_with_friction(o, e, previous, self.friction)
+    }
+
+    /// [`Self::residual_after`] at Coulomb μ `mu` (the estimated one).
+    pub fn residual_with_friction(
+        &self,
+        o: &Pose2,
+        e: &Pose2,
+        previous: Option<(&Pose2, &Pose2)>,
+        mu: f64,
+    ) -> f64 {
         let q = o.transform_to(&e.translation());
         let (_, g) = self.sdf.distance(&q);
         let f = o.rotation().transpose() * self.force;
         let mut angle = wrap_angle(f[1].atan2(f[0]) - (-g[1]).atan2(-g[0]));
-        if let (Some((o0, e0)), true) = (previous, self.friction > 0.0) {
+        if let (Some((o0, e0)), true) = (previous, mu > 0.0) {
             let slip = (q - o0.transform_to(&e0.translation())).dot(&Vector2::new(g[1], -g[0]));
             let eps = SLIP_FRACTION * (e.translation() - e0.translation()).norm() + 1e-7;
-            angle = wrap_angle(angle - self.friction.atan() * (slip / eps).tanh());
+            angle = wrap_angle(angle - mu.atan() * (slip / eps).tanh());
         }
         angle.signum() * (angle.abs() - self.dead_zone).max(0.0)
     }
@@ -604,17 +639,28 @@ impl Factor for ContactForceFactor {
         residual: &mut [f64],
         jacobians: Option<&mut [Matrix]>,
     ) -> Result<(), GraphError> {
-        let mut poses = Vec::with_capacity(self.keys.len());
-        for (var, key) in vars.iter().zip(&self.keys) {
+        let n_poses = self.keys.len() - usize::from(self.friction_variable);
+        let mut poses = Vec::with_capacity(n_poses);
+        for (var, key) in vars.iter().zip(&self.keys).take(n_poses) {
             poses.push(var.pose2_for(*key)?);
         }
-        let r = |p: &[Pose2]| match p {
-            [o, e, o0, e0] => self.residual_after(o, e, Some((o0, e0))),
+        let m = match self.friction_variable {
+            true => friction_log_of(vars[n_poses], self.keys[n_poses])?,
+            false => 0.0,
+        };
+        let r = |p: &[Pose2], m: f64| match p {
+            [o, e, o0, e0] => {
+                self.residual_with_friction(o, e, Some((o0, e0)), self.friction * m.exp())
+            }
             _ => self.residual(&p[0], &p[1]),
         };
-        residual[0] = r(&poses);
+        residual[0] = r(&poses, m);
         if let Some(js) = jacobians {
-            central_differences(&poses, js, |p| vec![r(p)], wrap_angle);
+            central_differences(&poses, &mut js[..n_poses], |p| vec![r(p, m)], wrap_angle);
+            if self.friction_variable {
+                let d = wrap_angle(r(&poses, m + STEP) - r(&poses, m - STEP));
+                js[n_poses][(0, 0)] = d / (2.0 * STEP);
+            }
         }
         Ok(())
     }
@@ -771,6 +817,36 @@ mod tests {
         .unwrap()
         .with_slip_friction(0.0, [object_key(0), sensor_key(0)]);
         assert_eq!(none.keys().len(), 2, "μ 0 is the plain factor");
+        // μ a variable: m = 0 is the fixed μ, m = ln 2 doubles it; derivative Jacobians
+        // for the poses and m.
+        let half = ContactForceFactor::new(
+            [object_key(1), sensor_key(1)],
+            lean(-(2.0 * mu).atan()),
+            Arc::new(square),
+            NoiseModel::isotropic(1, 0.1).unwrap(),
+        )
+        .unwrap()
+        .with_slip_friction(mu, [object_key(0), sensor_key(0)])
+        .with_friction_variable(Key::symbol('u', 1));
+        assert_eq!(half.keys().len(), 5);
+        let at = |m: f64| {
+            let mut vars = vars.clone();
+            vars.push(Variable::Vector(touchtrack_graph::Vector::from_vec(vec![
+                m,
+            ])));
+            let refs: Vec<&Variable> = vars.iter().collect();
+            let mut r = [0.0];
+            half.evaluate(&refs, &mut r, None).unwrap();
+            let err = touchtrack_graph::numerical::max_jacobian_error(&half, &refs, 1e-6).unwrap();
+            (r[0], err)
+        };
+        let (fixed, doubled) = (at(0.0), at(2f64.ln()));
+        assert!(
+            (fixed.0 + ((2.0 * mu).atan() - mu.atan())).abs() < 0.01 * mu,
+            "{fixed:?}"
+        );
+        assert!(doubled.0.abs() < 0.01 * mu, "{doubled:?}");
+        assert!(fixed.1 < 1e-4 && doubled.1 < 1e-4, "{fixed:?} {doubled:?}");
     }
 
     #[test]

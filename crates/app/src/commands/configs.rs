@@ -158,6 +158,7 @@ impl Default for LogEstimatorFlags {
             force_direction_sigma: DEFAULT_FORCE_DIRECTION_SIGMA,
             friction_cone: 0.0,
             force_friction: DEFAULT_FORCE_FRICTION,
+            force_friction_sigma: touchtrack_track::pushlog::DEFAULT_FORCE_FRICTION_LOG_SIGMA,
             sdf_sigma: DEFAULT_SDF_SIGMA,
             friction: DEFAULT_PROBE_FRICTION,
             robust: RobustChoice::None,

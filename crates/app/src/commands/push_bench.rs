@@ -41,6 +41,8 @@ struct PushScore {
     step_ms: (f64, f64),
     /// The world's pusher–object friction (the estimator is not told it).
     probe_mu: f64,
+    /// The contact force's μ as the estimator ended with, when it estimates it.
+    force_friction: Option<f64>,
 }
 
 /// Smoothed, causal and open loop, in that order.
@@ -94,6 +96,7 @@ fn score_push(
         rot,
         step_ms: (run.median_update_ms, run.p99_update_ms),
         probe_mu: sim.world.probe_mu,
+        force_friction: run.force_friction,
     })
 }
 
@@ -133,6 +136,7 @@ pub fn run(a: &PushingBenchArgs) -> Result<()> {
                             trans_mm: ByMethod::of(&s.trans),
                             rot_deg: ByMethod::of(&s.rot),
                             probe_mu: s.probe_mu,
+                            force_friction_estimated: s.force_friction,
                         });
                         scores.push(s)
                     }
@@ -226,6 +230,9 @@ pub struct PushBenchPush {
     pub rot_deg: ByMethod,
     /// The world's pusher–object friction μ, which the estimator is not told.
     pub probe_mu: f64,
+    /// The contact force's μ the estimator ended with (`--force-friction-sigma` above 0).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub force_friction_estimated: Option<f64>,
 }
 
 /// One figure per method.

@@ -99,11 +99,32 @@ fn track_log_takes_the_sliding_contact_and_robust_losses() {
         let m = &log["metrics"];
         assert!(m["limit_surface"].is_null(), "fixed: {m}");
         assert!(says(m, "ellipsoidal limit surface"), "{m}");
+        assert!(m.get("force_friction").is_none(), "μ fixed: {m}");
+    }
+    // The contact force's μ estimated per log, from the default's 0.1.
+    let friction = ok(&[
+        "track-log",
+        "--json",
+        "--quiet",
+        "--force-friction-sigma",
+        "0.5",
+        "--out",
+        &s(&dir.join("friction")),
+        &logs,
+    ]);
+    for log in friction["logs"].as_array().unwrap() {
+        let m = &log["metrics"];
+        assert!(says(m, "μ 0.10 estimated from there"), "{m}");
+        let mu = m["force_friction"].as_f64().unwrap();
+        assert!(mu > 0.0 && mu.is_finite(), "{m}");
+        let smoothed = m["methods"]["smoothed"]["trans_rmse_mm"].as_f64().unwrap();
+        assert!(smoothed.is_finite() && smoothed < 100.0, "{m}");
     }
     for bad in [
         ["--friction", "-1"],
         ["--friction", "NaN"],
         ["--quasi-static-sigma", "0"],
+        ["--force-friction-sigma", "-0.1"],
     ] {
         let mut args = vec!["track-log", "--out", &out, "--force"];
         args.extend(bad);

@@ -49,6 +49,9 @@ pub struct LogTrackOptions {
     /// Coulomb μ of that factor: the force leans `atan μ` towards the probe's slip while it
     /// slides (0: along the normal).
     pub force_friction: f64,
+    /// σ of `ln μ`'s prior about `force_friction` when μ is estimated with the poses per log
+    /// (0: fixed).
+    pub force_friction_log_sigma: f64,
     /// σ of the quasi-static residual per second (m/s).
     pub quasi_static_per_second: f64,
     /// Geometric contact: the probe pushes at step `t` when, moved to its new pose, it would
@@ -97,6 +100,7 @@ impl LogTrackOptions {
             force_direction_sigma: Some(DEFAULT_FORCE_DIRECTION_SIGMA),
             friction_cone: 0.0,
             force_friction: DEFAULT_FORCE_FRICTION,
+            force_friction_log_sigma: DEFAULT_FORCE_FRICTION_LOG_SIGMA,
             quasi_static_per_second: DEFAULT_QS_PER_SECOND,
             geometry_tolerance: 0.0,
             friction: DEFAULT_PROBE_FRICTION,
@@ -151,6 +155,12 @@ pub const DEFAULT_FORCE_DIRECTION_SIGMA: f64 = 0.2;
 /// rollout 0.842 → 0.868, median 4.26 → 3.77 mm, pushes above 1.1× causal 28 → 24 of 432), 0.2
 /// was worse than none; `fit --logs` fits it (θ's μ).
 pub const DEFAULT_FORCE_FRICTION: f64 = 0.1;
+
+/// σ of `ln μ` about [`DEFAULT_FORCE_FRICTION`] when the contact force's μ is estimated per
+/// log (0: fixed). Fixed by default: on the three validation seed sets 0.15, 0.3 and 1.0 moved
+/// nothing beyond the sets' spread and tripled the p99 step — the lean is confounded with the
+/// normal's direction, which on a disc nothing else fixes (docs/results.md).
+pub const DEFAULT_FORCE_FRICTION_LOG_SIGMA: f64 = 0.0;
 /// Pusher–object friction μ of the sliding contact when none is given: a steel or plastic
 /// probe on a metal or plastic block is μ 0.1–0.3; the middle of that range.
 pub const DEFAULT_PROBE_FRICTION: f64 = 0.2;
@@ -235,6 +245,9 @@ pub struct LogRun {
     /// The estimated limit surface at the end (`--limit-surface estimated`): the centre of
     /// friction in the log's object frame (m) and c (m).
     pub limit_surface: Option<([f64; 2], f64)>,
+    /// The contact force's friction μ as estimated at the end (`force_friction_log_sigma`
+    /// above 0).
+    pub force_friction: Option<f64>,
     /// Whether the object's rotation can be told at all (not a disc, which looks and pushes
     /// the same at every angle): `fit`'s loss scores it only then.
     pub rotation_observable: bool,
@@ -353,6 +366,7 @@ fn track_log_tracker(
         initial,
         smoothed_covariance,
         limit_surface,
+        force_friction: tracker.force_friction_estimate(),
         rotation_observable: rotation_observable(&opts.outline),
     };
     Ok((run, tracker, from_centroid))
@@ -367,6 +381,7 @@ fn round_probe(opts: &LogTrackOptions, contact: ContactModel, centroid: &Vector2
         force_direction_sigma: opts.force_direction_sigma,
         friction_cone: opts.friction_cone,
         force_friction: opts.force_friction,
+        force_friction_log_sigma: opts.force_friction_log_sigma,
         friction: opts.friction,
         centre: opts
             .centre_of_friction
@@ -446,6 +461,14 @@ fn describe_physics(
             ""
         },
         match (measured_force, opts.force_direction_sigma) {
+            (true, Some(s)) if opts.force_friction > 0.0 => format!(
+                "force direction along the normal leaning atan μ with the probe's slip, σ {s:.2} rad, μ {:.2}{}",
+                opts.force_friction,
+                match opts.force_friction_log_sigma > 0.0 {
+                    true => " estimated from there",
+                    false => "",
+                }
+            ),
             (true, Some(s)) => format!("force direction along the normal, σ {s:.2} rad"),
             _ => "no force direction (no usable force stream)".into(),
         }

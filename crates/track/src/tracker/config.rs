@@ -133,6 +133,16 @@ impl PhysicsEstimate {
     }
 }
 
+/// The random walk of the estimated force friction's `ln μ` per √s: all but constant over
+/// a push (one probe on one object), loose enough to follow a change of surface.
+pub const FRICTION_WALK_PER_SQRT_SECOND: f64 = 0.02;
+
+/// Key of the estimated force friction's `ln(μ / μ₀)` at step `t`
+/// ([`RoundProbe::force_friction_log_sigma`]).
+pub fn friction_key(t: usize) -> Key {
+    Key::symbol('u', t as u64)
+}
+
 /// Key of the physics variable at step `t` ([`PhysicsEstimate`]).
 pub fn physics_key(t: usize) -> Key {
     Key::symbol('p', t as u64)
@@ -227,6 +237,10 @@ pub struct RoundProbe {
     /// slip while it slides (0: along the normal).
     #[serde(default)]
     pub force_friction: f64,
+    /// σ of `ln(μ / force_friction)`'s prior when that μ is estimated with the poses (a
+    /// slowly varying variable a step, [`FRICTION_WALK_PER_SQRT_SECOND`]); 0: μ fixed.
+    #[serde(default)]
+    pub force_friction_log_sigma: f64,
     /// Pusher–object friction μ of [`ContactModel::Sliding`].
     #[serde(default)]
     pub friction: f64,

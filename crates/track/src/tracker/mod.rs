@@ -106,6 +106,8 @@ pub struct Tracker {
     flagged: bool,
     /// The last step's physics estimate `[δx, δy, s]` ([`PhysicsEstimate`]).
     last_physics: [f64; 3],
+    /// The last step's estimated force friction `ln(μ / μ₀)`.
+    last_friction_log: f64,
     /// The config's exact limit surface, shared by the pushing factors.
     support: Option<Arc<crate::SupportLimitSurface>>,
 }
@@ -168,6 +170,7 @@ impl Tracker {
             recent_tactile: std::collections::VecDeque::new(),
             flagged: false,
             last_physics: [0.0; 3],
+            last_friction_log: 0.0,
             support,
         })
         .and_then(|mut tracker: Tracker| {
@@ -254,6 +257,13 @@ impl Tracker {
     /// The physics estimate `[δx, δy, s]` after the last step ([`PhysicsEstimate`]).
     pub fn physics_estimate(&self) -> [f64; 3] {
         self.last_physics
+    }
+
+    /// The contact force's friction μ as last estimated, when the graph estimates it
+    /// ([`RoundProbe::force_friction_log_sigma`]).
+    pub fn force_friction_estimate(&self) -> Option<f64> {
+        let probe = self.config.probe.filter(|_| self.friction_estimated())?;
+        Some(probe.force_friction * self.last_friction_log.exp())
     }
 
     /// Convergence at the end of a run: full back-substitution and relinearisation of whatever
@@ -499,6 +509,7 @@ mod tests {
             force_direction_sigma: Some(0.1),
             friction_cone: 0.0,
             force_friction: 0.0,
+            force_friction_log_sigma: 0.0,
             friction: 0.0,
             centre: [0.0, 0.0],
         };

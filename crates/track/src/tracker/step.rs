@@ -35,6 +35,9 @@ impl Tracker {
             if self.config.physics.is_some() && self.config.probe.is_some() {
                 keys.push(physics_key(k));
             }
+            if self.friction_estimated() {
+                keys.push(friction_key(k));
+            }
             self.drop_waiting.extend(
                 keys.into_iter()
                     .filter(|&key| self.isam.contains(key))
@@ -103,6 +106,45 @@ impl Tracker {
         }
         let scale = gate.predicted_sigma_factor * (self.rejected_run + 1) as f64;
         (predicted, ee.map(|s| s * scale), true)
+    }
+
+    /// Whether the contact force's friction μ is a variable of the graph.
+    pub(super) fn friction_estimated(&self) -> bool {
+        self.config.probe.is_some_and(|p| {
+            p.force_direction_sigma.is_some()
+                && p.force_friction > 0.0
+                && p.force_friction_log_sigma > 0.0
+        })
+    }
+
+    /// The force friction's `ln(μ / μ₀)` at step `t` (at `time`): at the first step its prior,
+    /// after it the random walk from the last.
+    pub(super) fn add_friction_variable(
+        &mut self,
+        g: &mut FactorGraph,
+        v: &mut Values,
+        t: usize,
+        time: f64,
+    ) -> Result<(), GraphError> {
+        let Some(probe) = self.config.probe.filter(|_| self.friction_estimated()) else {
+            return Ok(());
+        };
+        let scalar = |x: f64| Variable::Vector(touchtrack_graph::Vector::from_vec(vec![x]));
+        v.insert(friction_key(t), scalar(self.last_friction_log));
+        if t == 0 {
+            let noise = NoiseModel::isotropic(1, probe.force_friction_log_sigma)?;
+            g.add(PriorFactor::new(friction_key(0), scalar(0.0), noise)?);
+            return Ok(());
+        }
+        let dt = self.last_time.map_or(0.0, |last| (time - last).max(0.0));
+        let w = FRICTION_WALK_PER_SQRT_SECOND;
+        g.add(VectorBetweenFactor::new(
+            friction_key(t - 1),
+            friction_key(t),
+            vec![0.0],
+            NoiseModel::isotropic(1, (w * dt.sqrt()).max(w * 1e-3))?,
+        )?);
+        Ok(())
     }
 
     /// The physics variable of step `t` (at `time`), tied to the last one by the random walk
@@ -194,19 +236,18 @@ impl Tracker {
         };
         if let (Some(probe), Some(f)) = (self.config.probe, force) {
             if let Some(sigma) = probe.force_direction_sigma {
-                g.add(
-                    ContactForceFactor::new(
-                        [object_key(t), sensor_key(t)],
-                        f,
-                        Arc::clone(&self.sdf),
-                        robust.apply(NoiseModel::isotropic(1, sigma)?),
-                    )?
-                    .with_dead_zone(probe.friction_cone)
-                    .with_slip_friction(
-                        probe.force_friction,
-                        [object_key(t - 1), sensor_key(t - 1)],
-                    ),
-                );
+                let factor = ContactForceFactor::new(
+                    [object_key(t), sensor_key(t)],
+                    f,
+                    Arc::clone(&self.sdf),
+                    robust.apply(NoiseModel::isotropic(1, sigma)?),
+                )?
+                .with_dead_zone(probe.friction_cone)
+                .with_slip_friction(probe.force_friction, [object_key(t - 1), sensor_key(t - 1)]);
+                g.add(match self.friction_estimated() {
+                    true => factor.with_friction_variable(friction_key(t)),
+                    false => factor,
+                });
             }
         }
         Ok(())
@@ -326,7 +367,8 @@ impl Tracker {
             let noise = NoiseModel::isotropic(3, self.config.sigmas.first_pose)?;
             g.add(PriorFactor::new(object_key(0), self.last_object, noise)?);
         }
-        self.add_physics_variable(g, v, t, time)
+        self.add_physics_variable(g, v, t, time)?;
+        self.add_friction_variable(g, v, t, time)
     }
 
     /// Step 3: the motion since the last step — the pushing factor inside a contact episode
@@ -403,6 +445,13 @@ impl Tracker {
             .filter(|p| p.len() == 3)
         {
             self.last_physics = [p[0], p[1], p[2]];
+        }
+        if let Some(m) = self
+            .isam
+            .estimate(friction_key(t))
+            .and_then(|x| x.as_vector().and_then(|v| v.iter().next().copied()))
+        {
+            self.last_friction_log = m;
         }
         self.last_time = Some(frame.time);
         self.rejected_run = match rejected_sensor {

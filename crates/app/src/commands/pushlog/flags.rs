@@ -254,6 +254,10 @@ pub struct LogEstimatorFlags {
     /// towards the probe's slip while it slides; 0: along the normal.
     #[arg(long, allow_negative_numbers = true, default_value_t = touchtrack_track::pushlog::DEFAULT_FORCE_FRICTION)]
     pub force_friction: f64,
+    /// Estimate that μ per log with the poses: σ of `ln μ`'s prior about `--force-friction`
+    /// (0: μ fixed).
+    #[arg(long, allow_negative_numbers = true, default_value_t = touchtrack_track::pushlog::DEFAULT_FORCE_FRICTION_LOG_SIGMA)]
+    pub force_friction_sigma: f64,
     /// σ of the SDF factor (m).
     #[arg(long, allow_negative_numbers = true, default_value_t = touchtrack_track::pushlog::DEFAULT_SDF_SIGMA)]
     pub sdf_sigma: f64,
@@ -403,6 +407,15 @@ impl LogEstimatorFlags {
             );
         }
         o.force_friction = self.force_friction;
+        if !(self.force_friction_sigma.is_finite()
+            && (0.0..=5.0).contains(&self.force_friction_sigma))
+        {
+            bail!(
+                "--force-friction-sigma {}: expected a σ of ln μ in [0, 5]",
+                self.force_friction_sigma
+            );
+        }
+        o.force_friction_log_sigma = self.force_friction_sigma;
         o.robust = self.robust.loss();
         if !(self.quasi_static_sigma.is_finite() && self.quasi_static_sigma > 0.0) {
             bail!(

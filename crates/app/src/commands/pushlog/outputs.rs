@@ -123,6 +123,9 @@ pub struct RunMetrics<'a> {
     pub initial_pose: [f64; 3],
     /// The estimated limit surface, when estimated.
     pub limit_surface: Option<LimitSurfaceEstimate>,
+    /// The contact force's friction μ as estimated, when estimated (`--force-friction-sigma`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub force_friction: Option<f64>,
     /// Every method's errors, by name.
     pub methods: std::collections::BTreeMap<&'static str, touchtrack_track::pushlog::LogMetrics>,
 }
@@ -178,6 +181,7 @@ pub(crate) fn run_json<'a>(log: &PushLog, run: &'a LogRun) -> RunMetrics<'a> {
             centre_of_friction_m: centre,
             c_m: c,
         }),
+        force_friction: run.force_friction,
         methods: LogMethod::ALL
             .iter()
             .zip(&run.metrics)
