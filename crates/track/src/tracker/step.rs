@@ -129,22 +129,13 @@ impl Tracker {
         let Some(probe) = self.config.probe.filter(|_| self.friction_estimated()) else {
             return Ok(());
         };
-        let scalar = |x: f64| Variable::Vector(touchtrack_graph::Vector::from_vec(vec![x]));
-        v.insert(friction_key(t), scalar(self.last_friction_log));
-        if t == 0 {
-            let noise = NoiseModel::isotropic(1, probe.force_friction_log_sigma)?;
-            g.add(PriorFactor::new(friction_key(0), scalar(0.0), noise)?);
-            return Ok(());
-        }
-        let dt = self.last_time.map_or(0.0, |last| (time - last).max(0.0));
-        let w = FRICTION_WALK_PER_SQRT_SECOND;
-        g.add(VectorBetweenFactor::new(
-            friction_key(t - 1),
-            friction_key(t),
-            vec![0.0],
-            NoiseModel::isotropic(1, (w * dt.sqrt()).max(w * 1e-3))?,
-        )?);
-        Ok(())
+        let walk = WalkedVariable {
+            key: friction_key,
+            last: &[self.last_friction_log],
+            prior_sigma: &[probe.force_friction_log_sigma],
+            walk_per_sqrt_second: &[FRICTION_WALK_PER_SQRT_SECOND],
+        };
+        walk.add(g, v, t, self.last_time.map(|last| (time - last).max(0.0)))
     }
 
     /// The physics variable of step `t` (at `time`), tied to the last one by the random walk
@@ -159,29 +150,14 @@ impl Tracker {
         let Some(physics) = self.config.physics.filter(|_| self.config.probe.is_some()) else {
             return Ok(());
         };
-        let vector = |x: [f64; 3]| Variable::Vector(touchtrack_graph::Vector::from_vec(x.to_vec()));
-        v.insert(physics_key(t), vector(self.last_physics));
-        if t == 0 {
-            let [c, s] = [physics.centre_sigma, physics.log_c_sigma];
-            g.add(PriorFactor::new(
-                physics_key(0),
-                vector([0.0; 3]),
-                NoiseModel::diagonal(&[c, c, s])?,
-            )?);
-            return Ok(());
-        }
-        let dt = self.last_time.map_or(0.0, |last| (time - last).max(0.0));
-        // A floor keeps two samples at one time from pinning the walk.
-        let sigma = physics
-            .walk_per_sqrt_second
-            .map(|w| (w * dt.sqrt()).max(w * 1e-3));
-        g.add(VectorBetweenFactor::new(
-            physics_key(t - 1),
-            physics_key(t),
-            vec![0.0; 3],
-            NoiseModel::diagonal(&sigma)?,
-        )?);
-        Ok(())
+        let [c, s] = [physics.centre_sigma, physics.log_c_sigma];
+        let walk = WalkedVariable {
+            key: physics_key,
+            last: &self.last_physics,
+            prior_sigma: &[c, c, s],
+            walk_per_sqrt_second: &physics.walk_per_sqrt_second,
+        };
+        walk.add(g, v, t, self.last_time.map(|last| (time - last).max(0.0)))
     }
 
     /// The quasi-static factor between steps `t − 1` and `t` (at `time`), for the pusher the
@@ -471,4 +447,48 @@ impl Tracker {
 /// the solver holds `L` to `1.5·L` steps.
 pub(super) fn drop_block(lag: usize) -> usize {
     (lag / 2).max(1)
+}
+
+/// A slowly varying vector variable a step (the physics, the force friction): zero-mean prior
+/// at the first step, a random walk from the last step's after it.
+struct WalkedVariable<'a> {
+    key: fn(usize) -> touchtrack_graph::Key,
+    /// The last step's estimate: where the new variable starts.
+    last: &'a [f64],
+    prior_sigma: &'a [f64],
+    walk_per_sqrt_second: &'a [f64],
+}
+
+impl WalkedVariable<'_> {
+    /// Adds step `t`'s variable, `dt` seconds after the last step (`None`: no last step).
+    fn add(
+        &self,
+        g: &mut FactorGraph,
+        v: &mut Values,
+        t: usize,
+        dt: Option<f64>,
+    ) -> Result<(), GraphError> {
+        let vector = |x: &[f64]| Variable::Vector(touchtrack_graph::Vector::from_vec(x.to_vec()));
+        let zeros = vec![0.0; self.last.len()];
+        v.insert((self.key)(t), vector(self.last));
+        if t == 0 {
+            let noise = NoiseModel::diagonal(self.prior_sigma)?;
+            g.add(PriorFactor::new((self.key)(0), vector(&zeros), noise)?);
+            return Ok(());
+        }
+        let dt = dt.unwrap_or(0.0);
+        // A floor keeps two samples at one time from pinning the walk.
+        let sigma: Vec<f64> = self
+            .walk_per_sqrt_second
+            .iter()
+            .map(|w| (w * dt.sqrt()).max(w * 1e-3))
+            .collect();
+        g.add(VectorBetweenFactor::new(
+            (self.key)(t - 1),
+            (self.key)(t),
+            zeros,
+            NoiseModel::diagonal(&sigma)?,
+        )?);
+        Ok(())
+    }
 }
