@@ -140,6 +140,21 @@ fn dropouts_are_skipped_in_scoring_and_every_contact_source_works() {
         "{}",
         run.contact_source
     );
+    assert!(
+        run.physics.contains("σ 0.20 rad, μ 0.10"),
+        "{}",
+        run.physics
+    );
+    // The description gives the σ and μ the factors use: θ's multipliers applied.
+    let mut fitted = base.clone();
+    fitted.params.force_direction = 1.5;
+    fitted.params.friction = 2.0;
+    let fitted_run = track_log(&log, &fitted).unwrap();
+    assert!(
+        fitted_run.physics.contains("σ 0.30 rad, μ 0.20"),
+        "{}",
+        fitted_run.physics
+    );
     // The recorded contact stream wins when there is one …
     let t = &log.tip;
     log.contact = Some(

@@ -444,6 +444,8 @@ fn describe_physics(
     measured_force: bool,
     opts: &LogTrackOptions,
 ) -> String {
+    // The σ and μ the factors use: the options' times θ's multipliers.
+    let theta = &opts.params;
     let surface = match opts.limit_surface_shape.applies_to(model) {
         true => "exact",
         false => "ellipsoidal",
@@ -451,7 +453,7 @@ fn describe_physics(
     format!(
         "quasi-static pushing, {} contact, {surface} limit surface of a uniform pressure, c = {:.2} mm from the shape{}; {}",
         match model {
-            ContactModel::Sliding => format!("sliding (μ {:.2})", opts.friction),
+            ContactModel::Sliding => format!("sliding (μ {:.2})", opts.friction * theta.friction),
             m => m.name().to_string(),
         },
         outline.limit_surface_ratio() * 1e3,
@@ -462,14 +464,18 @@ fn describe_physics(
         },
         match (measured_force, opts.force_direction_sigma) {
             (true, Some(s)) if opts.force_friction > 0.0 => format!(
-                "force direction along the normal leaning atan μ with the probe's slip, σ {s:.2} rad, μ {:.2}{}",
-                opts.force_friction,
+                "force direction along the normal leaning atan μ with the probe's slip, σ {:.2} rad, μ {:.2}{}",
+                s * theta.force_direction,
+                opts.force_friction * theta.friction,
                 match opts.force_friction_log_sigma > 0.0 {
                     true => " estimated from there",
                     false => "",
                 }
             ),
-            (true, Some(s)) => format!("force direction along the normal, σ {s:.2} rad"),
+            (true, Some(s)) => format!(
+                "force direction along the normal, σ {:.2} rad",
+                s * theta.force_direction
+            ),
             _ => "no force direction (no usable force stream)".into(),
         }
     )
