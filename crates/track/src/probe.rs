@@ -486,26 +486,20 @@ impl Factor for ProbePushFactor {
     }
 }
 
-/// The physics variable `[δx, δy, s]` of a pushing factor.
-fn physics_of(var: &Variable, key: Key) -> Result<[f64; 3], GraphError> {
+/// A finite `N`-vector variable at `key` (`what` names it in the error).
+fn vector_of<const N: usize>(var: &Variable, key: Key, what: &str) -> Result<[f64; N], GraphError> {
     var.as_vector()
-        .filter(|v| v.len() == 3 && v.iter().all(|x| x.is_finite()))
-        .map(|v| [v[0], v[1], v[2]])
+        .and_then(|v| <[f64; N]>::try_from(v.as_slice()).ok())
+        .filter(|v| v.iter().all(|x| x.is_finite()))
         .ok_or_else(|| GraphError::WrongVariable {
             key,
-            expected: "the physics vector [δx, δy, s]".into(),
+            expected: what.into(),
         })
 }
 
-/// The friction variable `m` (a finite 1-vector) of a [`ContactForceFactor`].
-fn friction_log_of(var: &Variable, key: Key) -> Result<f64, GraphError> {
-    var.as_vector()
-        .filter(|v| v.len() == 1 && v[0].is_finite())
-        .map(|v| v[0])
-        .ok_or_else(|| GraphError::WrongVariable {
-            key,
-            expected: "the friction's log-multiplier [m]".into(),
-        })
+/// The physics variable `[δx, δy, s]` of a pushing factor.
+fn physics_of(var: &Variable, key: Key) -> Result<[f64; 3], GraphError> {
+    vector_of(var, key, "the physics vector [δx, δy, s]")
 }
 
 /// Contact-force direction factor on `(o_t, e_t)`: the force measured on the object lies
@@ -645,7 +639,11 @@ impl Factor for ContactForceFactor {
             poses.push(var.pose2_for(*key)?);
         }
         let m = match self.friction_variable {
-            true => friction_log_of(vars[n_poses], self.keys[n_poses])?,
+            true => vector_of::<1>(
+                vars[n_poses],
+                self.keys[n_poses],
+                "the friction's [ln(μ/μ₀)]",
+            )?[0],
             false => 0.0,
         };
         let r = |p: &[Pose2], m: f64| match p {

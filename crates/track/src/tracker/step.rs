@@ -117,14 +117,20 @@ impl Tracker {
         })
     }
 
-    /// The force friction's `ln(μ / μ₀)` at step `t` (at `time`): at the first step its prior,
-    /// after it the random walk from the last.
+    /// The estimate of the `N`-vector variable at `key`, when the solver holds one.
+    fn vector_estimate<const N: usize>(&self, key: touchtrack_graph::Key) -> Option<[f64; N]> {
+        let estimate = self.isam.estimate(key)?;
+        <[f64; N]>::try_from(estimate.as_vector()?.as_slice()).ok()
+    }
+
+    /// The force friction's `ln(μ / μ₀)` at step `t` (`dt` after the last step): at the first
+    /// step its prior, after it the random walk from the last.
     pub(super) fn add_friction_variable(
         &mut self,
         g: &mut FactorGraph,
         v: &mut Values,
         t: usize,
-        time: f64,
+        dt: Option<f64>,
     ) -> Result<(), GraphError> {
         let Some(probe) = self.config.probe.filter(|_| self.friction_estimated()) else {
             return Ok(());
@@ -135,17 +141,17 @@ impl Tracker {
             prior_sigma: &[probe.force_friction_log_sigma],
             walk_per_sqrt_second: &[FRICTION_WALK_PER_SQRT_SECOND],
         };
-        walk.add(g, v, t, self.last_time.map(|last| (time - last).max(0.0)))
+        walk.add(g, v, t, dt)
     }
 
-    /// The physics variable of step `t` (at `time`), tied to the last one by the random walk
-    /// (or, at the first step, to the configured physics by the prior).
+    /// The physics variable of step `t` (`dt` after the last step), tied to the last one by
+    /// the random walk (or, at the first step, to the configured physics by the prior).
     pub(super) fn add_physics_variable(
         &mut self,
         g: &mut FactorGraph,
         v: &mut Values,
         t: usize,
-        time: f64,
+        dt: Option<f64>,
     ) -> Result<(), GraphError> {
         let Some(physics) = self.config.physics.filter(|_| self.config.probe.is_some()) else {
             return Ok(());
@@ -157,7 +163,7 @@ impl Tracker {
             prior_sigma: &[c, c, s],
             walk_per_sqrt_second: &physics.walk_per_sqrt_second,
         };
-        walk.add(g, v, t, self.last_time.map(|last| (time - last).max(0.0)))
+        walk.add(g, v, t, dt)
     }
 
     /// The quasi-static factor between steps `t − 1` and `t` (at `time`), for the pusher the
@@ -343,8 +349,9 @@ impl Tracker {
             let noise = NoiseModel::isotropic(3, self.config.sigmas.first_pose)?;
             g.add(PriorFactor::new(object_key(0), self.last_object, noise)?);
         }
-        self.add_physics_variable(g, v, t, time)?;
-        self.add_friction_variable(g, v, t, time)
+        let dt = self.last_time.map(|last| (time - last).max(0.0));
+        self.add_physics_variable(g, v, t, dt)?;
+        self.add_friction_variable(g, v, t, dt)
     }
 
     /// Step 3: the motion since the last step — the pushing factor inside a contact episode
@@ -414,19 +421,10 @@ impl Tracker {
             .and_then(|x| x.as_pose2().copied())
             .unwrap_or(self.last_object);
         self.last_object = object;
-        if let Some(p) = self
-            .isam
-            .estimate(physics_key(t))
-            .and_then(|x| x.as_vector().cloned())
-            .filter(|p| p.len() == 3)
-        {
-            self.last_physics = [p[0], p[1], p[2]];
+        if let Some(p) = self.vector_estimate(physics_key(t)) {
+            self.last_physics = p;
         }
-        if let Some(m) = self
-            .isam
-            .estimate(friction_key(t))
-            .and_then(|x| x.as_vector().and_then(|v| v.iter().next().copied()))
-        {
+        if let Some([m]) = self.vector_estimate(friction_key(t)) {
             self.last_friction_log = m;
         }
         self.last_time = Some(frame.time);
