@@ -189,6 +189,10 @@ pub struct FitData {
     pub validated_on: Vec<String>,
     /// Episode fingerprints (hex) of both, for the overlap refusal.
     pub fingerprints: Vec<String>,
+    /// The rig calibration the push logs were brought through before fitting, as given
+    /// (`fit --calib`); θ fits logs tracked the same way.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub calibration: Option<String>,
 }
 
 /// One round of the search.

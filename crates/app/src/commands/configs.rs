@@ -13,7 +13,8 @@ use crate::commands::eval::{
 use crate::commands::fit::{FitArgs, FitMethod, ObjectiveChoice};
 use crate::commands::import::ImportGelArgs;
 use crate::commands::pushlog::{
-    ContactChoice, LimitSurfaceChoice, LogEstimatorFlags, ObjectFlags, PhysicsChoice, RobustChoice,
+    ContactChoice, LimitSurfaceChoice, LogEstimatorFlags, ObjectFlags, PhysicsChoice,
+    RecordingFlags, RobustChoice,
 };
 use crate::commands::simulate::{ImageSize, ShapeChoice, SimulateArgs, WorldChoice};
 use crate::commands::solve::{Method, SolveArgs};
@@ -183,6 +184,11 @@ impl FitArgs {
             validation: Vec::new(),
             object: ObjectFlags::default(),
             estimator: LogEstimatorFlags::default(),
+            recording: RecordingFlags {
+                topics: None,
+                mapping: None,
+            },
+            calib: None,
             objective: ObjectiveChoice::LogRmse,
             method: FitMethod::Auto,
             recalibrate_marginals: true,

@@ -5,7 +5,10 @@
 
 use crate::commands::eval::{prepare, FrictionFit, GelPhysics, Prepared, RunOptions, Split};
 use crate::commands::progress_bar;
-use crate::commands::pushlog::{log_files, LogEstimatorFlags, ObjectFlags};
+use crate::commands::pushlog::{
+    calibrated, log_files, read_calibration, read_log, LogEstimatorFlags, ObjectFlags,
+    RecordingFlags,
+};
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use rayon::prelude::*;
@@ -16,7 +19,7 @@ use touchtrack_data::tracker_params::FitRound;
 use touchtrack_data::tracker_params::{
     log_fingerprint, recording_fingerprints, FitData, TRACKER_PARAMS_FORMAT, TRACKER_PARAMS_VERSION,
 };
-use touchtrack_data::{read_push_log, Param, PushLog, TrackerParams, TrackerParamsFile};
+use touchtrack_data::{Param, PushLog, TrackerParams, TrackerParamsFile};
 use touchtrack_track::eval::{shape_name, Marginals, Mode};
 use touchtrack_track::params::{
     descend_then_search, log_loss, pattern_search, sequence_loss, FitObjective, NoiseSensitivity,
@@ -54,6 +57,13 @@ pub struct FitArgs {
     /// The estimator on the logs (θ multiplies its σ's, c² and μ).
     #[command(flatten)]
     pub estimator: LogEstimatorFlags,
+    /// Which streams of MCAP recordings and bags to read (as for `track-log`).
+    #[command(flatten)]
+    pub recording: RecordingFlags,
+    /// A rig calibration (`touchtrack calibrate`) applied to every log before fitting, as
+    /// `track-log --calib` applies it before tracking.
+    #[arg(long, requires = "logs")]
+    pub calib: Option<PathBuf>,
     /// What the search minimises.
     #[arg(long, value_enum, default_value = "log-rmse")]
     pub objective: ObjectiveChoice,
@@ -700,6 +710,7 @@ fn gel_fit_data(args: &FitArgs, data: &Path, train: &Prepared, validation: &Prep
         fitted_on: train_refs.iter().map(|r| r.id.clone()).collect(),
         validated_on: val_refs.iter().map(|r| r.id.clone()).collect(),
         fingerprints,
+        calibration: None,
     }
 }
 
@@ -760,16 +771,43 @@ fn component_scales(
 struct LogJob {
     log: PushLog,
     opts: LogTrackOptions,
+    /// The log's fingerprint as recorded (before any calibration), which `track-log`'s
+    /// overlap check compares.
+    fingerprint: String,
 }
 
+/// Reads the logs `files` as `track-log` does (JSON, MCAP or bags; calibrated by `--calib`;
+/// the setup checked), each setup warning printed.
 fn read_logs(args: &FitArgs, files: &[PathBuf]) -> Result<Vec<LogJob>> {
+    let topics = args.recording.resolve()?;
+    let calib = match &args.calib {
+        Some(p) => Some((p.as_path(), read_calibration(p)?)),
+        None => None,
+    };
     files
         .iter()
         .map(|f| {
-            let log = read_push_log(f)?;
+            let mut warnings = Vec::new();
+            let log = read_log(f, &topics, &mut warnings)?;
+            let fingerprint = log_fingerprint(&log);
             let (outline, radius) = args.object.resolve(&log)?;
+            let log = match &calib {
+                Some((path, c)) => calibrated(log, (path, c), &args.object, &mut warnings)?,
+                None => log,
+            };
+            warnings.extend(
+                touchtrack_data::check_setup(&log, &outline, radius)
+                    .map_err(|e| anyhow::anyhow!("{}: {e}", f.display()))?,
+            );
+            for w in &warnings {
+                eprintln!("warning: {}: {w}", f.display());
+            }
             let opts = args.estimator.options(outline, radius)?;
-            Ok(LogJob { log, opts })
+            Ok(LogJob {
+                log,
+                opts,
+                fingerprint,
+            })
         })
         .collect()
 }
@@ -865,7 +903,7 @@ fn fit_logs(args: &FitArgs, settings: &SearchSettings) -> Result<TrackerParamsFi
     let mut fingerprints: Vec<String> = fit
         .iter()
         .chain(&validation)
-        .map(|j| log_fingerprint(&j.log))
+        .map(|j| j.fingerprint.clone())
         .collect();
     fingerprints.sort();
     fingerprints.dedup();
@@ -892,6 +930,7 @@ fn fit_logs(args: &FitArgs, settings: &SearchSettings) -> Result<TrackerParamsFi
             fitted_on: shown(&fit_files),
             validated_on: shown(&val_files),
             fingerprints,
+            calibration: args.calib.as_ref().map(|p| p.display().to_string()),
         },
         default_validation_loss: out.start_validation_loss,
         validation_loss: out.validation_loss,

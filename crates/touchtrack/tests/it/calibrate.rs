@@ -77,6 +77,42 @@ fn a_known_rig_error_is_recovered_and_tracking_with_it_is_as_with_the_truth() {
         (calibrated - truth).abs() < 0.1 * truth,
         "{calibrated} vs {truth}"
     );
+    // `fit --logs --calib` fits on the calibrated logs (the default θ's validation loss is
+    // the calibrated tracker's) and records the calibration; the overlap refusal still knows
+    // the logs as recorded, and tracking them without --calib is warned about.
+    let fit = |extra: &[&str], out: &str| {
+        let o = bin()
+            .args(["fit", "--max-rounds", "1", "--json", "--logs"])
+            .arg(d.join("err/push-log"))
+            .args(extra)
+            .arg("--out")
+            .arg(d.join(out))
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        serde_json::from_slice::<serde_json::Value>(&o.stdout).unwrap()
+    };
+    let raw = fit(&[], "theta_raw.json");
+    let cal = fit(&["--calib", calib.to_str().unwrap()], "theta_cal.json");
+    let loss = |v: &serde_json::Value| v["default_validation_loss"].as_f64().unwrap();
+    assert!(loss(&cal) < loss(&raw), "{} vs {}", loss(&cal), loss(&raw));
+    assert_eq!(cal["data"]["calibration"], calib.to_str().unwrap());
+    assert!(raw["data"].get("calibration").is_none(), "{raw}");
+    let o = bin()
+        .arg("track-log")
+        .arg(d.join("err/push-log/push_0005.json"))
+        .arg("--params")
+        .arg(d.join("theta_cal.json"))
+        .arg("--out")
+        .arg(d.join("refused"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && err.contains("was fitted or validated on this log"),
+        "{err}"
+    );
+    assert!(err.contains("tracked without --calib"), "{err}");
     // One push does not pin the frame, the clock and the marker down: refused by name.
     let o = bin()
         .arg("calibrate")

@@ -252,6 +252,51 @@ fn fit_on_push_logs_holds_the_last_quarter_for_validation_and_track_log_refuses_
         &logs,
     ]);
     assert_eq!(tracked["n_scored"].as_u64(), Some(4), "{tracked}");
+    // The same pushes recorded as MCAP (which does not name the object or the probe) are
+    // read as `track-log` reads them, and refused there in turn.
+    let mcaps = dir.join("mcaps");
+    ok(&[
+        "simulate-push",
+        "--pushes",
+        "4",
+        "--seed",
+        "77",
+        "--format",
+        "mcap",
+        "--out",
+        &s(&mcaps),
+    ]);
+    let object = [
+        "--shape",
+        "rect",
+        "--size",
+        "0.099x0.099",
+        "--probe-radius",
+        "0.00475",
+    ];
+    let recorded = s(&mcaps.join("mcap"));
+    let out_mcap = s(&dir.join("tracked-mcap"));
+    let theta_mcap = s(&dir.join("tracker-mcap.json"));
+    let mut args = vec!["fit", "--logs", &recorded, "--max-rounds", "1", "--json"];
+    args.extend(object);
+    args.extend(["--out", &theta_mcap]);
+    let file = ok(&args);
+    let validated = file["data"]["validated_on"].as_array().unwrap();
+    assert!(
+        validated[0].as_str().unwrap().ends_with("push_0003.mcap"),
+        "{file}"
+    );
+    let mut args = vec![
+        "track-log",
+        "--quiet",
+        "--params",
+        &theta_mcap,
+        "--out",
+        &out_mcap,
+    ];
+    args.extend(object);
+    args.push(&recorded);
+    fails(&args, "--allow-overlap");
     fails(
         &[
             "fit",

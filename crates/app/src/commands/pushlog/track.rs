@@ -40,6 +40,38 @@ pub fn object_key(log: &PushLog, flags: &ObjectFlags) -> Result<String> {
     Ok(serde_json::to_string(&spec)?)
 }
 
+/// Reads a rig calibration (`touchtrack calibrate`'s output).
+pub fn read_calibration(path: &Path) -> Result<touchtrack_track::rig::RigCalibration> {
+    serde_json::from_slice(
+        &std::fs::read(path).with_context(|| format!("reading {}", path.display()))?,
+    )
+    .with_context(|| {
+        format!(
+            "{}: not a rig calibration (from `touchtrack calibrate`)",
+            path.display()
+        )
+    })
+}
+
+/// `log` brought into the robot's frame and onto its clock by the calibration `calib` (read
+/// from `path`); an object the calibration has no marker offset for is a warning.
+pub fn calibrated(
+    log: PushLog,
+    (path, calib): (&Path, &touchtrack_track::rig::RigCalibration),
+    object: &ObjectFlags,
+    warnings: &mut Vec<String>,
+) -> Result<PushLog> {
+    let key = object_key(&log, object)?;
+    if !calib.markers.contains_key(&key) {
+        warnings.push(format!(
+            "{}: {} has no marker offset for this object: the frame and clock are applied, the marker taken as the object's origin",
+            log.path.display(),
+            path.display()
+        ));
+    }
+    Ok(calib.apply(&log, &key))
+}
+
 /// Reads, checks and tracks one log; its setup warnings are collected in `warnings`.
 pub(crate) fn track_one(
     args: &TrackLogArgs,
@@ -49,9 +81,14 @@ pub(crate) fn track_one(
 ) -> Result<(PushLog, LogTrackOptions, LogRun)> {
     let log = read_log(file, topics, warnings)?;
     if let Some(p) = &args.estimator.params {
-        if !args.estimator.allow_overlap
-            && touchtrack_data::TrackerParamsFile::read(p)?.saw_log(&log)
-        {
+        let theta = touchtrack_data::TrackerParamsFile::read(p)?;
+        if let (Some(c), None) = (&theta.data.calibration, &args.calib) {
+            warnings.push(format!(
+                "θ ({}) was fitted on logs calibrated by {c}, this one is tracked without --calib",
+                p.display()
+            ));
+        }
+        if !args.estimator.allow_overlap && theta.saw_log(&log) {
             bail!(
                 "{}: θ ({}) was fitted or validated on this log: track another, or pass --allow-overlap",
                 file.display(),
@@ -61,26 +98,12 @@ pub(crate) fn track_one(
     }
     let (outline, radius) = args.object.resolve(&log)?;
     let log = match &args.calib {
-        Some(path) => {
-            let calib: touchtrack_track::rig::RigCalibration = serde_json::from_slice(
-                &std::fs::read(path).with_context(|| format!("reading {}", path.display()))?,
-            )
-            .with_context(|| {
-                format!(
-                    "{}: not a rig calibration (from `touchtrack calibrate`)",
-                    path.display()
-                )
-            })?;
-            let key = object_key(&log, &args.object)?;
-            if !calib.markers.contains_key(&key) {
-                warnings.push(format!(
-                    "{}: {} has no marker offset for this object: the frame and clock are applied, the marker taken as the object's origin",
-                    log.path.display(),
-                    path.display()
-                ));
-            }
-            calib.apply(&log, &key)
-        }
+        Some(path) => calibrated(
+            log,
+            (path, &read_calibration(path)?),
+            &args.object,
+            warnings,
+        )?,
         None => log,
     };
     let found = touchtrack_data::check_setup(&log, &outline, radius)
