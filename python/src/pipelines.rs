@@ -7,12 +7,13 @@
 use crate::err;
 use pyo3::prelude::*;
 use std::path::PathBuf;
-use touchtrack_app::commands::{dataset, eval, import, train};
+use touchtrack_app::commands::{dataset, eval, fit as fitting, import, pushlog, train};
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(train_features, m)?)?;
     m.add_function(wrap_pyfunction!(train_transform, m)?)?;
     m.add_function(wrap_pyfunction!(evaluate, m)?)?;
+    m.add_function(wrap_pyfunction!(fit, m)?)?;
     m.add_function(wrap_pyfunction!(import_gel, m)?)?;
     Ok(())
 }
@@ -156,6 +157,74 @@ fn evaluate(
         .allow_threads(|| eval::evaluate(&args, true))
         .map_err(app_err)?;
     to_python(py, serde_json::to_string(&metrics.to_json()))
+}
+
+/// Fits the tracker's weights θ and writes them to `out` (`tracker.json`), as `touchtrack fit`;
+/// returns the file's contents. Either a gel dataset (`data`: its train split fits the physics,
+/// its validation split selects; `model` adds the tactile temperature) or push logs with motion
+/// capture (`logs`: files or folders, the last ⌈n/4⌉ validating unless `validation` names
+/// them; `calib` a rig calibration applied first; `shape`, `size` and `probe_radius` where a
+/// recording does not say what was pushed; `topics` as for `track-log`).
+#[pyfunction]
+#[pyo3(signature = (out, *, data=None, model=None, logs=None, validation=None, calib=None, shape=None, size=None, probe_radius=None, topics=None, max_rounds=None, max_sequences=0, force=false))]
+#[allow(clippy::too_many_arguments)]
+fn fit(
+    py: Python<'_>,
+    out: PathBuf,
+    data: Option<PathBuf>,
+    model: Option<PathBuf>,
+    logs: Option<Vec<PathBuf>>,
+    validation: Option<Vec<PathBuf>>,
+    calib: Option<PathBuf>,
+    shape: Option<String>,
+    size: Option<String>,
+    probe_radius: Option<f64>,
+    topics: Option<String>,
+    max_rounds: Option<usize>,
+    max_sequences: usize,
+    force: bool,
+) -> PyResult<PyObject> {
+    let defaults = match (data, logs) {
+        (Some(d), None) => fitting::FitArgs::on_dataset(d, out),
+        (None, Some(l)) if !l.is_empty() => fitting::FitArgs::on_logs(l, out),
+        _ => {
+            return Err(err(
+                "fit: give data= (a gel dataset) or logs= (push logs), not both",
+            ))
+        }
+    };
+    if defaults.data.is_some()
+        && (validation.is_some() || calib.is_some() || shape.is_some() || topics.is_some())
+    {
+        return Err(err(
+            "fit: validation=, calib=, shape= and topics= are for push logs (logs=)",
+        ));
+    }
+    if defaults.data.is_none() && model.is_some() {
+        return Err(err("fit: model= is for a gel dataset (data=)"));
+    }
+    let args = fitting::FitArgs {
+        model,
+        validation: validation.unwrap_or_default(),
+        calib,
+        object: pushlog::ObjectFlags {
+            shape: shape.map(|s| choice("shape", &s)).transpose()?,
+            size,
+            probe_radius,
+            ..Default::default()
+        },
+        recording: pushlog::RecordingFlags {
+            topics,
+            mapping: None,
+        },
+        max_rounds: max_rounds.unwrap_or(defaults.max_rounds),
+        max_sequences,
+        force,
+        json: true,
+        ..defaults
+    };
+    let file = py.allow_threads(|| fitting::fit(&args)).map_err(app_err)?;
+    to_python(py, Ok(file.to_json()))
 }
 
 /// Imports gel recordings (ROS 1 bags or MCAP files) as a seq-layout dataset at `out`, as

@@ -49,3 +49,29 @@ def _close(a, b):
                 if isinstance(v, float) and abs(v - b[shape][mode][k]) > 1e-9 * max(1.0, abs(v)):
                     return False
     return True
+
+
+def test_fit_on_push_logs_writes_what_the_command_line_writes(tmp_path, cli):
+    import touchtrack as tt
+
+    cli("simulate-push", "--pushes", "4", "--seed", "31", "--out", tmp_path / "pushes")
+    logs = tmp_path / "pushes" / "push-log"
+    theta = tt.fit(tmp_path / "py.json", logs=[logs], max_rounds=1)
+    assert json.loads((tmp_path / "py.json").read_text()) == theta
+    assert theta["data"]["kind"] == "push-logs" and len(theta["data"]["validated_on"]) == 1
+    out = cli("fit", "--logs", logs, "--max-rounds", "1", "--json", "--out", tmp_path / "cli.json",
+              json_out=True)
+    for k in ("params", "data", "default_validation_loss", "validation_loss", "rounds"):
+        assert out[k] == theta[k], k
+    # Both or neither is refused, by name; the file is not written over without force=.
+    for bad in ({}, {"data": tmp_path, "logs": [logs]}):
+        try:
+            tt.fit(tmp_path / "x.json", **bad)
+            raise AssertionError("accepted")
+        except tt.TouchtrackError as e:
+            assert "data=" in str(e) and "logs=" in str(e)
+    try:
+        tt.fit(tmp_path / "py.json", logs=[logs], max_rounds=1)
+        raise AssertionError("overwrote")
+    except tt.TouchtrackError as e:
+        assert "py.json" in str(e)

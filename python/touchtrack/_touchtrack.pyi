@@ -158,6 +158,24 @@ def train_transform(
 ) -> dict:
     """A transform network on ``data`` into ``out`` (``touchtrack train transform``); its report."""
 
+def fit(
+    out: Path,
+    *,
+    data: Optional[Path] = None,
+    model: Optional[Path] = None,
+    logs: Optional[Sequence[Path]] = None,
+    validation: Optional[Sequence[Path]] = None,
+    calib: Optional[Path] = None,
+    shape: Optional[str] = None,
+    size: Optional[str] = None,
+    probe_radius: Optional[float] = None,
+    topics: Optional[str] = None,
+    max_rounds: Optional[int] = None,
+    max_sequences: int = 0,
+    force: bool = False,
+) -> dict:
+    """The tracker's weights θ fitted on a gel dataset's splits (``data``, with ``model`` for the tactile temperature) or on push logs with motion capture (``logs``, the last ⌈n/4⌉ validating unless ``validation`` names them; ``calib`` applied first); writes ``out`` (``touchtrack fit``) and returns its contents. ``Tracker(params=...)``, ``TouchTracker(params=...)`` and ``evaluate(params=...)`` take the file."""
+
 def evaluate(
     data: Path,
     out: Path,

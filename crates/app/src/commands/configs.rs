@@ -201,6 +201,17 @@ impl FitArgs {
     }
 }
 
+impl FitArgs {
+    /// `touchtrack fit --logs LOG… --out OUT` (the last ⌈n/4⌉ validating).
+    pub fn on_logs(logs: Vec<PathBuf>, out: impl Into<PathBuf>) -> Self {
+        FitArgs {
+            data: None,
+            logs,
+            ..FitArgs::on_dataset(PathBuf::new(), out)
+        }
+    }
+}
+
 impl SolveArgs {
     /// `touchtrack solve FILE`: batch Levenberg–Marquardt, no output file.
     pub fn new(file: impl Into<PathBuf>) -> Self {
