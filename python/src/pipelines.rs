@@ -14,6 +14,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(train_transform, m)?)?;
     m.add_function(wrap_pyfunction!(evaluate, m)?)?;
     m.add_function(wrap_pyfunction!(fit, m)?)?;
+    m.add_function(wrap_pyfunction!(track_log, m)?)?;
     m.add_function(wrap_pyfunction!(import_gel, m)?)?;
     Ok(())
 }
@@ -207,12 +208,7 @@ fn fit(
         model,
         validation: validation.unwrap_or_default(),
         calib,
-        object: pushlog::ObjectFlags {
-            shape: shape.map(|s| choice("shape", &s)).transpose()?,
-            size,
-            probe_radius,
-            ..Default::default()
-        },
+        object: object_flags(shape, size, probe_radius)?,
         recording: pushlog::RecordingFlags {
             topics,
             mapping: None,
@@ -225,6 +221,77 @@ fn fit(
     };
     let file = py.allow_threads(|| fitting::fit(&args)).map_err(app_err)?;
     to_python(py, Ok(file.to_json()))
+}
+
+/// Tracks recorded pushes (push-log or MIT Push JSON, MCAP recordings, ROS 1 bags; files or
+/// folders) against their motion capture beside the open-loop and glued baselines, and writes
+/// `out` as `touchtrack track-log` does; returns `summary.json`'s contents (`n_scored`,
+/// `n_failed`, one entry per log with its `metrics` or `error`, the per-method summary). Only
+/// a batch in which no log could be tracked is an error. `params` a fitted `tracker.json`
+/// (refused on its own logs unless `allow_overlap`), `calib` a rig calibration; `contact` and
+/// `physics` as the flags take them.
+#[pyfunction]
+#[pyo3(signature = (logs, out, *, params=None, allow_overlap=false, calib=None, contact=None, physics=None, shape=None, size=None, probe_radius=None, topics=None, mcap=false, force=false))]
+#[allow(clippy::too_many_arguments)]
+fn track_log(
+    py: Python<'_>,
+    logs: Vec<PathBuf>,
+    out: PathBuf,
+    params: Option<PathBuf>,
+    allow_overlap: bool,
+    calib: Option<PathBuf>,
+    contact: Option<String>,
+    physics: Option<String>,
+    shape: Option<String>,
+    size: Option<String>,
+    probe_radius: Option<f64>,
+    topics: Option<String>,
+    mcap: bool,
+    force: bool,
+) -> PyResult<PyObject> {
+    let defaults = pushlog::TrackLogArgs::new(logs, out);
+    let args = pushlog::TrackLogArgs {
+        calib,
+        mcap,
+        force,
+        recording: pushlog::RecordingFlags {
+            topics,
+            mapping: None,
+        },
+        object: object_flags(shape, size, probe_radius)?,
+        estimator: pushlog::LogEstimatorFlags {
+            params,
+            allow_overlap,
+            contact: match contact {
+                Some(c) => choice("contact", &c)?,
+                None => defaults.estimator.contact,
+            },
+            physics: match physics {
+                Some(p) => choice("physics", &p)?,
+                None => defaults.estimator.physics,
+            },
+            ..defaults.estimator.clone()
+        },
+        ..defaults
+    };
+    let batch = py
+        .allow_threads(|| pushlog::track_logs(&args))
+        .map_err(app_err)?;
+    to_python(py, serde_json::to_string(&batch.json))
+}
+
+/// The object and probe flags from keywords.
+fn object_flags(
+    shape: Option<String>,
+    size: Option<String>,
+    probe_radius: Option<f64>,
+) -> PyResult<pushlog::ObjectFlags> {
+    Ok(pushlog::ObjectFlags {
+        shape: shape.map(|s| choice("shape", &s)).transpose()?,
+        size,
+        probe_radius,
+        ..Default::default()
+    })
 }
 
 /// Imports gel recordings (ROS 1 bags or MCAP files) as a seq-layout dataset at `out`, as

@@ -5,6 +5,7 @@ import json
 import os
 import pathlib
 import re
+import subprocess
 
 REPO = pathlib.Path(__file__).resolve().parents[2]
 
@@ -75,3 +76,29 @@ def test_fit_on_push_logs_writes_what_the_command_line_writes(tmp_path, cli):
         raise AssertionError("overwrote")
     except tt.TouchtrackError as e:
         assert "py.json" in str(e)
+
+
+def test_track_log_tracks_what_it_can_and_scores_as_the_command_line(tmp_path, cli):
+    import touchtrack as tt
+
+    cli("simulate-push", "--pushes", "2", "--seed", "32", "--out", tmp_path / "pushes")
+    logs = sorted((tmp_path / "pushes" / "push-log").glob("*.json"))
+    bad = tmp_path / "bad.json"
+    bad.write_text("{\"tip_pose\": []}")
+    batch = tt.track_log([*logs, bad], tmp_path / "py")
+    assert batch["n_scored"] == 2 and batch["n_failed"] == 1
+    assert str(bad) in batch["logs"][2]["file"] and batch["logs"][2]["error"]
+    assert json.loads((tmp_path / "py" / "summary.json").read_text()) == batch
+    out = subprocess.run([os.environ.get("TOUCHTRACK_BIN", str(REPO / "target/release/touchtrack")),
+                          "track-log", "--quiet", "--json", "--out", str(tmp_path / "cli"),
+                          *map(str, logs), str(bad)], capture_output=True, text=True)
+    assert out.returncode == 2, out.stderr
+    cli_batch = json.loads(out.stdout)
+    for a, b in zip(batch["logs"][:2], cli_batch["logs"][:2]):
+        rmse = lambda e: {k: m["trans_rmse_mm"] for k, m in e["metrics"]["methods"].items()}
+        assert rmse(a) == rmse(b)
+    try:
+        tt.track_log([bad], tmp_path / "none")
+        raise AssertionError("accepted")
+    except tt.TouchtrackError as e:
+        assert "none of the 1 logs" in str(e)

@@ -28,6 +28,7 @@ from ._touchtrack import (
     simulate,
     solve_g2o,
     symbol,
+    track_log,
     train_features,
     train_transform,
 )
@@ -50,6 +51,7 @@ __all__ = [
     "simulate",
     "solve_g2o",
     "symbol",
+    "track_log",
     "train_features",
     "train_transform",
 ]

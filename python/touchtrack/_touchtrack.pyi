@@ -176,6 +176,24 @@ def fit(
 ) -> dict:
     """The tracker's weights θ fitted on a gel dataset's splits (``data``, with ``model`` for the tactile temperature) or on push logs with motion capture (``logs``, the last ⌈n/4⌉ validating unless ``validation`` names them; ``calib`` applied first); writes ``out`` (``touchtrack fit``) and returns its contents. ``Tracker(params=...)``, ``TouchTracker(params=...)`` and ``evaluate(params=...)`` take the file."""
 
+def track_log(
+    logs: Sequence[Path],
+    out: Path,
+    *,
+    params: Optional[Path] = None,
+    allow_overlap: bool = False,
+    calib: Optional[Path] = None,
+    contact: Optional[str] = None,
+    physics: Optional[str] = None,
+    shape: Optional[str] = None,
+    size: Optional[str] = None,
+    probe_radius: Optional[float] = None,
+    topics: Optional[str] = None,
+    mcap: bool = False,
+    force: bool = False,
+) -> dict:
+    """Recorded pushes (JSON, MCAP, bags; files or folders) tracked against their motion capture beside the baselines; writes ``out`` (``touchtrack track-log``) and returns ``summary.json``'s contents (``n_scored``, ``n_failed``, per log ``metrics`` or ``error``). Raises only when no log could be tracked."""
+
 def evaluate(
     data: Path,
     out: Path,

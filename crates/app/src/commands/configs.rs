@@ -14,7 +14,7 @@ use crate::commands::fit::{FitArgs, FitMethod, ObjectiveChoice};
 use crate::commands::import::ImportGelArgs;
 use crate::commands::pushlog::{
     ContactChoice, LimitSurfaceChoice, LogEstimatorFlags, ObjectFlags, PhysicsChoice,
-    RecordingFlags, RobustChoice,
+    RecordingFlags, RobustChoice, TrackLogArgs,
 };
 use crate::commands::simulate::{ImageSize, ShapeChoice, SimulateArgs, WorldChoice};
 use crate::commands::solve::{Method, SolveArgs};
@@ -208,6 +208,29 @@ impl FitArgs {
             data: None,
             logs,
             ..FitArgs::on_dataset(PathBuf::new(), out)
+        }
+    }
+}
+
+impl TrackLogArgs {
+    /// `touchtrack track-log LOG… --out OUT --quiet`: the default estimator, the logs' own
+    /// objects.
+    pub fn new(logs: Vec<PathBuf>, out: impl Into<PathBuf>) -> Self {
+        TrackLogArgs {
+            logs,
+            out: out.into(),
+            recording: RecordingFlags {
+                topics: None,
+                mapping: None,
+            },
+            mcap: false,
+            calib: None,
+            json: false,
+            force: false,
+            object: ObjectFlags::default(),
+            estimator: LogEstimatorFlags::default(),
+            initial_pose: None,
+            quiet: true,
         }
     }
 }

@@ -118,9 +118,35 @@ pub(crate) fn track_one(
 /// error, status 1).
 pub const SOME_FAILED: i32 = 2;
 
+/// What a `track-log` batch gave (written to `--out`): `--json`'s summary, the table, and how
+/// many logs could not be tracked.
+pub struct TrackLogBatch {
+    /// `summary.json`'s contents: `n_scored`, `n_failed`, one entry per log, the summary.
+    pub json: serde_json::Value,
+    /// The table `track-log` prints.
+    pub table: String,
+    /// Logs that could not be tracked (each entry of `json` says why).
+    pub n_failed: usize,
+}
+
 /// Runs `track-log`: every log it can, each failure reported beside the others. Returns the
 /// exit status.
 pub fn run_track_log(args: &TrackLogArgs) -> Result<i32> {
+    let batch = track_logs(args)?;
+    // With --json, stdout is the JSON alone and the table goes to stderr.
+    if args.json {
+        eprint!("{}", batch.table);
+        println!("{}", serde_json::to_string_pretty(&batch.json)?);
+    } else {
+        print!("{}", batch.table);
+    }
+    eprintln!("wrote {}", args.out.display());
+    Ok(if batch.n_failed > 0 { SOME_FAILED } else { 0 })
+}
+
+/// Tracks every log of `args` it can and writes `--out`; an error only when none could be
+/// tracked (or the flags or the output are wrong).
+pub fn track_logs(args: &TrackLogArgs) -> Result<TrackLogBatch> {
     // Flags are checked once, before any log is read.
     args.object.spec()?;
     let files = log_files(&args.logs)?;
@@ -178,15 +204,9 @@ pub fn run_track_log(args: &TrackLogArgs) -> Result<i32> {
     write_dir(&args.out, overwrite, |dir| {
         write_outcomes(dir, &outcomes, &summary, args.mcap)
     })?;
-    let table = summary_text(&outcomes, &summary);
-    // With --json, stdout is the JSON alone and the table goes to stderr.
-    if args.json {
-        eprint!("{table}");
-        let json = batch_json(&outcomes, &summary);
-        println!("{}", serde_json::to_string_pretty(&json)?);
-    } else {
-        print!("{table}");
-    }
-    eprintln!("wrote {}", args.out.display());
-    Ok(if n_failed > 0 { SOME_FAILED } else { 0 })
+    Ok(TrackLogBatch {
+        json: serde_json::to_value(batch_json(&outcomes, &summary))?,
+        table: summary_text(&outcomes, &summary),
+        n_failed,
+    })
 }
