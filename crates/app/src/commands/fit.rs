@@ -71,7 +71,8 @@ pub struct FitArgs {
     #[arg(long, value_enum, default_value = "auto")]
     pub method: FitMethod,
     /// Rescale the reported marginals per component x, y, θ, each by its own scale for 1σ
-    /// and 2σ coverage of the validation errors, after the shape's one posterior scale.
+    /// and 2σ coverage of the errors the posterior scale is chosen on (the validation
+    /// split's, and the train split's the network has not seen), after the shape's one scale.
     /// `false` keeps the one scale. On by default: since the gel-contact reading the errors
     /// of x and y and of θ no longer share a scale (a disc's position under-covered while
     /// its heading is over-covered, in sample too), and on two held-out protocols per-
@@ -342,12 +343,15 @@ struct ShapeFit {
     posterior_scale: Option<f64>,
 }
 
-/// Fits θ for one shape: its train recordings `train_idx`, validation `val_idx`.
+/// Fits θ for one shape: its train recordings `train_idx`, validation `val_idx`; the
+/// posterior's scale on the recordings of `coverage` (the validation split's, and the train
+/// split's that the network neither trained nor calibrated on).
 fn fit_gel_shape(
     args: &FitArgs,
     settings: &SearchSettings,
     (train, train_idx): (&Prepared, &[usize]),
     (validation, val_idx): (&Prepared, &[usize]),
+    coverage: &[Pool],
     pb: &indicatif::ProgressBar,
 ) -> Result<ShapeFit> {
     let objective = args.objective.objective();
@@ -399,14 +403,15 @@ fn fit_gel_shape(
         }
         rounds.extend(more);
     }
-    // 3. The posterior's scale s, chosen on the validation split so that the standardised
-    //    errors' coverage within 1σ and 2σ is closest to the Gaussian's in the worst component
-    //    and level. On every object factor's σ it would scale every marginal by s if the
+    // 3. The posterior's scale s, chosen on `coverage` (the validation split, and the train
+    //    split's recordings the network has not seen: more sequences, as the errors vary
+    //    more between sequences than within one) so that the standardised errors' coverage
+    //    within 1σ and 2σ is closest to the Gaussian's in the worst component and level. On every object factor's σ it would scale every marginal by s if the
     //    kinematic prior pinned the sensor poses; it does not quite (its σ is finite), so
     //    there it moves the estimate too — by ×0.06–8 a long way (the demo's rect: 5.5 →
     //    7.8 mm on test). It goes on the σ's only where that validates better in the shape's
     //    mode, else on the reported marginals alone, where it cannot move the estimate.
-    let scale = posterior_scale(validation, val_idx, mode, &theta);
+    let scale = posterior_scale(coverage, mode, &theta);
     if let Some(s) = scale {
         let mut scaled = theta.clone();
         for v in scaled.quasi_static.iter_mut() {
@@ -432,7 +437,7 @@ fn fit_gel_shape(
                 covariance: [1.0; 3],
                 ..theta.clone()
             };
-            if let Some(q) = component_scales(validation, val_idx, mode, &unit) {
+            if let Some(q) = component_scales(coverage, mode, &unit) {
                 theta.covariance = q;
             }
         }
@@ -492,6 +497,40 @@ fn cross_fit_tactile_sigmas(
     Ok((tactile, rounds))
 }
 
+/// The train split prepared with the model, and the indices of its recordings the network
+/// neither trained nor calibrated on (by its provenance), when there are any: a model
+/// trained on another dataset leaves the whole split to measure the posterior on. `None`
+/// without a model, or when it saw every one (as `demo`'s model has).
+fn unseen_train_split(
+    args: &FitArgs,
+    data: &Path,
+    train: &Prepared,
+    validation: &Prepared,
+    modes: &[Mode],
+) -> Result<Option<(Prepared, Vec<usize>)>> {
+    let Some(provenance) = validation
+        .model
+        .as_ref()
+        .and_then(|m| m.transform.config.provenance.as_ref())
+    else {
+        return Ok(None);
+    };
+    let refs: Vec<&touchtrack_data::Recording> = train.selection.recordings.iter().collect();
+    let seen: BTreeSet<&str> = provenance
+        .overlap(&refs)
+        .iter()
+        .map(|r| r.id.as_str())
+        .collect();
+    if seen.len() == refs.len() {
+        return Ok(None);
+    }
+    let prepared = prepare(&gel_options(args, data, Split::Train, true), modes)?;
+    let unseen = (0..prepared.selection.recordings.len())
+        .filter(|&i| !seen.contains(prepared.selection.recordings[i].id.as_str()))
+        .collect();
+    Ok(Some((prepared, unseen)))
+}
+
 /// The physics and geometry multipliers every fit searches.
 const PHYSICS: [Param; 5] = [
     Param::QuasiStaticX,
@@ -512,6 +551,7 @@ fn fit_gel(args: &FitArgs, data: &Path, settings: &SearchSettings) -> Result<Tra
         &[Mode::NoTactile],
     )?;
     let validation = prepare(&gel_options(args, data, Split::Validation, true), &modes)?;
+    let unseen_train = unseen_train_split(args, data, &train, &validation, &modes)?;
     let shapes: BTreeSet<&str> = train
         .selection
         .recordings
@@ -533,7 +573,27 @@ fn fit_gel(args: &FitArgs, data: &Path, settings: &SearchSettings) -> Result<Tra
             );
             continue;
         }
-        let f = fit_gel_shape(args, settings, (&train, &ti), (&validation, &vi), &pb)?;
+        let unseen: Vec<usize> = unseen_train
+            .as_ref()
+            .map(|(p, idx)| {
+                idx.iter()
+                    .copied()
+                    .filter(|&i| of_shape(p, shape).contains(&i))
+                    .collect()
+            })
+            .unwrap_or_default();
+        let mut coverage: Vec<Pool> = vec![(&validation, &vi)];
+        if let Some((p, _)) = &unseen_train {
+            coverage.push((p, &unseen));
+        }
+        let f = fit_gel_shape(
+            args,
+            settings,
+            (&train, &ti),
+            (&validation, &vi),
+            &coverage,
+            &pb,
+        )?;
         rounds.extend(f.rounds.into_iter().map(|mut r| {
             r.shape = Some(shape.to_string());
             r
@@ -549,8 +609,8 @@ fn fit_gel(args: &FitArgs, data: &Path, settings: &SearchSettings) -> Result<Tra
                 // the same scale on the reported marginals alone.
                 let mut defaults = TrackerParams::default();
                 let scale = match args.recalibrate_marginals {
-                    true => component_scales(&validation, &vi, mode, &defaults),
-                    false => posterior_scale(&validation, &vi, mode, &defaults).map(|s| [s; 3]),
+                    true => component_scales(&coverage, mode, &defaults),
+                    false => posterior_scale(&coverage, mode, &defaults).map(|s| [s; 3]),
                 };
                 if let Some(q) = scale {
                     defaults.covariance = q;
@@ -583,7 +643,8 @@ fn fit_gel(args: &FitArgs, data: &Path, settings: &SearchSettings) -> Result<Tra
     };
     let loss = gel_loss(&validation, mode, &all, objective, &fitted, &pb);
     pb.finish_and_clear();
-    let method = gel_method(args, objective, &scales, &kept);
+    let also = unseen_train.as_ref().map_or(0, |(_, idx)| idx.len());
+    let method = gel_method(args, objective, &scales, &kept, also);
     Ok(TrackerParamsFile {
         format: TRACKER_PARAMS_FORMAT.into(),
         version: TRACKER_PARAMS_VERSION,
@@ -599,12 +660,14 @@ fn fit_gel(args: &FitArgs, data: &Path, settings: &SearchSettings) -> Result<Tra
 }
 
 /// What a gel fit did, in words: the search, the stages, the marginal scales `scales`, the
-/// shapes that `kept` the defaults.
+/// shapes that `kept` the defaults, how many train recordings the network had not seen the
+/// coverage was measured on `also`.
 fn gel_method(
     args: &FitArgs,
     objective: FitObjective,
     scales: &[String],
     kept: &[String],
+    also: usize,
 ) -> String {
     let mut active = names(&PHYSICS);
     if args.gel_physics == GelPhysics::Sliding {
@@ -623,16 +686,23 @@ fn gel_method(
              selected on the other half (learnt mode), their geometric mean",
         );
     }
+    let pool = match also {
+        0 => "validation split's errors".to_string(),
+        n => format!(
+            "validation split's errors and those of the {n} train recordings the network \
+             neither trained nor calibrated on"
+        ),
+    };
     method.push_str(&format!(
         "; then every object factor's σ × s so that the smoothed poses' marginals cover the \
-         validation split's errors within 1σ and 2σ as close to the Gaussian's 68.3% and \
-         95.4% as one s allows, in the worst component and level (s: {})",
+         {pool} within 1σ and 2σ as close to the Gaussian's 68.3% and 95.4% as one s allows, \
+         in the worst component and level (s: {})",
         scales.join(", ")
     ));
     if args.recalibrate_marginals {
         method.push_str(
             "; then the reported marginals' σ rescaled per component, each by its own \
-             scale for 1σ and 2σ coverage of the validation errors",
+             scale for 1σ and 2σ coverage of the same errors",
         );
     }
     if !kept.is_empty() {
@@ -716,27 +786,23 @@ fn gel_fit_data(args: &FitArgs, data: &Path, train: &Prepared, validation: &Prep
 
 /// The one scale of the σ's that brings the smoothed marginals' coverage of `subset`'s errors
 /// within 1σ and 2σ closest to the Gaussian's, in the worst component and level.
-fn posterior_scale(
-    prepared: &Prepared,
-    subset: &[usize],
-    mode: Mode,
-    theta: &TrackerParams,
-) -> Option<f64> {
-    let z = standardised_errors(prepared, subset, mode, theta);
+fn posterior_scale(pools: &[Pool], mode: Mode, theta: &TrackerParams) -> Option<f64> {
+    let z = standardised_errors(pools, mode, theta);
     touchtrack_track::stats::minimax_coverage_scale(&z, &touchtrack_track::stats::GAUSSIAN_COVERAGE)
 }
 
-/// Per component `[x, y, θ]`, the standardised errors `error / σ` of the runs' smoothed
-/// poses ([`touchtrack_track::stats::minimax_coverage_scale`] takes their magnitudes and
-/// skips what is not finite).
-fn standardised_errors(
-    prepared: &Prepared,
-    subset: &[usize],
-    mode: Mode,
-    theta: &TrackerParams,
-) -> Vec<Vec<f64>> {
-    let runs: Vec<_> = track_subset(prepared, mode, subset, &|_| theta.clone(), Marginals::Score)
-        .into_iter()
+/// Recordings of one prepared split, by index: what the posterior's coverage is measured on.
+type Pool<'a> = (&'a Prepared, &'a [usize]);
+
+/// Per component `[x, y, θ]`, the standardised errors `error / σ` of the smoothed poses of
+/// every pool's runs ([`touchtrack_track::stats::minimax_coverage_scale`] takes their
+/// magnitudes and skips what is not finite).
+fn standardised_errors(pools: &[Pool], mode: Mode, theta: &TrackerParams) -> Vec<Vec<f64>> {
+    let runs: Vec<_> = pools
+        .iter()
+        .flat_map(|(prepared, subset)| {
+            track_subset(prepared, mode, subset, &|_| theta.clone(), Marginals::Score)
+        })
         .filter_map(Result::ok)
         .collect();
     (0..3)
@@ -750,13 +816,8 @@ fn standardised_errors(
 
 /// Per component `[x, y, θ]`, the reported σ's own minimax scale ([`posterior_scale`] for
 /// each component alone).
-fn component_scales(
-    prepared: &Prepared,
-    subset: &[usize],
-    mode: Mode,
-    theta: &TrackerParams,
-) -> Option<[f64; 3]> {
-    let z = standardised_errors(prepared, subset, mode, theta);
+fn component_scales(pools: &[Pool], mode: Mode, theta: &TrackerParams) -> Option<[f64; 3]> {
+    let z = standardised_errors(pools, mode, theta);
     let mut q = [1.0; 3];
     for (q, z) in q.iter_mut().zip(z) {
         *q = touchtrack_track::stats::minimax_coverage_scale(

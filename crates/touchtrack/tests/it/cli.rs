@@ -868,4 +868,59 @@ fn track_and_eval_on(
     assert_eq!(o.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&o.stderr).contains("seq_0001.json"));
     assert_eq!(std::fs::read(report.join("report.html")).unwrap(), before);
+    fit_with_a_model_from_elsewhere(d, tf);
+}
+
+/// `fit` with a model trained on another dataset measures the posterior on the train split
+/// too (the network has not seen it), and says so; with the model's own data it cannot.
+fn fit_with_a_model_from_elsewhere(d: &std::path::Path, tf: &std::path::Path) {
+    let s = |p: &std::path::Path| p.to_str().unwrap().to_string();
+    let other = d.join("other");
+    let o = bin()
+        .args([
+            "simulate",
+            "--shape",
+            "disc",
+            "--sequences",
+            "4",
+            "--steps",
+            "300",
+        ])
+        .args([
+            "--image-size",
+            "16x16",
+            "--seed",
+            "5",
+            "--quiet",
+            "--out",
+            &s(&other),
+        ])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let fit = |data: &std::path::Path, out: &str| {
+        let o = bin()
+            .args([
+                "fit",
+                "--data",
+                &s(data),
+                "--model",
+                &s(tf),
+                "--max-rounds",
+                "1",
+            ])
+            .args(["--json", "--out", &s(&d.join(out))])
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        v["method"].as_str().unwrap().to_string()
+    };
+    let method = fit(&other, "theta-other.json");
+    assert!(
+        method.contains("the 2 train recordings the network neither trained nor calibrated on"),
+        "{method}"
+    );
+    let own = fit(&d.join("data"), "theta-own.json");
+    assert!(!own.contains("neither trained nor calibrated"), "{own}");
 }
