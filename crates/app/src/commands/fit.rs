@@ -406,8 +406,9 @@ fn fit_gel_shape(
     // 3. The posterior's scale s, chosen on `coverage` (the validation split, and the train
     //    split's recordings the network has not seen: more sequences, as the errors vary
     //    more between sequences than within one) so that the standardised errors' coverage
-    //    within 1σ and 2σ is closest to the Gaussian's in the worst component and level. On every object factor's σ it would scale every marginal by s if the
-    //    kinematic prior pinned the sensor poses; it does not quite (its σ is finite), so
+    //    within 1σ and 2σ is closest to the Gaussian's in the worst component and level.
+    //    On every object factor's σ it would scale every marginal by s if the kinematic
+    //    prior pinned the sensor poses; it does not quite (its σ is finite), so
     //    there it moves the estimate too — by ×0.06–8 a long way (the demo's rect: 5.5 →
     //    7.8 mm on test). It goes on the σ's only where that validates better in the shape's
     //    mode, else on the reported marginals alone, where it cannot move the estimate.
@@ -576,10 +577,8 @@ fn fit_gel(args: &FitArgs, data: &Path, settings: &SearchSettings) -> Result<Tra
         let unseen: Vec<usize> = unseen_train
             .as_ref()
             .map(|(p, idx)| {
-                idx.iter()
-                    .copied()
-                    .filter(|&i| of_shape(p, shape).contains(&i))
-                    .collect()
+                let of_it = of_shape(p, shape);
+                idx.iter().copied().filter(|i| of_it.contains(i)).collect()
             })
             .unwrap_or_default();
         let mut coverage: Vec<Pool> = vec![(&validation, &vi)];
