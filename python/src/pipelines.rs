@@ -165,9 +165,9 @@ fn evaluate(
 /// its validation split selects; `model` adds the tactile temperature) or push logs with motion
 /// capture (`logs`: files or folders, the last ⌈n/4⌉ validating unless `validation` names
 /// them; `calib` a rig calibration applied first; `shape`, `size` and `probe_radius` where a
-/// recording does not say what was pushed; `topics` as for `track-log`).
+/// recording does not say what was pushed; `topics` or a `mapping` file as for `track-log`).
 #[pyfunction]
-#[pyo3(signature = (out, *, data=None, model=None, logs=None, validation=None, calib=None, shape=None, size=None, probe_radius=None, topics=None, max_rounds=None, max_sequences=0, force=false))]
+#[pyo3(signature = (out, *, data=None, model=None, logs=None, validation=None, calib=None, shape=None, size=None, probe_radius=None, topics=None, mapping=None, max_rounds=None, max_sequences=0, force=false))]
 #[allow(clippy::too_many_arguments)]
 fn fit(
     py: Python<'_>,
@@ -181,6 +181,7 @@ fn fit(
     size: Option<String>,
     probe_radius: Option<f64>,
     topics: Option<String>,
+    mapping: Option<PathBuf>,
     max_rounds: Option<usize>,
     max_sequences: usize,
     force: bool,
@@ -195,10 +196,14 @@ fn fit(
         }
     };
     if defaults.data.is_some()
-        && (validation.is_some() || calib.is_some() || shape.is_some() || topics.is_some())
+        && (validation.is_some()
+            || calib.is_some()
+            || shape.is_some()
+            || topics.is_some()
+            || mapping.is_some())
     {
         return Err(err(
-            "fit: validation=, calib=, shape= and topics= are for push logs (logs=)",
+            "fit: validation=, calib=, shape=, topics= and mapping= are for push logs (logs=)",
         ));
     }
     if defaults.data.is_none() && model.is_some() {
@@ -209,10 +214,7 @@ fn fit(
         validation: validation.unwrap_or_default(),
         calib,
         object: object_flags(shape, size, probe_radius)?,
-        recording: pushlog::RecordingFlags {
-            topics,
-            mapping: None,
-        },
+        recording: pushlog::RecordingFlags { topics, mapping },
         max_rounds: max_rounds.unwrap_or(defaults.max_rounds),
         max_sequences,
         force,
@@ -229,9 +231,9 @@ fn fit(
 /// `n_failed`, one entry per log with its `metrics` or `error`, the per-method summary). Only
 /// a batch in which no log could be tracked is an error. `params` a fitted `tracker.json`
 /// (refused on its own logs unless `allow_overlap`), `calib` a rig calibration; `contact` and
-/// `physics` as the flags take them.
+/// `physics` as the flags take them; `topics` or a `mapping` file for MCAP and bags.
 #[pyfunction]
-#[pyo3(signature = (logs, out, *, params=None, allow_overlap=false, calib=None, contact=None, physics=None, shape=None, size=None, probe_radius=None, topics=None, mcap=false, force=false))]
+#[pyo3(signature = (logs, out, *, params=None, allow_overlap=false, calib=None, contact=None, physics=None, shape=None, size=None, probe_radius=None, topics=None, mapping=None, mcap=false, force=false))]
 #[allow(clippy::too_many_arguments)]
 fn track_log(
     py: Python<'_>,
@@ -246,6 +248,7 @@ fn track_log(
     size: Option<String>,
     probe_radius: Option<f64>,
     topics: Option<String>,
+    mapping: Option<PathBuf>,
     mcap: bool,
     force: bool,
 ) -> PyResult<PyObject> {
@@ -254,10 +257,7 @@ fn track_log(
         calib,
         mcap,
         force,
-        recording: pushlog::RecordingFlags {
-            topics,
-            mapping: None,
-        },
+        recording: pushlog::RecordingFlags { topics, mapping },
         object: object_flags(shape, size, probe_radius)?,
         estimator: pushlog::LogEstimatorFlags {
             params,

@@ -170,6 +170,7 @@ def fit(
     size: Optional[str] = None,
     probe_radius: Optional[float] = None,
     topics: Optional[str] = None,
+    mapping: Optional[Path] = None,
     max_rounds: Optional[int] = None,
     max_sequences: int = 0,
     force: bool = False,
@@ -189,6 +190,7 @@ def track_log(
     size: Optional[str] = None,
     probe_radius: Optional[float] = None,
     topics: Optional[str] = None,
+    mapping: Optional[Path] = None,
     mcap: bool = False,
     force: bool = False,
 ) -> dict:
