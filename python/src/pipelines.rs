@@ -166,6 +166,8 @@ fn evaluate(
 /// capture (`logs`: files or folders, the last ⌈n/4⌉ validating unless `validation` names
 /// them; `calib` a rig calibration applied first; `shape`, `size` and `probe_radius` where a
 /// recording does not say what was pushed; `topics` or a `mapping` file as for `track-log`).
+/// `shape`, `size` and `topics` also read gel recordings (`data="run.mcap"`) as `evaluate`
+/// does. A keyword of the other kind of input is refused by name.
 #[pyfunction]
 #[pyo3(signature = (out, *, data=None, model=None, logs=None, validation=None, calib=None, shape=None, size=None, probe_radius=None, topics=None, mapping=None, max_rounds=None, max_sequences=0, force=false))]
 #[allow(clippy::too_many_arguments)]
@@ -195,20 +197,6 @@ fn fit(
             ))
         }
     };
-    if defaults.data.is_some()
-        && (validation.is_some()
-            || calib.is_some()
-            || shape.is_some()
-            || topics.is_some()
-            || mapping.is_some())
-    {
-        return Err(err(
-            "fit: validation=, calib=, shape=, topics= and mapping= are for push logs (logs=)",
-        ));
-    }
-    if defaults.data.is_none() && model.is_some() {
-        return Err(err("fit: model= is for a gel dataset (data=)"));
-    }
     let args = fitting::FitArgs {
         model,
         validation: validation.unwrap_or_default(),

@@ -3,10 +3,11 @@
 //! the noise σ's by [`touchtrack_track::params::gradient_descent`] on implicit derivatives
 //! (`--method implicit`, the default for the log-rmse objective).
 
+use crate::commands::dataset::{DataOptions, LayoutChoice, ShapeName};
 use crate::commands::eval::{prepare, FrictionFit, GelPhysics, Prepared, RunOptions, Split};
 use crate::commands::progress_bar;
 use crate::commands::pushlog::{
-    calibrated, log_files, read_calibration, read_log, LogEstimatorFlags, ObjectFlags,
+    calibrated, log_files, read_calibration, read_log, LogEstimatorFlags, ObjectFlags, ObjectShape,
     RecordingFlags,
 };
 use anyhow::{bail, Context, Result};
@@ -51,9 +52,22 @@ pub struct FitArgs {
     /// Validation push logs.
     #[arg(long, num_args = 1.., requires = "logs")]
     pub validation: Vec<PathBuf>,
-    /// The objects of the logs and the probe.
+    /// The objects of the logs and the probe; `--shape` and `--size` also name the object
+    /// of gel recordings read directly (`--data run.mcap`, with `--topics`), as for `eval`.
     #[command(flatten)]
     pub object: ObjectFlags,
+    /// Layout of a gel dataset (default: seq when it holds seq/ sequences, else the
+    /// paper's), as for `eval`.
+    #[arg(long, value_enum)]
+    pub layout: Option<LayoutChoice>,
+    /// The contact class of every image of a paper-layout gel recording of one class, as for
+    /// `eval`.
+    #[arg(long, value_parser = ["disc", "rect-edges", "rect-corners", "ellip"])]
+    pub contact_class: Option<String>,
+    /// Split rule TRAIN:VALIDATION:TEST of a seq-layout gel dataset (per shape, in file
+    /// order): `eval` must then be given the same rule.
+    #[arg(long, default_value = "2:1:1")]
+    pub split_rule: String,
     /// The estimator on the logs (θ multiplies its σ's, c² and μ).
     #[command(flatten)]
     pub estimator: LogEstimatorFlags,
@@ -202,6 +216,7 @@ pub fn fit(args: &FitArgs) -> Result<TrackerParamsFile> {
     if args.estimator.params.is_some() {
         bail!("fit starts from the defaults: --params is for the trackers, not for fit");
     }
+    check_input_flags(args)?;
     if args.method.resolve(args) == FitMethod::Implicit
         && args.objective != ObjectiveChoice::LogRmse
     {
@@ -226,8 +241,65 @@ pub fn fit(args: &FitArgs) -> Result<TrackerParamsFile> {
 }
 
 /// Options of `eval` on `split` of the gel dataset, every other flag at its default.
-fn gel_options(args: &FitArgs, data: &Path, split: Split, with_model: bool) -> RunOptions {
-    RunOptions {
+/// A flag of the other kind of input (gel dataset or push logs) is refused by name, not
+/// ignored.
+fn check_input_flags(args: &FitArgs) -> Result<()> {
+    let (gel, logs): (&[(bool, &str)], &[(bool, &str)]) = (
+        &[
+            (args.model.is_some(), "--model"),
+            (args.layout.is_some(), "--layout"),
+            (args.contact_class.is_some(), "--contact-class"),
+            (
+                args.split_rule != touchtrack_data::SplitRule::default().label(),
+                "--split-rule",
+            ),
+        ],
+        &[
+            (!args.validation.is_empty(), "--validation"),
+            (args.calib.is_some(), "--calib"),
+            (args.recording.mapping.is_some(), "--mapping"),
+            (args.object.vertices.is_some(), "--vertices"),
+            (args.object.probe_radius.is_some(), "--probe-radius"),
+        ],
+    );
+    let (wrong, given, wanted) = match args.data {
+        Some(_) => (logs, "a gel dataset (--data)", "push logs (--logs)"),
+        None => (gel, "push logs (--logs)", "a gel dataset (--data)"),
+    };
+    match wrong.iter().find(|(on, _)| *on) {
+        Some((_, flag)) => bail!("{flag} is for {wanted}; this fit is on {given}"),
+        None => Ok(()),
+    }
+}
+
+/// The dataset flags of a gel fit, as `eval` takes them: `--topics`, `--shape` and `--size`
+/// name a recording read directly.
+fn dataset_options(args: &FitArgs) -> Result<DataOptions> {
+    let object_shape = match args.object.shape {
+        None => None,
+        Some(ObjectShape::Disc) => Some(ShapeName::Disc),
+        Some(ObjectShape::Rect) => Some(ShapeName::Rect),
+        Some(ObjectShape::Ellip) => Some(ShapeName::Ellip),
+        Some(ObjectShape::Polygon) => {
+            bail!("gel recordings are of a disc, rect or ellip, not a polygon")
+        }
+    };
+    if object_shape.is_some() != args.object.size.is_some() {
+        bail!("--shape and --size go together");
+    }
+    Ok(DataOptions {
+        layout: args.layout,
+        object_shape,
+        size: args.object.size.clone(),
+        contact_class: args.contact_class.clone(),
+        split_rule: args.split_rule.clone(),
+        topics: args.recording.topics.clone(),
+    })
+}
+
+fn gel_options(args: &FitArgs, data: &Path, split: Split, with_model: bool) -> Result<RunOptions> {
+    Ok(RunOptions {
+        dataset: dataset_options(args)?,
         split,
         max_sequences: args.max_sequences,
         json: true,
@@ -239,7 +311,7 @@ fn gel_options(args: &FitArgs, data: &Path, split: Split, with_model: bool) -> R
         // The μ that `eval` on the test split will use, on both of the fit's splits.
         friction_fit: FrictionFit::TrainAndValidation,
         ..RunOptions::new(data)
-    }
+    })
 }
 
 /// θ per recording.
@@ -525,7 +597,7 @@ fn unseen_train_split(
     if seen.len() == refs.len() {
         return Ok(None);
     }
-    let prepared = prepare(&gel_options(args, data, Split::Train, true), modes)?;
+    let prepared = prepare(&gel_options(args, data, Split::Train, true)?, modes)?;
     let unseen = (0..prepared.selection.recordings.len())
         .filter(|&i| !seen.contains(prepared.selection.recordings[i].id.as_str()))
         .collect();
@@ -548,10 +620,10 @@ fn fit_gel(args: &FitArgs, data: &Path, settings: &SearchSettings) -> Result<Tra
         modes.push(Mode::Learnt);
     }
     let train = prepare(
-        &gel_options(args, data, Split::Train, false),
+        &gel_options(args, data, Split::Train, false)?,
         &[Mode::NoTactile],
     )?;
-    let validation = prepare(&gel_options(args, data, Split::Validation, true), &modes)?;
+    let validation = prepare(&gel_options(args, data, Split::Validation, true)?, &modes)?;
     let unseen_train = unseen_train_split(args, data, &train, &validation, &modes)?;
     let shapes: BTreeSet<&str> = train
         .selection

@@ -165,6 +165,44 @@ fn a_recording_in_mcap_imports_as_the_sequence_it_was() {
     }
     let both = eval_recordings(&folder, "oracle", "report-folder");
     assert_eq!(both["sequences"], 2, "{both}");
+    // `fit` reads recordings given as --data the same way (a train and a validation one of
+    // the 2:1:1 rule), and refuses a push-log flag beside them by name.
+    for name in ["c.mcap", "d.mcap"] {
+        std::fs::copy(&mcap, folder.join(name)).unwrap();
+    }
+    let gel_fit = |extra: &[&str], out: &str| {
+        let mut args = vec![
+            "fit".to_string(),
+            "--data".into(),
+            s(&folder),
+            "--topics".into(),
+            with_flag.clone(),
+            "--shape".into(),
+            "disc".into(),
+            "--size".into(),
+            "0.088".into(),
+            "--max-rounds".into(),
+            "1".into(),
+            "--json".into(),
+            "--out".into(),
+            s(&d.join(out)),
+        ];
+        args.extend(extra.iter().map(|x| x.to_string()));
+        args
+    };
+    let args = gel_fit(&[], "theta.json");
+    let theta = ok(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    assert_eq!(theta["data"]["kind"], "gel");
+    assert!(
+        !theta["data"]["validated_on"].as_array().unwrap().is_empty(),
+        "{theta}"
+    );
+    assert_eq!(scratch_dirs(), before, "the scratch folder is removed");
+    let args = gel_fit(&["--calib", "calib.json"], "refused.json");
+    fails(
+        &args.iter().map(String::as_str).collect::<Vec<_>>(),
+        "--calib is for push logs (--logs)",
+    );
     fails(
         &[
             "eval",

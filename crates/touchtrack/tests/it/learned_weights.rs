@@ -302,6 +302,18 @@ fn fit_on_push_logs_holds_the_last_quarter_for_validation_and_track_log_refuses_
             "fit",
             "--logs",
             &logs,
+            "--model",
+            &s(&dir.join("a-model")),
+            "--out",
+            &s(&dir.join("x.json")),
+        ],
+        "--model is for a gel dataset (--data)",
+    );
+    fails(
+        &[
+            "fit",
+            "--logs",
+            &logs,
             "--objective",
             "nll",
             "--out",
