@@ -244,27 +244,25 @@ pub fn fit(args: &FitArgs) -> Result<TrackerParamsFile> {
 /// A flag of the other kind of input (gel dataset or push logs) is refused by name, not
 /// ignored.
 fn check_input_flags(args: &FitArgs) -> Result<()> {
-    let (gel, logs): (&[(bool, &str)], &[(bool, &str)]) = (
-        &[
-            (args.model.is_some(), "--model"),
-            (args.layout.is_some(), "--layout"),
-            (args.contact_class.is_some(), "--contact-class"),
-            (
-                args.split_rule != touchtrack_data::SplitRule::default().label(),
-                "--split-rule",
-            ),
-        ],
-        &[
-            (!args.validation.is_empty(), "--validation"),
-            (args.calib.is_some(), "--calib"),
-            (args.recording.mapping.is_some(), "--mapping"),
-            (args.object.vertices.is_some(), "--vertices"),
-            (args.object.probe_radius.is_some(), "--probe-radius"),
-        ],
-    );
+    let gel = [
+        (args.model.is_some(), "--model"),
+        (args.layout.is_some(), "--layout"),
+        (args.contact_class.is_some(), "--contact-class"),
+        (
+            args.split_rule != touchtrack_data::SplitRule::default().label(),
+            "--split-rule",
+        ),
+    ];
+    let logs = [
+        (!args.validation.is_empty(), "--validation"),
+        (args.calib.is_some(), "--calib"),
+        (args.recording.mapping.is_some(), "--mapping"),
+        (args.object.vertices.is_some(), "--vertices"),
+        (args.object.probe_radius.is_some(), "--probe-radius"),
+    ];
     let (wrong, given, wanted) = match args.data {
-        Some(_) => (logs, "a gel dataset (--data)", "push logs (--logs)"),
-        None => (gel, "push logs (--logs)", "a gel dataset (--data)"),
+        Some(_) => (&logs[..], "a gel dataset (--data)", "push logs (--logs)"),
+        None => (&gel[..], "push logs (--logs)", "a gel dataset (--data)"),
     };
     match wrong.iter().find(|(on, _)| *on) {
         Some((_, flag)) => bail!("{flag} is for {wanted}; this fit is on {given}"),
