@@ -193,7 +193,7 @@ fn fit(
         (None, Some(l)) if !l.is_empty() => fitting::FitArgs::on_logs(l, out),
         _ => {
             return Err(err(
-                "fit: give data= (a gel dataset) or logs= (push logs), not both",
+                "fit: give one of data= (a gel dataset) and logs= (push logs)",
             ))
         }
     };
