@@ -172,6 +172,47 @@ impl Default for LogEstimatorFlags {
     }
 }
 
+impl LogEstimatorFlags {
+    /// The flags set away from `track-log`'s defaults, by name (a gel fit refuses them rather
+    /// than ignore them).
+    pub fn given(&self) -> Vec<&'static str> {
+        let d = LogEstimatorFlags::default();
+        let given = [
+            (self.contact != d.contact, "--contact"),
+            (self.physics != d.physics, "--physics"),
+            (
+                self.force_direction_sigma != d.force_direction_sigma,
+                "--force-direction-sigma",
+            ),
+            (self.friction_cone != d.friction_cone, "--friction-cone"),
+            (self.force_friction != d.force_friction, "--force-friction"),
+            (
+                self.force_friction_sigma != d.force_friction_sigma,
+                "--force-friction-sigma",
+            ),
+            (self.sdf_sigma != d.sdf_sigma, "--sdf-sigma"),
+            (self.friction != d.friction, "--friction"),
+            (self.robust != d.robust, "--robust"),
+            (
+                self.relin_threshold != d.relin_threshold,
+                "--relin-threshold",
+            ),
+            (
+                self.quasi_static_sigma != d.quasi_static_sigma,
+                "--quasi-static-sigma",
+            ),
+            (self.limit_surface != d.limit_surface, "--limit-surface"),
+            (self.params != d.params, "--params"),
+            (self.allow_overlap != d.allow_overlap, "--allow-overlap"),
+        ];
+        given
+            .iter()
+            .filter(|(on, _)| *on)
+            .map(|(_, flag)| *flag)
+            .collect()
+    }
+}
+
 impl FitArgs {
     /// `touchtrack fit --data DATA --out OUT` (add `model` for the tactile temperature).
     pub fn on_dataset(data: impl Into<PathBuf>, out: impl Into<PathBuf>) -> Self {

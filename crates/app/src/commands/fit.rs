@@ -260,12 +260,24 @@ fn check_input_flags(args: &FitArgs) -> Result<()> {
         (args.object.vertices.is_some(), "--vertices"),
         (args.object.probe_radius.is_some(), "--probe-radius"),
     ];
-    let (wrong, given, wanted) = match args.data {
-        Some(_) => (&logs[..], "a gel dataset (--data)", "push logs (--logs)"),
-        None => (&gel[..], "push logs (--logs)", "a gel dataset (--data)"),
+    let on = |flags: &[(bool, &'static str)]| -> Vec<&'static str> {
+        flags
+            .iter()
+            .filter(|(on, _)| *on)
+            .map(|(_, f)| *f)
+            .collect()
     };
-    match wrong.iter().find(|(on, _)| *on) {
-        Some((_, flag)) => bail!("{flag} is for {wanted}; this fit is on {given}"),
+    let (wrong, given, wanted) = match args.data {
+        Some(_) => {
+            let mut wrong = on(&logs);
+            // The gel fit tracks as `eval` does: the push-log estimator's flags do not reach it.
+            wrong.extend(args.estimator.given());
+            (wrong, "a gel dataset (--data)", "push logs (--logs)")
+        }
+        None => (on(&gel), "push logs (--logs)", "a gel dataset (--data)"),
+    };
+    match wrong.first() {
+        Some(flag) => bail!("{flag} is for {wanted}; this fit is on {given}"),
         None => Ok(()),
     }
 }

@@ -203,6 +203,12 @@ fn a_recording_in_mcap_imports_as_the_sequence_it_was() {
         &args.iter().map(String::as_str).collect::<Vec<_>>(),
         "--calib is for push logs (--logs)",
     );
+    // The push-log estimator's flags would not reach the gel fit's tracker.
+    let args = gel_fit(&["--robust", "huber"], "refused.json");
+    fails(
+        &args.iter().map(String::as_str).collect::<Vec<_>>(),
+        "--robust is for push logs (--logs)",
+    );
     fails(
         &[
             "eval",
