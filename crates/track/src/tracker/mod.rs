@@ -386,6 +386,48 @@ mod tests {
         assert!(agrees < 1e-3 && flagged == 0, "{agrees} {flagged}");
     }
 
+    /// The gel's reading says the face is square until step 60 and turned by 0.1 rad (within
+    /// the reading's gate) from then on, and the pairs, when `pairs`, that the sensor turned
+    /// 0.3 rad ([`Wrong`]).
+    struct WrongGel {
+        pairs: bool,
+    }
+
+    impl TactileSource for WrongGel {
+        fn measure(&mut self, i: usize, j: usize) -> Option<TactileMeasurement> {
+            self.pairs.then(|| Wrong.measure(i, j)).flatten()
+        }
+        fn sigma(&self, i: usize, j: usize) -> Option<[f64; 3]> {
+            Wrong.sigma(i, j)
+        }
+        fn gel_contact(&mut self, t: usize) -> Option<crate::GelContact> {
+            Some(crate::GelContact {
+                point: [0.0, 0.0],
+                normal_angle: if t < 60 { 0.0 } else { 0.1 },
+                sigma: 0.01,
+            })
+        }
+    }
+
+    #[test]
+    fn a_flagged_stream_takes_its_gel_reading_with_it() {
+        let (physics, _) = push_square(None, &mut NoTactile);
+        let (gel, _) = push_square(None, &mut WrongGel { pairs: false });
+        assert!(
+            gel > 0.05,
+            "the wrong reading alone turns the square by {gel}"
+        );
+        // Left out once flagged (by step 60), the gel's readings from the same images go too:
+        // the track is back to the physics' alone.
+        let drop = TactileConsistency {
+            inflation: f64::INFINITY,
+            ..Default::default()
+        };
+        let (dropped, flagged) = push_square(Some(drop), &mut WrongGel { pairs: true });
+        assert!(flagged > 80, "flagged {flagged} steps");
+        assert!((dropped - physics).abs() < 0.02, "{dropped} vs {physics}");
+    }
+
     /// Wrong (0.3 rad) for the pairs ending before step 70, right (no rotation) after.
     struct WrongThenRight;
 

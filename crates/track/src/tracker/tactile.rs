@@ -261,7 +261,13 @@ impl Tracker {
         let Some(contact) = tactile.gel_contact(t).filter(|_| self.config.gel_contact) else {
             return Ok(());
         };
-        let sigma = contact.sigma * self.config.sigmas.gel_contact_scale;
+        // The reading comes from the same images as the tactile stream: while the stream is
+        // flagged it is down-weighted with it (left out at an infinite inflation).
+        let inflation = self.tactile_inflation(self.flagged);
+        if !inflation.is_finite() {
+            return Ok(());
+        }
+        let sigma = contact.sigma * self.config.sigmas.gel_contact_scale * inflation;
         let noise = self.config.robust.apply(NoiseModel::isotropic(1, sigma)?);
         let factor = crate::ContactNormalFactor::new(t, contact, Arc::clone(&self.sdf), noise)?;
         let predicted = t.checked_sub(1).and_then(|k| self.object_estimate(k));
