@@ -205,12 +205,17 @@ impl LogEstimatorFlags {
             (self.params != d.params, "--params"),
             (self.allow_overlap != d.allow_overlap, "--allow-overlap"),
         ];
-        given
-            .iter()
-            .filter(|(on, _)| *on)
-            .map(|(_, flag)| *flag)
-            .collect()
+        named_flags(&given)
     }
+}
+
+/// The names of the flags that are on, of `(on, name)` pairs.
+pub fn named_flags(flags: &[(bool, &'static str)]) -> Vec<&'static str> {
+    flags
+        .iter()
+        .filter(|(on, _)| *on)
+        .map(|(_, name)| *name)
+        .collect()
 }
 
 impl FitArgs {
@@ -225,10 +230,7 @@ impl FitArgs {
             validation: Vec::new(),
             object: ObjectFlags::default(),
             estimator: LogEstimatorFlags::default(),
-            recording: RecordingFlags {
-                topics: None,
-                mapping: None,
-            },
+            recording: RecordingFlags::default(),
             calib: None,
             layout: None,
             contact_class: None,
@@ -263,10 +265,7 @@ impl TrackLogArgs {
         TrackLogArgs {
             logs,
             out: out.into(),
-            recording: RecordingFlags {
-                topics: None,
-                mapping: None,
-            },
+            recording: RecordingFlags::default(),
             mcap: false,
             calib: None,
             json: false,

@@ -3,11 +3,12 @@
 //! the noise σ's by [`touchtrack_track::params::gradient_descent`] on implicit derivatives
 //! (`--method implicit`, the default for the log-rmse objective).
 
+use crate::commands::configs::named_flags;
 use crate::commands::dataset::{DataOptions, LayoutChoice, ShapeName};
 use crate::commands::eval::{prepare, FrictionFit, GelPhysics, Prepared, RunOptions, Split};
 use crate::commands::progress_bar;
 use crate::commands::pushlog::{
-    calibrated, log_files, read_calibration, read_log, LogEstimatorFlags, ObjectFlags, ObjectShape,
+    log_files, read_calibration, read_log, ready_log, LogEstimatorFlags, ObjectFlags, ObjectShape,
     RecordingFlags,
 };
 use anyhow::{bail, Context, Result};
@@ -260,21 +261,18 @@ fn check_input_flags(args: &FitArgs) -> Result<()> {
         (args.object.vertices.is_some(), "--vertices"),
         (args.object.probe_radius.is_some(), "--probe-radius"),
     ];
-    let on = |flags: &[(bool, &'static str)]| -> Vec<&'static str> {
-        flags
-            .iter()
-            .filter(|(on, _)| *on)
-            .map(|(_, f)| *f)
-            .collect()
-    };
     let (wrong, given, wanted) = match args.data {
         Some(_) => {
-            let mut wrong = on(&logs);
+            let mut wrong = named_flags(&logs);
             // The gel fit tracks as `eval` does: the push-log estimator's flags do not reach it.
             wrong.extend(args.estimator.given());
             (wrong, "a gel dataset (--data)", "push logs (--logs)")
         }
-        None => (on(&gel), "push logs (--logs)", "a gel dataset (--data)"),
+        None => (
+            named_flags(&gel),
+            "push logs (--logs)",
+            "a gel dataset (--data)",
+        ),
     };
     match wrong.first() {
         Some(flag) => bail!("{flag} is for {wanted}; this fit is on {given}"),
@@ -741,8 +739,8 @@ fn fit_gel(args: &FitArgs, data: &Path, settings: &SearchSettings) -> Result<Tra
 }
 
 /// What a gel fit did, in words: the search, the stages, the marginal scales `scales`, the
-/// shapes that `kept` the defaults, how many train recordings the network had not seen the
-/// coverage was measured on `also`.
+/// shapes that `kept` the defaults, and `also`: how many train recordings the network had
+/// not seen joined the validation split in the posterior's coverage.
 fn gel_method(
     args: &FitArgs,
     objective: FitObjective,
@@ -932,15 +930,8 @@ fn read_logs(args: &FitArgs, files: &[PathBuf]) -> Result<Vec<LogJob>> {
             let mut warnings = Vec::new();
             let log = read_log(f, &topics, &mut warnings)?;
             let fingerprint = log_fingerprint(&log);
-            let (outline, radius) = args.object.resolve(&log)?;
-            let log = match &calib {
-                Some((path, c)) => calibrated(log, (path, c), &args.object, &mut warnings)?,
-                None => log,
-            };
-            warnings.extend(
-                touchtrack_data::check_setup(&log, &outline, radius)
-                    .map_err(|e| anyhow::anyhow!("{}: {e}", f.display()))?,
-            );
+            let calib = calib.as_ref().map(|(p, c)| (*p, c));
+            let (log, outline, radius) = ready_log(log, f, &args.object, calib, &mut warnings)?;
             for w in &warnings {
                 eprintln!("warning: {}: {w}", f.display());
             }

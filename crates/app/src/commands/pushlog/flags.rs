@@ -207,7 +207,7 @@ pub struct TrackLogArgs {
 
 /// Which streams of an MCAP recording or a ROS bag are which (shared by `track-log` and
 /// `calibrate`).
-#[derive(Args, Debug, Clone)]
+#[derive(Args, Debug, Clone, Default)]
 pub struct RecordingFlags {
     /// Which topics are which stream: `object=/topic,tip=/topic[,wrench=/topic][,contact=/topic]`
     /// (PoseStamped, TransformStamped or PoseWithCovarianceStamped poses, WrenchStamped,

@@ -55,7 +55,7 @@ pub fn read_calibration(path: &Path) -> Result<touchtrack_track::rig::RigCalibra
 
 /// `log` brought into the robot's frame and onto its clock by the calibration `calib` (read
 /// from `path`); an object the calibration has no marker offset for is a warning.
-pub fn calibrated(
+fn calibrated(
     log: PushLog,
     (path, calib): (&Path, &touchtrack_track::rig::RigCalibration),
     object: &ObjectFlags,
@@ -70,6 +70,27 @@ pub fn calibrated(
         ));
     }
     Ok(calib.apply(&log, &key))
+}
+
+/// `log` (read from `file`) made ready to track, as `track-log` and `fit --logs` both do:
+/// its object and probe resolved, the calibration `calib` applied, the setup checked (its
+/// warnings added to `warnings`).
+pub fn ready_log(
+    log: PushLog,
+    file: &Path,
+    object: &ObjectFlags,
+    calib: Option<(&Path, &touchtrack_track::rig::RigCalibration)>,
+    warnings: &mut Vec<String>,
+) -> Result<(PushLog, touchtrack_geometry::ObjectOutline, f64)> {
+    let (outline, radius) = object.resolve(&log)?;
+    let log = match calib {
+        Some(c) => calibrated(log, c, object, warnings)?,
+        None => log,
+    };
+    let found = touchtrack_data::check_setup(&log, &outline, radius)
+        .map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
+    warnings.extend(found);
+    Ok((log, outline, radius))
 }
 
 /// Reads, checks and tracks one log; its setup warnings are collected in `warnings`.
@@ -96,19 +117,12 @@ pub(crate) fn track_one(
             );
         }
     }
-    let (outline, radius) = args.object.resolve(&log)?;
-    let log = match &args.calib {
-        Some(path) => calibrated(
-            log,
-            (path, &read_calibration(path)?),
-            &args.object,
-            warnings,
-        )?,
-        None => log,
+    let calib = match &args.calib {
+        Some(path) => Some((path.as_path(), read_calibration(path)?)),
+        None => None,
     };
-    let found = touchtrack_data::check_setup(&log, &outline, radius)
-        .map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
-    warnings.extend(found);
+    let calib = calib.as_ref().map(|(p, c)| (*p, c));
+    let (log, outline, radius) = ready_log(log, file, &args.object, calib, warnings)?;
     let opts = args.options(outline, radius)?;
     let run = track_log(&log, &opts)?;
     Ok((log, opts, run))
